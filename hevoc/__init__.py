@@ -1,0 +1,62 @@
+"""hevoc: optimal energy management of hybrid electric vehicles.
+
+Describe a powertrain and a drive cycle, state a continuous-time, state-constrained
+optimal control problem, and solve it by direct collocation with Ipopt; every method
+returns the same :class:`Solution`.
+
+Examples
+--------
+>>> import hevoc
+>>> problem = hevoc.load_problem("ecocar_phev", cycle="udds", mode="cs")
+>>> sol = hevoc.solve(problem)
+>>> sol.status
+'Solve_Succeeded'
+"""
+
+from . import cycles, formulations
+from .collocation import solve_collocation
+from .components import AffineGenset, Battery, Traction, Vehicle
+from .config import load_problem
+from .errors import (
+    CycleError,
+    HevocError,
+    InfeasibleProblemError,
+    ParameterError,
+    SolverError,
+    UnknownKeyError,
+)
+from .formulations import ChargeSustaining, CustomCost, PlugIn, PlugInDollars, Prices, SoeCorrected
+from .powertrain import SeriesHybrid
+from .problem import Problem
+from .solution import Solution
+from .solve import METHODS, solve
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "cycles",
+    "formulations",
+    "solve",
+    "solve_collocation",
+    "METHODS",
+    "load_problem",
+    "Problem",
+    "Solution",
+    "SeriesHybrid",
+    "Battery",
+    "AffineGenset",
+    "Vehicle",
+    "Traction",
+    "ChargeSustaining",
+    "PlugIn",
+    "PlugInDollars",
+    "SoeCorrected",
+    "CustomCost",
+    "Prices",
+    "HevocError",
+    "ParameterError",
+    "UnknownKeyError",
+    "CycleError",
+    "InfeasibleProblemError",
+    "SolverError",
+]

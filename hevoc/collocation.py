@@ -1,0 +1,560 @@
+"""Direct collocation of the optimal control problem, solved with Ipopt.
+
+Two transcriptions of ``d zeta/dt = f(zeta, u)`` with the control ``u`` (the
+storage power) piecewise constant over each cycle step:
+
+``trapezoidal``
+    Defect per mesh interval ``x_{j+1} - x_j - sum_s h_s/2 (f(x_s, u_s) + f(x_{s+1}, u_s))``
+    and the same rule for the running cost. By default one mesh interval per cycle
+    step; ``intervals_per_step=n`` splits each step in ``n`` (finer);
+    ``steps_per_interval=m`` spans ``m`` steps per interval (coarser), the states
+    inside an interval being the linear interpolation of its end nodes (so the state
+    bounds, imposed at the nodes, hold everywhere).
+``radau``
+    Radau IIA collocation of degree ``d`` (1 to 5, order ``2d - 1``) in each mesh interval
+    (one per step, or ``intervals_per_step`` per step): ``sum_r C_{r,j} x_r - h f(x_j, u) = 0``
+    at the ``d`` Radau points (``tau_d = 1``), the cost by the Radau quadrature. State
+    bounds hold at every collocation point.
+
+Co-state from the multipliers (the derivation)
+----------------------------------------------
+CasADi/Ipopt use the Lagrangian ``J + nu^T g``. Take the trapezoidal defect
+``g_j = x_{j+1} - x_j - h/2 (f_j + f_{j+1})`` and ``J = sum h/2 (L_j + L_{j+1}) + phi``.
+Stationarity in an interior node ``x_j`` reads
+
+    h/2 (L_x(j-) + L_x(j+)) + nu_{j-1} (1 - h/2 f_x(j-)) - nu_j (1 + h/2 f_x(j+)) = 0.
+
+With ``lambda = -nu`` this is ``(lambda_j - lambda_{j-1}) / h = -(L_x + lambda f_x)``
+averaged over the node, the discrete ``lambda' = -dH/dzeta`` of ``H = L + lambda f``;
+at the last node it gives ``lambda(tf) = dphi/dzeta`` (plus the multiplier of an
+active bound, which is the jump). So the multiplier of interval ``j`` is
+``lambda`` at its midpoint; values at the nodes follow by the half-step
+correction ``lambda(t) = lambda_mid - (t - t_mid) dH/dzeta``. For Radau with the
+cost ``h sum_j w_j L_j``, stationarity in ``x_{j}`` gives
+``h w_j H_x(j) = sum_i w_i lambda_i C_{j,i}`` when ``lambda_i = -nu_i / w_i``, the
+collocation form of ``lambda' = -H_x``; node values are extrapolated from the
+``d`` collocation values. Finally the NLP is scaled: the objective is divided by
+``J_scale`` and each defect multiplied by ``D``, so the NLP multiplier is
+``nu / (D J_scale)`` and ``lambda = -nu_NLP D J_scale`` (divided by ``w_i`` for
+Radau), in cost units, then converted to grams. Writing a defect the other way
+round flips the sign; the tests check the mapping on problems with a known
+analytic co-state (constant for a constant V_oc, ``dphi/dzeta`` at ``tf``).
+"""
+
+from __future__ import annotations
+
+import time
+
+import casadi as ca
+import numpy as np
+
+from ._checks import check_choice, positive, positive_int
+from .errors import ParameterError, SolverError
+from .problem import row
+from .solution import Solution, build_solution
+
+__all__ = ["solve_collocation", "TRANSCRIPTIONS", "radau_coefficients"]
+
+TRANSCRIPTIONS = ("trapezoidal", "radau")
+_KW = 1000.0
+
+
+def radau_coefficients(degree: int):
+    """Radau IIA points, derivative matrix and quadrature weights on [0, 1].
+
+    Returns
+    -------
+    tau : (d + 1,) array, ``tau[0] = 0`` then the Radau points (``tau[d] = 1``)
+    C : (d + 1, d + 1) array, ``C[r, j]`` = derivative of the r-th Lagrange basis at ``tau[j]``
+    w : (d,) array, quadrature weights of the Radau points (sum 1)
+    extrap : (d,) array, weights giving the value at ``tau = 0`` of the degree ``d - 1``
+        polynomial through values at the Radau points
+
+    Examples
+    --------
+    >>> tau, C, w, e = radau_coefficients(1)
+    >>> tau.tolist(), w.tolist()
+    ([0.0, 1.0], [1.0])
+    """
+    d = int(degree)
+    tau = np.array([0.0] + list(ca.collocation_points(d, "radau")))
+    C = np.zeros((d + 1, d + 1))
+    w = np.zeros(d)
+    for r in range(d + 1):
+        basis = np.poly1d([1.0])
+        for s in range(d + 1):
+            if s != r:
+                basis *= np.poly1d([1.0, -tau[s]]) / (tau[r] - tau[s])
+        C[r, :] = np.polyder(basis)(tau)
+        if r >= 1:
+            w[r - 1] = np.polyint(basis)(1.0)
+    extrap = np.zeros(d)
+    pts = tau[1:]
+    for j in range(d):
+        basis = np.poly1d([1.0])
+        for s in range(d):
+            if s != j:
+                basis *= np.poly1d([1.0, -pts[s]]) / (pts[j] - pts[s])
+        extrap[j] = basis(0.0)
+    return tau, C, w, extrap
+
+
+def _initial_guess(problem):
+    """A load-following guess: the genset supplies a constant share, the storage the rest,
+    the share chosen (bisection) so the SOE ends where it starts."""
+    f = problem.mapped("soe_rate")
+    lo, hi = problem.P_lo_W, problem.P_hi_W
+    bus = problem.P_bus_W
+    h = problem.h_s
+    z0 = problem.zeta_initial
+
+    def delta(c):
+        u = np.clip(bus - c, lo, hi)
+        return float(np.sum(h * np.asarray(f(z0, row(u))).ravel())), u
+
+    a, b = float(np.min(bus)) - 1e5, float(np.max(bus)) + 1e5
+    for _ in range(60):
+        c = 0.5 * (a + b)
+        d, _ = delta(c)
+        if d < 0:
+            a = c
+        else:
+            b = c
+    _, u = delta(0.5 * (a + b))
+    zeta = z0 + np.concatenate([[0.0], np.cumsum(h * np.asarray(f(z0, row(u))).ravel())])
+    margin = 1e-3 * (problem.zeta_max - problem.zeta_min)
+    zeta = np.clip(zeta, problem.zeta_min + margin, problem.zeta_max - margin)
+    zeta[0] = z0
+    return u, zeta
+
+
+class _Transcription:
+    """Builds the NLP of one transcription and maps its solution back to the cycle nodes."""
+
+    def __init__(self, problem, transcription, degree, intervals_per_step, steps_per_interval):
+        self.p = problem
+        self.kind = transcription
+        self.d = degree if transcription == "radau" else 1
+        self.n = intervals_per_step
+        self.m = steps_per_interval
+        N = problem.n_steps
+        h, t = problem.h_s, problem.t_s
+        if self.m > 1:
+            if transcription == "radau":
+                raise ParameterError(
+                    "steps_per_interval > 1 (a mesh coarser than the cycle steps) is available "
+                    "for the trapezoidal transcription only; the Radau polynomial cannot span a "
+                    "control switch. Use transcription='trapezoidal' or steps_per_interval=1"
+                )
+            if self.n > 1:
+                raise ParameterError("give intervals_per_step or steps_per_interval, not both > 1")
+            nodes = np.unique(np.concatenate([np.arange(0, N, self.m), [N]]))
+            # sub-steps are the cycle steps; node states interpolate the mesh nodes linearly
+            self.sub_step = np.arange(N)
+            self.sub_h = h.copy()
+            self.sub_t = t[:-1].copy()
+            self.M = nodes.size  # mesh nodes
+            interval_of_step = np.searchsorted(nodes, np.arange(N), side="right") - 1
+            self.interval_of_sub = interval_of_step
+            A = np.zeros((N + 1, self.M))
+            for k in range(N + 1):
+                j = min(np.searchsorted(nodes, k, side="right") - 1, self.M - 2)
+                ta, tb = t[nodes[j]], t[nodes[j + 1]]
+                a = (t[k] - ta) / (tb - ta)
+                A[k, j] += 1 - a
+                A[k, j + 1] += a
+            self.A = ca.sparsify(ca.DM(A))
+            self.row_interval = np.minimum(interval_of_step.tolist() + [self.M - 2], self.M - 2)
+            self.interval_t0 = t[nodes[:-1]]
+            self.interval_t1 = t[nodes[1:]]
+        else:
+            n = self.n
+            self.sub_step = np.repeat(np.arange(N), n)
+            self.sub_h = np.repeat(h / n, n)
+            self.sub_t = (np.repeat(t[:-1], n) + np.tile(np.arange(n), N) * self.sub_h)
+            self.M = N * n + 1
+            self.interval_of_sub = np.arange(N * n)
+            self.A = None
+            self.row_interval = np.concatenate([np.arange(N) * n, [N * n - 1]])
+            self.interval_t0 = self.sub_t
+            self.interval_t1 = self.sub_t + self.sub_h
+        self.S = self.sub_h.size
+        self.D = problem.model.energy_J / (_KW * float(np.mean(self.sub_h)))
+        self.signature = (transcription, self.d, self.n, self.m, N, problem.brake_steps.size)
+
+    # -- sizes ------------------------------------------------------------------------------
+    def n_states(self) -> int:
+        return self.M if self.kind == "trapezoidal" else 1 + self.d * self.S
+
+    def _interval_function(self) -> ca.Function:
+        """The equations of one mesh interval as an SX Function (mapped over the mesh).
+
+        Trapezoidal: ``(xl, xr, u_kW, bus, t, h, exo) -> (increment, cost, path)``;
+        Radau: ``(x0, z[d], u_kW, bus, t, h, exo) -> (defect[d], cost, path)``;
+        ``path`` holds ``(P - P_min(x), P_max(x) - P)`` in kW at the interval's points
+        when the storage limits depend on the SOE (empty otherwise).
+        """
+        fn = self.p.functions()
+        ode, pb = fn["ode"], fn["power_bounds"]
+        u = ca.SX.sym("u_kW")
+        bus = ca.SX.sym("P_bus_W")
+        t = ca.SX.sym("t_s")
+        h = ca.SX.sym("h_s")
+        exo = ca.SX.sym("exo", self.p.exogenous().shape[0])
+        P = _KW * u
+
+        def path(states):
+            if not self.p.soe_dependent_bounds:
+                return ca.SX(0, 1)
+            rows = []
+            for x in states:
+                lo, hi = pb(x)
+                rows += [(P - lo) / _KW, (hi - P) / _KW]
+            return ca.vertcat(*rows)
+
+        if self.kind == "trapezoidal":
+            xl, xr = ca.SX.sym("xl"), ca.SX.sym("xr")
+            fl, cl, _ = ode(xl, P, bus, t, exo)
+            fr, cr, _ = ode(xr, P, bus, t + h, exo)
+            return ca.Function(
+                "trapezoid",
+                [xl, xr, u, bus, t, h, exo],
+                [h / 2 * (fl + fr), h / 2 * (cl + cr), path([xl, xr])],
+            )
+        d = self.d
+        tau, C, w, _ = radau_coefficients(d)
+        x0 = ca.SX.sym("x0")
+        z = ca.SX.sym("z", d)
+        xs = ca.vertcat(x0, z)
+        defect, cost = [], 0
+        for j in range(1, d + 1):
+            fj, cj, _ = ode(z[j - 1], P, bus, t + tau[j] * h, exo)
+            defect.append(ca.dot(ca.DM(C[:, j]), xs) - h * fj)
+            cost = cost + h * w[j - 1] * cj
+        return ca.Function(
+            "radau", [x0, z, u, bus, t, h, exo], [ca.vertcat(*defect), cost, path([x0] + [z[j] for j in range(d)])]
+        )
+
+    def build(self, objective_scale: float):
+        """The NLP (MX, the interval Function mapped over the mesh) and its bounds."""
+        p = self.p
+        N = p.n_steps
+        nb = p.brake_steps.size
+        fn = p.functions()
+        ns = self.n_states()
+        X = ca.MX.sym("x", ns)
+        U = ca.MX.sym("u_kW", N)
+        B = ca.MX.sym("b_kW", nb)
+        bus = ca.MX(ca.DM(p.P_bus_W).T)
+        if nb:
+            pick = np.zeros((nb, N))
+            pick[np.arange(nb), p.brake_steps] = _KW
+            bus = bus + ca.mtimes(B.T, ca.sparsify(ca.DM(pick)))
+        sel = self.sub_step
+        if sel.size == N and np.array_equal(sel, np.arange(N)):
+            u_sub, bus_sub = U.T, bus
+        else:
+            rep = np.zeros((N, self.S))
+            rep[sel, np.arange(self.S)] = 1.0
+            rep = ca.sparsify(ca.DM(rep))
+            u_sub, bus_sub = ca.mtimes(U.T, rep), ca.mtimes(bus, rep)
+        exo_sub = p.exogenous()[:, sel]
+        F = self._interval_function().map(self.S)
+        if self.kind == "trapezoidal":
+            if self.A is None:
+                xl, xr = X[:-1].T, X[1:].T
+            else:
+                xhat = ca.mtimes(self.A, X)
+                xl, xr = xhat[:-1].T, xhat[1:].T
+            incr, cost, path = F(xl, xr, u_sub, bus_sub, row(self.sub_t), row(self.sub_h), exo_sub)
+            if self.A is not None:
+                Sm = np.zeros((self.M - 1, self.S))
+                Sm[self.interval_of_sub, np.arange(self.S)] = 1.0
+                incr = ca.mtimes(incr, ca.sparsify(ca.DM(Sm)).T)
+            defect = (X[1:].T - X[:-1].T - incr).T
+        else:
+            d = self.d
+            Z = ca.reshape(X[1:], d, self.S)
+            start = ca.horzcat(X[0], Z[d - 1, :-1]) if self.S > 1 else X[0]
+            dmat, cost, path = F(start, Z, u_sub, bus_sub, row(self.sub_t), row(self.sub_h), exo_sub)
+            defect = ca.reshape(dmat, d * self.S, 1)
+        self.n_defects = int(defect.numel())
+        g = [self.D * defect]
+        lbg = [np.zeros(self.n_defects)]
+        ubg = [np.zeros(self.n_defects)]
+        if nb:
+            gen = (ca.DM(p.P_req_W[p.brake_steps]) + _KW * B - _KW * U[p.brake_steps.tolist()]) / _KW
+            g.append(gen)
+            lbg.append(np.full(nb, p.model.genset.power_min_W / _KW))
+            ubg.append(np.full(nb, p.model.genset.power_max_W / _KW))
+        if path.numel():
+            g.append(ca.reshape(path, path.numel(), 1))
+            lbg.append(np.zeros(path.numel()))
+            ubg.append(np.full(path.numel(), np.inf))
+        J = (ca.sum2(cost) + fn["terminal"](X[-1])) / objective_scale
+        lbx = np.concatenate([np.full(ns, p.zeta_min), p.P_lo_W / _KW, np.zeros(nb)])
+        ubx = np.concatenate(
+            [np.full(ns, p.zeta_max), p.P_hi_W / _KW, p.brake_max_W[p.brake_steps] / _KW]
+        )
+        lbx[0] = ubx[0] = p.zeta_initial
+        if p.formulation.final_soe == "fixed":
+            lbx[ns - 1] = ubx[ns - 1] = p.zeta_initial
+        self.ns, self.nb = ns, nb
+        nlp = {"x": ca.vertcat(X, U, B), "f": J, "g": ca.vertcat(*g)}
+        return nlp, lbx, ubx, np.concatenate(lbg), np.concatenate(ubg)
+
+    # -- guesses ------------------------------------------------------------------------------
+    def guess_from(self, P_steps_W, zeta_nodes, brake_W=None):
+        """Primal starting point from per-step powers and node SOEs."""
+        p = self.p
+        t = p.t_s
+        if self.kind == "trapezoidal":
+            if self.A is None:
+                t_nodes = np.concatenate([self.sub_t, [t[-1]]])
+            else:
+                t_nodes = np.concatenate([self.interval_t0, [t[-1]]])
+            x = np.interp(t_nodes, t, zeta_nodes)
+        else:
+            tau, _, _, _ = radau_coefficients(self.d)
+            rep = np.repeat(np.arange(self.S), self.d)
+            t_pts = self.sub_t[rep] + np.tile(tau[1:], self.S) * self.sub_h[rep]
+            x = np.concatenate([[p.zeta_initial], np.interp(t_pts, t, zeta_nodes)])
+        u = np.clip(np.asarray(P_steps_W, float), p.P_lo_W, p.P_hi_W) / _KW
+        if brake_W is None:
+            b = np.zeros(self.nb)
+        else:
+            b = np.asarray(brake_W, float)[p.brake_steps] / _KW
+        return np.concatenate([x, u, b])
+
+    # -- results -----------------------------------------------------------------------------
+    def unpack(self, w, lam_g, objective_scale):
+        """Node SOE, step powers, brake, and the co-state (cost units) at the cycle nodes."""
+        p = self.p
+        N = p.n_steps
+        ns, nb = self.ns, self.nb
+        x = w[:ns]
+        u = w[ns:ns + N] * _KW
+        brake = p.P_brake_fixed_W.copy()
+        if nb:
+            brake[p.brake_steps] = w[ns + N:] * _KW
+        nu = lam_g[: self.n_defects]
+        scale = self.D * objective_scale
+        fn = p.functions()
+        rows = np.arange(N + 1)
+        u_row = np.concatenate([u, [u[-1]]])
+        bus = p.P_req_W + brake
+        bus_row = np.concatenate([bus, [bus[-1]]])
+        exo = p.exogenous()
+        exo_row = np.hstack([exo, exo[:, -1:]])
+        if self.kind == "trapezoidal":
+            lam_int = -nu * scale  # per mesh interval, at its midpoint
+            if self.A is None:
+                zeta_rows = x[rows * self.n]
+            else:
+                zeta_rows = np.asarray(ca.mtimes(self.A, ca.DM(x))).ravel()
+            j = np.asarray(self.row_interval, dtype=int)
+            t_mid = 0.5 * (self.interval_t0[j] + self.interval_t1[j])
+            lam_j = lam_int[j]
+            hx = np.asarray(
+                p.mapped("hamiltonian_x", N + 1)(
+                    row(zeta_rows), row(u_row), row(bus_row), row(p.t_s), exo_row, row(lam_j)
+                )
+            ).ravel()
+            lam_rows = lam_j - (p.t_s - t_mid) * hx
+        else:
+            d = self.d
+            _, _, wq, extrap = radau_coefficients(d)
+            lam_pts = (-nu * scale).reshape(self.S, d) / wq  # [interval, point]
+            Z = x[1:].reshape(self.S, d)
+            starts = np.concatenate([[x[0]], Z[:-1, d - 1]])
+            first = rows[:-1] * self.n
+            zeta_rows = np.concatenate([starts[first], [Z[-1, d - 1]]])
+            lam_rows = np.concatenate([lam_pts[first] @ extrap, [lam_pts[-1, d - 1]]])
+        return zeta_rows, u, brake, lam_rows
+
+
+_IPOPT_DEFAULTS = {
+    "tol": 1e-10,
+    "acceptable_tol": 1e-7,
+    "max_iter": 1000,
+    "mu_strategy": "adaptive",
+    "linear_solver": "mumps",
+    "print_level": 0,
+    "sb": "yes",
+}
+
+
+def solve_collocation(
+    problem,
+    *,
+    transcription: str = "trapezoidal",
+    degree: int = 3,
+    intervals_per_step: int = 1,
+    steps_per_interval: int = 1,
+    warm_start: Solution | None = None,
+    tol: float = 1e-10,
+    max_iter: int = 1000,
+    ipopt_options: dict | None = None,
+    verbose: bool = False,
+) -> Solution:
+    """Solve ``problem`` by direct collocation with Ipopt (MUMPS).
+
+    Parameters
+    ----------
+    problem : hevoc.Problem
+    transcription : {"trapezoidal", "radau"}
+    degree : int
+        Radau degree, 1 to 5 (ignored for trapezoidal).
+    intervals_per_step : int
+        Mesh intervals per cycle step (finer mesh), >= 1.
+    steps_per_interval : int
+        Cycle steps per mesh interval (coarser mesh, trapezoidal only), >= 1.
+    warm_start : Solution, optional
+        An earlier solution: its primal values (and multipliers, if it came from the same
+        transcription of a problem of the same size) start Ipopt.
+    tol : float
+        Ipopt's convergence tolerance.
+    max_iter : int
+        Ipopt's iteration limit.
+    ipopt_options : dict, optional
+        Further Ipopt options (names as in Ipopt's documentation).
+    verbose : bool
+        Print Ipopt's iteration log.
+
+    Returns
+    -------
+    Solution
+        ``method="collocation"``; ``lambda_g`` from the multipliers of the collocation equations.
+
+    Raises
+    ------
+    SolverError
+        If Ipopt does not converge; ``.status``, ``.iterations`` and ``.last_iterate``.
+
+    Examples
+    --------
+    >>> import hevoc
+    >>> p = hevoc.load_problem("ecocar_phev", cycle="udds", mode="cs")
+    >>> sol = solve_collocation(p)
+    >>> round(sol.fuel_g, 1), round(sol.lambda0_g, 1)
+    (845.4, -2385.6)
+    """
+    t0 = time.perf_counter()
+    check_choice(transcription, TRANSCRIPTIONS, "transcription")
+    degree = positive_int(degree, "degree")
+    if transcription == "radau" and not 1 <= degree <= 5:
+        raise ParameterError(f"Radau degree must be 1 to 5, got {degree}")
+    intervals_per_step = positive_int(intervals_per_step, "intervals_per_step")
+    steps_per_interval = positive_int(steps_per_interval, "steps_per_interval")
+    positive(tol, "tol")
+    max_iter = positive_int(max_iter, "max_iter")
+    tr = _Transcription(problem, transcription, degree, intervals_per_step, steps_per_interval)
+
+    u_guess, z_guess = _initial_guess(problem)
+    if warm_start is not None:
+        if not isinstance(warm_start, Solution):
+            raise ParameterError(f"warm_start must be a hevoc Solution, got {type(warm_start).__name__}")
+        if warm_start.n_steps != problem.n_steps:
+            raise ParameterError(
+                f"warm_start comes from a problem of {warm_start.n_steps} steps; this one has "
+                f"{problem.n_steps}"
+            )
+    objective_scale = _objective_scale(problem, u_guess)
+    nlp, lbx, ubx, lbg, ubg = tr.build(objective_scale)
+    opts = dict(_IPOPT_DEFAULTS, tol=tol, max_iter=max_iter)
+    if verbose:
+        opts["print_level"] = 5
+    if ipopt_options:
+        opts.update(ipopt_options)
+    args = {"lbx": lbx, "ubx": ubx, "lbg": lbg, "ubg": ubg}
+    nlp_warm = warm_start.scalars.get("_nlp") if warm_start is not None else None
+    if nlp_warm is not None and nlp_warm["signature"] == tr.signature:
+        args.update(x0=nlp_warm["x"], lam_x0=nlp_warm["lam_x"], lam_g0=nlp_warm["lam_g"])
+        opts.update(
+            warm_start_init_point="yes",
+            warm_start_bound_push=1e-9,
+            warm_start_slack_bound_push=1e-9,
+            warm_start_mult_bound_push=1e-9,
+            mu_init=1e-6,
+        )
+    elif warm_start is not None:
+        tab = warm_start.table
+        brake = tab["P_brake_W"].to_numpy()[:-1]
+        args["x0"] = tr.guess_from(tab["P_ress_W"].to_numpy()[:-1], tab["zeta"].to_numpy(), brake)
+    else:
+        args["x0"] = tr.guess_from(u_guess, z_guess)
+    try:
+        solver = ca.nlpsol(
+            "hevoc_collocation",
+            "ipopt",
+            nlp,
+            {"ipopt": opts, "print_time": False, "error_on_fail": False},
+        )
+    except RuntimeError as exc:
+        raise ParameterError(f"Ipopt rejected the options {ipopt_options!r}: {exc}") from None
+    t1 = time.perf_counter()
+    res = solver(**args)
+    t2 = time.perf_counter()
+    stats = solver.stats()
+    status = str(stats.get("return_status", "unknown"))
+    success = bool(stats.get("success", False))
+    iterations = int(stats.get("iter_count", 0))
+    w = np.asarray(res["x"]).ravel()
+    lam_g = np.asarray(res["lam_g"]).ravel()
+    zeta_rows, u, brake, lam_rows = tr.unpack(w, lam_g, objective_scale)
+    grams = problem.formulation.grams_per_unit(problem)
+    extra = {
+        "transcription": transcription,
+        "degree": tr.d,
+        "intervals_per_step": intervals_per_step,
+        "steps_per_interval": steps_per_interval,
+        "nlp_variables": int(w.size),
+        "nlp_constraints": int(lam_g.size),
+        "objective_scale": objective_scale,
+        "_nlp": {
+            "signature": tr.signature,
+            "x": w,
+            "lam_x": np.asarray(res["lam_x"]).ravel(),
+            "lam_g": lam_g,
+        },
+    }
+    sol = build_solution(
+        problem,
+        "collocation",
+        zeta_rows,
+        u,
+        lam_rows * grams,
+        P_brake_W=brake,
+        status=status,
+        success=success,
+        iterations=iterations,
+        transcription_s=t1 - t0,
+        solve_s=t2 - t1,
+        extra=extra,
+    )
+    if not success:
+        raise SolverError(
+            f"Ipopt did not converge on {problem.name} ({transcription}): status {status} after "
+            f"{iterations} iterations; the last iterate is in .last_iterate",
+            status=status,
+            iterations=iterations,
+            last_iterate=sol,
+        )
+    return sol
+
+
+def _objective_scale(problem, u_guess) -> float:
+    """Marginal running cost of 1 kW over a mean step, from the guess (so NLP gradients are O(1))."""
+    N = problem.n_steps
+    dLdP, _ = problem.mapped("hamiltonian_u")(
+        row(np.full(N, problem.zeta_initial)),
+        row(u_guess),
+        row(problem.P_bus_W),
+        row(problem.t_s[:-1]),
+        problem.exogenous(),
+        row(np.zeros(N)),
+    )
+    g = np.abs(np.asarray(dLdP).ravel())
+    g = g[np.isfinite(g) & (g > 0)]
+    scale = float(np.median(g)) * _KW * float(np.mean(problem.h_s)) if g.size else 1.0
+    return scale if scale > 0 else 1.0

@@ -1,0 +1,192 @@
+"""Problems declared in TOML files (``problems/*.toml``).
+
+A problem file has the tables ``[battery]``, ``[genset]``, ``[fuel]``,
+``[vehicle]``, ``[traction]``, optional ``[prices]`` and ``[problem]``, and one
+``[modes.<mode>]`` table per mode it supports (``cs``, ``cd``, ``free``) with
+``zeta_min``, ``zeta_max``, ``zeta_initial`` (and for ``cd`` optionally
+``zeta_full``). Every key is checked; an unknown one is rejected with the
+nearest valid name.
+
+Examples
+--------
+>>> import hevoc
+>>> p = hevoc.load_problem("ecocar_phev", cycle=["udds", "hwfet"], mode="cd")
+>>> p.n_steps, p.zeta_initial
+(2134, 0.9)
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import pathlib
+import tomllib
+from collections.abc import Sequence
+
+from . import cycles as _cycles
+from ._checks import check_choice, nearest, reject_unknown
+from .components import AffineGenset, Battery, Traction, Vehicle
+from .errors import ParameterError
+from .formulations import ChargeSustaining, PlugIn, Prices, SoeCorrected
+from .powertrain import SeriesHybrid
+from .problem import Problem
+
+__all__ = ["load_problem", "read_problem_file", "problem_path", "MODES"]
+
+MODES = ("cs", "cd", "free")
+_ROOT = pathlib.Path(__file__).resolve().parents[1]
+_SECTIONS = ("name", "description", "battery", "genset", "fuel", "prices", "vehicle", "traction", "problem", "modes")
+_FUEL_KEYS = ("name", "lhv_Jpkg", "density_kgpL")
+_PROBLEM_KEYS = ("soe_correction_eps",)
+_MODE_KEYS = ("zeta_min", "zeta_max", "zeta_initial", "zeta_full")
+
+
+def _fields(cls) -> list[str]:
+    return [f.name for f in dataclasses.fields(cls)]
+
+
+def problem_path(name_or_path: str | pathlib.Path) -> pathlib.Path:
+    """Resolve a problem name (``ecocar_phev``) or a path to its TOML file."""
+    text = str(name_or_path)
+    path = pathlib.Path(text)
+    if path.suffix == ".toml" and path.exists():
+        return path
+    for folder in (pathlib.Path.cwd() / "problems", _ROOT / "problems"):
+        candidate = folder / (text if text.endswith(".toml") else f"{text}.toml")
+        if candidate.exists():
+            return candidate
+    known = sorted(p.stem for p in (_ROOT / "problems").glob("*.toml"))
+    raise ParameterError(
+        f"problem file '{text}' not found{nearest(path.stem, known)}; known problems: "
+        f"{', '.join(known) or 'none'}, or give the path of a .toml file"
+    )
+
+
+def read_problem_file(name_or_path) -> dict:
+    """Read and check the keys of a problem TOML file; returns the parsed dict."""
+    path = problem_path(name_or_path)
+    try:
+        data = tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as exc:
+        raise ParameterError(f"{path}: not valid TOML: {exc}") from None
+    where = str(path)
+    reject_unknown(data.keys(), _SECTIONS, f"{where} (top level)")
+    for section in ("battery", "genset", "fuel", "vehicle", "traction"):
+        if section not in data:
+            raise ParameterError(f"{where}: missing table [{section}]")
+    reject_unknown(data["battery"], _fields(Battery), f"{where} [battery]")
+    reject_unknown(data["genset"], _fields(AffineGenset), f"{where} [genset]")
+    reject_unknown(data["fuel"], _FUEL_KEYS, f"{where} [fuel]")
+    reject_unknown(data["vehicle"], _fields(Vehicle), f"{where} [vehicle]")
+    reject_unknown(data["traction"], _fields(Traction), f"{where} [traction]")
+    reject_unknown(data.get("prices", {}), _fields(Prices), f"{where} [prices]")
+    reject_unknown(data.get("problem", {}), _PROBLEM_KEYS, f"{where} [problem]")
+    modes = data.get("modes", {})
+    reject_unknown(modes, MODES, f"{where} [modes]")
+    for mode, table in modes.items():
+        reject_unknown(table, _MODE_KEYS, f"{where} [modes.{mode}]")
+    for key in ("lhv_Jpkg", "density_kgpL"):
+        if key not in data["fuel"]:
+            raise ParameterError(f"{where}: [fuel] needs {key}")
+    data["_path"] = str(path)
+    return data
+
+
+def _build(cls, table: dict, where: str):
+    try:
+        return cls(**table)
+    except TypeError as exc:
+        raise ParameterError(f"{where}: {exc}") from None
+
+
+def build_model(data: dict) -> SeriesHybrid:
+    """The :class:`SeriesHybrid` of a parsed problem file."""
+    where = data.get("_path", "problem")
+    battery = dict(data["battery"])
+    for key in ("voc_table_soe", "voc_table_cell_V"):
+        if key in battery:
+            battery[key] = tuple(battery[key])
+    return SeriesHybrid(
+        ress=_build(Battery, battery, f"{where} [battery]"),
+        genset=_build(AffineGenset, data["genset"], f"{where} [genset]"),
+        vehicle=_build(Vehicle, data["vehicle"], f"{where} [vehicle]"),
+        traction=_build(Traction, data["traction"], f"{where} [traction]"),
+        fuel_lhv_Jpkg=float(data["fuel"]["lhv_Jpkg"]),
+        fuel_density_kgpL=float(data["fuel"]["density_kgpL"]),
+    )
+
+
+def load_problem(
+    name_or_path,
+    cycle: str | Sequence | _cycles.Cycle = "udds",
+    mode: str = "cs",
+    formulation=None,
+    cap_power: bool = False,
+    **overrides,
+) -> Problem:
+    """Build a :class:`Problem` from a problem file.
+
+    Parameters
+    ----------
+    name_or_path : str or path
+        ``"ecocar_phev"`` or a path to a ``.toml`` file.
+    cycle : str, Cycle, or sequence of them
+        A built-in cycle name, a CSV path, a :class:`~hevoc.cycles.Cycle`, or several
+        (joined into a composite).
+    mode : {"cs", "cd", "free"}
+        Charge-sustaining, plug-in (charge-depleting), or free final SOE with the SOE
+        correction; picks the file's ``[modes.<mode>]`` SOE bounds.
+    formulation : Formulation, optional
+        Your own formulation (e.g. a :class:`~hevoc.formulations.CustomCost`); the SOE
+        bounds still come from ``mode``.
+    cap_power : bool
+        Cap infeasible power requests instead of raising.
+    **overrides
+        ``zeta_min``, ``zeta_max``, ``zeta_initial``, ``zeta_full``, ``soe_correction_eps``.
+    """
+    check_choice(mode, MODES, "mode")
+    data = read_problem_file(name_or_path)
+    reject_unknown(overrides, _MODE_KEYS + _PROBLEM_KEYS, "load_problem overrides")
+    where = data["_path"]
+    if mode not in data.get("modes", {}):
+        raise ParameterError(
+            f"{where} has no [modes.{mode}] table; modes it declares: "
+            f"{', '.join(data.get('modes', {})) or 'none'}"
+        )
+    soe = dict(data["modes"][mode])
+    problem_opts = dict(data.get("problem", {}))
+    for key, value in overrides.items():
+        (problem_opts if key in _PROBLEM_KEYS else soe)[key] = value
+    for key in ("zeta_min", "zeta_max", "zeta_initial"):
+        if key not in soe:
+            raise ParameterError(f"{where} [modes.{mode}] needs {key}")
+    model = build_model(data)
+    if formulation is None:
+        if mode == "cs":
+            formulation = ChargeSustaining()
+        elif mode == "cd":
+            if "prices" not in data:
+                raise ParameterError(f"{where}: mode 'cd' needs a [prices] table")
+            formulation = PlugIn(_build(Prices, data["prices"], f"{where} [prices]"), soe.get("zeta_full"))
+        else:
+            formulation = SoeCorrected()
+    elif "zeta_full" in soe and getattr(formulation, "zeta_full", "n/a") is None:
+        formulation = dataclasses.replace(formulation, zeta_full=soe["zeta_full"])
+    if isinstance(cycle, _cycles.Cycle):
+        cyc = cycle
+    elif isinstance(cycle, (str, pathlib.Path)):
+        cyc = _cycles.load(cycle)
+    else:
+        parts = [c if isinstance(c, _cycles.Cycle) else _cycles.load(c) for c in cycle]
+        cyc = parts[0] if len(parts) == 1 else _cycles.concatenate(parts)
+    name = f"{data.get('name', pathlib.Path(where).stem)}:{cyc.name}:{mode}"
+    return Problem(
+        model,
+        cyc,
+        formulation,
+        zeta_min=soe["zeta_min"],
+        zeta_max=soe["zeta_max"],
+        zeta_initial=soe["zeta_initial"],
+        cap_power=cap_power,
+        soe_correction_eps=problem_opts.get("soe_correction_eps", 1.0),
+        name=name,
+    )

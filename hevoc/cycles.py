@@ -1,0 +1,255 @@
+"""Drive cycles: speed traces, built-in EPA cycles, CSV loading, composites.
+
+A :class:`Cycle` is a sampled speed trace ``speed_mps[k]`` at ``time_s[k]``
+(and an optional road grade). The optimal control problem works on the *steps*
+between consecutive samples: a cycle of ``n + 1`` samples has ``n`` steps.
+
+Examples
+--------
+>>> from hevoc import cycles
+>>> udds = cycles.load("udds")
+>>> udds.n_steps, round(udds.distance_m / 1000, 2)
+(1369, 11.99)
+>>> composite = cycles.concatenate([cycles.load(n) for n in ("udds", "hwfet", "us06")] * 2)
+>>> composite.n_steps
+5468
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import pathlib
+from collections.abc import Sequence
+
+import numpy as np
+import pandas as pd
+
+from ._checks import nearest
+from .errors import CycleError
+
+__all__ = ["Cycle", "load", "from_csv", "concatenate", "builtin_names"]
+
+_DATA = pathlib.Path(__file__).resolve().parent / "data" / "cycles"
+_BUILTIN = {"udds": "udds.csv", "hwfet": "hwfet.csv", "us06": "us06.csv"}
+_ALIASES = {"ftp72": "udds", "la4": "udds", "hwy": "hwfet", "ftp_highway": "hwfet"}
+
+
+@dataclasses.dataclass(frozen=True)
+class Cycle:
+    """A speed trace sampled at ``time_s`` (strictly increasing).
+
+    Parameters
+    ----------
+    name : str
+        A label, e.g. ``"udds"``.
+    time_s : array_like
+        Sample times in s, strictly increasing.
+    speed_mps : array_like
+        Vehicle speed in m/s at each sample, >= 0.
+    grade_rad : array_like, optional
+        Road grade (angle) in rad at each sample; zero if omitted.
+    """
+
+    name: str
+    time_s: np.ndarray
+    speed_mps: np.ndarray
+    grade_rad: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        t = np.asarray(self.time_s, dtype=float)
+        v = np.asarray(self.speed_mps, dtype=float)
+        g = np.zeros_like(v) if self.grade_rad is None else np.asarray(self.grade_rad, dtype=float)
+        if t.ndim != 1 or v.shape != t.shape or g.shape != t.shape:
+            raise CycleError(
+                f"cycle '{self.name}': time_s, speed_mps and grade_rad must be 1-D of equal "
+                f"length, got shapes {t.shape}, {v.shape}, {g.shape}"
+            )
+        if t.size < 2:
+            raise CycleError(f"cycle '{self.name}': needs at least 2 samples, got {t.size}")
+        for label, arr in (("time_s", t), ("speed_mps", v), ("grade_rad", g)):
+            bad = np.flatnonzero(~np.isfinite(arr))
+            if bad.size:
+                raise CycleError(
+                    f"cycle '{self.name}': {label} is not a finite number at row {bad[0]} "
+                    f"(value {arr[bad[0]]!r}); {bad.size} such row(s)"
+                )
+        neg = np.flatnonzero(v < 0)
+        if neg.size:
+            raise CycleError(
+                f"cycle '{self.name}': negative speed {v[neg[0]]!r} m/s at row {neg[0]}; "
+                f"speed must be >= 0 ({neg.size} such row(s))"
+            )
+        dt = np.diff(t)
+        nonincr = np.flatnonzero(dt <= 0)
+        if nonincr.size:
+            k = nonincr[0] + 1
+            raise CycleError(
+                f"cycle '{self.name}': time not increasing at row {k} "
+                f"(time_s {t[k - 1]!r} then {t[k]!r})"
+            )
+        steep = np.flatnonzero(np.abs(g) >= np.pi / 2)
+        if steep.size:
+            raise CycleError(
+                f"cycle '{self.name}': grade {g[steep[0]]!r} rad at row {steep[0]} is not a road "
+                "grade; grade_rad must lie in (-pi/2, pi/2)"
+            )
+        for attr, arr in (("time_s", t), ("speed_mps", v), ("grade_rad", g)):
+            arr.setflags(write=False)
+            object.__setattr__(self, attr, arr)
+
+    # -- derived figures ---------------------------------------------------------------
+    @property
+    def n_steps(self) -> int:
+        """Number of steps (samples minus one)."""
+        return self.time_s.size - 1
+
+    @property
+    def step_s(self) -> np.ndarray:
+        """Length of each step in s (``n_steps`` values)."""
+        return np.diff(self.time_s)
+
+    @property
+    def duration_s(self) -> float:
+        """Time from the first to the last sample, s."""
+        return float(self.time_s[-1] - self.time_s[0])
+
+    @property
+    def distance_m(self) -> float:
+        """Distance driven, m (trapezoidal integral of the speed)."""
+        return float(np.sum(0.5 * (self.speed_mps[1:] + self.speed_mps[:-1]) * self.step_s))
+
+    def uniform_step_s(self, rtol: float = 1e-9) -> float:
+        """Return the common step length; raise :class:`CycleError` if steps differ.
+
+        Methods that need a uniform time grid (e.g. a fixed-step recursion) call this.
+        """
+        h = self.step_s
+        bad = np.flatnonzero(np.abs(h - h[0]) > rtol * abs(h[0]))
+        if bad.size:
+            k = bad[0] + 1
+            raise CycleError(
+                f"cycle '{self.name}': non-uniform step at row {k}: {h[bad[0]]!r} s where the "
+                f"first step is {h[0]!r} s; a uniform step is required here"
+            )
+        return float(h[0])
+
+    def to_frame(self) -> pd.DataFrame:
+        """The trace as a DataFrame with columns ``time_s, speed_mps, grade_rad``."""
+        return pd.DataFrame(
+            {"time_s": self.time_s, "speed_mps": self.speed_mps, "grade_rad": self.grade_rad}
+        )
+
+    def __repr__(self) -> str:
+        return (
+            f"Cycle('{self.name}', {self.n_steps} steps, {self.duration_s:.0f} s, "
+            f"{self.distance_m / 1000:.2f} km)"
+        )
+
+
+def builtin_names() -> list[str]:
+    """Names of the cycles shipped with hevoc."""
+    return sorted(_BUILTIN)
+
+
+def load(name_or_path: str | pathlib.Path) -> Cycle:
+    """Load a built-in cycle by name (``udds``, ``hwfet``, ``us06``) or a CSV file by path.
+
+    Examples
+    --------
+    >>> load("us06").n_steps
+    600
+    """
+    text = str(name_or_path)
+    key = text.lower()
+    key = _ALIASES.get(key, key)
+    if key in _BUILTIN:
+        return from_csv(_DATA / _BUILTIN[key], name=key)
+    path = pathlib.Path(text)
+    if path.suffix.lower() == ".csv" or path.exists():
+        return from_csv(path)
+    raise CycleError(
+        f"unknown cycle '{text}'{nearest(key, list(_BUILTIN) + list(_ALIASES))}; built-in cycles: "
+        f"{', '.join(builtin_names())}, or give the path of a CSV with columns time_s,speed_mps"
+    )
+
+
+def from_csv(path: str | pathlib.Path, name: str | None = None) -> Cycle:
+    """Read a cycle from a CSV with columns ``time_s,speed_mps`` (optional ``grade_rad``).
+
+    Rows are reported 0-based, counting data rows (the header is not a row).
+    """
+    path = pathlib.Path(path)
+    if not path.exists():
+        raise CycleError(f"cycle file '{path}' does not exist")
+    try:
+        df = pd.read_csv(path)
+    except Exception as exc:  # pandas raises several types for unreadable files
+        raise CycleError(f"cycle file '{path}' is not a readable CSV: {exc}") from None
+    df.columns = [str(c).strip() for c in df.columns]
+    required = ["time_s", "speed_mps"]
+    allowed = required + ["grade_rad"]
+    for col in required:
+        if col not in df.columns:
+            raise CycleError(
+                f"cycle file '{path}': missing column '{col}'{nearest(col, df.columns)}; "
+                f"columns found: {', '.join(df.columns)}; expected time_s,speed_mps[,grade_rad]"
+            )
+    extra = [c for c in df.columns if c not in allowed]
+    if extra:
+        raise CycleError(
+            f"cycle file '{path}': unknown column '{extra[0]}'{nearest(extra[0], allowed)}; "
+            "expected time_s,speed_mps[,grade_rad]"
+        )
+    cols = {}
+    for col in df.columns:
+        values = pd.to_numeric(df[col], errors="coerce")
+        bad = np.flatnonzero(values.isna().to_numpy() & df[col].notna().to_numpy())
+        if bad.size:
+            raise CycleError(
+                f"cycle file '{path}': column {col} row {bad[0]} is not a number "
+                f"({df[col].iloc[bad[0]]!r})"
+            )
+        cols[col] = values.to_numpy(dtype=float)
+    return Cycle(
+        name=name or path.stem,
+        time_s=cols["time_s"],
+        speed_mps=cols["speed_mps"],
+        grade_rad=cols.get("grade_rad"),
+    )
+
+
+def concatenate(parts: Sequence[Cycle], name: str | None = None) -> Cycle:
+    """Join cycles end to start into one composite cycle.
+
+    Each part is shifted in time to start where the previous one ended, and the
+    joint sample is shared (so the composite has the sum of the parts' steps).
+    The speeds at a joint must agree; EPA cycles start and end at rest.
+
+    Examples
+    --------
+    >>> c = concatenate([load("udds"), load("hwfet")])
+    >>> c.name, c.n_steps
+    ('udds+hwfet', 2134)
+    """
+    parts = list(parts)
+    if not parts:
+        raise CycleError("concatenate needs at least one cycle")
+    t = [parts[0].time_s]
+    v = [parts[0].speed_mps]
+    g = [parts[0].grade_rad]
+    for prev, cur in zip(parts[:-1], parts[1:]):
+        if abs(prev.speed_mps[-1] - cur.speed_mps[0]) > 1e-9:
+            raise CycleError(
+                f"cannot join '{prev.name}' (ends at {prev.speed_mps[-1]!r} m/s) to '{cur.name}' "
+                f"(starts at {cur.speed_mps[0]!r} m/s): speeds at a joint must agree"
+            )
+        shift = t[-1][-1] - cur.time_s[0]
+        t.append(cur.time_s[1:] + shift)
+        v.append(cur.speed_mps[1:])
+        g.append(cur.grade_rad[1:])
+    return Cycle(
+        name=name or "+".join(p.name for p in parts),
+        time_s=np.concatenate(t),
+        speed_mps=np.concatenate(v),
+        grade_rad=np.concatenate(g),
+    )

@@ -1,0 +1,134 @@
+"""The series-hybrid powertrain: the one symbolic model every method evaluates.
+
+Power balance (4.55): ``P_req + P_brake = P_gen + P_ress``; the genset covers what
+the storage does not, and regenerative power that neither can absorb goes to the
+friction brakes (``P_brake >= 0``). The equations live here once, as CasADi
+expressions; :meth:`SeriesHybrid.functions` wraps them in ``casadi.Function``
+objects that the collocation NLP calls symbolically and that grid methods call
+numerically on whole arrays.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import types
+
+import casadi as ca
+import numpy as np
+
+from .components import AffineGenset, Battery, Traction, Vehicle
+
+__all__ = ["SeriesHybrid", "signals"]
+
+
+@dataclasses.dataclass(frozen=True)
+class SeriesHybrid:
+    """A series hybrid: storage (``ress``) and genset on one electric bus, driving a vehicle.
+
+    Parameters
+    ----------
+    ress : Battery
+        The rechargeable energy storage system.
+    genset : AffineGenset
+    vehicle : Vehicle
+    traction : Traction
+    fuel_lhv_Jpkg : float
+        Lower heating value of the fuel, J/kg.
+    fuel_density_kgpL : float
+        Fuel density, kg/L.
+    """
+
+    ress: Battery
+    genset: AffineGenset
+    vehicle: Vehicle
+    traction: Traction
+    fuel_lhv_Jpkg: float
+    fuel_density_kgpL: float
+
+    @property
+    def energy_J(self) -> float:
+        """Energy capacity of the storage, J."""
+        return self.ress.energy_capacity_J
+
+    def functions(self) -> dict[str, ca.Function]:
+        """CasADi Functions of the model (built once per powertrain and cached).
+
+        ``soe_rate(zeta, P_ress) -> d zeta/dt``;
+        ``fuel_rate(zeta, P_ress, P_bus) -> g/s`` with ``P_bus = P_req + P_brake``;
+        ``power_bounds(zeta) -> [P_min, P_max]``;
+        ``current(zeta, P_ress) -> A``; ``effectiveness(zeta, P_ress) -> eps``.
+        """
+        cache = self.__dict__.get("_functions")
+        if cache is None:
+            z = ca.SX.sym("zeta")
+            p = ca.SX.sym("P_ress_W")
+            bus = ca.SX.sym("P_bus_W")
+            p_min, p_max = self.ress.power_bounds_W(z)
+            cache = {
+                "soe_rate": ca.Function("soe_rate", [z, p], [self.ress.soe_rate(z, p)]),
+                "fuel_rate": ca.Function(
+                    "fuel_rate", [z, p, bus], [self.genset.fuel_rate_gps(bus - p) + 0 * z]
+                ),
+                "power_bounds": ca.Function("power_bounds", [z], [p_min, p_max]),
+                "current": ca.Function("current", [z, p], [self.ress.current_A(z, p)]),
+                "effectiveness": ca.Function("effectiveness", [z, p], [self.ress.effectiveness(z, p)]),
+            }
+            object.__setattr__(self, "_functions", cache)
+        return cache
+
+    def bounds_depend_on_soe(self) -> bool:
+        """True if the storage power limits vary with the SOE."""
+        f = self.functions()["power_bounds"]
+        z = ca.SX.sym("z")
+        lo, hi = f(z)
+        return bool(ca.depends_on(ca.vertcat(lo, hi), z))
+
+    def power_bounds_range_W(self, zeta_min: float, zeta_max: float, n: int = 401):
+        """(max over zeta of P_min, min over zeta of P_min, max over zeta of P_max) on a fine grid.
+
+        Used to size the friction-brake slack and to flag steps no SOE can serve.
+        """
+        zs = np.linspace(zeta_min, zeta_max, n)
+        lo, hi = self.functions()["power_bounds"](zs)
+        lo = np.asarray(lo).ravel()
+        hi = np.asarray(hi).ravel()
+        return float(lo.max()), float(lo.min()), float(hi.max())
+
+
+def signals(model: SeriesHybrid, zeta, P_ress_W, P_bus_W, exogenous: dict) -> types.SimpleNamespace:
+    """Named symbols a cost function receives (CasADi expressions).
+
+    Attributes
+    ----------
+    zeta : state of energy
+    P_ress_W : storage terminal power (control), W, positive discharging
+    P_gen_W : genset electric power, W
+    P_req_W : electric power request of the step, W (after the motor limits)
+    P_brake_W : power sent to the friction brakes, W (>= 0)
+    fuel_rate_gps : fuel mass rate, g/s
+    current_A : storage current, A; voc_V : open-circuit voltage, V
+    eps : charge-effectiveness; P_internal_W : eps * P_ress_W
+    P_loss_W : resistive loss R I^2, W
+    t_s, speed_mps, accel_mps2 and any other exogenous signal of the step.
+    """
+    ress = model.ress
+    f = model.functions()
+    current = f["current"](zeta, P_ress_W)
+    eps = f["effectiveness"](zeta, P_ress_W)
+    ns = types.SimpleNamespace(
+        zeta=zeta,
+        P_ress_W=P_ress_W,
+        P_gen_W=P_bus_W - P_ress_W,
+        P_bus_W=P_bus_W,
+        fuel_rate_gps=f["fuel_rate"](zeta, P_ress_W, P_bus_W),
+        current_A=current,
+        voc_V=ress.voc_V(zeta),
+        eps=eps,
+        P_internal_W=eps * P_ress_W,
+        P_loss_W=ress.resistance_ohm * current**2,
+        energy_J=model.energy_J,
+    )
+    for key, value in exogenous.items():
+        setattr(ns, key, value)
+    ns.P_brake_W = P_bus_W - exogenous["P_req_W"]
+    return ns

@@ -1,0 +1,208 @@
+"""The Solution every method returns: one table, scalar figures, the solver status.
+
+Rows are the cycle's time nodes ``t_0 .. t_N``. ``zeta`` and ``lambda_g`` are node
+values; the step quantities (``P_ress_W``, ``P_gen_W``, ``P_req_W``, ``P_brake_W``,
+``fuel_rate_gps``, ``current_A``, ``eps``) hold the value of the step that starts at
+the node, so the last row (no step after ``t_N``) has NaN there.
+
+Scalar figures are re-evaluated on the continuous model from the method's control
+trajectory (:meth:`hevoc.Problem.simulate`, RK4): ``fuel_g``, ``cost_g``,
+``zeta_final``, ``delta_zeta``, ``fuel_corrected_g`` (4.62)-(4.64). The method's
+own final state is ``zeta_final_method``; the two differ by the method's
+discretisation error (``soe_model_error``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import pathlib
+
+import numpy as np
+import pandas as pd
+
+__all__ = ["Solution", "build_solution"]
+
+COLUMNS = [
+    "t_s",
+    "zeta",
+    "P_ress_W",
+    "P_gen_W",
+    "P_req_W",
+    "P_brake_W",
+    "fuel_rate_gps",
+    "current_A",
+    "eps",
+    "lambda_g",
+]
+
+
+@dataclasses.dataclass
+class Solution:
+    """The result of one method on one problem.
+
+    Attributes
+    ----------
+    table : pandas.DataFrame
+        One row per time node, columns ``t_s, zeta, P_ress_W, P_gen_W, P_req_W, P_brake_W,
+        fuel_rate_gps, current_A, eps, lambda_g``.
+    scalars : dict
+        ``method, mode, problem, cycle, n_steps, fuel_g, fuel_corrected_g, cost_g, cost,
+        cost_unit, zeta_initial, zeta_final, zeta_final_method, delta_zeta, lambda0_g,
+        lambda_final_g, status, success, iterations, build_s, transcription_s, solve_s,
+        wall_s`` and method-specific figures.
+    """
+
+    table: pd.DataFrame
+    scalars: dict
+
+    def __getattr__(self, name):
+        scalars = self.__dict__.get("scalars", {})
+        if name in scalars:
+            return scalars[name]
+        raise AttributeError(f"Solution has no attribute or figure {name!r}")
+
+    def summary(self) -> dict:
+        """JSON-ready scalar figures (NaN becomes None)."""
+
+        def clean(v):
+            if isinstance(v, (np.floating, float)):
+                v = float(v)
+                return None if not math.isfinite(v) else v
+            if isinstance(v, np.integer):
+                return int(v)
+            if isinstance(v, np.bool_):
+                return bool(v)
+            return v
+
+        return {k: clean(v) for k, v in self.scalars.items() if not k.startswith("_")}
+
+    def to_json(self) -> str:
+        """The summary as one JSON object."""
+        return json.dumps(self.summary())
+
+    def to_csv(self, path) -> pathlib.Path:
+        """Write the table to ``path`` (CSV); returns the path."""
+        path = pathlib.Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        self.table.to_csv(path, index=False, float_format="%.10g")
+        return path
+
+    def plot(self, axes=None, label: str | None = None, **kwargs):
+        """Draw SOE, power split and co-state against time.
+
+        Parameters
+        ----------
+        axes : sequence of 3 matplotlib Axes, optional
+            Draw into these (to overlay solutions); a new figure otherwise.
+        label : str, optional
+            Legend label (default: the method).
+
+        Returns
+        -------
+        matplotlib.figure.Figure
+        """
+        from .plotting import plot_solution
+
+        return plot_solution(self, axes=axes, label=label, **kwargs)
+
+    def __repr__(self) -> str:
+        s = self.scalars
+        return (
+            f"Solution(method={s.get('method')!r}, mode={s.get('mode')!r}, "
+            f"fuel_g={s.get('fuel_g', float('nan')):.3f}, cost_g={s.get('cost_g', float('nan')):.3f}, "
+            f"zeta_final={s.get('zeta_final', float('nan')):.5f}, "
+            f"lambda0_g={s.get('lambda0_g', float('nan')):.2f}, status={s.get('status')!r})"
+        )
+
+
+def build_solution(
+    problem,
+    method: str,
+    zeta_nodes,
+    P_ress_W,
+    lambda_nodes,
+    *,
+    P_brake_W=None,
+    status: str,
+    success: bool,
+    iterations: int,
+    transcription_s: float,
+    solve_s: float,
+    extra: dict | None = None,
+) -> Solution:
+    """Assemble a :class:`Solution`, re-evaluating fuel and cost on the continuous model."""
+    n = problem.n_steps
+    P = np.asarray(P_ress_W, dtype=float).ravel()
+    brake = problem.P_brake_fixed_W if P_brake_W is None else np.asarray(P_brake_W, dtype=float)
+    sim = problem.simulate(P, brake)
+    f = problem.functions()
+    zeta_nodes = np.asarray(zeta_nodes, dtype=float).ravel()
+    lam = np.asarray(lambda_nodes, dtype=float).ravel()
+    bus = sim.P_bus_W
+    zk = zeta_nodes[:-1]
+    current = np.asarray(problem.mapped("current")(zk.reshape(1, -1), P.reshape(1, -1))).ravel()
+    eps = np.asarray(problem.mapped("effectiveness")(zk.reshape(1, -1), P.reshape(1, -1))).ravel()
+
+    def node(step_values):
+        return np.concatenate([step_values, [np.nan]])
+
+    table = pd.DataFrame(
+        {
+            "t_s": problem.t_s,
+            "zeta": zeta_nodes,
+            "P_ress_W": node(P),
+            "P_gen_W": node(bus - P),
+            "P_req_W": node(problem.P_req_W),
+            "P_brake_W": node(bus - problem.P_req_W),
+            "fuel_rate_gps": node(sim.fuel_g / problem.h_s),
+            "current_A": node(current),
+            "eps": node(eps),
+            "lambda_g": lam,
+        },
+        columns=COLUMNS,
+    )
+    zeta_final = float(sim.zeta[-1])
+    grams = problem.formulation.grams_per_unit(problem)
+    terminal = float(f["terminal"](zeta_final))
+    cost = float(np.sum(sim.cost)) + terminal
+    fuel = float(np.sum(sim.fuel_g))
+    scalars = {
+        "method": method,
+        "mode": problem.mode,
+        "problem": problem.name,
+        "cycle": problem.cycle.name,
+        "n_steps": n,
+        "fuel_g": fuel,
+        "fuel_corrected_g": fuel + float(problem.soe_correction_g(zeta_final)),
+        "cost_g": cost * grams,
+        "cost": cost,
+        "cost_unit": problem.formulation.cost_unit,
+        "zeta_initial": problem.zeta_initial,
+        "zeta_final": zeta_final,
+        "zeta_final_method": float(zeta_nodes[-1]),
+        "delta_zeta": zeta_final - problem.zeta_initial,
+        "soe_model_error": float(np.max(np.abs(sim.zeta - zeta_nodes))),
+        "soe_bound_violation": float(
+            max(0.0, np.max(sim.zeta) - problem.zeta_max, problem.zeta_min - np.min(sim.zeta))
+        ),
+        "lambda0_g": float(lam[0]),
+        "lambda_final_g": float(lam[-1]),
+        "brake_energy_J": float(np.sum((bus - problem.P_req_W) * problem.h_s))
+        + problem.motor_brake_energy_J,
+        "unmet_energy_J": problem.unmet_energy_J,
+        "status": status,
+        "success": bool(success),
+        "iterations": int(iterations),
+        "build_s": problem.build_s,
+        "transcription_s": transcription_s,
+        "solve_s": solve_s,
+        "wall_s": problem.build_s + transcription_s + solve_s,
+    }
+    prices = getattr(problem.formulation, "prices", None)
+    if prices is not None:
+        scalars["cost_usd"] = cost * grams * prices.fuel_usd_per_g(problem.model.fuel_density_kgpL)
+    if extra:
+        scalars.update(extra)
+    return Solution(table=table, scalars=scalars)

@@ -1,0 +1,35 @@
+"""One entry point for every method: ``hevoc.solve(problem, method=..., **options)``."""
+
+from __future__ import annotations
+
+import inspect
+
+from ._checks import check_choice, reject_unknown
+from .collocation import solve_collocation
+
+__all__ = ["solve", "METHODS"]
+
+#: method name -> solver function; later methods register here
+METHODS = {"collocation": solve_collocation}
+
+
+def solve(problem, method: str = "collocation", **options):
+    """Solve ``problem`` with ``method``; returns a :class:`hevoc.Solution`.
+
+    Options are those of the method's function (e.g. :func:`hevoc.solve_collocation`);
+    an unknown option is rejected with the nearest valid name.
+
+    Examples
+    --------
+    >>> import hevoc
+    >>> p = hevoc.load_problem("ecocar_phev", cycle="us06", mode="cs")
+    >>> hevoc.solve(p, transcripton="radau")
+    Traceback (most recent call last):
+    ...
+    hevoc.errors.UnknownKeyError: unknown key 'transcripton' in options of method 'collocation' (did you mean 'transcription'?); valid keys: degree, intervals_per_step, ipopt_options, max_iter, steps_per_interval, tol, transcription, verbose, warm_start
+    """
+    check_choice(method, list(METHODS), "method")
+    fn = METHODS[method]
+    valid = [n for n, p in inspect.signature(fn).parameters.items() if p.kind == p.KEYWORD_ONLY]
+    reject_unknown(options, valid, f"options of method '{method}'")
+    return fn(problem, **options)
