@@ -71,12 +71,12 @@ class Cycle:
             if bad.size:
                 raise CycleError(
                     f"cycle '{self.name}': {label} is not a finite number at row {bad[0]} "
-                    f"(value {arr[bad[0]]!r}); {bad.size} such row(s)"
+                    f"(value {float(arr[bad[0]])!r}); {bad.size} such row(s)"
                 )
         neg = np.flatnonzero(v < 0)
         if neg.size:
             raise CycleError(
-                f"cycle '{self.name}': negative speed {v[neg[0]]!r} m/s at row {neg[0]}; "
+                f"cycle '{self.name}': negative speed {float(v[neg[0]])!r} m/s at row {neg[0]}; "
                 f"speed must be >= 0 ({neg.size} such row(s))"
             )
         dt = np.diff(t)
@@ -85,12 +85,12 @@ class Cycle:
             k = nonincr[0] + 1
             raise CycleError(
                 f"cycle '{self.name}': time not increasing at row {k} "
-                f"(time_s {t[k - 1]!r} then {t[k]!r})"
+                f"(time_s {float(t[k - 1])!r} then {float(t[k])!r})"
             )
         steep = np.flatnonzero(np.abs(g) >= np.pi / 2)
         if steep.size:
             raise CycleError(
-                f"cycle '{self.name}': grade {g[steep[0]]!r} rad at row {steep[0]} is not a road "
+                f"cycle '{self.name}': grade {float(g[steep[0]])!r} rad at row {steep[0]} is not a road "
                 "grade; grade_rad must lie in (-pi/2, pi/2)"
             )
         for attr, arr in (("time_s", t), ("speed_mps", v), ("grade_rad", g)):
@@ -128,8 +128,8 @@ class Cycle:
         if bad.size:
             k = bad[0] + 1
             raise CycleError(
-                f"cycle '{self.name}': non-uniform step at row {k}: {h[bad[0]]!r} s where the "
-                f"first step is {h[0]!r} s; a uniform step is required here"
+                f"cycle '{self.name}': non-uniform step at row {k}: {float(h[bad[0]])!r} s where the "
+                f"first step is {float(h[0])!r} s; a uniform step is required here"
             )
         return float(h[0])
 
@@ -240,8 +240,8 @@ def concatenate(parts: Sequence[Cycle], name: str | None = None) -> Cycle:
     for prev, cur in zip(parts[:-1], parts[1:]):
         if abs(prev.speed_mps[-1] - cur.speed_mps[0]) > 1e-9:
             raise CycleError(
-                f"cannot join '{prev.name}' (ends at {prev.speed_mps[-1]!r} m/s) to '{cur.name}' "
-                f"(starts at {cur.speed_mps[0]!r} m/s): speeds at a joint must agree"
+                f"cannot join '{prev.name}' (ends at {float(prev.speed_mps[-1])!r} m/s) to '{cur.name}' "
+                f"(starts at {float(cur.speed_mps[0])!r} m/s): speeds at a joint must agree"
             )
         shift = t[-1][-1] - cur.time_s[0]
         t.append(cur.time_s[1:] + shift)

@@ -179,6 +179,8 @@ def build_solution(
         "cost_g": cost * grams,
         "cost": cost,
         "cost_unit": problem.formulation.cost_unit,
+        "zeta_min": problem.zeta_min,
+        "zeta_max": problem.zeta_max,
         "zeta_initial": problem.zeta_initial,
         "zeta_final": zeta_final,
         "zeta_final_method": float(zeta_nodes[-1]),

@@ -1,0 +1,166 @@
+"""The ``hevoc`` command line.
+
+``hevoc solve PROBLEM.toml --cycle NAME_OR_CSV [--cycle ...] --mode cs|cd|free [--method collocation]
+[--transcription trapezoidal|radau] [--degree D] [--json] [--out FILE.csv] [--plot FILE.png]``
+solves one problem; ``hevoc cycles`` lists the built-in cycles.
+
+A user mistake (bad file, unknown name, infeasible problem) exits with status 2 and a
+one-line message on stderr; a solver that does not converge exits with status 3.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+
+from . import cycles as _cycles
+from .config import MODES, build_model, load_problem, read_problem_file
+from .errors import HevocError, SolverError
+from .solve import METHODS, solve
+
+__all__ = ["main"]
+
+JSON_KEYS = (
+    "method",
+    "mode",
+    "n_steps",
+    "fuel_g",
+    "fuel_corrected_g",
+    "cost_g",
+    "zeta_initial",
+    "zeta_final",
+    "lambda0_g",
+    "lambda_final_g",
+    "status",
+    "iterations",
+    "wall_s",
+)
+
+
+def _parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="hevoc", description="Optimal energy management of hybrid electric vehicles.")
+    sub = ap.add_subparsers(dest="command", required=True)
+    s = sub.add_parser("solve", help="solve one problem on one cycle (or a composite)")
+    s.add_argument("problem", help="problem TOML file (e.g. problems/ecocar_phev.toml) or its name")
+    s.add_argument("--cycle", action="append", required=True, metavar="NAME_OR_CSV",
+                   help="built-in cycle name or CSV (time_s,speed_mps[,grade_rad]); repeat for a composite")
+    s.add_argument("--mode", required=True, help="cs (charge-sustaining), cd (plug-in) or free (SOE-corrected)")
+    s.add_argument("--method", default="collocation", help=f"one of {', '.join(METHODS)}")
+    s.add_argument("--transcription", default="trapezoidal", help="trapezoidal or radau (collocation)")
+    s.add_argument("--degree", type=int, default=3, help="Radau degree 1 to 5 (collocation)")
+    s.add_argument("--intervals-per-step", type=int, default=1, help="finer mesh: intervals per cycle step")
+    s.add_argument("--steps-per-interval", type=int, default=1, help="coarser mesh (trapezoidal): steps per interval")
+    s.add_argument("--cap-power", action="store_true", help="cap infeasible power requests, report unmet energy")
+    s.add_argument("--json", action="store_true", help="print one JSON object of the results")
+    s.add_argument("--out", metavar="FILE.csv", help="write the solution table as CSV")
+    s.add_argument("--plot", metavar="FILE.png", help="write the SOE / power / co-state figure")
+    s.add_argument("--quiet", action="store_true", help="print nothing but errors (and --json)")
+    c = sub.add_parser("cycles", help="list the built-in cycles")
+    c.add_argument("--problem", default="ecocar_phev", help="problem whose vehicle gives the peak power request")
+    c.add_argument("--json", action="store_true")
+    return ap
+
+
+def _method_options(args) -> dict:
+    if args.method == "collocation":
+        return {
+            "transcription": args.transcription,
+            "degree": args.degree,
+            "intervals_per_step": args.intervals_per_step,
+            "steps_per_interval": args.steps_per_interval,
+        }
+    return {}
+
+
+def _solve(args) -> int:
+    t0 = time.perf_counter()
+    problem = load_problem(args.problem, cycle=args.cycle, mode=args.mode, cap_power=args.cap_power)
+    sol = solve(problem, method=args.method, **_method_options(args))
+    wall = time.perf_counter() - t0
+    sol.scalars["wall_s"] = wall
+    summary = sol.summary()
+    if args.out:
+        sol.to_csv(args.out)
+    if args.plot:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        fig = sol.plot()
+        fig.savefig(args.plot, dpi=120)
+    if args.json:
+        out = {k: summary.get(k) for k in JSON_KEYS}
+        out.update({k: v for k, v in summary.items() if k not in out})
+        print(json.dumps(out))
+    elif not args.quiet:
+        s = summary
+        print(f"{s['problem']}  ({s['n_steps']} steps, method {s['method']}"
+              + (f", {s.get('transcription')}" if s.get("transcription") else "") + ")")
+        print(f"  fuel            {s['fuel_g']:12.3f} g")
+        print(f"  fuel corrected  {s['fuel_corrected_g']:12.3f} g")
+        print(f"  cost            {s['cost_g']:12.3f} g-equivalent"
+              + (f"  ({s['cost_usd']:.3f} USD)" if s.get("cost_usd") is not None else ""))
+        print(f"  SOE             {s['zeta_initial']:.4f} -> {s['zeta_final']:.4f}")
+        print(f"  co-state        lambda0 {s['lambda0_g']:.2f} g, lambda(tf) {s['lambda_final_g']:.2f} g")
+        if s.get("brake_energy_J"):
+            print(f"  friction brakes {s['brake_energy_J'] / 3.6e6:12.4f} kWh")
+        if s.get("unmet_energy_J"):
+            print(f"  UNMET request   {s['unmet_energy_J'] / 3.6e6:12.4f} kWh (capped)")
+        print(f"  solver          {s['status']}, {s['iterations']} iterations, {wall:.3f} s wall")
+        if args.out:
+            print(f"  table           {args.out}")
+        if args.plot:
+            print(f"  figure          {args.plot}")
+    return 0
+
+
+def _cycles_cmd(args) -> int:
+    import numpy as np
+
+    from .components.vehicle import power_request
+
+    model = build_model(read_problem_file(args.problem))
+    rows = []
+    for name in _cycles.builtin_names():
+        cyc = _cycles.load(name)
+        rl = power_request(cyc, model.vehicle, model.traction, cap=True)
+        rows.append({
+            "name": name,
+            "steps": cyc.n_steps,
+            "duration_s": cyc.duration_s,
+            "distance_km": cyc.distance_m / 1000,
+            "max_speed_kmh": float(np.max(cyc.speed_mps)) * 3.6,
+            "peak_request_kW": float(np.max(rl.P_req_W)) / 1000,
+        })
+    if args.json:
+        print(json.dumps(rows))
+        return 0
+    print(f"{'name':8s} {'steps':>6s} {'duration':>9s} {'distance':>9s} {'v max':>8s} {'peak request':>13s}")
+    for r in rows:
+        print(f"{r['name']:8s} {r['steps']:6d} {r['duration_s']:7.0f} s {r['distance_km']:6.2f} km "
+              f"{r['max_speed_kmh']:5.1f} km/h {r['peak_request_kW']:8.1f} kW")
+    print(f"(peak electric request with the vehicle of '{args.problem}')")
+    return 0
+
+
+def main(argv=None) -> int:
+    args = _parser().parse_args(argv)
+    try:
+        if args.command == "solve":
+            if args.mode not in MODES:
+                from ._checks import check_choice
+
+                check_choice(args.mode, MODES, "mode")
+            return _solve(args)
+        return _cycles_cmd(args)
+    except SolverError as exc:
+        print(f"hevoc: solver failed: {exc}", file=sys.stderr)
+        return 3
+    except HevocError as exc:
+        print(f"hevoc: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

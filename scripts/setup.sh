@@ -1,0 +1,19 @@
+#!/usr/bin/env bash
+# Create (or reuse) the project's virtual environment .venv and install hevoc with pinned dependencies.
+# Usage: bash scripts/setup.sh [--bench]     (--bench also installs the benchmark extras, e.g. GEKKO)
+set -euo pipefail
+cd "$(dirname "$0")/.."
+PY=${PYTHON:-python3}
+if ! "$PY" -c 'import sys; sys.exit(0 if sys.version_info >= (3, 11) else 1)' 2>/dev/null; then
+    echo "hevoc needs Python >= 3.11; '$PY' is $("$PY" --version 2>&1). Set PYTHON=/path/to/python3.11" >&2
+    exit 1
+fi
+if [ ! -x .venv/bin/python ]; then
+    "$PY" -m venv .venv
+fi
+.venv/bin/python -m pip install -q --disable-pip-version-check --upgrade "pip>=23"
+.venv/bin/python -m pip install -q --disable-pip-version-check -r requirements/lock.txt
+.venv/bin/python -m pip install -q --disable-pip-version-check --no-deps --no-build-isolation -e .
+if [ "${1:-}" = "--bench" ]; then
+    .venv/bin/python -m pip install -q --disable-pip-version-check -r requirements/bench.txt
+fi
