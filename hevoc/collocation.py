@@ -75,6 +75,9 @@ def radau_coefficients(degree: int):
     >>> tau, C, w, e = radau_coefficients(1)
     >>> tau.tolist(), w.tolist()
     ([0.0, 1.0], [1.0])
+    >>> tau, C, w, e = radau_coefficients(2)   # Radau IIA: b = (3/4, 1/4)
+    >>> [round(float(x), 12) for x in w]
+    [0.75, 0.25]
     """
     d = int(degree)
     tau = np.array([0.0] + list(ca.collocation_points(d, "radau")))
@@ -86,10 +89,16 @@ def radau_coefficients(degree: int):
             if s != r:
                 basis *= np.poly1d([1.0, -tau[s]]) / (tau[r] - tau[s])
         C[r, :] = np.polyder(basis)(tau)
-        if r >= 1:
-            w[r - 1] = np.polyint(basis)(1.0)
-    extrap = np.zeros(d)
+    # quadrature weights: integrals of the Lagrange basis through the d Radau points alone
+    # (the integrand is evaluated there only); they sum to 1 and integrate degree 2d - 2 exactly
     pts = tau[1:]
+    for j in range(d):
+        basis = np.poly1d([1.0])
+        for s in range(d):
+            if s != j:
+                basis *= np.poly1d([1.0, -pts[s]]) / (pts[j] - pts[s])
+        w[j] = np.polyint(basis)(1.0)
+    extrap = np.zeros(d)
     for j in range(d):
         basis = np.poly1d([1.0])
         for s in range(d):
@@ -100,8 +109,10 @@ def radau_coefficients(degree: int):
 
 
 def _initial_guess(problem):
-    """A load-following guess: the genset supplies a constant share, the storage the rest,
-    the share chosen (bisection) so the SOE ends where it starts."""
+    """The storage delivers one constant power, clipped to each step's bounds, the level chosen
+    by regula falsi so the SOE ends where it starts. This is the structure of the optimum for an
+    affine fuel map and a constant V_oc (PMP with a constant co-state), and a good start otherwise;
+    it halves Ipopt's iterations against a load-following guess."""
     f = problem.mapped("soe_rate")
     lo, hi = problem.P_lo_W, problem.P_hi_W
     bus = problem.P_bus_W
@@ -109,22 +120,42 @@ def _initial_guess(problem):
     z0 = problem.zeta_initial
 
     def delta(c):
-        u = np.clip(bus - c, lo, hi)
+        u = np.clip(np.full_like(bus, -c), lo, hi)
         return float(np.sum(h * np.asarray(f(z0, row(u))).ravel())), u
 
-    a, b = float(np.min(bus)) - 1e5, float(np.max(bus)) + 1e5
-    for _ in range(60):
-        c = 0.5 * (a + b)
-        d, _ = delta(c)
-        if d < 0:
-            a = c
-        else:
-            b = c
-    _, u = delta(0.5 * (a + b))
+    # delta(c) increases with c; Illinois regula falsi on the bracket of all admissible levels
+    a, b = -float(np.max(hi)) - 1.0, -float(np.min(lo)) + 1.0
+    fa, _ = delta(a)
+    fb, _ = delta(b)
+    c = 0.5 * (a + b)
+    if fa < 0 < fb:
+        side = 0
+        for _ in range(60):
+            c = (a * fb - b * fa) / (fb - fa)
+            fc, _ = delta(c)
+            if abs(fc) < 1e-10 or b - a < 1e-6:
+                break
+            if fc < 0:
+                a, fa = c, fc
+                if side == -1:
+                    fb /= 2
+                side = -1
+            else:
+                b, fb = c, fc
+                if side == 1:
+                    fa /= 2
+                side = 1
+    _, u = delta(c)
     zeta = z0 + np.concatenate([[0.0], np.cumsum(h * np.asarray(f(z0, row(u))).ravel())])
     margin = 1e-3 * (problem.zeta_max - problem.zeta_min)
     zeta = np.clip(zeta, problem.zeta_min + margin, problem.zeta_max - margin)
     zeta[0] = z0
+    if problem.soe_dependent_bounds:
+        # keep the guess inside the storage limits at both ends of each step (the limits are
+        # monotone in zeta through V_oc), so the model is evaluated where it is defined
+        pb = problem.mapped("power_bounds", problem.n_steps + 1)
+        lo_n, hi_n = (np.asarray(v).ravel() for v in pb(row(zeta)))
+        u = np.clip(u, np.maximum(lo_n[:-1], lo_n[1:]), np.minimum(hi_n[:-1], hi_n[1:]))
     return u, zeta
 
 
@@ -381,6 +412,9 @@ _IPOPT_DEFAULTS = {
     "linear_solver": "mumps",
     "print_level": 0,
     "sb": "yes",
+    # Ipopt relaxes bounds by 1e-8 while iterating; project the result back so the state
+    # bounds hold exactly at every collocation point
+    "honor_original_bounds": "yes",
 }
 
 

@@ -58,8 +58,9 @@ class Battery:
         ``cells * cell_voltage_V * cell_capacity_Ah * 3600``.
     voc_table_soe, voc_table_cell_V : sequence of float, optional
         Open-circuit voltage of one cell against the state of energy (strictly
-        increasing SOE), linearly interpolated (CasADi ``interpolant``). Gives
-        ``eps`` a dependence on ``zeta``.
+        increasing SOE), linearly interpolated (as CasADi arithmetic). Gives
+        ``eps`` a dependence on ``zeta``. The SOE range of a problem must lie
+        inside the table.
 
     Examples
     --------
@@ -124,11 +125,11 @@ class Battery:
                 raise ParameterError("battery.voc_table_cell_V must be > 0 everywhere")
             object.__setattr__(self, "voc_table_soe", tuple(z.tolist()))
             object.__setattr__(self, "voc_table_cell_V", tuple(v.tolist()))
-            object.__setattr__(
-                self,
-                "_voc_interp",
-                ca.interpolant("voc_cell", "linear", [list(z)], list(v)),
-            )
+            # linear interpolation written as a sum of hinges, v0 + s0 (x - z0) + sum ds_i max(0, x - z_i):
+            # plain SX arithmetic, so the model stays inlinable (a CasADi interpolant node is not)
+            slopes = np.diff(v) / np.diff(z)
+            object.__setattr__(self, "_voc_hinges", (float(z[0]), float(v[0]), float(slopes[0]),
+                                                     tuple(zip(z[1:-1].tolist(), np.diff(slopes).tolist()))))
 
     # -- pack figures --------------------------------------------------------------------
     @property
@@ -163,7 +164,11 @@ class Battery:
         """Pack open-circuit voltage at SOE ``zeta`` (CasADi expression or number)."""
         if self.voc_table_soe is None:
             return self.voc_nominal_V + 0 * zeta
-        return self.cells_series * self._voc_interp(zeta)
+        z0, v0, s0, hinges = self._voc_hinges
+        cell = v0 + s0 * (zeta - z0)
+        for zi, dsi in hinges:
+            cell = cell + dsi * ca.fmax(0, zeta - zi)
+        return self.cells_series * cell
 
     def current_A(self, zeta, P_W):
         """Pack current delivering terminal power ``P_W`` (positive discharging)."""

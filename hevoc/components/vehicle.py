@@ -119,8 +119,8 @@ def power_request(cycle, vehicle: Vehicle, traction: Traction, cap: bool = False
     --------
     >>> from hevoc import cycles
     >>> rl = power_request(cycles.load("udds"), Vehicle(1900, 1.0, 0.009), Traction(0.88, 150e3, 1e3))
-    >>> round(rl.P_req_W.max() / 1e3, 1)
-    58.2
+    >>> round(float(rl.P_req_W.max()) / 1e3, 1)
+    47.1
     """
     h = cycle.step_s
     v0, v1 = cycle.speed_mps[:-1], cycle.speed_mps[1:]

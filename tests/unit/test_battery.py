@@ -85,3 +85,12 @@ def test_voc_table_makes_eps_depend_on_soe():
 def test_bad_battery_parameters_are_rejected(kw, match):
     with pytest.raises(ParameterError, match=match):
         ecocar_battery(**kw)
+
+
+def test_voc_table_is_linear_interpolation():
+    z = (0.0, 0.2, 0.5, 1.0)
+    v = (3.0, 3.25, 3.3, 3.45)
+    b = ecocar_battery(voc_table_soe=z, voc_table_cell_V=v)
+    xs = np.linspace(0, 1, 37)
+    got = np.array([float(b.voc_V(x)) for x in xs]) / 110
+    np.testing.assert_allclose(got, np.interp(xs, z, v), rtol=1e-13)

@@ -1,0 +1,86 @@
+"""Warm start, solver failure, mesh refinement, and a zeta-dependent V_oc."""
+
+import numpy as np
+import pytest
+
+import hevoc
+from hevoc.config import build_model, read_problem_file
+
+
+def test_warm_start_from_own_solution_converges_at_once(udds_cs):
+    p = hevoc.load_problem("ecocar_phev", cycle="udds", mode="cs")
+    again = hevoc.solve(p, warm_start=udds_cs)
+    assert again.iterations <= max(3, udds_cs.iterations // 3)
+    assert again.fuel_g == pytest.approx(udds_cs.fuel_g, rel=1e-9)
+
+
+def test_warm_start_across_a_parameter_change(udds_cs):
+    p = hevoc.load_problem("ecocar_phev", cycle="udds", mode="cs", zeta_min=0.34)
+    cold = hevoc.solve(p)
+    warm = hevoc.solve(p, warm_start=udds_cs)
+    assert warm.fuel_g == pytest.approx(cold.fuel_g, rel=1e-8)
+    with pytest.raises(hevoc.ParameterError, match="warm_start comes from a problem of 1369 steps"):
+        hevoc.solve(hevoc.load_problem("ecocar_phev", cycle="us06", mode="cs"), warm_start=udds_cs)
+
+
+def test_ipopt_failure_raises_with_status_and_last_iterate():
+    p = hevoc.load_problem("ecocar_phev", cycle="us06", mode="cs")
+    with pytest.raises(hevoc.SolverError, match="Maximum_Iterations_Exceeded after 3 iterations") as info:
+        hevoc.solve(p, max_iter=3)
+    err = info.value
+    assert err.status == "Maximum_Iterations_Exceeded" and err.iterations == 3
+    assert isinstance(err.last_iterate, hevoc.Solution) and not err.last_iterate.success
+
+
+def test_coarse_mesh_matches_when_no_state_bound_is_active(udds_cs):
+    p = hevoc.load_problem("ecocar_phev", cycle="udds", mode="cs")
+    coarse = hevoc.solve(p, steps_per_interval=5)
+    assert coarse.nlp_variables < udds_cs.nlp_variables
+    assert coarse.fuel_g == pytest.approx(udds_cs.fuel_g, rel=1e-8)
+    assert coarse.lambda0_g == pytest.approx(udds_cs.lambda0_g, rel=1e-6)
+
+
+def voc_problem(mode="cs", cycle="udds"):
+    """EcoCAR with a sloped V_oc(zeta) (3.1 V to 3.5 V per cell): eps depends on zeta."""
+    data = read_problem_file("ecocar_phev")
+    data["battery"] = dict(data["battery"], voc_table_soe=[0.0, 1.0], voc_table_cell_V=[3.1, 3.5])
+    model = build_model(data)
+    return hevoc.Problem(model, hevoc.cycles.load(cycle), hevoc.ChargeSustaining(),
+                         zeta_min=0.32, zeta_max=0.38, zeta_initial=0.35)
+
+
+def test_transcriptions_agree_within_discretisation_error_with_soe_dependent_voc():
+    p = voc_problem()
+    assert p.soe_dependent_bounds
+    t1 = hevoc.solve(p, transcription="trapezoidal")
+    t2 = hevoc.solve(p, transcription="trapezoidal", intervals_per_step=2)
+    r3 = hevoc.solve(p, transcription="radau", degree=3)
+    # trapezoidal is second order: halving the mesh cuts the error about four times
+    e1, e2 = abs(t1.cost_g - r3.cost_g), abs(t2.cost_g - r3.cost_g)
+    assert e2 < e1 / 2.5 or e1 < 1e-6 * r3.cost_g
+    assert e1 < 1e-4 * r3.cost_g
+    # the co-state now varies in time, and the transcriptions agree on it
+    lam1, lam3 = t1.table["lambda_g"].to_numpy(), r3.table["lambda_g"].to_numpy()
+    assert np.ptp(lam3) > 1.0
+    np.testing.assert_allclose(lam1, lam3, rtol=2e-3)
+    # re-evaluated on the continuous model, the controls keep the SOE where the NLP put it
+    assert r3.soe_model_error < 1e-6 and t1.soe_model_error < 1e-5
+
+
+def test_soe_dependent_running_cost_agrees_across_transcriptions():
+    """A running cost that depends on zeta (a penalty on leaving 0.35) exercises the quadrature:
+    Radau and the refined trapezoidal rule agree within the trapezoidal discretisation error."""
+    cost = hevoc.CustomCost(lambda s: s.fuel_rate_gps + 5e4 * (s.zeta - 0.35) ** 2, final_soe="fixed")
+    p = hevoc.load_problem("ecocar_phev", cycle="us06", mode="cs", formulation=cost)
+    r3 = hevoc.solve(p, transcription="radau", degree=3)
+    r2 = hevoc.solve(p, transcription="radau", degree=2)
+    t1 = hevoc.solve(p, transcription="trapezoidal")
+    t2 = hevoc.solve(p, transcription="trapezoidal", intervals_per_step=2)
+    assert r2.cost_g == pytest.approx(r3.cost_g, rel=1e-6)
+    e1, e2 = abs(t1.cost_g - r3.cost_g), abs(t2.cost_g - r3.cost_g)
+    assert e2 < e1 and e1 < 1e-4 * r3.cost_g
+    # the co-state (which crosses zero here) converges at second order under mesh refinement
+    lam = r3.table["lambda_g"].to_numpy()
+    d1 = np.max(np.abs(t1.table["lambda_g"].to_numpy() - lam))
+    d2 = np.max(np.abs(t2.table["lambda_g"].to_numpy() - lam))
+    assert d2 < d1 / 2.5 and d2 < 5e-3 * np.max(np.abs(lam))
