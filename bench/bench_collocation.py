@@ -25,8 +25,12 @@ What is measured, all in one process, with ``time.perf_counter``:
    step (APM minimizes their sum), which gives exactly hevoc's variables and constraints;
    ``--gekko-objective sum`` uses ``m.Minimize(m.sum(...))`` instead, for which GEKKO adds
    an intermediate variable and equation per term (a larger NLP, slower to parse).
-   Starting points differ: hevoc starts from its load-following guess, GEKKO from
-   zeta = zeta_initial and u = 0 clipped to the bounds (iteration counts are reported).
+   Starting points: hevoc's default (``start="pmp"``) is a constant storage power meeting the
+   final SOE, with multipliers of the constant co-state it implies; for this problem that guess
+   is already the optimum (PMP structure) and Ipopt verifies it in 1 iteration. GEKKO starts
+   from zeta = zeta_initial and u = 0 clipped to the bounds. For a like-for-like solver
+   comparison, hevoc is also timed from that same point (``start="zero"``); both ratios are
+   printed, and iteration counts are reported.
 
 The NLP (piecewise-constant storage power per 1 s step; the trapezoidal rule is exact
 here because the SOE rate does not depend on zeta): variables zeta_0..zeta_N in
@@ -86,12 +90,16 @@ def log(msg: str) -> None:
 # ----------------------------------------------------------------------------------------------
 # hevoc
 # ----------------------------------------------------------------------------------------------
-def run_hevoc(cycle, mode: str) -> dict:
-    """One end-to-end run: load_problem + solve, timed; with the solution's own figures."""
+def run_hevoc(cycle, mode: str, start: str = "pmp") -> dict:
+    """One end-to-end run: load_problem + solve, timed; with the solution's own figures.
+
+    ``start="pmp"`` is hevoc's default starting point; ``start="zero"`` starts, like GEKKO here,
+    from zero storage power and a constant SOE (the like-for-like solver comparison).
+    """
     gc.collect()  # outside the timed region, so a collection of earlier garbage is not billed
     t0 = time.perf_counter()
     problem = hevoc.load_problem(PROBLEM, cycle=cycle, mode=mode)
-    sol = hevoc.solve(problem)
+    sol = hevoc.solve(problem, start=start)
     t1 = time.perf_counter()
     s = sol.scalars
     return {
@@ -270,6 +278,7 @@ def print_table(r: dict) -> None:
         return "-" if x is None else f"{1e3 * x:9.1f}"
 
     cs, comp, g = r["hevoc_udds_cs"], r["hevoc_composite_cd"], r.get("gekko_udds_cs")
+    z = r["hevoc_udds_cs_zero_start"]
     mi = r["machine"]
     print(f"hevoc collocation benchmark  ({PROBLEM})")
     print(f"  {mi['platform']}, {mi['cpu_count']} CPUs, {mi['cpu']}")
@@ -279,6 +288,7 @@ def print_table(r: dict) -> None:
     print(f"  {'case':<34}{'runs':>5}{'first*':>10}{'median':>10}{'min':>10}{'max':>10}")
     rows = [
         (f"hevoc UDDS cs ({cs['n_steps']} steps)", cs),
+        ("hevoc UDDS cs, start='zero'", z),
         (f"hevoc composite cd ({comp['n_steps']} steps)", comp),
     ]
     if g:
@@ -291,7 +301,7 @@ def print_table(r: dict) -> None:
     print("    process (first nlpsol, loads Ipopt). GEKKO has no warm-up: all its runs are in the statistics.")
     print()
     print("where the time goes, medians in ms")
-    for name, x in rows[:2]:
+    for name, x in rows[:3]:
         st = x["stats"]
         print(f"  {name:<34} problem {ms(st['median_build_s'])}  NLP build {ms(st['median_transcription_s'])}"
               f"  nlpsol call {ms(st['median_solve_s'])}  ({x['iterations']} iterations)")
@@ -315,6 +325,8 @@ def print_table(r: dict) -> None:
     if g:
         print()
         print(f"ratio GEKKO / hevoc, UDDS cs, end to end (median / median): {r['ratios']['gekko_over_hevoc']:.2f}")
+        print(f"  same, hevoc from GEKKO's starting point (start='zero'):     "
+              f"{r['ratios']['gekko_over_hevoc_zero_start']:.2f}")
         so = r["ratios"].get("solver_only")
         if so is not None:
             print(f"ratio solver only (Ipopt's own seconds in APM / hevoc's nlpsol call): {so:.2f}")
@@ -344,6 +356,12 @@ def main(argv=None) -> int:
     cs = dict(cs_runs[-1], cold_s=cold["wall_s"], stats=summarize(cs_runs))
     del cs["wall_s"]
 
+    # 1b. hevoc, UDDS cs from GEKKO's starting point (like for like)
+    log(f"hevoc UDDS cs, start='zero': {args.repeat} runs")
+    z_runs = [run_hevoc(CS_CYCLE, "cs", start="zero") for _ in range(args.repeat)]
+    zero = dict(z_runs[-1], stats=summarize(z_runs))
+    del zero["wall_s"]
+
     # 2. hevoc, plug-in composite (one untimed warm-up of this size, then the timed runs)
     n_comp = max(1, args.repeat // 2)
     log(f"hevoc composite cd: warm-up + {n_comp} runs")
@@ -358,10 +376,12 @@ def main(argv=None) -> int:
         "options": vars(args),
         "hevoc_udds_cs": cs,
         "hevoc_composite_cd": comp,
+        "hevoc_udds_cs_zero_start": zero,
         "ratios": {},
         "checks": {},
     }
-    failures = [f"hevoc {name}: status {x['status']}" for name, x in (("udds cs", cs), ("composite cd", comp))
+    failures = [f"hevoc {name}: status {x['status']}"
+                for name, x in (("udds cs", cs), ("udds cs zero start", zero), ("composite cd", comp))
                 if x["status"] != "Solve_Succeeded"]
 
     # 3. GEKKO, the same NLP, inputs from the hevoc problem object
@@ -374,6 +394,7 @@ def main(argv=None) -> int:
         del g["wall_s"]
         result["gekko_udds_cs"] = g
         result["ratios"]["gekko_over_hevoc"] = g["stats"]["median_s"] / cs["stats"]["median_s"]
+        result["ratios"]["gekko_over_hevoc_zero_start"] = g["stats"]["median_s"] / zero["stats"]["median_s"]
         if g["stats"].get("median_ipopt_s") is not None:
             result["ratios"]["solver_only"] = g["stats"]["median_ipopt_s"] / cs["stats"]["median_solve_s"]
         diff = g["objective_g"] - cs["fuel_g"]

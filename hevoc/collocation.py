@@ -357,6 +357,35 @@ class _Transcription:
             b = np.asarray(brake_W, float)[p.brake_steps] / _KW
         return np.concatenate([x, u, b])
 
+    def costate_guess(self, u_steps, zeta_nodes, objective_scale, n_g):
+        """Multipliers consistent with a constant co-state guess (PMP at the guess's interior steps)."""
+        p = self.p
+        N = p.n_steps
+        hu = p.mapped("hamiltonian_u")
+        zk = row(zeta_nodes[:-1])
+        ex = p.exogenous()
+        bus = row(p.P_bus_W)
+        t = row(p.t_s[:-1])
+        Lp, _ = hu(zk, row(u_steps), bus, t, ex, row(np.zeros(N)))
+        fp = p.mapped("soe_rate_du")(zk, row(u_steps))
+        Lp, fp = np.asarray(Lp).ravel(), np.asarray(fp).ravel()
+        interior = (u_steps > p.P_lo_W + 1.0) & (u_steps < p.P_hi_W - 1.0) & (np.abs(fp) > 0)
+        if not interior.any():
+            return None, None
+        lam = float(np.median(-Lp[interior] / fp[interior]))
+        Hp, _ = hu(zk, row(u_steps), bus, t, ex, row(np.full(N, lam)))
+        Hp = np.asarray(Hp).ravel()
+        lam_g = np.zeros(n_g)
+        scale = self.D * objective_scale
+        if self.kind == "trapezoidal":
+            lam_g[: self.n_defects] = -lam / scale
+        else:
+            _, _, wq, _ = radau_coefficients(self.d)
+            lam_g[: self.n_defects] = np.tile(-lam * wq / scale, self.S)
+        lam_x = np.zeros(self.ns + N + self.nb)
+        lam_x[self.ns:self.ns + N] = -(_KW * p.h_s / objective_scale) * Hp
+        return lam_x, lam_g
+
     # -- results -----------------------------------------------------------------------------
     def unpack(self, w, lam_g, objective_scale):
         """Node SOE, step powers, brake, and the co-state (cost units) at the cycle nodes."""
@@ -404,6 +433,13 @@ class _Transcription:
         return zeta_rows, u, brake, lam_rows
 
 
+_PMP_START_OPTIONS = {
+    "warm_start_init_point": "yes",
+    "warm_start_bound_push": 1e-8,
+    "warm_start_mult_bound_push": 1e-8,
+    "mu_init": 1e-6,
+}
+START = ("pmp", "primal", "zero")
 _IPOPT_DEFAULTS = {
     "tol": 1e-10,
     "acceptable_tol": 1e-7,
@@ -426,6 +462,7 @@ def solve_collocation(
     intervals_per_step: int = 1,
     steps_per_interval: int = 1,
     warm_start: Solution | None = None,
+    start: str = "pmp",
     tol: float = 1e-10,
     max_iter: int = 1000,
     ipopt_options: dict | None = None,
@@ -446,6 +483,13 @@ def solve_collocation(
     warm_start : Solution, optional
         An earlier solution: its primal values (and multipliers, if it came from the same
         transcription of a problem of the same size) start Ipopt.
+    start : {"pmp", "primal", "zero"}
+        Starting point when there is no ``warm_start``. ``"primal"``: the storage delivers one
+        constant power (clipped to each step's bounds) whose level makes the SOE end where it
+        starts, the structure of the optimum for an affine fuel map and a constant V_oc.
+        ``"pmp"`` (default): the same, and when the final SOE is fixed also the multipliers of a
+        constant co-state estimated from the guess's interior steps (``lambda = -L_P / f_P``),
+        with Ipopt's warm-start options. ``"zero"``: no storage power, constant SOE.
     tol : float
         Ipopt's convergence tolerance.
     max_iter : int
@@ -482,6 +526,7 @@ def solve_collocation(
     steps_per_interval = positive_int(steps_per_interval, "steps_per_interval")
     positive(tol, "tol")
     max_iter = positive_int(max_iter, "max_iter")
+    check_choice(start, START, "start")
     tr = _Transcription(problem, transcription, degree, intervals_per_step, steps_per_interval)
 
     u_guess, z_guess = _initial_guess(problem)
@@ -515,8 +560,17 @@ def solve_collocation(
         tab = warm_start.table
         brake = tab["P_brake_W"].to_numpy()[:-1]
         args["x0"] = tr.guess_from(tab["P_ress_W"].to_numpy()[:-1], tab["zeta"].to_numpy(), brake)
+    elif start == "zero":
+        u0 = np.clip(0.0, problem.P_lo_W, problem.P_hi_W)
+        args["x0"] = tr.guess_from(u0, np.full(problem.n_steps + 1, problem.zeta_initial))
     else:
         args["x0"] = tr.guess_from(u_guess, z_guess)
+        if start == "pmp" and problem.formulation.final_soe == "fixed":
+            # the guess meets the final condition: start Ipopt from multipliers consistent with it
+            lam_x0, lam_g0 = tr.costate_guess(u_guess, z_guess, objective_scale, lbg.size)
+            if lam_g0 is not None:
+                args.update(lam_x0=lam_x0, lam_g0=lam_g0)
+                opts.update(_PMP_START_OPTIONS)
     try:
         solver = ca.nlpsol(
             "hevoc_collocation",

@@ -235,6 +235,7 @@ class Problem:
         step = ca.Function("rk4_step", [z, p, bus, t, h, exo], [zk, ck, fk])
         self._functions = dict(
             base,
+            soe_rate_du=ca.Function("soe_rate_du", [z, p], [ca.gradient(fdot, p)]),
             ode=ode,
             terminal=terminal,
             hamiltonian_x=hx,
