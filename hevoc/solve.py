@@ -26,7 +26,7 @@ def solve(problem, method: str = "collocation", **options):
     >>> hevoc.solve(p, transcripton="radau")
     Traceback (most recent call last):
     ...
-    hevoc.errors.UnknownKeyError: unknown key 'transcripton' in options of method 'collocation' (did you mean 'transcription'?); valid keys: degree, intervals_per_step, ipopt_options, max_iter, steps_per_interval, tol, transcription, verbose, warm_start
+    hevoc.errors.UnknownKeyError: unknown key 'transcripton' in options of method 'collocation' (did you mean 'transcription'?); valid keys: ...
     """
     check_choice(method, list(METHODS), "method")
     fn = METHODS[method]
