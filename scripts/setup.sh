@@ -11,9 +11,10 @@ fi
 if [ ! -x .venv/bin/python ]; then
     "$PY" -m venv .venv
 fi
-.venv/bin/python -m pip install -q --disable-pip-version-check --upgrade "pip>=23"
+.venv/bin/python -m pip install -q --disable-pip-version-check "pip==26.3"
 .venv/bin/python -m pip install -q --disable-pip-version-check -r requirements/lock.txt
-.venv/bin/python -m pip install -q --disable-pip-version-check --no-deps --no-build-isolation -e .
+# (setuptools prints an informational "editable installation" warning; silence only that install)
+PYTHONWARNINGS=ignore .venv/bin/python -m pip install -q --disable-pip-version-check --no-deps --no-build-isolation -e .
 if [ "${1:-}" = "--bench" ]; then
     .venv/bin/python -m pip install -q --disable-pip-version-check -r requirements/bench.txt
 fi
