@@ -1,7 +1,8 @@
 """The ``hevoc`` command line.
 
-``hevoc solve PROBLEM.toml --cycle NAME_OR_CSV [--cycle ...] --mode cs|cd|free [--method collocation]
-[--transcription trapezoidal|radau] [--degree D] [--json] [--out FILE.csv] [--plot FILE.png]``
+``hevoc solve PROBLEM.toml --cycle NAME_OR_CSV [--cycle ...] --mode cs|cd|free [--method collocation|dp]
+[--transcription trapezoidal|radau] [--degree D] [--grid-soe N] [--grid-control N] [--json]
+[--out FILE.csv] [--plot FILE.png] [--quiet]``
 solves one problem; ``hevoc cycles`` lists the built-in cycles.
 
 A user mistake (bad file, unknown name, infeasible problem) exits with status 2 and a
@@ -52,6 +53,8 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("--degree", type=int, default=3, help="Radau degree 1 to 5 (collocation)")
     s.add_argument("--intervals-per-step", type=int, default=1, help="finer mesh: intervals per cycle step")
     s.add_argument("--steps-per-interval", type=int, default=1, help="coarser mesh (trapezoidal): steps per interval")
+    s.add_argument("--grid-soe", type=int, default=601, help="DP: SOE grid points")
+    s.add_argument("--grid-control", type=int, default=201, help="DP: candidate controls per step")
     s.add_argument("--cap-power", action="store_true", help="cap infeasible power requests, report unmet energy")
     s.add_argument("--json", action="store_true", help="print one JSON object of the results")
     s.add_argument("--out", metavar="FILE.csv", help="write the solution table as CSV")
@@ -71,6 +74,8 @@ def _method_options(args) -> dict:
             "intervals_per_step": args.intervals_per_step,
             "steps_per_interval": args.steps_per_interval,
         }
+    if args.method == "dp":
+        return {"grid_soe": args.grid_soe, "grid_control": args.grid_control, "quiet": args.quiet or args.json}
     return {}
 
 
@@ -107,7 +112,13 @@ def _solve(args) -> int:
             print(f"  friction brakes {s['brake_energy_J'] / 3.6e6:12.4f} kWh")
         if s.get("unmet_energy_J"):
             print(f"  UNMET request   {s['unmet_energy_J'] / 3.6e6:12.4f} kWh (capped)")
-        print(f"  solver          {s['status']}, {s['iterations']} iterations, {wall:.3f} s wall")
+        if s["method"] == "dp":
+            print(f"  grid            {s['grid_soe']} SOE x {s['grid_control']} controls, "
+                  f"{s['arc_evaluations'] / 1e6:.2f} M arcs, cost-to-go {s['memory_value_function_MB']:.1f} MB, "
+                  f"peak RSS {s['peak_rss_MB']:.0f} MB")
+            print(f"  solver          {s['status']}, {wall:.3f} s wall")
+        else:
+            print(f"  solver          {s['status']}, {s['iterations']} iterations, {wall:.3f} s wall")
         if args.out:
             print(f"  table           {args.out}")
         if args.plot:

@@ -190,7 +190,9 @@ class Problem:
 
         ``ode(zeta, P_ress, P_bus, t, exo) -> [zeta_dot, cost_rate, fuel_rate]``,
         ``terminal(zeta_f) -> cost``, ``hamiltonian_x(zeta, P, P_bus, t, exo, lam) -> dH/dzeta``,
-        ``simulate``: RK4 over every step (``mapaccum``), and the model Functions.
+        ``simulate``: RK4 over every step (``mapaccum``); ``rk4_step`` / ``rk4_increment`` one
+        step of it; ``arc_increment``: the increments of one step, exact in one evaluation when
+        the rates depend on neither zeta nor t (else the RK4 increment); and the model Functions.
         """
         if self._functions is not None:
             return self._functions
@@ -221,18 +223,28 @@ class Problem:
         # RK4 with 4 substeps per cycle step: the continuous-model re-evaluation
         h = ca.SX.sym("h")
         nsub = 4
-        zk, ck, fk = z, 0, 0
+        # the SOE increment is accumulated on its own, so that it is structurally free of zeta
+        # when the model is (constant V_oc): grid methods test that with depends_on
+        inc, ck, fk = 0, 0, 0
         dt = h / nsub
         for i in range(nsub):
             ti = t + i * dt
+            zk = z + inc
             k1 = ode(zk, p, bus, ti, exo)
             k2 = ode(zk + dt / 2 * k1[0], p, bus, ti + dt / 2, exo)
             k3 = ode(zk + dt / 2 * k2[0], p, bus, ti + dt / 2, exo)
             k4 = ode(zk + dt * k3[0], p, bus, ti + dt, exo)
-            zk = zk + dt / 6 * (k1[0] + 2 * k2[0] + 2 * k3[0] + k4[0])
+            inc = inc + dt / 6 * (k1[0] + 2 * k2[0] + 2 * k3[0] + k4[0])
             ck = ck + dt / 6 * (k1[1] + 2 * k2[1] + 2 * k3[1] + k4[1])
             fk = fk + dt / 6 * (k1[2] + 2 * k2[2] + 2 * k3[2] + k4[2])
-        step = ca.Function("rk4_step", [z, p, bus, t, h, exo], [zk, ck, fk])
+        step = ca.Function("rk4_step", [z, p, bus, t, h, exo], [z + inc, ck, fk])
+        increment = ca.Function("rk4_increment", [z, p, bus, t, h, exo], [inc, ck, fk])
+        # when the rates depend on neither zeta nor t, one evaluation gives the exact arc
+        rates = ca.vertcat(fdot, cost, fuel)
+        if not (ca.depends_on(rates, z) or ca.depends_on(rates, t)):
+            exact = ca.Function("arc_increment", [z, p, bus, t, h, exo], [h * fdot, h * cost, h * fuel])
+        else:
+            exact = ca.Function("arc_increment", [z, p, bus, t, h, exo], [inc, ck, fk])
         self._functions = dict(
             base,
             soe_rate_du=ca.Function("soe_rate_du", [z, p], [ca.gradient(fdot, p)]),
@@ -241,6 +253,8 @@ class Problem:
             hamiltonian_x=hx,
             hamiltonian_u=hp,
             rk4_step=step,
+            rk4_increment=increment,
+            arc_increment=exact,
             simulate=step.mapaccum("simulate", self.n_steps),
         )
         return self._functions
@@ -257,6 +271,18 @@ class Problem:
         if key not in cache:
             cache[key] = self.functions()[name].map(n)
         return cache[key]
+
+    def numpy(self, name: str):
+        """``functions()[name]`` as a numpy function (:func:`hevoc.numeric.numpy_function`), cached.
+
+        Inputs are arrays over points (a multi-row input such as ``exo`` as ``(rows, points)``).
+        """
+        cache = self.__dict__.setdefault("_numpy", {})
+        if name not in cache:
+            from .numeric import numpy_function
+
+            cache[name] = numpy_function(self.functions()[name])
+        return cache[name]
 
     def simulate(self, P_ress_W, P_brake_W=None) -> types.SimpleNamespace:
         """Integrate the continuous model (RK4, 4 substeps per step) under a control trajectory.

@@ -35,6 +35,7 @@ COLUMNS = [
     "current_A",
     "eps",
     "lambda_g",
+    "lambda_resolved",
 ]
 
 
@@ -46,7 +47,10 @@ class Solution:
     ----------
     table : pandas.DataFrame
         One row per time node, columns ``t_s, zeta, P_ress_W, P_gen_W, P_req_W, P_brake_W,
-        fuel_rate_gps, current_A, eps, lambda_g``.
+        fuel_rate_gps, current_A, eps, lambda_g, lambda_resolved``. ``lambda_resolved`` is
+        False where the method cannot resolve the co-state (dynamic programming: the
+        cost-to-go around the state is penalised, e.g. in the last steps before a fixed final
+        SOE or against an SOE bound).
     scalars : dict
         ``method, mode, problem, cycle, n_steps, fuel_g, fuel_corrected_g, cost_g, cost,
         cost_unit, zeta_initial, zeta_final, zeta_final_method, delta_zeta, lambda0_g,
@@ -125,6 +129,7 @@ def build_solution(
     lambda_nodes,
     *,
     P_brake_W=None,
+    lambda_resolved=None,
     status: str,
     success: bool,
     iterations: int,
@@ -160,6 +165,8 @@ def build_solution(
             "current_A": node(current),
             "eps": node(eps),
             "lambda_g": lam,
+            "lambda_resolved": np.ones(n + 1, dtype=bool) if lambda_resolved is None
+            else np.asarray(lambda_resolved, dtype=bool),
         },
         columns=COLUMNS,
     )

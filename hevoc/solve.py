@@ -6,11 +6,12 @@ import inspect
 
 from ._checks import check_choice, reject_unknown
 from .collocation import solve_collocation
+from .dp import solve_dp
 
 __all__ = ["solve", "METHODS"]
 
-#: method name -> solver function; later methods register here
-METHODS = {"collocation": solve_collocation}
+#: method name -> solver function
+METHODS = {"collocation": solve_collocation, "dp": solve_dp}
 
 
 def solve(problem, method: str = "collocation", **options):

@@ -1,0 +1,490 @@
+"""Deterministic dynamic programming over an SOE grid (seed 4.7, eqs. 4.65-4.71).
+
+The recursion
+    V_N(zeta) = phi(zeta)   (free final SOE)
+    V_k(zeta) = min_u  c_k(zeta, u) + V_{k+1}(zeta + d_k(zeta, u))
+runs backwards on a uniform grid of ``grid_soe`` SOE points spanning exactly
+``[zeta_min, zeta_max]``, with ``V_{k+1}`` interpolated linearly between grid points.
+The arc ``(d_k, c_k)`` -- SOE increment and running cost over step ``k`` -- is one
+RK4 step of the problem's CasADi model (``Problem.functions()["rk4_step"]``, the same
+Functions the collocation uses). The candidate controls of step ``k`` are
+``grid_control`` points spanning that step's admissible interval (4.59), both bounds
+included, so every candidate is admissible and the resolution adapts to the step.
+
+Arcs whose increment and cost do not depend on the SOE (a constant V_oc) are
+evaluated once per control and step (``grid_control`` evaluations, not
+``grid_soe x grid_control``): the "separable" path. Otherwise they are evaluated on
+the whole grid each step.
+
+Fixed final SOE without boundary bias: the last step is an *exact landing*. From every
+grid state the control that ends exactly on ``zeta(t0)`` is found by inverting the
+(monotone) SOE increment on a fine control grid, so ``V_{N-1}`` is exact where the
+target is reachable and infeasible elsewhere; no interpolation against infinite
+cells enters near the target (the bias DPM's boundary-line and DynaProg's level-set
+methods address). Infeasible states and arcs carry ``BIG`` (1e30), never NaN or Inf,
+and an interpolation next to an infeasible node is itself infeasible (conservative).
+
+Forward pass on the continuous model: from ``zeta(t0)`` each step evaluates every
+candidate control at the *actual* state (no snapping to the grid), picks the best
+against the stored ``V_{k+1}``, refines it on a local grid between its neighbours,
+and integrates the model (RK4). The co-state estimate is ``lambda = dV_k/dzeta`` at the
+trajectory's state, from the stored cost-to-go (central differences on the grid,
+interpolated). Memory: the cost-to-go of every step, ``(N + 1) x grid_soe`` floats,
+plus one chunk of arcs; the solution reports both and the process's peak RSS.
+"""
+
+from __future__ import annotations
+
+import resource
+import sys
+import time
+
+import casadi as ca
+import numpy as np
+
+from ._checks import positive_int
+from .errors import ParameterError, SolverError
+from .problem import row
+from .solution import build_solution
+
+__all__ = ["solve_dp"]
+
+#: steps per chunk of arcs evaluated at once (bounds the memory of the backward pass)
+_CHUNK_STEPS = 2000
+_LANDING_POINTS = 4001
+_REFINE_POINTS = 17
+
+
+class _Progress:
+    """A one-line progress report on stderr for long horizons."""
+
+    def __init__(self, total: int, label: str, quiet: bool):
+        self.total, self.label = total, label
+        self.on = not quiet and total >= 2000
+        self.next = 0.0
+        self.t0 = time.perf_counter()
+
+    def update(self, done: int) -> None:
+        if not self.on:
+            return
+        frac = done / self.total
+        if frac >= self.next or done == self.total:
+            el = time.perf_counter() - self.t0
+            sys.stderr.write(f"\r  {self.label}: {100 * frac:5.1f}%  ({el:.1f} s)")
+            if done == self.total:
+                sys.stderr.write("\n")
+            sys.stderr.flush()
+            self.next = frac + 0.05
+
+
+def _arcs(problem, z, u, steps):
+    """SOE increment and running cost (cost units) of the arcs, from the problem's CasADi
+    ``arc_increment`` Function evaluated on numpy arrays.
+
+    ``z``, ``u``: arrays of equal shape (..., flattened internally), ``steps``: the step
+    index of each element. Non-finite results are returned as NaN for the caller to mark.
+    """
+    shape = z.shape
+    z = z.ravel()
+    u = u.ravel()
+    steps = np.broadcast_to(steps, shape).ravel()
+    bus = problem.P_bus_W[steps]
+    if problem.brake_steps.size:
+        # minimal friction braking that keeps the genset at or above its minimum power
+        need = np.maximum(0.0, problem.model.genset.power_min_W + u - problem.P_req_W[steps])
+        bus = problem.P_req_W[steps] + np.minimum(need, problem.brake_max_W[steps])
+    f = problem.numpy("arc_increment")
+    d, c, _ = f(z, u, bus, problem.t_s[steps], problem.h_s[steps], problem.exogenous()[:, steps])
+    return np.broadcast_to(d, z.shape).reshape(shape), np.broadcast_to(c, z.shape).reshape(shape)
+
+
+def _controls(problem, k0, k1, m):
+    """Candidate controls: ``m`` points spanning each step's admissible interval, shape (steps, m)."""
+    s = np.linspace(0.0, 1.0, m)
+    lo, hi = problem.P_lo_W[k0:k1, None], problem.P_hi_W[k0:k1, None]
+    return lo + (hi - lo) * s[None, :]
+
+
+def _is_separable(problem) -> bool:
+    """True if the arc's SOE increment and cost are structurally independent of the SOE."""
+    f = problem.functions()["rk4_increment"]
+    z = ca.SX.sym("z")
+    args = [z] + [ca.SX.sym(f"a{i}", f.size_in(i)) for i in range(1, f.n_in())]
+    inc, cost, _ = f(*args)
+    return not (ca.depends_on(inc, z) or ca.depends_on(cost, z))
+
+
+def _soften(Vk, zg, big):
+    """Replace infeasible nodes by a steep linear penalty from the nearest feasible node.
+
+    On a grid, a feasible set whose edge falls between two nodes loses a node each time an
+    arc shifts it by a fraction of a cell, if an interpolation next to an infeasible node is
+    infeasible; over a long cycle the feasible band erodes away. Instead the infeasible nodes
+    carry ``V_edge + kappa |zeta - zeta_edge|``, with ``kappa`` ten times the steepest slope of
+    the feasible cost-to-go: entering that region costs ten times more than any SOE is worth,
+    so trajectories avoid it, while the bias of the one cell at the edge stays small;
+    interpolation stays defined, and the forward pass still refuses arcs that leave the SOE
+    bounds. Returns the mask of penalised nodes (excluded from the co-state estimate).
+    """
+    bad = Vk >= big / 2
+    if not bad.any():
+        return bad
+    good = np.flatnonzero(~bad)
+    if good.size == 0:
+        return bad
+    dzg = zg[1] - zg[0]
+    adjacent = np.flatnonzero(np.diff(good) == 1)
+    slope = np.abs(np.diff(Vk[good])[adjacent]) / dzg if adjacent.size else np.zeros(1)
+    spread = float(Vk[good].max() - Vk[good].min())
+    kappa = 10.0 * max(float(slope.max()), spread / (zg[-1] - zg[0]), 1.0)
+    pos = np.searchsorted(good, np.arange(Vk.size))
+    left = good[np.clip(pos - 1, 0, good.size - 1)]
+    right = good[np.clip(pos, 0, good.size - 1)]
+    nearest = np.where(np.abs(zg - zg[left]) <= np.abs(zg - zg[right]), left, right)
+    Vk[bad] = Vk[nearest[bad]] + kappa * np.abs(zg[bad] - zg[nearest[bad]])
+    return bad
+
+
+def _mark(d, c, big):
+    bad = ~(np.isfinite(d) & np.isfinite(c))
+    if bad.any():
+        d = np.where(bad, 0.0, d)
+        c = np.where(bad, big, c)
+    return d, c
+
+
+def solve_dp(problem, *, grid_soe: int = 601, grid_control: int = 201, quiet: bool = True):
+    """Solve ``problem`` by dynamic programming on an SOE grid.
+
+    Parameters
+    ----------
+    problem : hevoc.Problem
+    grid_soe : int
+        SOE grid points spanning ``[zeta_min, zeta_max]`` (>= 3).
+    grid_control : int
+        Candidate controls per step, spanning the step's admissible interval (>= 2).
+    quiet : bool
+        No progress report on stderr (reports appear for horizons of 2000 steps or more).
+
+    Returns
+    -------
+    Solution
+        ``method="dp"``; fuel and cost re-evaluated on the continuous model from the forward
+        pass; ``lambda_g`` = dV/dzeta along the trajectory; figures ``grid_soe``,
+        ``grid_control``, ``arc_evaluations``, ``arcs_per_s``, ``memory_value_function_MB``,
+        ``peak_rss_MB``, ``separable``.
+
+    Examples
+    --------
+    >>> import hevoc
+    >>> p = hevoc.load_problem("ecocar_phev", cycle="udds", mode="cs")
+    >>> sol = hevoc.solve(p, method="dp")
+    >>> round(sol.fuel_g, 0), round(sol.zeta_final, 6)
+    (845.0, 0.35)
+    """
+    from . import _dp_kernels as K
+
+    t0 = time.perf_counter()
+    nz = positive_int(grid_soe, "grid_soe")
+    M = positive_int(grid_control, "grid_control")
+    if nz < 3:
+        raise ParameterError(f"grid_soe must be >= 3, got {grid_soe}")
+    if M < 2:
+        raise ParameterError(f"grid_control must be >= 2, got {grid_control}")
+    K.warm_up()
+    N = problem.n_steps
+    BIG = K.BIG
+    z0g, z1g = problem.zeta_min, problem.zeta_max
+    zg = np.linspace(z0g, z1g, nz)
+    dz = (z1g - z0g) / (nz - 1)
+    fixed = problem.formulation.final_soe == "fixed"
+    target = problem.zeta_initial
+    separable = _is_separable(problem) and not problem.soe_dependent_bounds
+    fns = problem.functions()
+    V = np.empty((N + 1, nz))
+    soft = np.zeros((N + 1, nz), dtype=bool)  # penalised (infeasible) nodes, see _soften
+    arc_count = 0
+
+    if problem.soe_dependent_bounds:
+        lo_z, hi_z = (np.asarray(v).ravel() for v in problem.mapped("power_bounds", nz)(row(zg)))
+
+    def general_arcs(k, U):
+        """(nz, M) increments and costs at every grid state, SOE-dependent limits applied."""
+        Z = np.repeat(zg[:, None], U.size, axis=1)
+        UU = np.repeat(U[None, :], nz, axis=0)
+        d, c = _arcs(problem, Z, UU, np.full(Z.shape, k))
+        if problem.soe_dependent_bounds:
+            zn = np.clip(Z + d, z0g, z1g)
+            lo_n = np.interp(zn, zg, lo_z)
+            hi_n = np.interp(zn, zg, hi_z)
+            ok = (UU >= np.maximum(lo_z[:, None], lo_n) - 1e-6) & (UU <= np.minimum(hi_z[:, None], hi_n) + 1e-6)
+            c = np.where(ok, c, BIG)
+        return _mark(d, c, BIG)
+
+    # -- terminal cost-to-go --------------------------------------------------------------
+    last = N - 1
+    if fixed:
+        V[N] = BIG
+        V[N][np.argmin(np.abs(zg - target))] = 0.0
+        # exact landing from every grid state: invert the monotone SOE increment of the last step
+        Uf = np.linspace(problem.P_lo_W[last], problem.P_hi_W[last], _LANDING_POINTS)
+        if separable:
+            d, c = _arcs(problem, np.full(Uf.size, target), Uf, np.full(Uf.size, last))
+            d, c = _mark(d, c, BIG)
+            arc_count += Uf.size
+            good = c < BIG / 2
+            d, c = d[good], c[good]
+            need = target - zg
+            order = np.argsort(d)
+            ok = (need >= d.min() - 1e-15) & (need <= d.max() + 1e-15)
+            V[last] = np.where(ok, np.interp(need, d[order], c[order]), BIG)
+        else:
+            d, c = general_arcs(last, np.linspace(problem.P_lo_W[last], problem.P_hi_W[last], 4 * M))
+            arc_count += d.size
+            V[last] = BIG
+            for i in range(nz):
+                good = c[i] < BIG / 2
+                if good.sum() >= 2:
+                    di, ci = d[i][good], c[i][good]
+                    order = np.argsort(di)
+                    need = target - zg[i]
+                    if di.min() - 1e-15 <= need <= di.max() + 1e-15:
+                        V[last, i] = np.interp(need, di[order], ci[order])
+        soft[last] = _soften(V[last], zg, BIG)
+        soft[N] = True
+        soft[N][np.argmin(np.abs(zg - target))] = False
+        k_end = last
+    else:
+        V[N] = np.asarray(problem.mapped("terminal", nz)(row(zg))).ravel()
+        V[N] = np.where(np.isfinite(V[N]), V[N], BIG)
+        soft[N] = _soften(V[N], zg, BIG)
+        k_end = N
+
+    # -- backward recursion ---------------------------------------------------------------
+    prog = _Progress(k_end, "DP backward", quiet)
+    out = np.empty(nz)
+    k1 = k_end
+    while k1 > 0:
+        k0 = max(0, k1 - _CHUNK_STEPS)
+        U = _controls(problem, k0, k1, M)
+        if separable:
+            steps = np.repeat(np.arange(k0, k1)[:, None], M, axis=1)
+            d, c = _arcs(problem, np.full(U.shape, target), U, steps)
+            d, c = _mark(d, c, BIG)
+            arc_count += d.size
+            for k in range(k1 - 1, k0 - 1, -1):
+                K.backward_separable(V[k + 1], z0g, dz, d[k - k0], c[k - k0], out)
+                V[k] = out
+                soft[k] = _soften(V[k], zg, BIG)
+                prog.update(k_end - k)
+        else:
+            for k in range(k1 - 1, k0 - 1, -1):
+                d, c = general_arcs(k, U[k - k0])
+                arc_count += d.size
+                K.backward_general(V[k + 1], z0g, dz, d, c, out)
+                V[k] = out
+                soft[k] = _soften(V[k], zg, BIG)
+                prog.update(k_end - k)
+        k1 = k0
+    t_back = time.perf_counter()
+
+    v0 = K.value_at(V[0], z0g, dz, problem.zeta_initial)
+    if v0 >= BIG / 2 or K.value_at(soft[0].astype(np.float64), z0g, dz, problem.zeta_initial) > 0.5:
+        raise SolverError(
+            f"dynamic programming found no feasible trajectory from zeta0 = {problem.zeta_initial} "
+            f"on the {nz}-point SOE grid (the cost-to-go is infeasible there); refine grid_soe or "
+            "check the SOE bounds and the final-SOE target",
+            status="infeasible_on_grid",
+        )
+
+    # -- forward pass on the continuous model ------------------------------------------------
+    prog = _Progress(N, "DP forward", quiet)
+    zeta = np.empty(N + 1)
+    P = np.empty(N)
+    zeta[0] = problem.zeta_initial
+    n_free = last if fixed else N  # steps chosen against the cost-to-go
+    if separable:
+        # the arcs do not depend on the state: choose along whole chunks in compiled code,
+        # then again among the candidates plus a local refinement around each first choice
+        for k0 in range(0, n_free, _CHUNK_STEPS):
+            k1 = min(n_free, k0 + _CHUNK_STEPS)
+            U = _controls(problem, k0, k1, M)
+            steps = np.repeat(np.arange(k0, k1)[:, None], M, axis=1)
+            d, c = _mark(*_arcs(problem, np.full(U.shape, target), U, steps), BIG)
+            m = np.empty(k1 - k0, dtype=np.int64)
+            zs = np.empty(k1 - k0)
+            fail = K.forward_separable(V, k0, z0g, dz, zeta[k0], d, c, m, zs)
+            if fail < 0:
+                rows = np.arange(k1 - k0)
+                a_ = U[rows, np.maximum(m - 1, 0)]
+                b_ = U[rows, np.minimum(m + 1, M - 1)]
+                Ur = a_[:, None] + (b_ - a_)[:, None] * np.linspace(0.0, 1.0, _REFINE_POINTS)[None, :]
+                stepsr = np.repeat(np.arange(k0, k1)[:, None], _REFINE_POINTS, axis=1)
+                dr, cr = _mark(*_arcs(problem, np.full(Ur.shape, target), Ur, stepsr), BIG)
+                U = np.hstack([U, Ur])
+                d, c = np.hstack([d, dr]), np.hstack([c, cr])
+                arc_count += Ur.size
+                fail = K.forward_separable(V, k0, z0g, dz, zeta[k0], d, c, m, zs)
+            if fail >= 0:
+                raise SolverError(
+                    f"dynamic programming: no feasible control at step {fail} (t = {problem.t_s[fail]:g} s) "
+                    f"on the forward pass; the SOE grid is too coarse for this problem (grid_soe={nz})",
+                    status="infeasible_forward",
+                )
+            arc_count += k1 - k0
+            P[k0:k1] = U[np.arange(k1 - k0), m]
+            zeta[k0 + 1:k1 + 1] = zs
+            prog.update(k1)
+    else:
+        step_fn = problem.mapped("rk4_step", 1)
+        for k in range(n_free):
+            zk = zeta[k]
+            U = _controls(problem, k, k + 1, M)[0]
+            d, c = _mark(*_arcs(problem, np.full(M, zk), U, np.full(M, k)), BIG)
+            m, best = K.choose(V[k + 1], z0g, dz, zk, d, c)
+            if m < 0:
+                raise SolverError(
+                    f"dynamic programming: no feasible control at step {k} (t = {problem.t_s[k]:g} s) "
+                    f"from zeta = {zk:.6f}; the SOE grid is too coarse for this problem (grid_soe={nz})",
+                    status="infeasible_forward",
+                )
+            a_, b_ = U[max(m - 1, 0)], U[min(m + 1, M - 1)]
+            Ur = np.linspace(a_, b_, _REFINE_POINTS)
+            dr, cr = _mark(*_arcs(problem, np.full(Ur.size, zk), Ur, np.full(Ur.size, k)), BIG)
+            mr, best_r = K.choose(V[k + 1], z0g, dz, zk, dr, cr)
+            P[k] = Ur[mr] if (mr >= 0 and best_r <= best) else U[m]
+            arc_count += M + _REFINE_POINTS
+            zn, _, _ = step_fn(zk, P[k], problem.P_bus_W[k] + _brake(problem, k, P[k]), problem.t_s[k],
+                               problem.h_s[k], problem.exogenous()[:, k])
+            zeta[k + 1] = float(zn)
+            prog.update(k + 1)
+    if fixed:
+        P[last] = _land(problem, zeta[last], target, last)
+        zn, _, _ = problem.mapped("rk4_step", 1)(
+            zeta[last], P[last], problem.P_bus_W[last] + _brake(problem, last, P[last]),
+            problem.t_s[last], problem.h_s[last], problem.exogenous()[:, last])
+        zeta[N] = float(zn)
+    t_fwd = time.perf_counter()
+
+    lam = _costate(problem, np.where(soft, BIG, V), zg, dz, zeta, BIG)
+    # the co-state is resolved where the two cells around the state are free of penalties
+    cell = np.clip(np.floor((zeta - z0g) / dz).astype(int), 0, nz - 2)
+    resolved = np.ones(N + 1, dtype=bool)
+    for off in (-1, 0, 1, 2):
+        idx = np.clip(cell + off, 0, nz - 1)
+        inside = (cell + off >= 0) & (cell + off <= nz - 1)
+        resolved &= inside & ~soft[np.arange(N + 1), idx]
+    # before a fixed final SOE, the closing stretch with the control on a bound to the end has a
+    # cost-to-go with a kink along the trajectory: the co-state is not identified there
+    if fixed:
+        span = np.maximum(problem.P_hi_W - problem.P_lo_W, 1.0)
+        on_bound = (np.minimum(P - problem.P_lo_W, problem.P_hi_W - P) <= 1e-3 * span)
+        on_bound[last] = True
+        free_steps = np.flatnonzero(~on_bound)
+        tail = free_steps[-1] + 1 if free_steps.size else 0
+        resolved[tail + 1:] = False
+    grams = problem.formulation.grams_per_unit(problem)
+    brake = problem.P_brake_fixed_W.copy()
+    if problem.brake_steps.size:
+        brake = np.array([_brake(problem, k, P[k]) for k in range(N)]) + problem.P_brake_fixed_W
+    v_mb = V.nbytes / 2**20
+    extra = {
+        "grid_soe": nz,
+        "grid_control": M,
+        "separable": bool(separable),
+        "arc_evaluations": int(arc_count),
+        "backward_s": t_back - t0,
+        "forward_s": t_fwd - t_back,
+        "arcs_per_s": float(arc_count / max(t_fwd - t0, 1e-12)),
+        "interpolations": int(k_end) * nz * M,
+        "memory_value_function_MB": v_mb + soft.nbytes / 2**20,
+        "peak_rss_MB": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
+        "cost_to_go_g": float(v0) * grams,
+    }
+    return build_solution(
+        problem,
+        "dp",
+        zeta,
+        P,
+        lam * grams,
+        P_brake_W=brake,
+        lambda_resolved=resolved,
+        status="optimal_on_grid",
+        success=True,
+        iterations=0,
+        transcription_s=0.0,
+        solve_s=t_fwd - t0,
+        extra=extra,
+    )
+
+
+def _brake(problem, k, P):
+    """Friction-brake power on step k (beyond the fixed part) for storage power P."""
+    if problem.brake_max_W[k] <= 0:
+        return 0.0
+    need = max(0.0, problem.model.genset.power_min_W + P - problem.P_req_W[k])
+    return min(need, problem.brake_max_W[k])
+
+
+def _land(problem, z, target, k):
+    """The control of step k that ends exactly on ``target`` from ``z`` (bisection on the model)."""
+    lo, hi = problem.P_lo_W[k], problem.P_hi_W[k]
+    f = problem.mapped("rk4_step", 1)
+
+    def end(P):
+        zn, _, _ = f(z, P, problem.P_bus_W[k] + _brake(problem, k, P), problem.t_s[k], problem.h_s[k],
+                     problem.exogenous()[:, k])
+        return float(zn)
+
+    e_lo, e_hi = end(lo), end(hi)  # the SOE falls as P rises: e_lo >= e_hi
+    if not e_hi - 1e-12 <= target <= e_lo + 1e-12:
+        raise SolverError(
+            f"dynamic programming: the final SOE target {target} is out of reach in the last step "
+            f"from zeta = {z:.6f} (reachable [{e_hi:.6f}, {e_lo:.6f}]); refine grid_soe",
+            status="infeasible_landing",
+        )
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        if end(mid) > target:
+            lo = mid
+        else:
+            hi = mid
+    return 0.5 * (lo + hi)
+
+
+def _costate(problem, V, zg, dz, zeta, BIG):
+    """dV_k/dzeta at the trajectory's states (cost units), from the stored cost-to-go."""
+    N = problem.n_steps
+    nz = zg.size
+    fin = V < BIG / 2
+    # node slopes: central differences where both neighbours are finite, one-sided otherwise
+    fwd = np.full(V.shape, np.nan)
+    bwd = np.full(V.shape, np.nan)
+    ok_f = fin[:, 1:] & fin[:, :-1]
+    diff = np.where(ok_f, (V[:, 1:] - np.where(ok_f, V[:, :-1], 0.0)) / dz, np.nan)
+    fwd[:, :-1] = diff
+    bwd[:, 1:] = diff
+    slope = np.where(np.isfinite(fwd) & np.isfinite(bwd), 0.5 * (fwd + bwd), np.where(np.isfinite(fwd), fwd, bwd))
+    lam = np.empty(N + 1)
+    for k in range(N + 1):
+        s = slope[k]
+        good = np.isfinite(s)
+        if not good.any():
+            lam[k] = np.nan
+            continue
+        lam[k] = np.interp(zeta[k], zg[good], s[good])
+    if problem.formulation.final_soe == "free":
+        zf = ca.SX.sym("zf")
+        g = ca.Function("dphi", [zf], [ca.gradient(problem.functions()["terminal"](zf), zf)])
+        lam[N] = float(g(zeta[N]))
+    else:
+        lam[N] = lam[N - 1]
+    # a step whose cost-to-go has no finite slope (a single feasible node) takes its neighbour's value
+    bad = ~np.isfinite(lam)
+    if bad.any():
+        idx = np.flatnonzero(~bad)
+        if idx.size == 0:
+            lam[:] = 0.0
+        else:
+            lam[bad] = np.interp(np.flatnonzero(bad), idx, lam[idx])
+    return lam

@@ -1,0 +1,160 @@
+"""Numpy evaluation of CasADi SX Functions: the same model, on whole arrays at numpy speed.
+
+:func:`numpy_function` reads the algorithm of an SX Function (its list of scalar
+instructions) and writes it out as straight-line Python over numpy arrays. The result
+evaluates the *same* expression graph as CasADi -- nothing is re-derived by hand -- on
+inputs of any (broadcastable) shape, which is what grid methods (dynamic programming,
+ECMS sweeps) need: CasADi's own ``Function.map`` pays for converting every array to a
+DM and back, which dominates on hundreds of thousands of points.
+
+Examples
+--------
+>>> import casadi as ca, numpy as np
+>>> x = ca.SX.sym("x"); y = ca.SX.sym("y", 2)
+>>> f = ca.Function("f", [x, y], [ca.sqrt(x) * y[1] + ca.fmax(y[0], 0), x**2])
+>>> g = numpy_function(f)
+>>> a, b = g(np.array([1.0, 4.0]), np.array([[-1.0, 2.0], [3.0, 3.0]]))
+>>> a.tolist(), b.tolist()
+([3.0, 8.0], [1.0, 16.0])
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+
+__all__ = ["numpy_function"]
+
+_BINARY = {
+    ca.OP_ADD: "({a} + {b})",
+    ca.OP_SUB: "({a} - {b})",
+    ca.OP_MUL: "({a} * {b})",
+    ca.OP_DIV: "({a} / {b})",
+    ca.OP_POW: "np.power({a}, {b})",
+    ca.OP_CONSTPOW: "np.power({a}, {b})",
+    ca.OP_FMIN: "np.minimum({a}, {b})",
+    ca.OP_FMAX: "np.maximum({a}, {b})",
+    ca.OP_LT: "np.less({a}, {b}).astype(float)",
+    ca.OP_LE: "np.less_equal({a}, {b}).astype(float)",
+    ca.OP_EQ: "np.equal({a}, {b}).astype(float)",
+    ca.OP_NE: "np.not_equal({a}, {b}).astype(float)",
+    ca.OP_AND: "np.logical_and({a} != 0, {b} != 0).astype(float)",
+    ca.OP_OR: "np.logical_or({a} != 0, {b} != 0).astype(float)",
+    ca.OP_IF_ELSE_ZERO: "np.where({a} != 0, {b}, 0.0)",
+    ca.OP_ATAN2: "np.arctan2({a}, {b})",
+    ca.OP_FMOD: "np.fmod({a}, {b})",
+    ca.OP_COPYSIGN: "np.copysign({a}, {b})",
+    ca.OP_HYPOT: "np.hypot({a}, {b})",
+}
+_UNARY = {
+    ca.OP_ASSIGN: "{a}",
+    ca.OP_NEG: "(-{a})",
+    ca.OP_SQ: "({a} * {a})",
+    ca.OP_TWICE: "(2.0 * {a})",
+    ca.OP_INV: "(1.0 / {a})",
+    ca.OP_SQRT: "np.sqrt({a})",
+    ca.OP_EXP: "np.exp({a})",
+    ca.OP_LOG: "np.log({a})",
+    ca.OP_SIN: "np.sin({a})",
+    ca.OP_COS: "np.cos({a})",
+    ca.OP_TAN: "np.tan({a})",
+    ca.OP_ASIN: "np.arcsin({a})",
+    ca.OP_ACOS: "np.arccos({a})",
+    ca.OP_ATAN: "np.arctan({a})",
+    ca.OP_SINH: "np.sinh({a})",
+    ca.OP_COSH: "np.cosh({a})",
+    ca.OP_TANH: "np.tanh({a})",
+    ca.OP_ASINH: "np.arcsinh({a})",
+    ca.OP_ACOSH: "np.arccosh({a})",
+    ca.OP_ATANH: "np.arctanh({a})",
+    ca.OP_FABS: "np.abs({a})",
+    ca.OP_SIGN: "np.sign({a})",
+    ca.OP_FLOOR: "np.floor({a})",
+    ca.OP_CEIL: "np.ceil({a})",
+    ca.OP_NOT: "np.logical_not({a} != 0).astype(float)",
+    ca.OP_LOG1P: "np.log1p({a})",
+    ca.OP_EXPM1: "np.expm1({a})",
+}
+_OP_NAMES = {getattr(ca, n): n for n in dir(ca) if n.startswith("OP_")}
+
+
+def numpy_function(f: ca.Function):
+    """Translate the SX Function ``f`` into a numpy function of the same inputs and outputs.
+
+    Each input is given as an array whose leading axis runs over the input's nonzeros (omit
+    the axis for a scalar input); the trailing shapes must broadcast. Returns a tuple of
+    outputs, each ``(nnz, ...)`` or ``(...)`` for scalars. Raises ``NotImplementedError``
+    for an operation the translator does not know (e.g. a call to an external function).
+    """
+    if not f.is_a("SXFunction"):
+        f = f.expand()
+    lines = ["def _f(*args):"]
+    n_in = f.n_in()
+    for i in range(n_in):
+        lines.append(f"    x{i} = np.asarray(args[{i}], dtype=float)")
+    outs = {}
+    for k in range(f.n_instructions()):
+        op = f.instruction_id(k)
+        o = f.instruction_output(k)
+        i = f.instruction_input(k)
+        if op == ca.OP_CONST:
+            lines.append(f"    w{o[0]} = {float(f.instruction_constant(k))!r}")
+        elif op == ca.OP_INPUT:
+            nnz = f.nnz_in(i[0])
+            src = f"x{i[0]}" if nnz == 1 and f.size1_in(i[0]) * f.size2_in(i[0]) == 1 else f"x{i[0]}[{i[1]}]"
+            lines.append(f"    w{o[0]} = {src}")
+        elif op == ca.OP_OUTPUT:
+            # work variables are reused: capture the value now
+            name = f"o{o[0]}_{o[1]}"
+            lines.append(f"    {name} = w{i[0]}")
+            outs[(o[0], o[1])] = name
+        elif op in _BINARY:
+            lines.append(f"    w{o[0]} = " + _BINARY[op].format(a=f"w{i[0]}", b=f"w{i[1]}"))
+        elif op in _UNARY:
+            lines.append(f"    w{o[0]} = " + _UNARY[op].format(a=f"w{i[0]}"))
+        else:
+            raise NotImplementedError(
+                f"numpy_function: CasADi operation {_OP_NAMES.get(op, op)} in '{f.name()}' is not "
+                "supported; write the model with elementary operations (no external calls)"
+            )
+    ret = []
+    for j in range(f.n_out()):
+        nnz = f.nnz_out(j)
+        items = [outs.get((j, q), "0.0") for q in range(nnz)]
+        if f.numel_out(j) == 1:
+            ret.append(f"_b({items[0] if items else '0.0'}, args)")
+        else:
+            ret.append("np.stack([" + ", ".join(f"_b({it}, args)" for it in items) + "])")
+    lines.append("    return (" + ", ".join(ret) + ",)")
+    src = "\n".join(lines)
+    ns = {"np": np, "_b": _broadcast}
+    with np.errstate(all="ignore"):
+        exec(compile(src, f"<numpy_function {f.name()}>", "exec"), ns)  # noqa: S102 - generated from the SX graph
+    fn = ns["_f"]
+
+    def evaluate(*args):
+        if len(args) != n_in:
+            raise TypeError(f"{f.name()} takes {n_in} inputs, got {len(args)}")
+        with np.errstate(all="ignore"):
+            return fn(*args)
+
+    evaluate.__name__ = f.name()
+    evaluate.__doc__ = f"numpy evaluation of the CasADi Function {f.name()!r}:\n{f}"
+    evaluate.source = src
+    return evaluate
+
+
+def _broadcast(value, args):
+    """Give constant outputs the broadcast shape of the (per-point) inputs."""
+    value = np.asarray(value, dtype=float)
+    shapes = [np.shape(a) for a in args]
+    # trailing point shape: for multi-row inputs drop the leading nonzero axis
+    pts = []
+    for a, s in zip(args, shapes):
+        a = np.asarray(a)
+        pts.append(s[1:] if a.ndim >= 2 and s[0] > 1 else s)
+    try:
+        shape = np.broadcast_shapes(*pts, value.shape)
+    except ValueError:
+        shape = value.shape
+    return np.broadcast_to(value, shape).copy() if value.shape != shape else value

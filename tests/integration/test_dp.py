@@ -1,0 +1,110 @@
+"""Dynamic programming: the benchmark every other method is measured against."""
+
+import numpy as np
+import pytest
+
+import hevoc
+from conftest import COMPOSITE, COMPOSITE_COST_G, COMPOSITE_ZETA_FINAL, solved
+
+
+@pytest.fixture(scope="module")
+def udds_dp():
+    return hevoc.solve(hevoc.load_problem("ecocar_phev", cycle="udds", mode="cs"), method="dp")
+
+
+def test_udds_cs_default_grid_within_target(udds_dp, udds_cs):
+    """Issue target: at the default grid, no more than 0.05 % above the collocation optimum and never
+    below it by more than the collocation's own error (here the collocation NLP is exact for the
+    continuous problem up to Ipopt's tolerance, 1e-10 relative)."""
+    gap = udds_dp.fuel_g / udds_cs.fuel_g - 1
+    assert -1e-8 <= gap <= 5e-4
+    assert udds_dp.zeta_final == pytest.approx(0.35, abs=1e-10)  # exact landing, no SOE snapping
+    assert udds_dp.soe_model_error < 1e-12  # forward pass = the continuous model
+    assert udds_dp.separable and udds_dp.grid_soe == 601 and udds_dp.grid_control == 201
+    s = udds_dp.summary()
+    for key in ("memory_value_function_MB", "peak_rss_MB", "arc_evaluations", "arcs_per_s"):
+        assert s[key] > 0
+
+
+def test_gap_shrinks_as_the_grid_is_refined(udds_cs):
+    p = hevoc.load_problem("ecocar_phev", cycle="udds", mode="cs")
+    gaps = [hevoc.solve(p, method="dp", grid_soe=n, grid_control=m).fuel_g - udds_cs.fuel_g
+            for n, m in ((101, 51), (201, 101), (401, 201))]
+    assert all(g >= -1e-6 for g in gaps)
+    assert gaps[0] > gaps[1] > gaps[2]
+
+
+def test_plugin_composite_cost_final_soe_and_costate_jump(composite_cd):
+    p = hevoc.load_problem("ecocar_phev", cycle=COMPOSITE, mode="cd")
+    dp = hevoc.solve(p, method="dp")
+    assert dp.cost_g == pytest.approx(composite_cd.cost_g, rel=1e-3)  # issue: 0.1 %
+    assert dp.cost_g >= composite_cd.cost_g - 1e-6 * COMPOSITE_COST_G
+    assert dp.zeta_final == pytest.approx(COMPOSITE_ZETA_FINAL, abs=5e-4)
+    lam = dp.table["lambda_g"].to_numpy()
+    zeta = dp.table["zeta"].to_numpy()
+    assert lam[-1] == pytest.approx(-821.80, abs=0.01)  # dphi/dzeta at tf (4.78)
+    # the jump: constant near -2209.5 until zeta reaches zeta_min, then the higher plateau that
+    # collocation finds (-1559 g) from where zeta touches the bound
+    lc = composite_cd.table["lambda_g"].to_numpy()
+    jump_col = np.flatnonzero(np.abs(np.diff(lc)) > 1.0)[0]
+    first = np.flatnonzero(zeta <= 0.3 + 2e-3)[0]
+    assert abs(first - jump_col) < 40
+    assert np.median(lam[200:first - 200]) == pytest.approx(-2209.5, rel=0.02)
+    assert np.median(lam[jump_col + 20:jump_col + 90]) == pytest.approx(lc[jump_col + 50], rel=0.02)
+    assert np.all(np.abs(np.diff(lam[200:first - 200])) < 0.02 * 2209.5)  # no spurious jump before
+
+
+@pytest.mark.parametrize("cycle", ["udds", "hwfet", "us06"])
+def test_dp_costate_agrees_with_collocation(cycle):
+    """Issue target: within 2 % wherever no SOE bound is active. 'Active' for the grid means within
+    five grid cells of an SOE bound, and in the last 5 % of a charge-sustaining horizon (the final
+    SOE is a bound at tf: there DP resolves it by charging at the very end, which costs less than
+    its grid resolution, and its cost-to-go has a kink along the trajectory)."""
+    p = hevoc.load_problem("ecocar_phev", cycle=cycle, mode="cs")
+    col = solved(cycle, "cs")
+    dp = hevoc.solve(p, method="dp")
+    lc, ld = col.table["lambda_g"].to_numpy(), dp.table["lambda_g"].to_numpy()
+    zc, zd = col.table["zeta"].to_numpy(), dp.table["zeta"].to_numpy()
+    cells = 5 * (p.zeta_max - p.zeta_min) / (dp.grid_soe - 1)
+    k = np.arange(p.n_steps + 1)
+    ok = (
+        dp.table["lambda_resolved"].to_numpy()
+        & (np.minimum(zc, zd) > p.zeta_min + cells)
+        & (np.maximum(zc, zd) < p.zeta_max - cells)
+        & (k < 0.95 * p.n_steps)
+    )
+    assert ok.sum() > 0.5 * p.n_steps
+    np.testing.assert_allclose(ld[ok], lc[ok], rtol=0.02)
+
+
+def test_free_final_soe_with_terminal_cost():
+    p = hevoc.load_problem("ecocar_phev", cycle="udds", mode="cd")
+    col, dp = hevoc.solve(p), hevoc.solve(p, method="dp")
+    assert dp.cost_g == pytest.approx(col.cost_g, rel=1e-4)
+    assert dp.lambda_final_g == pytest.approx(-821.80, abs=0.01)
+
+
+def test_custom_cost_and_soe_dependent_model():
+    """A zeta-dependent V_oc takes the general (non-separable) path; DP still matches collocation."""
+    from test_solver_behaviour import voc_problem
+
+    p = voc_problem(cycle="us06")
+    col = hevoc.solve(p)
+    dp = hevoc.solve(p, method="dp", grid_soe=201, grid_control=61)
+    assert not dp.separable
+    assert dp.cost_g == pytest.approx(col.cost_g, rel=2e-3)
+    assert dp.cost_g >= col.cost_g * (1 - 1e-6)
+
+
+def test_no_nan_or_inf_leaks(udds_dp):
+    tab = udds_dp.table.iloc[:-1]
+    assert np.all(np.isfinite(tab.drop(columns=["lambda_resolved"]).to_numpy(dtype=float)))
+    assert np.isfinite(udds_dp.table["lambda_g"]).all()
+
+
+def test_bad_grid_options():
+    p = hevoc.load_problem("ecocar_phev", cycle="us06", mode="cs")
+    with pytest.raises(hevoc.ParameterError, match="grid_soe must be >= 3, got 2"):
+        hevoc.solve(p, method="dp", grid_soe=2)
+    with pytest.raises(hevoc.UnknownKeyError, match="did you mean 'grid_soe'"):
+        hevoc.solve(p, method="dp", grid_so=100)
