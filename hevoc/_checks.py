@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import difflib
 import math
+import numbers
 from collections.abc import Iterable, Mapping
 
 from .errors import ParameterError, UnknownKeyError
@@ -70,8 +71,8 @@ def nonnegative(value, name: str) -> float:
 
 def positive_int(value, name: str) -> int:
     """Return ``value`` as an int, raising unless it is an integer >= 1."""
-    if isinstance(value, bool) or not isinstance(value, (int,)) and not (
-        isinstance(value, float) and value.is_integer()
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral) and not (
+        isinstance(value, numbers.Real) and float(value).is_integer()
     ):
         raise ParameterError(f"{name} must be an integer >= 1, got {value!r}")
     if int(value) < 1:

@@ -7,9 +7,9 @@ storage power) piecewise constant over each cycle step:
     Defect per mesh interval ``x_{j+1} - x_j - sum_s h_s/2 (f(x_s, u_s) + f(x_{s+1}, u_s))``
     and the same rule for the running cost. By default one mesh interval per cycle
     step; ``intervals_per_step=n`` splits each step in ``n`` (finer);
-    ``steps_per_interval=m`` spans ``m`` steps per interval (coarser), the states
-    inside an interval being the linear interpolation of its end nodes (so the state
-    bounds, imposed at the nodes, hold everywhere).
+    ``steps_per_interval=m`` spans ``m`` steps per interval (coarser): the rates inside an
+    interval are evaluated at the linear interpolation of its end nodes, and the SOE bounds
+    are imposed at every cycle node on the states the step increments accumulate to.
 ``radau``
     Radau IIA collocation of degree ``d`` (1 to 5, order ``2d - 1``) in each mesh interval
     (one per step, or ``intervals_per_step`` per step): ``sum_r C_{r,j} x_r - h f(x_j, u) = 0``
@@ -195,6 +195,16 @@ class _Transcription:
                 A[k, j] += 1 - a
                 A[k, j + 1] += a
             self.A = ca.sparsify(ca.DM(A))
+            # cumulative-increment states at every cycle node (see build)
+            start_pick = np.zeros((N + 1, self.M))
+            cumulate = np.zeros((N + 1, N))
+            for k in range(N + 1):
+                j = min(np.searchsorted(nodes, k, side="right") - 1, self.M - 1)
+                start_pick[k, j] = 1.0
+                cumulate[k, nodes[j]:k] = 1.0
+            self.start_pick = ca.sparsify(ca.DM(start_pick))
+            self.cumulate = ca.sparsify(ca.DM(cumulate))
+            self.inner_nodes = np.setdiff1d(np.arange(N + 1), nodes)
             self.row_interval = np.minimum(interval_of_step.tolist() + [self.M - 2], self.M - 2)
             self.interval_t0 = t[nodes[:-1]]
             self.interval_t1 = t[nodes[1:]]
@@ -211,7 +221,8 @@ class _Transcription:
             self.interval_t1 = self.sub_t + self.sub_h
         self.S = self.sub_h.size
         self.D = problem.model.energy_J / (_KW * float(np.mean(self.sub_h)))
-        self.signature = (transcription, self.d, self.n, self.m, N, problem.brake_steps.size)
+        self.signature = (transcription, self.d, self.n, self.m, N, problem.brake_steps.size,
+                          problem.soe_dependent_bounds)
 
     # -- sizes ------------------------------------------------------------------------------
     def n_states(self) -> int:
@@ -299,6 +310,10 @@ class _Transcription:
                 xl, xr = xhat[:-1].T, xhat[1:].T
             incr, cost, path = F(xl, xr, u_sub, bus_sub, row(self.sub_t), row(self.sub_h), exo_sub)
             if self.A is not None:
+                # states at the cycle nodes inside a coarse interval: the interval's start node
+                # plus the step increments so far; the SOE bounds are imposed on them too (the
+                # straight line between mesh nodes would satisfy the bounds whatever the steps do)
+                self.coarse_nodes = ca.mtimes(self.start_pick, X) + ca.mtimes(self.cumulate, incr.T)
                 Sm = np.zeros((self.M - 1, self.S))
                 Sm[self.interval_of_sub, np.arange(self.S)] = 1.0
                 incr = ca.mtimes(incr, ca.sparsify(ca.DM(Sm)).T)
@@ -318,6 +333,12 @@ class _Transcription:
             g.append(gen)
             lbg.append(np.full(nb, p.model.genset.power_min_W / _KW))
             ubg.append(np.full(nb, p.model.genset.power_max_W / _KW))
+        if self.kind == "trapezoidal" and self.A is not None:
+            inner = self.inner_nodes
+            g.append(self.coarse_nodes[inner.tolist()])
+            lbg.append(np.full(inner.size, p.zeta_min))
+            ubg.append(np.full(inner.size, p.zeta_max))
+            self.coarse_fn = ca.Function("coarse_nodes", [ca.vertcat(X, U, B)], [self.coarse_nodes])
         if path.numel():
             g.append(ca.reshape(path, path.numel(), 1))
             lbg.append(np.zeros(path.numel()))
@@ -399,7 +420,6 @@ class _Transcription:
             brake[p.brake_steps] = w[ns + N:] * _KW
         nu = lam_g[: self.n_defects]
         scale = self.D * objective_scale
-        fn = p.functions()
         rows = np.arange(N + 1)
         u_row = np.concatenate([u, [u[-1]]])
         bus = p.P_req_W + brake
@@ -411,7 +431,7 @@ class _Transcription:
             if self.A is None:
                 zeta_rows = x[rows * self.n]
             else:
-                zeta_rows = np.asarray(ca.mtimes(self.A, ca.DM(x))).ravel()
+                zeta_rows = np.asarray(self.coarse_fn(w)).ravel()
             j = np.asarray(self.row_interval, dtype=int)
             t_mid = 0.5 * (self.interval_t0[j] + self.interval_t1[j])
             lam_j = lam_int[j]
@@ -448,8 +468,8 @@ _IPOPT_DEFAULTS = {
     "linear_solver": "mumps",
     "print_level": 0,
     "sb": "yes",
-    # Ipopt relaxes bounds by 1e-8 while iterating; project the result back so the state
-    # bounds hold exactly at every collocation point
+    # Ipopt relaxes bounds by 1e-8 while iterating; project the returned point back into the
+    # variable bounds (the re-simulated SOE can still differ from the bounds by that order)
     "honor_original_bounds": "yes",
 }
 

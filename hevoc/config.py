@@ -23,7 +23,7 @@ import tomllib
 from collections.abc import Sequence
 
 from . import cycles as _cycles
-from ._checks import check_choice, nearest, reject_unknown
+from ._checks import check_choice, finite, nearest, reject_unknown
 from .components import AffineGenset, Battery, Traction, Vehicle
 from .errors import ParameterError
 from .formulations import ChargeSustaining, PlugIn, Prices, SoeCorrected
@@ -159,6 +159,15 @@ def load_problem(
     for key in ("zeta_min", "zeta_max", "zeta_initial"):
         if key not in soe:
             raise ParameterError(f"{where} [modes.{mode}] needs {key}")
+    if "zeta_full" in soe:
+        if mode != "cd" and formulation is None:
+            raise ParameterError(
+                f"zeta_full (the SOE after recharging) belongs to the plug-in cost of mode 'cd'; "
+                f"mode '{mode}' has no use for it"
+            )
+        zf = finite(soe["zeta_full"], "zeta_full")
+        if not 0 <= zf <= 1:
+            raise ParameterError(f"zeta_full must lie in [0, 1], got {soe['zeta_full']!r}")
     model = build_model(data)
     if formulation is None:
         if mode == "cs":
@@ -169,7 +178,11 @@ def load_problem(
             formulation = PlugIn(_build(Prices, data["prices"], f"{where} [prices]"), soe.get("zeta_full"))
         else:
             formulation = SoeCorrected()
-    elif "zeta_full" in soe and getattr(formulation, "zeta_full", "n/a") is None:
+    elif "zeta_full" in soe:
+        if getattr(formulation, "zeta_full", "n/a") == "n/a":
+            raise ParameterError(
+                f"zeta_full was given but the formulation {formulation!r} takes no zeta_full"
+            )
         formulation = dataclasses.replace(formulation, zeta_full=soe["zeta_full"])
     if isinstance(cycle, _cycles.Cycle):
         cyc = cycle

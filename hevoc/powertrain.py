@@ -89,7 +89,10 @@ class SeriesHybrid:
         Used to size the friction-brake slack and to flag steps no SOE can serve.
         """
         zs = np.linspace(zeta_min, zeta_max, n)
-        lo, hi = self.functions()["power_bounds"](zs)
+        table = getattr(self.ress, "voc_table_soe", None)
+        if table is not None:  # the extremes of a piecewise-linear V_oc sit at its breakpoints
+            zs = np.union1d(zs, [z for z in table if zeta_min <= z <= zeta_max])
+        lo, hi = self.functions()["power_bounds"](zs.reshape(1, -1))
         lo = np.asarray(lo).ravel()
         hi = np.asarray(hi).ravel()
         return float(lo.max()), float(lo.min()), float(hi.max())

@@ -326,14 +326,18 @@ class Problem:
         zz = ca.SX.sym("zz", 2)
         lo_c, _ = f["power_bounds"](zz[0])
         _, hi_d = f["power_bounds"](zz[1])
-        nxt = ca.vertcat(
+        # clipped to the SOE bounds: a trajectory cannot leave them, and the model (e.g. a V_oc
+        # table) is only defined inside
+        nxt = ca.fmin(self.zeta_max, ca.fmax(self.zeta_min, ca.vertcat(
             zz[0] + h * f["soe_rate"](zz[0], ca.fmax(bus - gmax, lo_c)),
             zz[1] + h * f["soe_rate"](zz[1], ca.fmin(bus - gmin, hi_d)),
-        )
+        )))
         run = ca.Function("extreme", [zz, bus, h], [nxt]).mapaccum("extremes", self.n_steps)
         out = np.asarray(run(ca.DM([self.zeta_initial] * 2), row(self.P_bus_W), row(self.h_s)))
         z_hi, z_lo = float(out[0, -1]), float(out[1, -1])
         target = self.zeta_initial
+        if not (np.isfinite(z_hi) and np.isfinite(z_lo)):
+            return  # the model is undefined on an extreme policy: leave the verdict to the method
         if not z_lo - 1e-9 <= target <= z_hi + 1e-9:
             raise InfeasibleProblemError(
                 f"charge-sustaining target zeta(tf) = {target} is out of reach on cycle "

@@ -29,7 +29,7 @@ def test_terminal_costate_equals_dphi_dzeta(composite_cd):
     """(4.78): lambda(tf) = dphi/dzeta = -E C_elec / (Q_lhv C_fuel), independent of the cycle."""
     expected = -24.8e6 / 3.6e6 * 0.13 / (0.85 / 780)
     assert expected == pytest.approx(COMPOSITE_LAMBDA_TF_G, abs=0.01)
-    assert composite_cd.lambda_final_g == pytest.approx(expected, rel=1e-3)  # issue: 0.1 %
+    # the issue asks 0.1 %; the mapping is exact up to Ipopt's tolerance
     assert composite_cd.lambda_final_g == pytest.approx(expected, rel=1e-6)
 
 

@@ -32,12 +32,19 @@ def test_ipopt_failure_raises_with_status_and_last_iterate():
     assert isinstance(err.last_iterate, hevoc.Solution) and not err.last_iterate.success
 
 
-def test_coarse_mesh_matches_when_no_state_bound_is_active(udds_cs):
-    p = hevoc.load_problem("ecocar_phev", cycle="udds", mode="cs")
-    coarse = hevoc.solve(p, steps_per_interval=5)
-    assert coarse.nlp_variables < udds_cs.nlp_variables
-    assert coarse.fuel_g == pytest.approx(udds_cs.fuel_g, rel=1e-8)
-    assert coarse.lambda0_g == pytest.approx(udds_cs.lambda0_g, rel=1e-6)
+def test_coarse_mesh_keeps_the_state_bounds_and_the_optimum():
+    """US06 charge-sustaining touches zeta_min: a coarse mesh must still hold the bound at every
+    cycle node (on the states the step increments accumulate to) and, with a constant V_oc where
+    the rates do not depend on zeta, reproduce the optimum to solver tolerance."""
+    p = hevoc.load_problem("ecocar_phev", cycle="us06", mode="cs")
+    fine = hevoc.solve(p)
+    assert fine.table["zeta"].min() == pytest.approx(0.32, abs=1e-7)  # the bound is active
+    for m in (4, 20):
+        coarse = hevoc.solve(p, steps_per_interval=m)
+        assert coarse.nlp_variables < fine.nlp_variables
+        assert coarse.fuel_g == pytest.approx(fine.fuel_g, rel=1e-9)
+        assert coarse.soe_bound_violation < 1e-7  # Ipopt's constraint tolerance, not 1e-3
+        assert coarse.soe_model_error < 1e-8
 
 
 def voc_problem(mode="cs", cycle="udds"):
@@ -49,22 +56,20 @@ def voc_problem(mode="cs", cycle="udds"):
                          zeta_min=0.32, zeta_max=0.38, zeta_initial=0.35)
 
 
-def test_transcriptions_agree_within_discretisation_error_with_soe_dependent_voc():
+def test_transcriptions_agree_with_soe_dependent_voc():
+    """A sloped V_oc makes eps (and the storage limits) depend on zeta: the co-state varies in time.
+    The slope is gentle, so the discretisation error of every transcription stays below the
+    solver's resolution (measured: 3e-11 relative in cost, 7e-8 g in lambda)."""
     p = voc_problem()
     assert p.soe_dependent_bounds
     t1 = hevoc.solve(p, transcription="trapezoidal")
-    t2 = hevoc.solve(p, transcription="trapezoidal", intervals_per_step=2)
     r3 = hevoc.solve(p, transcription="radau", degree=3)
-    # trapezoidal is second order: halving the mesh cuts the error about four times
-    e1, e2 = abs(t1.cost_g - r3.cost_g), abs(t2.cost_g - r3.cost_g)
-    assert e2 < e1 / 2.5 or e1 < 1e-6 * r3.cost_g
-    assert e1 < 1e-4 * r3.cost_g
-    # the co-state now varies in time, and the transcriptions agree on it
+    assert t1.cost_g == pytest.approx(r3.cost_g, rel=1e-9)
     lam1, lam3 = t1.table["lambda_g"].to_numpy(), r3.table["lambda_g"].to_numpy()
-    assert np.ptp(lam3) > 1.0
-    np.testing.assert_allclose(lam1, lam3, rtol=2e-3)
+    assert np.ptp(lam3) > 1.0  # lambda varies in time
+    np.testing.assert_allclose(lam1, lam3, atol=1e-5)
     # re-evaluated on the continuous model, the controls keep the SOE where the NLP put it
-    assert r3.soe_model_error < 1e-6 and t1.soe_model_error < 1e-5
+    assert r3.soe_model_error < 1e-8 and t1.soe_model_error < 1e-8
 
 
 def test_soe_dependent_running_cost_agrees_across_transcriptions():
@@ -76,11 +81,12 @@ def test_soe_dependent_running_cost_agrees_across_transcriptions():
     r2 = hevoc.solve(p, transcription="radau", degree=2)
     t1 = hevoc.solve(p, transcription="trapezoidal")
     t2 = hevoc.solve(p, transcription="trapezoidal", intervals_per_step=2)
+    t4 = hevoc.solve(p, transcription="trapezoidal", intervals_per_step=4)
     assert r2.cost_g == pytest.approx(r3.cost_g, rel=1e-6)
-    e1, e2 = abs(t1.cost_g - r3.cost_g), abs(t2.cost_g - r3.cost_g)
-    assert e2 < e1 and e1 < 1e-4 * r3.cost_g
-    # the co-state (which crosses zero here) converges at second order under mesh refinement
+    e1, e2, e4 = (abs(t.cost_g - r3.cost_g) for t in (t1, t2, t4))
+    assert e2 < e1 / 4 and e4 < e2 / 4 and e1 < 1e-5 * r3.cost_g
+    # the co-state (which crosses zero here) converges at second order: each halving of the mesh
+    # divides its error by about four
     lam = r3.table["lambda_g"].to_numpy()
-    d1 = np.max(np.abs(t1.table["lambda_g"].to_numpy() - lam))
-    d2 = np.max(np.abs(t2.table["lambda_g"].to_numpy() - lam))
-    assert d2 < d1 / 2.5 and d2 < 5e-3 * np.max(np.abs(lam))
+    d1, d2, d4 = (np.max(np.abs(t.table["lambda_g"].to_numpy() - lam)) for t in (t1, t2, t4))
+    assert 3.0 < d1 / d2 < 5.0 and 3.0 < d2 / d4 < 5.0

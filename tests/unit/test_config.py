@@ -120,3 +120,26 @@ def test_exception_hierarchy():
     assert issubclass(hevoc.UnknownKeyError, KeyError)
     assert issubclass(hevoc.SolverError, RuntimeError)
     assert issubclass(hevoc.InfeasibleProblemError, hevoc.HevocError)
+
+
+def test_zeta_full_is_checked():
+    with pytest.raises(ParameterError, match="belongs to the plug-in cost of mode 'cd'"):
+        hevoc.load_problem("ecocar_phev", cycle="udds", mode="cs", zeta_full=0.9)
+    with pytest.raises(ParameterError, match=r"zeta_full must lie in \[0, 1\], got 5.0"):
+        hevoc.load_problem("ecocar_phev", cycle="udds", mode="cd", zeta_full=5.0)
+    p = hevoc.load_problem("ecocar_phev", cycle="udds", mode="cd", zeta_full=0.95)
+    assert p.formulation.zeta_full == 0.95
+
+
+def test_numpy_integers_are_accepted_as_options():
+    import numpy as np
+
+    p = hevoc.load_problem("ecocar_phev", cycle="us06", mode="cs")
+    assert hevoc.solve(p, transcription="radau", degree=np.int64(2)).success
+
+
+def test_reachability_check_stays_inside_the_voc_table(tmp_path):
+    """The extreme-policy check must not leave the SOE range (where a V_oc table is undefined)."""
+    p = variant(tmp_path, "# A V_oc(zeta) table", "voc_table_soe = [0.0, 1.0]\nvoc_table_cell_V = [3.0, 3.6]\n#")
+    prob = hevoc.load_problem(p, cycle="us06", mode="cs")
+    assert prob.model.ress.voc_depends_on_soe

@@ -1,0 +1,49 @@
+"""numpy evaluation of CasADi Functions: identical to CasADi on every Function of a problem."""
+
+import casadi as ca
+import numpy as np
+import pytest
+
+import hevoc
+from hevoc.numeric import numpy_function
+
+
+def random_inputs(f, n, rng):
+    args = []
+    for i in range(f.n_in()):
+        name = f.name_in(i)
+        rows = f.nnz_in(i)
+        if "zeta" in name or name in ("i0",) and f.n_in() <= 2:
+            a = rng.uniform(0.3, 0.4, (rows, n))
+        elif "P" in name:
+            a = rng.uniform(-5e4, 2.5e4, (rows, n))
+        else:
+            a = rng.uniform(0.0, 2.0, (rows, n))
+        args.append(a[0] if rows == 1 else a)
+    return args
+
+
+@pytest.mark.parametrize("voc_table", [False, True])
+def test_matches_casadi_on_every_problem_function(voc_table):
+    from test_solver_behaviour import voc_problem
+
+    p = voc_problem(cycle="us06") if voc_table else hevoc.load_problem("ecocar_phev", cycle="us06", mode="cd")
+    rng = np.random.default_rng(1)
+    n = 257
+    for name, f in p.functions().items():
+        if name in ("simulate",):
+            continue
+        args = random_inputs(f, n, rng)
+        got = numpy_function(f)(*args)
+        want = f.map(n)(*[a.reshape(1, -1) if a.ndim == 1 else a for a in args])
+        want = want if isinstance(want, (list, tuple)) else [want]
+        for g, w in zip(got, want):
+            np.testing.assert_allclose(np.asarray(g).reshape(-1), np.asarray(w).T.reshape(-1) if np.asarray(g).ndim > 1 else np.asarray(w).reshape(-1), rtol=1e-12, atol=1e-12, err_msg=name)
+
+
+def test_unknown_operation_is_reported():
+    x = ca.SX.sym("x")
+    interp = ca.interpolant("t", "linear", [[0.0, 1.0]], [0.0, 2.0])
+    f = ca.Function("f", [x], [interp(x)])
+    with pytest.raises((NotImplementedError, RuntimeError)):
+        numpy_function(f)
