@@ -114,7 +114,7 @@ def _initial_guess(problem):
     affine fuel map and a constant V_oc (PMP with a constant co-state), and a good start otherwise;
     it halves Ipopt's iterations against a load-following guess."""
     f = problem.mapped("soe_rate")
-    lo, hi = problem.P_lo_W, problem.P_hi_W
+    lo, hi = problem.P_lo_W, np.maximum(problem.P_lo_W, problem.P_hi_nobrake_W)
     bus = problem.P_bus_W
     h = problem.h_s
     z0 = problem.zeta_initial
@@ -329,7 +329,7 @@ class _Transcription:
         lbg = [np.zeros(self.n_defects)]
         ubg = [np.zeros(self.n_defects)]
         if nb:
-            gen = (ca.DM(p.P_req_W[p.brake_steps]) + _KW * B - _KW * U[p.brake_steps.tolist()]) / _KW
+            gen = (ca.DM(p.P_bus_W[p.brake_steps]) + _KW * B - _KW * U[p.brake_steps.tolist()]) / _KW
             g.append(gen)
             lbg.append(np.full(nb, p.model.genset.power_min_W / _KW))
             ubg.append(np.full(nb, p.model.genset.power_max_W / _KW))
@@ -375,7 +375,7 @@ class _Transcription:
         if brake_W is None:
             b = np.zeros(self.nb)
         else:
-            b = np.asarray(brake_W, float)[p.brake_steps] / _KW
+            b = np.maximum(0.0, np.asarray(brake_W, float) - p.P_brake_fixed_W)[p.brake_steps] / _KW
         return np.concatenate([x, u, b])
 
     def costate_guess(self, u_steps, zeta_nodes, objective_scale, n_g):
@@ -404,7 +404,19 @@ class _Transcription:
             _, _, wq, _ = radau_coefficients(self.d)
             lam_g[: self.n_defects] = np.tile(-lam * wq / scale, self.S)
         lam_x = np.zeros(self.ns + N + self.nb)
-        lam_x[self.ns:self.ns + N] = -(_KW * p.h_s / objective_scale) * Hp
+        weight = _KW * p.h_s / objective_scale
+        lam_x[self.ns:self.ns + N] = -weight * Hp
+        if self.nb:
+            # brake steps: where the guess runs the genset at its minimum, that constraint carries
+            # the multiplier, and the brake (at zero) the remainder of its cost gradient
+            kb = p.brake_steps
+            gmin = p.model.genset.power_min_W
+            at_min = u_steps[kb] >= p.P_bus_W[kb] - gmin - 1e-6 * np.maximum(1.0, np.abs(p.P_bus_W[kb]))
+            Lbus = np.asarray(p.mapped("running_cost_bus")(zk, row(u_steps), bus, t, ex)).ravel()[kb]
+            mu = np.where(at_min, weight[kb] * Hp[kb], 0.0)
+            lam_g[self.n_defects:self.n_defects + self.nb] = mu
+            lam_x[self.ns + kb] = np.where(at_min, 0.0, lam_x[self.ns + kb])
+            lam_x[self.ns + N:] = -(weight[kb] * Lbus + mu)
         return lam_x, lam_g
 
     # -- results -----------------------------------------------------------------------------
@@ -417,7 +429,7 @@ class _Transcription:
         u = w[ns:ns + N] * _KW
         brake = p.P_brake_fixed_W.copy()
         if nb:
-            brake[p.brake_steps] = w[ns + N:] * _KW
+            brake[p.brake_steps] += w[ns + N:] * _KW
         nu = lam_g[: self.n_defects]
         scale = self.D * objective_scale
         rows = np.arange(N + 1)

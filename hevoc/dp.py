@@ -90,19 +90,28 @@ def _arcs(problem, z, u, steps):
     steps = np.broadcast_to(steps, shape).ravel()
     bus = problem.P_bus_W[steps]
     if problem.brake_steps.size:
-        # minimal friction braking that keeps the genset at or above its minimum power
-        need = np.maximum(0.0, problem.model.genset.power_min_W + u - problem.P_req_W[steps])
-        bus = problem.P_req_W[steps] + np.minimum(need, problem.brake_max_W[steps])
+        # the least friction braking that keeps the genset at or above its minimum power
+        need = np.maximum(0.0, problem.model.genset.power_min_W + u - bus)
+        bus = bus + np.minimum(need, problem.brake_max_W[steps])
     f = problem.numpy("arc_increment")
     d, c, _ = f(z, u, bus, problem.t_s[steps], problem.h_s[steps], problem.exogenous()[:, steps])
     return np.broadcast_to(d, z.shape).reshape(shape), np.broadcast_to(c, z.shape).reshape(shape)
 
 
+_BRAKE_POINTS = 6
+
+
 def _controls(problem, k0, k1, m):
-    """Candidate controls: ``m`` points spanning each step's admissible interval, shape (steps, m)."""
+    """Candidate controls of steps k0..k1-1, shape (steps, m + 5): ``m`` points spanning each
+    step's admissible interval without extra braking, and 5 more up to the bound that lets the
+    friction brakes take the regenerative power (used when the storage is full)."""
     s = np.linspace(0.0, 1.0, m)
-    lo, hi = problem.P_lo_W[k0:k1, None], problem.P_hi_W[k0:k1, None]
-    return lo + (hi - lo) * s[None, :]
+    lo = problem.P_lo_W[k0:k1, None]
+    top = np.maximum(problem.P_lo_W, problem.P_hi_nobrake_W)[k0:k1, None]
+    hi = problem.P_hi_W[k0:k1, None]
+    main = lo + (top - lo) * s[None, :]
+    extra = top + (hi - top) * np.linspace(0.0, 1.0, _BRAKE_POINTS)[None, 1:]
+    return np.hstack([main, extra])
 
 
 def _is_separable(problem) -> bool:
@@ -228,6 +237,7 @@ def solve_dp(problem, *, grid_soe: int = 601, grid_control: int = 201, quiet: bo
         V[N][np.argmin(np.abs(zg - target))] = 0.0
         # exact landing from every grid state: invert the monotone SOE increment of the last step
         Uf = np.linspace(problem.P_lo_W[last], problem.P_hi_W[last], _LANDING_POINTS)
+        Uf = np.union1d(Uf, np.linspace(problem.P_lo_W[last], problem.P_hi_nobrake_W[last], _LANDING_POINTS))
         if separable:
             d, c = _arcs(problem, np.full(Uf.size, target), Uf, np.full(Uf.size, last))
             d, c = _mark(d, c, BIG)
@@ -268,7 +278,7 @@ def solve_dp(problem, *, grid_soe: int = 601, grid_control: int = 201, quiet: bo
         k0 = max(0, k1 - _CHUNK_STEPS)
         U = _controls(problem, k0, k1, M)
         if separable:
-            steps = np.repeat(np.arange(k0, k1)[:, None], M, axis=1)
+            steps = np.repeat(np.arange(k0, k1)[:, None], U.shape[1], axis=1)
             d, c = _arcs(problem, np.full(U.shape, target), U, steps)
             d, c = _mark(d, c, BIG)
             arc_count += d.size
@@ -309,7 +319,7 @@ def solve_dp(problem, *, grid_soe: int = 601, grid_control: int = 201, quiet: bo
         for k0 in range(0, n_free, _CHUNK_STEPS):
             k1 = min(n_free, k0 + _CHUNK_STEPS)
             U = _controls(problem, k0, k1, M)
-            steps = np.repeat(np.arange(k0, k1)[:, None], M, axis=1)
+            steps = np.repeat(np.arange(k0, k1)[:, None], U.shape[1], axis=1)
             d, c = _mark(*_arcs(problem, np.full(U.shape, target), U, steps), BIG)
             m = np.empty(k1 - k0, dtype=np.int64)
             zs = np.empty(k1 - k0)
@@ -317,7 +327,7 @@ def solve_dp(problem, *, grid_soe: int = 601, grid_control: int = 201, quiet: bo
             if fail < 0:
                 rows = np.arange(k1 - k0)
                 a_ = U[rows, np.maximum(m - 1, 0)]
-                b_ = U[rows, np.minimum(m + 1, M - 1)]
+                b_ = U[rows, np.minimum(m + 1, U.shape[1] - 1)]
                 Ur = a_[:, None] + (b_ - a_)[:, None] * np.linspace(0.0, 1.0, _REFINE_POINTS)[None, :]
                 stepsr = np.repeat(np.arange(k0, k1)[:, None], _REFINE_POINTS, axis=1)
                 dr, cr = _mark(*_arcs(problem, np.full(Ur.shape, target), Ur, stepsr), BIG)
@@ -340,7 +350,7 @@ def solve_dp(problem, *, grid_soe: int = 601, grid_control: int = 201, quiet: bo
         for k in range(n_free):
             zk = zeta[k]
             U = _controls(problem, k, k + 1, M)[0]
-            d, c = _mark(*_arcs(problem, np.full(M, zk), U, np.full(M, k)), BIG)
+            d, c = _mark(*_arcs(problem, np.full(U.size, zk), U, np.full(U.size, k)), BIG)
             m, best = K.choose(V[k + 1], z0g, dz, zk, d, c)
             if m < 0:
                 raise SolverError(
@@ -348,12 +358,12 @@ def solve_dp(problem, *, grid_soe: int = 601, grid_control: int = 201, quiet: bo
                     f"from zeta = {zk:.6f}; the SOE grid is too coarse for this problem (grid_soe={nz})",
                     status="infeasible_forward",
                 )
-            a_, b_ = U[max(m - 1, 0)], U[min(m + 1, M - 1)]
+            a_, b_ = U[max(m - 1, 0)], U[min(m + 1, U.size - 1)]
             Ur = np.linspace(a_, b_, _REFINE_POINTS)
             dr, cr = _mark(*_arcs(problem, np.full(Ur.size, zk), Ur, np.full(Ur.size, k)), BIG)
             mr, best_r = K.choose(V[k + 1], z0g, dz, zk, dr, cr)
             P[k] = Ur[mr] if (mr >= 0 and best_r <= best) else U[m]
-            arc_count += M + _REFINE_POINTS
+            arc_count += U.size + _REFINE_POINTS
             zn, _, _ = step_fn(zk, P[k], problem.P_bus_W[k] + _brake(problem, k, P[k]), problem.t_s[k],
                                problem.h_s[k], problem.exogenous()[:, k])
             zeta[k + 1] = float(zn)
@@ -386,7 +396,8 @@ def solve_dp(problem, *, grid_soe: int = 601, grid_control: int = 201, quiet: bo
     grams = problem.formulation.grams_per_unit(problem)
     brake = problem.P_brake_fixed_W.copy()
     if problem.brake_steps.size:
-        brake = np.array([_brake(problem, k, P[k]) for k in range(N)]) + problem.P_brake_fixed_W
+        need = np.maximum(0.0, problem.model.genset.power_min_W + P - problem.P_bus_W)
+        brake = brake + np.minimum(need, problem.brake_max_W)
     v_mb = V.nbytes / 2**20
     extra = {
         "grid_soe": nz,
@@ -419,10 +430,11 @@ def solve_dp(problem, *, grid_soe: int = 601, grid_control: int = 201, quiet: bo
 
 
 def _brake(problem, k, P):
-    """Friction-brake power on step k (beyond the fixed part) for storage power P."""
+    """Friction-brake power on step k beyond the fixed part, for storage power P (the least
+    that keeps the genset at or above its minimum power)."""
     if problem.brake_max_W[k] <= 0:
         return 0.0
-    need = max(0.0, problem.model.genset.power_min_W + P - problem.P_req_W[k])
+    need = max(0.0, problem.model.genset.power_min_W + P - problem.P_bus_W[k])
     return min(need, problem.brake_max_W[k])
 
 

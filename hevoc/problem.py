@@ -6,11 +6,12 @@ discharging), piecewise constant over each cycle step; dynamics (4.61)
 
     max(P_bus - P_gen_max, P_min(zeta)) <= P_ress <= min(P_bus - P_gen_min, P_max(zeta)),
 
-with ``P_bus = P_req + P_brake``. The friction brakes take only the regenerative
-power that storage and genset cannot absorb: with SOE-independent storage
-limits that amount is fixed per step (``P_bus = max(P_req, P_min + P_gen_min)``);
-with SOE-dependent limits it is a bounded decision (``0 <= P_brake <=
-brake_max``) at the steps where it can be needed. A request the powertrain cannot
+with ``P_bus = P_req + P_brake``. The friction brakes take regenerative power the
+storage and genset do not: with SOE-independent storage limits the part they can
+never absorb is fixed per step (``P_bus = max(P_req, P_min + P_gen_min)``); the
+rest of the regenerative power is a bounded decision (``0 <= P_brake <= brake_max``)
+at every regenerating step, which the optimum uses only when it must (a full
+storage). With fuel costs, braking more than needed never pays. A request the powertrain cannot
 meet at any SOE raises :class:`~hevoc.errors.InfeasibleProblemError` unless
 ``cap_power=True``, in which case it is capped and the unmet energy reported.
 """
@@ -137,20 +138,24 @@ class Problem:
             P_req[short] = pmax_hi + gmax
         self.P_req_W = P_req
         self.unmet_energy_J = float(np.sum(unmet * self.h_s))
-        # friction brakes: what neither storage nor genset can absorb
+        # friction brakes: with SOE-independent storage limits, what neither storage nor genset
+        # can absorb at any SOE is fixed; beyond that, at every regenerating step, the brakes may
+        # take the rest of the regenerative power (needed when the storage is full)
+        regen = np.maximum(0.0, -road.P_em_W)
         brake_need = np.maximum(0.0, pmin_hi + gmin - P_req)
         if self.soe_dependent_bounds:
             self.P_brake_fixed_W = np.zeros_like(P_req)
-            self.brake_max_W = brake_need
         else:
-            self.P_brake_fixed_W = brake_need
-            self.brake_max_W = np.zeros_like(P_req)
+            self.P_brake_fixed_W = np.minimum(brake_need, regen)
+        self.brake_max_W = np.maximum(0.0, regen - self.P_brake_fixed_W)
         self.brake_steps = np.flatnonzero(self.brake_max_W > 0)
         self.P_bus_W = P_req + self.P_brake_fixed_W
         self.motor_brake_energy_J = float(np.sum(road.P_em_brake_W * self.h_s))
         # per-step control bounds without the SOE-dependent storage limits
         self.P_lo_W = np.maximum(self.P_bus_W - gmax, pmin_lo)
         self.P_hi_W = np.minimum(self.P_bus_W + self.brake_max_W - gmin, pmax_hi)
+        #: the upper bound without braking beyond the fixed part (where good controls lie)
+        self.P_hi_nobrake_W = np.minimum(self.P_bus_W - gmin, pmax_hi)
         if not self.soe_dependent_bounds:
             self.P_lo_W = np.maximum(self.P_lo_W, pmin_hi)
         self._functions = None
@@ -220,6 +225,7 @@ class Problem:
         ham = cost + lam * fdot
         hx = ca.Function("hamiltonian_x", [z, p, bus, t, exo, lam], [ca.gradient(ham, z)])
         hp = ca.Function("hamiltonian_u", [z, p, bus, t, exo, lam], [ca.gradient(ham, p), ham])
+        hbus = ca.Function("running_cost_bus", [z, p, bus, t, exo], [ca.gradient(cost, bus)])
         # RK4 with 4 substeps per cycle step: the continuous-model re-evaluation
         h = ca.SX.sym("h")
         nsub = 4
@@ -252,6 +258,7 @@ class Problem:
             terminal=terminal,
             hamiltonian_x=hx,
             hamiltonian_u=hp,
+            running_cost_bus=hbus,
             rk4_step=step,
             rk4_increment=increment,
             arc_increment=exact,

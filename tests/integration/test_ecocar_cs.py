@@ -39,11 +39,14 @@ def test_interior_controls_follow_the_pmp_law(udds_cs):
 
     prob = hevoc.load_problem("ecocar_phev", cycle="udds", mode="cs")
     P = tab["P_ress_W"].to_numpy()
-    interior = (P > prob.P_lo_W + 1.0) & (P < prob.P_hi_W - 1.0)
+    hi = prob.P_hi_nobrake_W  # beyond it the genset would run below its minimum (brakes take the rest)
+    interior = (P > prob.P_lo_W + 1.0) & (P < hi - 1.0)
     assert interior.sum() > 300
     np.testing.assert_allclose(P[interior], p_star, rtol=1e-5)
     # and at bound-limited steps the unconstrained minimiser lies outside the bounds
-    assert np.all((p_star >= prob.P_hi_W - 1.0)[P >= prob.P_hi_W - 1.0])
+    assert np.all((p_star >= hi - 1.0)[P >= hi - 1.0])
+    # no friction braking beyond what the storage cannot take
+    assert np.all(tab["P_brake_W"].to_numpy() <= prob.P_brake_fixed_W + 1e-3)
 
 
 @pytest.mark.parametrize("cycle", ["hwfet", "us06"])

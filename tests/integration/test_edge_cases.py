@@ -48,3 +48,16 @@ def test_radau_with_finer_mesh_matches_one_interval_per_step():
     b = hevoc.solve(p, transcription="radau", degree=2, intervals_per_step=2)
     assert b.fuel_g == pytest.approx(a.fuel_g, rel=1e-9)
     np.testing.assert_allclose(b.table["lambda_g"], a.table["lambda_g"], rtol=1e-6)
+
+
+def test_regeneration_into_a_full_battery_goes_to_the_brakes():
+    """Starting full (plug-in, zeta0 = zeta_max) on a cycle that begins by braking: the storage can
+    take nothing, so the friction brakes take the regenerative power, and every method solves."""
+    v = list(np.linspace(15.0, 0.0, 11)) + [0.0] * 10
+    cyc = Cycle("brake-first", time_s=np.arange(len(v), dtype=float), speed_mps=v)
+    p = hevoc.load_problem("ecocar_phev", cycle=cyc, mode="cd")
+    for method in ("collocation", "dp"):
+        sol = hevoc.solve(p, method=method)
+        assert sol.brake_energy_J > 0.5 * np.sum(np.maximum(0.0, -p.road.P_em_W))  # most of it
+        assert sol.table["zeta"].max() <= 0.9 + 1e-7
+        assert sol.cost_g == pytest.approx(hevoc.solve(p).cost_g, rel=1e-3)
