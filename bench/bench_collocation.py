@@ -143,8 +143,8 @@ def summarize(runs: list[dict]) -> dict:
 def nlp_data(problem, objective_scale: float) -> dict:
     """Every number of the NLP, read from the hevoc problem object."""
     ress, genset = problem.model.ress, problem.model.genset
-    if ress.voc_depends_on_soe or problem.soe_dependent_bounds or problem.brake_steps.size:
-        raise SystemExit("bench: the GEKKO model assumes a constant V_oc, fixed power bounds, no brake variables")
+    if ress.voc_depends_on_soe or problem.soe_dependent_bounds:
+        raise SystemExit("bench: the GEKKO model assumes a constant V_oc and fixed power bounds")
     h = np.asarray(problem.h_s, float)
     E = float(problem.model.energy_J)
     return {
@@ -153,6 +153,11 @@ def nlp_data(problem, objective_scale: float) -> dict:
         "P_bus": np.asarray(problem.P_bus_W, float),
         "lo": np.asarray(problem.P_lo_W, float),
         "hi": np.asarray(problem.P_hi_W, float),
+        # friction-brake variables at the regenerating steps, as in hevoc's NLP
+        "brake_steps": np.asarray(problem.brake_steps, int),
+        "brake_max": np.asarray(problem.brake_max_W[problem.brake_steps], float),
+        "gen_min": float(genset.power_min_W),
+        "gen_max": float(genset.power_max_W),
         "zeta_min": float(problem.zeta_min),
         "zeta_max": float(problem.zeta_max),
         "zeta0": float(problem.zeta_initial),
@@ -185,13 +190,25 @@ def run_gekko(d: dict, tol: float, objective: str) -> dict:
             u[k].LOWER = d["lo"][k] / KW
             u[k].UPPER = d["hi"][k] / KW
             u[k].VALUE = min(max(0.0, d["lo"][k] / KW), d["hi"][k] / KW)
+        # b_k (kW): brake power at the regenerating steps, 0 <= b_k <= brake_max_k, with the genset
+        # limits gen_min <= P_bus_k + b_k - P_k <= gen_max as inequality constraints
+        kb = d["brake_steps"]
+        b = m.Array(m.Var, kb.size, value=0.0, lb=0.0) if kb.size else []
+        for j in range(kb.size):
+            b[j].UPPER = d["brake_max"][j] / KW
+        brake = {int(k): b[j] for j, k in enumerate(kb)}
         eqs = []
         for k in range(N):
             P = KW * u[k]
             I = 2 * P / (V + m.sqrt(V**2 - 4 * R * P))
             eqs.append(D * (z[k + 1] - z[k]) + D * h[k] * V * I / E == 0)
+        for k, bk in brake.items():
+            gen = (bus[k] + KW * bk - KW * u[k]) / KW
+            eqs.append(gen >= d["gen_min"] / KW)
+            eqs.append(gen <= d["gen_max"] / KW)
         m.Equations(eqs)
-        terms = [h[k] * (d["m0"] + d["m1"] * (bus[k] - KW * u[k])) / Js for k in range(N)]
+        terms = [h[k] * (d["m0"] + d["m1"] * (bus[k] + (KW * brake[k] if k in brake else 0.0) - KW * u[k])) / Js
+                 for k in range(N)]
         if objective == "terms":
             # one objective term per step; APM minimizes their sum. Same variables and
             # constraints as hevoc's NLP.
@@ -213,6 +230,9 @@ def run_gekko(d: dict, tol: float, objective: str) -> dict:
         t2 = time.perf_counter()
         zeta = np.array([v.value[0] for v in z])
         P_W = KW * np.array([v.value[0] for v in u])
+        B_W = np.zeros(N)
+        for k, bk in brake.items():
+            B_W[k] = KW * bk.value[0]
         text = buf.getvalue()
         app_status = int(m.options.APPSTATUS)
         objfcn = float(m.options.OBJFCNVAL)
@@ -240,7 +260,7 @@ def run_gekko(d: dict, tol: float, objective: str) -> dict:
         "nlp_constraints": grab(r"Total number of equality constraints\.*:\s*(\d+)", int),
         "app_status": app_status,
         "objective_g": objfcn * Js,  # GEKKO's objective, unscaled
-        "fuel_g": float(np.sum(h * (d["m0"] + d["m1"] * (bus - P_W)))),  # recomputed from its u
+        "fuel_g": float(np.sum(h * (d["m0"] + d["m1"] * (bus + B_W - P_W)))),  # recomputed from its u, b
         "zeta_final": float(zeta[-1]),
         "max_soe_defect": float(np.max(np.abs(defect))),
         "max_bound_violation_W": float(max(np.max(d["lo"] - P_W), np.max(P_W - d["hi"]), 0.0)),

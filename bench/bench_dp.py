@@ -283,7 +283,8 @@ def print_table(r: dict) -> None:
     print(f"  python {mi['python']}, numpy {mi['numpy']}, numba {mi['numba']}, casadi {mi['casadi']}, hevoc {mi['hevoc']}")
     la0, la1 = r["load_average_at_start"], mi["load_average_1_5_15"]
     print(f"  load average (1, 5, 15 min) at start {la0[0]:.2f} {la0[1]:.2f} {la0[2]:.2f}, at end {la1[0]:.2f} "
-          f"{la1[1]:.2f} {la1[2]:.2f}  (other processes compete for the CPUs if this exceeds ~1)")
+          f"{la1[1]:.2f} {la1[2]:.2f}  (the end figures include this script's own threads; a load from other")
+    print("  processes slows the per-step parallel kernels far more than in proportion: check min vs median)")
     gs = r["git"]
     if gs:
         mod = ", ".join(gs["modified_files"]) if gs["modified_files"] else "none"
@@ -296,12 +297,13 @@ def print_table(r: dict) -> None:
     acc = r["accuracy_udds_cs"]
     ref = acc["collocation"]
     print(f"1. UDDS charge-sustaining ({acc['n_steps']} steps); collocation optimum {ref['fuel_g']:.4f} g ({ref['status']})")
-    print(f"  {'grid':>9}{'wall s':>9}{'backward':>10}{'forward':>9}{'fuel g':>11}{'gap %':>10}"
+    print(f"  {'grid':>9}{'wall s':>9}{'min s':>8}{'backward':>10}{'forward':>9}{'fuel g':>11}{'gap %':>10}"
           f"{'arc evals':>11}{'interpolations':>16}{'interp/s':>10}")
     for g in acc["grids"]:
-        print(f"  {g['grid_soe']:>5}x{g['grid_control']:<3}{g['median_s']:>9.3f}{g['median_backward_s']:>10.3f}"
+        print(f"  {g['grid_soe']:>5}x{g['grid_control']:<3}{g['median_s']:>9.3f}{g['min_s']:>8.3f}{g['median_backward_s']:>10.3f}"
               f"{g['median_forward_s']:>9.3f}{g['fuel_g']:>11.4f}{g['fuel_gap_pct']:>+10.4f}"
               f"{g['arc_evaluations']:>11,}{g['interpolations']:>16,}{g['throughput_interp_per_s']:>10.2e}")
+    print("  wall s: median; min s: fastest run; backward, forward: the solution's backward_s, forward_s (medians);")
     print("  gap = dp.fuel_g / collocation.fuel_g - 1; interp/s = interpolations / backward_s")
     print()
 

@@ -7,11 +7,12 @@ import inspect
 from ._checks import check_choice, reject_unknown
 from .collocation import solve_collocation
 from .dp import solve_dp
+from .pmp import solve_pmp
 
 __all__ = ["solve", "METHODS"]
 
 #: method name -> solver function
-METHODS = {"collocation": solve_collocation, "dp": solve_dp}
+METHODS = {"collocation": solve_collocation, "dp": solve_dp, "pmp": solve_pmp}
 
 
 def solve(problem, method: str = "collocation", **options):
