@@ -6,7 +6,8 @@ Run from the repository root::
 
 ``--quick`` skips the day-long run (part 3) and uses fewer scaling points (part 2).
 ``--json`` prints one JSON object on stdout instead of the table. Progress goes to stderr.
-The exit status is non-zero if a solve fails or a check of part 3 fails.
+The exit status is non-zero if a solve fails, a check of part 3 fails, the repeated solves
+of a case disagree, or a source file read during the run was edited on disk while it ran.
 
 What is measured, all in one process, with ``time.perf_counter``, on the EcoCAR PHEV
 (``hevoc.load_problem("ecocar_phev", ...)``):
@@ -15,7 +16,8 @@ What is measured, all in one process, with ``time.perf_counter``, on the EcoCAR 
    *cold* run: it loads numba's on-disk cache of the compiled kernels (or compiles them if
    the cache is missing). It is in no statistic.
 1. Accuracy and time, UDDS charge-sustaining (1369 steps), grids ``grid_soe x grid_control``
-   101x51, 121x121, 201x101, 401x201, 601x201 (the default), 601x401 and 1201x201.
+   101x51, 121x121, 201x101, 401x201, 601x201 (the default), 601x401 and 1201x201
+   (121x121 and 601x401 are the grids of the external figures of 5).
    For each grid: one untimed warm-up solve, then ``--repeat`` timed solves of
    ``hevoc.solve(p, method="dp", grid_soe=..., grid_control=..., quiet=True)`` on the same,
    already loaded problem ``p`` (``load_problem`` is not timed). Reported: the median wall
@@ -40,6 +42,8 @@ What is measured, all in one process, with ``time.perf_counter``, on the EcoCAR 
    the solution (``peak_rss_MB`` is the process's high-water mark, ``ru_maxrss``, so the
    high-water mark before this solve is printed next to it), and checks: success, 30,118
    steps, the final SOE on its target, a finite fuel, and the gap to the collocation optimum.
+   This case runs right after 0 (and is printed in its place), so that the high-water mark
+   it reports is its own rather than one left by an earlier case.
 4. The plug-in composite ``cycle=["udds", "hwfet", "us06"] * 2``, mode "cd" (free final
    SOE, the cost is fuel plus electricity in g-equivalent), default grid: median wall time
    as in 1, and the gaps of the cost (``cost_g``) and of the fuel to the collocation optimum.
@@ -49,6 +53,13 @@ What is measured, all in one process, with ``time.perf_counter``, on the EcoCAR 
    hevoc's gap is smaller. The quoted gaps are relative to the optimum used in the issue,
    hevoc's to its own collocation optimum; the grids have the same sizes, but hevoc's
    control grid spans each step's admissible interval (see ``hevoc/dp.py``).
+
+Noise: the backward pass runs one parallel (numba ``prange``) region per step, so on a machine
+where other processes compete for the CPUs a solve can slow down far more than in proportion
+(one scheduler time slice per step). The table prints the load average at the start (before
+this script's own work) and at the end, and the fastest run of each case next to its median;
+a median far above the minimum means the measurement was disturbed. Also printed: the git
+commit and the files with uncommitted changes, since the results are those of the working tree.
 """
 
 from __future__ import annotations
@@ -225,21 +236,30 @@ def git_state() -> dict | None:
     return {"commit": head, "modified_files": sorted(line[3:] for line in dirty if line.strip())}
 
 
-def source_digest() -> str:
-    """SHA-256 of hevoc's Python sources and problem files, to detect edits during the run."""
+def source_digests() -> dict:
+    """SHA-256 (16 hex digits) of each of hevoc's Python sources and problem files."""
     pkg = os.path.dirname(os.path.abspath(hevoc.__file__))
-    roots = [pkg, os.path.join(os.path.dirname(pkg), "problems")]
-    h = hashlib.sha256()
-    for root in roots:
-        for dirpath, dirnames, filenames in sorted(os.walk(root)):
-            dirnames[:] = sorted(d for d in dirnames if d != "__pycache__")
-            for name in sorted(filenames):
+    out = {}
+    for root in (pkg, os.path.join(os.path.dirname(pkg), "problems")):
+        for dirpath, dirnames, filenames in os.walk(root):
+            dirnames[:] = [d for d in dirnames if d != "__pycache__"]
+            for name in filenames:
                 if name.endswith((".py", ".toml")):
                     path = os.path.join(dirpath, name)
-                    h.update(path.encode())
                     with open(path, "rb") as fh:
-                        h.update(fh.read())
-    return h.hexdigest()[:16]
+                        out[os.path.relpath(path, os.path.dirname(pkg))] = hashlib.sha256(fh.read()).hexdigest()[:16]
+    return out
+
+
+def loaded_sources() -> set:
+    """hevoc's source files imported by this process so far (relative paths)."""
+    base = os.path.dirname(os.path.dirname(os.path.abspath(hevoc.__file__)))
+    return {os.path.relpath(m.__file__, base) for name, m in list(sys.modules.items())
+            if (name == "hevoc" or name.startswith("hevoc.")) and getattr(m, "__file__", None)}
+
+
+def combined_digest(d: dict) -> str:
+    return hashlib.sha256(json.dumps(sorted(d.items())).encode()).hexdigest()[:16]
 
 
 def machine_info() -> dict:
@@ -290,6 +310,9 @@ def print_table(r: dict) -> None:
         mod = ", ".join(gs["modified_files"]) if gs["modified_files"] else "none"
         print(f"  hevoc tree: commit {gs['commit']}, uncommitted changes to tracked files: {mod};"
               f" source digest {r['source_digest']}")
+    if r["sources_changed_during_run"]:
+        print(f"  files edited on disk during the run (by another process): {', '.join(r['sources_changed_during_run'])};")
+        print("  modules imported before the edit keep their imported version (failure only if read after it)")
     print(f"  times: median of {r['options']['repeat']} solves after 1 untimed warm-up per case; cold first DP solve "
           f"of the process (loads numba's cache): {r['cold_first_solve_s']:.3f} s")
     print()
@@ -359,6 +382,11 @@ def print_table(r: dict) -> None:
               f"hevoc's gap smaller: {'yes' if cmp_['hevoc_gap_smaller'] else 'no'}")
     print("  (the quoted gaps are against the issue's reference optimum, hevoc's against its own collocation")
     print("   optimum; hevoc's control grid spans each step's admissible interval)")
+    print()
+    if r["noisy_cases"]:
+        print(f"NOISY (slowest run > 1.5 x fastest; other processes were competing?): {', '.join(r['noisy_cases'])}")
+    else:
+        print("noise check: in every case the slowest timed run is within 1.5 x the fastest")
     if r["failures"]:
         print()
         for msg in r["failures"]:
@@ -378,7 +406,6 @@ def main(argv=None) -> int:
     t_start = time.perf_counter()
     load_start = list(os.getloadavg())
     git_start = git_state()
-    digest_start = source_digest()
 
     # 0. cold: the first DP solve of the process loads numba's cache
     p = b.problem("udds", "cs")
@@ -388,6 +415,32 @@ def main(argv=None) -> int:
     cold = time.perf_counter() - t0
     log("collocation reference, UDDS cs")
     ref = b.reference("udds", "cs")
+    # the sources as the modules imported so far (the DP kernels, the collocation) were read
+    digests_start, loaded_start = source_digests(), loaded_sources()
+    failures = []
+
+    # 3. (run first, so that the peak RSS it reports is its own, not a high-water mark left by
+    # an earlier case) a full day of driving
+    day = None
+    if not args.quick:
+        cyc = ["udds"] * DAY_REPEATS
+        pd_ = b.problem(cyc, "cs")
+        log(f"3. day-long: {pd_.n_steps} steps, 1 timed solve")
+        before = rss_high_water_mb()
+        try:
+            day = dict(b.dp(cyc, "cs", DEFAULT_GRID, warm_up=False, repeat=1), rss_high_water_before_MB=before)
+        except hevoc.HevocError as exc:
+            failures.append(f"day-long: the solve raised {type(exc).__name__}: {exc}")
+        else:
+            day["zeta_target"] = float(pd_.zeta_initial)
+            day["checks"] = {
+                "success": day["success"],
+                f"n_steps == {DAY_STEPS}": day["n_steps"] == DAY_STEPS,
+                "final SOE on target (1e-9)": abs(day["zeta_final"] - day["zeta_target"]) <= 1e-9,
+                "finite fuel": math.isfinite(day["fuel_g"]) and day["fuel_g"] > 0,
+                "gap to collocation within [-0.001, 0.1] %": -1e-3 <= day["fuel_gap_pct"] <= 0.1,
+            }
+            failures += [f"day-long: {k}" for k, v in day["checks"].items() if not v]
 
     # 1. accuracy and time, UDDS cs
     grids = []
@@ -416,26 +469,6 @@ def main(argv=None) -> int:
         "horizon": hor,
     }
 
-    failures = []
-
-    # 3. a full day of driving
-    day = None
-    if not args.quick:
-        cyc = ["udds"] * DAY_REPEATS
-        pd_ = b.problem(cyc, "cs")
-        log(f"3. day-long: {pd_.n_steps} steps, 1 timed solve")
-        before = rss_high_water_mb()
-        day = dict(b.dp(cyc, "cs", DEFAULT_GRID, warm_up=False, repeat=1), rss_high_water_before_MB=before)
-        day["zeta_target"] = float(pd_.zeta_initial)
-        day["checks"] = {
-            "success": day["success"],
-            f"n_steps == {DAY_STEPS}": day["n_steps"] == DAY_STEPS,
-            "final SOE on target (1e-9)": abs(day["zeta_final"] - day["zeta_target"]) <= 1e-9,
-            "finite fuel": math.isfinite(day["fuel_g"]) and day["fuel_g"] > 0,
-            "gap to collocation within [-0.001, 0.1] %": -1e-3 <= day["fuel_gap_pct"] <= 0.1,
-        }
-        failures += [f"day-long: {k}" for k, v in day["checks"].items() if not v]
-
     # 4. plug-in composite
     log(f"4. composite cd: warm-up + {args.repeat}")
     comp = b.dp(COMPOSITE, "cd", DEFAULT_GRID)
@@ -460,16 +493,30 @@ def main(argv=None) -> int:
         if rf["status"] != "Solve_Succeeded":
             failures.append(f"collocation {key}: status {rf['status']}")
 
-    digest_end = source_digest()
-    if digest_end != digest_start:
-        failures.append("hevoc's sources changed during the run (edited by someone else?): the results mix versions")
+    # disturbed measurements: a deterministic workload whose repeated runs differ by > 50 %
+    cases = [(f"UDDS cs {g['grid_soe']}x{g['grid_control']}", g) for g in grids]
+    cases += [(f"UDDS cs {x['grid_soe']}x{x['grid_control']}", x) for x in soe_pts + ctl_pts]
+    cases += [(f"['udds'] * {n} cs", x) for n, x in zip(HORIZON_SERIES[level], hor_pts)] + [("composite cd", comp)]
+    noisy = sorted({name for name, x in cases if x["runs"] > 1 and x["max_s"] > 1.5 * x["min_s"]})
+
+    # edits to the sources during the run: a module imported before the snapshot keeps the version
+    # it was imported with (noted); a module imported later, or a problem file read later, mixes
+    # versions (a failure)
+    digests_end = source_digests()
+    changed = sorted(k for k in set(digests_start) | set(digests_end) if digests_start.get(k) != digests_end.get(k))
+    late = loaded_sources() - loaded_start
+    mixed = [k for k in changed if k in late or k.endswith(".toml")]
+    if mixed:
+        failures.append(f"sources changed on disk during the run and were read after the change: {', '.join(mixed)}")
 
     result = {
         "problem": PROBLEM,
         "machine": machine_info(),
         "load_average_at_start": load_start,
         "git": git_start,
-        "source_digest": digest_start,
+        "source_digest": combined_digest(digests_start),
+        "sources_changed_during_run": changed,
+        "noisy_cases": noisy,
         "options": vars(args),
         "cold_first_solve_s": cold,
         "accuracy_udds_cs": accuracy,

@@ -45,14 +45,23 @@ _BRAKE_POINTS = 6
 class _Model:
     """The problem's arcs and Hamiltonian gradient, vectorised, with the candidate grid."""
 
+    @staticmethod
+    def costate_is_constant(problem) -> bool:
+        """True if dH/dzeta is structurally zero (nothing depends on zeta)."""
+        f = problem.functions()["hamiltonian_x"]
+        z = ca.SX.sym("z")
+        args = [z] + [ca.SX.sym(f"a{i}", f.size_in(i)) for i in range(1, 6)]
+        return not ca.depends_on(f(*args), ca.vertcat(*args))
+
+    @staticmethod
+    def is_separable(problem) -> bool:
+        return _Model.costate_is_constant(problem) and not problem.soe_dependent_bounds
+
     def __init__(self, problem, M):
         self.p = problem
         self.M = M
         self.arc = problem.numpy("arc_increment")
-        f = problem.functions()
-        z = ca.SX.sym("z")
-        args = [z] + [ca.SX.sym(f"a{i}", f["hamiltonian_x"].size_in(i)) for i in range(1, 6)]
-        self.costate_constant = not ca.depends_on(f["hamiltonian_x"](*args), ca.vertcat(*args))
+        self.costate_constant = self.costate_is_constant(problem)
         self.separable = self.costate_constant and not problem.soe_dependent_bounds
         if not self.costate_constant or problem.soe_dependent_bounds:
             self.hx = problem.numpy("hamiltonian_x")

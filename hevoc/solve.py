@@ -7,12 +7,20 @@ import inspect
 from ._checks import check_choice, reject_unknown
 from .collocation import solve_collocation
 from .dp import solve_dp
+from .ecms import solve_aecms, solve_ecms, solve_iecms
 from .pmp import solve_pmp
 
 __all__ = ["solve", "METHODS"]
 
 #: method name -> solver function
-METHODS = {"collocation": solve_collocation, "dp": solve_dp, "pmp": solve_pmp}
+METHODS = {
+    "collocation": solve_collocation,
+    "dp": solve_dp,
+    "pmp": solve_pmp,
+    "ecms": solve_ecms,
+    "iecms": solve_iecms,
+    "aecms": solve_aecms,
+}
 
 
 def solve(problem, method: str = "collocation", **options):

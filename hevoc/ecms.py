@@ -1,0 +1,394 @@
+"""Causal strategies: ECMS, i-ECMS and adaptive ECMS (seed 4.9 and 4.10).
+
+All three choose, at each step and from the *current* SOE only, the storage power that
+minimises an equivalent cost over the step's admissible set (4.59)/(4.81):
+
+- **ECMS** (4.79)-(4.82): ``m_eqv = c(u) + s p(zeta) P_int h / Q_lhv`` with ``s = s_dis`` when
+  discharging (``u >= 0``) and ``s = s_chg`` when charging, and the SOE penalty ``p`` of
+  (4.82) (exponents ``2 n_p1 + 1`` below and ``2 n_p2 + 1`` above ``zeta_ref``); in the
+  plug-in mode no penalty is used (``p = 1``, seed 4.9.4). One deliberate difference from
+  (4.80): the equivalent term is written with the storage's *internal* power
+  ``P_int = eps(zeta, P) P`` (the energy actually drawn from or stored in the RESS, as in the
+  seed's own link to PMP, (4.83)-(4.84)) rather than the terminal power ``P``. With the
+  terminal power and an affine fuel map the equivalent cost is piecewise linear in ``P`` and
+  ECMS degenerates into bang-bang control at the power limits, where the battery losses are
+  largest; with ``P_int`` the losses enter the decision and the factors keep their meaning
+  (``s = -lambda Q_lhv / E``).
+- **i-ECMS** (4.84): the equivalence factor ``s(t) = -lambda0 eps(zeta, u) Q_lhv / E``, i.e.
+  the equivalent cost ``c(u) + lambda0 d(u)`` with the SOE increment ``d`` of the model and
+  ``lambda0`` from Pontryagin shooting on the same cycle (its one piece of knowledge of
+  the future).
+- **Adaptive ECMS**: the same equivalent cost with a co-state that needs no knowledge of
+  the future cycle: ``lambda(t) = lambda_prior + k_p (zeta - zeta_ref) + k_i int (zeta - zeta_ref) dt``
+  (SOE feedback, PI). ``lambda_prior`` comes from the powertrain alone: ``-m1 E`` (the fuel a
+  joule of genset electricity costs, times the storage energy) when charge-sustaining, and
+  ``dphi/dzeta`` (the price of grid electricity) in the plug-in mode, where the feedback acts
+  only below ``zeta_min + cd_margin`` (deplete, then sustain). The reference anticipates
+  regeneration from the current speed alone: ``zeta_ref(t) = zeta_ref - 0.8 (m v(t)^2 / 2) / E``
+  (a moving vehicle keeps room for the energy its next stop returns). Defaults:
+  ``k_p = 40 |m1 E|`` per unit SOE (a 0.01 SOE error moves lambda by 40 %), ``k_i = k_p / 200 s``;
+  they are the same for every cycle.
+
+The minimisation is the one of :mod:`hevoc.pmp` (grid over the admissible set, ``u = 0``
+included for the ECMS kink, then golden-section refinement); candidate controls whose
+step would leave ``[zeta_min, zeta_max]`` are excluded (a battery management system would
+refuse them). :func:`ecms_sweep` runs many ``(s_dis, s_chg)`` pairs at once (vectorised)
+and returns the maps of the seed's Figs 4.44-4.49 and the best pair (Table 4.7).
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pandas as pd
+
+from ._checks import finite, nonnegative, positive_int
+from .errors import ParameterError
+from .pmp import _GOLDEN, _Model
+from .solution import build_solution
+
+__all__ = ["solve_ecms", "solve_iecms", "solve_aecms", "ecms_sweep", "penalty"]
+
+#: golden-section steps after the grid: the bracket shrinks to 0.618**16 ~ 5e-4 of one grid spacing
+_REFINE_ITERATIONS = 16
+#: candidates per step when the arcs are tabulated (state-independent model): 2001 points put
+#: the control within 0.05 % of the admissible range of the step, no search needed
+_FINE_GRID = 2001
+
+
+def penalty(zeta, zeta_ref, zeta_min, zeta_max, n_p1=1, n_p2=1):
+    """SOE penalty p(zeta) of (4.82): 1 at ``zeta_ref``, 2 at ``zeta_min``, 0 at ``zeta_max``."""
+    zeta = np.asarray(zeta, dtype=float)
+    below = 1.0 + ((zeta_ref - zeta) / (zeta_ref - zeta_min)) ** (2 * n_p1 + 1)
+    above = 1.0 - ((zeta - zeta_ref) / (zeta_max - zeta_ref)) ** (2 * n_p2 + 1)
+    return np.where(zeta < zeta_ref, below, above)
+
+
+class _Causal:
+    """Step-by-step rollout of a batch of causal strategies on the continuous model."""
+
+    def __init__(self, problem, grid_control):
+        self.p = problem
+        separable = _Model.is_separable(problem)
+        # separable arcs are tabulated once: a fine grid then replaces the golden search
+        M = grid_control if not separable else max(grid_control, min(_FINE_GRID, int(2e7 // max(problem.n_steps, 1))))
+        self.m = _Model(problem, M)
+        # u = 0 as an extra candidate (the ECMS kink), clipped into each step's bounds
+        zero = np.clip(0.0, problem.P_lo_W, problem.P_hi_W)[:, None]
+        self.m.U = np.hstack([self.m.U, zero])
+        if self.m.separable:
+            steps = np.repeat(np.arange(problem.n_steps)[:, None], 1, axis=1)
+            d0, c0 = self.m.arcs(np.full(zero.shape, problem.zeta_initial), zero, steps)
+            self.m.d = np.hstack([self.m.d, d0])
+            self.m.c = np.hstack([self.m.c, c0])
+        self.q_lhv_Jpg = problem.model.fuel_lhv_Jpkg / 1000.0
+
+    def step_arcs(self, k, z, U):
+        """Arcs of candidates ``U`` (B, C) at step k from states z (B,)."""
+        if self.m.separable:
+            return self.m.d[k][None, :], self.m.c[k][None, :]
+        Z = np.repeat(z[:, None], U.shape[1], axis=1)
+        return self.m.arcs(Z, U, np.full(U.shape, k))
+
+    def run(self, price, n_batch, names=None):
+        """``price(k, z (B,), u (B, C), d (B, C)) -> (B, C)``: the term added to the running cost.
+
+        Returns zeta (B, N+1), u (B, N), and the equivalent co-state (B, N+1) the price implies
+        (``price / d`` at the chosen control, in cost units per unit SOE; NaN where d = 0).
+        """
+        p = self.p
+        N = p.n_steps
+        B = n_batch
+        zeta = np.empty((B, N + 1))
+        u = np.empty((B, N))
+        lam = np.full((B, N + 1), np.nan)
+        zeta[:, 0] = p.zeta_initial
+        lo_z, hi_z = p.zeta_min, p.zeta_max
+        for k in range(N):
+            z = zeta[:, k]
+            U = np.broadcast_to(self.m.U[k], (B, self.m.U.shape[1]))
+            d, c = self.step_arcs(k, z, U)
+            d = np.broadcast_to(d, U.shape)
+            c = np.broadcast_to(c, U.shape)
+            nxt = z[:, None] + d
+            ok = (nxt >= lo_z - 1e-12) & (nxt <= hi_z + 1e-12) & np.isfinite(c)
+            # if nothing is admissible (the storage cannot stay within bounds), take the candidate
+            # that leaves them least; the solution reports the violation
+            none = ~ok.any(axis=1)
+            if none.any():
+                miss = np.maximum(lo_z - nxt, nxt - hi_z)
+                ok[none] = miss[none] == miss[none].min(axis=1, keepdims=True)
+            H = np.where(ok, c + price(k, z, U, d), np.inf)
+            m = np.argmin(H, axis=1)
+            best = U[np.arange(B), m]
+            if self.m.separable:
+                dk = d[np.arange(B), m]
+                pr = price(k, z, best[:, None], dk[:, None])[:, 0]
+                with np.errstate(invalid="ignore", divide="ignore"):
+                    lam[:, k] = np.where(np.abs(dk) > 1e-15, pr / dk, np.nan)
+                u[:, k] = best
+                zeta[:, k + 1] = z + dk
+                continue
+            sp = self.m.spacing[k]
+            a = np.maximum(self.m.lo[k], best - sp)
+            b = np.minimum(self.m.hi[k], best + sp)
+
+            def H_at(x):
+                dd, cc = self.m.arcs(z, x, np.full(B, k))
+                nx = z + dd
+                bad = (nx < lo_z - 1e-12) | (nx > hi_z + 1e-12)
+                return np.where(bad, np.inf, cc + price(k, z, x[:, None], dd[:, None])[:, 0])
+
+            x1 = b - _GOLDEN * (b - a)
+            x2 = a + _GOLDEN * (b - a)
+            f1, f2 = H_at(x1), H_at(x2)
+            for _ in range(_REFINE_ITERATIONS):
+                left = f1 < f2
+                a, b = np.where(left, a, x1), np.where(left, x2, b)
+                xn = np.where(left, b - _GOLDEN * (b - a), a + _GOLDEN * (b - a))
+                fn = H_at(xn)
+                x1, x2 = np.where(left, xn, x2), np.where(left, x1, xn)
+                f1, f2 = np.where(left, fn, f2), np.where(left, f1, fn)
+            ur = 0.5 * (a + b)
+            uk = np.where(H_at(ur) <= H[np.arange(B), m], ur, best)
+            dk, _ = self.m.arcs(z, uk, np.full(B, k))
+            pr = price(k, z, uk[:, None], dk[:, None])[:, 0]
+            with np.errstate(invalid="ignore", divide="ignore"):
+                lam[:, k] = np.where(np.abs(dk) > 1e-15, pr / dk, np.nan)
+            u[:, k] = uk
+            zeta[:, k + 1] = z + dk
+        # a co-state-like figure where the step has no SOE change: carry the neighbours
+        for b_ in range(B):
+            row = lam[b_]
+            good = np.isfinite(row)
+            if good.any():
+                row[~good] = np.interp(np.flatnonzero(~good), np.flatnonzero(good), row[good])
+            else:
+                row[:] = 0.0
+        return zeta, u, lam
+
+
+def _solution(problem, method, zeta, u, lam, t0, extra):
+    p = problem
+    brake = p.P_brake_fixed_W.copy()
+    if p.brake_steps.size:
+        brake = brake + np.minimum(np.maximum(0.0, p.model.genset.power_min_W + u - p.P_bus_W), p.brake_max_W)
+    grams = p.formulation.grams_per_unit(p)
+    return build_solution(
+        p, method, zeta, u, lam * grams, P_brake_W=brake, status="completed", success=True, iterations=0,
+        transcription_s=0.0, solve_s=time.perf_counter() - t0, extra=extra,
+    )
+
+
+def _ecms_price(problem, s_dis, s_chg, use_penalty, zeta_ref, n_p1, n_p2, q):
+    """The ECMS term for batches of (s_dis, s_chg): ``s p(zeta) P_int h / Q_lhv = Lambda d`` with
+    the SOE increment ``d = -P_int h / E`` and ``Lambda = -s p E / Q_lhv`` (cost units per SOE)."""
+    s_dis = np.asarray(s_dis, dtype=float)[:, None]
+    s_chg = np.asarray(s_chg, dtype=float)[:, None]
+    E = problem.model.energy_J
+    grams = problem.formulation.grams_per_unit(problem)
+
+    def price(k, z, U, d):
+        pz = penalty(z, zeta_ref, problem.zeta_min, problem.zeta_max, n_p1, n_p2)[:, None] if use_penalty else 1.0
+        s = np.where(U >= 0, s_dis, s_chg)
+        return -(s * pz * E / q / grams) * d
+
+    return price
+
+
+def _ecms_settings(problem, zeta_ref, n_p1, n_p2, use_penalty):
+    if zeta_ref is None:
+        zeta_ref = problem.zeta_initial if problem.mode != "cd" else 0.5 * (problem.zeta_min + problem.zeta_max)
+    zeta_ref = finite(zeta_ref, "zeta_ref")
+    if not problem.zeta_min < zeta_ref < problem.zeta_max:
+        raise ParameterError(
+            f"zeta_ref={zeta_ref} must lie strictly inside the SOE bounds [{problem.zeta_min}, {problem.zeta_max}]"
+        )
+    if use_penalty is None:
+        use_penalty = problem.mode != "cd"
+    return zeta_ref, positive_int(n_p1 + 1, "n_p1 + 1") - 1, positive_int(n_p2 + 1, "n_p2 + 1") - 1, bool(use_penalty)
+
+
+def solve_ecms(problem, *, s_dis: float = 2.8, s_chg: float = 2.8, penalty_on: bool | None = None,
+               zeta_ref: float | None = None, n_p1: int = 1, n_p2: int = 1, grid_control: int = 201):
+    """ECMS with constant equivalence factors (4.80)-(4.82).
+
+    Parameters
+    ----------
+    s_dis, s_chg : float
+        Equivalence factors for discharge and charge (>= 0).
+    penalty_on : bool, optional
+        Use the SOE penalty (4.82); default: yes unless the mode is plug-in ("cd").
+    zeta_ref : float, optional
+        Reference SOE of the penalty (default: the initial SOE; mid-range in "cd").
+    n_p1, n_p2 : int
+        Penalty exponents ``2 n + 1`` below and above ``zeta_ref``.
+    grid_control : int
+        Candidate controls per step before refinement.
+
+    Examples
+    --------
+    >>> import hevoc
+    >>> p = hevoc.load_problem("ecocar_phev", cycle="udds", mode="cs")
+    >>> sol = hevoc.solve(p, method="ecms", s_dis=2.8, s_chg=2.8)
+    >>> abs(sol.delta_zeta) < 0.01
+    True
+    """
+    t0 = time.perf_counter()
+    nonnegative(s_dis, "s_dis")
+    nonnegative(s_chg, "s_chg")
+    zeta_ref, n_p1, n_p2, use = _ecms_settings(problem, zeta_ref, n_p1, n_p2, penalty_on)
+    eng = _Causal(problem, grid_control)
+    price = _ecms_price(problem, [s_dis], [s_chg], use, zeta_ref, n_p1, n_p2, eng.q_lhv_Jpg)
+    zeta, u, lam = eng.run(price, 1)
+    return _solution(problem, "ecms", zeta[0], u[0], lam[0], t0, {
+        "s_dis": float(s_dis), "s_chg": float(s_chg), "penalty": use, "zeta_ref": zeta_ref,
+        "n_p1": n_p1, "n_p2": n_p2, "grid_control": grid_control,
+    })
+
+
+def ecms_sweep(problem, s_dis_values, s_chg_values, *, penalty_on: bool | None = None,
+               zeta_ref: float | None = None, n_p1: int = 1, n_p2: int = 1, grid_control: int = 101,
+               max_delta_zeta: float = 0.01, batch: int = 256):
+    """Run ECMS for every pair of equivalence factors (vectorised over pairs).
+
+    Returns
+    -------
+    table : pandas.DataFrame
+        One row per pair: ``s_dis, s_chg, fuel_g, fuel_corrected_g, delta_zeta, feasible``
+        (the maps of seed Figs 4.44-4.49).
+    best : dict
+        The pair with the lowest SOE-corrected fuel among those with ``|delta_zeta| <=
+        max_delta_zeta`` (charge-sustaining modes; any final SOE in the plug-in mode, where the
+        corrected cost is the plug-in cost) -- seed Table 4.7.
+    """
+    zeta_ref, n_p1, n_p2, use = _ecms_settings(problem, zeta_ref, n_p1, n_p2, penalty_on)
+    sd, sc = np.meshgrid(np.asarray(s_dis_values, float), np.asarray(s_chg_values, float), indexing="ij")
+    sd, sc = sd.ravel(), sc.ravel()
+    eng = _Causal(problem, grid_control)
+    rows = []
+    for i in range(0, sd.size, batch):
+        j = slice(i, min(sd.size, i + batch))
+        price = _ecms_price(problem, sd[j], sc[j], use, zeta_ref, n_p1, n_p2, eng.q_lhv_Jpg)
+        zeta, u, _ = eng.run(price, sd[j].size)
+        for b in range(zeta.shape[0]):
+            sim = problem.simulate(u[b], _brake(problem, u[b]))
+            zf = float(sim.zeta[-1])
+            fuel = float(np.sum(sim.fuel_g))
+            cost = (float(np.sum(sim.cost)) + float(problem.functions()["terminal"](zf))) * problem.formulation.grams_per_unit(problem)
+            rows.append({
+                "s_dis": sd[j][b], "s_chg": sc[j][b], "fuel_g": fuel,
+                "fuel_corrected_g": fuel + float(problem.soe_correction_g(zf)),
+                "cost_g": cost, "delta_zeta": zf - problem.zeta_initial,
+            })
+    table = pd.DataFrame(rows)
+    cd = problem.mode == "cd"
+    table["feasible"] = True if cd else table["delta_zeta"].abs() <= max_delta_zeta
+    key = "cost_g" if cd else "fuel_corrected_g"
+    cand = table[table["feasible"]]
+    if cand.empty:
+        raise ParameterError(
+            f"no (s_dis, s_chg) pair of the sweep keeps |delta_zeta| <= {max_delta_zeta}; widen the ranges"
+        )
+    best = cand.loc[cand[key].idxmin()].to_dict()
+    best["criterion"] = key
+    return table, best
+
+
+def _brake(problem, u):
+    p = problem
+    return p.P_brake_fixed_W + np.minimum(np.maximum(0.0, p.model.genset.power_min_W + u - p.P_bus_W), p.brake_max_W)
+
+
+def solve_iecms(problem, *, lambda0_g: float | None = None, grid_control: int = 201):
+    """i-ECMS (4.84): the equivalent cost ``c(u) + lambda0 d(u)`` with ``lambda0`` from PMP.
+
+    Parameters
+    ----------
+    lambda0_g : float, optional
+        The co-state in grams; by default Pontryagin shooting on the same problem provides it.
+    """
+    t0 = time.perf_counter()
+    grams = problem.formulation.grams_per_unit(problem)
+    if lambda0_g is None:
+        from .pmp import solve_pmp
+
+        lambda0_g = solve_pmp(problem).lambda0_g
+    lam0 = finite(lambda0_g, "lambda0_g") / grams
+    eng = _Causal(problem, grid_control)
+    zeta, u, lam = eng.run(lambda k, z, U, d: lam0 * d, 1)
+    q = eng.q_lhv_Jpg
+    return _solution(problem, "iecms", zeta[0], u[0], lam[0], t0, {
+        "lambda0_source": "pmp", "lambda0_used_g": float(lam0 * grams),
+        # the equivalent factor (4.84) for eps = 1
+        "s_equivalent": float(-lam0 * grams * q / problem.model.energy_J), "grid_control": grid_control,
+    })
+
+
+#: adaptive ECMS defaults (the same for every cycle): k_p = K_P_PER_LAMBDA |lambda_cs| per unit SOE,
+#: k_i = k_p / T_I_S
+K_P_PER_LAMBDA = 40.0
+T_I_S = 200.0
+#: share of the kinetic energy a stop returns to the storage (drivetrain and charge efficiency)
+REGEN_FRACTION = 0.8
+
+
+def solve_aecms(problem, *, k_p: float | None = None, k_i: float | None = None, zeta_ref: float | None = None,
+                cd_margin: float = 0.02, grid_control: int = 201):
+    """Adaptive ECMS: PI feedback on the SOE, no knowledge of the future cycle (see the module notes).
+
+    Parameters
+    ----------
+    k_p : float, optional
+        Proportional gain, cost units per unit SOE per unit SOE (default ``40 m1 E``).
+    k_i : float, optional
+        Integral gain per second (default ``k_p / 200``).
+    zeta_ref : float, optional
+        SOE reference (default: the initial SOE; ``zeta_min + cd_margin`` in the plug-in mode).
+    cd_margin : float
+        Plug-in mode: the feedback acts below ``zeta_min + cd_margin``.
+    """
+    t0 = time.perf_counter()
+    p = problem
+    cd = p.mode == "cd" or p.formulation.final_soe == "free" and p.mode != "free"
+    if cd:
+        import casadi as ca
+
+        zf = ca.SX.sym("zf")
+        dphi = ca.Function("dphi", [zf], [ca.gradient(p.functions()["terminal"](zf), zf)])
+        lam_prior = float(dphi(p.zeta_initial))
+        ref = p.zeta_min + nonnegative(cd_margin, "cd_margin") if zeta_ref is None else finite(zeta_ref, "zeta_ref")
+    else:
+        lam_prior = -p.model.genset.m1_gpJ * p.model.energy_J / p.formulation.grams_per_unit(p)
+        ref = p.zeta_initial if zeta_ref is None else finite(zeta_ref, "zeta_ref")
+    lam_cs = -p.model.genset.m1_gpJ * p.model.energy_J / p.formulation.grams_per_unit(p)
+    kp = K_P_PER_LAMBDA * abs(lam_cs) if k_p is None else nonnegative(k_p, "k_p")
+    ki = kp / T_I_S if k_i is None else nonnegative(k_i, "k_i")
+    state = {"integral": 0.0, "k": -1}
+    h = p.h_s
+
+    # kinetic-energy anticipation: while moving, aim below the reference by the energy a stop would
+    # regenerate (current speed only, no look-ahead), so the last stop does not end the trip high
+    v = p.cycle.speed_mps
+    ref_k = ref - REGEN_FRACTION * 0.5 * p.model.vehicle.mass_kg * v[:-1] ** 2 / p.model.energy_J
+
+    def lam_at(k, z):
+        err = z - ref_k[k]
+        if state["k"] != k:  # integrate once per step (the golden search calls this repeatedly)
+            if state["k"] >= 0:
+                state["integral"] = state["integral"] + err * h[state["k"]]
+            state["k"] = k
+        lam = lam_cs + kp * err + ki * state["integral"]
+        if cd:
+            # deplete at the price of grid electricity while above the reference, then sustain
+            lam = np.where(err > 0, lam_prior, np.minimum(lam, lam_prior))
+            state["integral"] = np.where(err > 0, 0.0, state["integral"])
+        return lam
+
+    eng = _Causal(p, grid_control)
+    zeta, u, lam = eng.run(lambda k, z, U, d: lam_at(k, z)[:, None] * d, 1)
+    return _solution(p, "aecms", zeta[0], u[0], lam[0], t0, {
+        "lambda_prior_g": float(lam_prior * p.formulation.grams_per_unit(p)), "k_p": kp, "k_i": ki,
+        "zeta_ref": ref, "grid_control": grid_control,
+    })
