@@ -1,9 +1,10 @@
 """The ``hevoc`` command line.
 
-``hevoc solve PROBLEM.toml --cycle NAME_OR_CSV [--cycle ...] --mode cs|cd|free [--method collocation|dp]
+``hevoc solve PROBLEM.toml --cycle NAME_OR_CSV [--cycle ...] --mode cs|cd|free [--method collocation|dp|pmp|ecms|iecms|aecms]
 [--transcription trapezoidal|radau] [--degree D] [--grid-soe N] [--grid-control N] [--json]
 [--out FILE.csv] [--plot FILE.png] [--quiet]``
-solves one problem; ``hevoc cycles`` lists the built-in cycles.
+solves one problem; ``hevoc compare PROBLEM.toml --cycle ... --mode cs|cd [--methods ...] [--json]
+[--out DIR]`` runs every method and normalises to DP; ``hevoc cycles`` lists the built-in cycles.
 
 A user mistake (bad file, unknown name, infeasible problem) exits with status 2 and a
 one-line message on stderr; a solver that does not converge exits with status 3.
@@ -15,6 +16,8 @@ import argparse
 import json
 import sys
 import time
+
+import numpy as np
 
 from . import cycles as _cycles
 from .config import MODES, build_model, load_problem, read_problem_file
@@ -60,6 +63,19 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("--out", metavar="FILE.csv", help="write the solution table as CSV")
     s.add_argument("--plot", metavar="FILE.png", help="write the SOE / power / co-state figure")
     s.add_argument("--quiet", action="store_true", help="print nothing but errors (and --json)")
+    s.add_argument("--s-dis", type=float, default=2.8, help="ECMS: discharge equivalence factor")
+    s.add_argument("--s-chg", type=float, default=2.8, help="ECMS: charge equivalence factor")
+    cm = sub.add_parser("compare", help="run every method on one problem; table normalised to DP")
+    cm.add_argument("problem")
+    cm.add_argument("--cycle", action="append", required=True, metavar="NAME_OR_CSV")
+    cm.add_argument("--mode", required=True, help="cs, cd or free")
+    cm.add_argument("--methods", default=",".join(("dp", "collocation", "pmp", "ecms", "iecms", "aecms")),
+                    help="comma-separated methods (DP always runs: it is the reference)")
+    cm.add_argument("--ecms-factors", metavar="S_DIS,S_CHG", help="skip the ECMS sweep and use these factors")
+    cm.add_argument("--cap-power", action="store_true")
+    cm.add_argument("--json", action="store_true", help="print one JSON object")
+    cm.add_argument("--out", metavar="DIR", help="write tables, figures and the co-state report here")
+    cm.add_argument("--quiet", action="store_true")
     c = sub.add_parser("cycles", help="list the built-in cycles")
     c.add_argument("--problem", default="ecocar_phev", help="problem whose vehicle gives the peak power request")
     c.add_argument("--json", action="store_true")
@@ -76,7 +92,47 @@ def _method_options(args) -> dict:
         }
     if args.method == "dp":
         return {"grid_soe": args.grid_soe, "grid_control": args.grid_control, "quiet": args.quiet or args.json}
+    if args.method == "ecms":
+        return {"s_dis": args.s_dis, "s_chg": args.s_chg}
     return {}
+
+
+def _compare(args) -> int:
+    from ._checks import check_choice
+    from .compare import compare
+
+    check_choice(args.mode, MODES, "mode")
+    t0 = time.perf_counter()
+    problem = load_problem(args.problem, cycle=args.cycle, mode=args.mode, cap_power=args.cap_power)
+    factors = None
+    if args.ecms_factors:
+        try:
+            factors = tuple(float(x) for x in args.ecms_factors.split(","))
+            assert len(factors) == 2
+        except (ValueError, AssertionError):
+            from .errors import ParameterError
+
+            raise ParameterError(f"--ecms-factors takes S_DIS,S_CHG (two numbers), got {args.ecms_factors!r}") from None
+    methods = [m.strip() for m in args.methods.split(",") if m.strip()]
+    c = compare(problem, methods, ecms_factors=factors)
+    paths = c.save(args.out) if args.out else {}
+    if args.json:
+        out = {
+            "problem": c.problem, "wall_s": c.wall_s, "sweep_s": c.sweep_s, "total_s": time.perf_counter() - t0,
+            "figure": c.table.attrs.get("figure"),
+            "methods": {r["method"]: {k: (None if isinstance(v, float) and not np.isfinite(v) else v)
+                                      for k, v in r.items() if k != "method"} for r in c.table.to_dict("records")},
+            "costate_checks": c.costate.checks.to_dict("records") if c.costate is not None else None,
+            "files": {k: str(v) for k, v in paths.items()},
+        }
+        print(json.dumps(out, default=float))
+    elif not args.quiet:
+        print(c.to_markdown())
+        if c.costate is not None:
+            print(c.costate.to_markdown())
+        for k, v in paths.items():
+            print(f"  {k:16s} {v}")
+    return 0
 
 
 def _solve(args) -> int:
@@ -108,7 +164,7 @@ def _solve(args) -> int:
               + (f"  ({s['cost_usd']:.3f} USD)" if s.get("cost_usd") is not None else ""))
         print(f"  SOE             {s['zeta_initial']:.4f} -> {s['zeta_final']:.4f}")
         print(f"  co-state        lambda0 {s['lambda0_g']:.2f} g, lambda(tf) {s['lambda_final_g']:.2f} g")
-        if s.get("brake_energy_J"):
+        if (s.get("brake_energy_J") or 0) > 1.0:
             print(f"  friction brakes {s['brake_energy_J'] / 3.6e6:12.4f} kWh")
         if s.get("unmet_energy_J"):
             print(f"  UNMET request   {s['unmet_energy_J'] / 3.6e6:12.4f} kWh (capped)")
@@ -164,6 +220,8 @@ def main(argv=None) -> int:
 
                 check_choice(args.mode, MODES, "mode")
             return _solve(args)
+        if args.command == "compare":
+            return _compare(args)
         return _cycles_cmd(args)
     except SolverError as exc:
         print(f"hevoc: solver failed: {exc}", file=sys.stderr)

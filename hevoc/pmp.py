@@ -131,7 +131,9 @@ class _Model:
         x1 = b - _GOLDEN * (b - a)
         x2 = a + _GOLDEN * (b - a)
         f1, f2 = H_at(x1), H_at(x2)
-        for _ in range(36):
+        # whole horizon at once (separable) is cheap: refine to ~1e-5 of a grid spacing; step by
+        # step (state-dependent model) to ~1e-4, where each iteration is a Python-level call
+        for _ in range(36 if self.separable else 20):
             left = f1 < f2  # the minimum lies in [a, x2]
             a, b = np.where(left, a, x1), np.where(left, x2, b)
             x_new = np.where(left, b - _GOLDEN * (b - a), a + _GOLDEN * (b - a))

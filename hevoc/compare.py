@@ -1,0 +1,154 @@
+"""Every method on one problem: the seed's Tables 4.8/4.9, overlaid figures, the co-state report.
+
+:func:`compare` runs the methods, normalises the figure of merit to DP (SOE-corrected fuel
+(4.62)-(4.64) for charge-sustaining and free-SOE problems, the plug-in cost for "cd"),
+and keeps every Solution so the figures overlay them. ECMS gets its equivalence factors
+from a sweep (:func:`hevoc.ecms.ecms_sweep`, timed separately) unless they are given.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import pathlib
+import time
+
+import numpy as np
+import pandas as pd
+
+from ._checks import check_choice
+from .solution import Solution
+
+__all__ = ["compare", "Comparison", "DEFAULT_METHODS"]
+
+DEFAULT_METHODS = ("dp", "collocation", "pmp", "ecms", "iecms", "aecms")
+#: default ECMS sweep grids (the offline tuning of ECMS, seed 4.9.5): around the charge-sustaining
+#: factor m1 Q_lhv / eps_bar ~ 2.8 for "cs"/"free"; lower for "cd", where electricity is cheaper
+SWEEP_GRIDS = {"cs": np.round(np.arange(2.2, 3.41, 0.1), 3), "cd": np.round(np.arange(0.6, 3.01, 0.2), 3)}
+
+
+@dataclasses.dataclass
+class Comparison:
+    problem: str
+    table: pd.DataFrame
+    solutions: dict
+    costate: object | None
+    sweep: pd.DataFrame | None
+    sweep_s: float
+    wall_s: float
+
+    def to_markdown(self) -> str:
+        key = self.table.attrs.get("figure", "fuel_corrected_g")
+        lines = [f"# {self.problem}", "",
+                 f"| method | {key} | relative to DP | delta SOE | lambda0 (g) | wall (s) |",
+                 "|---|---|---|---|---|---|"]
+        for _, r in self.table.iterrows():
+            lines.append(f"| {r['method']} | {r[key]:.2f} | {r['relative_to_dp']:.4f} | {r['delta_zeta']:+.4f} | "
+                         f"{r['lambda0_g']:.1f} | {r['wall_s']:.3f} |")
+        lines.append("")
+        lines.append(f"Total wall time {self.wall_s:.2f} s (ECMS sweep excluded: {self.sweep_s:.2f} s).")
+        return "\n".join(lines) + "\n"
+
+    def plot(self):
+        """SOE, storage power and co-state of every method, overlaid."""
+        import matplotlib.pyplot as plt
+
+        fig, axes = plt.subplots(3, 1, sharex=True, figsize=(10, 8), constrained_layout=True)
+        for name, sol in self.solutions.items():
+            t = sol.table["t_s"].to_numpy()
+            axes[0].plot(t, sol.table["zeta"], label=name, linewidth=1)
+            axes[1].step(t[:-1], sol.table["P_ress_W"].to_numpy()[:-1] / 1e3, where="post", label=name, linewidth=0.7)
+            lam = sol.table["lambda_g"].where(sol.table["lambda_resolved"])  # DP: only where resolved
+            axes[2].plot(t, lam, label=name, linewidth=1)
+        axes[0].set_ylabel("SOE zeta (-)")
+        axes[1].set_ylabel("storage power (kW)")
+        axes[2].set_ylabel("co-state lambda (g)")
+        axes[2].set_xlabel("time (s)")
+        axes[2].ticklabel_format(axis="y", useOffset=False)
+        for ax in axes:
+            ax.grid(True, alpha=0.3)
+            ax.legend(fontsize="small", ncol=3)
+        fig.suptitle(f"{self.problem}: every method (cf. seed Figs 4.53-4.58)")
+        return fig
+
+    def save(self, folder) -> dict:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        folder = pathlib.Path(folder)
+        folder.mkdir(parents=True, exist_ok=True)
+        paths = {"table": folder / "comparison.csv", "markdown": folder / "comparison.md",
+                 "figure": folder / "comparison.png"}
+        self.table.to_csv(paths["table"], index=False, float_format="%.6f")
+        paths["markdown"].write_text(self.to_markdown())
+        fig = self.plot()
+        fig.savefig(paths["figure"], dpi=110)
+        plt.close(fig)
+        if self.costate is not None:
+            paths.update(self.costate.save(folder))
+            fig = self.costate.plot()
+            fig.savefig(folder / "costate.png", dpi=110)
+            plt.close(fig)
+            paths["costate_figure"] = folder / "costate.png"
+        if self.sweep is not None:
+            self.sweep.to_csv(folder / "ecms_sweep.csv", index=False, float_format="%.6f")
+            paths["sweep"] = folder / "ecms_sweep.csv"
+        for name, sol in self.solutions.items():
+            sol.to_csv(folder / f"solution_{name}.csv")
+        return paths
+
+
+def compare(problem, methods=DEFAULT_METHODS, *, ecms_factors=None, costate=True, sweep_grid=None) -> Comparison:
+    """Run ``methods`` on ``problem`` and tabulate them against DP.
+
+    Parameters
+    ----------
+    methods : sequence of str
+        Any of ``dp, collocation, pmp, ecms, iecms, aecms`` (DP is always run: it is the reference).
+    ecms_factors : (float, float), optional
+        ``(s_dis, s_chg)`` for ECMS; by default the best pair of a sweep over ``sweep_grid``
+        (both factors; default :data:`SWEEP_GRIDS` of the mode).
+    costate : bool
+        Build the co-state report (needs collocation, PMP and DP).
+    """
+    from .costate import costate_report
+    from .ecms import ecms_sweep
+    from .solve import METHODS, solve
+
+    methods = list(dict.fromkeys(["dp"] + [check_choice(m, list(METHODS), "method") for m in methods]))
+    t_all = time.perf_counter()
+    sols: dict[str, Solution] = {}
+    walls = {}
+    sweep_table, sweep_s = None, 0.0
+    for m in methods:
+        opts = {}
+        if m == "ecms":
+            if ecms_factors is None:
+                t = time.perf_counter()
+                grid = SWEEP_GRIDS["cd" if problem.mode == "cd" else "cs"] if sweep_grid is None else sweep_grid
+                sweep_table, best = ecms_sweep(problem, grid, grid)
+                sweep_s = time.perf_counter() - t
+                ecms_factors = (best["s_dis"], best["s_chg"])
+            opts = {"s_dis": float(ecms_factors[0]), "s_chg": float(ecms_factors[1])}
+        if m == "iecms" and "pmp" in sols:
+            opts = {"lambda0_g": sols["pmp"].lambda0_g}
+        t = time.perf_counter()
+        sols[m] = solve(problem, method=m, **opts)
+        walls[m] = time.perf_counter() - t
+    report = None
+    if costate and {"dp", "collocation", "pmp"} <= set(sols):
+        report = costate_report(problem, sols["collocation"], sols["pmp"], sols["dp"])
+    wall = time.perf_counter() - t_all - sweep_s
+    key = "cost_g" if problem.mode == "cd" or problem.formulation.mode == "custom" else "fuel_corrected_g"
+    ref = sols["dp"].scalars[key]
+    rows = []
+    for m, sol in sols.items():
+        s = sol.scalars
+        rows.append({"method": m, "fuel_g": s["fuel_g"], "fuel_corrected_g": s["fuel_corrected_g"], "cost_g": s["cost_g"],
+                     "relative_to_dp": s[key] / ref, "delta_zeta": s["delta_zeta"], "lambda0_g": s["lambda0_g"],
+                     "wall_s": walls[m], "status": s["status"]})
+    table = pd.DataFrame(rows)
+    table.attrs["figure"] = key
+    return Comparison(problem=problem.name, table=table, solutions=sols, costate=report, sweep=sweep_table,
+                      sweep_s=sweep_s, wall_s=wall)

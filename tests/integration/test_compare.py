@@ -1,0 +1,66 @@
+"""The comparison and the co-state report, from Python and from the command line."""
+
+import json
+
+import numpy as np
+import pytest
+
+import hevoc
+from hevoc.cli import main
+from hevoc.compare import compare
+from hevoc.costate import costate_report
+
+
+@pytest.mark.parametrize("cycle, mode", [("us06", "cs"), ("hwfet", "free")])
+def test_costate_report_checks_pass(cycle, mode):
+    rep = costate_report(hevoc.load_problem("ecocar_phev", cycle=cycle, mode=mode))
+    assert rep.passed, rep.to_markdown()
+    checks = rep.checks.set_index("check")
+    assert checks.loc["jump at an active SOE bound (sign and location)", "applicable"]
+    assert set(rep.table.columns) >= {"lambda_collocation_g", "lambda_pmp_g", "lambda_dp_g", "s_iecms"}
+
+
+def test_costate_report_plugin_composite(composite_cd):
+    from conftest import COMPOSITE
+
+    p = hevoc.load_problem("ecocar_phev", cycle=COMPOSITE, mode="cd")
+    rep = costate_report(p, collocation=composite_cd)
+    assert rep.passed, rep.to_markdown()
+    assert rep.checks.set_index("check").loc["lambda(tf) = dphi/dzeta (4.78)", "applicable"]
+
+
+def test_compare_table_normalised_to_dp():
+    c = compare(hevoc.load_problem("ecocar_phev", cycle="hwfet", mode="cs"))
+    t = c.table.set_index("method")
+    assert list(t.index) == ["dp", "collocation", "pmp", "ecms", "iecms", "aecms"]
+    assert t.loc["dp", "relative_to_dp"] == 1.0
+    assert abs(t.loc["pmp", "relative_to_dp"] - 1) < 5e-4
+    assert c.costate is not None and c.costate.passed
+    assert c.sweep is not None and len(c.sweep) > 100
+    assert np.isfinite(t["wall_s"]).all()
+
+
+def test_compare_cli_json_and_files(capsys, tmp_path):
+    rc = main(["compare", "problems/ecocar_phev.toml", "--cycle", "us06", "--mode", "cd",
+               "--methods", "collocation,pmp,iecms", "--json", "--out", str(tmp_path)])
+    assert rc == 0
+    out = json.loads(capsys.readouterr().out)
+    assert set(out["methods"]) == {"dp", "collocation", "pmp", "iecms"}
+    assert out["figure"] == "cost_g"
+    for name in ("comparison.csv", "comparison.md", "comparison.png", "costate_report.md", "costate.png"):
+        assert (tmp_path / name).exists(), name
+    assert all(c["passed"] or not c["applicable"] for c in out["costate_checks"])
+
+
+def test_compare_cli_rejects_unknown_method(capsys):
+    rc = main(["compare", "problems/ecocar_phev.toml", "--cycle", "us06", "--mode", "cs", "--methods", "dp,pmq"])
+    assert rc == 2 and "did you mean 'pmp'" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("method", ["pmp", "ecms", "iecms", "aecms"])
+def test_solve_cli_methods_share_the_json_keys(method, capsys):
+    from hevoc.cli import JSON_KEYS
+
+    assert main(["solve", "problems/ecocar_phev.toml", "--cycle", "hwfet", "--mode", "cs", "--method", method, "--json"]) == 0
+    data = json.loads(capsys.readouterr().out)
+    assert all(k in data for k in JSON_KEYS) and data["method"] == method
