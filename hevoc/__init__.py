@@ -30,6 +30,9 @@ from .powertrain import SeriesHybrid
 from .problem import Problem
 from .solution import Solution
 from .solve import METHODS, solve
+from .compare import compare
+from .costate import costate_report
+from .ecms import ecms_sweep
 
 __version__ = "0.1.0"
 
@@ -38,6 +41,9 @@ __all__ = [
     "formulations",
     "solve",
     "solve_collocation",
+    "compare",
+    "costate_report",
+    "ecms_sweep",
     "METHODS",
     "load_problem",
     "Problem",
