@@ -59,6 +59,17 @@ TRANSCRIPTIONS = ("trapezoidal", "radau")
 _KW = 1000.0
 
 
+def _sparse(rows, cols, values, shape) -> ca.DM:
+    """A sparse DM from triplets (never a dense intermediate: sizes grow with the horizon)."""
+    rows = np.asarray(rows, dtype=np.int64).ravel()
+    cols = np.asarray(cols, dtype=np.int64).ravel()
+    values = np.broadcast_to(np.asarray(values, dtype=float), rows.shape).ravel()
+    if rows.size == 0:
+        return ca.DM(int(shape[0]), int(shape[1]))
+    # DM.triplet sums duplicate entries, as the interpolation weights need
+    return ca.DM.triplet(rows.tolist(), cols.tolist(), ca.DM(values.tolist()), int(shape[0]), int(shape[1]))
+
+
 def radau_coefficients(degree: int):
     """Radau IIA points, derivative matrix and quadrature weights on [0, 1].
 
@@ -187,23 +198,16 @@ class _Transcription:
             self.M = nodes.size  # mesh nodes
             interval_of_step = np.searchsorted(nodes, np.arange(N), side="right") - 1
             self.interval_of_sub = interval_of_step
-            A = np.zeros((N + 1, self.M))
-            for k in range(N + 1):
-                j = min(np.searchsorted(nodes, k, side="right") - 1, self.M - 2)
-                ta, tb = t[nodes[j]], t[nodes[j + 1]]
-                a = (t[k] - ta) / (tb - ta)
-                A[k, j] += 1 - a
-                A[k, j + 1] += a
-            self.A = ca.sparsify(ca.DM(A))
+            ks = np.arange(N + 1)
+            j = np.minimum(np.searchsorted(nodes, ks, side="right") - 1, self.M - 2)
+            a = (t[ks] - t[nodes[j]]) / (t[nodes[j + 1]] - t[nodes[j]])
+            self.A = _sparse(np.r_[ks, ks], np.r_[j, j + 1], np.r_[1 - a, a], (N + 1, self.M))
             # cumulative-increment states at every cycle node (see build)
-            start_pick = np.zeros((N + 1, self.M))
-            cumulate = np.zeros((N + 1, N))
-            for k in range(N + 1):
-                j = min(np.searchsorted(nodes, k, side="right") - 1, self.M - 1)
-                start_pick[k, j] = 1.0
-                cumulate[k, nodes[j]:k] = 1.0
-            self.start_pick = ca.sparsify(ca.DM(start_pick))
-            self.cumulate = ca.sparsify(ca.DM(cumulate))
+            js = np.minimum(np.searchsorted(nodes, ks, side="right") - 1, self.M - 1)
+            self.start_pick = _sparse(ks, js, 1.0, (N + 1, self.M))
+            rr = np.concatenate([np.full(k - nodes[jj], k) for k, jj in zip(ks, js)])
+            cc = np.concatenate([np.arange(nodes[jj], k) for k, jj in zip(ks, js)])
+            self.cumulate = _sparse(rr, cc, 1.0, (N + 1, N))
             self.inner_nodes = np.setdiff1d(np.arange(N + 1), nodes)
             self.row_interval = np.minimum(interval_of_step.tolist() + [self.M - 2], self.M - 2)
             self.interval_t0 = t[nodes[:-1]]
@@ -289,16 +293,13 @@ class _Transcription:
         B = ca.MX.sym("b_kW", nb)
         bus = ca.MX(ca.DM(p.P_bus_W).T)
         if nb:
-            pick = np.zeros((nb, N))
-            pick[np.arange(nb), p.brake_steps] = _KW
-            bus = bus + ca.mtimes(B.T, ca.sparsify(ca.DM(pick)))
+            pick = _sparse(np.arange(nb), p.brake_steps, _KW, (nb, N))
+            bus = bus + ca.mtimes(B.T, pick)
         sel = self.sub_step
         if sel.size == N and np.array_equal(sel, np.arange(N)):
             u_sub, bus_sub = U.T, bus
         else:
-            rep = np.zeros((N, self.S))
-            rep[sel, np.arange(self.S)] = 1.0
-            rep = ca.sparsify(ca.DM(rep))
+            rep = _sparse(sel, np.arange(self.S), 1.0, (N, self.S))
             u_sub, bus_sub = ca.mtimes(U.T, rep), ca.mtimes(bus, rep)
         exo_sub = p.exogenous()[:, sel]
         F = self._interval_function().map(self.S)
@@ -314,9 +315,8 @@ class _Transcription:
                 # plus the step increments so far; the SOE bounds are imposed on them too (the
                 # straight line between mesh nodes would satisfy the bounds whatever the steps do)
                 self.coarse_nodes = ca.mtimes(self.start_pick, X) + ca.mtimes(self.cumulate, incr.T)
-                Sm = np.zeros((self.M - 1, self.S))
-                Sm[self.interval_of_sub, np.arange(self.S)] = 1.0
-                incr = ca.mtimes(incr, ca.sparsify(ca.DM(Sm)).T)
+                Sm = _sparse(self.interval_of_sub, np.arange(self.S), 1.0, (self.M - 1, self.S))
+                incr = ca.mtimes(incr, Sm.T)
             defect = (X[1:].T - X[:-1].T - incr).T
         else:
             d = self.d
