@@ -50,6 +50,7 @@ import numpy as np
 
 from ._checks import check_choice, positive, positive_int
 from .errors import ParameterError, SolverError
+from .numeric import illinois
 from .problem import row
 from .solution import Solution, build_solution
 
@@ -140,22 +141,7 @@ def _initial_guess(problem):
     fb, _ = delta(b)
     c = 0.5 * (a + b)
     if fa < 0 < fb:
-        side = 0
-        for _ in range(60):
-            c = (a * fb - b * fa) / (fb - fa)
-            fc, _ = delta(c)
-            if abs(fc) < 1e-10 or b - a < 1e-6:
-                break
-            if fc < 0:
-                a, fa = c, fc
-                if side == -1:
-                    fb /= 2
-                side = -1
-            else:
-                b, fb = c, fc
-                if side == 1:
-                    fa /= 2
-                side = 1
+        c, _ = illinois(lambda x: delta(x)[0], a, b, fa, fb, 1e-10, 1e-6, budget=60)
     _, u = delta(c)
     zeta = z0 + np.concatenate([[0.0], np.cumsum(h * np.asarray(f(z0, row(u))).ravel())])
     margin = 1e-3 * (problem.zeta_max - problem.zeta_min)

@@ -45,7 +45,8 @@ import pandas as pd
 
 from ._checks import finite, nonnegative, positive_int
 from .errors import ParameterError
-from .pmp import _GOLDEN, _Model
+from .numeric import golden_section
+from .pmp import _Model
 from .solution import build_solution
 
 __all__ = ["solve_ecms", "solve_iecms", "solve_aecms", "ecms_sweep", "penalty"]
@@ -140,17 +141,7 @@ class _Causal:
                 bad = (nx < lo_z - 1e-12) | (nx > hi_z + 1e-12)
                 return np.where(bad, np.inf, cc + price(k, z, x[:, None], dd[:, None])[:, 0])
 
-            x1 = b - _GOLDEN * (b - a)
-            x2 = a + _GOLDEN * (b - a)
-            f1, f2 = H_at(x1), H_at(x2)
-            for _ in range(_REFINE_ITERATIONS):
-                left = f1 < f2
-                a, b = np.where(left, a, x1), np.where(left, x2, b)
-                xn = np.where(left, b - _GOLDEN * (b - a), a + _GOLDEN * (b - a))
-                fn = H_at(xn)
-                x1, x2 = np.where(left, xn, x2), np.where(left, x1, xn)
-                f1, f2 = np.where(left, fn, f2), np.where(left, f1, fn)
-            ur = 0.5 * (a + b)
+            ur = golden_section(H_at, a, b, _REFINE_ITERATIONS)
             uk = np.where(H_at(ur) <= H[np.arange(B), m], ur, best)
             dk, _ = self.m.arcs(z, uk, np.full(B, k))
             pr = price(k, z, uk[:, None], dk[:, None])[:, 0]

@@ -158,3 +158,50 @@ def _broadcast(value, args):
     except ValueError:
         shape = value.shape
     return np.broadcast_to(value, shape).copy() if value.shape != shape else value
+
+
+GOLDEN = 0.5 * (5.0**0.5 - 1.0)
+
+
+def golden_section(fun, a, b, iterations):
+    """Vectorised golden-section search for minima of ``fun`` on the brackets ``[a, b]``.
+
+    ``fun`` maps an array of points (shape of ``a``) to values. Returns the midpoints of the
+    final brackets (width ``0.618**iterations`` of the initial ones).
+    """
+    a = np.asarray(a, dtype=float)
+    b = np.asarray(b, dtype=float)
+    x1 = b - GOLDEN * (b - a)
+    x2 = a + GOLDEN * (b - a)
+    f1, f2 = fun(x1), fun(x2)
+    for _ in range(iterations):
+        left = f1 < f2  # the minimum lies in [a, x2]
+        a, b = np.where(left, a, x1), np.where(left, x2, b)
+        x_new = np.where(left, b - GOLDEN * (b - a), a + GOLDEN * (b - a))
+        f_new = fun(x_new)
+        x1, x2 = np.where(left, x_new, x2), np.where(left, x1, x_new)
+        f1, f2 = np.where(left, f_new, f2), np.where(left, f1, f_new)
+    return 0.5 * (a + b)
+
+
+def illinois(fun, a, b, fa, fb, tol, xtol, budget=80):
+    """Root of a scalar function bracketed by ``[a, b]`` (``fa``, ``fb`` of opposite signs):
+    Illinois regula falsi. Returns ``(root, evaluations)``."""
+    side = 0
+    c = 0.5 * (a + b)
+    for n in range(1, budget + 1):
+        c = (a * fb - b * fa) / (fb - fa)
+        fc = float(fun(c))
+        if abs(fc) <= tol or abs(b - a) <= xtol:
+            return float(c), n
+        if np.sign(fc) == np.sign(fa):
+            a, fa = c, fc
+            if side == -1:
+                fb /= 2
+            side = -1
+        else:
+            b, fb = c, fc
+            if side == 1:
+                fa /= 2
+            side = 1
+    return float(c), budget

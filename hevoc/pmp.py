@@ -34,11 +34,10 @@ import numpy as np
 
 from ._checks import positive_int
 from .errors import SolverError
+from .numeric import golden_section, illinois
 from .solution import build_solution
 
 __all__ = ["solve_pmp"]
-
-_GOLDEN = 0.5 * (np.sqrt(5.0) - 1.0)
 _BRAKE_POINTS = 6
 
 
@@ -127,20 +126,10 @@ class _Model:
             d_, c_ = self.arcs(zz, u, kk)
             return c_ + ll * d_
 
-        # golden-section search between the grid neighbours of the best point
-        x1 = b - _GOLDEN * (b - a)
-        x2 = a + _GOLDEN * (b - a)
-        f1, f2 = H_at(x1), H_at(x2)
-        # whole horizon at once (separable) is cheap: refine to ~1e-5 of a grid spacing; step by
-        # step (state-dependent model) to ~1e-4, where each iteration is a Python-level call
-        for _ in range(36 if self.separable else 20):
-            left = f1 < f2  # the minimum lies in [a, x2]
-            a, b = np.where(left, a, x1), np.where(left, x2, b)
-            x_new = np.where(left, b - _GOLDEN * (b - a), a + _GOLDEN * (b - a))
-            f_new = H_at(x_new)
-            x1, x2 = np.where(left, x_new, x2), np.where(left, x1, x_new)
-            f1, f2 = np.where(left, f_new, f2), np.where(left, f1, f_new)
-        u = 0.5 * (a + b)
+        # golden-section search between the grid neighbours of the best point; the whole horizon
+        # at once (separable) is cheap: refine to ~1e-5 of a grid spacing; step by step
+        # (state-dependent model) to ~1e-4, where each iteration is a Python-level call
+        u = golden_section(H_at, a, b, 36 if self.separable else 20)
         # keep the grid point if the search ended worse (a non-convex H)
         return np.where(H_at(u) <= H_at(best), u, best)
 
@@ -200,25 +189,8 @@ def _root(fun, guess, what, tol, budget=80):
         scale *= 4.0
     else:
         raise SolverError(f"PMP: could not bracket {what} around {guess:g}", status="no_bracket", iterations=evals)
-    side = 0
-    c = 0.5 * (a + b)
-    for _ in range(budget):
-        c = (a * fb - b * fa) / (fb - fa)
-        fc = float(fun(np.array([c]))[0])
-        evals += 1
-        if abs(fc) <= tol or abs(b - a) <= 1e-13 * max(1.0, abs(c)):
-            return float(c), evals
-        if np.sign(fc) == np.sign(fa):
-            a, fa = c, fc
-            if side == -1:
-                fb /= 2
-            side = -1
-        else:
-            b, fb = c, fc
-            if side == 1:
-                fa /= 2
-            side = 1
-    return float(c), evals
+    root, n = illinois(lambda c: fun(np.array([c]))[0], a, b, fa, fb, tol, 1e-13 * max(1.0, abs(a), abs(b)), budget)
+    return root, evals + n
 
 
 def solve_pmp(problem, *, grid_control: int = 201, tol_soe: float = 1e-10):
