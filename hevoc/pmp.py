@@ -38,6 +38,9 @@ from .numeric import golden_section, illinois
 from .solution import build_solution
 
 __all__ = ["solve_pmp"]
+
+#: candidate values evaluated at once in the Hamiltonian minimisation (about 40 MB per array)
+_CHUNK_ELEMENTS = 5_000_000
 _BRAKE_POINTS = 6
 
 
@@ -98,8 +101,21 @@ class _Model:
         return d, c
 
     def minimise(self, k, z, lam):
-        """Argmin of H over step(s) ``k`` (array) from states ``z`` with co-states ``lam`` (same shape)."""
+        """Argmin of H over step(s) ``k`` (array) from states ``z`` with co-states ``lam`` (same shape).
+
+        Large batches (co-states x steps x candidates) are taken in chunks of steps, which bounds
+        the memory of the candidate arrays on long horizons.
+        """
         k = np.asarray(k)
+        z = np.broadcast_to(z, k.shape)
+        lam = np.broadcast_to(lam, k.shape)
+        if k.ndim == 2 and k.size * self.U.shape[1] > _CHUNK_ELEMENTS:
+            step = max(1, _CHUNK_ELEMENTS // (k.shape[0] * self.U.shape[1]))
+            return np.concatenate([self._minimise(k[:, j:j + step], z[:, j:j + step], lam[:, j:j + step])
+                                   for j in range(0, k.shape[1], step)], axis=1)
+        return self._minimise(k, z, lam)
+
+    def _minimise(self, k, z, lam):
         if self.separable:
             d, c = self.d[k], self.c[k]
         else:
