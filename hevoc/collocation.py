@@ -141,7 +141,7 @@ def _initial_guess(problem):
     fb, _ = delta(b)
     c = 0.5 * (a + b)
     if fa < 0 < fb:
-        c, _ = illinois(lambda x: delta(x)[0], a, b, fa, fb, 1e-10, 1e-6, budget=60)
+        c, _, _ = illinois(lambda x: delta(x)[0], a, b, fa, fb, 1e-10, 1e-6, budget=60)  # a guess
     _, u = delta(c)
     zeta = z0 + np.concatenate([[0.0], np.cumsum(h * np.asarray(f(z0, row(u))).ravel())])
     margin = 1e-3 * (problem.zeta_max - problem.zeta_min)

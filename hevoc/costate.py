@@ -167,10 +167,16 @@ def costate_report(problem, collocation=None, pmp=None, dp=None) -> CostateRepor
         ok &= bool(sign_ok)
         details.append(f"t={t[j + 1]:g} s zeta={zj:.4f} {lam[j]:.1f}->{lam[j + 1]:.1f} g")
     pmp_touch = list(pm.scalars.get("touch_steps", []))
-    loc_err = max((min(abs(int(j) + 1 - k) for k in pmp_touch) if pmp_touch else N) for j in jumps) if jumps.size else 0
-    checks.append(_check("jump at an active SOE bound (sign and location)", jumps.size > 0,
-                         0.0 if ok and loc_err <= 1 else 1.0 + loc_err, 0.5,
-                         "; ".join(details) + (f"; PMP touches at steps {pmp_touch}" if pmp_touch else "")))
+    lp_ = pm.table["lambda_g"].to_numpy()
+    # PMP's own large jumps must each have a collocation jump within a step, and vice versa
+    pmp_big = [k for k in pmp_touch if 0 < k <= N and abs(lp_[k] - lp_[k - 1]) > 1e-2 * scale]
+    miss_col = [int(j) for j in jumps if not any(abs(int(j) + 1 - k) <= 1 for k in pmp_touch)]
+    miss_pmp = [k for k in pmp_big if not any(abs(int(j) + 1 - k) <= 1 for j in jumps)]
+    err4 = 0.0 if ok and not miss_col and not miss_pmp else 1.0 + len(miss_col) + len(miss_pmp)
+    checks.append(_check("jump at an active SOE bound (sign and location)", jumps.size > 0 or bool(pmp_big), err4, 0.5,
+                         "; ".join(details) + (f"; PMP touches at steps {pmp_touch}" if pmp_touch else "")
+                         + (f"; unmatched collocation jumps {miss_col}" if miss_col else "")
+                         + (f"; unmatched PMP jumps {miss_pmp}" if miss_pmp else "")))
 
     # 5. dH/dP = 0 at interior controls
     hu = p.numpy("hamiltonian_u")

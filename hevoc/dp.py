@@ -38,6 +38,7 @@ from __future__ import annotations
 import resource
 import sys
 import time
+import warnings
 
 import casadi as ca
 import numpy as np
@@ -88,11 +89,7 @@ def _arcs(problem, z, u, steps):
     z = z.ravel()
     u = u.ravel()
     steps = np.broadcast_to(steps, shape).ravel()
-    bus = problem.P_bus_W[steps]
-    if problem.brake_steps.size:
-        # the least friction braking that keeps the genset at or above its minimum power
-        need = np.maximum(0.0, problem.model.genset.power_min_W + u - bus)
-        bus = bus + np.minimum(need, problem.brake_max_W[steps])
+    bus = problem.P_req_W[steps] + problem.brake_W(u, steps)
     f = problem.numpy("arc_increment")
     d, c, _ = f(z, u, bus, problem.t_s[steps], problem.h_s[steps], problem.exogenous()[:, steps])
     return np.broadcast_to(d, z.shape).reshape(shape), np.broadcast_to(c, z.shape).reshape(shape)
@@ -376,7 +373,9 @@ def solve_dp(problem, *, grid_soe: int = 601, grid_control: int = 201, quiet: bo
         zeta[N] = float(zn)
     t_fwd = time.perf_counter()
 
-    lam = _costate(problem, np.where(soft, BIG, V), zg, dz, zeta, BIG)
+    with np.errstate(invalid="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # nanmean of an all-NaN pair: handled below
+        lam, unresolved = _costate(problem, V, soft, zg, dz, zeta, BIG)
     # the co-state is resolved where the two cells around the state are free of penalties
     cell = np.clip(np.floor((zeta - z0g) / dz).astype(int), 0, nz - 2)
     resolved = np.ones(N + 1, dtype=bool)
@@ -384,6 +383,7 @@ def solve_dp(problem, *, grid_soe: int = 601, grid_control: int = 201, quiet: bo
         idx = np.clip(cell + off, 0, nz - 1)
         inside = (cell + off >= 0) & (cell + off <= nz - 1)
         resolved &= inside & ~soft[np.arange(N + 1), idx]
+    resolved &= ~unresolved
     # before a fixed final SOE, the closing stretch with the control on a bound to the end has a
     # cost-to-go with a kink along the trajectory: the co-state is not identified there
     if fixed:
@@ -394,10 +394,7 @@ def solve_dp(problem, *, grid_soe: int = 601, grid_control: int = 201, quiet: bo
         tail = free_steps[-1] + 1 if free_steps.size else 0
         resolved[tail + 1:] = False
     grams = problem.formulation.grams_per_unit(problem)
-    brake = problem.P_brake_fixed_W.copy()
-    if problem.brake_steps.size:
-        need = np.maximum(0.0, problem.model.genset.power_min_W + P - problem.P_bus_W)
-        brake = brake + np.minimum(need, problem.brake_max_W)
+    brake = problem.brake_W(P)
     v_mb = V.nbytes / 2**20
     extra = {
         "grid_soe": nz,
@@ -430,12 +427,8 @@ def solve_dp(problem, *, grid_soe: int = 601, grid_control: int = 201, quiet: bo
 
 
 def _brake(problem, k, P):
-    """Friction-brake power on step k beyond the fixed part, for storage power P (the least
-    that keeps the genset at or above its minimum power)."""
-    if problem.brake_max_W[k] <= 0:
-        return 0.0
-    need = max(0.0, problem.model.genset.power_min_W + P - problem.P_bus_W[k])
-    return min(need, problem.brake_max_W[k])
+    """Friction-brake power on step k beyond the fixed part, for storage power P."""
+    return float(problem.brake_W(P, k) - problem.P_brake_fixed_W[k])
 
 
 def _land(problem, z, target, k):
@@ -464,39 +457,42 @@ def _land(problem, z, target, k):
     return 0.5 * (lo + hi)
 
 
-def _costate(problem, V, zg, dz, zeta, BIG):
-    """dV_k/dzeta at the trajectory's states (cost units), from the stored cost-to-go."""
+def _costate(problem, V, soft, zg, dz, zeta, BIG):
+    """dV_k/dzeta at the trajectory's states (cost units), from the stored cost-to-go.
+
+    Only the nodes around each state are read (memory O(N), not O(N x grid)): node slopes by
+    central differences where both neighbours are feasible and unpenalised, one-sided otherwise,
+    linearly interpolated to the state.
+    """
     N = problem.n_steps
     nz = zg.size
-    fin = V < BIG / 2
-    # node slopes: central differences where both neighbours are finite, one-sided otherwise
-    fwd = np.full(V.shape, np.nan)
-    bwd = np.full(V.shape, np.nan)
-    ok_f = fin[:, 1:] & fin[:, :-1]
-    diff = np.where(ok_f, (V[:, 1:] - np.where(ok_f, V[:, :-1], 0.0)) / dz, np.nan)
-    fwd[:, :-1] = diff
-    bwd[:, 1:] = diff
-    slope = np.where(np.isfinite(fwd) & np.isfinite(bwd), 0.5 * (fwd + bwd), np.where(np.isfinite(fwd), fwd, bwd))
-    lam = np.empty(N + 1)
-    for k in range(N + 1):
-        s = slope[k]
-        good = np.isfinite(s)
-        if not good.any():
-            lam[k] = np.nan
-            continue
-        lam[k] = np.interp(zeta[k], zg[good], s[good])
+    rows = np.arange(N + 1)
+    cell = np.clip(np.floor((zeta - zg[0]) / dz).astype(int), 0, nz - 2)
+    idx = np.clip(cell[:, None] + np.arange(-1, 3)[None, :], 0, nz - 1)  # nodes j-1 .. j+2
+    vals = V[rows[:, None], idx]
+    good = (vals < BIG / 2) & ~soft[rows[:, None], idx]
+    inside = (cell[:, None] + np.arange(-1, 3)[None, :] >= 0) & (cell[:, None] + np.arange(-1, 3)[None, :] <= nz - 1)
+    good &= inside
+    diff = np.where(good[:, 1:] & good[:, :-1], (vals[:, 1:] - vals[:, :-1]) / dz, np.nan)  # 3 cell slopes
+    # node slopes at j and j+1: mean of the adjacent cell slopes that exist
+    s_j = np.nanmean(diff[:, 0:2], axis=1)
+    s_j1 = np.nanmean(diff[:, 1:3], axis=1)
+    w = np.clip((zeta - zg[cell]) / dz, 0.0, 1.0)
+    lam = np.where(np.isfinite(s_j) & np.isfinite(s_j1), (1 - w) * s_j + w * s_j1,
+                   np.where(np.isfinite(s_j), s_j, s_j1))
     if problem.formulation.final_soe == "free":
         zf = ca.SX.sym("zf")
         g = ca.Function("dphi", [zf], [ca.gradient(problem.functions()["terminal"](zf), zf)])
         lam[N] = float(g(zeta[N]))
     else:
         lam[N] = lam[N - 1]
-    # a step whose cost-to-go has no finite slope (a single feasible node) takes its neighbour's value
+    # a step whose cost-to-go has no usable slope takes its neighbours' value and is marked
+    # unresolved (the caller's lambda_resolved)
     bad = ~np.isfinite(lam)
     if bad.any():
         idx = np.flatnonzero(~bad)
         if idx.size == 0:
-            lam[:] = 0.0
-        else:
-            lam[bad] = np.interp(np.flatnonzero(bad), idx, lam[idx])
-    return lam
+            raise SolverError("dynamic programming: the cost-to-go has no finite slope along the "
+                              "trajectory; refine grid_soe", status="no_costate")
+        lam[bad] = np.interp(np.flatnonzero(bad), idx, lam[idx])
+    return lam, bad

@@ -162,9 +162,7 @@ class _Causal:
 
 def _solution(problem, method, zeta, u, lam, t0, extra):
     p = problem
-    brake = p.P_brake_fixed_W.copy()
-    if p.brake_steps.size:
-        brake = brake + np.minimum(np.maximum(0.0, p.model.genset.power_min_W + u - p.P_bus_W), p.brake_max_W)
+    brake = p.brake_W(u)
     grams = p.formulation.grams_per_unit(p)
     return build_solution(
         p, method, zeta, u, lam * grams, P_brake_W=brake, status="completed", success=True, iterations=0,
@@ -264,7 +262,7 @@ def ecms_sweep(problem, s_dis_values, s_chg_values, *, penalty_on: bool | None =
         price = _ecms_price(problem, sd[j], sc[j], use, zeta_ref, n_p1, n_p2, eng.q_lhv_Jpg)
         zeta, u, _ = eng.run(price, sd[j].size)
         for b in range(zeta.shape[0]):
-            sim = problem.simulate(u[b], _brake(problem, u[b]))
+            sim = problem.simulate(u[b], problem.brake_W(u[b]))
             zf = float(sim.zeta[-1])
             fuel = float(np.sum(sim.fuel_g))
             cost = (float(np.sum(sim.cost)) + float(problem.functions()["terminal"](zf))) * problem.formulation.grams_per_unit(problem)
@@ -287,9 +285,6 @@ def ecms_sweep(problem, s_dis_values, s_chg_values, *, penalty_on: bool | None =
     return table, best
 
 
-def _brake(problem, u):
-    p = problem
-    return p.P_brake_fixed_W + np.minimum(np.maximum(0.0, p.model.genset.power_min_W + u - p.P_bus_W), p.brake_max_W)
 
 
 def solve_iecms(problem, *, lambda0_g: float | None = None, grid_control: int = 201):

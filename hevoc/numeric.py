@@ -127,7 +127,7 @@ def numpy_function(f: ca.Function):
             ret.append("np.stack([" + ", ".join(f"_b({it}, args)" for it in items) + "])")
     lines.append("    return (" + ", ".join(ret) + ",)")
     src = "\n".join(lines)
-    ns = {"np": np, "_b": _broadcast}
+    ns = {"np": np, "_b": _broadcast, "inf": np.inf, "nan": np.nan}
     with np.errstate(all="ignore"):
         exec(compile(src, f"<numpy_function {f.name()}>", "exec"), ns)  # noqa: S102 - generated from the SX graph
     fn = ns["_f"]
@@ -186,14 +186,16 @@ def golden_section(fun, a, b, iterations):
 
 def illinois(fun, a, b, fa, fb, tol, xtol, budget=80):
     """Root of a scalar function bracketed by ``[a, b]`` (``fa``, ``fb`` of opposite signs):
-    Illinois regula falsi. Returns ``(root, evaluations)``."""
+    Illinois regula falsi. Returns ``(root, evaluations, residual)``: the caller decides whether
+    the residual is small enough (a jump in the function stops the bracket, not the residual)."""
     side = 0
     c = 0.5 * (a + b)
+    fc = float("inf")
     for n in range(1, budget + 1):
         c = (a * fb - b * fa) / (fb - fa)
         fc = float(fun(c))
         if abs(fc) <= tol or abs(b - a) <= xtol:
-            return float(c), n
+            return float(c), n, fc
         if np.sign(fc) == np.sign(fa):
             a, fa = c, fc
             if side == -1:
@@ -204,4 +206,4 @@ def illinois(fun, a, b, fa, fb, tol, xtol, budget=80):
             if side == 1:
                 fa /= 2
             side = 1
-    return float(c), budget
+    return float(c), budget, fc

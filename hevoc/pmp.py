@@ -84,10 +84,7 @@ class _Model:
 
     def arcs(self, z, u, steps):
         p = self.p
-        bus = p.P_bus_W[steps]
-        if p.brake_steps.size:
-            need = np.maximum(0.0, p.model.genset.power_min_W + u - bus)
-            bus = bus + np.minimum(need, p.brake_max_W[steps])
+        bus = p.P_req_W[steps] + p.brake_W(u, steps)
         d, c, _ = self.arc(z, u, bus, p.t_s[steps], p.h_s[steps], self.exo[:, steps])
         d = np.broadcast_to(d, np.shape(u))
         c = np.broadcast_to(c, np.shape(u))
@@ -172,9 +169,7 @@ class _Model:
             kk = np.full(B, k)
             uk = self.minimise(kk, zeta[:, j], lam[:, j])
             d, _ = self.arcs(zeta[:, j], uk, kk)
-            bus = p.P_bus_W[k] + np.minimum(
-                np.maximum(0.0, p.model.genset.power_min_W + uk - p.P_bus_W[k]), p.brake_max_W[k]
-            )
+            bus = p.P_req_W[k] + p.brake_W(uk, k)
             hx = self.hx(zeta[:, j], uk, bus, np.full(B, p.t_s[k]), np.repeat(self.exo[:, k:k + 1], B, 1), lam[:, j])[0]
             u[:, j] = uk
             zeta[:, j + 1] = zeta[:, j] + d
@@ -182,12 +177,12 @@ class _Model:
         return zeta, u, lam
 
 
-def _root(fun, guess, what, tol, budget=80):
+def _root(fun, guess, what, tol, budget=80, scale=1.0):
     """Root of a monotone scalar function: batched bracketing around ``guess``, then Illinois
     regula falsi. ``fun`` maps an array of co-states to an array of residuals; returns the root
     and the number of evaluations."""
-    g = guess if guess != 0 else -1.0
-    scale = abs(g)
+    g = guess
+    scale = max(abs(g), abs(scale))
     offsets = np.array([-2.0, -1.0, -0.5, -0.2, -0.05, 0.0, 0.05, 0.2, 0.5, 1.0, 2.0])
     evals = 0
     for _ in range(12):
@@ -205,7 +200,15 @@ def _root(fun, guess, what, tol, budget=80):
         scale *= 4.0
     else:
         raise SolverError(f"PMP: could not bracket {what} around {guess:g}", status="no_bracket", iterations=evals)
-    root, n = illinois(lambda c: fun(np.array([c]))[0], a, b, fa, fb, tol, 1e-13 * max(1.0, abs(a), abs(b)), budget)
+    root, n, res = illinois(lambda c: fun(np.array([c]))[0], a, b, fa, fb, tol, 1e-13 * max(1.0, abs(a), abs(b)), budget)
+    if not abs(res) <= max(tol, 1e3 * tol):
+        raise SolverError(
+            f"PMP: {what} has no root in [{a:g}, {b:g}]: the residual jumps there (|residual| "
+            f"{abs(res):.3g} > {tol:g}); a control constraint switches (e.g. the brakes) -- use "
+            "collocation or DP for this problem",
+            status="no_root",
+            iterations=evals + n,
+        )
     return root, evals + n
 
 
@@ -290,7 +293,7 @@ def solve_pmp(problem, *, grid_control: int = 201, tol_soe: float = 1e-10):
         res = terminal_residual(k0, z0)
         # fixed final SOE: zeta(tf) rises as lambda falls (more negative: storing is worth more)
         lam_a, n = _root(res, guess, what="lambda0 for the terminal condition",
-                         tol=scale_soe if fixed else 1e-9 * max(1.0, abs(guess)))
+                         tol=scale_soe if fixed else 1e-9 * max(1.0, abs(guess)), scale=lam_est)
         evals += n
         zs, us, ls = (x[0] for x in mdl.rollout(k0, N, z0, lam_a))
         below = zs[1:] < p.zeta_min - tol_soe
@@ -306,11 +309,19 @@ def solve_pmp(problem, *, grid_control: int = 201, tol_soe: float = 1e-10):
         lower = first_below < first_above
         bound = p.zeta_min if lower else p.zeta_max
         lam_t, n = _root(tangency_residual(k0, z0, bound, lower), lam_a,
-                         what=f"the co-state touching zeta = {bound}", tol=tol_soe)
+                         what=f"the co-state touching zeta = {bound}", tol=tol_soe, scale=lam_est)
         evals += n
         zs, us, ls = (x[0] for x in mdl.rollout(k0, N, z0, lam_t))
         j = int(np.argmin(zs[1:]) if lower else np.argmax(zs[1:])) + 1  # touching node, offset from k0
         kt = k0 + j
+        other = zs[:j + 1] > p.zeta_max + tol_soe if lower else zs[:j + 1] < p.zeta_min - tol_soe
+        if other.any():
+            raise SolverError(
+                f"PMP: the arc touching zeta = {bound} at step {kt} crosses the other SOE bound first "
+                "(both bounds active within one arc); use collocation or DP for this problem",
+                status="two_bound_arc",
+                iterations=evals,
+            )
         zeta[k0:kt + 1] = zs[:j + 1]
         u[k0:kt] = us[:j]
         lam[k0:kt + 1] = ls[:j + 1]
@@ -322,10 +333,14 @@ def solve_pmp(problem, *, grid_control: int = 201, tol_soe: float = 1e-10):
         if len(touches) > N:
             raise SolverError("PMP: too many bound touches", status="touch_loop", iterations=evals)
     t1 = time.perf_counter()
+    if fixed and abs(zeta[-1] - target) > 1e3 * tol_soe:
+        raise SolverError(
+            f"PMP: the final SOE {zeta[-1]:.9f} misses the target {target} (tolerance {1e3 * tol_soe:g})",
+            status="terminal_condition_not_met",
+            iterations=evals,
+        )
     grams = p.formulation.grams_per_unit(p)
-    brake = p.P_brake_fixed_W.copy()
-    if p.brake_steps.size:
-        brake = brake + np.minimum(np.maximum(0.0, p.model.genset.power_min_W + u - p.P_bus_W), p.brake_max_W)
+    brake = p.brake_W(u)
     # at a touching node the table holds the next arc's co-state (the right limit)
     return build_solution(
         p,

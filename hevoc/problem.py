@@ -279,6 +279,15 @@ class Problem:
             cache[key] = self.functions()[name].map(n)
         return cache[key]
 
+    def brake_W(self, P_ress_W, steps=None):
+        """Total friction-brake power for storage powers ``P_ress_W`` at ``steps`` (default: all):
+        the fixed part plus the least extra braking that keeps the genset at or above its minimum
+        power (4.55 with the brakes). Arrays broadcast; this is the one place the rule is written."""
+        steps = slice(None) if steps is None else steps
+        bus = self.P_bus_W[steps]
+        need = np.maximum(0.0, self.model.genset.power_min_W + np.asarray(P_ress_W, dtype=float) - bus)
+        return self.P_brake_fixed_W[steps] + np.minimum(need, self.brake_max_W[steps])
+
     def numpy(self, name: str):
         """``functions()[name]`` as a numpy function (:func:`hevoc.numeric.numpy_function`), cached.
 
@@ -327,6 +336,7 @@ class Problem:
         f = self.model.functions()
         gmin, gmax = self.model.genset.power_min_W, self.model.genset.power_max_W
         bus = ca.SX.sym("bus")
+        top = ca.SX.sym("top")  # the highest storage power of the step (friction brakes included)
         h = ca.SX.sym("h")
         # explicit Euler on [genset at full power, all-electric]; without the SOE bounds this
         # over-estimates the reachable range, so a target outside it is surely unreachable
@@ -337,10 +347,10 @@ class Problem:
         # table) is only defined inside
         nxt = ca.fmin(self.zeta_max, ca.fmax(self.zeta_min, ca.vertcat(
             zz[0] + h * f["soe_rate"](zz[0], ca.fmax(bus - gmax, lo_c)),
-            zz[1] + h * f["soe_rate"](zz[1], ca.fmin(bus - gmin, hi_d)),
+            zz[1] + h * f["soe_rate"](zz[1], ca.fmin(top, hi_d)),
         )))
-        run = ca.Function("extreme", [zz, bus, h], [nxt]).mapaccum("extremes", self.n_steps)
-        out = np.asarray(run(ca.DM([self.zeta_initial] * 2), row(self.P_bus_W), row(self.h_s)))
+        run = ca.Function("extreme", [zz, bus, top, h], [nxt]).mapaccum("extremes", self.n_steps)
+        out = np.asarray(run(ca.DM([self.zeta_initial] * 2), row(self.P_bus_W), row(self.P_hi_W), row(self.h_s)))
         z_hi, z_lo = float(out[0, -1]), float(out[1, -1])
         target = self.zeta_initial
         if not (np.isfinite(z_hi) and np.isfinite(z_lo)):
@@ -350,7 +360,8 @@ class Problem:
                 f"charge-sustaining target zeta(tf) = {target} is out of reach on cycle "
                 f"'{self.cycle.name}': from zeta0 = {target} the powertrain can end anywhere in "
                 f"[{z_lo:.4f}, {z_hi:.4f}] at best (genset at full power throughout gives the upper "
-                "end, all-electric the lower); change the SOE target or the genset limits"
+                "end, all-electric with the brakes taking the regeneration the lower); change the SOE "
+                "target or the genset limits"
             )
 
     def __repr__(self) -> str:

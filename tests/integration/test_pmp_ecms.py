@@ -86,3 +86,13 @@ def test_ecms_penalty_shape():
 
     z = np.array([0.32, 0.35, 0.38])
     np.testing.assert_allclose(penalty(z, 0.35, 0.32, 0.38, 1, 1), [2.0, 1.0, 0.0])
+
+
+def test_pmp_reports_a_failure_it_cannot_handle():
+    """A window so narrow that the co-state must turn positive (brakes) to keep zeta under zeta_max:
+    PMP says so with a status instead of returning a wrong trajectory (collocation and DP solve it)."""
+    p = hevoc.load_problem("ecocar_phev", cycle="udds", mode="cs", zeta_min=0.347, zeta_max=0.353)
+    with pytest.raises(hevoc.SolverError) as info:
+        hevoc.solve(p, method="pmp")
+    assert info.value.status in ("no_root", "two_bound_arc", "no_bracket")
+    assert hevoc.solve(p).success

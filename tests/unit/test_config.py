@@ -94,11 +94,20 @@ def test_infeasible_power_request_names_steps_and_shortfall(tmp_path):
     assert p.unmet_energy_J > 0
 
 
-def test_unreachable_charge_sustaining_target():
-    # a long descent: regeneration charges the battery whatever the genset does
-    down = Cycle("descent", time_s=list(range(121)), speed_mps=[10.0] * 121, grade_rad=[-0.06] * 121)
+def test_unreachable_charge_sustaining_target(tmp_path):
+    # a long climb with a 10 kW genset: even at full genset power the battery keeps discharging
+    weak = variant(tmp_path, "power_max_W = 95.0e3           #", "power_max_W = 10.0e3           #")
+    climb = Cycle("climb", time_s=list(range(601)), speed_mps=[20.0] * 601, grade_rad=[0.05] * 601)
     with pytest.raises(InfeasibleProblemError, match=r"charge-sustaining target zeta\(tf\) = 0.35 is out of reach"):
-        hevoc.load_problem("ecocar_phev", cycle=down, mode="cs")
+        hevoc.load_problem(weak, cycle=climb, mode="cs")
+
+
+def test_a_long_descent_is_sustainable_with_the_brakes():
+    # regeneration beyond what the battery should take goes to the friction brakes
+    down = Cycle("descent", time_s=list(range(121)), speed_mps=[10.0] * 121, grade_rad=[-0.06] * 121)
+    p = hevoc.load_problem("ecocar_phev", cycle=down, mode="cs")
+    sol = hevoc.solve(p)
+    assert sol.zeta_final == pytest.approx(0.35, abs=1e-8) and sol.brake_energy_J > 0
 
 
 def test_solve_rejects_unknown_options():
