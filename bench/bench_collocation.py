@@ -70,6 +70,9 @@ import numpy as np
 
 import hevoc
 
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from _machine import basic_info  # noqa: E402
+
 try:
     import gekko
     from gekko import GEKKO
@@ -271,21 +274,8 @@ def run_gekko(d: dict, tol: float, objective: str) -> dict:
 # report
 # ----------------------------------------------------------------------------------------------
 def machine_info() -> dict:
-    cpu = platform.processor() or None
-    try:
-        with open("/proc/cpuinfo") as f:
-            for line in f:
-                if line.startswith("model name"):
-                    cpu = line.split(":", 1)[1].strip()
-                    break
-    except OSError:
-        pass
     return {
-        "platform": platform.platform(),
-        "machine": platform.machine(),
-        "cpu": cpu,
-        "cpu_count": os.cpu_count(),
-        "python": platform.python_version(),
+        **basic_info(),
         "numpy": np.__version__,
         "casadi": ca.__version__,
         "gekko": getattr(gekko, "__version__", None) if gekko else None,

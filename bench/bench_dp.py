@@ -83,6 +83,9 @@ import numpy as np
 
 import hevoc
 
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from _machine import basic_info  # noqa: E402
+
 PROBLEM = "ecocar_phev"
 DEFAULT_GRID = (601, 201)
 ACCURACY_GRIDS = [(101, 51), (121, 121), (201, 101), (401, 201), (601, 201), (601, 401), (1201, 201)]
@@ -263,24 +266,11 @@ def combined_digest(d: dict) -> str:
 
 
 def machine_info() -> dict:
-    cpu = platform.processor() or None
-    try:
-        with open("/proc/cpuinfo") as f:
-            for line in f:
-                if line.startswith("model name"):
-                    cpu = line.split(":", 1)[1].strip()
-                    break
-    except OSError:
-        pass
     return {
-        "platform": platform.platform(),
-        "machine": platform.machine(),
-        "cpu": cpu,
-        "cpu_count": os.cpu_count(),
+        **basic_info(),
         "numba_threads": numba.get_num_threads(),
         "numba_threading_layer": _threading_layer(),
         "load_average_1_5_15": list(os.getloadavg()),
-        "python": platform.python_version(),
         "numpy": np.__version__,
         "numba": numba.__version__,
         "casadi": ca.__version__,
