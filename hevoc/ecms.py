@@ -248,9 +248,10 @@ def ecms_sweep(problem, s_dis_values, s_chg_values, *, penalty_on: bool | None =
         One row per pair: ``s_dis, s_chg, fuel_g, fuel_corrected_g, delta_zeta, feasible``
         (the maps of seed Figs 4.44-4.49).
     best : dict
-        The pair with the lowest SOE-corrected fuel among those with ``|delta_zeta| <=
-        max_delta_zeta`` (charge-sustaining modes; any final SOE in the plug-in mode, where the
-        corrected cost is the plug-in cost) -- seed Table 4.7.
+        The pair with the lowest SOE-corrected fuel among those that keep the SOE bounds and
+        ``|delta_zeta| <= max_delta_zeta`` (charge-sustaining modes; any final SOE in the plug-in
+        mode, where the criterion is the plug-in cost) -- seed Table 4.7; ``on_grid_edge`` says
+        whether it lies on the border of the swept ranges.
     """
     zeta_ref, n_p1, n_p2, use = _ecms_settings(problem, zeta_ref, n_p1, n_p2, penalty_on)
     sd, sc = np.meshgrid(np.asarray(s_dis_values, float), np.asarray(s_chg_values, float), indexing="ij")
@@ -270,10 +271,14 @@ def ecms_sweep(problem, s_dis_values, s_chg_values, *, penalty_on: bool | None =
                 "s_dis": sd[j][b], "s_chg": sc[j][b], "fuel_g": fuel,
                 "fuel_corrected_g": fuel + float(problem.soe_correction_g(zf)),
                 "cost_g": cost, "delta_zeta": zf - problem.zeta_initial,
+                "soe_bound_violation": float(max(0.0, sim.zeta.max() - problem.zeta_max,
+                                                 problem.zeta_min - sim.zeta.min())),
             })
     table = pd.DataFrame(rows)
     cd = problem.mode == "cd"
-    table["feasible"] = True if cd else table["delta_zeta"].abs() <= max_delta_zeta
+    table["feasible"] = table["soe_bound_violation"] <= 1e-6
+    if not cd:
+        table["feasible"] &= table["delta_zeta"].abs() <= max_delta_zeta
     key = "cost_g" if cd else "fuel_corrected_g"
     cand = table[table["feasible"]]
     if cand.empty:
@@ -282,6 +287,8 @@ def ecms_sweep(problem, s_dis_values, s_chg_values, *, penalty_on: bool | None =
         )
     best = cand.loc[cand[key].idxmin()].to_dict()
     best["criterion"] = key
+    # a best pair on the edge of the grid may not be the best pair: widen the ranges then
+    best["on_grid_edge"] = bool(best["s_dis"] in (sd.min(), sd.max()) or best["s_chg"] in (sc.min(), sc.max()))
     return table, best
 
 
