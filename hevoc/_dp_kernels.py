@@ -172,3 +172,38 @@ def warm_up() -> None:
     value_at(V, 0.0, 1.0, 0.5)
     forward_separable(np.zeros((2, 3)), 0, 0.0, 1.0, 0.5, np.zeros((1, 2)), np.zeros((1, 2)),
                       np.zeros(1, dtype=np.int64), np.zeros(1))
+
+
+def make_general_backward(arc, bounds, check_bounds: bool):
+    """A compiled backward step for state-dependent arcs: ``arc(z, u, bus, t, h, e0, e1, e2) ->
+    (d, c, fuel)`` and ``bounds(z) -> (P_min, P_max)`` are the problem's CasADi Functions
+    compiled by :func:`hevoc.numeric.compiled_scalar`; the arcs are evaluated inside the loop
+    (no (grid x controls) arrays)."""
+
+    @njit(parallel=True)
+    def step(Vn, z0, dz, U, BUS, t, h, e0, e1, e2, out):
+        nz = Vn.size
+        M = U.size
+        for i in prange(nz):
+            z = z0 + i * dz
+            if check_bounds:
+                lo_i, hi_i = bounds(z)
+            best = BIG
+            for m in range(M):
+                u = U[m]
+                d, c, _f = arc(z, u, BUS[m], t, h, e0, e1, e2)
+                if not (math.isfinite(d) and math.isfinite(c)):
+                    continue
+                if check_bounds:
+                    lo_n, hi_n = bounds(min(max(z + d, z0), z0 + (nz - 1) * dz))
+                    if u < max(lo_i, lo_n) - 1e-6 or u > min(hi_i, hi_n) + 1e-6:
+                        continue
+                v = _interp(Vn, z0, dz, nz, z + d)
+                if v >= HALF_BIG:
+                    continue
+                tot = c + v
+                if tot < best:
+                    best = tot
+            out[i] = best
+
+    return step

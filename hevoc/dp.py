@@ -14,7 +14,9 @@ included, so every candidate is admissible and the resolution adapts to the step
 Arcs whose increment and cost do not depend on the SOE (a constant V_oc) are
 evaluated once per control and step (``grid_control`` evaluations, not
 ``grid_soe x grid_control``): the "separable" path. Otherwise they are evaluated on
-the whole grid each step.
+the whole grid each step: in numpy, or, for large problems, by the model compiled into
+the numba loop (:func:`hevoc.numeric.compiled_scalar`, straight-line code generated from
+the same SX Functions).
 
 Fixed final SOE without boundary bias: the last step is an *exact landing*. From every
 grid state the control that ends exactly on ``zeta(t0)`` is found by inverting the
@@ -53,6 +55,9 @@ __all__ = ["solve_dp"]
 #: steps per chunk of arcs evaluated at once (bounds the memory of the backward pass)
 _CHUNK_STEPS = 2000
 _LANDING_POINTS = 4001
+#: arc evaluations above which the state-dependent path compiles the model (measured: UDDS with a
+#: V_oc table at 601 x 201, 1.7e8 arcs, 46 s in numpy, 28 s compiled; below ~2e7 compiling costs more)
+_COMPILE_ABOVE = 2e7
 _REFINE_POINTS = 17
 
 
@@ -109,6 +114,19 @@ def _controls(problem, k0, k1, m):
     main = lo + (top - lo) * s[None, :]
     extra = top + (hi - top) * np.linspace(0.0, 1.0, _BRAKE_POINTS)[None, 1:]
     return np.hstack([main, extra])
+
+
+def _compiled_general_step(problem):
+    """The backward step of the state-dependent path with the model compiled into the loop."""
+    from . import _dp_kernels as K
+    from .numeric import compiled_scalar
+
+    f = problem.functions()
+    if problem.exogenous().shape[0] != 3:
+        raise ParameterError("the compiled DP step expects three exogenous signals")
+    arc = compiled_scalar(f["arc_increment"])
+    bounds = compiled_scalar(f["power_bounds"])
+    return K.make_general_backward(arc, bounds, bool(problem.soe_dependent_bounds))
 
 
 def _is_separable(problem) -> bool:
@@ -269,6 +287,10 @@ def solve_dp(problem, *, grid_soe: int = 601, grid_control: int = 201, quiet: bo
 
     # -- backward recursion ---------------------------------------------------------------
     prog = _Progress(k_end, "DP backward", quiet)
+    compiled_step = None
+    # state-dependent arcs: numpy on whole (grid x controls) arrays, or, for large problems where
+    # the compilation (a few seconds per model) pays off, the model compiled into the loop
+    use_compiled = not separable and nz * (M + 5) * N > _COMPILE_ABOVE
     out = np.empty(nz)
     k1 = k_end
     while k1 > 0:
@@ -281,6 +303,19 @@ def solve_dp(problem, *, grid_soe: int = 601, grid_control: int = 201, quiet: bo
             arc_count += d.size
             for k in range(k1 - 1, k0 - 1, -1):
                 K.backward_separable(V[k + 1], z0g, dz, d[k - k0], c[k - k0], out)
+                V[k] = out
+                soft[k] = _soften(V[k], zg, BIG)
+                prog.update(k_end - k)
+        elif use_compiled:
+            if compiled_step is None:
+                compiled_step = _compiled_general_step(problem)
+            exo = problem.exogenous()
+            for k in range(k1 - 1, k0 - 1, -1):
+                Uk = np.ascontiguousarray(U[k - k0])
+                bus = problem.P_req_W[k] + problem.brake_W(Uk, k)
+                compiled_step(V[k + 1], z0g, dz, Uk, bus, problem.t_s[k], problem.h_s[k],
+                              exo[0, k], exo[1, k], exo[2, k], out)
+                arc_count += nz * Uk.size
                 V[k] = out
                 soft[k] = _soften(V[k], zg, BIG)
                 prog.update(k_end - k)

@@ -207,3 +207,70 @@ def illinois(fun, a, b, fa, fb, tol, xtol, budget=80):
                 fa /= 2
             side = 1
     return float(c), budget, fc
+
+
+_SCALAR_BINARY = {
+    ca.OP_ADD: "({a} + {b})", ca.OP_SUB: "({a} - {b})", ca.OP_MUL: "({a} * {b})", ca.OP_DIV: "({a} / {b})",
+    ca.OP_POW: "({a} ** {b})", ca.OP_CONSTPOW: "({a} ** {b})", ca.OP_FMIN: "min({a}, {b})",
+    ca.OP_FMAX: "max({a}, {b})", ca.OP_LT: "float({a} < {b})", ca.OP_LE: "float({a} <= {b})",
+    ca.OP_EQ: "float({a} == {b})", ca.OP_NE: "float({a} != {b})",
+    ca.OP_AND: "float({a} != 0 and {b} != 0)", ca.OP_OR: "float({a} != 0 or {b} != 0)",
+    ca.OP_IF_ELSE_ZERO: "({b} if {a} != 0 else 0.0)", ca.OP_ATAN2: "math.atan2({a}, {b})",
+    ca.OP_FMOD: "math.fmod({a}, {b})", ca.OP_COPYSIGN: "math.copysign({a}, {b})", ca.OP_HYPOT: "math.hypot({a}, {b})",
+}
+_SCALAR_UNARY = {
+    ca.OP_ASSIGN: "{a}", ca.OP_NEG: "(-{a})", ca.OP_SQ: "({a} * {a})", ca.OP_TWICE: "(2.0 * {a})",
+    ca.OP_INV: "(1.0 / {a})", ca.OP_SQRT: "math.sqrt({a}) if {a} >= 0 else math.nan", ca.OP_EXP: "math.exp({a})",
+    ca.OP_LOG: "(math.log({a}) if {a} > 0 else math.nan)", ca.OP_SIN: "math.sin({a})", ca.OP_COS: "math.cos({a})",
+    ca.OP_TAN: "math.tan({a})", ca.OP_ATAN: "math.atan({a})", ca.OP_SINH: "math.sinh({a})",
+    ca.OP_COSH: "math.cosh({a})", ca.OP_TANH: "math.tanh({a})", ca.OP_FABS: "abs({a})",
+    ca.OP_FLOOR: "math.floor({a})", ca.OP_CEIL: "math.ceil({a})", ca.OP_NOT: "float({a} == 0)",
+    ca.OP_SIGN: "(1.0 if {a} > 0 else (-1.0 if {a} < 0 else 0.0))",
+}
+
+
+def scalar_source(f: ca.Function, name: str = "_scalar") -> str:
+    """Straight-line scalar Python source of the SX Function ``f`` (``math`` functions only), for
+    compilation (numba). Inputs are flattened by nonzero (``x{i}_{k}``); outputs, all scalar, are
+    returned as a tuple. Raises ``NotImplementedError`` for unknown operations or matrix outputs."""
+    if not f.is_a("SXFunction"):
+        f = f.expand()
+    for j in range(f.n_out()):
+        if f.nnz_out(j) != 1:
+            raise NotImplementedError(f"scalar_source: output {j} of '{f.name()}' is not a scalar")
+    args = [f"x{i}_{k}" for i in range(f.n_in()) for k in range(f.nnz_in(i))]
+    lines = [f"def {name}({', '.join(args)}):"]
+    outs = {}
+    for k in range(f.n_instructions()):
+        op = f.instruction_id(k)
+        o = f.instruction_output(k)
+        i = f.instruction_input(k)
+        if op == ca.OP_CONST:
+            v = float(f.instruction_constant(k))
+            lines.append(f"    w{o[0]} = {('math.inf' if v > 0 else '-math.inf') if np.isinf(v) else ('math.nan' if np.isnan(v) else repr(v))}")
+        elif op == ca.OP_INPUT:
+            lines.append(f"    w{o[0]} = x{i[0]}_{i[1]}")
+        elif op == ca.OP_OUTPUT:
+            lines.append(f"    o{o[0]} = w{i[0]}")
+            outs[o[0]] = f"o{o[0]}"
+        elif op in _SCALAR_BINARY:
+            lines.append(f"    w{o[0]} = " + _SCALAR_BINARY[op].format(a=f"w{i[0]}", b=f"w{i[1]}"))
+        elif op in _SCALAR_UNARY:
+            lines.append(f"    w{o[0]} = " + _SCALAR_UNARY[op].format(a=f"w{i[0]}"))
+        else:
+            raise NotImplementedError(
+                f"scalar_source: CasADi operation {_OP_NAMES.get(op, op)} in '{f.name()}' is not supported")
+    lines.append("    return (" + ", ".join(outs.get(j, "0.0") for j in range(f.n_out())) + ",)")
+    return "\n".join(lines)
+
+
+def compiled_scalar(f: ca.Function):
+    """``f`` compiled with numba as a scalar function (see :func:`scalar_source`)."""
+    import math
+
+    from numba import njit
+
+    src = scalar_source(f)
+    ns = {"math": math}
+    exec(compile(src, f"<compiled {f.name()}>", "exec"), ns)  # noqa: S102 - generated from the SX graph
+    return njit(cache=False, fastmath=False)(ns["_scalar"])

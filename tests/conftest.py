@@ -7,6 +7,7 @@ import functools
 import pytest
 
 import hevoc
+from hevoc.config import build_model, read_problem_file
 
 #: DESIGN.md section 4: reference figures of an independent implementation
 #: (piecewise-constant control per 1 s step, exact one-step SOE update, constant V_oc, Ipopt)
@@ -36,3 +37,12 @@ def udds_cs():
 @pytest.fixture(scope="session")
 def composite_cd():
     return solved(tuple(COMPOSITE), "cd")
+
+
+def voc_problem(mode="cs", cycle="udds"):
+    """EcoCAR with a sloped V_oc(zeta) (3.1 V to 3.5 V per cell): eps depends on zeta."""
+    data = read_problem_file("ecocar_phev")
+    data["battery"] = dict(data["battery"], voc_table_soe=[0.0, 1.0], voc_table_cell_V=[3.1, 3.5])
+    model = build_model(data)
+    return hevoc.Problem(model, hevoc.cycles.load(cycle), hevoc.ChargeSustaining(),
+                         zeta_min=0.32, zeta_max=0.38, zeta_initial=0.35)

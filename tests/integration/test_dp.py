@@ -86,7 +86,7 @@ def test_free_final_soe_with_terminal_cost():
 
 def test_custom_cost_and_soe_dependent_model():
     """A zeta-dependent V_oc takes the general (non-separable) path; DP still matches collocation."""
-    from test_solver_behaviour import voc_problem
+    from conftest import voc_problem
 
     p = voc_problem(cycle="us06")
     col = hevoc.solve(p)

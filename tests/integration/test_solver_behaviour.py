@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 import hevoc
-from hevoc.config import build_model, read_problem_file
+from conftest import voc_problem
 
 
 def test_warm_start_from_own_solution_converges_at_once(udds_cs):
@@ -45,15 +45,6 @@ def test_coarse_mesh_keeps_the_state_bounds_and_the_optimum():
         assert coarse.fuel_g == pytest.approx(fine.fuel_g, rel=1e-9)
         assert coarse.soe_bound_violation < 1e-7  # Ipopt's constraint tolerance, not 1e-3
         assert coarse.soe_model_error < 1e-8
-
-
-def voc_problem(mode="cs", cycle="udds"):
-    """EcoCAR with a sloped V_oc(zeta) (3.1 V to 3.5 V per cell): eps depends on zeta."""
-    data = read_problem_file("ecocar_phev")
-    data["battery"] = dict(data["battery"], voc_table_soe=[0.0, 1.0], voc_table_cell_V=[3.1, 3.5])
-    model = build_model(data)
-    return hevoc.Problem(model, hevoc.cycles.load(cycle), hevoc.ChargeSustaining(),
-                         zeta_min=0.32, zeta_max=0.38, zeta_initial=0.35)
 
 
 def test_transcriptions_agree_with_soe_dependent_voc():

@@ -25,7 +25,7 @@ def random_inputs(f, n, rng):
 
 @pytest.mark.parametrize("voc_table", [False, True])
 def test_matches_casadi_on_every_problem_function(voc_table):
-    from test_solver_behaviour import voc_problem
+    from conftest import voc_problem
 
     p = voc_problem(cycle="us06") if voc_table else hevoc.load_problem("ecocar_phev", cycle="us06", mode="cd")
     rng = np.random.default_rng(1)
@@ -47,3 +47,35 @@ def test_unknown_operation_is_reported():
     f = ca.Function("f", [x], [interp(x)])
     with pytest.raises((NotImplementedError, RuntimeError)):
         numpy_function(f)
+
+
+def test_compiled_scalar_matches_casadi():
+    from conftest import voc_problem
+
+    from hevoc.numeric import compiled_scalar
+
+    p = voc_problem(cycle="us06")
+    f = p.functions()["arc_increment"]
+    g = compiled_scalar(f)
+    rng = np.random.default_rng(2)
+    for _ in range(20):
+        z, u = rng.uniform(0.32, 0.38), rng.uniform(-4e4, 2.5e4)
+        bus, t, h = rng.uniform(0, 5e4), rng.uniform(0, 600), 1.0
+        e = rng.uniform(0, 2, 3)
+        want = [float(x) for x in f(z, u, bus, t, h, e)]
+        np.testing.assert_allclose(g(z, u, bus, t, h, *e), want, rtol=1e-13, atol=1e-15)
+    lo, hi = compiled_scalar(p.functions()["power_bounds"])(0.35)
+    np.testing.assert_allclose([lo, hi], [float(x) for x in p.functions()["power_bounds"](0.35)], rtol=1e-14)
+
+
+def test_compiled_dp_path_matches_numpy_path(monkeypatch):
+    """The state-dependent DP path gives the same result compiled or in numpy."""
+    from conftest import voc_problem
+
+    import hevoc.dp as dp
+
+    p = voc_problem(cycle="us06")
+    a = hevoc.solve(p, method="dp", grid_soe=101, grid_control=31)
+    monkeypatch.setattr(dp, "_COMPILE_ABOVE", 0)
+    b = hevoc.solve(p, method="dp", grid_soe=101, grid_control=31)
+    assert b.cost_g == pytest.approx(a.cost_g, rel=1e-10)
