@@ -24,7 +24,10 @@ What is measured, all in one process, with ``time.perf_counter``, on the EcoCAR 
    time, the solution's own ``backward_s`` and ``forward_s`` (medians), ``arc_evaluations``,
    ``interpolations`` (as the solver reports it: grid_soe x grid_control x backward steps,
    i.e. N - 1 steps for a fixed final SOE, whose last step is the exact landing), the
-   throughput ``interpolations / backward_s`` and the gap
+   throughput ``interpolations / backward_s`` (``backward_s`` runs from the start of the solve
+   to the end of the backward recursion, so it also holds the arc evaluations in CasADi and
+   the exact-landing set-up: the throughput is that of the whole backward pass, a lower bound
+   for the compiled kernel alone) and the gap
    ``dp.fuel_g / collocation.fuel_g - 1`` in percent, against ``hevoc.solve(p)`` (Ipopt).
    The wall time also contains what ``backward_s + forward_s`` does not: the co-state
    estimate and the Solution table.
@@ -70,7 +73,6 @@ import hashlib
 import json
 import math
 import os
-import platform
 import resource
 import statistics
 import subprocess

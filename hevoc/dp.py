@@ -439,7 +439,7 @@ def solve_dp(problem, *, grid_soe: int = 601, grid_control: int = 201, quiet: bo
         "backward_s": t_back - t0,
         "forward_s": t_fwd - t_back,
         "arcs_per_s": float(arc_count / max(t_fwd - t0, 1e-12)),
-        "interpolations": int(k_end) * nz * M,
+        "interpolations": int(k_end) * nz * (M + _BRAKE_POINTS - 1),  # candidates incl. the braking ones
         "memory_value_function_MB": v_mb + soft.nbytes / 2**20,
         "peak_rss_MB": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
         "cost_to_go_g": float(v0) * grams,
