@@ -59,7 +59,6 @@ import gc
 import io
 import json
 import os
-import platform
 import re
 import statistics
 import sys

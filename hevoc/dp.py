@@ -224,7 +224,6 @@ def solve_dp(problem, *, grid_soe: int = 601, grid_control: int = 201, quiet: bo
     fixed = problem.formulation.final_soe == "fixed"
     target = problem.zeta_initial
     separable = _is_separable(problem) and not problem.soe_dependent_bounds
-    fns = problem.functions()
     V = np.empty((N + 1, nz))
     soft = np.zeros((N + 1, nz), dtype=bool)  # penalised (infeasible) nodes, see _soften
     arc_count = 0

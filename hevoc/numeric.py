@@ -78,6 +78,44 @@ _UNARY = {
 _OP_NAMES = {getattr(ca, n): n for n in dir(ca) if n.startswith("OP_")}
 
 
+def _translate(f, lines, binary, unary, const, source) -> dict:
+    """Append one line per instruction of the SX Function ``f`` to ``lines``; return the names
+    holding the outputs, keyed by (output, nonzero). ``const`` formats a constant, ``source``
+    names the argument of an input instruction; ``binary``/``unary`` map operations to templates."""
+    outs = {}
+    for k in range(f.n_instructions()):
+        op = f.instruction_id(k)
+        o = f.instruction_output(k)
+        i = f.instruction_input(k)
+        if op == ca.OP_CONST:
+            lines.append(f"    w{o[0]} = {const(float(f.instruction_constant(k)))}")
+        elif op == ca.OP_INPUT:
+            lines.append(f"    w{o[0]} = {source(i)}")
+        elif op == ca.OP_OUTPUT:
+            # work variables are reused: capture the value now
+            name = f"o{o[0]}_{o[1]}"
+            lines.append(f"    {name} = w{i[0]}")
+            outs[(o[0], o[1])] = name
+        elif op in binary:
+            lines.append(f"    w{o[0]} = " + binary[op].format(a=f"w{i[0]}", b=f"w{i[1]}"))
+        elif op in unary:
+            lines.append(f"    w{o[0]} = " + unary[op].format(a=f"w{i[0]}"))
+        else:
+            raise NotImplementedError(
+                f"CasADi operation {_OP_NAMES.get(op, op)} in '{f.name()}' is not supported by the "
+                "numpy/compiled evaluation; write the model with elementary operations (no external calls)"
+            )
+    return outs
+
+
+def _scalar_constant(v: float) -> str:
+    if np.isnan(v):
+        return "math.nan"
+    if np.isinf(v):
+        return "math.inf" if v > 0 else "-math.inf"
+    return repr(v)
+
+
 def numpy_function(f: ca.Function):
     """Translate the SX Function ``f`` into a numpy function of the same inputs and outputs.
 
@@ -92,31 +130,10 @@ def numpy_function(f: ca.Function):
     n_in = f.n_in()
     for i in range(n_in):
         lines.append(f"    x{i} = np.asarray(args[{i}], dtype=float)")
-    outs = {}
-    for k in range(f.n_instructions()):
-        op = f.instruction_id(k)
-        o = f.instruction_output(k)
-        i = f.instruction_input(k)
-        if op == ca.OP_CONST:
-            lines.append(f"    w{o[0]} = {float(f.instruction_constant(k))!r}")
-        elif op == ca.OP_INPUT:
-            nnz = f.nnz_in(i[0])
-            src = f"x{i[0]}" if nnz == 1 and f.size1_in(i[0]) * f.size2_in(i[0]) == 1 else f"x{i[0]}[{i[1]}]"
-            lines.append(f"    w{o[0]} = {src}")
-        elif op == ca.OP_OUTPUT:
-            # work variables are reused: capture the value now
-            name = f"o{o[0]}_{o[1]}"
-            lines.append(f"    {name} = w{i[0]}")
-            outs[(o[0], o[1])] = name
-        elif op in _BINARY:
-            lines.append(f"    w{o[0]} = " + _BINARY[op].format(a=f"w{i[0]}", b=f"w{i[1]}"))
-        elif op in _UNARY:
-            lines.append(f"    w{o[0]} = " + _UNARY[op].format(a=f"w{i[0]}"))
-        else:
-            raise NotImplementedError(
-                f"numpy_function: CasADi operation {_OP_NAMES.get(op, op)} in '{f.name()}' is not "
-                "supported; write the model with elementary operations (no external calls)"
-            )
+    outs = _translate(
+        f, lines, _BINARY, _UNARY, const=repr,
+        source=lambda i: f"x{i[0]}" if f.nnz_in(i[0]) == 1 and f.numel_in(i[0]) == 1 else f"x{i[0]}[{i[1]}]",
+    )
     ret = []
     for j in range(f.n_out()):
         nnz = f.nnz_out(j)
@@ -240,26 +257,9 @@ def scalar_source(f: ca.Function, name: str = "_scalar") -> str:
             raise NotImplementedError(f"scalar_source: output {j} of '{f.name()}' is not a scalar")
     args = [f"x{i}_{k}" for i in range(f.n_in()) for k in range(f.nnz_in(i))]
     lines = [f"def {name}({', '.join(args)}):"]
-    outs = {}
-    for k in range(f.n_instructions()):
-        op = f.instruction_id(k)
-        o = f.instruction_output(k)
-        i = f.instruction_input(k)
-        if op == ca.OP_CONST:
-            v = float(f.instruction_constant(k))
-            lines.append(f"    w{o[0]} = {('math.inf' if v > 0 else '-math.inf') if np.isinf(v) else ('math.nan' if np.isnan(v) else repr(v))}")
-        elif op == ca.OP_INPUT:
-            lines.append(f"    w{o[0]} = x{i[0]}_{i[1]}")
-        elif op == ca.OP_OUTPUT:
-            lines.append(f"    o{o[0]} = w{i[0]}")
-            outs[o[0]] = f"o{o[0]}"
-        elif op in _SCALAR_BINARY:
-            lines.append(f"    w{o[0]} = " + _SCALAR_BINARY[op].format(a=f"w{i[0]}", b=f"w{i[1]}"))
-        elif op in _SCALAR_UNARY:
-            lines.append(f"    w{o[0]} = " + _SCALAR_UNARY[op].format(a=f"w{i[0]}"))
-        else:
-            raise NotImplementedError(
-                f"scalar_source: CasADi operation {_OP_NAMES.get(op, op)} in '{f.name()}' is not supported")
+    outs = _translate(f, lines, _SCALAR_BINARY, _SCALAR_UNARY, const=_scalar_constant,
+                      source=lambda i: f"x{i[0]}_{i[1]}")
+    outs = {j: name for (j, _q), name in outs.items()}
     lines.append("    return (" + ", ".join(outs.get(j, "0.0") for j in range(f.n_out())) + ",)")
     return "\n".join(lines)
 

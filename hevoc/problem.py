@@ -334,7 +334,7 @@ class Problem:
         if self.formulation.final_soe != "fixed":
             return
         f = self.model.functions()
-        gmin, gmax = self.model.genset.power_min_W, self.model.genset.power_max_W
+        gmax = self.model.genset.power_max_W
         bus = ca.SX.sym("bus")
         top = ca.SX.sym("top")  # the highest storage power of the step (friction brakes included)
         h = ca.SX.sym("h")

@@ -1,6 +1,5 @@
 """Every notebook runs top to bottom (small sweeps: HEVOC_QUICK=1); a cell that raises fails the suite."""
 
-import os
 import pathlib
 
 import nbformat

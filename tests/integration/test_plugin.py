@@ -5,7 +5,6 @@ import pytest
 
 import hevoc
 from conftest import (
-    COMPOSITE,
     COMPOSITE_COST_G,
     COMPOSITE_FUEL_G,
     COMPOSITE_LAMBDA0_G,
