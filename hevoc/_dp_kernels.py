@@ -45,6 +45,26 @@ def _interp(V, z0, dz, nz, z):
     return (1.0 - w) * a + w * b
 
 
+@njit(cache=True, inline="always")
+def _interp_smooth(V, z0, dz, nz, z):
+    """Cubic (Catmull-Rom) interpolation of V at z where the four surrounding nodes are
+    feasible, else :func:`_interp`. C1 in z: a forward choice ``c(u) + V(z + d(u))`` made with it
+    is not pulled to the grid nodes by the kinks of the linear interpolant (with an SOE step
+    far below one cell per step, linear interpolation quantises the chosen SOE rate)."""
+    x = (z - z0) / dz
+    j = int(math.floor(x))
+    if j < 1 or j > nz - 3:
+        return _interp(V, z0, dz, nz, z)
+    a = V[j - 1]
+    b = V[j]
+    c = V[j + 1]
+    d = V[j + 2]
+    if a >= HALF_BIG or b >= HALF_BIG or c >= HALF_BIG or d >= HALF_BIG:
+        return _interp(V, z0, dz, nz, z)
+    w = x - j
+    return b + 0.5 * w * (c - a + w * (2.0 * a - 5.0 * b + 4.0 * c - d + w * (3.0 * (b - c) + d - a)))
+
+
 @njit(cache=True, parallel=True)
 def backward_separable(Vn, z0, dz, d, c, out):
     """One backward step when the arcs do not depend on the state.
@@ -175,13 +195,13 @@ def warm_up() -> None:
 
 
 def make_general_backward(arc, bounds, check_bounds: bool):
-    """A compiled backward step for state-dependent arcs: ``arc(z, u, bus, t, h, e0, e1, e2) ->
+    """A compiled backward step for state-dependent arcs: ``arc(z, u, bus, t, h, exo) ->
     (d, c, fuel)`` and ``bounds(z) -> (P_min, P_max)`` are the problem's CasADi Functions
     compiled by :func:`hevoc.numeric.compiled_scalar`; the arcs are evaluated inside the loop
     (no (grid x controls) arrays)."""
 
     @njit(parallel=True)
-    def step(Vn, z0, dz, U, BUS, t, h, e0, e1, e2, out):
+    def step(Vn, z0, dz, U, BUS, t, h, exo, out):
         nz = Vn.size
         M = U.size
         for i in prange(nz):
@@ -191,7 +211,7 @@ def make_general_backward(arc, bounds, check_bounds: bool):
             best = BIG
             for m in range(M):
                 u = U[m]
-                d, c, _f = arc(z, u, BUS[m], t, h, e0, e1, e2)
+                d, c, _f = arc(z, u, BUS[m], t, h, exo)
                 if not (math.isfinite(d) and math.isfinite(c)):
                     continue
                 if check_bounds:
@@ -207,3 +227,338 @@ def make_general_backward(arc, bounds, check_bounds: bool):
             out[i] = best
 
     return step
+
+
+@njit(cache=True, inline="always")
+def _segment(U, u):
+    """Index m of the segment [U[m], U[m + 1]] of the sorted array U that holds u."""
+    a = 0
+    b = U.size - 1
+    while b - a > 1:
+        mid = (a + b) // 2
+        if U[mid] <= u:
+            a = mid
+        else:
+            b = mid
+    return a
+
+
+@njit(cache=True, inline="always")
+def _table_total(Vn, z0, dz, nz, i, u, U, C, D, P0, dP, lo_z, hi_z, check_bounds):
+    """Total cost (arc + interpolated cost-to-go) of power ``u`` from grid state ``i`` on the
+    tabulated path, with the arc cost interpolated between the candidates; BIG if infeasible."""
+    M = U.size
+    nP = D.shape[1]
+    if u < U[0] or u > U[M - 1]:
+        return BIG
+    m = _segment(U, u)
+    if C[m] >= HALF_BIG or C[m + 1] >= HALF_BIG:
+        return BIG
+    gap = U[m + 1] - U[m]
+    wc = (u - U[m]) / gap if gap > 0 else 0.0
+    cm = C[m] + wc * (C[m + 1] - C[m])
+    x = (u - P0) / dP
+    j = int(math.floor(x))
+    if j < 0:
+        j = 0
+    if j > nP - 2:
+        j = nP - 2
+    w = x - j
+    dm = D[i, j] + w * (D[i, j + 1] - D[i, j])
+    zn = z0 + i * dz + dm
+    if check_bounds:
+        if u < lo_z[i] - 1e-6 or u > hi_z[i] + 1e-6:
+            return BIG
+        xn = (min(max(zn, z0), z0 + (nz - 1) * dz) - z0) / dz
+        jn = int(math.floor(xn))
+        if jn > nz - 2:
+            jn = nz - 2
+        wn = xn - jn
+        lo_n = lo_z[jn] + wn * (lo_z[jn + 1] - lo_z[jn])
+        hi_n = hi_z[jn] + wn * (hi_z[jn + 1] - hi_z[jn])
+        if u < lo_n - 1e-6 or u > hi_n + 1e-6:
+            return BIG
+    v = _interp(Vn, z0, dz, nz, zn)
+    if v >= HALF_BIG:
+        return BIG
+    return cm + v
+
+
+@njit(cache=True, parallel=True)
+def backward_table(Vn, z0, dz, U, C, D, P0, dP, lo_z, hi_z, lo_safe, hi_safe, check_bounds, out):
+    """One backward step with state-dependent SOE increments read from a table.
+
+    ``D[i, j]``: the SOE increment of the arc from grid state ``i`` under the storage power
+    ``P0 + j dP`` (one uniform-step RK4 arc of the model, the same for every step: the increment
+    depends on the state and the power only); linear interpolation in the power. ``C``: the arc
+    costs of the candidates ``U`` (independent of the state). ``lo_z``, ``hi_z``: the storage
+    power limits at the grid states, interpolated at the arc's end state; ``lo_safe``, ``hi_safe``
+    (:func:`safe_limits`): the limits that hold at every end state reachable in one step.
+    """
+    nz = Vn.size
+    M = U.size
+    nP = D.shape[1]
+    for i in prange(nz):
+        z = z0 + i * dz
+        best = BIG
+        for m in range(M):
+            cm = C[m]
+            if cm >= HALF_BIG:
+                continue
+            u = U[m]
+            if check_bounds and (u < lo_z[i] - 1e-6 or u > hi_z[i] + 1e-6):
+                continue
+            # inside the limits of every end state one step can reach: no end-state check needed
+            safe = lo_safe[i] <= u <= hi_safe[i]
+            x = (u - P0) / dP
+            j = int(math.floor(x))
+            if j < 0:
+                j = 0
+            if j > nP - 2:
+                j = nP - 2
+            w = x - j
+            a = D[i, j]
+            dm = a + w * (D[i, j + 1] - a)
+            if not math.isfinite(dm):
+                continue
+            zn = z + dm
+            if check_bounds and not safe:
+                xn = (min(max(zn, z0), z0 + (nz - 1) * dz) - z0) / dz
+                jn = int(math.floor(xn))
+                if jn > nz - 2:
+                    jn = nz - 2
+                wn = xn - jn
+                lo_n = lo_z[jn] + wn * (lo_z[jn + 1] - lo_z[jn])
+                hi_n = hi_z[jn] + wn * (hi_z[jn + 1] - hi_z[jn])
+                if u < lo_n - 1e-6 or u > hi_n + 1e-6:
+                    continue
+            v = _interp(Vn, z0, dz, nz, zn)
+            if v >= HALF_BIG:
+                continue
+            tot = cm + v
+            if tot < best:
+                best = tot
+        # the controls that end exactly on an SOE bound (holding a full storage while the brakes
+        # take the rest of the regeneration; emptying it before a stop): no candidate of the grid
+        # does in general, and the cell lost at every such step adds up over a cycle
+        for side in range(2):
+            target = z0 + (nz - 1) * dz if side == 0 else z0
+            need = target - z
+            row = D[i]
+            # D decreases with the power: find j with row[j] >= need >= row[j + 1]
+            if not (row[0] >= need >= row[nP - 1]):
+                continue
+            a_ = 0
+            b_ = nP - 1
+            while b_ - a_ > 1:
+                mid = (a_ + b_) // 2
+                if row[mid] >= need:
+                    a_ = mid
+                else:
+                    b_ = mid
+            span = row[a_] - row[b_]
+            w = (row[a_] - need) / span if span > 0 else 0.0
+            u = P0 + (a_ + w) * dP
+            if u < U[0] or u > U[M - 1]:
+                continue
+            if check_bounds:
+                if u < max(lo_z[i], lo_z[nz - 1 if side == 0 else 0]) - 1e-6:
+                    continue
+                if u > min(hi_z[i], hi_z[nz - 1 if side == 0 else 0]) + 1e-6:
+                    continue
+            m = _segment(U, u)
+            if C[m] >= HALF_BIG or C[m + 1] >= HALF_BIG:
+                continue
+            gap = U[m + 1] - U[m]
+            wc = (u - U[m]) / gap if gap > 0 else 0.0
+            cm = C[m] + wc * (C[m + 1] - C[m])
+            v = Vn[nz - 1] if side == 0 else Vn[0]
+            if v >= HALF_BIG:
+                continue
+            if cm + v < best:
+                best = cm + v
+        # the storage's own power limits at this state (charging at the current limit while
+        # braking hard): between the candidates otherwise, one spacing lost per such step
+        if check_bounds:
+            for u in (lo_z[i], hi_z[i], hi_z[i] - 1e-3 * (hi_z[i] - lo_z[i])):
+                tot = _table_total(Vn, z0, dz, nz, i, min(max(u, U[0]), U[M - 1]), U, C, D, P0, dP, lo_z, hi_z,
+                                   check_bounds)
+                if tot < best:
+                    best = tot
+        out[i] = best
+
+
+@njit(cache=True)
+def safe_limits(D, z0, dz, lo_z, hi_z, lo_safe, hi_safe):
+    """Per grid state, the tightest storage power limits over the grid cells that one step can
+    reach (the table's extreme increments): a candidate within them needs no end-state check."""
+    nz = lo_z.size
+    nP = D.shape[1]
+    for i in range(nz):
+        a = i + int(math.floor(D[i, nP - 1] / dz)) - 1
+        b = i + int(math.ceil(D[i, 0] / dz)) + 1
+        a = max(a, 0)
+        b = min(b, nz - 1)
+        lo = lo_z[i]
+        hi = hi_z[i]
+        for q in range(a, b + 1):
+            lo = max(lo, lo_z[q])
+            hi = min(hi, hi_z[q])
+        lo_safe[i] = lo
+        hi_safe[i] = hi
+
+
+_FACTORIES: dict = {}
+
+
+def _cached(key, build):
+    """One compiled kernel per (factory, compiled model functions, flags) in the process."""
+    if key not in _FACTORIES:
+        _FACTORIES[key] = build()
+    return _FACTORIES[key]
+
+
+def make_table_builder(arc):
+    return _cached(("table", arc), lambda: _make_table_builder(arc))
+
+
+def make_general_forward(arc, bounds, check_bounds: bool):
+    return _cached(("forward", arc, bounds, check_bounds), lambda: _make_general_forward(arc, bounds, check_bounds))
+
+
+def _make_table_builder(arc):
+    """``table(zg, Pt, h, exo, D)``: fill ``D[i, j]`` with the SOE increment of ``arc`` (the
+    problem's compiled ``arc_increment``) from ``zg[i]`` under power ``Pt[j]``."""
+
+    @njit(parallel=True)
+    def table(zg, Pt, h, exo, D):
+        for i in prange(zg.size):
+            for j in range(Pt.size):
+                d, _c, _f = arc(zg[i], Pt[j], 0.0, 0.0, h, exo)
+                D[i, j] = d
+    return table
+
+
+def _make_general_forward(arc, bounds, check_bounds: bool):
+    """A compiled forward pass for state-dependent arcs: from the actual (off-grid) state, each
+    step evaluates its candidates with the model, chooses against the stored cost-to-go, refines
+    between the neighbours of the choice (``R`` points) and integrates the chosen arc.
+
+    Brake rule (:meth:`hevoc.Problem.brake_W`): ``bus = P_req + Pbf + min(max(0, gmin + u - P_bus),
+    bmax)``. Returns the first step with no feasible candidate, or -1.
+    """
+
+    @njit
+    def forward(V, k0, z0, dz, zeta_start, U, P_req, Pbf, P_bus, bmax, gmin, t, h, exo, R, zmin, zmax,
+                out_u, out_z):
+        nz = V.shape[1]
+        z = zeta_start
+        M = U.shape[1]
+        for j in range(U.shape[0]):
+            k = k0 + j
+            Vn = V[k + 1]
+            if check_bounds:
+                lo_i, hi_i = bounds(z)
+            best = BIG
+            arg = -1
+            for m in range(M):
+                u = U[j, m]
+                bus = P_req[j] + Pbf[j] + min(max(0.0, gmin + u - P_bus[j]), bmax[j])
+                d, c, _f = arc(z, u, bus, t[j], h[j], exo[j])
+                if not (math.isfinite(d) and math.isfinite(c)):
+                    continue
+                if check_bounds:
+                    lo_n, hi_n = bounds(min(max(z + d, zmin), zmax))
+                    if u < max(lo_i, lo_n) - 1e-6 or u > min(hi_i, hi_n) + 1e-6:
+                        continue
+                v = _interp_smooth(Vn, z0, dz, nz, z + d)
+                if v >= HALF_BIG:
+                    continue
+                tot = c + v
+                if tot < best:
+                    best = tot
+                    arg = m
+            if arg < 0:
+                return k
+            ua = U[j, max(arg - 1, 0)]
+            ub = U[j, min(arg + 1, M - 1)]
+            uk = U[j, arg]
+            for r in range(R):
+                u = ua + (ub - ua) * r / (R - 1)
+                bus = P_req[j] + Pbf[j] + min(max(0.0, gmin + u - P_bus[j]), bmax[j])
+                d, c, _f = arc(z, u, bus, t[j], h[j], exo[j])
+                if not (math.isfinite(d) and math.isfinite(c)):
+                    continue
+                if check_bounds:
+                    lo_n, hi_n = bounds(min(max(z + d, zmin), zmax))
+                    if u < max(lo_i, lo_n) - 1e-6 or u > min(hi_i, hi_n) + 1e-6:
+                        continue
+                v = _interp_smooth(Vn, z0, dz, nz, z + d)
+                if v >= HALF_BIG:
+                    continue
+                tot = c + v
+                if tot < best:
+                    best = tot
+                    uk = u
+            # the storage's power limits at this state (see backward_table)
+            if check_bounds:
+                for u0 in (lo_i, hi_i):
+                    u = min(max(u0, U[j, 0]), U[j, M - 1])
+                    for _it in range(3):
+                        bus = P_req[j] + Pbf[j] + min(max(0.0, gmin + u - P_bus[j]), bmax[j])
+                        d, c, _f = arc(z, u, bus, t[j], h[j], exo[j])
+                        if not (math.isfinite(d) and math.isfinite(c)):
+                            break
+                        lo_n, hi_n = bounds(min(max(z + d, zmin), zmax))
+                        ok = max(lo_i, lo_n) - 1e-6 <= u <= min(hi_i, hi_n) + 1e-6
+                        if ok:
+                            v = _interp_smooth(Vn, z0, dz, nz, z + d)
+                            if v < HALF_BIG and c + v < best:
+                                best = c + v
+                                uk = u
+                            break
+                        # the end state's limit binds: move to it and try again
+                        u = min(max(min(max(u, max(lo_i, lo_n)), min(hi_i, hi_n)), U[j, 0]), U[j, M - 1])
+            # the controls that end exactly on an SOE bound (see backward_table), by bisection
+            for side in range(2):
+                target = zmax if side == 0 else zmin
+                ua = U[j, 0]
+                ub = U[j, M - 1]
+                bus = P_req[j] + Pbf[j] + min(max(0.0, gmin + ua - P_bus[j]), bmax[j])
+                fa = z + arc(z, ua, bus, t[j], h[j], exo[j])[0] - target
+                bus = P_req[j] + Pbf[j] + min(max(0.0, gmin + ub - P_bus[j]), bmax[j])
+                fb = z + arc(z, ub, bus, t[j], h[j], exo[j])[0] - target
+                if not (fa >= 0.0 >= fb):
+                    continue
+                for _ in range(60):
+                    um = 0.5 * (ua + ub)
+                    bus = P_req[j] + Pbf[j] + min(max(0.0, gmin + um - P_bus[j]), bmax[j])
+                    fm = z + arc(z, um, bus, t[j], h[j], exo[j])[0] - target
+                    if fm >= 0.0:
+                        ua = um
+                    else:
+                        ub = um
+                # the side that stays within the bound
+                u = ua if side == 0 else ub
+                bus = P_req[j] + Pbf[j] + min(max(0.0, gmin + u - P_bus[j]), bmax[j])
+                d, c, _f = arc(z, u, bus, t[j], h[j], exo[j])
+                if not (math.isfinite(d) and math.isfinite(c)):
+                    continue
+                if check_bounds:
+                    lo_n, hi_n = bounds(min(max(z + d, zmin), zmax))
+                    if u < max(lo_i, lo_n) - 1e-6 or u > min(hi_i, hi_n) + 1e-6:
+                        continue
+                v = _interp(Vn, z0, dz, nz, min(max(z + d, zmin), zmax))
+                if v >= HALF_BIG:
+                    continue
+                if c + v < best:
+                    best = c + v
+                    uk = u
+            bus = P_req[j] + Pbf[j] + min(max(0.0, gmin + uk - P_bus[j]), bmax[j])
+            d, c, _f = arc(z, uk, bus, t[j], h[j], exo[j])
+            z = z + d
+            out_u[j] = uk
+            out_z[j] = z
+        return -1
+
+    return forward

@@ -52,7 +52,9 @@ def _parser() -> argparse.ArgumentParser:
                    help="built-in cycle name or CSV (time_s,speed_mps[,grade_rad]); repeat for a composite")
     s.add_argument("--mode", required=True, help="cs (charge-sustaining), cd (plug-in) or free (SOE-corrected)")
     s.add_argument("--method", default="collocation", help=f"one of {', '.join(METHODS)}")
-    s.add_argument("--transcription", default="trapezoidal", help="trapezoidal or radau (collocation)")
+    s.add_argument("--transcription", default="auto",
+                   help="auto (default: trapezoidal, or rk4 when the rates depend on the SOE), trapezoidal, rk4 "
+                        "or radau (collocation)")
     s.add_argument("--degree", type=int, default=3, help="Radau degree 1 to 5 (collocation)")
     s.add_argument("--intervals-per-step", type=int, default=1, help="finer mesh: intervals per cycle step")
     s.add_argument("--steps-per-interval", type=int, default=1, help="coarser mesh (trapezoidal): steps per interval")

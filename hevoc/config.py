@@ -1,7 +1,9 @@
 """Problems declared in TOML files (``problems/*.toml``).
 
-A problem file has the tables ``[battery]``, ``[genset]``, ``[fuel]``,
-``[vehicle]``, ``[traction]``, optional ``[prices]`` and ``[problem]``, and one
+A problem file has the tables ``[battery]`` or ``[ultracapacitor]`` (the storage),
+``[genset]`` (an affine genset, or with ``g00_W``, ``g10`` and ``engine_power_max_W`` an
+engine with shaft loads), ``[fuel]``, ``[vehicle]``, ``[traction]``, optional ``[prices]``
+and ``[problem]``, and one
 ``[modes.<mode>]`` table per mode it supports (``cs``, ``cd``, ``free``) with
 ``zeta_min``, ``zeta_max``, ``zeta_initial`` (and for ``cd`` optionally
 ``zeta_full``). Every key is checked; an unknown one is rejected with the
@@ -24,7 +26,7 @@ from collections.abc import Sequence
 
 from . import cycles as _cycles
 from ._checks import check_choice, finite, nearest, reject_unknown
-from .components import AffineGenset, Battery, Traction, Vehicle
+from .components import AffineGenset, Battery, ShaftGenset, Traction, Ultracapacitor, Vehicle
 from .errors import ParameterError
 from .formulations import ChargeSustaining, PlugIn, Prices, SoeCorrected
 from .powertrain import SeriesHybrid
@@ -34,7 +36,8 @@ __all__ = ["load_problem", "read_problem_file", "problem_path", "MODES"]
 
 MODES = ("cs", "cd", "free")
 _ROOT = pathlib.Path(__file__).resolve().parents[1]
-_SECTIONS = ("name", "description", "battery", "genset", "fuel", "prices", "vehicle", "traction", "problem", "modes")
+_SECTIONS = ("name", "description", "battery", "ultracapacitor", "genset", "fuel", "prices", "vehicle",
+             "traction", "problem", "modes")
 _FUEL_KEYS = ("name", "lhv_Jpkg", "density_kgpL")
 _PROBLEM_KEYS = ("soe_correction_eps",)
 _MODE_KEYS = ("zeta_min", "zeta_max", "zeta_initial", "zeta_full")
@@ -70,11 +73,20 @@ def read_problem_file(name_or_path) -> dict:
         raise ParameterError(f"{path}: not valid TOML: {exc}") from None
     where = str(path)
     reject_unknown(data.keys(), _SECTIONS, f"{where} (top level)")
-    for section in ("battery", "genset", "fuel", "vehicle", "traction"):
+    storage = [k for k in ("battery", "ultracapacitor") if k in data]
+    if len(storage) != 1:
+        raise ParameterError(
+            f"{where}: give exactly one storage table, [battery] or [ultracapacitor]; found "
+            f"{', '.join(f'[{k}]' for k in storage) or 'neither'}"
+        )
+    for section in ("genset", "fuel", "vehicle", "traction"):
         if section not in data:
             raise ParameterError(f"{where}: missing table [{section}]")
-    reject_unknown(data["battery"], _fields(Battery), f"{where} [battery]")
-    reject_unknown(data["genset"], _fields(AffineGenset), f"{where} [genset]")
+    if "battery" in data:
+        reject_unknown(data["battery"], _fields(Battery), f"{where} [battery]")
+    else:
+        reject_unknown(data["ultracapacitor"], _fields(Ultracapacitor), f"{where} [ultracapacitor]")
+    reject_unknown(data["genset"], sorted(set(_fields(AffineGenset)) | set(_fields(ShaftGenset))), f"{where} [genset]")
     reject_unknown(data["fuel"], _FUEL_KEYS, f"{where} [fuel]")
     reject_unknown(data["vehicle"], _fields(Vehicle), f"{where} [vehicle]")
     reject_unknown(data["traction"], _fields(Traction), f"{where} [traction]")
@@ -101,13 +113,19 @@ def _build(cls, table: dict, where: str):
 def build_model(data: dict) -> SeriesHybrid:
     """The :class:`SeriesHybrid` of a parsed problem file."""
     where = data.get("_path", "problem")
-    battery = dict(data["battery"])
-    for key in ("voc_table_soe", "voc_table_cell_V"):
-        if key in battery:
-            battery[key] = tuple(battery[key])
+    if "battery" in data:
+        battery = dict(data["battery"])
+        for key in ("voc_table_soe", "voc_table_cell_V"):
+            if key in battery:
+                battery[key] = tuple(battery[key])
+        ress = _build(Battery, battery, f"{where} [battery]")
+    else:
+        ress = _build(Ultracapacitor, data["ultracapacitor"], f"{where} [ultracapacitor]")
+    shaft_only = set(_fields(ShaftGenset)) - set(_fields(AffineGenset))
+    gen_cls = ShaftGenset if shaft_only & set(data["genset"]) else AffineGenset
     return SeriesHybrid(
-        ress=_build(Battery, battery, f"{where} [battery]"),
-        genset=_build(AffineGenset, data["genset"], f"{where} [genset]"),
+        ress=ress,
+        genset=_build(gen_cls, data["genset"], f"{where} [genset]"),
         vehicle=_build(Vehicle, data["vehicle"], f"{where} [vehicle]"),
         traction=_build(Traction, data["traction"], f"{where} [traction]"),
         fuel_lhv_Jpkg=float(data["fuel"]["lhv_Jpkg"]),

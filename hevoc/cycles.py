@@ -30,8 +30,15 @@ from .errors import CycleError
 __all__ = ["Cycle", "load", "from_csv", "concatenate", "builtin_names"]
 
 _DATA = pathlib.Path(__file__).resolve().parent / "data" / "cycles"
-_BUILTIN = {"udds": "udds.csv", "hwfet": "hwfet.csv", "us06": "us06.csv"}
-_ALIASES = {"ftp72": "udds", "la4": "udds", "hwy": "hwfet", "ftp_highway": "hwfet"}
+_BUILTIN = {
+    "udds": "udds.csv", "hwfet": "hwfet.csv", "us06": "us06.csv",
+    # synthetic refuse-truck cycles (tools/make_truck_cycles.py; statistics in data/cycles/REFUSE.md)
+    "approach": "refuse_approach.csv", "route1": "refuse_route1.csv", "route2": "refuse_route2.csv",
+    "route3": "refuse_route3.csv", "return": "refuse_return.csv", "shift": "refuse_shift.csv",
+}
+_OPTIONAL = ("P_pto_W", "P_acc_W", "mass_kg")
+_ALIASES = {"ftp72": "udds", "la4": "udds", "hwy": "hwfet", "ftp_highway": "hwfet",
+            "route_1": "route1", "route_2": "route2", "route_3": "route3", "full_shift": "shift"}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -48,12 +55,22 @@ class Cycle:
         Vehicle speed in m/s at each sample, >= 0.
     grade_rad : array_like, optional
         Road grade (angle) in rad at each sample; zero if omitted.
+    P_pto_W, P_acc_W : array_like, optional
+        Mechanical loads on the engine shaft at each sample, W (>= 0): power take-off
+        (e.g. a refuse truck's hydraulic packer) and engine-driven accessories. Zero if
+        omitted. A step carries the mean of its two samples.
+    mass_kg : array_like, optional
+        Vehicle mass at each sample, kg (> 0), e.g. an empty truck that fills up; when
+        given it replaces the vehicle's ``mass_kg`` (a step uses the mean of its samples).
     """
 
     name: str
     time_s: np.ndarray
     speed_mps: np.ndarray
     grade_rad: np.ndarray | None = None
+    P_pto_W: np.ndarray | None = None
+    P_acc_W: np.ndarray | None = None
+    mass_kg: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         t = np.asarray(self.time_s, dtype=float)
@@ -66,7 +83,19 @@ class Cycle:
             )
         if t.size < 2:
             raise CycleError(f"cycle '{self.name}': needs at least 2 samples, got {t.size}")
-        for label, arr in (("time_s", t), ("speed_mps", v), ("grade_rad", g)):
+        optional = {}
+        for label in _OPTIONAL:
+            value = getattr(self, label)
+            if value is None:
+                continue
+            arr = np.asarray(value, dtype=float)
+            if arr.shape != t.shape:
+                raise CycleError(
+                    f"cycle '{self.name}': {label} must have one value per sample ({t.size}), "
+                    f"got shape {arr.shape}"
+                )
+            optional[label] = arr
+        for label, arr in (("time_s", t), ("speed_mps", v), ("grade_rad", g), *optional.items()):
             bad = np.flatnonzero(~np.isfinite(arr))
             if bad.size:
                 raise CycleError(
@@ -87,13 +116,21 @@ class Cycle:
                 f"cycle '{self.name}': time not increasing at row {k} "
                 f"(time_s {float(t[k - 1])!r} then {float(t[k])!r})"
             )
+        for label, arr in optional.items():
+            bad = np.flatnonzero(arr <= 0) if label == "mass_kg" else np.flatnonzero(arr < 0)
+            if bad.size:
+                need = "> 0" if label == "mass_kg" else ">= 0"
+                raise CycleError(
+                    f"cycle '{self.name}': {label} is {float(arr[bad[0]])!r} at row {bad[0]}; it "
+                    f"must be {need} ({bad.size} such row(s))"
+                )
         steep = np.flatnonzero(np.abs(g) >= np.pi / 2)
         if steep.size:
             raise CycleError(
                 f"cycle '{self.name}': grade {float(g[steep[0]])!r} rad at row {steep[0]} is not a road "
                 "grade; grade_rad must lie in (-pi/2, pi/2)"
             )
-        for attr, arr in (("time_s", t), ("speed_mps", v), ("grade_rad", g)):
+        for attr, arr in (("time_s", t), ("speed_mps", v), ("grade_rad", g), *optional.items()):
             arr.setflags(write=False)
             object.__setattr__(self, attr, arr)
 
@@ -118,6 +155,21 @@ class Cycle:
         """Distance driven, m (trapezoidal integral of the speed)."""
         return float(np.sum(0.5 * (self.speed_mps[1:] + self.speed_mps[:-1]) * self.step_s))
 
+    def step_mean(self, label: str) -> np.ndarray:
+        """Mean over each step of the per-sample signal ``label`` (``P_pto_W``, ``P_acc_W``,
+        ``mass_kg``, ...): ``n_steps`` values; zeros for a mechanical load the cycle lacks."""
+        value = getattr(self, label)
+        if value is None:
+            if label == "mass_kg":
+                raise CycleError(f"cycle '{self.name}' carries no mass_kg")
+            return np.zeros(self.n_steps)
+        return 0.5 * (value[:-1] + value[1:])
+
+    @property
+    def has_shaft_loads(self) -> bool:
+        """True if the cycle carries a nonzero PTO or accessory load."""
+        return any(getattr(self, k) is not None and np.any(getattr(self, k) > 0) for k in ("P_pto_W", "P_acc_W"))
+
     def uniform_step_s(self, rtol: float = 1e-9) -> float:
         """Return the common step length; raise :class:`CycleError` if steps differ.
 
@@ -134,10 +186,13 @@ class Cycle:
         return float(h[0])
 
     def to_frame(self) -> pd.DataFrame:
-        """The trace as a DataFrame with columns ``time_s, speed_mps, grade_rad``."""
-        return pd.DataFrame(
-            {"time_s": self.time_s, "speed_mps": self.speed_mps, "grade_rad": self.grade_rad}
-        )
+        """The trace as a DataFrame with columns ``time_s, speed_mps, grade_rad`` and the
+        optional signals the cycle carries (``P_pto_W, P_acc_W, mass_kg``)."""
+        cols = {"time_s": self.time_s, "speed_mps": self.speed_mps, "grade_rad": self.grade_rad}
+        for label in _OPTIONAL:
+            if getattr(self, label) is not None:
+                cols[label] = getattr(self, label)
+        return pd.DataFrame(cols)
 
     def __repr__(self) -> str:
         return (
@@ -152,7 +207,12 @@ def builtin_names() -> list[str]:
 
 
 def load(name_or_path: str | pathlib.Path) -> Cycle:
-    """Load a built-in cycle by name (``udds``, ``hwfet``, ``us06``) or a CSV file by path.
+    """Load a built-in cycle by name or a CSV file by path.
+
+    Built-in: the EPA cycles ``udds``, ``hwfet``, ``us06``; the synthetic refuse-truck cycles
+    ``approach``, ``route1``, ``route2``, ``route3``, ``return`` and the full working day
+    ``shift`` (approach, eight hours of routes, return), which carry PTO and accessory loads
+    and the vehicle mass.
 
     Examples
     --------
@@ -174,7 +234,8 @@ def load(name_or_path: str | pathlib.Path) -> Cycle:
 
 
 def from_csv(path: str | pathlib.Path, name: str | None = None) -> Cycle:
-    """Read a cycle from a CSV with columns ``time_s,speed_mps`` (optional ``grade_rad``).
+    """Read a cycle from a CSV with columns ``time_s,speed_mps`` (optional ``grade_rad``,
+    ``P_pto_W``, ``P_acc_W``, ``mass_kg``).
 
     Rows are reported 0-based, counting data rows (the header is not a row).
     """
@@ -187,7 +248,7 @@ def from_csv(path: str | pathlib.Path, name: str | None = None) -> Cycle:
         raise CycleError(f"cycle file '{path}' is not a readable CSV: {exc}") from None
     df.columns = [str(c).strip() for c in df.columns]
     required = ["time_s", "speed_mps"]
-    allowed = required + ["grade_rad"]
+    allowed = required + ["grade_rad", *_OPTIONAL]
     for col in required:
         if col not in df.columns:
             raise CycleError(
@@ -198,7 +259,7 @@ def from_csv(path: str | pathlib.Path, name: str | None = None) -> Cycle:
     if extra:
         raise CycleError(
             f"cycle file '{path}': unknown column '{extra[0]}'{nearest(extra[0], allowed)}; "
-            "expected time_s,speed_mps[,grade_rad]"
+            "expected time_s,speed_mps[,grade_rad,P_pto_W,P_acc_W,mass_kg]"
         )
     cols = {}
     for col in df.columns:
@@ -215,6 +276,7 @@ def from_csv(path: str | pathlib.Path, name: str | None = None) -> Cycle:
         time_s=cols["time_s"],
         speed_mps=cols["speed_mps"],
         grade_rad=cols.get("grade_rad"),
+        **{k: cols.get(k) for k in _OPTIONAL},
     )
 
 
@@ -237,6 +299,16 @@ def concatenate(parts: Sequence[Cycle], name: str | None = None) -> Cycle:
     t = [parts[0].time_s]
     v = [parts[0].speed_mps]
     g = [parts[0].grade_rad]
+    present = [k for k in _OPTIONAL if any(getattr(p, k) is not None for p in parts)]
+    if "mass_kg" in present and not all(p.mass_kg is not None for p in parts):
+        missing = next(p.name for p in parts if p.mass_kg is None)
+        raise CycleError(f"cannot join: '{missing}' carries no mass_kg while other parts do")
+
+    def signal(part, key):
+        value = getattr(part, key)
+        return np.zeros(part.time_s.size) if value is None else value
+
+    extra = {k: [signal(parts[0], k)] for k in present}
     for prev, cur in zip(parts[:-1], parts[1:]):
         if abs(prev.speed_mps[-1] - cur.speed_mps[0]) > 1e-9:
             raise CycleError(
@@ -247,9 +319,12 @@ def concatenate(parts: Sequence[Cycle], name: str | None = None) -> Cycle:
         t.append(cur.time_s[1:] + shift)
         v.append(cur.speed_mps[1:])
         g.append(cur.grade_rad[1:])
+        for k in present:  # the joint sample keeps the earlier part's value
+            extra[k].append(signal(cur, k)[1:])
     return Cycle(
         name=name or "+".join(p.name for p in parts),
         time_s=np.concatenate(t),
         speed_mps=np.concatenate(v),
         grade_rad=np.concatenate(g),
+        **{k: np.concatenate(extra[k]) for k in present},
     )

@@ -122,11 +122,28 @@ def _compiled_general_step(problem):
     from .numeric import compiled_scalar
 
     f = problem.functions()
-    if problem.exogenous().shape[0] != 3:
-        raise ParameterError("the compiled DP step expects three exogenous signals")
     arc = compiled_scalar(f["arc_increment"])
     bounds = compiled_scalar(f["power_bounds"])
     return K.make_general_backward(arc, bounds, bool(problem.soe_dependent_bounds))
+
+
+def _is_tabulable(problem) -> bool:
+    """True if the SOE increment of an arc depends on the state and the power only (not on the
+    step's request, time or exogenous signals), the cost not on the state, and the step is
+    uniform: then one table of increments over (SOE grid x a fine power grid) serves every step."""
+    h = problem.h_s
+    if not np.allclose(h, h[0], rtol=1e-12, atol=0):
+        return False
+    f = problem.functions()["arc_increment"]
+    args = [ca.SX.sym(f"a{i}", f.size_in(i)) for i in range(f.n_in())]
+    inc, cost, _ = f(*args)
+    others = ca.vertcat(args[2], args[3], args[5])
+    return not (ca.depends_on(inc, others) or ca.depends_on(cost, args[0]))
+
+
+#: power points of the increment table of the tabulated path (linear interpolation in the power
+#: between them: an error below 1e-9 in SOE for a 2 MJ ultracapacitor at 100 W spacing)
+_TABLE_POWER_POINTS = 4001
 
 
 def _is_separable(problem) -> bool:
@@ -289,8 +306,24 @@ def solve_dp(problem, *, grid_soe: int = 601, grid_control: int = 201, quiet: bo
     compiled_step = None
     # state-dependent arcs: numpy on whole (grid x controls) arrays, or, for large problems where
     # the compilation (a few seconds per model) pays off, the model compiled into the loop
-    use_compiled = not separable and nz * (M + 5) * N > _COMPILE_ABOVE
+    tabulated = not separable and _is_tabulable(problem)
+    use_compiled = not separable and not tabulated and nz * (M + 5) * N > _COMPILE_ABOVE
     out = np.empty(nz)
+    if tabulated:
+        from .numeric import compiled_scalar
+
+        arc_c = compiled_scalar(problem.functions()["arc_increment"])
+        P_table = np.linspace(float(problem.P_lo_W.min()), float(problem.P_hi_W.max()), _TABLE_POWER_POINTS)
+        dP = P_table[1] - P_table[0]
+        D = np.empty((nz, P_table.size))
+        K.make_table_builder(arc_c)(zg, P_table, float(problem.h_s[0]), np.zeros(problem.exogenous().shape[0]), D)
+        arc_count += D.size
+        if problem.soe_dependent_bounds:
+            lo_t, hi_t = np.ascontiguousarray(lo_z, dtype=float), np.ascontiguousarray(hi_z, dtype=float)
+            lo_s, hi_s = np.empty(nz), np.empty(nz)
+            K.safe_limits(D, z0g, dz, lo_t, hi_t, lo_s, hi_s)
+        else:
+            lo_t = hi_t = lo_s = hi_s = np.zeros(nz)
     k1 = k_end
     while k1 > 0:
         k0 = max(0, k1 - _CHUNK_STEPS)
@@ -305,15 +338,26 @@ def solve_dp(problem, *, grid_soe: int = 601, grid_control: int = 201, quiet: bo
                 V[k] = out
                 soft[k] = _soften(V[k], zg, BIG)
                 prog.update(k_end - k)
+        elif tabulated:
+            steps = np.repeat(np.arange(k0, k1)[:, None], U.shape[1], axis=1)
+            _, c = _arcs(problem, np.full(U.shape, target), U, steps)
+            c = np.where(np.isfinite(c), c, BIG)
+            for k in range(k1 - 1, k0 - 1, -1):
+                K.backward_table(V[k + 1], z0g, dz, np.ascontiguousarray(U[k - k0]), np.ascontiguousarray(c[k - k0]),
+                                 D, P_table[0], dP, lo_t, hi_t, lo_s, hi_s, bool(problem.soe_dependent_bounds), out)
+                arc_count += nz * U.shape[1]
+                V[k] = out
+                soft[k] = _soften(V[k], zg, BIG)
+                prog.update(k_end - k)
         elif use_compiled:
             if compiled_step is None:
                 compiled_step = _compiled_general_step(problem)
-            exo = problem.exogenous()
+            exo = np.ascontiguousarray(problem.exogenous().T)
             for k in range(k1 - 1, k0 - 1, -1):
                 Uk = np.ascontiguousarray(U[k - k0])
                 bus = problem.P_req_W[k] + problem.brake_W(Uk, k)
                 compiled_step(V[k + 1], z0g, dz, Uk, bus, problem.t_s[k], problem.h_s[k],
-                              exo[0, k], exo[1, k], exo[2, k], out)
+                              exo[k], out)
                 arc_count += nz * Uk.size
                 V[k] = out
                 soft[k] = _soften(V[k], zg, BIG)
@@ -376,6 +420,33 @@ def solve_dp(problem, *, grid_soe: int = 601, grid_control: int = 201, quiet: bo
             P[k0:k1] = U[np.arange(k1 - k0), m]
             zeta[k0 + 1:k1 + 1] = zs
             prog.update(k1)
+    elif tabulated or use_compiled:
+        from .numeric import compiled_scalar
+
+        fwd = K.make_general_forward(compiled_scalar(problem.functions()["arc_increment"]),
+                                     compiled_scalar(problem.functions()["power_bounds"]),
+                                     bool(problem.soe_dependent_bounds))
+        exo_all = np.ascontiguousarray(problem.exogenous().T)
+        gmin = float(problem.model.genset.power_min_W)
+        for k0 in range(0, n_free, _CHUNK_STEPS):
+            k1 = min(n_free, k0 + _CHUNK_STEPS)
+            U = np.ascontiguousarray(_controls(problem, k0, k1, M))
+            sl = slice(k0, k1)
+            us = np.empty(k1 - k0)
+            zs = np.empty(k1 - k0)
+            fail = fwd(V, k0, z0g, dz, zeta[k0], U, problem.P_req_W[sl], problem.P_brake_fixed_W[sl],
+                       problem.P_bus_W[sl], problem.brake_max_W[sl], gmin, problem.t_s[sl], problem.h_s[sl],
+                       exo_all[sl], _REFINE_POINTS, z0g, z1g, us, zs)
+            if fail >= 0:
+                raise SolverError(
+                    f"dynamic programming: no feasible control at step {fail} (t = {problem.t_s[fail]:g} s) "
+                    f"on the forward pass; the SOE grid is too coarse for this problem (grid_soe={nz})",
+                    status="infeasible_forward",
+                )
+            arc_count += (k1 - k0) * (U.shape[1] + _REFINE_POINTS + 1)
+            P[sl] = us
+            zeta[k0 + 1:k1 + 1] = zs
+            prog.update(k1)
     else:
         step_fn = problem.mapped("rk4_step", 1)
         for k in range(n_free):
@@ -434,6 +505,7 @@ def solve_dp(problem, *, grid_soe: int = 601, grid_control: int = 201, quiet: bo
         "grid_soe": nz,
         "grid_control": M,
         "separable": bool(separable),
+        "arc_path": "separable" if separable else ("tabulated" if tabulated else ("compiled" if use_compiled else "numpy")),
         "arc_evaluations": int(arc_count),
         "backward_s": t_back - t0,
         "forward_s": t_fwd - t_back,

@@ -92,6 +92,13 @@ class _Causal:
         Z = np.repeat(z[:, None], U.shape[1], axis=1)
         return self.m.arcs(Z, U, np.full(U.shape, k))
 
+    def run_compiled(self, kind, par, ref_k=None):
+        """The rollouts of :meth:`run` in compiled code for a state-dependent model: ``kind`` and
+        ``par`` as in :mod:`hevoc._rollout_kernels` (one row per strategy)."""
+        zeta, u, lam, _ = self.m.compiled_rollout(0, self.p.n_steps, self.p.zeta_initial, par, kind=kind,
+                                                  clamp=True, ref_k=ref_k, iterations=_REFINE_ITERATIONS)
+        return zeta, u, lam
+
     def run(self, price, n_batch, names=None):
         """``price(k, z (B,), u (B, C), d (B, C)) -> (B, C)``: the term added to the running cost.
 
@@ -186,6 +193,16 @@ def _ecms_price(problem, s_dis, s_chg, use_penalty, zeta_ref, n_p1, n_p2, q):
     return price
 
 
+def _ecms_par(problem, s_dis, s_chg, use_penalty, zeta_ref, n_p1, n_p2, q):
+    """Rows ``[s_dis, s_chg, use_penalty, zeta_ref, n_p1, n_p2, E / (Q_lhv grams)]`` of the compiled
+    ECMS rollout (the same price as :func:`_ecms_price`)."""
+    s_dis = np.atleast_1d(np.asarray(s_dis, dtype=float))
+    s_chg = np.atleast_1d(np.asarray(s_chg, dtype=float))
+    scale = problem.model.energy_J / q / problem.formulation.grams_per_unit(problem)
+    rest = np.array([1.0 if use_penalty else 0.0, zeta_ref, n_p1, n_p2, scale])
+    return np.column_stack([s_dis, s_chg, np.tile(rest, (s_dis.size, 1))])
+
+
 def _ecms_settings(problem, zeta_ref, n_p1, n_p2, use_penalty):
     if zeta_ref is None:
         zeta_ref = problem.zeta_initial if problem.mode != "cd" else 0.5 * (problem.zeta_min + problem.zeta_max)
@@ -229,8 +246,12 @@ def solve_ecms(problem, *, s_dis: float = 2.8, s_chg: float = 2.8, penalty_on: b
     nonnegative(s_chg, "s_chg")
     zeta_ref, n_p1, n_p2, use = _ecms_settings(problem, zeta_ref, n_p1, n_p2, penalty_on)
     eng = _Causal(problem, grid_control)
-    price = _ecms_price(problem, [s_dis], [s_chg], use, zeta_ref, n_p1, n_p2, eng.q_lhv_Jpg)
-    zeta, u, lam = eng.run(price, 1)
+    if eng.m.compiled:
+        zeta, u, lam = eng.run_compiled(1, _ecms_par(problem, [s_dis], [s_chg], use, zeta_ref, n_p1, n_p2,
+                                                     eng.q_lhv_Jpg))
+    else:
+        price = _ecms_price(problem, [s_dis], [s_chg], use, zeta_ref, n_p1, n_p2, eng.q_lhv_Jpg)
+        zeta, u, lam = eng.run(price, 1)
     return _solution(problem, "ecms", zeta[0], u[0], lam[0], t0, {
         "s_dis": float(s_dis), "s_chg": float(s_chg), "penalty": use, "zeta_ref": zeta_ref,
         "n_p1": n_p1, "n_p2": n_p2, "grid_control": grid_control,
@@ -260,8 +281,12 @@ def ecms_sweep(problem, s_dis_values, s_chg_values, *, penalty_on: bool | None =
     rows = []
     for i in range(0, sd.size, batch):
         j = slice(i, min(sd.size, i + batch))
-        price = _ecms_price(problem, sd[j], sc[j], use, zeta_ref, n_p1, n_p2, eng.q_lhv_Jpg)
-        zeta, u, _ = eng.run(price, sd[j].size)
+        if eng.m.compiled:
+            zeta, u, _ = eng.run_compiled(1, _ecms_par(problem, sd[j], sc[j], use, zeta_ref, n_p1, n_p2,
+                                                       eng.q_lhv_Jpg))
+        else:
+            price = _ecms_price(problem, sd[j], sc[j], use, zeta_ref, n_p1, n_p2, eng.q_lhv_Jpg)
+            zeta, u, _ = eng.run(price, sd[j].size)
         for b in range(zeta.shape[0]):
             sim = problem.simulate(u[b], problem.brake_W(u[b]))
             zf = float(sim.zeta[-1])
@@ -310,7 +335,10 @@ def solve_iecms(problem, *, lambda0_g: float | None = None, grid_control: int = 
         lambda0_g = solve_pmp(problem).lambda0_g
     lam0 = finite(lambda0_g, "lambda0_g") / grams
     eng = _Causal(problem, grid_control)
-    zeta, u, lam = eng.run(lambda k, z, U, d: lam0 * d, 1)
+    if eng.m.compiled:
+        zeta, u, lam = eng.run_compiled(0, [[lam0, 0.0]])
+    else:
+        zeta, u, lam = eng.run(lambda k, z, U, d: lam0 * d, 1)
     q = eng.q_lhv_Jpg
     return _solution(problem, "iecms", zeta[0], u[0], lam[0], t0, {
         "lambda0_source": "pmp", "lambda0_used_g": float(lam0 * grams),
@@ -353,9 +381,9 @@ def solve_aecms(problem, *, k_p: float | None = None, k_i: float | None = None, 
         lam_prior = float(dphi(p.zeta_initial))
         ref = p.zeta_min + nonnegative(cd_margin, "cd_margin") if zeta_ref is None else finite(zeta_ref, "zeta_ref")
     else:
-        lam_prior = -p.model.genset.m1_gpJ * p.model.energy_J / p.formulation.grams_per_unit(p)
+        lam_prior = -p.model.genset.marginal_gpJ * p.model.energy_J / p.formulation.grams_per_unit(p)
         ref = p.zeta_initial if zeta_ref is None else finite(zeta_ref, "zeta_ref")
-    lam_cs = -p.model.genset.m1_gpJ * p.model.energy_J / p.formulation.grams_per_unit(p)
+    lam_cs = -p.model.genset.marginal_gpJ * p.model.energy_J / p.formulation.grams_per_unit(p)
     kp = K_P_PER_LAMBDA * abs(lam_cs) if k_p is None else nonnegative(k_p, "k_p")
     ki = kp / T_I_S if k_i is None else nonnegative(k_i, "k_i")
     state = {"integral": 0.0, "k": -1}
@@ -364,7 +392,9 @@ def solve_aecms(problem, *, k_p: float | None = None, k_i: float | None = None, 
     # kinetic-energy anticipation: while moving, aim below the reference by the energy a stop would
     # regenerate (current speed only, no look-ahead), so the last stop does not end the trip high
     v = p.cycle.speed_mps
-    ref_k = ref - REGEN_FRACTION * 0.5 * p.model.vehicle.mass_kg * v[:-1] ** 2 / p.model.energy_J
+    mass = p.model.vehicle.mass_kg if p.cycle.mass_kg is None else p.cycle.mass_kg
+    mass = np.broadcast_to(mass, v.shape)
+    ref_k = ref - REGEN_FRACTION * 0.5 * mass[:-1] * v[:-1] ** 2 / p.model.energy_J
 
     def lam_at(k, z):
         err = z - ref_k[k]
@@ -380,7 +410,10 @@ def solve_aecms(problem, *, k_p: float | None = None, k_i: float | None = None, 
         return lam
 
     eng = _Causal(p, grid_control)
-    zeta, u, lam = eng.run(lambda k, z, U, d: lam_at(k, z)[:, None] * d, 1)
+    if eng.m.compiled:
+        zeta, u, lam = eng.run_compiled(2, [[lam_cs, kp, ki, 1.0 if cd else 0.0, lam_prior]], ref_k=ref_k)
+    else:
+        zeta, u, lam = eng.run(lambda k, z, U, d: lam_at(k, z)[:, None] * d, 1)
     return _solution(p, "aecms", zeta[0], u[0], lam[0], t0, {
         "lambda_prior_g": float(lam_prior * p.formulation.grams_per_unit(p)), "k_p": kp, "k_i": ki,
         "zeta_ref": ref, "grid_control": grid_control,

@@ -229,9 +229,9 @@ def illinois(fun, a, b, fa, fb, tol, xtol, budget=80):
 _SCALAR_BINARY = {
     ca.OP_ADD: "({a} + {b})", ca.OP_SUB: "({a} - {b})", ca.OP_MUL: "({a} * {b})", ca.OP_DIV: "({a} / {b})",
     ca.OP_POW: "({a} ** {b})", ca.OP_CONSTPOW: "({a} ** {b})", ca.OP_FMIN: "min({a}, {b})",
-    ca.OP_FMAX: "max({a}, {b})", ca.OP_LT: "float({a} < {b})", ca.OP_LE: "float({a} <= {b})",
-    ca.OP_EQ: "float({a} == {b})", ca.OP_NE: "float({a} != {b})",
-    ca.OP_AND: "float({a} != 0 and {b} != 0)", ca.OP_OR: "float({a} != 0 or {b} != 0)",
+    ca.OP_FMAX: "max({a}, {b})", ca.OP_LT: "(1.0 if {a} < {b} else 0.0)", ca.OP_LE: "(1.0 if {a} <= {b} else 0.0)",
+    ca.OP_EQ: "(1.0 if {a} == {b} else 0.0)", ca.OP_NE: "(1.0 if {a} != {b} else 0.0)",
+    ca.OP_AND: "(1.0 if ({a} != 0 and {b} != 0) else 0.0)", ca.OP_OR: "(1.0 if ({a} != 0 or {b} != 0) else 0.0)",
     ca.OP_IF_ELSE_ZERO: "({b} if {a} != 0 else 0.0)", ca.OP_ATAN2: "math.atan2({a}, {b})",
     ca.OP_FMOD: "math.fmod({a}, {b})", ca.OP_COPYSIGN: "math.copysign({a}, {b})", ca.OP_HYPOT: "math.hypot({a}, {b})",
 }
@@ -241,36 +241,45 @@ _SCALAR_UNARY = {
     ca.OP_LOG: "(math.log({a}) if {a} > 0 else math.nan)", ca.OP_SIN: "math.sin({a})", ca.OP_COS: "math.cos({a})",
     ca.OP_TAN: "math.tan({a})", ca.OP_ATAN: "math.atan({a})", ca.OP_SINH: "math.sinh({a})",
     ca.OP_COSH: "math.cosh({a})", ca.OP_TANH: "math.tanh({a})", ca.OP_FABS: "abs({a})",
-    ca.OP_FLOOR: "math.floor({a})", ca.OP_CEIL: "math.ceil({a})", ca.OP_NOT: "float({a} == 0)",
+    ca.OP_FLOOR: "math.floor({a})", ca.OP_CEIL: "math.ceil({a})", ca.OP_NOT: "(1.0 if {a} == 0 else 0.0)",
     ca.OP_SIGN: "(1.0 if {a} > 0 else (-1.0 if {a} < 0 else 0.0))",
 }
 
 
 def scalar_source(f: ca.Function, name: str = "_scalar") -> str:
     """Straight-line scalar Python source of the SX Function ``f`` (``math`` functions only), for
-    compilation (numba). Inputs are flattened by nonzero (``x{i}_{k}``); outputs, all scalar, are
-    returned as a tuple. Raises ``NotImplementedError`` for unknown operations or matrix outputs."""
+    compilation (numba). Scalar inputs are arguments ``x{i}``, vector inputs arrays ``x{i}``
+    indexed by nonzero; outputs, all scalar, are returned as a tuple. Raises
+    ``NotImplementedError`` for unknown operations or matrix outputs."""
     if not f.is_a("SXFunction"):
         f = f.expand()
     for j in range(f.n_out()):
         if f.nnz_out(j) != 1:
             raise NotImplementedError(f"scalar_source: output {j} of '{f.name()}' is not a scalar")
-    args = [f"x{i}_{k}" for i in range(f.n_in()) for k in range(f.nnz_in(i))]
+    args = [f"x{i}" for i in range(f.n_in())]
     lines = [f"def {name}({', '.join(args)}):"]
+    scalar = [f.nnz_in(i) == 1 for i in range(f.n_in())]
     outs = _translate(f, lines, _SCALAR_BINARY, _SCALAR_UNARY, const=_scalar_constant,
-                      source=lambda i: f"x{i[0]}_{i[1]}")
+                      source=lambda i: f"x{i[0]}" if scalar[i[0]] else f"x{i[0]}[{i[1]}]")
     outs = {j: name for (j, _q), name in outs.items()}
     lines.append("    return (" + ", ".join(outs.get(j, "0.0") for j in range(f.n_out())) + ",)")
     return "\n".join(lines)
 
 
+_COMPILED: dict = {}
+
+
 def compiled_scalar(f: ca.Function):
-    """``f`` compiled with numba as a scalar function (see :func:`scalar_source`)."""
+    """``f`` compiled with numba as a scalar function (see :func:`scalar_source`); cached in the
+    process by its generated source (the same model compiles once)."""
     import math
 
     from numba import njit
 
     src = scalar_source(f)
+    if src in _COMPILED:
+        return _COMPILED[src]
     ns = {"math": math}
     exec(compile(src, f"<compiled {f.name()}>", "exec"), ns)  # noqa: S102 - generated from the SX graph
-    return njit(cache=False, fastmath=False)(ns["_scalar"])
+    _COMPILED[src] = fn = njit(cache=False, fastmath=False)(ns["_scalar"])
+    return fn

@@ -78,9 +78,36 @@ class _Model:
         self.lo, self.hi = lo, hi
         self.spacing = np.maximum((top - lo) / (M - 1), (hi - top) / (_BRAKE_POINTS - 1))
         self.exo = problem.exogenous()
+        #: state-dependent models run their rollouts in compiled code (the model's CasADi Functions
+        #: translated to numba); a per-step Python loop takes minutes on a 1,000-step cycle
+        self.compiled = not self.separable
         if self.separable:
             steps = np.repeat(np.arange(problem.n_steps)[:, None], self.U.shape[1], axis=1)
             self.d, self.c = self.arcs(np.full(self.U.shape, problem.zeta_initial), self.U, steps)
+
+    def compiled_rollout(self, k0, k1, z0, par, kind=0, clamp=False, ref_k=None, iterations=24):
+        """Rollouts over steps k0..k1-1 in compiled code (:mod:`hevoc._rollout_kernels`) for the
+        strategies in the rows of ``par``: zeta (B, n+1), u (B, n), lambda (B, n+1), clamped (B, n)."""
+        from ._rollout_kernels import cached_rollout
+
+        p = self.p
+        roll = cached_rollout(p)
+        par = np.ascontiguousarray(np.atleast_2d(np.asarray(par, dtype=float)))
+        B, n = par.shape[0], k1 - k0
+        sl = slice(k0, k1)
+        out_z = np.empty((B, n + 1))
+        out_u = np.empty((B, n))
+        out_l = np.empty((B, n + 1))
+        out_c = np.zeros((B, n), dtype=np.bool_)
+        self.last_cost = np.empty(B)
+        ref = np.zeros(n) if ref_k is None else np.ascontiguousarray(ref_k[sl], dtype=float)
+        roll(int(kind), par, float(z0), np.ascontiguousarray(self.U[sl]), p.P_req_W[sl], p.P_brake_fixed_W[sl],
+             p.P_bus_W[sl], p.brake_max_W[sl], float(p.model.genset.power_min_W), p.t_s[sl], p.h_s[sl],
+             np.ascontiguousarray(self.exo[:, sl].T), float(p.zeta_min), float(p.zeta_max),
+             np.ascontiguousarray(self.spacing[sl]), np.ascontiguousarray(self.lo[sl]),
+             np.ascontiguousarray(self.hi[sl]), int(iterations), ref, bool(clamp), out_z, out_u, out_l, out_c,
+             self.last_cost)
+        return out_z, out_u, out_l, out_c
 
     def arcs(self, z, u, steps):
         p = self.p
@@ -158,6 +185,10 @@ class _Model:
             d, _ = self.arcs(np.full((B, n), z0), u, ks)
             zeta = z0 + np.concatenate([np.zeros((B, 1)), np.cumsum(d, axis=1)], axis=1)
             return zeta, u, np.broadcast_to(lam0[:, None], (B, n + 1)).copy()
+        if self.compiled:
+            par = np.column_stack([lam0, np.ones(B)])
+            zeta, u, lam, _ = self.compiled_rollout(k0, k1, z0, par)
+            return zeta, u, lam
         zeta = np.empty((B, n + 1))
         lam = np.empty((B, n + 1))
         u = np.empty((B, n))
@@ -210,6 +241,81 @@ def _root(fun, guess, what, tol, budget=80, scale=1.0):
             iterations=evals + n,
         )
     return root, evals + n
+
+
+#: co-state candidates per round of the batched search of the clamped arcs, and the rounds (the
+#: bracket shrinks by (points - 1) / 2 per round: 4**12 ~ 1.7e7)
+_SEARCH_POINTS = 17
+_SEARCH_ROUNDS = 12
+#: half-width of the local co-state search of an arc, relative to the previous arc's co-state
+_LOCAL_SPAN = 0.08
+
+
+def _solve_clamped_arcs(p, mdl, lam_est):
+    """Free final SOE on a state-dependent model: PMP arcs with the state constraint as a control
+    constraint, each arc's co-state chosen by minimising the cost to the end.
+
+    Every rollout keeps the SOE within its bounds (a control that would leave them is
+    inadmissible at that step: the brakes take the regeneration a full storage cannot). From
+    the current point, the co-state ``lambda`` (evolving by ``lambda' = -dH/dzeta``) that minimises
+    the running cost to ``tf`` plus the terminal cost is found by a batched search; its
+    trajectory is kept through its first stretch on a bound, where the optimal co-state jumps, and
+    the search restarts where it leaves the bound (locally, around the co-state reached there). The last arc meets ``lambda(tf) = dphi/dzeta``
+    (4.78) to the search's precision: the minimum over a free ``lambda`` is that condition.
+    Returns zeta, u, lambda (cost units), the touching steps and the rollout count.
+    """
+    N = p.n_steps
+    term = p.functions()["terminal"]
+    zeta = np.empty(N + 1)
+    lam = np.empty(N + 1)
+    u = np.empty(N)
+    zeta[0] = p.zeta_initial
+    k0, z0 = 0, p.zeta_initial
+    guess = lam_est
+    touches, rollouts = [], 0
+    width0 = max(abs(lam_est), 1e-9)
+    while k0 < N:
+        def total(lams):
+            zs, _, _, _ = mdl.compiled_rollout(k0, N, z0, np.column_stack([lams, np.ones(lams.size)]), clamp=True)
+            return mdl.last_cost + np.asarray(term(zs[:, -1].reshape(1, -1))).ravel()
+
+        # the co-state of the next arc lies near the last one's (a jump at a contact is a fraction
+        # of it): search locally, widening if the minimum sits at an end of the bracket
+        span0 = _LOCAL_SPAN * max(abs(guess), 1e-9 * width0)
+        a, b = guess - span0, guess + span0
+        for _ in range(_SEARCH_ROUNDS + 6):
+            cands = np.linspace(a, b, _SEARCH_POINTS)
+            J = total(cands)
+            rollouts += cands.size
+            m = int(np.argmin(J))
+            if m == 0 or m == cands.size - 1:  # the minimum is at an end: move the bracket there
+                span = b - a
+                a, b = (a - span, a + 0.25 * span) if m == 0 else (b - 0.25 * span, b + span)
+                continue
+            a, b = cands[m - 1], cands[m + 1]
+            if b - a <= 1e-7 * width0:
+                break
+        best = 0.5 * (a + b)
+        zs, us, ls, cl = (x[0] for x in mdl.compiled_rollout(
+            k0, N, z0, np.array([[best, 1.0]]), clamp=True))
+        rollouts += 1
+        hit = np.flatnonzero(cl)
+        if hit.size == 0:
+            zeta[k0:] = zs
+            u[k0:] = us
+            lam[k0:] = ls
+            break
+        first = int(hit[0])
+        after = np.flatnonzero(~cl[first:])
+        # keep the arc through its first stretch on a bound: the next arc starts where it leaves it
+        end = first + (int(after[0]) if after.size else cl.size - first)
+        kt = k0 + end
+        zeta[k0:kt + 1] = zs[:end + 1]
+        u[k0:kt] = us[:end]
+        lam[k0:kt + 1] = ls[:end + 1]
+        touches.append(k0 + first)
+        k0, z0, guess = kt, float(zs[end]), float(ls[end])
+    return zeta, u, lam, touches, rollouts
 
 
 def solve_pmp(problem, *, grid_control: int = 201, tol_soe: float = 1e-10):
@@ -278,6 +384,17 @@ def solve_pmp(problem, *, grid_control: int = 201, tol_soe: float = 1e-10):
     fp = np.broadcast_to(fdu(z_g[:-1], u_g)[0], Lp.shape)
     inner = (u_g > p.P_lo_W + 1) & (u_g < p.P_hi_nobrake_W - 1) & (np.abs(fp) > 0)
     lam_est = float(np.median(-Lp[inner] / fp[inner])) if inner.any() else -1.0
+
+    if mdl.compiled and not fixed:
+        zeta, u, lam, touches, evals = _solve_clamped_arcs(p, mdl, lam_est)
+        grams = p.formulation.grams_per_unit(p)
+        return build_solution(
+            p, "pmp", zeta, u, lam * grams, P_brake_W=p.brake_W(u), status="converged", success=True,
+            iterations=evals, transcription_s=0.0, solve_s=time.perf_counter() - t0,
+            extra={"grid_control": M, "arcs": len(touches) + 1, "touch_steps": touches,
+                   "shooting_evaluations": evals, "costate_constant": bool(mdl.costate_constant),
+                   "state_constraints": "clamped arcs"},
+        )
 
     # -- arcs, forward ----------------------------------------------------------------------
     zeta = np.empty(N + 1)

@@ -16,7 +16,7 @@ import types
 import casadi as ca
 import numpy as np
 
-from .components import AffineGenset, Battery, Traction, Vehicle
+from .components import AffineGenset, Battery, ShaftGenset, Traction, Ultracapacitor, Vehicle
 
 __all__ = ["SeriesHybrid", "signals"]
 
@@ -27,9 +27,9 @@ class SeriesHybrid:
 
     Parameters
     ----------
-    ress : Battery
+    ress : Battery or Ultracapacitor
         The rechargeable energy storage system.
-    genset : AffineGenset
+    genset : AffineGenset or ShaftGenset
     vehicle : Vehicle
     traction : Traction
     fuel_lhv_Jpkg : float
@@ -38,8 +38,8 @@ class SeriesHybrid:
         Fuel density, kg/L.
     """
 
-    ress: Battery
-    genset: AffineGenset
+    ress: Battery | Ultracapacitor
+    genset: AffineGenset | ShaftGenset
     vehicle: Vehicle
     traction: Traction
     fuel_lhv_Jpkg: float
@@ -54,7 +54,8 @@ class SeriesHybrid:
         """CasADi Functions of the model (built once per powertrain and cached).
 
         ``soe_rate(zeta, P_ress) -> d zeta/dt``;
-        ``fuel_rate(zeta, P_ress, P_bus) -> g/s`` with ``P_bus = P_req + P_brake``;
+        ``fuel_rate(zeta, P_ress, P_bus, P_mech) -> g/s`` with ``P_bus = P_req + P_brake`` and
+        ``P_mech`` the mechanical (PTO + accessory) load on the engine shaft;
         ``power_bounds(zeta) -> [P_min, P_max]``;
         ``current(zeta, P_ress) -> A``; ``effectiveness(zeta, P_ress) -> eps``.
         """
@@ -63,11 +64,12 @@ class SeriesHybrid:
             z = ca.SX.sym("zeta")
             p = ca.SX.sym("P_ress_W")
             bus = ca.SX.sym("P_bus_W")
+            mech = ca.SX.sym("P_mech_W")
             p_min, p_max = self.ress.power_bounds_W(z)
             cache = {
                 "soe_rate": ca.Function("soe_rate", [z, p], [self.ress.soe_rate(z, p)]),
                 "fuel_rate": ca.Function(
-                    "fuel_rate", [z, p, bus], [self.genset.fuel_rate_gps(bus - p) + 0 * z]
+                    "fuel_rate", [z, p, bus, mech], [self.genset.fuel_rate_gps(bus - p, mech) + 0 * z]
                 ),
                 "power_bounds": ca.Function("power_bounds", [z], [p_min, p_max]),
                 "current": ca.Function("current", [z, p], [self.ress.current_A(z, p)]),
@@ -112,10 +114,12 @@ def signals(model: SeriesHybrid, zeta, P_ress_W, P_bus_W, exogenous: dict) -> ty
     current_A : storage current, A; voc_V : open-circuit voltage, V
     eps : charge-effectiveness; P_internal_W : eps * P_ress_W
     P_loss_W : resistive loss R I^2, W
+    P_pto_W, P_acc_W : mechanical loads on the engine shaft, W; P_mech_W their sum
     t_s, speed_mps, accel_mps2 and any other exogenous signal of the step.
     """
     ress = model.ress
     f = model.functions()
+    mech = exogenous.get("P_pto_W", 0.0) + exogenous.get("P_acc_W", 0.0)
     current = f["current"](zeta, P_ress_W)
     eps = f["effectiveness"](zeta, P_ress_W)
     ns = types.SimpleNamespace(
@@ -123,7 +127,8 @@ def signals(model: SeriesHybrid, zeta, P_ress_W, P_bus_W, exogenous: dict) -> ty
         P_ress_W=P_ress_W,
         P_gen_W=P_bus_W - P_ress_W,
         P_bus_W=P_bus_W,
-        fuel_rate_gps=f["fuel_rate"](zeta, P_ress_W, P_bus_W),
+        fuel_rate_gps=f["fuel_rate"](zeta, P_ress_W, P_bus_W, mech),
+        P_mech_W=mech,
         current_A=current,
         voc_V=ress.voc_V(zeta),
         eps=eps,

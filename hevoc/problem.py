@@ -38,7 +38,7 @@ def row(a) -> np.ndarray:
 
 
 #: exogenous signals of a step passed to cost functions, in this order
-EXOGENOUS = ("P_req_W", "speed_mps", "accel_mps2")
+EXOGENOUS = ("P_req_W", "speed_mps", "accel_mps2", "P_pto_W", "P_acc_W")
 
 
 class Problem:
@@ -101,6 +101,12 @@ class Problem:
                 f"initial SOE zeta_initial={z0!r} lies outside the SOE bounds [{zmin}, {zmax}]"
             )
         model.ress.check_soe_range(zmin, zmax)
+        if cycle.has_shaft_loads and not model.genset.takes_shaft_loads:
+            raise ParameterError(
+                f"cycle '{cycle.name}' carries PTO/accessory loads on the engine shaft, but the genset "
+                f"{type(model.genset).__name__} has no shaft to take them (they would be lost); use a "
+                "ShaftGenset ([genset] with g00_W, g10, engine_power_max_W) or a cycle without them"
+            )
         self.model = model
         self.cycle = cycle
         self.formulation = formulation
@@ -111,6 +117,8 @@ class Problem:
 
         road = power_request(cycle, model.vehicle, model.traction, cap=cap_power)
         self.road = road
+        self.P_pto_W = cycle.step_mean("P_pto_W")
+        self.P_acc_W = cycle.step_mean("P_acc_W")
         self.t_s = np.asarray(cycle.time_s, dtype=float)
         self.h_s = cycle.step_s
         self.speed_mps = road.speed_mean_mps
@@ -118,24 +126,34 @@ class Problem:
         P_req = road.P_req_W.copy()
         unmet = road.unmet_W.copy()
 
-        gmin, gmax = model.genset.power_min_W, model.genset.power_max_W
+        gmin = model.genset.power_min_W
+        #: genset electric power limit per step (what the shaft loads leave of the engine)
+        self.P_gen_max_W = gmax = model.genset.electric_max_W(self.P_pto_W + self.P_acc_W)
+        low = np.flatnonzero(gmax < gmin)
+        if low.size:
+            raise InfeasibleProblemError(
+                f"cycle '{cycle.name}': the shaft loads leave the engine less than the genset's minimum "
+                f"electric power at {low.size} step(s) (first at step {low[0]}, t = {self.t_s[low[0]]:g} s: "
+                f"{(self.P_pto_W + self.P_acc_W)[low[0]] / 1e3:.1f} kW of PTO + accessories)"
+            )
         pmin_hi, pmin_lo, pmax_hi = model.power_bounds_range_W(zmin, zmax)
         self.soe_dependent_bounds = model.bounds_depend_on_soe()
         deficit = P_req - (pmax_hi + gmax)
         short = np.flatnonzero(deficit > 1e-9)
         if short.size and not cap_power:
             worst = short[np.argmax(deficit[short])]
+            avail = pmax_hi + gmax[worst]
             raise InfeasibleProblemError(
                 f"cycle '{cycle.name}': storage and genset cannot deliver the power request at "
                 f"{short.size} step(s) (first at step {short[0]}, t = {self.t_s[short[0]]:g} s; "
                 f"worst at step {worst}: request {P_req[worst] / 1e3:.2f} kW, at most "
-                f"{(pmax_hi + gmax) / 1e3:.2f} kW available, shortfall "
+                f"{avail / 1e3:.2f} kW available, shortfall "
                 f"{deficit[worst] / 1e3:.2f} kW); pass cap_power=True (--cap-power) to cap it "
                 "and report the unmet energy"
             )
         if short.size:
             unmet[short] += deficit[short]
-            P_req[short] = pmax_hi + gmax
+            P_req[short] = pmax_hi + gmax[short]
         self.P_req_W = P_req
         self.unmet_energy_J = float(np.sum(unmet * self.h_s))
         # friction brakes: with SOE-independent storage limits, what neither storage nor genset
@@ -178,14 +196,15 @@ class Problem:
 
     def exogenous(self) -> np.ndarray:
         """Exogenous signals per step, shape (len(EXOGENOUS), n_steps)."""
-        return np.vstack([self.P_req_W, self.speed_mps, self.accel_mps2])
+        return np.vstack([self.P_req_W, self.speed_mps, self.accel_mps2, self.P_pto_W, self.P_acc_W])
 
     def soe_correction_g(self, zeta_final):
-        """SOE correction (4.64): ``(zeta0 - zeta_f) E m1 / eps_bar``, g."""
+        """SOE correction (4.62)-(4.64): ``(zeta0 - zeta_f) E m1' / eps_bar``, g, with ``m1'`` the
+        genset's fuel per electric joule (``m1``; ``m1 g10`` for a genset with a shaft)."""
         return (
             (self.zeta_initial - zeta_final)
             * self.model.energy_J
-            * self.model.genset.m1_gpJ
+            * self.model.genset.marginal_gpJ
             / self.soe_correction_eps
         )
 
@@ -216,7 +235,7 @@ class Problem:
         if cost.numel() != 1:
             raise ParameterError(f"the running cost must be a scalar expression, got shape {cost.shape}")
         fdot = base["soe_rate"](z, p)
-        fuel = base["fuel_rate"](z, p, bus)
+        fuel = base["fuel_rate"](z, p, bus, named["P_pto_W"] + named["P_acc_W"])
         ode = ca.Function("ode", [z, p, bus, t, exo], [fdot, cost, fuel])
         zf = ca.SX.sym("zeta_f")
         term = self.formulation.terminal_cost(zf, self)
@@ -265,6 +284,30 @@ class Problem:
             simulate=step.mapaccum("simulate", self.n_steps),
         )
         return self._functions
+
+    def rk4_increment(self, substeps: int) -> ca.Function:
+        """``(zeta, P, P_bus, t, h, exo) -> (d zeta, cost, fuel)`` over one step by RK4 with
+        ``substeps`` substeps (``functions()["rk4_increment"]`` has 4), cached."""
+        cache = self.__dict__.setdefault("_rk4", {})
+        n = int(substeps)
+        if n not in cache:
+            ode = self.functions()["ode"]
+            z, p, bus, t, h = (ca.SX.sym(k) for k in ("zeta", "P_ress_W", "P_bus_W", "t_s", "h"))
+            exo = ca.SX.sym("exo", len(EXOGENOUS))
+            inc, ck, fk = 0, 0, 0
+            dt = h / n
+            for i in range(n):
+                ti = t + i * dt
+                zk = z + inc
+                k1 = ode(zk, p, bus, ti, exo)
+                k2 = ode(zk + dt / 2 * k1[0], p, bus, ti + dt / 2, exo)
+                k3 = ode(zk + dt / 2 * k2[0], p, bus, ti + dt / 2, exo)
+                k4 = ode(zk + dt * k3[0], p, bus, ti + dt, exo)
+                inc = inc + dt / 6 * (k1[0] + 2 * k2[0] + 2 * k3[0] + k4[0])
+                ck = ck + dt / 6 * (k1[1] + 2 * k2[1] + 2 * k3[1] + k4[1])
+                fk = fk + dt / 6 * (k1[2] + 2 * k2[2] + 2 * k3[2] + k4[2])
+            cache[n] = ca.Function(f"rk4_increment_{n}", [z, p, bus, t, h, exo], [inc, ck, fk])
+        return cache[n]
 
     def mapped(self, name: str, n: int | None = None) -> ca.Function:
         """``functions()[name]`` mapped over ``n`` points (default: one per step), cached.
@@ -334,7 +377,7 @@ class Problem:
         if self.formulation.final_soe != "fixed":
             return
         f = self.model.functions()
-        gmax = self.model.genset.power_max_W
+        gmax = ca.SX.sym("gmax")
         bus = ca.SX.sym("bus")
         top = ca.SX.sym("top")  # the highest storage power of the step (friction brakes included)
         h = ca.SX.sym("h")
@@ -349,8 +392,9 @@ class Problem:
             zz[0] + h * f["soe_rate"](zz[0], ca.fmax(bus - gmax, lo_c)),
             zz[1] + h * f["soe_rate"](zz[1], ca.fmin(top, hi_d)),
         )))
-        run = ca.Function("extreme", [zz, bus, top, h], [nxt]).mapaccum("extremes", self.n_steps)
-        out = np.asarray(run(ca.DM([self.zeta_initial] * 2), row(self.P_bus_W), row(self.P_hi_W), row(self.h_s)))
+        run = ca.Function("extreme", [zz, bus, top, h, gmax], [nxt]).mapaccum("extremes", self.n_steps)
+        out = np.asarray(run(ca.DM([self.zeta_initial] * 2), row(self.P_bus_W), row(self.P_hi_W), row(self.h_s),
+                             row(self.P_gen_max_W)))
         z_hi, z_lo = float(out[0, -1]), float(out[1, -1])
         target = self.zeta_initial
         if not (np.isfinite(z_hi) and np.isfinite(z_lo)):

@@ -11,7 +11,8 @@ step ``k`` from ``t_k`` to ``t_{k+1}`` of length ``h_k``::
     P_em_k = P_wheel_k / eta   if P_wheel_k > 0   else   P_wheel_k * eta
     P_req_k = P_em_k + P_acc
 
-with ``grade_k`` the mean of the two samples' grades. The traction motor's
+with ``grade_k`` the mean of the two samples' grades and ``m`` the vehicle's mass, or the
+mean of the two samples' masses when the cycle carries a mass (a refuse truck filling up). The traction motor's
 electric power is limited to ``[-P_em_max, P_em_max]``: regenerative power
 beyond the limit goes to the friction brakes; a traction request beyond it is an
 infeasible step (see :func:`power_request`).
@@ -127,7 +128,8 @@ def power_request(cycle, vehicle: Vehicle, traction: Traction, cap: bool = False
     a = (v1 - v0) / h
     vbar = 0.5 * (v0 + v1)
     grade = 0.5 * (cycle.grade_rad[:-1] + cycle.grade_rad[1:])
-    m, g = vehicle.mass_kg, vehicle.gravity_mps2
+    m = vehicle.mass_kg if getattr(cycle, "mass_kg", None) is None else cycle.step_mean("mass_kg")
+    g = vehicle.gravity_mps2
     force = (
         m * a
         + 0.5 * vehicle.air_density_kgpm3 * vehicle.drag_area_m2 * vbar**2

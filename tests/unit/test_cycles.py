@@ -33,7 +33,7 @@ def test_joint_with_mismatched_speed_is_rejected():
 
 
 def test_unknown_cycle_name_lists_the_known_ones():
-    with pytest.raises(CycleError, match=r"unknown cycle 'udd'.*did you mean 'udds'.*hwfet, udds, us06"):
+    with pytest.raises(CycleError, match=r"unknown cycle 'udd'.*did you mean 'udds'.*approach, hwfet.*us06"):
         cycles.load("udd")
 
 

@@ -61,9 +61,9 @@ def test_compiled_scalar_matches_casadi():
     for _ in range(20):
         z, u = rng.uniform(0.32, 0.38), rng.uniform(-4e4, 2.5e4)
         bus, t, h = rng.uniform(0, 5e4), rng.uniform(0, 600), 1.0
-        e = rng.uniform(0, 2, 3)
+        e = rng.uniform(0, 2, f.size1_in(5))
         want = [float(x) for x in f(z, u, bus, t, h, e)]
-        np.testing.assert_allclose(g(z, u, bus, t, h, *e), want, rtol=1e-13, atol=1e-15)
+        np.testing.assert_allclose(g(z, u, bus, t, h, e), want, rtol=1e-13, atol=1e-15)
     lo, hi = compiled_scalar(p.functions()["power_bounds"])(0.35)
     np.testing.assert_allclose([lo, hi], [float(x) for x in p.functions()["power_bounds"](0.35)], rtol=1e-14)
 

@@ -1,0 +1,227 @@
+"""Compiled forward rollouts of PMP and the ECMS family on state-dependent models (numba).
+
+The model enters as the problem's CasADi Functions compiled to scalar code
+(:func:`hevoc.numeric.compiled_scalar`): ``arc(z, u, bus, t, h, exo) -> (d, c, fuel)``
+(the RK4 arc of one step), ``bounds(z) -> (P_min, P_max)``,
+``hx(z, u, bus, t, exo, lam) -> dH/dzeta``, ``hu(...) -> (dH/du, H)``,
+``hbus(z, u, bus, t, exo) -> dL/dbus`` and
+``dbounds(z) -> (dP_min/dzeta, dP_max/dzeta)``. A batch of strategies (co-states, pairs of
+equivalence factors) runs in parallel; each one, at every step, minimises
+``c(u) + Lambda(u) d(u)`` over the step's candidate grid, refines by golden-section
+search between the neighbours of the best candidate, and integrates the chosen arc.
+
+``kind`` selects how ``Lambda`` is formed (``par`` holds one row per strategy):
+
+- 0, co-state (PMP, i-ECMS): ``Lambda = lambda``; ``par = [lambda0, evolve]``; with
+  ``evolve`` the co-state follows ``lambda' = -dH/dzeta`` (explicit Euler per step).
+- 1, ECMS (4.80)-(4.82): ``Lambda = -s p(zeta) scale`` with ``s = s_dis`` for ``u >= 0`` and
+  ``s_chg`` otherwise; ``par = [s_dis, s_chg, use_penalty, zeta_ref, n_p1, n_p2, scale]``.
+- 2, adaptive ECMS: ``Lambda = lam_cs + k_p e + k_i int e`` with ``e = zeta - ref_k``;
+  ``par = [lam_cs, k_p, k_i, cd, lam_prior]`` (``cd``: deplete at ``lam_prior`` above the
+  reference, :func:`hevoc.ecms.solve_aecms`).
+
+With ``clamp`` a candidate whose step leaves ``[zmin, zmax]`` is inadmissible (if none is
+admissible, the one that leaves least is taken); ``out_clamp`` marks the steps where the
+unconstrained choice would have left the bounds; ``out_cost`` is the running cost of each
+rollout (the sum of its arc costs).
+"""
+
+from __future__ import annotations
+
+import math
+
+from numba import njit, prange
+
+GOLDEN = 0.5 * (5.0**0.5 - 1.0)
+
+
+def make_rollout(arc, bounds, hx, hu, hbus, dbounds, check_bounds: bool):
+    """The compiled rollout for one problem's model (see the module notes)."""
+
+    @njit(inline="always")
+    def penalty(z, zref, zmin, zmax, n1, n2):
+        if z < zref:
+            return 1.0 + ((zref - z) / (zref - zmin)) ** (2 * n1 + 1)
+        return 1.0 - ((z - zref) / (zmax - zref)) ** (2 * n2 + 1)
+
+    @njit(inline="always")
+    def evaluate(z, u, ld, lc, lo_i, hi_i, req, pbf, pbus, bm, gmin, t, h, exo, zmin, zmax, clamp):
+        """(H, d, miss, unconstrained H) of control u at state z."""
+        bus = req + pbf + min(max(0.0, gmin + u - pbus), bm)
+        d, c, _f = arc(z, u, bus, t, h, exo)
+        inf = math.inf
+        if not (math.isfinite(d) and math.isfinite(c)):
+            return inf, 0.0, inf, inf
+        if check_bounds and (u < lo_i - 1e-6 or u > hi_i + 1e-6):
+            return inf, d, inf, inf
+        H = c + (ld if u >= 0.0 else lc) * d
+        zn = z + d
+        miss = max(zmin - zn, zn - zmax)
+        if clamp and miss > 1e-12:
+            return inf, d, miss, H
+        return H, d, miss, H
+
+    @njit(parallel=True)
+    def rollout(kind, par, z0, U, P_req, Pbf, P_bus, bmax, gmin, t, h, exo, zmin, zmax, spacing, lo, hi,
+                iters, ref_k, clamp, out_z, out_u, out_l, out_clamp, out_cost):
+        B = par.shape[0]
+        n = U.shape[0]
+        C = U.shape[1]
+        for b in prange(B):
+            z = z0
+            lam = par[b, 0]
+            integ = 0.0
+            total = 0.0
+            out_z[b, 0] = z
+            for j in range(n):
+                if kind == 0:
+                    ld = lam
+                    lc = lam
+                elif kind == 1:
+                    pen = penalty(z, par[b, 3], zmin, zmax, par[b, 4], par[b, 5]) if par[b, 2] > 0 else 1.0
+                    ld = -par[b, 0] * pen * par[b, 6]
+                    lc = -par[b, 1] * pen * par[b, 6]
+                else:
+                    err = z - ref_k[j]
+                    if j > 0:
+                        integ += err * h[j - 1]
+                    lv = par[b, 0] + par[b, 1] * err + par[b, 2] * integ
+                    if par[b, 3] > 0:
+                        if err > 0:
+                            lv = par[b, 4]
+                            integ = 0.0
+                        else:
+                            lv = min(lv, par[b, 4])
+                    ld = lv
+                    lc = lv
+                if check_bounds:
+                    lo_i, hi_i = bounds(z)
+                else:
+                    lo_i = -math.inf
+                    hi_i = math.inf
+                best = math.inf
+                arg = -1
+                free_best = math.inf
+                free_miss = 0.0
+                least = math.inf
+                arg_least = -1
+                for m in range(C):
+                    H, d, miss, Hf = evaluate(z, U[j, m], ld, lc, lo_i, hi_i, P_req[j], Pbf[j], P_bus[j], bmax[j],
+                                              gmin, t[j], h[j], exo[j], zmin, zmax, clamp)
+                    if H < best:
+                        best = H
+                        arg = m
+                    if Hf < free_best:
+                        free_best = Hf
+                        free_miss = miss
+                    if math.isfinite(Hf) and miss < least:
+                        least = miss
+                        arg_least = m
+                # the storage's own limits at this state, exactly (charging at the current limit
+                # while braking hard); the grid would miss them by up to a spacing
+                u_lim = math.nan
+                if check_bounds and arg >= 0:
+                    for side in range(2):
+                        ul = lo_i if side == 0 else hi_i
+                        if ul < lo[j] or ul > hi[j]:
+                            continue
+                        H, d, miss, Hf = evaluate(z, ul, ld, lc, lo_i, hi_i, P_req[j], Pbf[j], P_bus[j], bmax[j],
+                                                  gmin, t[j], h[j], exo[j], zmin, zmax, clamp)
+                        if H < best:
+                            best = H
+                            u_lim = ul
+                if arg < 0:
+                    # nothing keeps the SOE within bounds: the control that leaves them least
+                    uk = U[j, max(arg_least, 0)]
+                else:
+                    ub = U[j, arg]
+                    a = max(lo[j], ub - spacing[j])
+                    c_ = min(hi[j], ub + spacing[j])
+                    x1 = c_ - GOLDEN * (c_ - a)
+                    x2 = a + GOLDEN * (c_ - a)
+                    f1 = evaluate(z, x1, ld, lc, lo_i, hi_i, P_req[j], Pbf[j], P_bus[j], bmax[j], gmin, t[j], h[j],
+                                  exo[j], zmin, zmax, clamp)[0]
+                    f2 = evaluate(z, x2, ld, lc, lo_i, hi_i, P_req[j], Pbf[j], P_bus[j], bmax[j], gmin, t[j], h[j],
+                                  exo[j], zmin, zmax, clamp)[0]
+                    for _ in range(iters):
+                        if f1 < f2:
+                            c_ = x2
+                            x2 = x1
+                            f2 = f1
+                            x1 = c_ - GOLDEN * (c_ - a)
+                            f1 = evaluate(z, x1, ld, lc, lo_i, hi_i, P_req[j], Pbf[j], P_bus[j], bmax[j], gmin, t[j],
+                                          h[j], exo[j], zmin, zmax, clamp)[0]
+                        else:
+                            a = x1
+                            x1 = x2
+                            f1 = f2
+                            x2 = a + GOLDEN * (c_ - a)
+                            f2 = evaluate(z, x2, ld, lc, lo_i, hi_i, P_req[j], Pbf[j], P_bus[j], bmax[j], gmin, t[j],
+                                          h[j], exo[j], zmin, zmax, clamp)[0]
+                    xm = 0.5 * (a + c_)
+                    fm = evaluate(z, xm, ld, lc, lo_i, hi_i, P_req[j], Pbf[j], P_bus[j], bmax[j], gmin, t[j], h[j],
+                                  exo[j], zmin, zmax, clamp)[0]
+                    uk = xm if fm <= best else (ub if math.isnan(u_lim) else u_lim)
+                    if check_bounds:
+                        # the search converges onto a storage limit from inside: that is the limit
+                        tol_u = 1e-3 * spacing[j] + 1e-3
+                        if abs(uk - lo_i) <= tol_u and lo[j] <= lo_i:
+                            uk = lo_i
+                            u_lim = lo_i
+                        elif abs(uk - hi_i) <= tol_u and hi_i <= hi[j]:
+                            uk = hi_i
+                            u_lim = hi_i
+                bus = P_req[j] + Pbf[j] + min(max(0.0, gmin + uk - P_bus[j]), bmax[j])
+                d, ck, _f = arc(z, uk, bus, t[j], h[j], exo[j])
+                total += ck
+                out_clamp[b, j] = free_miss > 1e-12
+                out_u[b, j] = uk
+                if kind == 0:
+                    out_l[b, j] = lam
+                    if par[b, 1] > 0:
+                        rate = hx(z, uk, bus, t[j], exo[j], lam)[0]
+                        if check_bounds and uk == u_lim:
+                            # a mixed state-control constraint P_min(zeta) <= u <= P_max(zeta) is active:
+                            # its multiplier mu = |dH/du| adds mu dg/dzeta to the co-state's rate, i.e.
+                            # lambda' = -(H_zeta + H_u dP_lim/dzeta) for either limit
+                            dlo, dhi = dbounds(z)
+                            Hu = hu(z, uk, bus, t[j], exo[j], lam)[0]
+                            extra = gmin + uk - P_bus[j]
+                            if 0.0 < extra < bmax[j]:
+                                # the brakes take the margin: the bus follows the control (d bus/du = 1)
+                                Hu += hbus(z, uk, bus, t[j], exo[j])[0]
+                            rate += Hu * (dlo if uk == lo_i else dhi)
+                        lam = lam - h[j] * rate
+                else:
+                    out_l[b, j] = ld if uk >= 0.0 else lc
+                    lam = out_l[b, j]
+                z = z + d
+                out_z[b, j + 1] = z
+            out_l[b, n] = lam
+            out_cost[b] = total
+
+    return rollout
+
+
+_ROLLOUTS: dict = {}
+
+
+def cached_rollout(problem):
+    """The compiled rollout of ``problem``'s model, built once per model in the process."""
+    from .numeric import compiled_scalar
+
+    f = problem.functions()
+    import casadi as ca
+
+    arc = compiled_scalar(f["arc_increment"])
+    bounds = compiled_scalar(f["power_bounds"])
+    hx = compiled_scalar(f["hamiltonian_x"])
+    hu = compiled_scalar(f["hamiltonian_u"])
+    hbus = compiled_scalar(f["running_cost_bus"])
+    z = ca.SX.sym("z")
+    lo, hi = f["power_bounds"](z)
+    dbounds = compiled_scalar(ca.Function("power_bounds_dzeta", [z], [ca.gradient(lo, z), ca.gradient(hi, z)]))
+    key = (arc, bounds, hx, hu, hbus, dbounds, bool(problem.soe_dependent_bounds))
+    if key not in _ROLLOUTS:
+        _ROLLOUTS[key] = make_rollout(arc, bounds, hx, hu, hbus, dbounds, bool(problem.soe_dependent_bounds))
+    return _ROLLOUTS[key]
