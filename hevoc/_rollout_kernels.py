@@ -13,7 +13,8 @@ search between the neighbours of the best candidate, and integrates the chosen a
 ``kind`` selects how ``Lambda`` is formed (``par`` holds one row per strategy):
 
 - 0, co-state (PMP, i-ECMS): ``Lambda = lambda``; ``par = [lambda0, evolve]``; with
-  ``evolve`` the co-state follows ``lambda' = -dH/dzeta`` (explicit Euler per step).
+  ``evolve`` the co-state follows ``lambda' = -dH/dzeta`` (explicit Euler per step); optionally
+  ``par = [lambda0, evolve, use_penalty, zeta_ref, n_p1, n_p2]``: ``Lambda = lambda p(zeta)``.
 - 1, ECMS (4.80)-(4.82): ``Lambda = -s p(zeta) scale`` with ``s = s_dis`` for ``u >= 0`` and
   ``s_chg`` otherwise; ``par = [s_dis, s_chg, use_penalty, zeta_ref, n_p1, n_p2, scale]``.
 - 2, adaptive ECMS: ``Lambda = lam_cs + k_p e + k_i int e`` with ``e = zeta - ref_k``;
@@ -76,7 +77,9 @@ def make_rollout(arc, bounds, hx, hu, hbus, dbounds, check_bounds: bool):
             for j in range(n):
                 if kind == 0:
                     ld = lam
-                    lc = lam
+                    if par.shape[1] > 2 and par[b, 2] > 0:  # i-ECMS with the SOE penalty (4.82)
+                        ld = lam * penalty(z, par[b, 3], zmin, zmax, par[b, 4], par[b, 5])
+                    lc = ld
                 elif kind == 1:
                     pen = penalty(z, par[b, 3], zmin, zmax, par[b, 4], par[b, 5]) if par[b, 2] > 0 else 1.0
                     ld = -par[b, 0] * pen * par[b, 6]

@@ -3,7 +3,7 @@
 ``hevoc solve PROBLEM.toml --cycle NAME_OR_CSV [--cycle ...] --mode cs|cd|free [--method collocation|dp|pmp|ecms|iecms|aecms]
 [--transcription trapezoidal|radau] [--degree D] [--grid-soe N] [--grid-control N] [--json]
 [--out FILE.csv] [--plot FILE.png] [--quiet]``
-solves one problem; ``hevoc compare PROBLEM.toml --cycle ... --mode cs|cd [--methods ...] [--json]
+solves one problem; ``hevoc compare PROBLEM.toml --cycle ... --mode cs|cd|free [--methods ...] [--json]
 [--out DIR]`` runs every method and normalises to DP; ``hevoc cycles`` lists the built-in cycles.
 
 A user mistake (bad file, unknown name, infeasible problem) exits with status 2 and a

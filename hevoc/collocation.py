@@ -470,6 +470,17 @@ class _Transcription:
             else:
                 t_mid = 0.5 * (self.interval_t0[j] + self.interval_t1[j])
             lam_j = lam_int[j]
+            if self.kind == "rk4" and self.n == 1:
+                # the exact discrete adjoint of the one-step defect: lambda_k = C_x + lambda_{k+1} (1 + F_x)
+                inc = self.p.rk4_increment(self.rk4_substeps)
+                zs_, ps_ = ca.SX.sym("z"), ca.SX.sym("p")
+                args = [zs_, ps_] + [ca.SX.sym(f"a{i}", inc.size_in(i)) for i in range(2, inc.n_in())]
+                d_, c_, _ = inc(*args)
+                jac = ca.Function("rk4_adjoint", args, [ca.gradient(d_, zs_), ca.gradient(c_, zs_)]).map(N)
+                Fx, Cx = (np.asarray(v).ravel() for v in jac(
+                    row(zeta_rows[:-1]), row(u), row(bus), row(p.t_s[:-1]), row(p.h_s), exo))
+                lam_rows = np.concatenate([Cx + lam_int[:N] * (1.0 + Fx), [lam_int[N - 1]]])
+                return zeta_rows, u, brake, lam_rows
             hx = np.asarray(
                 p.mapped("hamiltonian_x", N + 1)(
                     row(zeta_rows), row(u_row), row(bus_row), row(p.t_s), exo_row, row(lam_j)

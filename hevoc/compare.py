@@ -26,6 +26,17 @@ DEFAULT_METHODS = ("dp", "collocation", "pmp", "ecms", "iecms", "aecms")
 SWEEP_GRIDS = {"cs": np.round(np.arange(2.2, 3.41, 0.1), 3), "cd": np.round(np.arange(0.6, 3.01, 0.2), 3)}
 
 
+def sweep_grid_for(problem) -> np.ndarray:
+    """The default ECMS sweep grid of ``problem``: :data:`SWEEP_GRIDS` for "cs" and "cd"; for
+    "free" (and custom costs), 13 factors from 0.7 to 1.3 times the powertrain's own
+    ``s0 = m1' Q_lhv / eps_bar`` (``m1'``: the genset's fuel per electric joule), the factor that
+    prices stored energy as the SOE correction does (EcoCAR 2.81, refuse truck 2.29)."""
+    if problem.mode in SWEEP_GRIDS:
+        return SWEEP_GRIDS[problem.mode]
+    s0 = problem.model.genset.marginal_gpJ * problem.model.fuel_lhv_Jpkg / 1e3 / problem.soe_correction_eps
+    return np.round(s0 * np.linspace(0.7, 1.3, 13), 3)
+
+
 @dataclasses.dataclass
 class Comparison:
     problem: str
@@ -42,7 +53,8 @@ class Comparison:
                  f"| method | {key} | relative to DP | delta SOE | lambda0 (g) | wall (s) |",
                  "|---|---|---|---|---|---|"]
         for _, r in self.table.iterrows():
-            lines.append(f"| {r['method']} | {r[key]:.2f} | {r['relative_to_dp']:.4f} | {r['delta_zeta']:+.4f} | "
+            flag = "" if r["soe_bound_violation"] <= 1e-6 else f" (leaves the SOE bounds by {r['soe_bound_violation']:.3g})"
+            lines.append(f"| {r['method']}{flag} | {r[key]:.2f} | {r['relative_to_dp']:.4f} | {r['delta_zeta']:+.4f} | "
                          f"{r['lambda0_g']:.1f} | {r['wall_s']:.3f} |")
         lines.append("")
         lines.append(f"Total wall time {self.wall_s:.2f} s (ECMS sweep excluded: {self.sweep_s:.2f} s).")
@@ -108,7 +120,7 @@ def compare(problem, methods=DEFAULT_METHODS, *, ecms_factors=None, costate=True
         Any of ``dp, collocation, pmp, ecms, iecms, aecms`` (DP is always run: it is the reference).
     ecms_factors : (float, float), optional
         ``(s_dis, s_chg)`` for ECMS; by default the best pair of a sweep over ``sweep_grid``
-        (both factors; default :data:`SWEEP_GRIDS` of the mode).
+        (both factors; default :func:`sweep_grid_for`).
     costate : bool
         Build the co-state report (needs collocation, PMP and DP).
     """
@@ -126,7 +138,7 @@ def compare(problem, methods=DEFAULT_METHODS, *, ecms_factors=None, costate=True
         if m == "ecms":
             if ecms_factors is None:
                 t = time.perf_counter()
-                grid = SWEEP_GRIDS["cd" if problem.mode == "cd" else "cs"] if sweep_grid is None else sweep_grid
+                grid = sweep_grid_for(problem) if sweep_grid is None else sweep_grid
                 sweep_table, best = ecms_sweep(problem, grid, grid)
                 sweep_s = time.perf_counter() - t
                 ecms_factors = (best["s_dis"], best["s_chg"])
@@ -147,7 +159,7 @@ def compare(problem, methods=DEFAULT_METHODS, *, ecms_factors=None, costate=True
         s = sol.scalars
         rows.append({"method": m, "fuel_g": s["fuel_g"], "fuel_corrected_g": s["fuel_corrected_g"], "cost_g": s["cost_g"],
                      "relative_to_dp": s[key] / ref, "delta_zeta": s["delta_zeta"], "lambda0_g": s["lambda0_g"],
-                     "wall_s": walls[m], "status": s["status"]})
+                     "soe_bound_violation": s["soe_bound_violation"], "wall_s": walls[m], "status": s["status"]})
     table = pd.DataFrame(rows)
     table.attrs["figure"] = key
     return Comparison(problem=problem.name, table=table, solutions=sols, costate=report, sweep=sweep_table,

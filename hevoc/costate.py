@@ -122,7 +122,23 @@ def costate_report(problem, collocation=None, pmp=None, dp=None) -> CostateRepor
     bus = (tab["P_req_W"] + tab["P_brake_W"]).to_numpy()[:-1]
     grams = p.formulation.grams_per_unit(p)
     scale = max(1.0, float(np.max(np.abs(lam))))
-    jumps = _jumps(lam, 1e-2 * scale)  # jumps of 1 % of lambda or more; smooth variation is check 2
+    # steps where a constraint that depends on the SOE is active: the state on a bound, or the
+    # control on a storage limit P_min(zeta) / P_max(zeta) (a mixed constraint, whose multiplier
+    # mu adds mu dg/dzeta to the co-state's rate: lambda moves fast there without a bound contact)
+    at_bound = np.zeros(N, dtype=bool)
+    for b_ in (p.zeta_min, p.zeta_max):
+        at_bound |= (np.abs(z[:-1] - b_) <= 1e-6) | (np.abs(z[1:] - b_) <= 1e-6)
+    at_limit = np.zeros(N, dtype=bool)
+    if p.soe_dependent_bounds:
+        pb = p.numpy("power_bounds")
+        tol_u = 1e-6 * max(1.0, float(np.max(np.abs(p.P_hi_W))))
+        for zz in (z[:-1], z[1:]):
+            lo_, hi_ = (np.broadcast_to(v, zz.shape) for v in pb(zz))
+            at_limit |= (np.abs(u - lo_) <= tol_u) | (np.abs(u - hi_) <= tol_u)
+    mixed = at_limit & ~at_bound
+    jumps_all = _jumps(lam, 1e-2 * scale)  # changes of 1 % of lambda or more in a step
+    # a jump belongs to a bound contact; a fast change on a mixed-constraint step is not a jump
+    jumps = np.array([j for j in jumps_all if not mixed[j]], dtype=int)
     checks = []
 
     # 1. constant co-state
@@ -138,15 +154,17 @@ def costate_report(problem, collocation=None, pmp=None, dp=None) -> CostateRepor
     lm = 0.5 * (lam[:-1] + lam[1:]) / grams
     dHdz = hx(zm, u, bus, 0.5 * (t[:-1] + t[1:]), p.exogenous(), lm)[0] * grams
     resid = (lam[1:] - lam[:-1]) / p.h_s + dHdz
-    keep = np.ones(N, dtype=bool)
+    keep = ~(at_limit | at_bound)
     keep[jumps] = False
     for j in jumps:
         keep[max(0, j - 1):j + 2] = False
     # scale: the larger of |dH/dzeta| and the rate that would move lambda by its own size over the trip
     ref = max(float(np.max(np.abs(dHdz[keep]))) if keep.any() else 0.0, scale / p.cycle.duration_s)
     err2 = float(np.max(np.abs(resid[keep])) / ref) if keep.any() else 0.0
-    checks.append(_check("lambda' = -dH/dzeta along the collocation solution", True, err2, 1e-2,
-                         f"max |dlambda/dt + dH/dzeta| over {ref:.3g} g/s (max |dH/dzeta|, or |lambda| / duration), midpoint rule"))
+    checks.append(_check("lambda' = -dH/dzeta along the collocation solution", keep.any(), err2, 1e-2,
+                         f"max |dlambda/dt + dH/dzeta| over {ref:.3g} g/s (max |dH/dzeta|, or |lambda| / duration), "
+                         f"midpoint rule; {int(keep.sum())} steps, excluding {int((at_limit | at_bound).sum())} with an "
+                         "SOE bound or a storage power limit active"))
 
     # 3. transversality
     free = p.formulation.final_soe == "free"
@@ -178,21 +196,41 @@ def costate_report(problem, collocation=None, pmp=None, dp=None) -> CostateRepor
                          + (f"; unmatched collocation jumps {miss_col}" if miss_col else "")
                          + (f"; unmatched PMP jumps {miss_pmp}" if miss_pmp else "")))
 
-    # 5. dH/dP = 0 at interior controls
+    # 5. dH/dP = 0 at interior controls: the Hamiltonian of each step's arc (the same RK4 arc DP and
+    # the re-evaluation use), d/du [c_k(u) + lambda_mid d_k(u)], relative to |dc_k/du|. With rates
+    # that do not depend on zeta the arc is exact and so is the condition (tolerance 1e-5, the
+    # solver's); otherwise the transcription's quadrature differs from the arc by O(h^2) (1e-3)
     hu = p.numpy("hamiltonian_u")
     Hp, _ = hu(z[:-1], u, bus, t[:-1], p.exogenous(), lam[:-1] / grams)
-    Lp, _ = hu(z[:-1], u, bus, t[:-1], p.exogenous(), np.zeros(N))
-    interior = (u > p.P_lo_W + 1.0) & (u < p.P_hi_nobrake_W - 1.0)
+    inc = p.functions()["rk4_increment"]
+    zs_, ps_ = ca.SX.sym("z"), ca.SX.sym("p")
+    args = [zs_, ps_] + [ca.SX.sym(f"a{i}", inc.size_in(i)) for i in range(2, inc.n_in())]
+    d_, c_, _ = inc(*args)
+    grad = ca.Function("arc_du", args, [ca.gradient(d_, ps_), ca.gradient(c_, ps_)]).map(N)
+    from .problem import row as _row
+    du, cu = (np.asarray(v).ravel() for v in grad(_row(z[:-1]), _row(u), _row(bus), _row(t[:-1]), _row(p.h_s),
+                                                    p.exogenous()))
+    # the co-state that multiplies the step's increment: at the step's end for the one-step RK4
+    # transcription (its discrete adjoint), at the step's midpoint for the others
+    if col.scalars.get("transcription") == "rk4":
+        lam_mid = lam[1:] / grams
+    else:
+        lam_mid = 0.5 * (lam[:-1] + lam[1:]) / grams
+    Ha = cu + lam_mid * du
+    interior = (u > p.P_lo_W + 1.0) & (u < p.P_hi_nobrake_W - 1.0) & ~at_limit & ~at_bound
     interior[jumps] = False
-    err5 = float(np.max(np.abs(Hp[interior]) / np.maximum(np.abs(Lp[interior]), 1e-30))) if interior.any() else 0.0
-    checks.append(_check("dH/dP = 0 at interior controls", interior.any(), err5, 1e-5,
-                         f"{int(interior.sum())} interior steps; |dH/dP| relative to |dL/dP|"))
+    err5 = float(np.max(np.abs(Ha[interior]) / np.maximum(np.abs(cu[interior]), 1e-30))) if interior.any() else 0.0
+    # (rk4 transcription or SOE-independent rates: exact, the solver tolerance; otherwise O(h^2))
+    tol5 = 1e-5 if (_Model.costate_is_constant(p) or col.scalars.get("transcription") == "rk4") else 5e-3
+    checks.append(_check("dH/dP = 0 at interior controls", interior.any(), err5, tol5,
+                         f"{int(interior.sum())} interior steps; |dH_k/dP| of the step's arc relative to |dc_k/dP|"))
 
     # 6. i-ECMS with s(t) = -lambda eps Q / E from the collocation co-state
     eng = _Causal(p, 201)
-    lam_steps = lam[:-1] / grams
+    # the co-state of each step as check 5 takes it (the step's end for the rk4 transcription)
+    lam_steps = (lam[1:] if col.scalars.get("transcription") == "rk4" else lam[:-1]) / grams
     zeta_e, u_e, _ = eng.run(lambda k, zz, U, d: lam_steps[k] * d, 1)
-    sim = p.simulate(u_e[0])
+    sim = p.simulate(u_e[0], p.brake_W(u_e[0]))
     cost_e = (float(np.sum(sim.cost)) + float(p.functions()["terminal"](sim.zeta[-1]))) * grams
     err6 = abs(cost_e - col.cost_g) / max(1.0, abs(col.cost_g))
     eps = tab["eps"].to_numpy()[:-1]
@@ -207,6 +245,8 @@ def costate_report(problem, collocation=None, pmp=None, dp=None) -> CostateRepor
     cells = 10 * (p.zeta_max - p.zeta_min) / (dpp.scalars.get("grid_soe", 601) - 1)
     k = np.arange(N + 1)
     away = (z > p.zeta_min + 1e-6) & (z < p.zeta_max - 1e-6)
+    active = np.concatenate([at_limit | at_bound, [False]])
+    away &= ~active & ~np.concatenate([[False], at_limit | at_bound])
     near_jump = np.zeros(N + 1, dtype=bool)
     for j in jumps:
         near_jump[max(0, j - 1):j + 3] = True
@@ -215,8 +255,12 @@ def costate_report(problem, collocation=None, pmp=None, dp=None) -> CostateRepor
             & (np.maximum(z, zd) < p.zeta_max - cells) & ~near_jump)
     if p.formulation.final_soe == "fixed":
         m_dp &= k < 0.95 * N
-    e_pmp = float(np.max(np.abs(lp[m_pmp] - lam[m_pmp]) / np.abs(lam[m_pmp]))) if m_pmp.any() else 0.0
-    e_dp = float(np.max(np.abs(ld[m_dp] - lam[m_dp]) / np.abs(lam[m_dp]))) if m_dp.any() else 0.0
+    m_dp &= ~active
+    # relative to |lambda|, floored at 5 % of its largest value (lambda passes near zero before a
+    # forced fill of a small storage, where a relative error means nothing)
+    den = np.maximum(np.abs(lam), 0.05 * scale)
+    e_pmp = float(np.max(np.abs(lp[m_pmp] - lam[m_pmp]) / den[m_pmp])) if m_pmp.any() else 0.0
+    e_dp = float(np.max(np.abs(ld[m_dp] - lam[m_dp]) / den[m_dp])) if m_dp.any() else 0.0
     checks.append(_check("PMP co-state within 2 % of collocation (no bound active)", m_pmp.any(), e_pmp, 0.02,
                          f"{int(m_pmp.sum())} nodes compared"))
     checks.append(_check("DP co-state within 2 % of collocation (no bound active)", m_dp.any(), e_dp, 0.02,

@@ -165,6 +165,21 @@ class Cycle:
             return np.zeros(self.n_steps)
         return 0.5 * (value[:-1] + value[1:])
 
+    def head(self, n_steps: int, name: str | None = None) -> "Cycle":
+        """The first ``n_steps`` steps of the cycle (every signal), e.g. a short horizon for a test.
+
+        Examples
+        --------
+        >>> load("route1").head(300).n_steps
+        300
+        """
+        n = int(n_steps)
+        if not 1 <= n <= self.n_steps:
+            raise CycleError(f"cycle '{self.name}': head needs 1 <= n_steps <= {self.n_steps}, got {n_steps!r}")
+        cut = {k: getattr(self, k)[: n + 1] for k in ("time_s", "speed_mps", "grade_rad", *_OPTIONAL)
+               if getattr(self, k) is not None}
+        return Cycle(name=name or f"{self.name}[:{n}]", **cut)
+
     @property
     def has_shaft_loads(self) -> bool:
         """True if the cycle carries a nonzero PTO or accessory load."""

@@ -59,6 +59,8 @@ _LANDING_POINTS = 4001
 #: V_oc table at 601 x 201, 1.7e8 arcs, 46 s in numpy, 28 s compiled; below ~2e7 compiling costs more)
 _COMPILE_ABOVE = 2e7
 _REFINE_POINTS = 17
+#: relative spread of the cost-to-go's slopes around a state above which the co-state is a kink
+_KINK = 0.02
 
 
 class _Progress:
@@ -593,12 +595,19 @@ def _costate(problem, V, soft, zg, dz, zeta, BIG):
     else:
         lam[N] = lam[N - 1]
     # a step whose cost-to-go has no usable slope takes its neighbours' value and is marked
-    # unresolved (the caller's lambda_resolved)
+    # unresolved (the caller's lambda_resolved); so does one where the three cell slopes around
+    # the state differ by more than 2 %: the cost-to-go has a kink there (e.g. a small storage that
+    # the next braking fills whatever its SOE), its derivative is set-valued and no single co-state
+    # is identified by it
     bad = ~np.isfinite(lam)
+    with np.errstate(invalid="ignore"):
+        spread = (np.nanmax(diff, axis=1) - np.nanmin(diff, axis=1)) / np.maximum(np.nanmax(np.abs(diff), axis=1), 1e-300)
+    kink = np.isfinite(spread) & (spread > _KINK)
+    kink[N] = False
     if bad.any():
         idx = np.flatnonzero(~bad)
         if idx.size == 0:
             raise SolverError("dynamic programming: the cost-to-go has no finite slope along the "
                               "trajectory; refine grid_soe", status="no_costate")
         lam[bad] = np.interp(np.flatnonzero(bad), idx, lam[idx])
-    return lam, bad
+    return lam, bad | kink

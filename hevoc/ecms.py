@@ -26,7 +26,9 @@ minimises an equivalent cost over the step's admissible set (4.59)/(4.81):
   only below ``zeta_min + cd_margin`` (deplete, then sustain). The reference anticipates
   regeneration from the current speed alone: ``zeta_ref(t) = zeta_ref - 0.8 (m v(t)^2 / 2) / E``
   (a moving vehicle keeps room for the energy its next stop returns). Defaults:
-  ``k_p = 40 |m1 E|`` per unit SOE (a 0.01 SOE error moves lambda by 40 %), ``k_i = k_p / 200 s``;
+  ``k_p = 40 |m1 E| (0.06 / window)`` per unit SOE (on the EcoCAR's 0.06 window a 0.01 SOE error
+  moves lambda by 40 %; the window is the SOE range, or three ``cd_margin`` in the plug-in mode),
+  ``k_i = k_p / 200 s``; the anticipating reference never goes below ``zeta_min``;
   they are the same for every cycle.
 
 The minimisation is the one of :mod:`hevoc.pmp` (grid over the admissible set, ``u = 0``
@@ -269,9 +271,10 @@ def ecms_sweep(problem, s_dis_values, s_chg_values, *, penalty_on: bool | None =
         One row per pair: ``s_dis, s_chg, fuel_g, fuel_corrected_g, delta_zeta, feasible``
         (the maps of seed Figs 4.44-4.49).
     best : dict
-        The pair with the lowest SOE-corrected fuel among those that keep the SOE bounds and
-        ``|delta_zeta| <= max_delta_zeta`` (charge-sustaining modes; any final SOE in the plug-in
-        mode, where the criterion is the plug-in cost) -- seed Table 4.7; ``on_grid_edge`` says
+        The pair with the lowest SOE-corrected fuel among those that keep the SOE bounds and, when
+        the final SOE is fixed (charge-sustaining), ``|delta_zeta| <= max_delta_zeta``; any final SOE
+        when a terminal cost prices it (free SOE with the correction as its cost, or the plug-in
+        mode, whose criterion is the plug-in cost) -- seed Table 4.7; ``on_grid_edge`` says
         whether it lies on the border of the swept ranges.
     """
     zeta_ref, n_p1, n_p2, use = _ecms_settings(problem, zeta_ref, n_p1, n_p2, penalty_on)
@@ -302,13 +305,16 @@ def ecms_sweep(problem, s_dis_values, s_chg_values, *, penalty_on: bool | None =
     table = pd.DataFrame(rows)
     cd = problem.mode == "cd"
     table["feasible"] = table["soe_bound_violation"] <= 1e-6
-    if not cd:
+    if problem.formulation.final_soe == "fixed":
+        # charge-sustaining: the corrected fuel is only a first-order account of a final-SOE miss
         table["feasible"] &= table["delta_zeta"].abs() <= max_delta_zeta
     key = "cost_g" if cd else "fuel_corrected_g"
     cand = table[table["feasible"]]
     if cand.empty:
         raise ParameterError(
-            f"no (s_dis, s_chg) pair of the sweep keeps |delta_zeta| <= {max_delta_zeta}; widen the ranges"
+            f"no (s_dis, s_chg) pair of the sweep keeps the SOE bounds"
+            + (f" and |delta_zeta| <= {max_delta_zeta}" if problem.formulation.final_soe == "fixed" else "")
+            + "; widen the ranges"
         )
     best = cand.loc[cand[key].idxmin()].to_dict()
     best["criterion"] = key
@@ -319,13 +325,21 @@ def ecms_sweep(problem, s_dis_values, s_chg_values, *, penalty_on: bool | None =
 
 
 
-def solve_iecms(problem, *, lambda0_g: float | None = None, grid_control: int = 201):
-    """i-ECMS (4.84): the equivalent cost ``c(u) + lambda0 d(u)`` with ``lambda0`` from PMP.
+def solve_iecms(problem, *, lambda0_g: float | None = None, penalty_on: bool | None = None,
+                zeta_ref: float | None = None, n_p1: int = 1, n_p2: int = 1, grid_control: int = 201):
+    """i-ECMS (4.84): the equivalent cost ``c(u) + lambda0 p(zeta) d(u)`` with ``lambda0`` from PMP.
 
     Parameters
     ----------
     lambda0_g : float, optional
         The co-state in grams; by default Pontryagin shooting on the same problem provides it.
+    penalty_on : bool, optional
+        Multiply the co-state by the SOE penalty (4.82), as the seed does for i-ECMS (4.12: "the
+        same correction is implemented in i-ECMS"). Default: on when the co-state of the model
+        varies with the SOE (an ultracapacitor: a constant ``lambda0`` alone fills it up or empties
+        it), off when it is constant (then ``lambda0`` is the optimal co-state throughout).
+    zeta_ref, n_p1, n_p2
+        The penalty's reference and exponents, as :func:`solve_ecms`.
     """
     t0 = time.perf_counter()
     grams = problem.formulation.grams_per_unit(problem)
@@ -334,20 +348,28 @@ def solve_iecms(problem, *, lambda0_g: float | None = None, grid_control: int = 
 
         lambda0_g = solve_pmp(problem).lambda0_g
     lam0 = finite(lambda0_g, "lambda0_g") / grams
+    if penalty_on is None:
+        penalty_on = not _Model.costate_is_constant(problem)
+    zeta_ref, n_p1, n_p2, use = _ecms_settings(problem, zeta_ref, n_p1, n_p2, penalty_on)
     eng = _Causal(problem, grid_control)
     if eng.m.compiled:
-        zeta, u, lam = eng.run_compiled(0, [[lam0, 0.0]])
+        zeta, u, lam = eng.run_compiled(0, [[lam0, 0.0, 1.0 if use else 0.0, zeta_ref, n_p1, n_p2]])
+    elif use:
+        zeta, u, lam = eng.run(lambda k, z, U, d: lam0 * penalty(z, zeta_ref, problem.zeta_min, problem.zeta_max,
+                                                                 n_p1, n_p2)[:, None] * d, 1)
     else:
         zeta, u, lam = eng.run(lambda k, z, U, d: lam0 * d, 1)
     q = eng.q_lhv_Jpg
     return _solution(problem, "iecms", zeta[0], u[0], lam[0], t0, {
-        "lambda0_source": "pmp", "lambda0_used_g": float(lam0 * grams),
+        "lambda0_source": "pmp", "lambda0_used_g": float(lam0 * grams), "penalty": bool(use),
         # the equivalent factor (4.84) for eps = 1
         "s_equivalent": float(-lam0 * grams * q / problem.model.energy_J), "grid_control": grid_control,
     })
 
 
-#: adaptive ECMS defaults (the same for every cycle): k_p = K_P_PER_LAMBDA |lambda_cs| per unit SOE,
+#: adaptive ECMS defaults (the same for every cycle): k_p = K_P_PER_LAMBDA |lambda_cs| per unit SOE
+#: for a regulated window of 0.06 (the EcoCAR's), scaled by 0.06 / window for other windows (the SOE
+#: range in cs/free, three cd margins in cd): an error of the same share of the window moves lambda as much,
 #: k_i = k_p / T_I_S
 K_P_PER_LAMBDA = 40.0
 T_I_S = 200.0
@@ -362,7 +384,7 @@ def solve_aecms(problem, *, k_p: float | None = None, k_i: float | None = None, 
     Parameters
     ----------
     k_p : float, optional
-        Proportional gain, cost units per unit SOE per unit SOE (default ``40 m1 E``).
+        Proportional gain, cost units per unit SOE per unit SOE (default ``40 m1 E 0.06 / window``).
     k_i : float, optional
         Integral gain per second (default ``k_p / 200``).
     zeta_ref : float, optional
@@ -384,7 +406,8 @@ def solve_aecms(problem, *, k_p: float | None = None, k_i: float | None = None, 
         lam_prior = -p.model.genset.marginal_gpJ * p.model.energy_J / p.formulation.grams_per_unit(p)
         ref = p.zeta_initial if zeta_ref is None else finite(zeta_ref, "zeta_ref")
     lam_cs = -p.model.genset.marginal_gpJ * p.model.energy_J / p.formulation.grams_per_unit(p)
-    kp = K_P_PER_LAMBDA * abs(lam_cs) if k_p is None else nonnegative(k_p, "k_p")
+    window = 3.0 * cd_margin if cd else p.zeta_max - p.zeta_min
+    kp = K_P_PER_LAMBDA * 0.06 / window * abs(lam_cs) if k_p is None else nonnegative(k_p, "k_p")
     ki = kp / T_I_S if k_i is None else nonnegative(k_i, "k_i")
     state = {"integral": 0.0, "k": -1}
     h = p.h_s
@@ -394,7 +417,9 @@ def solve_aecms(problem, *, k_p: float | None = None, k_i: float | None = None, 
     v = p.cycle.speed_mps
     mass = p.model.vehicle.mass_kg if p.cycle.mass_kg is None else p.cycle.mass_kg
     mass = np.broadcast_to(mass, v.shape)
-    ref_k = ref - REGEN_FRACTION * 0.5 * mass[:-1] * v[:-1] ** 2 / p.model.energy_J
+    # (a stop can return more than the storage holds, e.g. a loaded truck at highway speed into an
+    # ultracapacitor: the reference then stays at the bottom of the window)
+    ref_k = np.maximum(p.zeta_min, ref - REGEN_FRACTION * 0.5 * mass[:-1] * v[:-1] ** 2 / p.model.energy_J)
 
     def lam_at(k, z):
         err = z - ref_k[k]

@@ -245,7 +245,7 @@ def _root(fun, guess, what, tol, budget=80, scale=1.0):
 
 #: co-state candidates per round of the batched search of the clamped arcs, and the rounds (the
 #: bracket shrinks by (points - 1) / 2 per round: 4**12 ~ 1.7e7)
-_SEARCH_POINTS = 17
+_SEARCH_POINTS = 9
 _SEARCH_ROUNDS = 12
 #: half-width of the local co-state search of an arc, relative to the previous arc's co-state
 _LOCAL_SPAN = 0.08
@@ -293,7 +293,7 @@ def _solve_clamped_arcs(p, mdl, lam_est):
                 a, b = (a - span, a + 0.25 * span) if m == 0 else (b - 0.25 * span, b + span)
                 continue
             a, b = cands[m - 1], cands[m + 1]
-            if b - a <= 1e-7 * width0:
+            if b - a <= 1e-6 * width0:
                 break
         best = 0.5 * (a + b)
         zs, us, ls, cl = (x[0] for x in mdl.compiled_rollout(

@@ -41,6 +41,24 @@ def row(a) -> np.ndarray:
 EXOGENOUS = ("P_req_W", "speed_mps", "accel_mps2", "P_pto_W", "P_acc_W")
 
 
+def _rk4(ode, z, p, bus, t, h, exo, n):
+    """``n`` RK4 substeps of ``ode`` over a step of length ``h`` under a constant control: the SOE
+    increment, the running cost and the fuel over the step (SX expressions)."""
+    inc, ck, fk = 0, 0, 0
+    dt = h / n
+    for i in range(n):
+        ti = t + i * dt
+        zk = z + inc
+        k1 = ode(zk, p, bus, ti, exo)
+        k2 = ode(zk + dt / 2 * k1[0], p, bus, ti + dt / 2, exo)
+        k3 = ode(zk + dt / 2 * k2[0], p, bus, ti + dt / 2, exo)
+        k4 = ode(zk + dt * k3[0], p, bus, ti + dt, exo)
+        inc = inc + dt / 6 * (k1[0] + 2 * k2[0] + 2 * k3[0] + k4[0])
+        ck = ck + dt / 6 * (k1[1] + 2 * k2[1] + 2 * k3[1] + k4[1])
+        fk = fk + dt / 6 * (k1[2] + 2 * k2[2] + 2 * k3[2] + k4[2])
+    return inc, ck, fk
+
+
 class Problem:
     """A state-constrained optimal control problem on one drive cycle.
 
@@ -245,23 +263,11 @@ class Problem:
         hx = ca.Function("hamiltonian_x", [z, p, bus, t, exo, lam], [ca.gradient(ham, z)])
         hp = ca.Function("hamiltonian_u", [z, p, bus, t, exo, lam], [ca.gradient(ham, p), ham])
         hbus = ca.Function("running_cost_bus", [z, p, bus, t, exo], [ca.gradient(cost, bus)])
-        # RK4 with 4 substeps per cycle step: the continuous-model re-evaluation
+        # RK4 with 4 substeps per cycle step: the continuous-model re-evaluation; the SOE increment
+        # is accumulated on its own, so that it is structurally free of zeta when the model is
+        # (constant V_oc): grid methods test that with depends_on
         h = ca.SX.sym("h")
-        nsub = 4
-        # the SOE increment is accumulated on its own, so that it is structurally free of zeta
-        # when the model is (constant V_oc): grid methods test that with depends_on
-        inc, ck, fk = 0, 0, 0
-        dt = h / nsub
-        for i in range(nsub):
-            ti = t + i * dt
-            zk = z + inc
-            k1 = ode(zk, p, bus, ti, exo)
-            k2 = ode(zk + dt / 2 * k1[0], p, bus, ti + dt / 2, exo)
-            k3 = ode(zk + dt / 2 * k2[0], p, bus, ti + dt / 2, exo)
-            k4 = ode(zk + dt * k3[0], p, bus, ti + dt, exo)
-            inc = inc + dt / 6 * (k1[0] + 2 * k2[0] + 2 * k3[0] + k4[0])
-            ck = ck + dt / 6 * (k1[1] + 2 * k2[1] + 2 * k3[1] + k4[1])
-            fk = fk + dt / 6 * (k1[2] + 2 * k2[2] + 2 * k3[2] + k4[2])
+        inc, ck, fk = _rk4(ode, z, p, bus, t, h, exo, 4)
         step = ca.Function("rk4_step", [z, p, bus, t, h, exo], [z + inc, ck, fk])
         increment = ca.Function("rk4_increment", [z, p, bus, t, h, exo], [inc, ck, fk])
         # when the rates depend on neither zeta nor t, one evaluation gives the exact arc
@@ -291,21 +297,9 @@ class Problem:
         cache = self.__dict__.setdefault("_rk4", {})
         n = int(substeps)
         if n not in cache:
-            ode = self.functions()["ode"]
             z, p, bus, t, h = (ca.SX.sym(k) for k in ("zeta", "P_ress_W", "P_bus_W", "t_s", "h"))
             exo = ca.SX.sym("exo", len(EXOGENOUS))
-            inc, ck, fk = 0, 0, 0
-            dt = h / n
-            for i in range(n):
-                ti = t + i * dt
-                zk = z + inc
-                k1 = ode(zk, p, bus, ti, exo)
-                k2 = ode(zk + dt / 2 * k1[0], p, bus, ti + dt / 2, exo)
-                k3 = ode(zk + dt / 2 * k2[0], p, bus, ti + dt / 2, exo)
-                k4 = ode(zk + dt * k3[0], p, bus, ti + dt, exo)
-                inc = inc + dt / 6 * (k1[0] + 2 * k2[0] + 2 * k3[0] + k4[0])
-                ck = ck + dt / 6 * (k1[1] + 2 * k2[1] + 2 * k3[1] + k4[1])
-                fk = fk + dt / 6 * (k1[2] + 2 * k2[2] + 2 * k3[2] + k4[2])
+            inc, ck, fk = _rk4(self.functions()["ode"], z, p, bus, t, h, exo, n)
             cache[n] = ca.Function(f"rk4_increment_{n}", [z, p, bus, t, h, exo], [inc, ck, fk])
         return cache[n]
 

@@ -193,9 +193,10 @@ def build_solution(
         "zeta_final_method": float(zeta_nodes[-1]),
         "delta_zeta": zeta_final - problem.zeta_initial,
         "soe_model_error": float(np.max(np.abs(sim.zeta - zeta_nodes))),
+        # a trajectory that leaves the model's domain (NaN) violates the bounds without limit
         "soe_bound_violation": float(
             max(0.0, np.max(sim.zeta) - problem.zeta_max, problem.zeta_min - np.min(sim.zeta))
-        ),
+        ) if np.all(np.isfinite(sim.zeta)) else float("inf"),
         "lambda0_g": float(lam[0]),
         "lambda_final_g": float(lam[-1]),
         "brake_energy_J": float(np.sum((bus - problem.P_req_W) * problem.h_s))

@@ -196,6 +196,80 @@ for ax, M, title in ((axes[0], F, "corrected fuel (g)"), (axes[1], D, "delta SOE
     ax.set_xlabel("s_dis"); ax.set_ylabel("s_chg"); ax.set_title(title)"""),
         ("code", """fig = results["us06"].plot()"""),
     ],
+    "05_refuse_truck": [
+        ("md", """# The refuse truck: an ultracapacitor, shaft loads, a co-state that moves
+
+The seed's first case study (Serrao 2009, sections 1.6.1, 4.2, 4.6.1): a series hybrid refuse
+collection truck whose storage is a 2 MJ ultracapacitor pack and whose diesel engine drives the
+generator *and* the hydraulic PTO and accessories on the same shaft. Three things differ from the
+EcoCAR: the charge-effectiveness depends on the SOE (V_oc = V_max sqrt(zeta)), so lambda varies in
+time; the fuel carries the shaft loads (4.45); the final SOE is free, priced by the SOE correction
+(4.62)-(4.64). Parameters: `problems/refuse_truck.toml`; cycles: synthetic, `hevoc/data/cycles/REFUSE.md`."""),
+        ("code", SETUP + """
+from hevoc import cycles
+from hevoc.components import WillansEngine, affine_fit"""),
+        ("md", """## From an engine map to the affine fuel law (the seed's Figs 4.7-4.9)
+
+Bring an engine as a Willans line (or a fuel map, `FuelMapEngine`, held as a CasADi interpolant):
+hevoc finds the optimal operating line and fits `m0 + m1 P_ice` along it, with the residual. The
+coefficients below are illustrative (the seed's Table 4.2 is garbled); the truck file uses the
+seed's fitted Table 4.4 directly (m0 = 0.43 g/s, m1 = 5.7e-5 g/J)."""),
+        ("code", """eng = WillansEngine(e00=9e3, e01=-40.0, e02=0.25, e10=2.35, e11=-2e-3, e12=8e-6,
+                    speed_min_radps=80.0, speed_max_radps=230.0, power_max_W=250e3, fuel_lhv_Jpkg=42.8e6)
+fit = affine_fit(eng, 10e3)
+print(fit)
+fig, ax = plt.subplots(1, 2, figsize=(10, 3.5), constrained_layout=True)
+ax[0].plot(fit.line.P_W / 1e3, fit.line.speed_radps * 30 / np.pi); ax[0].set_xlabel("P_ice (kW)")
+ax[0].set_ylabel("optimal speed (rpm)")
+ax[1].plot(fit.line.P_W / 1e3, fit.line.fuel_gps, label="along the optimal line")
+ax[1].plot(fit.line.P_W / 1e3, fit.line.fit_gps, "--", label="affine fit")
+ax[1].set_xlabel("P_ice (kW)"); ax[1].set_ylabel("fuel (g/s)"); ax[1].legend();"""),
+        ("md", """## The storage: charge-effectiveness against SOE and power (the seed's Fig. 4.3)"""),
+        ("code", """problem = hevoc.load_problem("refuse_truck", cycle="route1", mode="free")
+uc = problem.model.ress
+zs = np.linspace(0.25, 1.0, 61)
+fig, ax = plt.subplots(figsize=(6, 3.5), constrained_layout=True)
+for P in (-150e3, -50e3, 50e3, 150e3):
+    ax.plot(zs, [float(uc.effectiveness(z, P)) for z in zs], label=f"P = {P / 1e3:.0f} kW")
+ax.set_xlabel("zeta"); ax.set_ylabel("eps"); ax.legend()
+print(f"E = {uc.energy_capacity_J / 1e6:.3f} MJ = {uc.energy_capacity_J / 42.8e3:.0f} g of diesel")"""),
+        ("md", """## The cycles: speed, PTO lifts at every stop, a payload that grows"""),
+        ("code", """fig, axes = plt.subplots(3, 2, figsize=(11, 6), sharex="col", constrained_layout=True)
+for col, name in enumerate(("approach", "route1")):
+    c = cycles.load(name)
+    axes[0, col].plot(c.time_s, c.speed_mps / 0.44704); axes[0, col].set_ylabel("mph"); axes[0, col].set_title(name)
+    axes[1, col].plot(c.time_s, c.P_pto_W / 1e3, label="PTO"); axes[1, col].plot(c.time_s, c.P_acc_W / 1e3, label="accessories")
+    axes[1, col].set_ylabel("kW"); axes[1, col].legend()
+    axes[2, col].plot(c.time_s, c.mass_kg / 1e3); axes[2, col].set_ylabel("t"); axes[2, col].set_xlabel("t (s)")"""),
+        ("md", """## Every method on the five cycles (Table 4.9)
+
+Corrected fuel normalised to DP. In the test suite (`QUICK`) each cycle is cut to its first 300
+steps and the ECMS sweep is small; `results/refuse_truck/` holds the full cycles
+(`tools/make_results.py`). The seed's figures (its Table 4.9) are printed next to them."""),
+        ("code", """SEED = {"approach": (1.005, 1.021), "route1": (1.003, 1.033), "route2": (1.005, 1.030),
+        "route3": (1.005, 1.035), "return": (1.008, 1.076)}
+grid = [2.0, 2.3, 2.6] if QUICK else None
+rows, comparisons = [], {}
+for name in SEED:
+    cyc = cycles.load(name).head(300) if QUICK else cycles.load(name)
+    p = hevoc.load_problem("refuse_truck", cycle=cyc, mode="free")
+    c = hevoc.compare(p, costate=(name == "route1"), sweep_grid=grid)
+    comparisons[name] = c
+    r = c.table.set_index("method")["relative_to_dp"]
+    rows.append({"cycle": name, **{m: r[m] for m in r.index}, "seed PMP": SEED[name][0], "seed ECMS": SEED[name][1]})
+pd.DataFrame(rows).set_index("cycle")"""),
+        ("md", """## The co-state moves in time
+
+With V_oc = V_max sqrt(zeta), dH/dzeta is not zero and lambda' = -dH/dzeta; at a full pack or at
+the current limit (a constraint P >= P_min(zeta) that depends on the SOE) it jumps or moves fast.
+The three estimates (collocation multipliers, PMP, DP's dV/dzeta) on Route 1, and the checks."""),
+        ("code", """c = comparisons["route1"]
+fig = c.costate.plot()
+c.costate.checks[["check", "applicable", "passed", "error", "tolerance"]]"""),
+        ("md", """The full working day (31,200 steps) is a benchmark, not a notebook cell:
+`.venv/bin/python bench/bench_truck.py` solves it by collocation and DP and fits the scaling of
+time with the horizon."""),
+    ],
 }
 
 
@@ -206,6 +280,8 @@ def main() -> None:
         nb.metadata["kernelspec"] = {"name": "python3", "display_name": "Python 3", "language": "python"}
         nb.cells = [nbf.v4.new_markdown_cell(src) if kind == "md" else nbf.v4.new_code_cell(src)
                     for kind, src in cells]
+        for i, cell in enumerate(nb.cells):  # deterministic ids: the same command writes the same files
+            cell["id"] = f"{name[:2]}-{i:02d}"
         nbf.write(nb, OUT / f"{name}.ipynb")
         print(f"wrote notebooks/{name}.ipynb")
 

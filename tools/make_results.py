@@ -1,20 +1,23 @@
-"""Regenerate results/: the comparison of every method for the EcoCAR cycles, both modes.
+"""Regenerate results/: the comparison of every method for both case studies.
 
 Run from the repository root::
 
-    .venv/bin/python tools/make_results.py
+    .venv/bin/python tools/make_results.py [--only ecocar|refuse_truck]
 
 For each cycle (UDDS, HWFET, US06) and mode (cs, cd) it runs ``hevoc.compare`` and writes
 ``results/ecocar/<cycle>_<mode>/``: ``comparison.csv`` and ``comparison.md`` (the Table
 4.8-style table; wall times are in ``timing.csv`` only, as they change from run to run),
 ``comparison.png`` (SOE, power, co-state of every method), ``costate_report.md``,
 ``costate.png`` and ``ecms_sweep.csv``; then ``results/ecocar/summary.md`` with every table and
-``results/ecocar/environment.md`` with the software versions and the machine.
-The refuse-truck case study will be added with its issue.
+``results/ecocar/environment.md`` with the software versions and the machine. The same for the
+refuse truck (issue 5) on its five cycles, mode free (SOE-corrected fuel), in
+``results/refuse_truck/<cycle>_free/`` with ``results/refuse_truck/summary.md`` (the Table 4.9
+figures next to the seed's). About 1 min for the EcoCAR, 8 min for the truck (PMP's arcs).
 """
 
 from __future__ import annotations
 
+import os
 import pathlib
 import platform
 import sys
@@ -32,12 +35,17 @@ import hevoc  # noqa: E402
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 OUT = ROOT / "results" / "ecocar"
 CASES = [(c, m) for c in ("udds", "hwfet", "us06") for m in ("cs", "cd")]
+OUT_TRUCK = ROOT / "results" / "refuse_truck"
+TRUCK_CASES = [(c, "free") for c in ("approach", "route1", "route2", "route3", "return")]
+SEED_TABLE_4_9 = {"approach": (1.005, 1.021), "route1": (1.003, 1.033), "route2": (1.005, 1.030),
+                  "route3": (1.005, 1.035), "return": (1.008, 1.076)}
 #: columns of the committed tables (reproducible to solver tolerance; wall times are not)
-COLUMNS = ["method", "fuel_g", "fuel_corrected_g", "cost_g", "relative_to_dp", "delta_zeta", "lambda0_g", "status"]
+COLUMNS = ["method", "fuel_g", "fuel_corrected_g", "cost_g", "relative_to_dp", "delta_zeta", "lambda0_g",
+           "soe_bound_violation", "status"]
 
 
-def run_case(cycle: str, mode: str, folder: pathlib.Path) -> pd.DataFrame:
-    c = hevoc.compare(hevoc.load_problem("ecocar_phev", cycle=cycle, mode=mode))
+def run_case(cycle: str, mode: str, folder: pathlib.Path, problem: str = "ecocar_phev") -> pd.DataFrame:
+    c = hevoc.compare(hevoc.load_problem(problem, cycle=cycle, mode=mode))
     folder.mkdir(parents=True, exist_ok=True)
     c.save(folder)
     for f in folder.glob("solution_*.csv"):
@@ -45,17 +53,80 @@ def run_case(cycle: str, mode: str, folder: pathlib.Path) -> pd.DataFrame:
     c.table[COLUMNS].to_csv(folder / "comparison.csv", index=False, float_format="%.6f")
     c.table[["method", "wall_s"]].to_csv(folder / "timing.csv", index=False, float_format="%.4f")
     key = c.table.attrs.get("figure", "fuel_corrected_g")
-    lines = [f"# EcoCAR, {cycle.upper()}, mode {mode}", "",
+    title = "EcoCAR" if problem == "ecocar_phev" else problem.replace("_", " ")
+    lines = [f"# {title}, {cycle.upper()}, mode {mode}", "",
              f"Figure of merit: {key}, relative to DP. Co-state checks: "
              f"{'all pass' if c.costate.passed else 'SOME FAIL'} (costate_report.md).", "",
              f"| method | {key} | relative to DP | delta SOE | lambda0 (g) |", "|---|---|---|---|---|"]
     for _, r in c.table.iterrows():
-        lines.append(f"| {r['method']} | {r[key]:.2f} | {r['relative_to_dp']:.4f} | {r['delta_zeta']:+.4f} | {r['lambda0_g']:.1f} |")
+        flag = "" if r["soe_bound_violation"] <= 1e-6 else " (leaves the SOE bounds: infeasible)"
+        lines.append(f"| {r['method']}{flag} | {r[key]:.2f} | {r['relative_to_dp']:.4f} | {r['delta_zeta']:+.4f} | "
+                     f"{r['lambda0_g']:.1f} |")
     (folder / "comparison.md").write_text("\n".join(lines) + "\n")
     return c.table.assign(cycle=cycle, mode=mode)
 
 
+def _cpu() -> str:
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.startswith("model name"):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or "unknown CPU"
+
+
+def environment(folder: pathlib.Path) -> None:
+    env = ["# Environment of these results", "",
+           f"- hevoc {hevoc.__version__}, casadi {casadi.__version__}, numpy {np.__version__}, pandas {pd.__version__}, "
+           f"matplotlib {matplotlib.__version__}",
+           f"- Python {platform.python_version()} on {platform.platform()}, {platform.machine()}, "
+           f"{_cpu()}, {os.cpu_count()} logical CPUs",
+           "- regenerate: `.venv/bin/python tools/make_results.py`", ""]
+    (folder / "environment.md").write_text("\n".join(env))
+
+
+def truck() -> None:
+    tables = []
+    for cycle, mode in TRUCK_CASES:
+        print(f"comparing refuse_truck {cycle} {mode} ...", file=sys.stderr)
+        tables.append(run_case(cycle, mode, OUT_TRUCK / f"{cycle}_{mode}", problem="refuse_truck"))
+    truck_summary(pd.concat(tables))
+    environment(OUT_TRUCK)
+    print(f"wrote {OUT_TRUCK}", file=sys.stderr)
+
+
+def truck_summary(all_: pd.DataFrame) -> None:
+    """results/refuse_truck/summary.md from the comparison tables (a method whose trajectory leaves
+    the SOE bounds, a causal strategy that empties the pack before a climb to highway speed, is
+    marked infeasible rather than given a ratio)."""
+    all_ = all_.copy()
+    all_["shown"] = [f"{r:.4f}" if np.isfinite(r) and v <= 1e-6 else "infeasible"
+                     for r, v in zip(all_["relative_to_dp"], all_["soe_bound_violation"])]
+    piv = all_.pivot(index="cycle", columns="method", values="shown")
+    piv = piv.loc[[c for c, _ in TRUCK_CASES], [m for m in ("dp", "collocation", "pmp", "ecms", "iecms", "aecms")
+                                                if m in piv.columns]]
+    lines = ["# Refuse truck: every method against DP (cf. seed Table 4.9)", "",
+             "SOE-corrected fuel (4.62)-(4.64) relative to DP, mode free, synthetic cycles "
+             "(hevoc/data/cycles/REFUSE.md); the seed's PMP and ECMS figures (its own measured cycles) on the right.",
+             "", "| cycle | " + " | ".join(piv.columns) + " | seed PMP | seed ECMS |",
+             "|---|" + "---|" * (len(piv.columns) + 2)]
+    for cyc, r in piv.iterrows():
+        pm, ec = SEED_TABLE_4_9[cyc]
+        lines.append(f"| {cyc} | " + " | ".join(r.values) + f" | {pm:.3f} | {ec:.3f} |")
+    (OUT_TRUCK / "summary.md").write_text("\n".join(lines) + "\n")
+
+
 def main() -> int:
+    only = sys.argv[sys.argv.index("--only") + 1] if "--only" in sys.argv else None
+    if only not in (None, "ecocar", "refuse_truck"):
+        print(f"--only takes ecocar or refuse_truck, got {only!r}", file=sys.stderr)
+        return 2
+    if only != "ecocar":
+        truck()
+    if only == "refuse_truck":
+        return 0
     tables = []
     for cycle, mode in CASES:
         print(f"comparing {cycle} {mode} ...", file=sys.stderr)
@@ -72,12 +143,7 @@ def main() -> int:
     summary += ["", "Seed Table 4.8 (its own vehicle model): UDDS PMP 1.000, ECMS 1.017; US06 1.001 / 1.017; "
                 "FTP highway 1.000 / 1.009.", ""]
     (OUT / "summary.md").write_text("\n".join(summary) + "\n")
-    env = ["# Environment of these results", "",
-           f"- hevoc {hevoc.__version__}, casadi {casadi.__version__}, numpy {np.__version__}, pandas {pd.__version__}, "
-           f"matplotlib {matplotlib.__version__}",
-           f"- Python {platform.python_version()} on {platform.platform()}, {platform.machine()}",
-           "- regenerate: `.venv/bin/python tools/make_results.py`", ""]
-    (OUT / "environment.md").write_text("\n".join(env))
+    environment(OUT)
     print(f"wrote {OUT}", file=sys.stderr)
     return 0
 

@@ -29,9 +29,15 @@ def test_committed_comparison_matches_a_fresh_run(tmp_path):
     assert (tmp_path / "comparison.png").exists() and (tmp_path / "costate_report.md").exists()
 
 
+FILES = ("comparison.csv", "comparison.md", "comparison.png", "costate_report.md", "ecms_sweep.csv")
+
+
 def test_every_case_is_committed():
     tool = load_tool()
-    for cycle, mode in tool.CASES:
-        folder = ROOT / "results" / "ecocar" / f"{cycle}_{mode}"
-        for name in ("comparison.csv", "comparison.md", "comparison.png", "costate_report.md", "ecms_sweep.csv"):
+    cases = [("ecocar", c) for c in tool.CASES] + [("refuse_truck", c) for c in tool.TRUCK_CASES]
+    for study, (cycle, mode) in cases:
+        folder = ROOT / "results" / study / f"{cycle}_{mode}"
+        for name in FILES:
             assert (folder / name).exists(), folder / name
+    for study in ("ecocar", "refuse_truck"):
+        assert (ROOT / "results" / study / "summary.md").exists()

@@ -1,0 +1,140 @@
+"""Benchmark: the refuse truck's day-long horizon (issue 5): collocation and DP on the full shift,
+memory, the scaling of time with the horizon, and the agreement of the methods on the five cycles.
+
+Run from the repository root::
+
+    .venv/bin/python bench/bench_truck.py [--quick] [--json]
+
+What is measured, in one process, with ``time.perf_counter`` (``load_problem`` not timed):
+
+1. The full shift (``cycle="shift"``: approach, 16 routes, return; 31,200 steps at 1 s), mode
+   "free" (SOE-corrected fuel): ``hevoc.solve(p)`` (collocation, the ``auto`` transcription,
+   i.e. the one-step RK4 defect for this state-dependent model) and ``hevoc.solve(p, method="dp")``
+   (601 x 201, the tabulated state-dependent path). Each after a warm-up solve on the approach
+   cycle in the same process (numba compiles the model's Functions once per process: that
+   cost, a few seconds, is reported separately as ``warmup_s``). Reported: wall time, Ipopt
+   iterations, DP backward/forward time, the DP cost-to-go memory, the process's peak RSS, the
+   corrected fuel of both and their gap, and the collocation's SOE model error.
+2. Scaling: the first 3,900, 7,800, 15,600 and 31,200 steps of the shift (``Cycle.head``), both
+   methods; the exponent ``b`` of ``time ~ a n^b`` by least squares on log-log (R^2 given).
+3. (skipped with ``--quick``) The five cycles: corrected fuel of collocation, DP and PMP and the
+   ratios to DP (the Table 4.9 figures; the full comparison with ECMS is ``hevoc compare``).
+
+The machine is shared: compare the ratios, not the absolute times, across runs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import resource
+import sys
+import time
+
+import numpy as np
+
+sys.path.insert(0, str(__import__("pathlib").Path(__file__).resolve().parent))
+import _machine  # noqa: E402
+
+import hevoc  # noqa: E402
+from hevoc import cycles  # noqa: E402
+
+
+def rss_mb() -> float:
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def timed(fn):
+    t = time.perf_counter()
+    out = fn()
+    return out, time.perf_counter() - t
+
+
+def fit(ns, ts):
+    x, y = np.log(ns), np.log(ts)
+    b, a = np.polyfit(x, y, 1)
+    r2 = 1 - np.sum((y - (a + b * x)) ** 2) / np.sum((y - y.mean()) ** 2)
+    return float(b), float(r2)
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--json", action="store_true")
+    args = ap.parse_args()
+    out = {"machine": _machine.basic_info()}
+    log = lambda *a: print(*a, file=sys.stderr, flush=True)  # noqa: E731
+
+    warm = hevoc.load_problem("refuse_truck", cycle="approach", mode="free")
+    _, w1 = timed(lambda: hevoc.solve(warm))
+    _, w2 = timed(lambda: hevoc.solve(warm, method="dp", quiet=True))
+    out["warmup_s"] = {"collocation": w1, "dp": w2}
+    log(f"warm-up on approach: collocation {w1:.1f} s, dp {w2:.1f} s")
+
+    shift = cycles.load("shift")
+    p = hevoc.load_problem("refuse_truck", cycle=shift, mode="free")
+    rss0 = rss_mb()
+    col, tc = timed(lambda: hevoc.solve(p))
+    rss_c = rss_mb()
+    dp, td = timed(lambda: hevoc.solve(p, method="dp", quiet=True))
+    out["shift"] = {
+        "steps": p.n_steps,
+        "collocation_s": tc, "collocation_iterations": col.scalars["iterations"],
+        "collocation_transcription": col.scalars["transcription"],
+        "collocation_soe_model_error": col.scalars["soe_model_error"],
+        "dp_s": td, "dp_backward_s": dp.scalars["backward_s"], "dp_forward_s": dp.scalars["forward_s"],
+        "dp_value_function_MB": dp.scalars["memory_value_function_MB"],
+        "peak_rss_before_MB": rss0, "peak_rss_after_collocation_MB": rss_c, "peak_rss_after_dp_MB": rss_mb(),
+        "collocation_fuel_corrected_g": col.fuel_corrected_g, "dp_fuel_corrected_g": dp.fuel_corrected_g,
+        "dp_gap_percent": 100 * (dp.fuel_corrected_g / col.fuel_corrected_g - 1),
+    }
+    log(json.dumps(out["shift"], indent=1))
+
+    ns = [3900, 7800, 15600, 31200]
+    tcs, tds = [], []
+    for n in ns:
+        q = hevoc.load_problem("refuse_truck", cycle=shift.head(n), mode="free")
+        _, a = timed(lambda: hevoc.solve(q))
+        _, b = timed(lambda: hevoc.solve(q, method="dp", quiet=True))
+        tcs.append(a)
+        tds.append(b)
+        log(f"horizon {n}: collocation {a:.1f} s, dp {b:.1f} s")
+    bc, rc = fit(ns, tcs)
+    bd, rd = fit(ns, tds)
+    out["scaling"] = {"steps": ns, "collocation_s": tcs, "dp_s": tds, "collocation_exponent": bc,
+                      "collocation_r2": rc, "dp_exponent": bd, "dp_r2": rd}
+
+    if not args.quick:
+        rows = []
+        for name in ("approach", "route1", "route2", "route3", "return"):
+            q = hevoc.load_problem("refuse_truck", cycle=name, mode="free")
+            c = hevoc.solve(q)
+            d = hevoc.solve(q, method="dp", quiet=True)
+            m, tm = timed(lambda: hevoc.solve(q, method="pmp"))
+            rows.append({"cycle": name, "collocation_g": c.fuel_corrected_g, "dp_g": d.fuel_corrected_g,
+                         "pmp_g": m.fuel_corrected_g, "collocation_to_dp": c.fuel_corrected_g / d.fuel_corrected_g,
+                         "pmp_to_dp": m.fuel_corrected_g / d.fuel_corrected_g, "pmp_s": tm})
+            log(rows[-1])
+        out["cycles"] = rows
+
+    if args.json:
+        print(json.dumps(out, indent=1))
+        return 0
+    s = out["shift"]
+    print(f"full shift, {s['steps']} steps:")
+    print(f"  collocation ({s['collocation_transcription']}): {s['collocation_s']:.1f} s, "
+          f"{s['collocation_iterations']} iterations, SOE model error {s['collocation_soe_model_error']:.1e}")
+    print(f"  dp 601x201: {s['dp_s']:.1f} s (backward {s['dp_backward_s']:.1f} s, forward {s['dp_forward_s']:.1f} s), "
+          f"cost-to-go {s['dp_value_function_MB']:.0f} MB, peak RSS {s['peak_rss_after_dp_MB']:.0f} MB")
+    print(f"  corrected fuel: collocation {s['collocation_fuel_corrected_g']:.2f} g, dp "
+          f"{s['dp_fuel_corrected_g']:.2f} g ({s['dp_gap_percent']:+.4f} %)")
+    sc = out["scaling"]
+    print(f"scaling over {sc['steps']} steps: collocation n^{sc['collocation_exponent']:.2f} (R^2 "
+          f"{sc['collocation_r2']:.3f}), dp n^{sc['dp_exponent']:.2f} (R^2 {sc['dp_r2']:.3f})")
+    for r in out.get("cycles", []):
+        print(f"  {r['cycle']:9s} collocation/DP {r['collocation_to_dp']:.5f}  PMP/DP {r['pmp_to_dp']:.4f}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,96 @@
+"""The refuse truck (issue 5) on short horizons: every method on the ultracapacitor model.
+
+The full cycles and the 31,200-step shift are in bench/bench_truck.py and results/refuse_truck/.
+Tolerances: collocation (Ipopt tol 1e-10) and DP (601-point grid) differ by the grid's
+interpolation error, measured 1e-6 to 1e-4 relative here; 1e-3 is the bound asserted.
+"""
+
+import json
+import numpy as np
+import pytest
+
+import hevoc
+from hevoc import cycles
+
+
+@pytest.fixture(scope="module")
+def route():
+    """The first 400 s of Route 1: 15 stops with PTO lifts, no SOE bound reached."""
+    p = hevoc.load_problem("refuse_truck", cycle=cycles.load("route1").head(400), mode="free")
+    sols = {m: hevoc.solve(p, method=m) for m in ("collocation", "dp", "pmp")}
+    return p, sols
+
+
+@pytest.fixture(scope="module")
+def approach():
+    """The first 240 s of the Approach: a stop at a traffic light fills the pack (zeta_max), and
+    the hard braking charges at the current limit (a mixed constraint P >= P_min(zeta))."""
+    p = hevoc.load_problem("refuse_truck", cycle=cycles.load("approach").head(240), mode="free")
+    return p, {m: hevoc.solve(p, method=m) for m in ("collocation", "dp")}
+
+
+def test_collocation_dp_and_pmp_agree_without_contacts(route):
+    p, s = route
+    ref = s["collocation"].fuel_corrected_g
+    assert s["collocation"].scalars["transcription"] == "rk4"
+    assert s["collocation"].scalars["soe_model_error"] < 1e-6  # the NLP's arcs are the re-evaluation's
+    assert s["dp"].scalars["arc_path"] == "tabulated"
+    for m in ("dp", "pmp"):
+        assert s[m].fuel_corrected_g == pytest.approx(ref, rel=1e-3), m
+        assert s[m].fuel_corrected_g >= ref * (1 - 1e-8), m  # nothing beats the NLP optimum
+    radau = hevoc.solve(p, transcription="radau", degree=3)
+    assert radau.fuel_corrected_g == pytest.approx(ref, rel=1e-6)
+
+
+def test_costate_varies_in_time_and_the_theory_holds(route):
+    p, s = route
+    lam = s["collocation"].table["lambda_g"].to_numpy()
+    assert np.ptp(lam) > 0.01 * np.abs(lam).max()  # eps depends on zeta: lambda is not constant
+    rep = hevoc.costate_report(p, s["collocation"], s["pmp"], s["dp"])
+    checks = rep.checks.set_index("check")
+    for name in ("lambda' = -dH/dzeta along the collocation solution", "lambda(tf) = dphi/dzeta (4.78)",
+                 "dH/dP = 0 at interior controls", "i-ECMS factor s(t) = -lambda eps Q_lhv / E (4.84)",
+                 "PMP co-state within 2 % of collocation (no bound active)",
+                 "DP co-state within 2 % of collocation (no bound active)"):
+        assert checks.loc[name, "applicable"] and checks.loc[name, "passed"], (name, checks.loc[name, "detail"])
+
+
+def test_a_full_pack_and_the_current_limit(approach):
+    p, s = approach
+    col, dp = s["collocation"], s["dp"]
+    assert col.table["zeta"].max() == pytest.approx(p.zeta_max, abs=1e-6)
+    assert dp.fuel_corrected_g == pytest.approx(col.fuel_corrected_g, rel=1e-3)
+    # charging at the current limit while braking: the co-state moves fast there (mu dP_min/dzeta)
+    t = col.table
+    lo, _ = p.numpy("power_bounds")(t["zeta"].to_numpy()[:-1])
+    at_limit = np.abs(t["P_ress_W"].to_numpy()[:-1] - lo) < 1.0
+    assert at_limit.any()
+    k = int(np.flatnonzero(at_limit)[0])
+    assert t["lambda_g"].iloc[k + 1] - t["lambda_g"].iloc[k] > 1.0  # g, a jump without a bound contact
+
+
+def test_causal_strategies_on_the_route(route):
+    p, s = route
+    ref = s["dp"].fuel_corrected_g
+    ie = hevoc.solve(p, method="iecms", lambda0_g=s["pmp"].lambda0_g)
+    assert ie.scalars["penalty"]  # the co-state varies: i-ECMS with the SOE penalty (seed 4.12)
+    assert ie.fuel_corrected_g / ref - 1 < 5e-3
+    table, best = hevoc.ecms_sweep(p, [2.0, 2.3, 2.6], [2.0, 2.3, 2.6])
+    assert best["fuel_corrected_g"] / ref - 1 < 2e-2
+    assert (table["fuel_corrected_g"] >= ref * (1 - 1e-6)).all()
+    a = hevoc.solve(p, method="aecms")
+    assert a.fuel_corrected_g / ref - 1 < 3e-2 and a.scalars["soe_bound_violation"] == 0
+
+
+def test_compare_on_the_command_line(tmp_path, capsys):
+    from hevoc.cli import main
+
+    path = tmp_path / "route3_head.csv"
+    cycles.load("route3").head(150).to_frame().to_csv(path, index=False)
+    rc = main(["compare", "problems/refuse_truck.toml", "--cycle", str(path), "--mode", "free",
+               "--methods", "dp,collocation,ecms", "--ecms-factors", "2.3,2.3", "--json"])
+    assert rc == 0
+    out = json.loads(capsys.readouterr().out)
+    rows = out["methods"]
+    assert rows["collocation"]["relative_to_dp"] == pytest.approx(1.0, abs=1e-3)
+    assert rows["ecms"]["relative_to_dp"] < 1.05
