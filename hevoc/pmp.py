@@ -23,6 +23,18 @@ the original terminal condition; the co-state jumps between arcs. For a problem 
 rates do not depend on zeta this reproduces the "taut" trajectory of the constrained
 optimum (e.g. the plug-in composite touches zeta_min twice, and lambda takes three
 constant values).
+
+State-dependent models (an ultracapacitor: V_oc = V_max sqrt(zeta)) run their rollouts in
+compiled code (:mod:`hevoc._rollout_kernels`) and include the mixed constraint of the storage's
+SOE-dependent power limits in the co-state: where the control sits on ``P_min(zeta)`` or
+``P_max(zeta)``, ``lambda' = -(H_zeta + H_u dP_lim/dzeta)`` (its multiplier is ``|dH/du|``).
+With a free final SOE they use *clamped arcs* (:func:`_solve_clamped_arcs`): a control that
+would leave the SOE bounds is inadmissible, each arc's co-state minimises the cost to ``tf``
+with that co-state continued, and a new arc starts where the trajectory leaves a bound. This is
+a heuristic for the jump conditions, not their solution: on the refuse truck, where braking
+fills the small pack whatever the co-state, it ends 0.3-7 % above DP and can run the pack empty
+before a climb that needs it (the trajectory is then reported as leaving the bounds); without
+contacts it meets collocation to 1e-6.
 """
 
 from __future__ import annotations
@@ -388,8 +400,12 @@ def solve_pmp(problem, *, grid_control: int = 201, tol_soe: float = 1e-10):
     if mdl.compiled and not fixed:
         zeta, u, lam, touches, evals = _solve_clamped_arcs(p, mdl, lam_est)
         grams = p.formulation.grams_per_unit(p)
+        # the heuristic can empty the storage before a demand only it can meet: then the trajectory
+        # leaves the SOE bounds (reported, not hidden: success False)
+        inside = bool(np.all(np.isfinite(zeta)) and zeta.min() >= p.zeta_min - 1e-6 and zeta.max() <= p.zeta_max + 1e-6)
         return build_solution(
-            p, "pmp", zeta, u, lam * grams, P_brake_W=p.brake_W(u), status="converged", success=True,
+            p, "pmp", zeta, u, lam * grams, P_brake_W=p.brake_W(u),
+            status="converged" if inside else "leaves_soe_bounds", success=inside,
             iterations=evals, transcription_s=0.0, solve_s=time.perf_counter() - t0,
             extra={"grid_control": M, "arcs": len(touches) + 1, "touch_steps": touches,
                    "shooting_evaluations": evals, "costate_constant": bool(mdl.costate_constant),

@@ -32,6 +32,9 @@ import pandas as pd  # noqa: E402
 
 import hevoc  # noqa: E402
 
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1] / "bench"))
+import _machine  # noqa: E402  (bench/_machine.py: the CPU model)
+
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 OUT = ROOT / "results" / "ecocar"
 CASES = [(c, m) for c in ("udds", "hwfet", "us06") for m in ("cs", "cd")]
@@ -66,23 +69,12 @@ def run_case(cycle: str, mode: str, folder: pathlib.Path, problem: str = "ecocar
     return c.table.assign(cycle=cycle, mode=mode)
 
 
-def _cpu() -> str:
-    try:
-        with open("/proc/cpuinfo") as f:
-            for line in f:
-                if line.startswith("model name"):
-                    return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown CPU"
-
-
 def environment(folder: pathlib.Path) -> None:
     env = ["# Environment of these results", "",
            f"- hevoc {hevoc.__version__}, casadi {casadi.__version__}, numpy {np.__version__}, pandas {pd.__version__}, "
            f"matplotlib {matplotlib.__version__}",
            f"- Python {platform.python_version()} on {platform.platform()}, {platform.machine()}, "
-           f"{_cpu()}, {os.cpu_count()} logical CPUs",
+           f"{_machine.cpu_name() or 'unknown CPU'}, {os.cpu_count()} logical CPUs",
            "- regenerate: `.venv/bin/python tools/make_results.py`", ""]
     (folder / "environment.md").write_text("\n".join(env))
 
