@@ -442,11 +442,40 @@ def _make_table_builder(arc):
 def _make_general_forward(arc, bounds, check_bounds: bool):
     """A compiled forward pass for state-dependent arcs: from the actual (off-grid) state, each
     step evaluates its candidates with the model, chooses against the stored cost-to-go, refines
-    between the neighbours of the choice (``R`` points) and integrates the chosen arc.
+    between the neighbours of the choice (``R`` points), tries the storage's own limits and the
+    controls that land on an SOE bound, and integrates the chosen arc.
 
     Brake rule (:meth:`hevoc.Problem.brake_W`): ``bus = P_req + Pbf + min(max(0, gmin + u - P_bus),
     bmax)``. Returns the first step with no feasible candidate, or -1.
     """
+
+    @njit(inline="always")
+    def increment(z, u, req, pbf, pbus, bm, gmin, t, h, exo):
+        """The arc (d, c) of control u at state z, with the step's brake rule."""
+        bus = req + pbf + min(max(0.0, gmin + u - pbus), bm)
+        d, c, _f = arc(z, u, bus, t, h, exo)
+        return d, c
+
+    @njit(inline="always")
+    def candidate(Vn, z0, dz, nz, z, u, lo_i, hi_i, req, pbf, pbus, bm, gmin, t, h, exo, zmin, zmax, snap):
+        """(arc cost + cost-to-go, status, lo_n, hi_n) of control u from z: status 0 feasible,
+        1 arc not finite, 2 outside the storage limits of the start or end state (lo_n, hi_n: the
+        end state's), 3 infeasible cost-to-go. ``snap``: read the cost-to-go at the end state
+        clipped into the bounds (a control that lands on a bound)."""
+        d, c = increment(z, u, req, pbf, pbus, bm, gmin, t, h, exo)
+        if not (math.isfinite(d) and math.isfinite(c)):
+            return BIG, 1, -math.inf, math.inf
+        zn = min(max(z + d, zmin), zmax)
+        lo_n = -math.inf
+        hi_n = math.inf
+        if check_bounds:
+            lo_n, hi_n = bounds(zn)
+            if u < max(lo_i, lo_n) - 1e-6 or u > min(hi_i, hi_n) + 1e-6:
+                return BIG, 2, lo_n, hi_n
+        v = _interp_smooth(Vn, z0, dz, nz, zn if snap else z + d)
+        if v >= HALF_BIG:
+            return BIG, 3, lo_n, hi_n
+        return c + v, 0, lo_n, hi_n
 
     @njit
     def forward(V, k0, z0, dz, zeta_start, U, P_req, Pbf, P_bus, bmax, gmin, t, h, exo, R, zmin, zmax,
@@ -455,108 +484,64 @@ def _make_general_forward(arc, bounds, check_bounds: bool):
         z = zeta_start
         M = U.shape[1]
         for j in range(U.shape[0]):
-            k = k0 + j
-            Vn = V[k + 1]
+            Vn = V[k0 + j + 1]
+            req, pbf, pbus, bm, tj, hj, ex = P_req[j], Pbf[j], P_bus[j], bmax[j], t[j], h[j], exo[j]
+            lo_i = -math.inf
+            hi_i = math.inf
             if check_bounds:
                 lo_i, hi_i = bounds(z)
             best = BIG
             arg = -1
             for m in range(M):
-                u = U[j, m]
-                bus = P_req[j] + Pbf[j] + min(max(0.0, gmin + u - P_bus[j]), bmax[j])
-                d, c, _f = arc(z, u, bus, t[j], h[j], exo[j])
-                if not (math.isfinite(d) and math.isfinite(c)):
-                    continue
-                if check_bounds:
-                    lo_n, hi_n = bounds(min(max(z + d, zmin), zmax))
-                    if u < max(lo_i, lo_n) - 1e-6 or u > min(hi_i, hi_n) + 1e-6:
-                        continue
-                v = _interp_smooth(Vn, z0, dz, nz, z + d)
-                if v >= HALF_BIG:
-                    continue
-                tot = c + v
-                if tot < best:
+                tot, st, _l, _h = candidate(Vn, z0, dz, nz, z, U[j, m], lo_i, hi_i, req, pbf, pbus, bm, gmin, tj, hj, ex, zmin, zmax, False)
+                if st == 0 and tot < best:
                     best = tot
                     arg = m
             if arg < 0:
-                return k
+                return k0 + j
             ua = U[j, max(arg - 1, 0)]
             ub = U[j, min(arg + 1, M - 1)]
             uk = U[j, arg]
             for r in range(R):
                 u = ua + (ub - ua) * r / (R - 1)
-                bus = P_req[j] + Pbf[j] + min(max(0.0, gmin + u - P_bus[j]), bmax[j])
-                d, c, _f = arc(z, u, bus, t[j], h[j], exo[j])
-                if not (math.isfinite(d) and math.isfinite(c)):
-                    continue
-                if check_bounds:
-                    lo_n, hi_n = bounds(min(max(z + d, zmin), zmax))
-                    if u < max(lo_i, lo_n) - 1e-6 or u > min(hi_i, hi_n) + 1e-6:
-                        continue
-                v = _interp_smooth(Vn, z0, dz, nz, z + d)
-                if v >= HALF_BIG:
-                    continue
-                tot = c + v
-                if tot < best:
+                tot, st, _l, _h = candidate(Vn, z0, dz, nz, z, u, lo_i, hi_i, req, pbf, pbus, bm, gmin, tj, hj, ex, zmin, zmax, False)
+                if st == 0 and tot < best:
                     best = tot
                     uk = u
-            # the storage's power limits at this state (see backward_table)
+            # the storage's power limits at this state (see backward_table); where the end state's
+            # limit binds, move to it and try again
             if check_bounds:
                 for u0 in (lo_i, hi_i):
                     u = min(max(u0, U[j, 0]), U[j, M - 1])
                     for _it in range(3):
-                        bus = P_req[j] + Pbf[j] + min(max(0.0, gmin + u - P_bus[j]), bmax[j])
-                        d, c, _f = arc(z, u, bus, t[j], h[j], exo[j])
-                        if not (math.isfinite(d) and math.isfinite(c)):
-                            break
-                        lo_n, hi_n = bounds(min(max(z + d, zmin), zmax))
-                        ok = max(lo_i, lo_n) - 1e-6 <= u <= min(hi_i, hi_n) + 1e-6
-                        if ok:
-                            v = _interp_smooth(Vn, z0, dz, nz, z + d)
-                            if v < HALF_BIG and c + v < best:
-                                best = c + v
+                        tot, st, lo_n, hi_n = candidate(Vn, z0, dz, nz, z, u, lo_i, hi_i, req, pbf, pbus, bm, gmin, tj, hj, ex, zmin, zmax, False)
+                        if st != 2:
+                            if st == 0 and tot < best:
+                                best = tot
                                 uk = u
                             break
-                        # the end state's limit binds: move to it and try again
                         u = min(max(min(max(u, max(lo_i, lo_n)), min(hi_i, hi_n)), U[j, 0]), U[j, M - 1])
             # the controls that end exactly on an SOE bound (see backward_table), by bisection
             for side in range(2):
                 target = zmax if side == 0 else zmin
                 ua = U[j, 0]
                 ub = U[j, M - 1]
-                bus = P_req[j] + Pbf[j] + min(max(0.0, gmin + ua - P_bus[j]), bmax[j])
-                fa = z + arc(z, ua, bus, t[j], h[j], exo[j])[0] - target
-                bus = P_req[j] + Pbf[j] + min(max(0.0, gmin + ub - P_bus[j]), bmax[j])
-                fb = z + arc(z, ub, bus, t[j], h[j], exo[j])[0] - target
+                fa = z + increment(z, ua, req, pbf, pbus, bm, gmin, tj, hj, ex)[0] - target
+                fb = z + increment(z, ub, req, pbf, pbus, bm, gmin, tj, hj, ex)[0] - target
                 if not (fa >= 0.0 >= fb):
                     continue
                 for _ in range(60):
                     um = 0.5 * (ua + ub)
-                    bus = P_req[j] + Pbf[j] + min(max(0.0, gmin + um - P_bus[j]), bmax[j])
-                    fm = z + arc(z, um, bus, t[j], h[j], exo[j])[0] - target
-                    if fm >= 0.0:
+                    if z + increment(z, um, req, pbf, pbus, bm, gmin, tj, hj, ex)[0] - target >= 0.0:
                         ua = um
                     else:
                         ub = um
-                # the side that stays within the bound
-                u = ua if side == 0 else ub
-                bus = P_req[j] + Pbf[j] + min(max(0.0, gmin + u - P_bus[j]), bmax[j])
-                d, c, _f = arc(z, u, bus, t[j], h[j], exo[j])
-                if not (math.isfinite(d) and math.isfinite(c)):
-                    continue
-                if check_bounds:
-                    lo_n, hi_n = bounds(min(max(z + d, zmin), zmax))
-                    if u < max(lo_i, lo_n) - 1e-6 or u > min(hi_i, hi_n) + 1e-6:
-                        continue
-                v = _interp(Vn, z0, dz, nz, min(max(z + d, zmin), zmax))
-                if v >= HALF_BIG:
-                    continue
-                if c + v < best:
-                    best = c + v
+                u = ua if side == 0 else ub  # the side that stays within the bound
+                tot, st, _l, _h = candidate(Vn, z0, dz, nz, z, u, lo_i, hi_i, req, pbf, pbus, bm, gmin, tj, hj, ex, zmin, zmax, True)
+                if st == 0 and tot < best:
+                    best = tot
                     uk = u
-            bus = P_req[j] + Pbf[j] + min(max(0.0, gmin + uk - P_bus[j]), bmax[j])
-            d, c, _f = arc(z, uk, bus, t[j], h[j], exo[j])
-            z = z + d
+            z = z + increment(z, uk, req, pbf, pbus, bm, gmin, tj, hj, ex)[0]
             out_u[j] = uk
             out_z[j] = z
         return -1

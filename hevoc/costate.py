@@ -28,6 +28,8 @@ import casadi as ca
 import numpy as np
 import pandas as pd
 
+from .problem import row
+
 __all__ = ["costate_report", "CostateReport"]
 
 
@@ -207,8 +209,7 @@ def costate_report(problem, collocation=None, pmp=None, dp=None) -> CostateRepor
     args = [zs_, ps_] + [ca.SX.sym(f"a{i}", inc.size_in(i)) for i in range(2, inc.n_in())]
     d_, c_, _ = inc(*args)
     grad = ca.Function("arc_du", args, [ca.gradient(d_, ps_), ca.gradient(c_, ps_)]).map(N)
-    from .problem import row as _row
-    du, cu = (np.asarray(v).ravel() for v in grad(_row(z[:-1]), _row(u), _row(bus), _row(t[:-1]), _row(p.h_s),
+    du, cu = (np.asarray(v).ravel() for v in grad(row(z[:-1]), row(u), row(bus), row(t[:-1]), row(p.h_s),
                                                     p.exogenous()))
     # the co-state that multiplies the step's increment: at the step's end for the one-step RK4
     # transcription (its discrete adjoint), at the step's midpoint for the others

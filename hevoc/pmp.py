@@ -32,7 +32,7 @@ With a free final SOE they use *clamped arcs* (:func:`_solve_clamped_arcs`): a c
 would leave the SOE bounds is inadmissible, each arc's co-state minimises the cost to ``tf``
 with that co-state continued, and a new arc starts where the trajectory leaves a bound. This is
 a heuristic for the jump conditions, not their solution: on the refuse truck, where braking
-fills the small pack whatever the co-state, it ends 0.3-7 % above DP and can run the pack empty
+fills the small pack whatever the co-state, it ends 0.7-7.5 % above DP on the routes and can run the pack empty
 before a climb that needs it (the trajectory is then reported as leaving the bounds); without
 contacts it meets collocation to 1e-6.
 """

@@ -253,7 +253,7 @@ class Problem:
         if cost.numel() != 1:
             raise ParameterError(f"the running cost must be a scalar expression, got shape {cost.shape}")
         fdot = base["soe_rate"](z, p)
-        fuel = base["fuel_rate"](z, p, bus, named["P_pto_W"] + named["P_acc_W"])
+        fuel = s.fuel_rate_gps
         ode = ca.Function("ode", [z, p, bus, t, exo], [fdot, cost, fuel])
         zf = ca.SX.sym("zeta_f")
         term = self.formulation.terminal_cost(zf, self)

@@ -29,6 +29,7 @@ import numpy as np
 
 from .._checks import finite, positive, positive_int
 from ..errors import ParameterError
+from . import _circuit
 
 __all__ = ["Battery"]
 
@@ -171,18 +172,16 @@ class Battery:
         return self.cells_series * cell
 
     def current_A(self, zeta, P_W):
-        """Pack current delivering terminal power ``P_W`` (positive discharging)."""
-        voc = self.voc_V(zeta)
-        return 2 * P_W / (voc + ca.sqrt(voc**2 - 4 * self.resistance_ohm * P_W))
+        """Pack current delivering terminal power ``P_W`` (positive discharging), A."""
+        return _circuit.current_A(self.voc_V(zeta), self.resistance_ohm, P_W)
 
     def effectiveness(self, zeta, P_W):
         """Charge-effectiveness eps(zeta, P) = V_oc I / P (4.57), 1 at P = 0."""
-        voc = self.voc_V(zeta)
-        return 2 * voc / (voc + ca.sqrt(voc**2 - 4 * self.resistance_ohm * P_W))
+        return _circuit.effectiveness(self.voc_V(zeta), self.resistance_ohm, P_W)
 
     def soe_rate(self, zeta, P_W):
-        """d zeta / dt = -eps P / E = -V_oc I / E (4.61), 1/s."""
-        return -self.voc_V(zeta) * self.current_A(zeta, P_W) / self.energy_capacity_J
+        """d zeta / dt = -V_oc I / E (4.61), 1/s."""
+        return _circuit.soe_rate(self.voc_V(zeta), self.resistance_ohm, P_W, self.energy_capacity_J)
 
     def power_bounds_W(self, zeta):
         """(P_min, P_max) at SOE ``zeta`` from the current limits, W."""
@@ -192,8 +191,8 @@ class Battery:
             i_max = ca.fmin(self.current_max_A, voc / (2 * R))
         else:
             i_max = self.current_max_A + 0 * voc
-        p_max = voc * i_max - R * i_max**2
-        p_min = voc * self.current_min_A - R * self.current_min_A**2
+        p_max = _circuit.terminal_power_W(voc, R, i_max)
+        p_min = _circuit.terminal_power_W(voc, R, self.current_min_A)
         return p_min, p_max
 
     def check_soe_range(self, zeta_min: float, zeta_max: float) -> None:

@@ -19,6 +19,21 @@ from ..errors import ParameterError
 __all__ = ["AffineGenset", "ShaftGenset"]
 
 
+def _check_fuel_and_limits(genset) -> float:
+    """Check the fields both gensets have (m0, m1, the electric power limits); returns the minimum."""
+    nonnegative(genset.m0_gps, "genset.m0_gps")
+    positive(genset.m1_gpJ, "genset.m1_gpJ")
+    lo = finite(genset.power_min_W, "genset.power_min_W")
+    hi = finite(genset.power_max_W, "genset.power_max_W")
+    if lo < 0:
+        raise ParameterError(f"genset.power_min_W must be >= 0, got {genset.power_min_W!r}")
+    if hi <= lo:
+        raise ParameterError(
+            f"genset.power_max_W ({genset.power_max_W!r}) must exceed genset.power_min_W ({genset.power_min_W!r})"
+        )
+    return lo
+
+
 @dataclasses.dataclass(frozen=True)
 class AffineGenset:
     """Genset run on its optimal operating line: ``m_f = m0 + m1 * P_gen`` (4.60).
@@ -48,17 +63,7 @@ class AffineGenset:
     power_max_W: float
 
     def __post_init__(self) -> None:
-        nonnegative(self.m0_gps, "genset.m0_gps")
-        positive(self.m1_gpJ, "genset.m1_gpJ")
-        lo = finite(self.power_min_W, "genset.power_min_W")
-        hi = finite(self.power_max_W, "genset.power_max_W")
-        if lo < 0:
-            raise ParameterError(f"genset.power_min_W must be >= 0, got {self.power_min_W!r}")
-        if hi <= lo:
-            raise ParameterError(
-                f"genset.power_max_W ({self.power_max_W!r}) must exceed "
-                f"genset.power_min_W ({self.power_min_W!r})"
-            )
+        _check_fuel_and_limits(self)
 
     #: this genset has no shaft loads: a cycle that carries PTO or accessory loads is refused
     takes_shaft_loads = False
@@ -120,21 +125,12 @@ class ShaftGenset:
     takes_shaft_loads = True
 
     def __post_init__(self) -> None:
-        nonnegative(self.m0_gps, "genset.m0_gps")
-        positive(self.m1_gpJ, "genset.m1_gpJ")
+        lo = _check_fuel_and_limits(self)
         nonnegative(self.g00_W, "genset.g00_W")
         if positive(self.g10, "genset.g10") < 1:
             raise ParameterError(
                 f"genset.g10 (shaft power per electric power) must be >= 1 (a generator has losses), "
                 f"got {self.g10!r}"
-            )
-        lo = finite(self.power_min_W, "genset.power_min_W")
-        hi = finite(self.power_max_W, "genset.power_max_W")
-        if lo < 0:
-            raise ParameterError(f"genset.power_min_W must be >= 0, got {self.power_min_W!r}")
-        if hi <= lo:
-            raise ParameterError(
-                f"genset.power_max_W ({self.power_max_W!r}) must exceed genset.power_min_W ({self.power_min_W!r})"
             )
         top = positive(self.engine_power_max_W, "genset.engine_power_max_W")
         if top < self.g00_W + self.g10 * lo:

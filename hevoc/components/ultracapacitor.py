@@ -29,6 +29,7 @@ import casadi as ca
 
 from .._checks import finite, positive
 from ..errors import ParameterError
+from . import _circuit
 
 __all__ = ["Ultracapacitor"]
 
@@ -128,17 +129,15 @@ class Ultracapacitor:
 
     def current_A(self, zeta, P_W):
         """Current delivering terminal power ``P_W`` (positive discharging), A."""
-        voc = self.voc_V(zeta)
-        return 2 * P_W / (voc + ca.sqrt(voc**2 - 4 * self.resistance_ohm * P_W))
+        return _circuit.current_A(self.voc_V(zeta), self.resistance_ohm, P_W)
 
     def effectiveness(self, zeta, P_W):
         """Charge-effectiveness eps(zeta, P) = V_oc I / P (4.57), 1 at P = 0."""
-        voc = self.voc_V(zeta)
-        return 2 * voc / (voc + ca.sqrt(voc**2 - 4 * self.resistance_ohm * P_W))
+        return _circuit.effectiveness(self.voc_V(zeta), self.resistance_ohm, P_W)
 
     def soe_rate(self, zeta, P_W):
         """d zeta / dt = -V_oc I / E (4.61), 1/s."""
-        return -self.voc_V(zeta) * self.current_A(zeta, P_W) / self.energy_capacity_J
+        return _circuit.soe_rate(self.voc_V(zeta), self.resistance_ohm, P_W, self.energy_capacity_J)
 
     def power_bounds_W(self, zeta):
         """(P_min, P_max) at SOE ``zeta`` from the current and terminal-voltage limits, W."""
@@ -152,7 +151,7 @@ class Ultracapacitor:
                 i_hi = ca.fmin(i_hi, (voc - self.terminal_voltage_min_V) / R)
             if self.terminal_voltage_max_V is not None:
                 i_lo = ca.fmax(i_lo, (voc - self.terminal_voltage_max_V) / R)
-        return voc * i_lo - R * i_lo**2, voc * i_hi - R * i_hi**2
+        return _circuit.terminal_power_W(voc, R, i_lo), _circuit.terminal_power_W(voc, R, i_hi)
 
     def check_soe_range(self, zeta_min: float, zeta_max: float) -> None:
         """Raise if the SOE range leaves the pack's voltage window."""
