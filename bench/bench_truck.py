@@ -7,6 +7,8 @@ Run from the repository root::
 
 What is measured, in one process, with ``time.perf_counter`` (``load_problem`` not timed):
 
+0. The NLP kernels against CasADi's own derivatives (the baseline, ``_NLP_KERNELS = False``) on
+   the first 7,800 steps of the shift: both times, the speed-up, the iterations, the fuel difference.
 1. The full shift (``cycle="shift"``: approach, 16 routes, return; 31,200 steps at 1 s), mode
    "free" (SOE-corrected fuel): ``hevoc.solve(p)`` (collocation, the ``auto`` transcription,
    i.e. the one-step RK4 defect for this state-dependent model) and ``hevoc.solve(p, method="dp")``
@@ -37,6 +39,8 @@ sys.path.insert(0, str(__import__("pathlib").Path(__file__).resolve().parent))
 import _machine  # noqa: E402
 
 import hevoc  # noqa: E402
+import hevoc._nlp_kernel as nk  # noqa: E402
+from hevoc import collocation as colloc  # noqa: E402
 from hevoc import cycles  # noqa: E402
 
 
@@ -68,10 +72,31 @@ def main() -> int:
     warm = hevoc.load_problem("refuse_truck", cycle="approach", mode="free")
     _, w1 = timed(lambda: hevoc.solve(warm))
     _, w2 = timed(lambda: hevoc.solve(warm, method="dp", quiet=True))
-    out["warmup_s"] = {"collocation": w1, "dp": w2}
-    log(f"warm-up on approach: collocation {w1:.1f} s, dp {w2:.1f} s")
-
     shift = cycles.load("shift")
+    # the compiled NLP kernels (hevoc._nlp_kernel): compiled once per model and machine, cached
+    warm_k = hevoc.load_problem("refuse_truck", cycle=shift.head(nk.COMPILE_FROM_INTERVALS), mode="free")
+    wk, w3 = timed(lambda: hevoc.solve(warm_k))
+    out["warmup_s"] = {"collocation": w1, "dp": w2, "collocation_kernels": w3}
+    out["nlp_kernel"] = wk.scalars["nlp_kernel"]
+    log(f"warm-up on approach: collocation {w1:.1f} s, dp {w2:.1f} s; kernels ({wk.scalars['nlp_kernel']}) "
+        f"{w3:.1f} s")
+
+    # baseline in this process: the same NLP with CasADi's derivatives of the mapped interval
+    # Function (hevoc.collocation._NLP_KERNELS = False), a quarter of the shift
+    quarter = hevoc.load_problem("refuse_truck", cycle=shift.head(7800), mode="free")
+    qk, tqk = timed(lambda: hevoc.solve(quarter))
+    colloc._NLP_KERNELS = False
+    try:
+        qg, tqg = timed(lambda: hevoc.solve(quarter))
+    finally:
+        colloc._NLP_KERNELS = True
+    out["kernels_vs_graph"] = {
+        "steps": quarter.n_steps, "kernels_s": tqk, "graph_s": tqg, "speedup": tqg / tqk,
+        "kernels_iterations": qk.iterations, "graph_iterations": qg.iterations,
+        "fuel_relative_difference": abs(qk.fuel_g / qg.fuel_g - 1),
+    }
+    log(json.dumps(out["kernels_vs_graph"], indent=1))
+
     p = hevoc.load_problem("refuse_truck", cycle=shift, mode="free")
     rss0 = rss_mb()
     col, tc = timed(lambda: hevoc.solve(p))
@@ -91,18 +116,22 @@ def main() -> int:
     log(json.dumps(out["shift"], indent=1))
 
     ns = [3900, 7800, 15600, 31200]
-    tcs, tds = [], []
+    tcs, tds, its = [], [], []
     for n in ns:
         q = hevoc.load_problem("refuse_truck", cycle=shift.head(n), mode="free")
-        _, a = timed(lambda: hevoc.solve(q))
+        c, a = timed(lambda: hevoc.solve(q))
         _, b = timed(lambda: hevoc.solve(q, method="dp", quiet=True))
         tcs.append(a)
         tds.append(b)
-        log(f"horizon {n}: collocation {a:.1f} s, dp {b:.1f} s")
+        its.append(c.iterations)
+        log(f"horizon {n}: collocation {a:.1f} s ({c.iterations} iterations), dp {b:.1f} s")
     bc, rc = fit(ns, tcs)
     bd, rd = fit(ns, tds)
-    out["scaling"] = {"steps": ns, "collocation_s": tcs, "dp_s": tds, "collocation_exponent": bc,
-                      "collocation_r2": rc, "dp_exponent": bd, "dp_r2": rd}
+    bi, ri = fit(ns, np.array(tcs) / np.array(its))
+    out["scaling"] = {"steps": ns, "collocation_s": tcs, "collocation_iterations": its, "dp_s": tds,
+                      "collocation_exponent": bc, "collocation_r2": rc,
+                      "collocation_per_iteration_exponent": bi, "collocation_per_iteration_r2": ri,
+                      "dp_exponent": bd, "dp_r2": rd}
 
     if not args.quick:
         rows = []
@@ -120,6 +149,11 @@ def main() -> int:
     if args.json:
         print(json.dumps(out, indent=1))
         return 0
+    kg = out["kernels_vs_graph"]
+    print(f"NLP kernels ({out['nlp_kernel']}) vs CasADi's derivatives of the mapped interval Function, "
+          f"{kg['steps']} steps: {kg['kernels_s']:.1f} s vs {kg['graph_s']:.1f} s ({kg['speedup']:.2f}x; "
+          f"{kg['kernels_iterations']} / {kg['graph_iterations']} iterations, fuel differs by "
+          f"{kg['fuel_relative_difference']:.1e})")
     s = out["shift"]
     print(f"full shift, {s['steps']} steps:")
     print(f"  collocation ({s['collocation_transcription']}): {s['collocation_s']:.1f} s, "
@@ -130,7 +164,8 @@ def main() -> int:
           f"{s['dp_fuel_corrected_g']:.2f} g ({s['dp_gap_percent']:+.4f} %)")
     sc = out["scaling"]
     print(f"scaling over {sc['steps']} steps: collocation n^{sc['collocation_exponent']:.2f} (R^2 "
-          f"{sc['collocation_r2']:.3f}), dp n^{sc['dp_exponent']:.2f} (R^2 {sc['dp_r2']:.3f})")
+          f"{sc['collocation_r2']:.3f}; iterations {sc['collocation_iterations']}, time per iteration "
+          f"n^{sc['collocation_per_iteration_exponent']:.2f}), dp n^{sc['dp_exponent']:.2f} (R^2 {sc['dp_r2']:.3f})")
     for r in out.get("cycles", []):
         print(f"  {r['cycle']:9s} collocation/DP {r['collocation_to_dp']:.5f}  PMP/DP {r['pmp_to_dp']:.4f}")
     return 0

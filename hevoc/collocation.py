@@ -26,6 +26,22 @@ storage power) piecewise constant over each cycle step:
     at the ``d`` Radau points (``tau_d = 1``), the cost by the Radau quadrature. State
     bounds hold at every collocation point.
 
+The NLP and its derivatives
+---------------------------
+Variables: the SOE at the mesh nodes, the storage power per step (kW), the friction-brake
+power of each braking step (kW). Rows: the defects, the genset limits of the braking steps, and
+(when the storage limits depend on the SOE) the path rows ``P - P_min(x) >= 0``,
+``P_max(x) - P >= 0``. The limits at both ends of a step bound all of it (they are monotone in
+the SOE, which is monotone over a step of constant power); where the charge limit falls and the
+discharge limit rises with the SOE (an ultracapacitor's or battery's current limits), only the
+step's start binds a charge and only its end a discharge, so two rows per step remain, and a row
+is dropped where the step's own power bound is already tighter than the storage limit at its
+tightest (``zeta_min``). For the nodal transcriptions on the cycle steps (or finer) the
+gradient, Jacobian and Hessian come from per-interval kernels (:mod:`hevoc._nlp_kernel`, compiled
+to C when the machine has a compiler, for meshes of 2,000 intervals or more); the coarse mesh
+and Radau use CasADi's derivatives of the mapped interval Function. Both give the same NLP (the
+tests compare them).
+
 Co-state from the multipliers (the derivation)
 ----------------------------------------------
 CasADi/Ipopt use the Lagrangian ``J + nu^T g``. Take the trapezoidal defect
@@ -166,6 +182,16 @@ def _initial_guess(problem):
     return u, zeta
 
 
+def _limits_bind_at_step_ends(problem, samples: int = 1001) -> bool:
+    """True if the storage's charge limit ``P_min(zeta)`` does not rise and its discharge limit
+    ``P_max(zeta)`` does not fall over the SOE range (checked on ``samples`` points): a charge
+    (zeta rising) then meets its tightest limit at the step's start, a discharge at its end."""
+    z = np.linspace(problem.zeta_min, problem.zeta_max, samples)
+    lo, hi = (np.asarray(v).ravel() for v in problem.mapped("power_bounds", samples)(row(z)))
+    tol = 1e-9 * max(1.0, float(np.max(np.abs(hi))), float(np.max(np.abs(lo))))
+    return bool(np.all(np.diff(lo) <= tol) and np.all(np.diff(hi) >= -tol))
+
+
 def _rates_depend_on_soe(problem) -> bool:
     """True if the SOE rate or the running cost depends on the SOE (structurally)."""
     f = problem.functions()["ode"]
@@ -232,8 +258,11 @@ class _Transcription:
             self.interval_t1 = self.sub_t + self.sub_h
         self.S = self.sub_h.size
         self.D = problem.model.energy_J / (_KW * float(np.mean(self.sub_h)))
+        self.ends_bind = problem.soe_dependent_bounds and _limits_bind_at_step_ends(problem)
         self.signature = (transcription, self.d, self.n, self.m, N, problem.brake_steps.size,
-                          problem.soe_dependent_bounds)
+                          problem.soe_dependent_bounds, self.ends_bind)
+        self.nlpsol_options: dict = {}
+        self.kernel = "casadi graph"
 
     # -- sizes ------------------------------------------------------------------------------
     def n_states(self) -> int:
@@ -265,10 +294,21 @@ class _Transcription:
                 rows += [(P - lo) / _KW, (hi - P) / _KW]
             return ca.vertcat(*rows)
 
+        def step_path(xl, xr):
+            # the limits at both ends of a step bound the whole step (they are monotone in zeta, and
+            # zeta is monotone over a step of constant power); when the charge limit falls and the
+            # discharge limit rises with zeta, only the start binds a charge and only the end a
+            # discharge: two rows instead of four
+            if self.p.soe_dependent_bounds and self.ends_bind:
+                lo, _ = pb(xl)
+                _, hi = pb(xr)
+                return ca.vertcat((P - lo) / _KW, (hi - P) / _KW)
+            return path([xl, xr])
+
         if self.kind == "rk4":
             xl, xr = ca.SX.sym("xl"), ca.SX.sym("xr")
             inc, cost, _ = self.p.rk4_increment(self.rk4_substeps)(xl, P, bus, t, h, exo)
-            return ca.Function("rk4", [xl, xr, u, bus, t, h, exo], [inc, cost, path([xl, xr])])
+            return ca.Function("rk4", [xl, xr, u, bus, t, h, exo], [inc, cost, step_path(xl, xr)])
         if self.kind == "trapezoidal":
             xl, xr = ca.SX.sym("xl"), ca.SX.sym("xr")
             fl, cl, _ = ode(xl, P, bus, t, exo)
@@ -276,7 +316,7 @@ class _Transcription:
             return ca.Function(
                 "trapezoid",
                 [xl, xr, u, bus, t, h, exo],
-                [h / 2 * (fl + fr), h / 2 * (cl + cr), path([xl, xr])],
+                [h / 2 * (fl + fr), h / 2 * (cl + cr), step_path(xl, xr)],
             )
         d = self.d
         tau, C, w, _ = radau_coefficients(d)
@@ -314,6 +354,12 @@ class _Transcription:
             u_sub, bus_sub = ca.mtimes(U.T, rep), ca.mtimes(bus, rep)
         exo_sub = p.exogenous()[:, sel]
         f_int = self._interval_function()
+        if self.nodal and self.A is None and _NLP_KERNELS:
+            from ._nlp_kernel import nodal_nlp
+
+            nlp, self.nlpsol_options, self.kernel, n_path = nodal_nlp(self, f_int, objective_scale)
+            self.n_defects = self.S
+            return (nlp,) + self._bounds(n_path)
         F = f_int.map(self.S, *_MAP_MODE)
         # the objective through a cost-only copy of the interval Function: its gradient then does
         # not sweep back through the defect equations (half of Ipopt's function time otherwise)
@@ -344,24 +390,28 @@ class _Transcription:
             defect = ca.reshape(dmat, d * self.S, 1)
         self.n_defects = int(defect.numel())
         g = [self.D * defect]
-        lbg = [np.zeros(self.n_defects)]
-        ubg = [np.zeros(self.n_defects)]
         if nb:
-            gen = (ca.DM(p.P_bus_W[p.brake_steps]) + _KW * B - _KW * U[p.brake_steps.tolist()]) / _KW
-            g.append(gen)
-            lbg.append(np.full(nb, p.model.genset.power_min_W / _KW))
-            ubg.append(p.P_gen_max_W[p.brake_steps] / _KW)
+            g.append((ca.DM(p.P_bus_W[p.brake_steps]) + _KW * B - _KW * U[p.brake_steps.tolist()]) / _KW)
+        inner = np.zeros(0, dtype=int)
         if self.nodal and self.A is not None:
             inner = self.inner_nodes
             g.append(self.coarse_nodes[inner.tolist()])
-            lbg.append(np.full(inner.size, p.zeta_min))
-            ubg.append(np.full(inner.size, p.zeta_max))
             self.coarse_fn = ca.Function("coarse_nodes", [ca.vertcat(X, U, B)], [self.coarse_nodes])
         if path.numel():
             g.append(ca.reshape(path, path.numel(), 1))
-            lbg.append(np.zeros(path.numel()))
-            ubg.append(np.full(path.numel(), np.inf))
         J = (ca.sum2(cost) + fn["terminal"](X[-1])) / objective_scale
+        nlp = {"x": ca.vertcat(X, U, B), "f": J, "g": ca.vertcat(*g)}
+        return (nlp,) + self._bounds(int(path.numel()), inner.size)
+
+    def _bounds(self, n_path: int, n_inner: int = 0):
+        """``(lbx, ubx, lbg, ubg)``: variables ``x, u, b``; rows: defects, genset rows of the
+        braking steps, SOE bounds at the inner cycle nodes of a coarse mesh, path rows."""
+        p = self.p
+        ns, nb = self.n_states(), p.brake_steps.size
+        lbg = [np.zeros(self.n_defects), np.full(nb, p.model.genset.power_min_W / _KW),
+               np.full(n_inner, p.zeta_min), np.zeros(n_path)]
+        ubg = [np.zeros(self.n_defects), p.P_gen_max_W[p.brake_steps] / _KW,
+               np.full(n_inner, p.zeta_max), np.full(n_path, np.inf)]
         lbx = np.concatenate([np.full(ns, p.zeta_min), p.P_lo_W / _KW, np.zeros(nb)])
         ubx = np.concatenate(
             [np.full(ns, p.zeta_max), p.P_hi_W / _KW, p.brake_max_W[p.brake_steps] / _KW]
@@ -370,8 +420,7 @@ class _Transcription:
         if p.formulation.final_soe == "fixed":
             lbx[ns - 1] = ubx[ns - 1] = p.zeta_initial
         self.ns, self.nb = ns, nb
-        nlp = {"x": ca.vertcat(X, U, B), "f": J, "g": ca.vertcat(*g)}
-        return nlp, lbx, ubx, np.concatenate(lbg), np.concatenate(ubg)
+        return lbx, ubx, np.concatenate(lbg), np.concatenate(ubg)
 
     # -- guesses ------------------------------------------------------------------------------
     def guess_from(self, P_steps_W, zeta_nodes, brake_W=None):
@@ -507,6 +556,10 @@ _PMP_START_OPTIONS = {
 }
 START = ("pmp", "primal", "zero")
 _NLPSOL_EXTRA: dict = {}
+#: nodal transcriptions on the cycle steps (or finer) take their NLP derivatives from per-interval
+#: kernels (:mod:`hevoc._nlp_kernel`); False: CasADi's algorithmic differentiation of the mapped
+#: interval Function (the same NLP; kept as the baseline of bench/bench_truck.py and the tests)
+_NLP_KERNELS = True
 #: how the interval Function is mapped over the mesh (CasADi's serial map; "thread" measured ~10 %
 #: faster on two cores but competes with other work on a shared machine)
 _MAP_MODE: tuple = ()
@@ -654,7 +707,8 @@ def solve_collocation(
             "hevoc_collocation",
             "ipopt",
             nlp,
-            {"ipopt": opts, "print_time": False, "error_on_fail": False, **_NLPSOL_EXTRA},
+            {"ipopt": opts, "print_time": False, "error_on_fail": False, **tr.nlpsol_options,
+             **_NLPSOL_EXTRA},
         )
     except RuntimeError as exc:
         raise ParameterError(f"Ipopt rejected the options {ipopt_options!r}: {exc}") from None
@@ -677,6 +731,7 @@ def solve_collocation(
         "nlp_variables": int(w.size),
         "nlp_constraints": int(lam_g.size),
         "objective_scale": objective_scale,
+        "nlp_kernel": tr.kernel,
         "_nlp": {
             "signature": tr.signature,
             "x": w,

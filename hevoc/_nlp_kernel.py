@@ -1,0 +1,203 @@
+"""The NLP of a nodal transcription (trapezoidal, rk4) with its derivatives from per-interval kernels.
+
+Every mesh interval ``j`` of a nodal transcription couples four local quantities,
+``a_j = (x_j, x_{j+1}, u_j, bus_j)`` (SOE at its two nodes, storage power in kW, bus power
+in kW including the friction-brake variable of a braking step), and contributes
+
+- the defect row ``D (x_{j+1} - x_j - increment_j)``,
+- the running cost ``cost_j / J_scale``,
+- the path rows of the SOE-dependent storage limits.
+
+Three SX Functions of one interval hold all the NLP needs: the values, their first derivatives
+in ``a_j`` (the structural nonzeros of the constraint Jacobian and the cost gradient), and the
+upper triangle of the Hessian of ``sigma cost_j / J_scale + nu^T rows_j`` in ``a_j``. They are
+mapped over the mesh and their nonzeros scattered (and summed, where neighbouring intervals share
+a node) into the global gradient, Jacobian and Hessian by constant sparse matrices; Ipopt
+receives these as ``grad_f``, ``jac_g`` and ``hess_lag``. This is the same NLP CasADi derives from
+the mapped interval Function (the tests compare both), without the generic sweeps of its
+algorithmic differentiation over the whole mesh; with a C compiler on the machine the kernels are
+compiled (:mod:`hevoc._ccompile`), which makes one evaluation of the Hessian on the refuse
+truck's 31,200-step shift ~10 times faster than CasADi's graph.
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+
+from .problem import row
+
+__all__ = ["nodal_nlp"]
+
+_KW = 1000.0
+#: meshes from this many intervals up are evaluated by compiled kernels (below, compiling the
+#: kernels would cost more than it saves: a fraction of a second per model, once per machine)
+COMPILE_FROM_INTERVALS = 2000
+
+
+def _kernels(f_int, n_data):
+    """The per-interval SX Functions and the sparsity of their derivative outputs.
+
+    ``data = (t, h, D, 1 / J_scale, exo...)`` per interval: the scalings are inputs, so one
+    compiled kernel serves every horizon of a model.
+    """
+    xl, xr, u, bkw = (ca.SX.sym(k) for k in ("xl", "xr", "u_kW", "bus_kW"))
+    a = ca.vertcat(xl, xr, u, bkw)
+    d = ca.SX.sym("data", n_data)
+    inc, cost, path = f_int(xl, xr, u, _KW * bkw, d[0], d[1], d[4:])
+    rows = ca.vertcat(d[2] * (xr - xl - inc), path)
+    fc = cost * d[3]
+    m = int(path.numel())
+    kval = ca.Function("hevoc_kval", [a, d], [ca.vertcat(rows, fc)])
+    jac = ca.jacobian(rows, a)
+    grad = ca.densify(ca.gradient(fc, a))
+    kjac = ca.Function("hevoc_kjac", [a, d], [ca.vertcat(*jac.nonzeros())])
+    kgrad = ca.Function("hevoc_kgrad", [a, d], [grad])
+    lam = ca.SX.sym("lam", 1 + m)
+    sigma = ca.SX.sym("sigma")
+    hess = ca.triu(ca.hessian(sigma * fc + ca.dot(lam, rows), a)[0])
+    khess = ca.Function("hevoc_khess", [a, d, lam, sigma], [ca.vertcat(*hess.nonzeros())])
+    jr, jc = jac.sparsity().get_triplet()
+    hr, hc = hess.sparsity().get_triplet()
+    return (kval, kjac, kgrad, khess), m, (np.array(jr, int), np.array(jc, int)), (np.array(hr, int), np.array(hc, int))
+
+
+def _scatter(rows, cols, src, n_src, shape):
+    """Sparsity of the (row, col) pattern and the sparse DM summing sources into its nonzeros.
+
+    Entry ``i`` of the source vector lands at ``(rows[i], cols[i])``; duplicates are summed.
+    Returns the global Sparsity (column-major nonzeros) and the (nnz x n_src) DM.
+    """
+    key = cols.astype(np.int64) * shape[0] + rows
+    uniq, pos = np.unique(key, return_inverse=True)
+    r_u, c_u = uniq % shape[0], uniq // shape[0]
+    colind = np.searchsorted(c_u, np.arange(shape[1] + 1))
+    sp = ca.Sparsity(int(shape[0]), int(shape[1]), colind.tolist(), r_u.tolist())
+    M = ca.DM.triplet(pos.tolist(), src.tolist(), ca.DM.ones(len(pos)), int(uniq.size), int(n_src))
+    return sp, M
+
+
+def nodal_nlp(tr, f_int, objective_scale, compile_kernels: bool | None = None):
+    """``(nlp, nlpsol options, how, number of path rows)`` for the nodal transcription ``tr`` (one step per interval or
+    finer, not coarser) with interval Function ``f_int``.
+
+    The variables and constraint rows are ordered as in ``_Transcription.build``: ``x`` (SOE at
+    the mesh nodes), ``u`` (kW per step), ``b`` (kW per braking step); defects, genset rows of
+    the braking steps, path rows interval by interval. ``how`` says how the kernels run.
+    """
+    p = tr.p
+    N, S, ns = p.n_steps, tr.S, tr.M
+    kb = p.brake_steps
+    nb = kb.size
+    nv = ns + N + nb
+    sub = np.asarray(tr.sub_step, dtype=np.int64)
+    exo = p.exogenous()[:, sub]
+    data = np.vstack([tr.sub_t, tr.sub_h, np.full(S, tr.D), np.full(S, 1.0 / objective_scale), exo])
+    (kval, kjac, kgrad, khess), m, (jr, jc), (hr, hc) = _kernels(f_int, data.shape[0])
+    if compile_kernels is None:
+        compile_kernels = S >= COMPILE_FROM_INTERVALS
+    how = "virtual machine: small mesh"
+    if compile_kernels:
+        from ._ccompile import compile_functions
+
+        (kval, kjac, kgrad, khess), how = compile_functions([kval, kjac, kgrad, khess], "nlp_kernel",
+                                                            with_jacobian=(0,))
+    # path rows: with the limits binding at the step ends (charge row at the start, discharge row
+    # at the end), a row is redundant where the step's own power bound is already tighter than the
+    # storage limit at its tightest (zeta_min) -- it holds for every SOE in the bounds; dropped
+    keep = np.ones((m, S), dtype=bool)
+    if m == 2 and tr.ends_bind:
+        lo_min, hi_min = (float(v) for v in p.functions()["power_bounds"](p.zeta_min))
+        keep[0] = p.P_lo_W[sub] < lo_min
+        keep[1] = p.P_hi_W[sub] > hi_min
+    flat = keep.T.ravel()  # interval by interval, as the rows are ordered
+    n_path = int(flat.sum())
+    path_row = np.full(m * S, -1, dtype=np.int64)
+    path_row[flat] = S + nb + np.arange(n_path)
+    path_row = path_row.reshape(S, m).T  # (m, S)
+    ng = S + nb + n_path
+
+    # global column of each local input of each interval (-1: the bus of a non-braking step)
+    brake_pos = np.full(N, -1, dtype=np.int64)
+    brake_pos[kb] = np.arange(nb)
+    j = np.arange(S)
+    bcol = np.where(brake_pos[sub] >= 0, ns + N + brake_pos[sub], -1)
+    colmap = np.vstack([j, j + 1, ns + sub, bcol])  # (4, S)
+
+    w = ca.MX.sym("w", nv)
+    par = ca.MX.sym("p", 0)
+    X, U, B = w[:ns], w[ns:ns + N], w[ns + N:]
+    u_sub = U.T if np.array_equal(sub, np.arange(N)) else U[sub.tolist()].T
+    bus = ca.DM(row(p.P_bus_W[sub] / _KW))
+    if nb:
+        on = np.flatnonzero(brake_pos[sub] >= 0)
+        pick = ca.DM.triplet(brake_pos[sub][on].tolist(), on.tolist(), ca.DM.ones(on.size), nb, S)
+        bus = bus + ca.mtimes(B.T, pick)
+    A = ca.vertcat(X[:-1].T, X[1:].T, u_sub, bus)
+    D_ = ca.DM(data)
+
+    zf = ca.SX.sym("zeta_f")
+    phi = p.functions()["terminal"](zf) / objective_scale
+    dphi = ca.gradient(phi, zf)
+    terminal = ca.Function("terminal_scaled", [zf], [phi, dphi, ca.gradient(dphi, zf)])
+    phi_x, dphi_x, d2phi_x = terminal(X[-1])
+
+    val = kval.map(S)(A, D_)
+    f = ca.sum2(val[1 + m, :]) + phi_x
+    gen = ca.DM(p.P_bus_W[kb] / _KW) + B - U[kb.tolist()] if nb else ca.MX(0, 1)
+    g = ca.vertcat(val[0, :].T, gen, ca.reshape(val[1:1 + m, :], m * S, 1)[np.flatnonzero(flat).tolist()])
+
+    # Jacobian: the kernel's nonzeros, column-major over its nJ x S output
+    nJ = jr.size
+    Jv = ca.reshape(kjac.map(S)(A, D_), nJ * S, 1)
+    src = (j[None, :] * nJ + np.arange(nJ)[:, None]).ravel()
+    path_of = path_row[np.maximum(jr - 1, 0)] if m else np.zeros((nJ, S), np.int64)
+    grow = np.where(jr[:, None] == 0, j[None, :], path_of).ravel()
+    gcol = colmap[jc].ravel()
+    keep = (gcol >= 0) & (grow >= 0)
+    rows_, cols_, srcs_ = [grow[keep]], [gcol[keep]], [src[keep]]
+    if nb:  # genset rows of the braking steps: d/du = -1, d/db = +1 (constants after the kernel's)
+        q = np.arange(nb)
+        rows_ += [S + q, S + q]
+        cols_ += [ns + kb, ns + N + q]
+        srcs_ += [nJ * S + q, nJ * S + nb + q]
+    sp_j, M_j = _scatter(np.concatenate(rows_), np.concatenate(cols_), np.concatenate(srcs_),
+                         nJ * S + 2 * nb, (ng, nv))
+    consts = ca.DM(np.concatenate([-np.ones(nb), np.ones(nb)]))
+    jac_g = ca.MX(sp_j, ca.mtimes(M_j, ca.vertcat(Jv, consts)))
+
+    # gradient of the objective: the kernel's four entries per interval, summed at shared nodes
+    Gv = ca.reshape(kgrad.map(S)(A, D_), 4 * S, 1)
+    gsrc = (j[None, :] * 4 + np.arange(4)[:, None]).ravel()
+    gidx = colmap.ravel()
+    keep = gidx >= 0
+    gv = np.concatenate([gidx[keep], [ns - 1]])
+    gs = np.concatenate([gsrc[keep], [4 * S]])
+    Mg = ca.DM.triplet(gv.tolist(), gs.tolist(), ca.DM.ones(gv.size), nv, 4 * S + 1)
+    grad_f = ca.densify(ca.mtimes(Mg, ca.vertcat(Gv, dphi_x)))
+
+    # Hessian of the Lagrangian: the kernel's upper triangle, summed where intervals share a node
+    lam_f = ca.MX.sym("lam_f")
+    lam_g = ca.MX.sym("lam_g", ng)
+    lam_rows = lam_g[:S].T
+    if m:  # the multipliers of the path rows, zero for the dropped ones
+        ext = ca.vertcat(lam_g, ca.MX(ca.DM(0.0)))
+        idx = np.where(path_row >= 0, path_row, ng).T.ravel()
+        lam_rows = ca.vertcat(lam_rows, ca.reshape(ext[idx.tolist()], m, S))
+    nH = hr.size
+    Hv = ca.reshape(khess.map(S)(A, D_, lam_rows, lam_f), nH * S, 1)
+    hsrc = (j[None, :] * nH + np.arange(nH)[:, None]).ravel()
+    hrow = colmap[hr].ravel()
+    hcol = colmap[hc].ravel()
+    keep = (hrow >= 0) & (hcol >= 0)
+    sp_h, M_h = _scatter(np.concatenate([hrow[keep], [ns - 1]]), np.concatenate([hcol[keep], [ns - 1]]),
+                         np.concatenate([hsrc[keep], [nH * S]]), nH * S + 1, (nv, nv))
+    hess = ca.MX(sp_h, ca.mtimes(M_h, ca.vertcat(Hv, lam_f * d2phi_x)))
+
+    nlp = {"x": w, "f": f, "g": g}
+    opts = {
+        "grad_f": ca.Function("nlp_grad_f", [w, par], [f, grad_f]),
+        "jac_g": ca.Function("nlp_jac_g", [w, par], [g, jac_g]),
+        "hess_lag": ca.Function("nlp_hess_l", [w, par, lam_f, lam_g], [hess]),
+    }
+    return nlp, opts, how, n_path

@@ -1,0 +1,133 @@
+"""The collocation NLP assembled from per-interval kernels (hevoc._nlp_kernel) is CasADi's NLP.
+
+Its gradient, Jacobian and Hessian are checked against CasADi's algorithmic differentiation of
+the very same f and g at a random interior point (exact arithmetic up to rounding: 1e-9 relative
+to the largest entry), the compiled kernels against the virtual machine's, and the solutions
+against the transcription built from CasADi's derivatives of the mapped interval Function.
+"""
+
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+import pytest
+
+import hevoc
+import hevoc._nlp_kernel as nk
+from hevoc import collocation as col
+from hevoc import cycles
+from hevoc._ccompile import compile_functions
+
+
+def truck(n=300):
+    return hevoc.load_problem("refuse_truck", cycle=cycles.load("route1").head(n), mode="free")
+
+
+def ecocar():
+    return hevoc.load_problem("ecocar_phev", cycle="udds", mode="cs")
+
+
+def built(p, transcription, compile_kernels=False, intervals_per_step=1):
+    tr = col._Transcription(p, transcription, 3, intervals_per_step, 1)
+    u, z = col._initial_guess(p)
+    scale = col._objective_scale(p, u)
+    tr.n_defects = tr.S
+    nlp, opts, how, n_path = nk.nodal_nlp(tr, tr._interval_function(), scale, compile_kernels)
+    tr._bounds(n_path)
+    return tr, nlp, opts, how, n_path, tr.guess_from(u, z)
+
+
+def close(a, b, rel=1e-9):
+    a, b = np.asarray(ca.DM(a).full()), np.asarray(ca.DM(b).full())
+    assert a.shape == b.shape
+    assert np.max(np.abs(a - b)) <= rel * max(1.0, float(np.max(np.abs(b))))
+
+
+@pytest.mark.parametrize("case", ["truck-rk4", "truck-trapezoidal", "ecocar-trapezoidal", "ecocar-fine"])
+def test_kernel_derivatives_are_casadis(case):
+    name, kind = case.split("-")
+    p = truck() if name == "truck" else ecocar()
+    n = 2 if kind == "fine" else 1
+    tr, nlp, opts, _, n_path, x0 = built(p, "trapezoidal" if kind == "fine" else kind, intervals_per_step=n)
+    w, f, g = nlp["x"], nlp["f"], nlp["g"]
+    rng = np.random.default_rng(1)
+    # an interior point near the guess (the storage limits stay positive there)
+    x = x0 * (1 + 1e-3 * rng.standard_normal(x0.size))
+    lam_f, lam_g = 0.7, rng.standard_normal(g.numel())
+    par = ca.DM(0, 1)
+    ref_grad = ca.Function("rg", [w], [ca.gradient(f, w)])(x)
+    ref_jac = ca.Function("rj", [w], [ca.jacobian(g, w)])(x)
+    lag = lam_f * f + ca.dot(ca.DM(lam_g), g)
+    ref_hess = ca.Function("rh", [w], [ca.triu(ca.hessian(lag, w)[0])])(x)
+    fv, grad = opts["grad_f"](x, par)
+    gv, jac = opts["jac_g"](x, par)
+    hess = opts["hess_lag"](x, par, lam_f, lam_g)
+    close(grad, ref_grad)
+    close(jac, ref_jac)
+    close(hess, ref_hess)
+    close(fv, ca.Function("f", [w], [f])(x))
+    close(gv, ca.Function("g", [w], [g])(x))
+    # every row is one of: defect per interval, genset row per braking step, path row
+    assert g.numel() == tr.S + p.brake_steps.size + n_path
+    if name == "truck":
+        assert tr.ends_bind and 0 < n_path < 2 * tr.S  # redundant path rows dropped
+    else:
+        assert n_path == 0  # a constant V_oc: the storage limits do not depend on the SOE
+
+
+def test_compiled_kernels_evaluate_as_the_virtual_machine():
+    p = truck(200)
+    _, _, vm, how_vm, _, x0 = built(p, "rk4", compile_kernels=False)
+    _, _, cc, how, _, _ = built(p, "rk4", compile_kernels=True)
+    assert how_vm.startswith("virtual machine")
+    if how != "compiled":
+        pytest.skip(f"no compiled kernels on this machine: {how}")
+    lam_g = np.random.default_rng(2).standard_normal(cc["jac_g"].size1_out(0))
+    for key, args in (("grad_f", (x0, [])), ("jac_g", (x0, [])), ("hess_lag", (x0, [], 1.3, lam_g))):
+        for a, b in zip(cc[key](*args) if key != "hess_lag" else [cc[key](*args)],
+                        vm[key](*args) if key != "hess_lag" else [vm[key](*args)]):
+            close(a, b, rel=1e-12)
+
+
+def test_compile_functions_caches_by_code(tmp_path, monkeypatch):
+    monkeypatch.setenv("HEVOC_CACHE_DIR", str(tmp_path))
+    x = ca.SX.sym("x")
+    f = ca.Function("hevoc_test_cube", [x], [x**3 - 2 * x])
+    (g,), how = compile_functions([f], "test", with_jacobian=(0,))
+    if how != "compiled":
+        pytest.skip(how)
+    assert float(g(2.0)) == 4.0
+    assert float(ca.Function("d", [x], [ca.jacobian(g(x), x)])(2.0)) == pytest.approx(10.0)
+    assert len(list(tmp_path.glob("test_*.so"))) == 1
+    monkeypatch.setenv("HEVOC_COMPILE", "0")
+    (h,), how = compile_functions([f])
+    assert how == "virtual machine: HEVOC_COMPILE=0" and h is f
+
+
+@pytest.mark.parametrize("name", ["truck", "ecocar"])
+def test_kernel_and_graph_transcriptions_solve_alike(name, monkeypatch):
+    """The same optimum from both NLP assemblies (Ipopt tol 1e-10: 1e-8 relative in fuel)."""
+    p = truck(400) if name == "truck" else ecocar()
+    monkeypatch.setattr(nk, "COMPILE_FROM_INTERVALS", 1)
+    fast = hevoc.solve(p)
+    monkeypatch.setattr(col, "_NLP_KERNELS", False)
+    graph = hevoc.solve(p)
+    assert graph.scalars["nlp_kernel"] == "casadi graph"
+    assert fast.scalars["nlp_kernel"] in ("compiled", "virtual machine: no C compiler on the PATH")
+    assert fast.fuel_g == pytest.approx(graph.fuel_g, rel=1e-8)
+    assert np.max(np.abs(fast.table["zeta"] - graph.table["zeta"])) < 1e-6
+    lam = graph.table["lambda_g"].to_numpy()
+    assert np.max(np.abs(fast.table["lambda_g"].to_numpy() - lam)) < 1e-5 * np.max(np.abs(lam))
+
+
+def test_limits_bind_at_step_ends_only_when_monotone(tmp_path):
+    assert col._limits_bind_at_step_ends(truck(50))
+    # a terminal-voltage ceiling makes charging a full pack harder than a half-full one: the charge
+    # limit rises with zeta, so the four-row form (both ends of the step) is kept
+    text = (Path(__file__).parents[2] / "problems" / "refuse_truck.toml").read_text()
+    text = text.replace("[ultracapacitor]", "[ultracapacitor]\nterminal_voltage_max_V = 510.0", 1)
+    (tmp_path / "capped.toml").write_text(text)
+    capped = hevoc.load_problem(tmp_path / "capped.toml", cycle=cycles.load("route1").head(50), mode="free")
+    assert not col._limits_bind_at_step_ends(capped)
+    tr, nlp, _, _, n_path, _ = built(capped, "rk4")
+    assert not tr.ends_bind and n_path == 4 * tr.S
