@@ -24,7 +24,11 @@ search between the neighbours of the best candidate, and integrates the chosen a
 With ``clamp`` a candidate whose step leaves ``[zmin, zmax]`` is inadmissible (if none is
 admissible, the one that leaves least is taken); ``out_clamp`` marks the steps where the
 unconstrained choice would have left the bounds; ``out_cost`` is the running cost of each
-rollout (the sum of its arc costs).
+rollout (the sum of its arc costs). ``out_first`` is each rollout's first such step (``n`` if
+none) and ``out_side`` the bound it pressed on (+1 upper, -1 lower, 0 none). ``stop_after``
+ends a rollout early, for the contact search of PMP: 1 right after its first clamped step, 2
+at the first step after its first stretch on a bound (0: never); ``out_stop`` is the number of
+steps taken (``out_z`` and ``out_l`` are valid up to that index).
 """
 
 from __future__ import annotations
@@ -42,8 +46,8 @@ def make_rollout(arc, bounds, hx, hu, hbus, dbounds, check_bounds: bool):
     @njit(inline="always")
     def penalty(z, zref, zmin, zmax, n1, n2):
         if z < zref:
-            return 1.0 + ((zref - z) / (zref - zmin)) ** (2 * n1 + 1)
-        return 1.0 - ((z - zref) / (zmax - zref)) ** (2 * n2 + 1)
+            return 1.0 + ((zref - z) / max(zref - zmin, 1e-9)) ** (2 * n1 + 1)
+        return 1.0 - ((z - zref) / max(zmax - zref, 1e-9)) ** (2 * n2 + 1)
 
     @njit(inline="always")
     def evaluate(z, u, ld, lc, lo_i, hi_i, req, pbf, pbus, bm, gmin, t, h, exo, zmin, zmax, clamp):
@@ -64,7 +68,7 @@ def make_rollout(arc, bounds, hx, hu, hbus, dbounds, check_bounds: bool):
 
     @njit(parallel=True)
     def rollout(kind, par, z0, U, P_req, Pbf, P_bus, bmax, gmin, t, h, exo, zmin, zmax, spacing, lo, hi,
-                iters, ref_k, clamp, out_z, out_u, out_l, out_clamp, out_cost):
+                iters, ref_k, clamp, out_z, out_u, out_l, out_clamp, out_cost, stop_after, out_first, out_side, out_stop):
         B = par.shape[0]
         n = U.shape[0]
         C = U.shape[1]
@@ -74,6 +78,9 @@ def make_rollout(arc, bounds, hx, hu, hbus, dbounds, check_bounds: bool):
             integ = 0.0
             total = 0.0
             out_z[b, 0] = z
+            out_first[b] = n
+            out_side[b] = 0
+            out_stop[b] = n
             for j in range(n):
                 if kind == 0:
                     ld = lam
@@ -106,6 +113,7 @@ def make_rollout(arc, bounds, hx, hu, hbus, dbounds, check_bounds: bool):
                 arg = -1
                 free_best = math.inf
                 free_miss = 0.0
+                free_up = False
                 least = math.inf
                 arg_least = -1
                 for m in range(C):
@@ -117,6 +125,7 @@ def make_rollout(arc, bounds, hx, hu, hbus, dbounds, check_bounds: bool):
                     if Hf < free_best:
                         free_best = Hf
                         free_miss = miss
+                        free_up = z + d > zmax
                     if math.isfinite(Hf) and miss < least:
                         least = miss
                         arg_least = m
@@ -178,6 +187,9 @@ def make_rollout(arc, bounds, hx, hu, hbus, dbounds, check_bounds: bool):
                 d, ck, _f = arc(z, uk, bus, t[j], h[j], exo[j])
                 total += ck
                 out_clamp[b, j] = free_miss > 1e-12
+                if out_clamp[b, j] and out_first[b] == n:
+                    out_first[b] = j
+                    out_side[b] = 1 if free_up else -1
                 out_u[b, j] = uk
                 if kind == 0:
                     out_l[b, j] = lam
@@ -198,9 +210,18 @@ def make_rollout(arc, bounds, hx, hu, hbus, dbounds, check_bounds: bool):
                 else:
                     out_l[b, j] = ld if uk >= 0.0 else lc
                     lam = out_l[b, j]
+                if stop_after == 2 and out_first[b] < j and not out_clamp[b, j]:
+                    # the first stretch on a bound ended at step j - 1: stop at the state leaving it
+                    out_stop[b] = j
+                    break
                 z = z + d
                 out_z[b, j + 1] = z
-            out_l[b, n] = lam
+                if stop_after == 1 and out_first[b] == j:
+                    out_l[b, j + 1] = lam
+                    out_stop[b] = j + 1
+                    break
+            if out_stop[b] == n:
+                out_l[b, n] = lam
             out_cost[b] = total
 
     return rollout

@@ -28,13 +28,13 @@ State-dependent models (an ultracapacitor: V_oc = V_max sqrt(zeta)) run their ro
 compiled code (:mod:`hevoc._rollout_kernels`) and include the mixed constraint of the storage's
 SOE-dependent power limits in the co-state: where the control sits on ``P_min(zeta)`` or
 ``P_max(zeta)``, ``lambda' = -(H_zeta + H_u dP_lim/dzeta)`` (its multiplier is ``|dH/du|``).
-With a free final SOE they use *clamped arcs* (:func:`_solve_clamped_arcs`): a control that
-would leave the SOE bounds is inadmissible, each arc's co-state minimises the cost to ``tf``
-with that co-state continued, and a new arc starts where the trajectory leaves a bound. This is
-a heuristic for the jump conditions, not their solution: on the refuse truck, where braking
-fills the small pack whatever the co-state, it ends 0.7-7.5 % above DP on the routes and can run the pack empty
-before a climb that needs it (the trajectory is then reported as leaving the bounds); without
-contacts it meets collocation to 1e-6.
+With a free final SOE their state constraints are solved by *contact arcs*
+(:func:`_solve_contact_arcs`): from each contact on, the co-states are classed by the bound their
+(clamped) trajectory presses on first, the class boundaries found by batched bisection, and the
+arc's co-state is the terminal condition's root among the contact-free ones, or the boundary
+whose trajectory makes the earlier contact. On the refuse truck, where braking fills the small
+pack and the optimum empties it just before (the co-state jumps at both contacts), this meets
+collocation within 0.05 % on the five cycles (results/refuse_truck/summary.md).
 """
 
 from __future__ import annotations
@@ -97,9 +97,10 @@ class _Model:
             steps = np.repeat(np.arange(problem.n_steps)[:, None], self.U.shape[1], axis=1)
             self.d, self.c = self.arcs(np.full(self.U.shape, problem.zeta_initial), self.U, steps)
 
-    def compiled_rollout(self, k0, k1, z0, par, kind=0, clamp=False, ref_k=None, iterations=24):
+    def compiled_rollout(self, k0, k1, z0, par, kind=0, clamp=False, ref_k=None, iterations=24, stop_after=0):
         """Rollouts over steps k0..k1-1 in compiled code (:mod:`hevoc._rollout_kernels`) for the
-        strategies in the rows of ``par``: zeta (B, n+1), u (B, n), lambda (B, n+1), clamped (B, n)."""
+        strategies in the rows of ``par``: zeta (B, n+1), u (B, n), lambda (B, n+1), clamped (B, n).
+        ``self.last_cost``, ``last_first``, ``last_side``, ``last_stop``: see the kernel's notes."""
         from ._rollout_kernels import cached_rollout
 
         p = self.p
@@ -112,13 +113,16 @@ class _Model:
         out_l = np.empty((B, n + 1))
         out_c = np.zeros((B, n), dtype=np.bool_)
         self.last_cost = np.empty(B)
+        self.last_first = np.empty(B, dtype=np.int64)
+        self.last_side = np.empty(B, dtype=np.int64)
+        self.last_stop = np.empty(B, dtype=np.int64)
         ref = np.zeros(n) if ref_k is None else np.ascontiguousarray(ref_k[sl], dtype=float)
         roll(int(kind), par, float(z0), np.ascontiguousarray(self.U[sl]), p.P_req_W[sl], p.P_brake_fixed_W[sl],
              p.P_bus_W[sl], p.brake_max_W[sl], float(p.model.genset.power_min_W), p.t_s[sl], p.h_s[sl],
              np.ascontiguousarray(self.exo[:, sl].T), float(p.zeta_min), float(p.zeta_max),
              np.ascontiguousarray(self.spacing[sl]), np.ascontiguousarray(self.lo[sl]),
              np.ascontiguousarray(self.hi[sl]), int(iterations), ref, bool(clamp), out_z, out_u, out_l, out_c,
-             self.last_cost)
+             self.last_cost, int(stop_after), self.last_first, self.last_side, self.last_stop)
         return out_z, out_u, out_l, out_c
 
     def arcs(self, z, u, steps):
@@ -255,79 +259,134 @@ def _root(fun, guess, what, tol, budget=80, scale=1.0):
     return root, evals + n
 
 
-#: co-state candidates per round of the batched search of the clamped arcs, and the rounds (the
-#: bracket shrinks by (points - 1) / 2 per round: 4**12 ~ 1.7e7)
-_SEARCH_POINTS = 9
-_SEARCH_ROUNDS = 12
-#: half-width of the local co-state search of an arc, relative to the previous arc's co-state
-_LOCAL_SPAN = 0.08
+#: co-state candidates per round of the batched bisections of the contact search (a multiple of
+#: the two cores), and their tolerance relative to the co-state
+_CONTACT_POINTS = 8
+_CONTACT_TOL = 1e-8
+#: half-width of the first bracket of an arc's co-state, relative to the last arc's co-state
+_CONTACT_SPAN = 0.08
+#: bracket expansions (doubling) before a class of trajectories is declared absent
+_EXPANSIONS = 40
 
 
-def _solve_clamped_arcs(p, mdl, lam_est):
-    """Free final SOE on a state-dependent model: PMP arcs with the state constraint as a control
-    constraint, each arc's co-state chosen by minimising the cost to the end.
+def _solve_contact_arcs(p, mdl, lam_est, residual):
+    """State-constrained PMP on a state-dependent model: arcs between contacts with the SOE bounds.
 
-    Every rollout keeps the SOE within its bounds (a control that would leave them is
-    inadmissible at that step: the brakes take the regeneration a full storage cannot). From
-    the current point, the co-state ``lambda`` (evolving by ``lambda' = -dH/dzeta``) that minimises
-    the running cost to ``tf`` plus the terminal cost is found by a batched search; its
-    trajectory is kept through its first stretch on a bound, where the optimal co-state jumps, and
-    the search restarts where it leaves the bound (locally, around the co-state reached there). The last arc meets ``lambda(tf) = dphi/dzeta``
-    (4.78) to the search's precision: the minimum over a free ``lambda`` is that condition.
-    Returns zeta, u, lambda (cost units), the touching steps and the rollout count.
+    From the current point (the start, or where the last arc left a bound) every co-state
+    ``lambda`` (continued by ``lambda' = -dH/dzeta``) gives one trajectory, clamped to the bounds;
+    its class is the bound it presses on first (upper, lower, or none before ``tf``). A more
+    negative co-state stores more at every step, so the classes are ordered in ``lambda``: upper
+    first, none, lower first. Batched bisections find their boundaries to 1e-8 of ``|lambda|``:
+
+    - if some co-states reach ``tf`` without a contact, the arc's co-state meets the terminal
+      condition ``residual(zeta(tf), lambda(tf)) = 0`` among them (the last arc), or else is the
+      end of that class nearest the root (the trajectory touches the bound; a new arc starts at
+      the touching point);
+    - otherwise the boundary co-state touches both bounds in the limit, and the optimal trajectory
+      takes the earlier contact: the trajectory of that side is kept through its first stretch on
+      the bound (the pack full while the brakes take the rest, or empty while the genset carries
+      the load), and a new arc starts where it leaves the bound.
+
+    This is the taut-string construction of the one-dimensional state-constrained optimum
+    carried over to a co-state that evolves: the co-state is continuous along each arc and jumps
+    only at contacts. Returns zeta, u, lambda (cost units), the contact steps and the rollouts.
     """
     N = p.n_steps
-    term = p.functions()["terminal"]
     zeta = np.empty(N + 1)
     lam = np.empty(N + 1)
     u = np.empty(N)
     zeta[0] = p.zeta_initial
-    k0, z0 = 0, p.zeta_initial
-    guess = lam_est
-    touches, rollouts = [], 0
-    width0 = max(abs(lam_est), 1e-9)
-    while k0 < N:
-        def total(lams):
-            zs, _, _, _ = mdl.compiled_rollout(k0, N, z0, np.column_stack([lams, np.ones(lams.size)]), clamp=True)
-            return mdl.last_cost + np.asarray(term(zs[:, -1].reshape(1, -1))).ravel()
+    k0, z0, guess = 0, p.zeta_initial, lam_est
+    scale = max(abs(lam_est), 1e-9)
+    tol = _CONTACT_TOL * scale
+    touches = []
+    count = [0]
 
-        # the co-state of the next arc lies near the last one's (a jump at a contact is a fraction
-        # of it): search locally, widening if the minimum sits at an end of the bracket
-        span0 = _LOCAL_SPAN * max(abs(guess), 1e-9 * width0)
-        a, b = guess - span0, guess + span0
-        for _ in range(_SEARCH_ROUNDS + 6):
-            cands = np.linspace(a, b, _SEARCH_POINTS)
-            J = total(cands)
-            rollouts += cands.size
-            m = int(np.argmin(J))
-            if m == 0 or m == cands.size - 1:  # the minimum is at an end: move the bracket there
-                span = b - a
-                a, b = (a - span, a + 0.25 * span) if m == 0 else (b - 0.25 * span, b + span)
-                continue
-            a, b = cands[m - 1], cands[m + 1]
-            if b - a <= 1e-6 * width0:
+    def run(k0, z0, lams, stop):
+        lams = np.atleast_1d(np.asarray(lams, dtype=float))
+        zs, us, ls, _ = mdl.compiled_rollout(k0, N, z0, np.column_stack([lams, np.ones(lams.size)]),
+                                             clamp=True, stop_after=stop)
+        count[0] += lams.size
+        return -mdl.last_side.copy(), zs, us, ls, mdl.last_first.copy(), mdl.last_stop.copy()
+
+    def classes(k0, z0, lams):
+        return run(k0, z0, lams, 1)[0]
+
+    def bisect(l, r, test):
+        """Shrink [l, r] (test False at l, True at r, monotone) to the switch, batched."""
+        while r - l > tol:
+            cands = np.linspace(l, r, _CONTACT_POINTS + 2)[1:-1]
+            t = test(cands)
+            i = int(np.argmax(t)) if t.any() else cands.size
+            l, r = (cands[i - 1] if i > 0 else l), (cands[i] if i < cands.size else r)
+        return l, r
+
+    def keep(k0, zs, us, ls, n):
+        zeta[k0:k0 + n + 1] = zs[:n + 1]
+        u[k0:k0 + n] = us[:n]
+        lam[k0:k0 + n + 1] = ls[:n + 1]
+
+    while k0 < N:
+        span = _CONTACT_SPAN * max(abs(guess), 1e-2 * scale)
+        lo, hi = guess - span, guess + span
+        c_lo, c_hi = classes(k0, z0, [lo, hi])
+        for i in range(_EXPANSIONS):
+            if c_lo == -1:
                 break
-        best = 0.5 * (a + b)
-        zs, us, ls, cl = (x[0] for x in mdl.compiled_rollout(
-            k0, N, z0, np.array([[best, 1.0]]), clamp=True))
-        rollouts += 1
-        hit = np.flatnonzero(cl)
-        if hit.size == 0:
-            zeta[k0:] = zs
-            u[k0:] = us
-            lam[k0:] = ls
+            lo -= span * 2.0**i
+            c_lo = classes(k0, z0, [lo])[0]
+        for i in range(_EXPANSIONS):
+            if c_hi == 1:
+                break
+            hi += span * 2.0**i
+            c_hi = classes(k0, z0, [hi])[0]
+        # the upper-first class ends at a, the lower-first class starts at b
+        a_l, a_r = bisect(lo, hi, lambda c: classes(k0, z0, c) >= 0) if c_lo == -1 else (lo, lo)
+        c_ar = classes(k0, z0, [a_r])[0]
+        if c_ar == 0 or c_lo != -1:
+            b_l, b_r = bisect(a_r, hi, lambda c: classes(k0, z0, c) >= 1) if c_hi == 1 else (hi, hi)
+            _, za, ua, la, _, _ = run(k0, z0, [a_r], 0)
+            _, zb, ub, lb, _, _ = run(k0, z0, [b_l], 0)
+            ra = residual(za[0, -1], la[0, -1])
+            rb = residual(zb[0, -1], lb[0, -1])
+            if ra >= 0.0 or rb <= 0.0:
+                # the terminal condition lies beyond the contact-free co-states: touch the bound
+                zs, us, ls = (za, ua, la) if ra >= 0.0 else (zb, ub, lb)
+                # the touching point; where the trajectory runs along the bound, the end of that run
+                z_arc = zs[0, 1:] if ra >= 0.0 else -zs[0, 1:]
+                j = int(np.argmax(z_arc))
+                while j + 1 < z_arc.size and z_arc[j + 1] >= z_arc[j] - 1e-12:
+                    j += 1
+                j += 1
+                keep(k0, zs[0], us[0], ls[0], j)
+                touches.append(k0 + j)
+                k0, z0, guess = k0 + j, float(zs[0, j]), float(ls[0, j])
+                continue
+
+            def right_of_root(c):
+                _, zs, _, ls, _, stop = run(k0, z0, c, 0)
+                r = np.array([residual(zs[i, -1], ls[i, -1]) for i in range(c.size)])
+                return (r >= 0.0) | (stop < N - k0)
+
+            l, r = bisect(a_r, b_l, right_of_root)
+            _, zs, us, ls, _, _ = run(k0, z0, [0.5 * (l + r)], 0)
+            keep(k0, zs[0], us[0], ls[0], N - k0)
             break
-        first = int(hit[0])
-        after = np.flatnonzero(~cl[first:])
-        # keep the arc through its first stretch on a bound: the next arc starts where it leaves it
-        end = first + (int(after[0]) if after.size else cl.size - first)
-        kt = k0 + end
-        zeta[k0:kt + 1] = zs[:end + 1]
-        u[k0:kt] = us[:end]
-        lam[k0:kt + 1] = ls[:end + 1]
-        touches.append(k0 + first)
-        k0, z0, guess = kt, float(zs[end]), float(ls[end])
-    return zeta, u, lam, touches, rollouts
+        # no contact-free co-state: the boundary one touches both bounds; take the earlier contact
+        _, zu, uu, lu, fu, su = run(k0, z0, [a_l], 2)
+        _, zl, ul, ll, fl, sl = run(k0, z0, [a_r], 2)
+        if fl[0] < fu[0]:
+            zs, us, ls, n = zl[0], ul[0], ll[0], int(sl[0])
+            touches.append(k0 + int(fl[0]))
+        else:
+            zs, us, ls, n = zu[0], uu[0], lu[0], int(su[0])
+            touches.append(k0 + int(fu[0]))
+        keep(k0, zs, us, ls, n)
+        k0, z0, guess = k0 + n, float(zs[n]), float(ls[n])
+        if len(touches) > 2 * N:
+            raise SolverError("PMP: the contact search does not advance", status="touch_loop", iterations=count[0])
+    lam[N] = lam[N] if np.isfinite(lam[N]) else lam[N - 1]
+    return zeta, u, lam, touches, count[0]
 
 
 def solve_pmp(problem, *, grid_control: int = 201, tol_soe: float = 1e-10):
@@ -398,10 +457,12 @@ def solve_pmp(problem, *, grid_control: int = 201, tol_soe: float = 1e-10):
     lam_est = float(np.median(-Lp[inner] / fp[inner])) if inner.any() else -1.0
 
     if mdl.compiled and not fixed:
-        zeta, u, lam, touches, evals = _solve_clamped_arcs(p, mdl, lam_est)
+        def residual(zf_, lf_):
+            return lf_ - float(dphi_fn(zf_))
+        zeta, u, lam, touches, evals = _solve_contact_arcs(p, mdl, lam_est, residual)
         grams = p.formulation.grams_per_unit(p)
-        # the heuristic can empty the storage before a demand only it can meet: then the trajectory
-        # leaves the SOE bounds (reported, not hidden: success False)
+        # every rollout is clamped to the SOE bounds; a trajectory outside them (a model that cannot
+        # be kept inside, e.g. a demand only the storage can meet) is reported, not hidden
         inside = bool(np.all(np.isfinite(zeta)) and zeta.min() >= p.zeta_min - 1e-6 and zeta.max() <= p.zeta_max + 1e-6)
         return build_solution(
             p, "pmp", zeta, u, lam * grams, P_brake_W=p.brake_W(u),
@@ -409,7 +470,7 @@ def solve_pmp(problem, *, grid_control: int = 201, tol_soe: float = 1e-10):
             iterations=evals, transcription_s=0.0, solve_s=time.perf_counter() - t0,
             extra={"grid_control": M, "arcs": len(touches) + 1, "touch_steps": touches,
                    "shooting_evaluations": evals, "costate_constant": bool(mdl.costate_constant),
-                   "state_constraints": "clamped arcs"},
+                   "state_constraints": "contact arcs"},
         )
 
     # -- arcs, forward ----------------------------------------------------------------------

@@ -26,7 +26,29 @@ def approach():
     """The first 240 s of the Approach: a stop at a traffic light fills the pack (zeta_max), and
     the hard braking charges at the current limit (a mixed constraint P >= P_min(zeta))."""
     p = hevoc.load_problem("refuse_truck", cycle=cycles.load("approach").head(240), mode="free")
-    return p, {m: hevoc.solve(p, method=m) for m in ("collocation", "dp")}
+    return p, {m: hevoc.solve(p, method=m) for m in ("collocation", "dp", "pmp")}
+
+
+@pytest.mark.parametrize("name, steps", [("approach", 240), ("route3", 600)])
+def test_pmp_with_contacts_meets_collocation(name, steps, approach):
+    """Contacts with both SOE bounds (the pack emptied before a braking that fills it): PMP's
+    contact arcs give the constrained optimum. Tolerance 1e-4: PMP's arcs are the 4-substep RK4
+    the re-evaluation uses, collocation's the 2-substep one (1e-6 relative apart here); the
+    earlier single-co-state arcs were 0.57 % and 0.80 % above on these two cases."""
+    if name == "approach":
+        p, s = approach
+        col, pm = s["collocation"], s["pmp"]
+    else:
+        p = hevoc.load_problem("refuse_truck", cycle=cycles.load(name).head(steps), mode="free")
+        col, pm = hevoc.solve(p), hevoc.solve(p, method="pmp")
+    assert pm.success and pm.scalars["state_constraints"] == "contact arcs"
+    assert pm.scalars["arcs"] >= 3  # the co-state jumps at the contacts
+    assert pm.fuel_corrected_g == pytest.approx(col.fuel_corrected_g, rel=1e-4)
+    z = pm.table["zeta"].to_numpy()
+    assert z.min() >= p.zeta_min - 1e-9 and z.max() <= p.zeta_max + 1e-9
+    rep = hevoc.costate_report(p, col, pm)
+    check = rep.checks.set_index("check").loc["PMP co-state within 2 % of collocation (no bound active)"]
+    assert check["applicable"] and check["passed"], check["detail"]
 
 
 def test_collocation_dp_and_pmp_agree_without_contacts(route):
