@@ -12,7 +12,7 @@ For each cycle (UDDS, HWFET, US06) and mode (cs, cd) it runs ``hevoc.compare`` a
 ``results/ecocar/environment.md`` with the software versions and the machine. The same for the
 refuse truck (issue 5) on its five cycles, mode free (SOE-corrected fuel), in
 ``results/refuse_truck/<cycle>_free/`` with ``results/refuse_truck/summary.md`` (the Table 4.9
-figures next to the seed's). About 1 min for the EcoCAR, 8 min for the truck (PMP's arcs).
+figures next to the seed's). About 1 min for the EcoCAR, 14 min for the truck (PMP's contact arcs).
 """
 
 from __future__ import annotations
