@@ -3,8 +3,12 @@
 :func:`compile_functions` writes the given SX Functions into one C file with
 ``casadi.CodeGenerator``, compiles it to a shared library with the C compiler (``$CC``, else
 ``cc``/``gcc``/``clang`` on the PATH) and loads each Function back with ``casadi.external``.
-The library is cached under ``$HEVOC_CACHE_DIR`` (default ``~/.cache/hevoc``) by the SHA-256 of
-the generated code and the compiler command, so one model is compiled once per machine.
+The library is cached under ``$HEVOC_CACHE_DIR`` (default ``~/.cache/hevoc``, created private to
+the user) by the SHA-256 of the generated code, the compiler command, the platform and the
+CasADi version, so one model is compiled once per machine; a library not owned by the user, or
+writable by others, is not loaded; one that fails to load is deleted. Nothing is evicted: each
+distinct model leaves one small library (tens of kB) there. The loaded Functions carry the
+first derivatives given by ``with_jacobian`` only.
 
 The compiled Functions evaluate the same expression graphs as the originals (CasADi generates
 the code from them; nothing is re-derived). Without a C compiler, or if compiling fails, the
@@ -26,6 +30,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+import platform
 import shutil
 import subprocess
 import tempfile
@@ -37,6 +42,7 @@ __all__ = ["compile_functions", "cache_dir"]
 
 _FLAGS = ("-O2", "-shared", "-fPIC")
 _LOADED: dict[str, list] = {}
+_FAILED: dict[str, str] = {}
 
 
 def cache_dir() -> Path:
@@ -80,6 +86,45 @@ def compile_functions(functions, tag: str = "hevoc", with_jacobian=()):
     cc = _compiler()
     if cc is None:
         return functions, "virtual machine: no C compiler on the PATH"
+    code, key = _source(functions, cc, with_jacobian)
+    if key in _LOADED:
+        return _LOADED[key], "compiled"
+    if key in _FAILED:
+        return functions, _FAILED[key]
+    folder = cache_dir()
+    lib = library_path(key, tag)
+    if lib.exists() and not _owned(lib):
+        return functions, _fail(key, f"virtual machine: {lib} is not this user's (not loaded)")
+    if not lib.exists():
+        try:
+            folder.mkdir(mode=0o700, parents=True, exist_ok=True)
+            with tempfile.TemporaryDirectory(dir=folder) as tmp:
+                src = Path(tmp, "k.c")
+                src.write_text(code)
+                out = Path(tmp, "k.so")
+                run = subprocess.run([cc, *_FLAGS, str(src), "-o", str(out), "-lm"],
+                                     capture_output=True, text=True, timeout=600)
+                if run.returncode != 0:
+                    return functions, _fail(key, f"virtual machine: {Path(cc).name} failed "
+                                                 f"({run.stderr.strip()[:200]})")
+                os.replace(out, lib)  # atomic: concurrent processes never load a partial file
+        except (OSError, subprocess.SubprocessError) as exc:
+            return functions, _fail(key, f"virtual machine: compiling failed ({exc})")
+    try:
+        loaded = [ca.external(f.name(), str(lib)) for f in functions]
+    except RuntimeError as exc:
+        # a damaged or foreign library: drop it (the next process compiles it again)
+        try:
+            lib.unlink()
+        except OSError:
+            pass
+        return functions, _fail(key, f"virtual machine: loading {lib.name} failed ({str(exc).strip()[:200]})")
+    _LOADED[key] = loaded
+    return loaded, "compiled"
+
+
+def _source(functions, cc, with_jacobian=()):
+    """The C code of the library and its cache key."""
     with tempfile.TemporaryDirectory() as tmp:
         cg = ca.CodeGenerator("hevoc_kernel.c", {"with_header": False})
         for i, f in enumerate(functions):
@@ -88,25 +133,22 @@ def compile_functions(functions, tag: str = "hevoc", with_jacobian=()):
                 cg.add(f.jacobian())
         cg.generate(tmp + os.sep)
         code = Path(tmp, "hevoc_kernel.c").read_text()
-    key = hashlib.sha256((code + "\0" + cc + " ".join(_FLAGS)).encode()).hexdigest()[:24]
-    if key in _LOADED:
-        return _LOADED[key], "compiled"
-    folder = cache_dir()
-    lib = folder / f"{tag}_{key}.so"
-    if not lib.exists():
-        try:
-            folder.mkdir(parents=True, exist_ok=True)
-            with tempfile.TemporaryDirectory(dir=folder) as tmp:
-                src = Path(tmp, "k.c")
-                src.write_text(code)
-                out = Path(tmp, "k.so")
-                run = subprocess.run([cc, *_FLAGS, str(src), "-o", str(out), "-lm"],
-                                     capture_output=True, text=True, timeout=600)
-                if run.returncode != 0:
-                    return functions, f"virtual machine: {Path(cc).name} failed ({run.stderr.strip()[:200]})"
-                os.replace(out, lib)  # atomic: concurrent processes never load a partial file
-        except (OSError, subprocess.SubprocessError) as exc:
-            return functions, f"virtual machine: compiling failed ({exc})"
-    loaded = [ca.external(f.name(), str(lib)) for f in functions]
-    _LOADED[key] = loaded
-    return loaded, "compiled"
+    # the library depends on the code, the compiler, the platform and CasADi's runtime it links to
+    stamp = "\0".join([code, cc, " ".join(_FLAGS), platform.machine(), platform.system(), ca.__version__])
+    return code, hashlib.sha256(stamp.encode()).hexdigest()[:24]
+
+
+def library_path(key: str, tag: str) -> Path:
+    """Where the library of cache key ``key`` lives."""
+    return cache_dir() / f"{tag}_{key}.so"
+
+
+def _owned(path: Path) -> bool:
+    """True if ``path`` belongs to this user and only they can write it (it is loaded as code)."""
+    st = path.stat()
+    return (not hasattr(os, "getuid") or st.st_uid == os.getuid()) and not st.st_mode & 0o022
+
+
+def _fail(key: str, reason: str) -> str:
+    _FAILED[key] = reason  # not retried in this process
+    return reason

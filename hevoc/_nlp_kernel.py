@@ -16,8 +16,8 @@ a node) into the global gradient, Jacobian and Hessian by constant sparse matric
 receives these as ``grad_f``, ``jac_g`` and ``hess_lag``. This is the same NLP CasADi derives from
 the mapped interval Function (the tests compare both), without the generic sweeps of its
 algorithmic differentiation over the whole mesh; with a C compiler on the machine the kernels are
-compiled (:mod:`hevoc._ccompile`), which makes one evaluation of the Hessian on the refuse
-truck's 31,200-step shift ~10 times faster than CasADi's graph.
+compiled (:mod:`hevoc._ccompile`; the compiled value kernel carries first derivatives only, which
+is all CasADi's Ipopt interface asks of it once the three derivative Functions are given).
 """
 
 from __future__ import annotations
@@ -78,7 +78,7 @@ def _scatter(rows, cols, src, n_src, shape):
 
 
 def nodal_nlp(tr, f_int, objective_scale, compile_kernels: bool | None = None):
-    """``(nlp, nlpsol options, how, number of path rows)`` for the nodal transcription ``tr`` (one step per interval or
+    """``(nlp, nlpsol options, how, number of path rows, which path rows are kept)`` for the nodal transcription ``tr`` (one step per interval or
     finer, not coarser) with interval Function ``f_int``.
 
     The variables and constraint rows are ordered as in ``_Transcription.build``: ``x`` (SOE at
@@ -200,4 +200,4 @@ def nodal_nlp(tr, f_int, objective_scale, compile_kernels: bool | None = None):
         "jac_g": ca.Function("nlp_jac_g", [w, par], [g, jac_g]),
         "hess_lag": ca.Function("nlp_hess_l", [w, par, lam_f, lam_g], [hess]),
     }
-    return nlp, opts, how, n_path
+    return nlp, opts, how, n_path, flat

@@ -69,6 +69,7 @@ analytic co-state (constant for a constant V_oc, ``dphi/dzeta`` at ``tf``).
 
 from __future__ import annotations
 
+import hashlib
 import time
 
 import casadi as ca
@@ -188,6 +189,10 @@ def _limits_bind_at_step_ends(problem, samples: int = 1001) -> bool:
     (zeta rising) then meets its tightest limit at the step's start, a discharge at its end."""
     z = np.linspace(problem.zeta_min, problem.zeta_max, samples)
     lo, hi = (np.asarray(v).ravel() for v in problem.mapped("power_bounds", samples)(row(z)))
+    # the argument also needs a charge limit <= 0 <= the discharge limit (a positive power
+    # discharges, so zeta falls over the step) and finite limits
+    if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi)) and np.all(lo <= 0) and np.all(hi >= 0)):
+        return False
     tol = 1e-9 * max(1.0, float(np.max(np.abs(hi))), float(np.max(np.abs(lo))))
     return bool(np.all(np.diff(lo) <= tol) and np.all(np.diff(hi) >= -tol))
 
@@ -357,8 +362,10 @@ class _Transcription:
         if self.nodal and self.A is None and _NLP_KERNELS:
             from ._nlp_kernel import nodal_nlp
 
-            nlp, self.nlpsol_options, self.kernel, n_path = nodal_nlp(self, f_int, objective_scale)
+            nlp, self.nlpsol_options, self.kernel, n_path, kept = nodal_nlp(self, f_int, objective_scale)
             self.n_defects = self.S
+            # which path rows exist depends on the step bounds: part of what a warm start must match
+            self.signature = self.signature + (hashlib.sha1(np.packbits(kept).tobytes()).hexdigest(),)
             return (nlp,) + self._bounds(n_path)
         F = f_int.map(self.S, *_MAP_MODE)
         # the objective through a cost-only copy of the interval Function: its gradient then does

@@ -314,7 +314,9 @@ def _solve_contact_arcs(p, mdl, lam_est, residual):
 
     def bisect(l, r, test):
         """Shrink [l, r] (test False at l, True at r, monotone) to the switch, batched."""
-        while r - l > tol:
+        for _ in range(200):  # (a bracket of 1e300 shrinks to 1e-16 in 200 rounds of 9)
+            if r - l <= max(tol, 16 * np.finfo(float).eps * max(abs(l), abs(r))):
+                break
             cands = np.linspace(l, r, _CONTACT_POINTS + 2)[1:-1]
             t = test(cands)
             i = int(np.argmax(t)) if t.any() else cands.size
@@ -343,7 +345,7 @@ def _solve_contact_arcs(p, mdl, lam_est, residual):
         # the upper-first class ends at a, the lower-first class starts at b
         a_l, a_r = bisect(lo, hi, lambda c: classes(k0, z0, c) >= 0) if c_lo == -1 else (lo, lo)
         c_ar = classes(k0, z0, [a_r])[0]
-        if c_ar == 0 or c_lo != -1:
+        if c_ar == 0:
             b_l, b_r = bisect(a_r, hi, lambda c: classes(k0, z0, c) >= 1) if c_hi == 1 else (hi, hi)
             _, za, ua, la, _, _ = run(k0, z0, [a_r], 0)
             _, zb, ub, lb, _, _ = run(k0, z0, [b_l], 0)
@@ -364,23 +366,31 @@ def _solve_contact_arcs(p, mdl, lam_est, residual):
                 continue
 
             def right_of_root(c):
-                _, zs, _, ls, _, stop = run(k0, z0, c, 0)
+                cls, zs, _, ls, _, _ = run(k0, z0, c, 0)
                 r = np.array([residual(zs[i, -1], ls[i, -1]) for i in range(c.size)])
-                return (r >= 0.0) | (stop < N - k0)
+                return ((cls == 0) & (r >= 0.0)) | (cls == 1)
 
             l, r = bisect(a_r, b_l, right_of_root)
             _, zs, us, ls, _, _ = run(k0, z0, [0.5 * (l + r)], 0)
             keep(k0, zs[0], us[0], ls[0], N - k0)
             break
-        # no contact-free co-state: the boundary one touches both bounds; take the earlier contact
-        _, zu, uu, lu, fu, su = run(k0, z0, [a_l], 2)
-        _, zl, ul, ll, fl, sl = run(k0, z0, [a_r], 2)
-        if fl[0] < fu[0]:
-            zs, us, ls, n = zl[0], ul[0], ll[0], int(sl[0])
-            touches.append(k0 + int(fl[0]))
+        if c_ar == 1 and c_lo == -1:
+            # no contact-free co-state: the boundary one touches both bounds; take the earlier contact
+            _, zu, uu, lu, fu, su = run(k0, z0, [a_l], 2)
+            _, zl, ul, ll, fl, sl = run(k0, z0, [a_r], 2)
+            if fl[0] < fu[0]:
+                zs, us, ls, n = zl[0], ul[0], ll[0], int(sl[0])
+                touches.append(k0 + int(fl[0]))
+            else:
+                zs, us, ls, n = zu[0], uu[0], lu[0], int(su[0])
+                touches.append(k0 + int(fu[0]))
         else:
-            zs, us, ls, n = zu[0], uu[0], lu[0], int(su[0])
-            touches.append(k0 + int(fu[0]))
+            # every co-state tried presses the same bound first (the storage alone cannot keep the
+            # trajectory off it, e.g. a demand above the genset's limit): the one that presses last
+            # (a_r: the most negative tried for the lower bound, the least negative for the upper)
+            _, zs, us, ls, f1, s1 = run(k0, z0, [a_r], 2)
+            zs, us, ls, n = zs[0], us[0], ls[0], int(s1[0])
+            touches.append(k0 + int(f1[0]))
         keep(k0, zs, us, ls, n)
         k0, z0, guess = k0 + n, float(zs[n]), float(ls[n])
         if len(touches) > 2 * N:

@@ -32,7 +32,7 @@ def built(p, transcription, compile_kernels=False, intervals_per_step=1):
     u, z = col._initial_guess(p)
     scale = col._objective_scale(p, u)
     tr.n_defects = tr.S
-    nlp, opts, how, n_path = nk.nodal_nlp(tr, tr._interval_function(), scale, compile_kernels)
+    nlp, opts, how, n_path, _ = nk.nodal_nlp(tr, tr._interval_function(), scale, compile_kernels)
     tr._bounds(n_path)
     return tr, nlp, opts, how, n_path, tr.guess_from(u, z)
 
@@ -113,7 +113,7 @@ def test_kernel_and_graph_transcriptions_solve_alike(name, monkeypatch):
     monkeypatch.setattr(col, "_NLP_KERNELS", False)
     graph = hevoc.solve(p)
     assert graph.scalars["nlp_kernel"] == "casadi graph"
-    assert fast.scalars["nlp_kernel"] in ("compiled", "virtual machine: no C compiler on the PATH")
+    assert fast.scalars["nlp_kernel"] == "compiled" or fast.scalars["nlp_kernel"].startswith("virtual machine")
     assert fast.fuel_g == pytest.approx(graph.fuel_g, rel=1e-8)
     assert np.max(np.abs(fast.table["zeta"] - graph.table["zeta"])) < 1e-6
     lam = graph.table["lambda_g"].to_numpy()
@@ -131,3 +131,31 @@ def test_limits_bind_at_step_ends_only_when_monotone(tmp_path):
     assert not col._limits_bind_at_step_ends(capped)
     tr, nlp, _, _, n_path, _ = built(capped, "rk4")
     assert not tr.ends_bind and n_path == 4 * tr.S
+
+
+def test_warm_start_from_a_problem_with_other_path_rows(monkeypatch):
+    """Which path rows exist depends on the step bounds: a warm start from a problem whose rows
+    differ takes the primal values only (the multipliers would not line up)."""
+    monkeypatch.setattr(nk, "COMPILE_FROM_INTERVALS", 10**9)
+    cyc = cycles.load("route1").head(200)
+    a = hevoc.solve(hevoc.load_problem("refuse_truck", cycle=cyc, mode="free"))
+    q = hevoc.load_problem("refuse_truck", cycle=cyc, mode="free", zeta_min=0.35)
+    b = hevoc.solve(q, warm_start=a)
+    assert b.success
+    assert b.fuel_corrected_g == pytest.approx(hevoc.solve(q).fuel_corrected_g, rel=1e-8)
+
+
+def test_a_damaged_cached_library_is_dropped(tmp_path, monkeypatch):
+    import hevoc._ccompile as cc
+
+    monkeypatch.setenv("HEVOC_CACHE_DIR", str(tmp_path))
+    x = ca.SX.sym("x")
+    f = ca.Function("hevoc_test_damaged", [x], [3 * x])
+    compiler = cc._compiler()
+    if compiler is None:
+        pytest.skip("no C compiler")
+    _, key = cc._source([f], compiler)
+    lib = cc.library_path(key, "dmg")
+    lib.write_bytes(b"not a library")  # (never loaded in this process before)
+    (h,), how = compile_functions([f], "dmg")
+    assert how.startswith("virtual machine: loading") and h is f and not lib.exists()
