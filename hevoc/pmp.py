@@ -28,7 +28,7 @@ State-dependent models (an ultracapacitor: V_oc = V_max sqrt(zeta)) run their ro
 compiled code (:mod:`hevoc._rollout_kernels`) and include the mixed constraint of the storage's
 SOE-dependent power limits in the co-state: where the control sits on ``P_min(zeta)`` or
 ``P_max(zeta)``, ``lambda' = -(H_zeta + H_u dP_lim/dzeta)`` (its multiplier is ``|dH/du|``).
-With a free final SOE their state constraints are solved by *contact arcs*
+Their state constraints are solved by *contact arcs*
 (:func:`_solve_contact_arcs`): from each contact on, the co-states are classed by the bound their
 (clamped) trajectory presses on first, the class boundaries found by batched bisection, and the
 arc's co-state is the terminal condition's root among the contact-free ones, or the boundary
@@ -466,22 +466,34 @@ def solve_pmp(problem, *, grid_control: int = 201, tol_soe: float = 1e-10):
     inner = (u_g > p.P_lo_W + 1) & (u_g < p.P_hi_nobrake_W - 1) & (np.abs(fp) > 0)
     lam_est = float(np.median(-Lp[inner] / fp[inner])) if inner.any() else -1.0
 
-    if mdl.compiled and not fixed:
+    if mdl.compiled:
         def residual(zf_, lf_):
-            return lf_ - float(dphi_fn(zf_))
+            # increasing in the arc's co-state: a more negative one stores more (zeta(tf) rises)
+            return target - zf_ if fixed else lf_ - float(dphi_fn(zf_))
         zeta, u, lam, touches, evals = _solve_contact_arcs(p, mdl, lam_est, residual)
         grams = p.formulation.grams_per_unit(p)
         # every rollout is clamped to the SOE bounds; a trajectory outside them (a model that cannot
         # be kept inside, e.g. a demand only the storage can meet) is reported, not hidden
         inside = bool(np.all(np.isfinite(zeta)) and zeta.min() >= p.zeta_min - 1e-6 and zeta.max() <= p.zeta_max + 1e-6)
-        return build_solution(
+        status = "converged" if inside else "leaves_soe_bounds"
+        missed = inside and fixed and abs(zeta[-1] - target) > 1e3 * tol_soe
+        if missed:
+            status = "terminal_condition_not_met"
+        sol = build_solution(
             p, "pmp", zeta, u, lam * grams, P_brake_W=p.brake_W(u),
-            status="converged" if inside else "leaves_soe_bounds", success=inside,
+            status=status, success=status == "converged",
             iterations=evals, transcription_s=0.0, solve_s=time.perf_counter() - t0,
             extra={"grid_control": M, "arcs": len(touches) + 1, "touch_steps": touches,
                    "shooting_evaluations": evals, "costate_constant": bool(mdl.costate_constant),
                    "state_constraints": "contact arcs"},
         )
+        if missed:
+            # e.g. a last arc on which the final SOE jumps with the co-state (a braking whose energy is
+            # stored for lambda < 0 and braked for lambda > 0: a singular arc PMP cannot split)
+            raise SolverError(
+                f"PMP: the final SOE {zeta[-1]:.9f} misses the target {target} (tolerance {1e3 * tol_soe:g}); "
+                "use collocation or DP for this problem", status=status, iterations=evals, last_iterate=sol)
+        return sol
 
     # -- arcs, forward ----------------------------------------------------------------------
     zeta = np.empty(N + 1)

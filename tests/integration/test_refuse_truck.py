@@ -29,18 +29,22 @@ def approach():
     return p, {m: hevoc.solve(p, method=m) for m in ("collocation", "dp", "pmp")}
 
 
-@pytest.mark.parametrize("name, steps", [("approach", 240), ("route3", 600)])
-def test_pmp_with_contacts_meets_collocation(name, steps, approach):
+@pytest.mark.parametrize("name, steps, mode", [("approach", 240, "free"), ("route3", 600, "free"),
+                                              ("route3", 600, "cs")])
+def test_pmp_with_contacts_meets_collocation(name, steps, mode, approach):
     """Contacts with both SOE bounds (the pack emptied before a braking that fills it): PMP's
     contact arcs give the constrained optimum. Tolerance 1e-4: PMP's arcs are the 4-substep RK4
     the re-evaluation uses, collocation's the 2-substep one (1e-6 relative apart here); the
-    earlier single-co-state arcs were 0.57 % and 0.80 % above on these two cases."""
+    earlier single-co-state arcs were 0.57 % and 0.80 % above on the two free cases, and the
+    charge-sustaining one ended in a NaN trajectory."""
     if name == "approach":
         p, s = approach
         col, pm = s["collocation"], s["pmp"]
     else:
-        p = hevoc.load_problem("refuse_truck", cycle=cycles.load(name).head(steps), mode="free")
+        p = hevoc.load_problem("refuse_truck", cycle=cycles.load(name).head(steps), mode=mode)
         col, pm = hevoc.solve(p), hevoc.solve(p, method="pmp")
+    if mode == "cs":  # the final SOE back where it started, to the contact search's tolerance
+        assert pm.table["zeta"].iloc[-1] == pytest.approx(p.zeta_initial, abs=1e-7)
     assert pm.success and pm.scalars["state_constraints"] == "contact arcs"
     assert pm.scalars["arcs"] >= 3  # the co-state jumps at the contacts
     assert pm.fuel_corrected_g == pytest.approx(col.fuel_corrected_g, rel=1e-4)
