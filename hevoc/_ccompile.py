@@ -38,7 +38,7 @@ from pathlib import Path
 
 import casadi as ca
 
-__all__ = ["compile_functions", "cache_dir"]
+__all__ = ["compile_functions", "cache_dir", "library_path"]
 
 _FLAGS = ("-O2", "-shared", "-fPIC")
 _LOADED: dict[str, list] = {}

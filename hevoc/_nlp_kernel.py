@@ -25,6 +25,7 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
+from .collocation import genset_rows
 from .problem import row
 
 __all__ = ["nodal_nlp"]
@@ -78,8 +79,9 @@ def _scatter(rows, cols, src, n_src, shape):
 
 
 def nodal_nlp(tr, f_int, objective_scale, compile_kernels: bool | None = None):
-    """``(nlp, nlpsol options, how, number of path rows, which path rows are kept)`` for the nodal transcription ``tr`` (one step per interval or
-    finer, not coarser) with interval Function ``f_int``.
+    """``(nlp, nlpsol options, how, number of path rows, which path rows are kept)`` for the
+    nodal transcription ``tr`` (one step per interval or finer, not coarser) with interval
+    Function ``f_int``.
 
     The variables and constraint rows are ordered as in ``_Transcription.build``: ``x`` (SOE at
     the mesh nodes), ``u`` (kW per step), ``b`` (kW per braking step); defects, genset rows of
@@ -144,7 +146,7 @@ def nodal_nlp(tr, f_int, objective_scale, compile_kernels: bool | None = None):
 
     val = kval.map(S)(A, D_)
     f = ca.sum2(val[1 + m, :]) + phi_x
-    gen = ca.DM(p.P_bus_W[kb] / _KW) + B - U[kb.tolist()] if nb else ca.MX(0, 1)
+    gen = genset_rows(p, U, B) if nb else ca.MX(0, 1)
     g = ca.vertcat(val[0, :].T, gen, ca.reshape(val[1:1 + m, :], m * S, 1)[np.flatnonzero(flat).tolist()])
 
     # Jacobian: the kernel's nonzeros, column-major over its nJ x S output

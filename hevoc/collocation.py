@@ -183,6 +183,13 @@ def _initial_guess(problem):
     return u, zeta
 
 
+def genset_rows(problem, U_kW, B_kW):
+    """The genset power of the braking steps in kW, ``P_bus + b - u`` (rows bounded by the
+    genset's limits), from the MX storage powers ``U_kW`` (all steps) and brake powers ``B_kW``."""
+    kb = problem.brake_steps
+    return ca.DM(problem.P_bus_W[kb] / _KW) + B_kW - U_kW[kb.tolist()]
+
+
 def _limits_bind_at_step_ends(problem, samples: int = 1001) -> bool:
     """True if the storage's charge limit ``P_min(zeta)`` does not rise and its discharge limit
     ``P_max(zeta)`` does not fall over the SOE range (checked on ``samples`` points): a charge
@@ -304,7 +311,7 @@ class _Transcription:
             # zeta is monotone over a step of constant power); when the charge limit falls and the
             # discharge limit rises with zeta, only the start binds a charge and only the end a
             # discharge: two rows instead of four
-            if self.p.soe_dependent_bounds and self.ends_bind:
+            if self.ends_bind:
                 lo, _ = pb(xl)
                 _, hi = pb(xr)
                 return ca.vertcat((P - lo) / _KW, (hi - P) / _KW)
@@ -340,6 +347,15 @@ class _Transcription:
     def build(self, objective_scale: float):
         """The NLP (MX, the interval Function mapped over the mesh) and its bounds."""
         p = self.p
+        if self.nodal and self.A is None and _NLP_KERNELS:
+            from ._nlp_kernel import nodal_nlp
+
+            nlp, self.nlpsol_options, self.kernel, n_path, kept = nodal_nlp(
+                self, self._interval_function(), objective_scale)
+            self.n_defects = self.S
+            # which path rows exist depends on the step bounds: part of what a warm start must match
+            self.signature = self.signature + (hashlib.sha1(np.packbits(kept).tobytes()).hexdigest(),)
+            return (nlp,) + self._bounds(n_path)
         N = p.n_steps
         nb = p.brake_steps.size
         fn = p.functions()
@@ -359,14 +375,6 @@ class _Transcription:
             u_sub, bus_sub = ca.mtimes(U.T, rep), ca.mtimes(bus, rep)
         exo_sub = p.exogenous()[:, sel]
         f_int = self._interval_function()
-        if self.nodal and self.A is None and _NLP_KERNELS:
-            from ._nlp_kernel import nodal_nlp
-
-            nlp, self.nlpsol_options, self.kernel, n_path, kept = nodal_nlp(self, f_int, objective_scale)
-            self.n_defects = self.S
-            # which path rows exist depends on the step bounds: part of what a warm start must match
-            self.signature = self.signature + (hashlib.sha1(np.packbits(kept).tobytes()).hexdigest(),)
-            return (nlp,) + self._bounds(n_path)
         F = f_int.map(self.S, *_MAP_MODE)
         # the objective through a cost-only copy of the interval Function: its gradient then does
         # not sweep back through the defect equations (half of Ipopt's function time otherwise)
@@ -398,7 +406,7 @@ class _Transcription:
         self.n_defects = int(defect.numel())
         g = [self.D * defect]
         if nb:
-            g.append((ca.DM(p.P_bus_W[p.brake_steps]) + _KW * B - _KW * U[p.brake_steps.tolist()]) / _KW)
+            g.append(genset_rows(p, U, B))
         inner = np.zeros(0, dtype=int)
         if self.nodal and self.A is not None:
             inner = self.inner_nodes

@@ -34,7 +34,7 @@ Their state constraints are solved by *contact arcs*
 arc's co-state is the terminal condition's root among the contact-free ones, or the boundary
 whose trajectory makes the earlier contact. On the refuse truck, where braking fills the small
 pack and the optimum empties it just before (the co-state jumps at both contacts), this meets
-collocation within 0.05 % on the five cycles (results/refuse_truck/summary.md).
+collocation within 0.06 % on the five cycles (results/refuse_truck/summary.md).
 """
 
 from __future__ import annotations
@@ -328,7 +328,7 @@ def _solve_contact_arcs(p, mdl, lam_est, residual):
         u[k0:k0 + n] = us[:n]
         lam[k0:k0 + n + 1] = ls[:n + 1]
 
-    while k0 < N:
+    while k0 < N:  # every arc advances by at least one step
         span = _CONTACT_SPAN * max(abs(guess), 1e-2 * scale)
         lo, hi = guess - span, guess + span
         c_lo, c_hi = classes(k0, z0, [lo, hi])
@@ -356,12 +356,12 @@ def _solve_contact_arcs(p, mdl, lam_est, residual):
                 zs, us, ls = (za, ua, la) if ra >= 0.0 else (zb, ub, lb)
                 # the touching point; where the trajectory runs along the bound, the end of that run
                 z_arc = zs[0, 1:] if ra >= 0.0 else -zs[0, 1:]
-                j = int(np.argmax(z_arc))
+                first = j = int(np.argmax(z_arc))
                 while j + 1 < z_arc.size and z_arc[j + 1] >= z_arc[j] - 1e-12:
                     j += 1
                 j += 1
                 keep(k0, zs[0], us[0], ls[0], j)
-                touches.append(k0 + j)
+                touches.append(k0 + first + 1)
                 k0, z0, guess = k0 + j, float(zs[0, j]), float(ls[0, j])
                 continue
 
@@ -393,9 +393,6 @@ def _solve_contact_arcs(p, mdl, lam_est, residual):
             touches.append(k0 + int(f1[0]))
         keep(k0, zs, us, ls, n)
         k0, z0, guess = k0 + n, float(zs[n]), float(ls[n])
-        if len(touches) > 2 * N:
-            raise SolverError("PMP: the contact search does not advance", status="touch_loop", iterations=count[0])
-    lam[N] = lam[N] if np.isfinite(lam[N]) else lam[N - 1]
     return zeta, u, lam, touches, count[0]
 
 
