@@ -289,7 +289,8 @@ def _solve_contact_arcs(p, mdl, lam_est, residual):
 
     This is the taut-string construction of the one-dimensional state-constrained optimum
     carried over to a co-state that evolves: the co-state is continuous along each arc and jumps
-    only at contacts. Returns zeta, u, lambda (cost units), the contact steps and the rollouts.
+    only at contacts. Returns zeta, u, lambda (cost units), the steps where a new arc starts (the
+    co-state's jumps: a touching point, or the end of a stretch on a bound) and the rollouts.
     """
     N = p.n_steps
     zeta = np.empty(N + 1)
@@ -356,12 +357,12 @@ def _solve_contact_arcs(p, mdl, lam_est, residual):
                 zs, us, ls = (za, ua, la) if ra >= 0.0 else (zb, ub, lb)
                 # the touching point; where the trajectory runs along the bound, the end of that run
                 z_arc = zs[0, 1:] if ra >= 0.0 else -zs[0, 1:]
-                first = j = int(np.argmax(z_arc))
+                j = int(np.argmax(z_arc))
                 while j + 1 < z_arc.size and z_arc[j + 1] >= z_arc[j] - 1e-12:
                     j += 1
                 j += 1
                 keep(k0, zs[0], us[0], ls[0], j)
-                touches.append(k0 + first + 1)
+                touches.append(k0 + j)
                 k0, z0, guess = k0 + j, float(zs[0, j]), float(ls[0, j])
                 continue
 
@@ -380,18 +381,16 @@ def _solve_contact_arcs(p, mdl, lam_est, residual):
             _, zl, ul, ll, fl, sl = run(k0, z0, [a_r], 2)
             if fl[0] < fu[0]:
                 zs, us, ls, n = zl[0], ul[0], ll[0], int(sl[0])
-                touches.append(k0 + int(fl[0]))
             else:
                 zs, us, ls, n = zu[0], uu[0], lu[0], int(su[0])
-                touches.append(k0 + int(fu[0]))
         else:
             # every co-state tried presses the same bound first (the storage alone cannot keep the
             # trajectory off it, e.g. a demand above the genset's limit): the one that presses last
             # (a_r: the most negative tried for the lower bound, the least negative for the upper)
-            _, zs, us, ls, f1, s1 = run(k0, z0, [a_r], 2)
+            _, zs, us, ls, _, s1 = run(k0, z0, [a_r], 2)
             zs, us, ls, n = zs[0], us[0], ls[0], int(s1[0])
-            touches.append(k0 + int(f1[0]))
         keep(k0, zs, us, ls, n)
+        touches.append(k0 + n)  # where the next arc starts: the co-state jumps there
         k0, z0, guess = k0 + n, float(zs[n]), float(ls[n])
     return zeta, u, lam, touches, count[0]
 
