@@ -19,8 +19,9 @@ What is measured, in one process, with ``time.perf_counter`` (``load_problem`` n
    corrected fuel of both and their gap, and the collocation's SOE model error.
 2. Scaling: the first 3,900, 7,800, 15,600 and 31,200 steps of the shift (``Cycle.head``), both
    methods; the exponent ``b`` of ``time ~ a n^b`` by least squares on log-log (R^2 given).
-3. (skipped with ``--quick``) The five cycles: corrected fuel of collocation, DP and PMP and the
-   ratios to DP (the Table 4.9 figures; the full comparison with ECMS is ``hevoc compare``).
+3. (skipped with ``--quick``) The five cycles: corrected fuel of collocation, DP, PMP and i-ECMS
+   (with PMP's lambda0) and the ratios to DP (the Table 4.9 figures; the full comparison with
+   ECMS is ``hevoc compare``).
 
 The machine is shared: compare the ratios, not the absolute times, across runs.
 """
@@ -140,9 +141,12 @@ def main() -> int:
             c = hevoc.solve(q)
             d = hevoc.solve(q, method="dp", quiet=True)
             m, tm = timed(lambda: hevoc.solve(q, method="pmp"))
+            ie, ti = timed(lambda: hevoc.solve(q, method="iecms", lambda0_g=m.lambda0_g))
             rows.append({"cycle": name, "collocation_g": c.fuel_corrected_g, "dp_g": d.fuel_corrected_g,
                          "pmp_g": m.fuel_corrected_g, "collocation_to_dp": c.fuel_corrected_g / d.fuel_corrected_g,
-                         "pmp_to_dp": m.fuel_corrected_g / d.fuel_corrected_g, "pmp_s": tm})
+                         "pmp_to_dp": m.fuel_corrected_g / d.fuel_corrected_g, "pmp_s": tm,
+                         "iecms_to_dp": ie.fuel_corrected_g / d.fuel_corrected_g, "iecms_s": ti,
+                         "iecms_soe_bound_violation": ie.soe_bound_violation})
             log(rows[-1])
         out["cycles"] = rows
 
@@ -167,7 +171,9 @@ def main() -> int:
           f"{sc['collocation_r2']:.3f}; iterations {sc['collocation_iterations']}, time per iteration "
           f"n^{sc['collocation_per_iteration_exponent']:.2f}), dp n^{sc['dp_exponent']:.2f} (R^2 {sc['dp_r2']:.3f})")
     for r in out.get("cycles", []):
-        print(f"  {r['cycle']:9s} collocation/DP {r['collocation_to_dp']:.5f}  PMP/DP {r['pmp_to_dp']:.4f}")
+        flag = "" if r["iecms_soe_bound_violation"] == 0 else " (leaves the SOE bounds)"
+        print(f"  {r['cycle']:9s} collocation/DP {r['collocation_to_dp']:.5f}  PMP/DP {r['pmp_to_dp']:.4f} "
+              f"({r['pmp_s']:.0f} s)  i-ECMS/DP {r['iecms_to_dp']:.4f}{flag} ({r['iecms_s']:.2f} s)")
     return 0
 
 

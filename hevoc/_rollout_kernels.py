@@ -14,14 +14,16 @@ search between the neighbours of the best candidate, and integrates the chosen a
 
 - 0, co-state (PMP, i-ECMS): ``Lambda = lambda``; ``par = [lambda0, evolve]``; with
   ``evolve`` the co-state follows ``lambda' = -dH/dzeta`` (explicit Euler per step); optionally
-  ``par = [lambda0, evolve, use_penalty, zeta_ref, n_p1, n_p2]``: ``Lambda = lambda p(zeta)``.
+  ``par = [lambda0, evolve, use_penalty, zeta_ref, n_p1, n_p2]``: ``Lambda = lambda p(zeta)``;
+  a seventh column ``> 0`` takes the penalty's reference per step from ``ref_k``.
 - 1, ECMS (4.80)-(4.82): ``Lambda = -s p(zeta) scale`` with ``s = s_dis`` for ``u >= 0`` and
   ``s_chg`` otherwise; ``par = [s_dis, s_chg, use_penalty, zeta_ref, n_p1, n_p2, scale]``.
 - 2, adaptive ECMS: ``Lambda = lam_cs + k_p e + k_i int e`` with ``e = zeta - ref_k``;
   ``par = [lam_cs, k_p, k_i, cd, lam_prior]`` (``cd``: deplete at ``lam_prior`` above the
   reference, :func:`hevoc.ecms.solve_aecms`).
 
-With ``clamp`` a candidate whose step leaves ``[zmin, zmax]`` is inadmissible (if none is
+With ``clamp`` a candidate whose step leaves ``[zlo[j + 1], zmax]`` is inadmissible (``zlo``: the
+lower SOE bound per node, ``zmin`` or a reserve above it; the penalty keeps ``zmin``) (if none is
 admissible, the one that leaves least is taken); ``out_clamp`` marks the steps where the
 unconstrained choice would have left the bounds; ``out_cost`` is the running cost of each
 rollout (the sum of its arc costs). ``out_first`` is each rollout's first such step (``n`` if
@@ -68,7 +70,7 @@ def make_rollout(arc, bounds, hx, hu, hbus, dbounds, check_bounds: bool):
 
     @njit(parallel=True)
     def rollout(kind, par, z0, U, P_req, Pbf, P_bus, bmax, gmin, t, h, exo, zmin, zmax, spacing, lo, hi,
-                iters, ref_k, clamp, out_z, out_u, out_l, out_clamp, out_cost, stop_after, out_first, out_side, out_stop):
+                iters, ref_k, zlo, clamp, out_z, out_u, out_l, out_clamp, out_cost, stop_after, out_first, out_side, out_stop):
         B = par.shape[0]
         n = U.shape[0]
         C = U.shape[1]
@@ -85,7 +87,8 @@ def make_rollout(arc, bounds, hx, hu, hbus, dbounds, check_bounds: bool):
                 if kind == 0:
                     ld = lam
                     if par.shape[1] > 2 and par[b, 2] > 0:  # i-ECMS with the SOE penalty (4.82)
-                        ld = lam * penalty(z, par[b, 3], zmin, zmax, par[b, 4], par[b, 5])
+                        zr = ref_k[j] if par.shape[1] > 6 and par[b, 6] > 0 else par[b, 3]
+                        ld = lam * penalty(z, zr, zmin, zmax, par[b, 4], par[b, 5])
                     lc = ld
                 elif kind == 1:
                     pen = penalty(z, par[b, 3], zmin, zmax, par[b, 4], par[b, 5]) if par[b, 2] > 0 else 1.0
@@ -118,7 +121,7 @@ def make_rollout(arc, bounds, hx, hu, hbus, dbounds, check_bounds: bool):
                 arg_least = -1
                 for m in range(C):
                     H, d, miss, Hf = evaluate(z, U[j, m], ld, lc, lo_i, hi_i, P_req[j], Pbf[j], P_bus[j], bmax[j],
-                                              gmin, t[j], h[j], exo[j], zmin, zmax, clamp)
+                                              gmin, t[j], h[j], exo[j], zlo[j + 1], zmax, clamp)
                     if H < best:
                         best = H
                         arg = m
@@ -138,7 +141,7 @@ def make_rollout(arc, bounds, hx, hu, hbus, dbounds, check_bounds: bool):
                         if ul < lo[j] or ul > hi[j]:
                             continue
                         H, d, miss, Hf = evaluate(z, ul, ld, lc, lo_i, hi_i, P_req[j], Pbf[j], P_bus[j], bmax[j],
-                                                  gmin, t[j], h[j], exo[j], zmin, zmax, clamp)
+                                                  gmin, t[j], h[j], exo[j], zlo[j + 1], zmax, clamp)
                         if H < best:
                             best = H
                             u_lim = ul
@@ -152,9 +155,9 @@ def make_rollout(arc, bounds, hx, hu, hbus, dbounds, check_bounds: bool):
                     x1 = c_ - GOLDEN * (c_ - a)
                     x2 = a + GOLDEN * (c_ - a)
                     f1 = evaluate(z, x1, ld, lc, lo_i, hi_i, P_req[j], Pbf[j], P_bus[j], bmax[j], gmin, t[j], h[j],
-                                  exo[j], zmin, zmax, clamp)[0]
+                                  exo[j], zlo[j + 1], zmax, clamp)[0]
                     f2 = evaluate(z, x2, ld, lc, lo_i, hi_i, P_req[j], Pbf[j], P_bus[j], bmax[j], gmin, t[j], h[j],
-                                  exo[j], zmin, zmax, clamp)[0]
+                                  exo[j], zlo[j + 1], zmax, clamp)[0]
                     for _ in range(iters):
                         if f1 < f2:
                             c_ = x2
@@ -162,17 +165,17 @@ def make_rollout(arc, bounds, hx, hu, hbus, dbounds, check_bounds: bool):
                             f2 = f1
                             x1 = c_ - GOLDEN * (c_ - a)
                             f1 = evaluate(z, x1, ld, lc, lo_i, hi_i, P_req[j], Pbf[j], P_bus[j], bmax[j], gmin, t[j],
-                                          h[j], exo[j], zmin, zmax, clamp)[0]
+                                          h[j], exo[j], zlo[j + 1], zmax, clamp)[0]
                         else:
                             a = x1
                             x1 = x2
                             f1 = f2
                             x2 = a + GOLDEN * (c_ - a)
                             f2 = evaluate(z, x2, ld, lc, lo_i, hi_i, P_req[j], Pbf[j], P_bus[j], bmax[j], gmin, t[j],
-                                          h[j], exo[j], zmin, zmax, clamp)[0]
+                                          h[j], exo[j], zlo[j + 1], zmax, clamp)[0]
                     xm = 0.5 * (a + c_)
                     fm = evaluate(z, xm, ld, lc, lo_i, hi_i, P_req[j], Pbf[j], P_bus[j], bmax[j], gmin, t[j], h[j],
-                                  exo[j], zmin, zmax, clamp)[0]
+                                  exo[j], zlo[j + 1], zmax, clamp)[0]
                     uk = xm if fm <= best else (ub if math.isnan(u_lim) else u_lim)
                     if check_bounds:
                         # the search converges onto a storage limit from inside: that is the limit

@@ -16,8 +16,11 @@ minimises an equivalent cost over the step's admissible set (4.59)/(4.81):
   (``s = -lambda Q_lhv / E``).
 - **i-ECMS** (4.84): the equivalence factor ``s(t) = -lambda0 eps(zeta, u) Q_lhv / E``, i.e.
   the equivalent cost ``c(u) + lambda0 d(u)`` with the SOE increment ``d`` of the model and
-  ``lambda0`` from Pontryagin shooting on the same cycle (its one piece of knowledge of
-  the future).
+  ``lambda0`` from Pontryagin shooting on the same cycle. Where the co-state varies with the SOE
+  (an ultracapacitor) ``lambda0`` is multiplied by the penalty (4.82) around a reference that
+  anticipates regeneration (``zeta0 - 0.8 m v^2 / 2E``, as adaptive ECMS below). Its knowledge of
+  the future: ``lambda0``, and a 60-s preview of the power request for a reserve
+  (:func:`discharge_reserve`): the SOE the discharges the genset cannot spare ahead will take.
 - **Adaptive ECMS**: the same equivalent cost with a co-state that needs no knowledge of
   the future cycle: ``lambda(t) = lambda_prior + k_p (zeta - zeta_ref) + k_i int (zeta - zeta_ref) dt``
   (SOE feedback, PI). ``lambda_prior`` comes from the powertrain alone: ``-m1 E`` (the fuel a
@@ -51,7 +54,8 @@ from .numeric import golden_section
 from .pmp import _Model
 from .solution import build_solution
 
-__all__ = ["solve_ecms", "solve_iecms", "solve_aecms", "ecms_sweep", "penalty"]
+__all__ = ["solve_ecms", "solve_iecms", "solve_aecms", "ecms_sweep", "penalty", "discharge_reserve",
+           "regen_reference", "kinetic_soe"]
 
 #: golden-section steps after the grid: the bracket shrinks to 0.618**16 ~ 5e-4 of one grid spacing
 _REFINE_ITERATIONS = 16
@@ -94,16 +98,18 @@ class _Causal:
         Z = np.repeat(z[:, None], U.shape[1], axis=1)
         return self.m.arcs(Z, U, np.full(U.shape, k))
 
-    def run_compiled(self, kind, par, ref_k=None):
+    def run_compiled(self, kind, par, ref_k=None, floor=None):
         """The rollouts of :meth:`run` in compiled code for a state-dependent model: ``kind`` and
         ``par`` as in :mod:`hevoc._rollout_kernels` (one row per strategy)."""
         zeta, u, lam, _ = self.m.compiled_rollout(0, self.p.n_steps, self.p.zeta_initial, par, kind=kind,
-                                                  clamp=True, ref_k=ref_k, iterations=_REFINE_ITERATIONS)
+                                                  clamp=True, ref_k=ref_k, iterations=_REFINE_ITERATIONS,
+                                                  zeta_floor=floor)
         return zeta, u, lam
 
-    def run(self, price, n_batch, names=None):
+    def run(self, price, n_batch, floor=None):
         """``price(k, z (B,), u (B, C), d (B, C)) -> (B, C)``: the term added to the running cost.
 
+        ``floor`` (N+1,): a lower SOE bound per node tighter than ``zeta_min`` (a reserve).
         Returns zeta (B, N+1), u (B, N), and the equivalent co-state (B, N+1) the price implies
         (``price / d`` at the chosen control, in cost units per unit SOE; NaN where d = 0).
         """
@@ -114,8 +120,10 @@ class _Causal:
         u = np.empty((B, N))
         lam = np.full((B, N + 1), np.nan)
         zeta[:, 0] = p.zeta_initial
-        lo_z, hi_z = p.zeta_min, p.zeta_max
+        hi_z = p.zeta_max
+        lo_nodes = np.full(N + 1, p.zeta_min) if floor is None else np.maximum(p.zeta_min, floor)
         for k in range(N):
+            lo_z = lo_nodes[k + 1]
             z = zeta[:, k]
             U = np.broadcast_to(self.m.U[k], (B, self.m.U.shape[1]))
             d, c = self.step_arcs(k, z, U)
@@ -325,9 +333,97 @@ def ecms_sweep(problem, s_dis_values, s_chg_values, *, penalty_on: bool | None =
 
 
 
+#: share of the kinetic energy a stop returns to the storage (drivetrain and charge efficiency)
+REGEN_FRACTION = 0.8
+#: i-ECMS defaults: the preview of its reserve (:func:`discharge_reserve`), long enough for the
+#: longest stretch where the genset alone cannot meet the request on the shipped cycles (33 s, the
+#: loaded truck's highway on-ramp in Return) and the recharge before it
+PREVIEW_S = 60.0
+#: the anticipating reference keeps this share of the SOE window from either bound (the penalty
+#: (4.82) needs zeta_min < zeta_ref < zeta_max)
+REF_MARGIN = 0.02
+
+
+def kinetic_soe(problem) -> np.ndarray:
+    """The vehicle's kinetic energy at each step's start in units of the storage energy,
+    ``m v^2 / (2 E)`` (the cycle's own mass where it carries one)."""
+    v = problem.cycle.speed_mps[:-1]
+    mass = problem.model.vehicle.mass_kg if problem.cycle.mass_kg is None else problem.cycle.mass_kg[:-1]
+    return 0.5 * np.broadcast_to(mass, v.shape) * v**2 / problem.model.energy_J
+
+
+def regen_reference(problem, zeta_ref: float) -> np.ndarray:
+    """SOE reference that anticipates regeneration from the current speed alone, per step:
+    ``zeta_ref - REGEN_FRACTION m v^2 / (2 E)`` (room for what the next stop returns), kept
+    ``REF_MARGIN`` of the window inside the bounds."""
+    p = problem
+    room = REF_MARGIN * (p.zeta_max - p.zeta_min)
+    return np.clip(zeta_ref - REGEN_FRACTION * kinetic_soe(p), p.zeta_min + room, p.zeta_max - room)
+
+
+def discharge_reserve(problem, preview_s: float) -> np.ndarray:
+    """The reserve a preview of ``preview_s`` seconds asks for: at each node, the lowest SOE from
+    which the discharges forced within the next ``preview_s`` seconds are met without charging.
+
+    A discharge is forced where the genset at its maximum cannot meet the request
+    (``P_lo_W > 0``: the storage must supply at least that); the reserve is the SOE those
+    discharges take, integrated backwards on the model's own arcs from ``zeta_min``. It looks at
+    the power request only (what a navigation preview of speed, grade and load predicts).
+
+    Returns
+    -------
+    ndarray (N+1,)
+        ``zeta_min`` where nothing is forced ahead; may exceed ``zeta_max`` if a stretch needs more
+        than the storage holds.
+
+    Examples
+    --------
+    >>> import hevoc
+    >>> from hevoc.ecms import discharge_reserve
+    >>> p = hevoc.load_problem("refuse_truck", cycle="return", mode="free")
+    >>> r = discharge_reserve(p, 60.0)
+    >>> bool(r.max() > 0.45 and r[-1] == p.zeta_min)  # 33 s at ~15 kW beyond the genset
+    True
+    """
+    p = problem
+    preview_s = nonnegative(preview_s, "preview_s")
+    N = p.n_steps
+    need = np.full(N + 1, float(p.zeta_min))
+    forced = np.maximum(p.P_lo_W, 0.0)
+    if preview_s == 0.0 or not (forced > 0).any():
+        return need
+    m = _Model(p, 3)
+    t = p.t_s
+    ks = np.arange(N)
+    # offsets j whose step k + j starts within the preview of node k
+    j_max = int(np.max(np.searchsorted(t, t[:N] + preview_s, side="left") - ks))
+    acc = need[:N].copy()
+    for j in range(j_max - 1, -1, -1):
+        kk = np.minimum(ks + j, N - 1)
+        inside = (ks + j < N) & (t[kk] < t[:N] + preview_s) & (forced[kk] > 0)
+        if not inside.any():
+            continue
+        idx = np.flatnonzero(inside)
+        steps = kk[idx]
+        z_end = acc[idx]
+        # the step's start state z solves z + d(z) = z_end; one correction of d(z_end) suffices
+        # (d changes by dd/dzeta * d ~ 1e-5 of a step's SOE change)
+        d, _ = m.arcs(np.clip(z_end, p.zeta_min, p.zeta_max), forced[steps], steps)
+        d, _ = m.arcs(np.clip(z_end - d, p.zeta_min, p.zeta_max), forced[steps], steps)
+        acc[idx] = np.maximum(p.zeta_min, z_end - d)
+    need[:N] = acc
+    return need
+
+
 def solve_iecms(problem, *, lambda0_g: float | None = None, penalty_on: bool | None = None,
-                zeta_ref: float | None = None, n_p1: int = 1, n_p2: int = 1, grid_control: int = 201):
+                zeta_ref=None, n_p1: int = 2, n_p2: int = 2, preview_s: float = PREVIEW_S,
+                grid_control: int = 201):
     """i-ECMS (4.84): the equivalent cost ``c(u) + lambda0 p(zeta) d(u)`` with ``lambda0`` from PMP.
+
+    Two pieces of knowledge of the future: ``lambda0`` (PMP on the same cycle, as the seed's
+    i-ECMS) and a short preview of the power request, from which the strategy keeps the reserve
+    :func:`discharge_reserve` (a hard lower SOE bound, as ``zeta_min``), so that a stretch the
+    genset alone cannot drive (a loaded truck's on-ramp) finds the storage charged enough.
 
     Parameters
     ----------
@@ -338,33 +434,78 @@ def solve_iecms(problem, *, lambda0_g: float | None = None, penalty_on: bool | N
         same correction is implemented in i-ECMS"). Default: on when the co-state of the model
         varies with the SOE (an ultracapacitor: a constant ``lambda0`` alone fills it up or empties
         it), off when it is constant (then ``lambda0`` is the optimal co-state throughout).
-    zeta_ref, n_p1, n_p2
-        The penalty's reference and exponents, as :func:`solve_ecms`.
+    zeta_ref : float or array (N,), optional
+        The penalty's reference: a constant, one value per step, or by default the reference
+        :func:`regen_reference` that anticipates regeneration from the initial SOE and the current
+        speed (the optimum empties an ultracapacitor before each stop it refills; about a time-varying
+        ``zeta_ref(t)`` see seed 4.9.4).
+    n_p1, n_p2 : int
+        Penalty exponents ``2 n + 1`` below and above the reference; default 2 (a fifth power: flat
+        near a reference that only estimates the optimal profile; the cubic, n = 1, already bends
+        the co-state by 4 % a third of the way to a bound). Route 3, corrected fuel / DP: n = 1
+        1.0061, n = 2 1.0040, n = 3 1.0234.
+    preview_s : float
+        Seconds of power request the reserve looks ahead (0: no preview, the reserve is ``zeta_min``).
+    grid_control : int
+        Candidate controls per step before refinement.
+
+    Examples
+    --------
+    >>> import hevoc
+    >>> p = hevoc.load_problem("refuse_truck", cycle=hevoc.cycles.load("return").head(200), mode="free")
+    >>> sol = hevoc.solve(p, method="iecms", lambda0_g=-114.5)  # the on-ramp at t = 149-181 s
+    >>> sol.soe_bound_violation, round(sol.scalars["reserve_max"], 3)
+    (0.0, 0.502)
     """
     t0 = time.perf_counter()
-    grams = problem.formulation.grams_per_unit(problem)
+    p = problem
+    grams = p.formulation.grams_per_unit(p)
     if lambda0_g is None:
         from .pmp import solve_pmp
 
-        lambda0_g = solve_pmp(problem).lambda0_g
+        lambda0_g = solve_pmp(p).lambda0_g
     lam0 = finite(lambda0_g, "lambda0_g") / grams
     if penalty_on is None:
-        penalty_on = not _Model.costate_is_constant(problem)
-    zeta_ref, n_p1, n_p2, use = _ecms_settings(problem, zeta_ref, n_p1, n_p2, penalty_on)
-    eng = _Causal(problem, grid_control)
-    if eng.m.compiled:
-        zeta, u, lam = eng.run_compiled(0, [[lam0, 0.0, 1.0 if use else 0.0, zeta_ref, n_p1, n_p2]])
-    elif use:
-        zeta, u, lam = eng.run(lambda k, z, U, d: lam0 * penalty(z, zeta_ref, problem.zeta_min, problem.zeta_max,
-                                                                 n_p1, n_p2)[:, None] * d, 1)
+        penalty_on = not _Model.costate_is_constant(p)
+    ref_const, n_p1, n_p2, use = _ecms_settings(p, None if zeta_ref is None or np.ndim(zeta_ref) else zeta_ref,
+                                                n_p1, n_p2, penalty_on)
+    if zeta_ref is None:
+        ref_k, ref_name = regen_reference(p, ref_const), "regen_reference"
+    elif np.ndim(zeta_ref) == 0:
+        ref_k, ref_name = np.full(p.n_steps, ref_const), "constant"
     else:
-        zeta, u, lam = eng.run(lambda k, z, U, d: lam0 * d, 1)
+        ref_k, ref_name = _reference_per_step(p, zeta_ref), "per_step"
+    floor = discharge_reserve(p, preview_s)
+    eng = _Causal(p, grid_control)
+    if eng.m.compiled:
+        zeta, u, lam = eng.run_compiled(0, [[lam0, 0.0, 1.0 if use else 0.0, ref_const, n_p1, n_p2, 1.0]],
+                                        ref_k=ref_k, floor=floor)
+    elif use:
+        zeta, u, lam = eng.run(lambda k, z, U, d: lam0 * penalty(z, ref_k[k], p.zeta_min, p.zeta_max,
+                                                                 n_p1, n_p2)[:, None] * d, 1, floor=floor)
+    else:
+        zeta, u, lam = eng.run(lambda k, z, U, d: lam0 * d, 1, floor=floor)
     q = eng.q_lhv_Jpg
-    return _solution(problem, "iecms", zeta[0], u[0], lam[0], t0, {
+    return _solution(p, "iecms", zeta[0], u[0], lam[0], t0, {
         "lambda0_source": "pmp", "lambda0_used_g": float(lam0 * grams), "penalty": bool(use),
+        "zeta_ref": ref_name, "n_p1": n_p1, "n_p2": n_p2, "preview_s": float(preview_s),
+        "reserve_max": float(floor.max()),
         # the equivalent factor (4.84) for eps = 1
-        "s_equivalent": float(-lam0 * grams * q / problem.model.energy_J), "grid_control": grid_control,
+        "s_equivalent": float(-lam0 * grams * q / p.model.energy_J), "grid_control": grid_control,
     })
+
+
+def _reference_per_step(problem, zeta_ref) -> np.ndarray:
+    p = problem
+    ref = np.asarray(zeta_ref, dtype=float)
+    if ref.shape != (p.n_steps,):
+        raise ParameterError(f"zeta_ref has shape {ref.shape}; a per-step reference needs one value per step, "
+                             f"shape ({p.n_steps},)")
+    bad = np.flatnonzero(~((ref > p.zeta_min) & (ref < p.zeta_max)))
+    if bad.size:
+        raise ParameterError(f"zeta_ref[{bad[0]}]={ref[bad[0]]} ({bad.size} values) must lie strictly inside the "
+                             f"SOE bounds [{p.zeta_min}, {p.zeta_max}]")
+    return ref
 
 
 #: adaptive ECMS defaults (the same for every cycle): k_p = K_P_PER_LAMBDA |lambda_cs| per unit SOE
@@ -373,8 +514,6 @@ def solve_iecms(problem, *, lambda0_g: float | None = None, penalty_on: bool | N
 #: k_i = k_p / T_I_S
 K_P_PER_LAMBDA = 40.0
 T_I_S = 200.0
-#: share of the kinetic energy a stop returns to the storage (drivetrain and charge efficiency)
-REGEN_FRACTION = 0.8
 
 
 def solve_aecms(problem, *, k_p: float | None = None, k_i: float | None = None, zeta_ref: float | None = None,
@@ -414,12 +553,9 @@ def solve_aecms(problem, *, k_p: float | None = None, k_i: float | None = None, 
 
     # kinetic-energy anticipation: while moving, aim below the reference by the energy a stop would
     # regenerate (current speed only, no look-ahead), so the last stop does not end the trip high
-    v = p.cycle.speed_mps
-    mass = p.model.vehicle.mass_kg if p.cycle.mass_kg is None else p.cycle.mass_kg
-    mass = np.broadcast_to(mass, v.shape)
     # (a stop can return more than the storage holds, e.g. a loaded truck at highway speed into an
     # ultracapacitor: the reference then stays at the bottom of the window)
-    ref_k = np.maximum(p.zeta_min, ref - REGEN_FRACTION * 0.5 * mass[:-1] * v[:-1] ** 2 / p.model.energy_J)
+    ref_k = np.maximum(p.zeta_min, ref - REGEN_FRACTION * kinetic_soe(p))
 
     def lam_at(k, z):
         err = z - ref_k[k]

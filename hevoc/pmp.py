@@ -97,7 +97,8 @@ class _Model:
             steps = np.repeat(np.arange(problem.n_steps)[:, None], self.U.shape[1], axis=1)
             self.d, self.c = self.arcs(np.full(self.U.shape, problem.zeta_initial), self.U, steps)
 
-    def compiled_rollout(self, k0, k1, z0, par, kind=0, clamp=False, ref_k=None, iterations=24, stop_after=0):
+    def compiled_rollout(self, k0, k1, z0, par, kind=0, clamp=False, ref_k=None, iterations=24, stop_after=0,
+                         zeta_floor=None):
         """Rollouts over steps k0..k1-1 in compiled code (:mod:`hevoc._rollout_kernels`) for the
         strategies in the rows of ``par``: zeta (B, n+1), u (B, n), lambda (B, n+1), clamped (B, n).
         ``self.last_cost``, ``last_first``, ``last_side``, ``last_stop``: see the kernel's notes."""
@@ -117,11 +118,13 @@ class _Model:
         self.last_side = np.empty(B, dtype=np.int64)
         self.last_stop = np.empty(B, dtype=np.int64)
         ref = np.zeros(n) if ref_k is None else np.ascontiguousarray(ref_k[sl], dtype=float)
+        zlo = np.full(n + 1, float(p.zeta_min)) if zeta_floor is None else \
+            np.ascontiguousarray(np.maximum(p.zeta_min, zeta_floor[k0:k1 + 1]), dtype=float)
         roll(int(kind), par, float(z0), np.ascontiguousarray(self.U[sl]), p.P_req_W[sl], p.P_brake_fixed_W[sl],
              p.P_bus_W[sl], p.brake_max_W[sl], float(p.model.genset.power_min_W), p.t_s[sl], p.h_s[sl],
              np.ascontiguousarray(self.exo[:, sl].T), float(p.zeta_min), float(p.zeta_max),
              np.ascontiguousarray(self.spacing[sl]), np.ascontiguousarray(self.lo[sl]),
-             np.ascontiguousarray(self.hi[sl]), int(iterations), ref, bool(clamp), out_z, out_u, out_l, out_c,
+             np.ascontiguousarray(self.hi[sl]), int(iterations), ref, zlo, bool(clamp), out_z, out_u, out_l, out_c,
              self.last_cost, int(stop_after), self.last_first, self.last_side, self.last_stop)
         return out_z, out_u, out_l, out_c
 

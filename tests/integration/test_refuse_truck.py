@@ -108,6 +108,57 @@ def test_causal_strategies_on_the_route(route):
     assert a.fuel_corrected_g / ref - 1 < 3e-2 and a.scalars["soe_bound_violation"] == 0
 
 
+def test_iecms_keeps_the_reserve_for_the_on_ramp():
+    """The first 200 s of Return: a 33-s on-ramp (t = 149-181 s) where the loaded truck asks
+    ~15 kW more than the genset's 200 kW, after a 30-mph cruise at which a stop would return more
+    than the pack holds (the anticipating reference sits at the bottom of the window). The
+    60-s preview reserve keeps i-ECMS in the SOE bounds and within the issue's 0.5 % of DP;
+    without it the pack runs empty on the ramp."""
+    p = hevoc.load_problem("refuse_truck", cycle=cycles.load("return").head(200), mode="free")
+    dp, pm = hevoc.solve(p, method="dp"), hevoc.solve(p, method="pmp")
+    ie = hevoc.solve(p, method="iecms", lambda0_g=pm.lambda0_g)
+    assert ie.scalars["zeta_ref"] == "regen_reference" and ie.scalars["reserve_max"] > 0.45
+    assert ie.soe_bound_violation == 0
+    assert ie.fuel_corrected_g / dp.fuel_corrected_g - 1 < 5e-3  # measured 1.4e-3
+    blind = hevoc.solve(p, method="iecms", lambda0_g=pm.lambda0_g, preview_s=0.0)
+    assert blind.soe_bound_violation > 0.1  # measured 0.19 below zeta_min
+
+
+def test_discharge_reserve_is_what_the_forced_discharges_take():
+    """From the reserve at a node, the forced discharges of the next 60 s (the genset at its
+    maximum, the storage supplying the rest) end exactly at zeta_min: the backward integration
+    on the model's arcs is exact up to its one fixed-point correction (second order in a step's
+    SOE change, ~1e-8 here)."""
+    from hevoc.ecms import discharge_reserve
+    from hevoc.pmp import _Model
+
+    p = hevoc.load_problem("refuse_truck", cycle=cycles.load("return").head(200), mode="free")
+    r = discharge_reserve(p, 60.0)
+    assert r.shape == (p.n_steps + 1,) and r.min() == p.zeta_min
+    m = _Model(p, 3)
+    for k in (int(np.argmax(r)), 140, 160):
+        z, j = r[k], k
+        while j < p.n_steps and p.t_s[j] < p.t_s[k] + 60.0:
+            d, _ = m.arcs(np.array([z]), np.array([max(p.P_lo_W[j], 0.0)]), np.array([j]))
+            z, j = z + d[0], j + 1
+        assert z == pytest.approx(p.zeta_min, abs=1e-6), k
+    np.testing.assert_array_equal(discharge_reserve(p, 0.0), p.zeta_min)  # no preview: no reserve
+    with pytest.raises(hevoc.ParameterError, match="preview_s"):
+        discharge_reserve(p, -1.0)
+
+
+def test_iecms_reference_per_step():
+    p = hevoc.load_problem("refuse_truck", cycle=cycles.load("route2").head(120), mode="free")
+    const = hevoc.solve(p, method="iecms", lambda0_g=-115.0, zeta_ref=0.6)
+    steps = hevoc.solve(p, method="iecms", lambda0_g=-115.0, zeta_ref=np.full(p.n_steps, 0.6))
+    assert (const.scalars["zeta_ref"], steps.scalars["zeta_ref"]) == ("constant", "per_step")
+    np.testing.assert_array_equal(const.table["zeta"], steps.table["zeta"])
+    with pytest.raises(hevoc.ParameterError, match=r"shape \(3,\).*shape \(120,\)"):
+        hevoc.solve(p, method="iecms", lambda0_g=-115.0, zeta_ref=[0.5, 0.5, 0.5])
+    with pytest.raises(hevoc.ParameterError, match=r"zeta_ref\[0\]=0.1 \(120 values\)"):
+        hevoc.solve(p, method="iecms", lambda0_g=-115.0, zeta_ref=np.full(p.n_steps, 0.1))
+
+
 def test_compare_on_the_command_line(tmp_path, capsys):
     from hevoc.cli import main
 
