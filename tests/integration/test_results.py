@@ -41,3 +41,22 @@ def test_every_case_is_committed():
             assert (folder / name).exists(), folder / name
     for study in ("ecocar", "refuse_truck"):
         assert (ROOT / "results" / study / "summary.md").exists()
+
+
+def test_refuse_truck_targets_and_a_fresh_iecms_run():
+    """Issue 5's targets on the committed full cycles (corrected fuel / DP: collocation and PMP
+    within 0.1 %, ECMS's best pair within 2 %, i-ECMS within 0.5 %), and i-ECMS re-run here on
+    every full cycle from the committed PMP lambda0 (deterministic: the same fuel to round-off)."""
+    import hevoc
+
+    tool = load_tool()
+    for cycle, mode in tool.TRUCK_CASES:
+        t = pd.read_csv(ROOT / "results" / "refuse_truck" / f"{cycle}_{mode}" / "comparison.csv").set_index("method")
+        rel = t["relative_to_dp"]
+        assert abs(rel["collocation"] - 1) < 1e-3 and abs(rel["pmp"] - 1) < 1e-3, cycle
+        assert rel["ecms"] - 1 < 2e-2 and rel["iecms"] - 1 < 5e-3, cycle
+        assert (t.loc[["collocation", "pmp", "ecms", "iecms"], "soe_bound_violation"] == 0).all(), cycle
+        p = hevoc.load_problem("refuse_truck", cycle=cycle, mode=mode)
+        ie = hevoc.solve(p, method="iecms", lambda0_g=t.loc["pmp", "lambda0_g"])
+        np.testing.assert_allclose(ie.fuel_corrected_g, t.loc["iecms", "fuel_corrected_g"], rtol=1e-6, err_msg=cycle)
+        assert ie.soe_bound_violation == 0, cycle
