@@ -24,7 +24,7 @@ search between the neighbours of the best candidate, and integrates the chosen a
 
 With ``clamp`` a candidate whose step leaves ``[zlo[j + 1], zmax]`` is inadmissible (``zlo``: the
 lower SOE bound per node, ``zmin`` or a reserve above it; the penalty keeps ``zmin``) (if none is
-admissible, the one that leaves least is taken); ``out_clamp`` marks the steps where the
+admissible, the one that misses least is taken, preferring those within ``[zmin, zmax]``); ``out_clamp`` marks the steps where the
 unconstrained choice would have left the bounds; ``out_cost`` is the running cost of each
 rollout (the sum of its arc costs). ``out_first`` is each rollout's first such step (``n`` if
 none) and ``out_side`` the bound it pressed on (+1 upper, -1 lower, 0 none). ``stop_after``
@@ -129,9 +129,14 @@ def make_rollout(arc, bounds, hx, hu, hbus, dbounds, check_bounds: bool):
                         free_best = Hf
                         free_miss = miss
                         free_up = z + d > zmax
-                    if math.isfinite(Hf) and miss < least:
-                        least = miss
-                        arg_least = m
+                    if math.isfinite(Hf):
+                        # the fallback: inside [zmin, zmax] first (a reserve above them yields), then
+                        # the least miss (misses are below 10 in SOE units)
+                        zn = z + d
+                        rank = miss + (10.0 if max(zmin - zn, zn - zmax) > 1e-12 else 0.0)
+                        if rank < least:
+                            least = rank
+                            arg_least = m
                 # the storage's own limits at this state, exactly (charging at the current limit
                 # while braking hard); the grid would miss them by up to a spacing
                 u_lim = math.nan

@@ -18,7 +18,8 @@ minimises an equivalent cost over the step's admissible set (4.59)/(4.81):
   the equivalent cost ``c(u) + lambda0 d(u)`` with the SOE increment ``d`` of the model and
   ``lambda0`` from Pontryagin shooting on the same cycle. Where the co-state varies with the SOE
   (an ultracapacitor) ``lambda0`` is multiplied by the penalty (4.82) around a reference that
-  anticipates regeneration (``zeta0 - 0.8 m v^2 / 2E``, as adaptive ECMS below). Its knowledge of
+  anticipates regeneration (``zeta0 - 0.8 m v^2 / 2E``, the anticipation of adaptive ECMS below,
+  kept 2 % of the SOE window inside both bounds). Its knowledge of
   the future: ``lambda0``, and a 60-s preview of the power request for a reserve
   (:func:`discharge_reserve`): the SOE the discharges the genset cannot spare ahead will take.
 - **Adaptive ECMS**: the same equivalent cost with a co-state that needs no knowledge of
@@ -49,7 +50,7 @@ import numpy as np
 import pandas as pd
 
 from ._checks import finite, nonnegative, positive_int
-from .errors import ParameterError
+from .errors import InfeasibleProblemError, ParameterError
 from .numeric import golden_section
 from .pmp import _Model
 from .solution import build_solution
@@ -100,7 +101,7 @@ class _Causal:
 
     def run_compiled(self, kind, par, ref_k=None, floor=None):
         """The rollouts of :meth:`run` in compiled code for a state-dependent model: ``kind`` and
-        ``par`` as in :mod:`hevoc._rollout_kernels` (one row per strategy)."""
+        ``par`` as in :mod:`hevoc._rollout_kernels` (one row per strategy); ``floor`` as :meth:`run`."""
         zeta, u, lam, _ = self.m.compiled_rollout(0, self.p.n_steps, self.p.zeta_initial, par, kind=kind,
                                                   clamp=True, ref_k=ref_k, iterations=_REFINE_ITERATIONS,
                                                   zeta_floor=floor)
@@ -135,7 +136,9 @@ class _Causal:
             # that leaves them least; the solution reports the violation
             none = ~ok.any(axis=1)
             if none.any():
-                miss = np.maximum(lo_z - nxt, nxt - hi_z)
+                # inside [zeta_min, zeta_max] first (a reserve above zeta_min yields), then the least miss
+                outside = (nxt < p.zeta_min - 1e-12) | (nxt > hi_z + 1e-12) | ~np.isfinite(c)
+                miss = np.maximum(lo_z - nxt, nxt - hi_z) + np.where(outside, 10.0, 0.0)
                 ok[none] = miss[none] == miss[none].min(axis=1, keepdims=True)
             H = np.where(ok, c + price(k, z, U, d), np.inf)
             m = np.argmin(H, axis=1)
@@ -342,6 +345,8 @@ PREVIEW_S = 60.0
 #: the anticipating reference keeps this share of the SOE window from either bound (the penalty
 #: (4.82) needs zeta_min < zeta_ref < zeta_max)
 REF_MARGIN = 0.02
+#: i-ECMS's default penalty exponent n (the power 2 n + 1), see :func:`solve_iecms`
+IECMS_EXPONENT = 2
 
 
 def kinetic_soe(problem) -> np.ndarray:
@@ -381,9 +386,9 @@ def discharge_reserve(problem, preview_s: float) -> np.ndarray:
     >>> import hevoc
     >>> from hevoc.ecms import discharge_reserve
     >>> p = hevoc.load_problem("refuse_truck", cycle="return", mode="free")
-    >>> r = discharge_reserve(p, 60.0)
-    >>> bool(r.max() > 0.45 and r[-1] == p.zeta_min)  # 33 s at ~15 kW beyond the genset
-    True
+    >>> r = discharge_reserve(p, 60.0)  # the on-ramp at t = 149-181 s: 33 s at ~15 kW beyond the genset
+    >>> round(float(r[149]), 3), bool(r[182] == p.zeta_min)
+    (0.502, True)
     """
     p = problem
     preview_s = nonnegative(preview_s, "preview_s")
@@ -393,6 +398,7 @@ def discharge_reserve(problem, preview_s: float) -> np.ndarray:
     if preview_s == 0.0 or not (forced > 0).any():
         return need
     m = _Model(p, 3)
+    bounds = p.numpy("power_bounds")
     t = p.t_s
     ks = np.arange(N)
     # offsets j whose step k + j starts within the preview of node k
@@ -408,22 +414,41 @@ def discharge_reserve(problem, preview_s: float) -> np.ndarray:
         z_end = acc[idx]
         # the step's start state z solves z + d(z) = z_end; one correction of d(z_end) suffices
         # (d changes by dd/dzeta * d ~ 1e-5 of a step's SOE change)
-        d, _ = m.arcs(np.clip(z_end, p.zeta_min, p.zeta_max), forced[steps], steps)
-        d, _ = m.arcs(np.clip(z_end - d, p.zeta_min, p.zeta_max), forced[steps], steps)
+        # (above zeta_max, where the storage model ends, the arc of zeta_max stands in)
+        d = _forced_arc(p, m, bounds, np.minimum(z_end, p.zeta_max), forced[steps], steps)
+        d = _forced_arc(p, m, bounds, np.clip(z_end - d, p.zeta_min, p.zeta_max), forced[steps], steps)
         acc[idx] = np.maximum(p.zeta_min, z_end - d)
     need[:N] = acc
     return need
 
 
+def _forced_arc(p, m, bounds, z, P, steps):
+    """SOE change of the forced discharges ``P`` at steps ``steps`` from states ``z``; an error if
+    the storage cannot deliver them there (its discharge limit at that SOE, or no finite arc)."""
+    d, c = m.arcs(z, P, steps)
+    _, hi = bounds(z)
+    bad = np.flatnonzero(~np.isfinite(c) | (P > np.broadcast_to(hi, np.shape(P)) + 1e-6))
+    if bad.size:
+        i = bad[0]
+        raise InfeasibleProblemError(
+            f"step {steps[i]} (t = {p.t_s[steps[i]]:.1f} s) needs {P[i] / 1e3:.1f} kW from the storage (the genset "
+            f"at its maximum), more than it can deliver at SOE {z[i]:.4f} (limit "
+            f"{float(np.broadcast_to(hi, np.shape(P))[i]) / 1e3:.1f} kW); {bad.size} such steps in the preview")
+    return d
+
+
 def solve_iecms(problem, *, lambda0_g: float | None = None, penalty_on: bool | None = None,
-                zeta_ref=None, n_p1: int = 2, n_p2: int = 2, preview_s: float = PREVIEW_S,
+                zeta_ref=None, n_p1: int | None = None, n_p2: int | None = None, preview_s: float = PREVIEW_S,
                 grid_control: int = 201):
     """i-ECMS (4.84): the equivalent cost ``c(u) + lambda0 p(zeta) d(u)`` with ``lambda0`` from PMP.
 
     Two pieces of knowledge of the future: ``lambda0`` (PMP on the same cycle, as the seed's
     i-ECMS) and a short preview of the power request, from which the strategy keeps the reserve
     :func:`discharge_reserve` (a hard lower SOE bound, as ``zeta_min``), so that a stretch the
-    genset alone cannot drive (a loaded truck's on-ramp) finds the storage charged enough.
+    genset alone cannot drive (a loaded truck's on-ramp) finds the storage charged enough. The
+    reserve applies to every model (on the EcoCAR it keeps US06's few forced discharges feasible);
+    where it exceeds ``zeta_max`` (more than the storage holds without charging in between) the
+    strategy keeps the storage full there, and ``reserve_above_zeta_max_nodes`` counts those nodes.
 
     Parameters
     ----------
@@ -436,10 +461,11 @@ def solve_iecms(problem, *, lambda0_g: float | None = None, penalty_on: bool | N
         it), off when it is constant (then ``lambda0`` is the optimal co-state throughout).
     zeta_ref : float or array (N,), optional
         The penalty's reference: a constant, one value per step, or by default the reference
-        :func:`regen_reference` that anticipates regeneration from the initial SOE and the current
-        speed (the optimum empties an ultracapacitor before each stop it refills; about a time-varying
-        ``zeta_ref(t)`` see seed 4.9.4).
-    n_p1, n_p2 : int
+        :func:`regen_reference` that anticipates regeneration from the current speed, around the
+        initial SOE (mid-range in the plug-in mode "cd") (the optimum empties an ultracapacitor
+        before each stop it refills; about a time-varying ``zeta_ref(t)`` see seed 4.9.4). Only
+        with the penalty on (else an error).
+    n_p1, n_p2 : int, optional
         Penalty exponents ``2 n + 1`` below and above the reference; default 2 (a fifth power: flat
         near a reference that only estimates the optimal profile; the cubic, n = 1, already bends
         the co-state by 4 % a third of the way to a bound). Route 3, corrected fuel / DP: n = 1
@@ -467,29 +493,45 @@ def solve_iecms(problem, *, lambda0_g: float | None = None, penalty_on: bool | N
     lam0 = finite(lambda0_g, "lambda0_g") / grams
     if penalty_on is None:
         penalty_on = not _Model.costate_is_constant(p)
-    ref_const, n_p1, n_p2, use = _ecms_settings(p, None if zeta_ref is None or np.ndim(zeta_ref) else zeta_ref,
-                                                n_p1, n_p2, penalty_on)
-    if zeta_ref is None:
-        ref_k, ref_name = regen_reference(p, ref_const), "regen_reference"
-    elif np.ndim(zeta_ref) == 0:
-        ref_k, ref_name = np.full(p.n_steps, ref_const), "constant"
+    if not penalty_on:
+        given = [k for k, v in (("zeta_ref", zeta_ref), ("n_p1", n_p1), ("n_p2", n_p2)) if v is not None]
+        if given:
+            raise ParameterError(f"{', '.join(given)} shape the SOE penalty, which is off here (penalty_on="
+                                 f"{penalty_on!r}, or the default for a model whose co-state is constant); "
+                                 f"pass penalty_on=True to use them, or drop them")
+        ref_const, ref_k, ref_name, n_p1, n_p2 = 0.0, None, None, None, None
     else:
-        ref_k, ref_name = _reference_per_step(p, zeta_ref), "per_step"
-    floor = discharge_reserve(p, preview_s)
+        n_p1 = IECMS_EXPONENT if n_p1 is None else n_p1
+        n_p2 = IECMS_EXPONENT if n_p2 is None else n_p2
+        if zeta_ref is not None and np.ndim(zeta_ref) > 0:
+            ref_k, ref_name = _reference_per_step(p, zeta_ref), "per_step"
+            _, n_p1, n_p2, _ = _ecms_settings(p, float(ref_k[0]), n_p1, n_p2, True)
+            ref_const = float(ref_k[0])
+        else:
+            ref_const, n_p1, n_p2, _ = _ecms_settings(p, zeta_ref, n_p1, n_p2, True)
+            if zeta_ref is None:
+                ref_k, ref_name = regen_reference(p, ref_const), "regen_reference"
+            else:
+                ref_k, ref_name = np.full(p.n_steps, ref_const), "constant"
+    reserve = discharge_reserve(p, preview_s)
+    # a reserve above zeta_max: the stretch ahead takes more than the storage holds without charging
+    # between its forced steps; the strategy then keeps the storage full there (reported)
+    above = int(np.count_nonzero(reserve > p.zeta_max))
+    floor = np.minimum(reserve, p.zeta_max)
     eng = _Causal(p, grid_control)
     if eng.m.compiled:
-        zeta, u, lam = eng.run_compiled(0, [[lam0, 0.0, 1.0 if use else 0.0, ref_const, n_p1, n_p2, 1.0]],
-                                        ref_k=ref_k, floor=floor)
-    elif use:
+        zeta, u, lam = eng.run_compiled(0, [[lam0, 0.0, 1.0 if penalty_on else 0.0, ref_const, n_p1 or 0,
+                                             n_p2 or 0, 1.0]], ref_k=ref_k, floor=floor)
+    elif penalty_on:
         zeta, u, lam = eng.run(lambda k, z, U, d: lam0 * penalty(z, ref_k[k], p.zeta_min, p.zeta_max,
                                                                  n_p1, n_p2)[:, None] * d, 1, floor=floor)
     else:
         zeta, u, lam = eng.run(lambda k, z, U, d: lam0 * d, 1, floor=floor)
     q = eng.q_lhv_Jpg
     return _solution(p, "iecms", zeta[0], u[0], lam[0], t0, {
-        "lambda0_source": "pmp", "lambda0_used_g": float(lam0 * grams), "penalty": bool(use),
+        "lambda0_source": "pmp", "lambda0_used_g": float(lam0 * grams), "penalty": bool(penalty_on),
         "zeta_ref": ref_name, "n_p1": n_p1, "n_p2": n_p2, "preview_s": float(preview_s),
-        "reserve_max": float(floor.max()),
+        "reserve_max": float(reserve.max()), "reserve_above_zeta_max_nodes": above,
         # the equivalent factor (4.84) for eps = 1
         "s_equivalent": float(-lam0 * grams * q / p.model.energy_J), "grid_control": grid_control,
     })
@@ -497,7 +539,11 @@ def solve_iecms(problem, *, lambda0_g: float | None = None, penalty_on: bool | N
 
 def _reference_per_step(problem, zeta_ref) -> np.ndarray:
     p = problem
-    ref = np.asarray(zeta_ref, dtype=float)
+    try:
+        ref = np.asarray(zeta_ref, dtype=float)
+    except (TypeError, ValueError):
+        raise ParameterError(f"zeta_ref={zeta_ref!r:.80} is not numeric; pass a float or {p.n_steps} floats "
+                             f"(one per step) strictly inside the SOE bounds [{p.zeta_min}, {p.zeta_max}]") from None
     if ref.shape != (p.n_steps,):
         raise ParameterError(f"zeta_ref has shape {ref.shape}; a per-step reference needs one value per step, "
                              f"shape ({p.n_steps},)")

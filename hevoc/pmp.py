@@ -45,7 +45,7 @@ import casadi as ca
 import numpy as np
 
 from ._checks import positive_int
-from .errors import SolverError
+from .errors import ParameterError, SolverError
 from .numeric import golden_section, illinois
 from .solution import build_solution
 
@@ -101,6 +101,7 @@ class _Model:
                          zeta_floor=None):
         """Rollouts over steps k0..k1-1 in compiled code (:mod:`hevoc._rollout_kernels`) for the
         strategies in the rows of ``par``: zeta (B, n+1), u (B, n), lambda (B, n+1), clamped (B, n).
+        ``zeta_floor`` (N+1,): a lower SOE bound per node of the whole problem (default ``zeta_min``).
         ``self.last_cost``, ``last_first``, ``last_side``, ``last_stop``: see the kernel's notes."""
         from ._rollout_kernels import cached_rollout
 
@@ -118,6 +119,9 @@ class _Model:
         self.last_side = np.empty(B, dtype=np.int64)
         self.last_stop = np.empty(B, dtype=np.int64)
         ref = np.zeros(n) if ref_k is None else np.ascontiguousarray(ref_k[sl], dtype=float)
+        if zeta_floor is not None and np.shape(zeta_floor) != (p.n_steps + 1,):
+            raise ParameterError(f"zeta_floor has shape {np.shape(zeta_floor)}; it is a lower SOE bound per node, "
+                                 f"shape ({p.n_steps + 1},)")
         zlo = np.full(n + 1, float(p.zeta_min)) if zeta_floor is None else \
             np.ascontiguousarray(np.maximum(p.zeta_min, zeta_floor[k0:k1 + 1]), dtype=float)
         roll(int(kind), par, float(z0), np.ascontiguousarray(self.U[sl]), p.P_req_W[sl], p.P_brake_fixed_W[sl],

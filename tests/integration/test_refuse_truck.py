@@ -129,12 +129,15 @@ def test_discharge_reserve_is_what_the_forced_discharges_take():
     maximum, the storage supplying the rest) end exactly at zeta_min: the backward integration
     on the model's arcs is exact up to its one fixed-point correction (second order in a step's
     SOE change, ~1e-8 here)."""
-    from hevoc.ecms import discharge_reserve
+    from hevoc.ecms import _Causal, discharge_reserve
     from hevoc.pmp import _Model
 
     p = hevoc.load_problem("refuse_truck", cycle=cycles.load("return").head(200), mode="free")
     r = discharge_reserve(p, 60.0)
-    assert r.shape == (p.n_steps + 1,) and r.min() == p.zeta_min
+    assert r.shape == (p.n_steps + 1,)
+    # the ramp's need (33 s at ~15 kW: 0.25 of the pack) from 60 s before it, falling through it
+    assert r[149] == pytest.approx(0.502, abs=1e-3) and np.all(r[182:] == p.zeta_min)
+    assert np.all(np.diff(r[149:183]) < 0)
     m = _Model(p, 3)
     for k in (int(np.argmax(r)), 140, 160):
         z, j = r[k], k
@@ -143,6 +146,8 @@ def test_discharge_reserve_is_what_the_forced_discharges_take():
             z, j = z + d[0], j + 1
         assert z == pytest.approx(p.zeta_min, abs=1e-6), k
     np.testing.assert_array_equal(discharge_reserve(p, 0.0), p.zeta_min)  # no preview: no reserve
+    with pytest.raises(hevoc.ParameterError, match="zeta_floor has shape"):
+        _Causal(p, 21).run_compiled(0, [[-1.0, 0.0]], floor=r[:-1])
     with pytest.raises(hevoc.ParameterError, match="preview_s"):
         discharge_reserve(p, -1.0)
 
@@ -157,6 +162,30 @@ def test_iecms_reference_per_step():
         hevoc.solve(p, method="iecms", lambda0_g=-115.0, zeta_ref=[0.5, 0.5, 0.5])
     with pytest.raises(hevoc.ParameterError, match=r"zeta_ref\[0\]=0.1 \(120 values\)"):
         hevoc.solve(p, method="iecms", lambda0_g=-115.0, zeta_ref=np.full(p.n_steps, 0.1))
+
+
+def test_iecms_with_a_reserve_beyond_the_pack():
+    """A 15 % heavier truck with 40 kW more PTO on Return's on-ramp: the forced discharges of the
+    preview take more than the pack holds (reserve above zeta_max). i-ECMS keeps the pack full
+    there, stays within the SOE bounds, and counts the nodes."""
+    c = cycles.load("return").head(260)
+    q = hevoc.load_problem("refuse_truck", mode="free", cycle=cycles.Cycle(
+        "heavy", c.time_s, c.speed_mps, c.grade_rad, c.P_pto_W + 40e3, c.P_acc_W, c.mass_kg * 1.15))
+    s = hevoc.solve(q, method="iecms", lambda0_g=-114.5)
+    assert s.scalars["reserve_max"] > q.zeta_max and s.scalars["reserve_above_zeta_max_nodes"] > 0
+    assert s.table["zeta"].max() <= q.zeta_max + 1e-9
+
+
+def test_iecms_options_are_checked():
+    p = hevoc.load_problem("refuse_truck", cycle=cycles.load("route2").head(60), mode="free", zeta_initial=1.0)
+    s = hevoc.solve(p, method="iecms", lambda0_g=-115.0, zeta_ref=np.full(p.n_steps, 0.6))  # zeta0 on a bound
+    assert s.scalars["zeta_ref"] == "per_step"
+    with pytest.raises(hevoc.ParameterError, match="zeta_ref, n_p1 shape the SOE penalty, which is off"):
+        hevoc.solve(p, method="iecms", lambda0_g=-115.0, penalty_on=False, zeta_ref=0.6, n_p1=3)
+    with pytest.raises(hevoc.ParameterError, match="not numeric"):
+        hevoc.solve(p, method="iecms", lambda0_g=-115.0, zeta_ref=["a"] * p.n_steps)
+    off = hevoc.solve(p, method="iecms", lambda0_g=-115.0, penalty_on=False)
+    assert (off.scalars["zeta_ref"], off.scalars["n_p1"]) == (None, None)
 
 
 def test_compare_on_the_command_line(tmp_path, capsys):
