@@ -52,8 +52,10 @@ def _kernels(f_int, n_data):
     kval = ca.Function("hevoc_kval", [a, d], [ca.vertcat(rows, fc)])
     jac = ca.jacobian(rows, a)
     grad = ca.densify(ca.gradient(fc, a))
-    kjac = ca.Function("hevoc_kjac", [a, d], [ca.vertcat(*jac.nonzeros())])
-    kgrad = ca.Function("hevoc_kgrad", [a, d], [grad])
+    # the derivative kernels also return the values they differentiate (shared subexpressions):
+    # Ipopt's Jacobian and gradient callbacks return g and f with them
+    kjac = ca.Function("hevoc_kjac", [a, d], [ca.vertcat(rows, *jac.nonzeros())])
+    kgrad = ca.Function("hevoc_kgrad", [a, d], [ca.vertcat(fc, grad)])
     lam = ca.SX.sym("lam", 1 + m)
     sigma = ca.SX.sym("sigma")
     hess = ca.triu(ca.hessian(sigma * fc + ca.dot(lam, rows), a)[0])
@@ -149,9 +151,11 @@ def nodal_nlp(tr, f_int, objective_scale, compile_kernels: bool | None = None):
     gen = genset_rows(p, U, B) if nb else ca.MX(0, 1)
     g = ca.vertcat(val[0, :].T, gen, ca.reshape(val[1:1 + m, :], m * S, 1)[np.flatnonzero(flat).tolist()])
 
-    # Jacobian: the kernel's nonzeros, column-major over its nJ x S output
+    # Jacobian: the kernel's nonzeros, column-major over its nJ x S output (after the 1 + m rows)
     nJ = jr.size
-    Jv = ca.reshape(kjac.map(S)(A, D_), nJ * S, 1)
+    jout = kjac.map(S)(A, D_)
+    Jv = ca.reshape(jout[1 + m:, :], nJ * S, 1)
+    g_j = ca.vertcat(jout[0, :].T, gen, ca.reshape(jout[1:1 + m, :], m * S, 1)[np.flatnonzero(flat).tolist()])
     src = (j[None, :] * nJ + np.arange(nJ)[:, None]).ravel()
     path_of = path_row[np.maximum(jr - 1, 0)] if m else np.zeros((nJ, S), np.int64)
     grow = np.where(jr[:, None] == 0, j[None, :], path_of).ravel()
@@ -169,7 +173,9 @@ def nodal_nlp(tr, f_int, objective_scale, compile_kernels: bool | None = None):
     jac_g = ca.MX(sp_j, ca.mtimes(M_j, ca.vertcat(Jv, consts)))
 
     # gradient of the objective: the kernel's four entries per interval, summed at shared nodes
-    Gv = ca.reshape(kgrad.map(S)(A, D_), 4 * S, 1)
+    gout = kgrad.map(S)(A, D_)
+    f_g = ca.sum2(gout[0, :]) + phi_x
+    Gv = ca.reshape(gout[1:, :], 4 * S, 1)
     gsrc = (j[None, :] * 4 + np.arange(4)[:, None]).ravel()
     gidx = colmap.ravel()
     keep = gidx >= 0
@@ -198,8 +204,8 @@ def nodal_nlp(tr, f_int, objective_scale, compile_kernels: bool | None = None):
 
     nlp = {"x": w, "f": f, "g": g}
     opts = {
-        "grad_f": ca.Function("nlp_grad_f", [w, par], [f, grad_f]),
-        "jac_g": ca.Function("nlp_jac_g", [w, par], [g, jac_g]),
+        "grad_f": ca.Function("nlp_grad_f", [w, par], [f_g, grad_f]),
+        "jac_g": ca.Function("nlp_jac_g", [w, par], [g_j, jac_g]),
         "hess_lag": ca.Function("nlp_hess_l", [w, par, lam_f, lam_g], [hess]),
     }
     return nlp, opts, how, n_path, flat
