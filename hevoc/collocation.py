@@ -717,6 +717,9 @@ def solve_collocation(
             if lam_g0 is not None:
                 args.update(lam_x0=lam_x0, lam_g0=lam_g0)
                 opts.update(_PMP_START_OPTIONS)
+    from ._threads import single_threaded_blas
+
+    single_threaded_blas()
     try:
         solver = ca.nlpsol(
             "hevoc_collocation",
