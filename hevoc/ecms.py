@@ -23,7 +23,8 @@ minimises an equivalent cost over the step's admissible set (4.59)/(4.81):
   the future: ``lambda0``, and a 60-s preview of the power request for a reserve
   (:func:`discharge_reserve`): the SOE the discharges the genset cannot spare ahead will take.
 - **Adaptive ECMS**: the same equivalent cost with a co-state that needs no knowledge of
-  the future cycle: ``lambda(t) = lambda_prior + k_p (zeta - zeta_ref) + k_i int (zeta - zeta_ref) dt``
+  the future cycle (only the reserve of i-ECMS, from the same 60-s preview; ``preview_s=0``
+  drops it): ``lambda(t) = lambda_prior + k_p (zeta - zeta_ref) + k_i int (zeta - zeta_ref) dt``
   (SOE feedback, PI). ``lambda_prior`` comes from the powertrain alone: ``-m1 E`` (the fuel a
   joule of genset electricity costs, times the storage energy) when charge-sustaining, and
   ``dphi/dzeta`` (the price of grid electricity) in the plug-in mode, where the feedback acts
@@ -513,11 +514,7 @@ def solve_iecms(problem, *, lambda0_g: float | None = None, penalty_on: bool | N
                 ref_k, ref_name = regen_reference(p, ref_const), "regen_reference"
             else:
                 ref_k, ref_name = np.full(p.n_steps, ref_const), "constant"
-    reserve = discharge_reserve(p, preview_s)
-    # a reserve above zeta_max: the stretch ahead takes more than the storage holds without charging
-    # between its forced steps; the strategy then keeps the storage full there (reported)
-    above = int(np.count_nonzero(reserve > p.zeta_max))
-    floor = np.minimum(reserve, p.zeta_max)
+    floor, reserve_info = _reserve_floor(p, preview_s)
     eng = _Causal(p, grid_control)
     if eng.m.compiled:
         zeta, u, lam = eng.run_compiled(0, [[lam0, 0.0, 1.0 if penalty_on else 0.0, ref_const, n_p1 or 0,
@@ -530,11 +527,20 @@ def solve_iecms(problem, *, lambda0_g: float | None = None, penalty_on: bool | N
     q = eng.q_lhv_Jpg
     return _solution(p, "iecms", zeta[0], u[0], lam[0], t0, {
         "lambda0_source": "pmp", "lambda0_used_g": float(lam0 * grams), "penalty": bool(penalty_on),
-        "zeta_ref": ref_name, "n_p1": n_p1, "n_p2": n_p2, "preview_s": float(preview_s),
-        "reserve_max": float(reserve.max()), "reserve_above_zeta_max_nodes": above,
+        "zeta_ref": ref_name, "n_p1": n_p1, "n_p2": n_p2, **reserve_info,
         # the equivalent factor (4.84) for eps = 1
         "s_equivalent": float(-lam0 * grams * q / p.model.energy_J), "grid_control": grid_control,
     })
+
+
+def _reserve_floor(p, preview_s):
+    """The lower SOE bound per node a causal strategy keeps (:func:`discharge_reserve`) and what to
+    report of it. A reserve above ``zeta_max`` (the stretch ahead takes more than the storage holds
+    without charging between its forced steps) keeps the storage full there; those nodes are counted."""
+    reserve = discharge_reserve(p, preview_s)
+    info = {"preview_s": float(preview_s), "reserve_max": float(reserve.max()),
+            "reserve_above_zeta_max_nodes": int(np.count_nonzero(reserve > p.zeta_max))}
+    return np.minimum(reserve, p.zeta_max), info
 
 
 def _reference_per_step(problem, zeta_ref) -> np.ndarray:
@@ -563,8 +569,9 @@ T_I_S = 200.0
 
 
 def solve_aecms(problem, *, k_p: float | None = None, k_i: float | None = None, zeta_ref: float | None = None,
-                cd_margin: float = 0.02, grid_control: int = 201):
-    """Adaptive ECMS: PI feedback on the SOE, no knowledge of the future cycle (see the module notes).
+                cd_margin: float = 0.02, preview_s: float = PREVIEW_S, grid_control: int = 201):
+    """Adaptive ECMS: PI feedback on the SOE, no knowledge of the cycle beyond a short preview of the
+    power request for its reserve (see the module notes).
 
     Parameters
     ----------
@@ -576,6 +583,12 @@ def solve_aecms(problem, *, k_p: float | None = None, k_i: float | None = None, 
         SOE reference (default: the initial SOE; ``zeta_min + cd_margin`` in the plug-in mode).
     cd_margin : float
         Plug-in mode: the feedback acts below ``zeta_min + cd_margin``.
+    preview_s : float
+        Seconds of power request the reserve :func:`discharge_reserve` looks ahead, as in
+        :func:`solve_iecms`; 0 for a strategy that knows nothing of the future (on the truck's
+        Approach and Return it then runs the pack empty on an on-ramp the genset cannot drive).
+    grid_control : int
+        Candidate controls per step before refinement.
     """
     t0 = time.perf_counter()
     p = problem
@@ -616,12 +629,14 @@ def solve_aecms(problem, *, k_p: float | None = None, k_i: float | None = None, 
             state["integral"] = np.where(err > 0, 0.0, state["integral"])
         return lam
 
+    floor, reserve_info = _reserve_floor(p, preview_s)
     eng = _Causal(p, grid_control)
     if eng.m.compiled:
-        zeta, u, lam = eng.run_compiled(2, [[lam_cs, kp, ki, 1.0 if cd else 0.0, lam_prior]], ref_k=ref_k)
+        zeta, u, lam = eng.run_compiled(2, [[lam_cs, kp, ki, 1.0 if cd else 0.0, lam_prior]], ref_k=ref_k,
+                                        floor=floor)
     else:
-        zeta, u, lam = eng.run(lambda k, z, U, d: lam_at(k, z)[:, None] * d, 1)
+        zeta, u, lam = eng.run(lambda k, z, U, d: lam_at(k, z)[:, None] * d, 1, floor=floor)
     return _solution(p, "aecms", zeta[0], u[0], lam[0], t0, {
         "lambda_prior_g": float(lam_prior * p.formulation.grams_per_unit(p)), "k_p": kp, "k_i": ki,
-        "zeta_ref": ref, "grid_control": grid_control,
+        "zeta_ref": ref, "grid_control": grid_control, **reserve_info,
     })

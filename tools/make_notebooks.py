@@ -169,7 +169,7 @@ ax.set_title(f"ECMS terms at t = {problem.t_s[k]:.0f} s (s = {s:.3f})");"""),
 
 DP is the reference; collocation and PMP are the other two optimal methods; ECMS (best pair of
 a sweep), i-ECMS (lambda0 from PMP, and a 60-s preview of the power request for its reserve) and
-adaptive ECMS (no knowledge of the future) are causal.
+adaptive ECMS (SOE feedback, with the same preview's reserve) are causal.
 The figure of merit is the SOE-corrected fuel (4.62)-(4.64)."""),
         ("code", SETUP),
         ("code", """grid = np.round(np.arange(2.4, 3.21, 0.2 if QUICK else 0.1), 3)

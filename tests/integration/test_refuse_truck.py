@@ -113,7 +113,7 @@ def test_iecms_keeps_the_reserve_for_the_on_ramp():
     ~15 kW more than the genset's 200 kW, after a 30-mph cruise at which a stop would return more
     than the pack holds (the anticipating reference sits at the bottom of the window). The
     60-s preview reserve keeps i-ECMS in the SOE bounds and within the issue's 0.5 % of DP;
-    without it the pack runs empty on the ramp."""
+    without it the pack runs empty on the ramp (adaptive ECMS alike)."""
     p = hevoc.load_problem("refuse_truck", cycle=cycles.load("return").head(200), mode="free")
     dp, pm = hevoc.solve(p, method="dp"), hevoc.solve(p, method="pmp")
     ie = hevoc.solve(p, method="iecms", lambda0_g=pm.lambda0_g)
@@ -122,6 +122,9 @@ def test_iecms_keeps_the_reserve_for_the_on_ramp():
     assert ie.fuel_corrected_g / dp.fuel_corrected_g - 1 < 5e-3  # measured 1.4e-3
     blind = hevoc.solve(p, method="iecms", lambda0_g=pm.lambda0_g, preview_s=0.0)
     assert blind.soe_bound_violation > 0.1  # measured 0.19 below zeta_min
+    # adaptive ECMS (SOE feedback, no lambda0) with the same reserve: within the bounds as well
+    ae, ae_blind = hevoc.solve(p, method="aecms"), hevoc.solve(p, method="aecms", preview_s=0.0)
+    assert ae.soe_bound_violation == 0 and ae_blind.soe_bound_violation > 0.05
 
 
 def test_discharge_reserve_is_what_the_forced_discharges_take():
