@@ -13,7 +13,7 @@ search between the neighbours of the best candidate, and integrates the chosen a
 ``kind`` selects how ``Lambda`` is formed (``par`` holds one row per strategy):
 
 - 0, co-state (PMP, i-ECMS): ``Lambda = lambda``; ``par = [lambda0, evolve]``; with
-  ``evolve`` the co-state follows ``lambda' = -dH/dzeta`` (explicit Euler per step); optionally
+  ``evolve`` the co-state follows ``lambda' = -dH/dzeta`` (trapezoidal over each step, the step's control held); optionally
   ``par = [lambda0, evolve, use_penalty, zeta_ref, n_p1, n_p2]``: ``Lambda = lambda p(zeta)``;
   a seventh column ``> 0`` takes the penalty's reference per step from ``ref_k``.
 - 1, ECMS (4.80)-(4.82): ``Lambda = -s p(zeta) scale`` with ``s = s_dis`` for ``u >= 0`` and
@@ -67,6 +67,22 @@ def make_rollout(arc, bounds, hx, hu, hbus, dbounds, check_bounds: bool):
         if clamp and miss > 1e-12:
             return inf, d, miss, H
         return H, d, miss, H
+
+    @njit(inline="always")
+    def costate_rate(z, u, bus, t, exo, lam, side, gmin, pbus, bm):
+        """-lambda' at (z, lam) with control u: H_zeta, plus H_u dP_lim/dzeta on a storage limit (side
+        -1: the charge limit P_min(zeta), +1: the discharge limit; 0: none). A mixed state-control
+        constraint's multiplier mu = |dH/du| adds mu dg/dzeta to the co-state's rate."""
+        rate = hx(z, u, bus, t, exo, lam)[0]
+        if side != 0:
+            dlo, dhi = dbounds(z)
+            Hu = hu(z, u, bus, t, exo, lam)[0]
+            extra = gmin + u - pbus
+            if 0.0 < extra < bm:
+                # the brakes take the margin: the bus follows the control (d bus/du = 1)
+                Hu += hbus(z, u, bus, t, exo)[0]
+            rate += Hu * (dlo if side < 0 else dhi)
+        return rate
 
     @njit(parallel=True)
     def rollout(kind, par, z0, U, P_req, Pbf, P_bus, bmax, gmin, t, h, exo, zmin, zmax, spacing, lo, hi,
@@ -202,19 +218,19 @@ def make_rollout(arc, bounds, hx, hu, hbus, dbounds, check_bounds: bool):
                 if kind == 0:
                     out_l[b, j] = lam
                     if par[b, 1] > 0:
-                        rate = hx(z, uk, bus, t[j], exo[j], lam)[0]
+                        # lambda' = -(H_zeta + [H_u dP_lim/dzeta on a storage limit]) with the step's
+                        # control held: trapezoidal over the step (the rate is affine in lambda, so
+                        # the implicit end value is explicit); Euler's one-sided rate overshoots
+                        # where lambda moves fast (charging at the current limit)
+                        side = 0
                         if check_bounds and uk == u_lim:
-                            # a mixed state-control constraint P_min(zeta) <= u <= P_max(zeta) is active:
-                            # its multiplier mu = |dH/du| adds mu dg/dzeta to the co-state's rate, i.e.
-                            # lambda' = -(H_zeta + H_u dP_lim/dzeta) for either limit
-                            dlo, dhi = dbounds(z)
-                            Hu = hu(z, uk, bus, t[j], exo[j], lam)[0]
-                            extra = gmin + uk - P_bus[j]
-                            if 0.0 < extra < bmax[j]:
-                                # the brakes take the margin: the bus follows the control (d bus/du = 1)
-                                Hu += hbus(z, uk, bus, t[j], exo[j])[0]
-                            rate += Hu * (dlo if uk == lo_i else dhi)
-                        lam = lam - h[j] * rate
+                            side = -1 if uk == lo_i else 1
+                        t1 = t[j] + h[j]
+                        z1 = z + d
+                        r0 = costate_rate(z, uk, bus, t[j], exo[j], lam, side, gmin, P_bus[j], bmax[j])
+                        a1 = costate_rate(z1, uk, bus, t1, exo[j], 0.0, side, gmin, P_bus[j], bmax[j])
+                        b1 = costate_rate(z1, uk, bus, t1, exo[j], 1.0, side, gmin, P_bus[j], bmax[j]) - a1
+                        lam = (lam - 0.5 * h[j] * (r0 + a1)) / (1.0 + 0.5 * h[j] * b1)
                 else:
                     out_l[b, j] = ld if uk >= 0.0 else lc
                     lam = out_l[b, j]

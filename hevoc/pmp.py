@@ -7,7 +7,10 @@ length ``h`` this is ``h (L + lambda f)``), over the admissible set (4.59): firs
 grid spanning it, then by golden-section search between the grid neighbours of the
 best point (the minimum is found to a small fraction of a watt, never by a coarse
 enumeration alone). The co-state follows ``lambda' = -dH/dzeta`` from the CasADi
-gradient (constant when nothing depends on zeta, e.g. a constant V_oc).
+gradient (constant when nothing depends on zeta, e.g. a constant V_oc), integrated by the
+trapezoidal rule over each step with the step's control held (affine in lambda, so the implicit
+rule is explicit; Euler's one-sided rate put the co-state 2.7 % off collocation's after the truck's
+charging at the current limit, the trapezoidal rule 0.16 %).
 
 Shooting. With a fixed final SOE, ``lambda0`` is found by bracketing and a safeguarded
 root finder on ``zeta(tf; lambda0) = zeta(t0)``, which is monotone in ``lambda0``.
@@ -34,7 +37,7 @@ Their state constraints are solved by *contact arcs*
 arc's co-state is the terminal condition's root among the contact-free ones, or the boundary
 whose trajectory makes the earlier contact. On the refuse truck, where braking fills the small
 pack and the optimum empties it just before (the co-state jumps at both contacts), this meets
-collocation within 0.06 % on the five cycles (results/refuse_truck/summary.md).
+collocation within 0.05 % on the five cycles (results/refuse_truck/summary.md).
 """
 
 from __future__ import annotations
@@ -208,26 +211,9 @@ class _Model:
             d, _ = self.arcs(np.full((B, n), z0), u, ks)
             zeta = z0 + np.concatenate([np.zeros((B, 1)), np.cumsum(d, axis=1)], axis=1)
             return zeta, u, np.broadcast_to(lam0[:, None], (B, n + 1)).copy()
-        if self.compiled:
-            par = np.column_stack([lam0, np.ones(B)])
-            zeta, u, lam, _ = self.compiled_rollout(k0, k1, z0, par)
-            return zeta, u, lam
-        zeta = np.empty((B, n + 1))
-        lam = np.empty((B, n + 1))
-        u = np.empty((B, n))
-        zeta[:, 0] = z0
-        lam[:, 0] = lam0
-        p = self.p
-        for j in range(n):
-            k = k0 + j
-            kk = np.full(B, k)
-            uk = self.minimise(kk, zeta[:, j], lam[:, j])
-            d, _ = self.arcs(zeta[:, j], uk, kk)
-            bus = p.P_req_W[k] + p.brake_W(uk, k)
-            hx = self.hx(zeta[:, j], uk, bus, np.full(B, p.t_s[k]), np.repeat(self.exo[:, k:k + 1], B, 1), lam[:, j])[0]
-            u[:, j] = uk
-            zeta[:, j + 1] = zeta[:, j] + d
-            lam[:, j + 1] = lam[:, j] - p.h_s[k] * hx
+        # every other model is compiled (``self.compiled``: not separable)
+        par = np.column_stack([lam0, np.ones(B)])
+        zeta, u, lam, _ = self.compiled_rollout(k0, k1, z0, par)
         return zeta, u, lam
 
 
