@@ -46,7 +46,7 @@ def test_every_case_is_committed():
 def test_refuse_truck_targets_and_a_fresh_iecms_run():
     """Issue 5's targets on the committed full cycles (corrected fuel / DP: collocation and PMP
     within 0.1 %, ECMS's best pair within 2 %, i-ECMS within 0.5 %), and i-ECMS re-run here on
-    every full cycle from the committed PMP lambda0 (deterministic: the same fuel to round-off)."""
+    every full cycle from the committed PMP lambda0 (the same fuel, up to the lambda0's printing)."""
     import hevoc
 
     tool = load_tool()
@@ -58,5 +58,9 @@ def test_refuse_truck_targets_and_a_fresh_iecms_run():
         assert (t.loc[["collocation", "pmp", "ecms", "iecms"], "soe_bound_violation"] == 0).all(), cycle
         p = hevoc.load_problem("refuse_truck", cycle=cycle, mode=mode)
         ie = hevoc.solve(p, method="iecms", lambda0_g=t.loc["pmp", "lambda0_g"])
-        np.testing.assert_allclose(ie.fuel_corrected_g, t.loc["iecms", "fuel_corrected_g"], rtol=1e-6, err_msg=cycle)
+        # the committed lambda0 is printed to 1e-6 g, and a causal rollout's hard switches (the SOE
+        # bounds, the reserve) make its fuel a step function of lambda0 at that scale: on Route 3,
+        # +-1e-6 g moves it by up to 1.7e-5 (measured); 5e-5 covers that, round-off aside
+        np.testing.assert_allclose(ie.fuel_corrected_g, t.loc["iecms", "fuel_corrected_g"], rtol=5e-5, err_msg=cycle)
+        assert ie.fuel_corrected_g / t.loc["dp", "fuel_corrected_g"] - 1 < 5e-3, cycle  # the fresh run too
         assert ie.soe_bound_violation == 0, cycle
