@@ -13,7 +13,8 @@ search between the neighbours of the best candidate, and integrates the chosen a
 ``kind`` selects how ``Lambda`` is formed (``par`` holds one row per strategy):
 
 - 0, co-state (PMP, i-ECMS): ``Lambda = lambda``; ``par = [lambda0, evolve]``; with
-  ``evolve`` the co-state follows ``lambda' = -dH/dzeta`` (trapezoidal over each step, the step's control held); optionally
+  ``evolve`` the co-state follows ``lambda' = -dH/dzeta`` (trapezoidal over each step, the step's
+  control held); optionally
   ``par = [lambda0, evolve, use_penalty, zeta_ref, n_p1, n_p2]``: ``Lambda = lambda p(zeta)``;
   a seventh column ``> 0`` takes the penalty's reference per step from ``ref_k``.
 - 1, ECMS (4.80)-(4.82): ``Lambda = -s p(zeta) scale`` with ``s = s_dis`` for ``u >= 0`` and
@@ -24,9 +25,9 @@ search between the neighbours of the best candidate, and integrates the chosen a
 
 With ``clamp`` a candidate whose step leaves ``[zlo[j + 1], zmax]`` is inadmissible (``zlo``: the
 lower SOE bound per node, ``zmin`` or a reserve above it; the penalty keeps ``zmin``) (if none is
-admissible, the one that misses least is taken, preferring those within ``[zmin, zmax]``); ``out_clamp`` marks the steps where the
-unconstrained choice would have left the bounds; ``out_cost`` is the running cost of each
-rollout (the sum of its arc costs). ``out_first`` is each rollout's first such step (``n`` if
+admissible, the one that misses least is taken, preferring those within ``[zmin, zmax]``);
+``out_clamp`` marks the steps where the unconstrained choice would have left the bounds;
+``out_cost`` is the running cost of each rollout (the sum of its arc costs). ``out_first`` is each rollout's first such step (``n`` if
 none) and ``out_side`` the bound it pressed on (+1 upper, -1 lower, 0 none). ``stop_after``
 ends a rollout early, for the contact search of PMP: 1 right after its first clamped step, 2
 at the first step after its first stretch on a bound (0: never); ``out_stop`` is the number of

@@ -719,7 +719,7 @@ def solve_collocation(
                 opts.update(_PMP_START_OPTIONS)
     from ._threads import single_threaded_blas
 
-    single_threaded_blas()
+    blas = single_threaded_blas()
     try:
         solver = ca.nlpsol(
             "hevoc_collocation",
@@ -750,6 +750,7 @@ def solve_collocation(
         "nlp_constraints": int(lam_g.size),
         "objective_scale": objective_scale,
         "nlp_kernel": tr.kernel,
+        "blas_threads": blas,
         "_nlp": {
             "signature": tr.signature,
             "x": w,

@@ -81,7 +81,6 @@ class _Model:
         self.costate_constant = self.costate_is_constant(problem)
         self.separable = self.costate_constant and not problem.soe_dependent_bounds
         if not self.costate_constant or problem.soe_dependent_bounds:
-            self.hx = problem.numpy("hamiltonian_x")
             self.pb = problem.numpy("power_bounds")
         lo = problem.P_lo_W
         top = np.maximum(problem.P_lo_W, problem.P_hi_nobrake_W)
