@@ -37,10 +37,12 @@ __all__ = ["load_problem", "read_problem_file", "problem_path", "MODES"]
 MODES = ("cs", "cd", "free")
 _ROOT = pathlib.Path(__file__).resolve().parents[1]
 _SECTIONS = ("name", "description", "battery", "ultracapacitor", "genset", "fuel", "prices", "vehicle",
-             "traction", "problem", "modes")
+             "traction", "thermal", "problem", "modes")
 _FUEL_KEYS = ("name", "lhv_Jpkg", "density_kgpL")
 _PROBLEM_KEYS = ("soe_correction_eps",)
 _MODE_KEYS = ("zeta_min", "zeta_max", "zeta_initial", "zeta_full")
+#: mode keys of a problem with a pack temperature ([thermal])
+_THERMAL_MODE_KEYS = ("temperature_initial_K", "temperature_max_K", "temperature_min_K")
 
 
 def _fields(cls) -> list[str]:
@@ -94,8 +96,15 @@ def read_problem_file(name_or_path) -> dict:
     reject_unknown(data.get("problem", {}), _PROBLEM_KEYS, f"{where} [problem]")
     modes = data.get("modes", {})
     reject_unknown(modes, MODES, f"{where} [modes]")
+    mode_keys = _MODE_KEYS + (_THERMAL_MODE_KEYS if "thermal" in data else ())
     for mode, table in modes.items():
-        reject_unknown(table, _MODE_KEYS, f"{where} [modes.{mode}]")
+        reject_unknown(table, mode_keys, f"{where} [modes.{mode}]")
+    if "thermal" in data:
+        from .components.thermal import PackThermal
+
+        reject_unknown(data["thermal"], _fields(PackThermal), f"{where} [thermal]")
+        if "battery" not in data:
+            raise ParameterError(f"{where}: [thermal] needs a [battery] (the pack whose temperature it models)")
     for key in ("lhv_Jpkg", "density_kgpL"):
         if key not in data["fuel"]:
             raise ParameterError(f"{where}: [fuel] needs {key}")
@@ -159,11 +168,20 @@ def load_problem(
     cap_power : bool
         Cap infeasible power requests instead of raising.
     **overrides
-        ``zeta_min``, ``zeta_max``, ``zeta_initial``, ``zeta_full``, ``soe_correction_eps``.
+        ``zeta_min``, ``zeta_max``, ``zeta_initial``, ``zeta_full``, ``soe_correction_eps``; for a
+        file with a pack temperature also ``temperature_initial_K``, ``temperature_max_K``,
+        ``temperature_min_K``.
+
+    Returns
+    -------
+    Problem, or :class:`hevoc.ocp.OCP` for a file whose model goes beyond the one-state series
+    hybrid (a ``[thermal]`` table: states ``zeta`` and ``T_K``).
     """
     check_choice(mode, MODES, "mode")
     data = read_problem_file(name_or_path)
-    reject_unknown(overrides, _MODE_KEYS + _PROBLEM_KEYS, "load_problem overrides")
+    thermal = "thermal" in data
+    reject_unknown(overrides, _MODE_KEYS + _PROBLEM_KEYS + (_THERMAL_MODE_KEYS if thermal else ()),
+                   "load_problem overrides")
     where = data["_path"]
     if mode not in data.get("modes", {}):
         raise ParameterError(
@@ -210,6 +228,8 @@ def load_problem(
         parts = [c if isinstance(c, _cycles.Cycle) else _cycles.load(c) for c in cycle]
         cyc = parts[0] if len(parts) == 1 else _cycles.concatenate(parts)
     name = f"{data.get('name', pathlib.Path(where).stem)}:{cyc.name}:{mode}"
+    if thermal:
+        return _thermal_problem(data, model, cyc, mode, formulation, soe, problem_opts, cap_power, name)
     return Problem(
         model,
         cyc,
@@ -221,3 +241,43 @@ def load_problem(
         soe_correction_eps=problem_opts.get("soe_correction_eps", 1.0),
         name=name,
     )
+
+
+def _thermal_problem(data, powertrain, cycle, mode, formulation, soe, problem_opts, cap_power, name):
+    """The EcoCAR-like series hybrid with a pack temperature as an :class:`hevoc.ocp.OCP`."""
+    from .components.thermal import PackThermal
+    from .formulations import CustomCost, PlugIn, SoeCorrected
+    from .ocp import OCP, series_hybrid_model
+
+    where = data["_path"]
+    thermal = _build(PackThermal, data["thermal"], f"{where} [thermal]")
+    for key in ("temperature_initial_K", "temperature_max_K"):
+        if key not in soe:
+            raise ParameterError(f"{where} [modes.{mode}] needs {key}")
+    T0 = finite(soe["temperature_initial_K"], "temperature_initial_K")
+    T_hi = finite(soe["temperature_max_K"], "temperature_max_K")
+    T_lo = finite(soe.get("temperature_min_K", 200.0), "temperature_min_K")
+    zmin, zmax, z0 = (finite(soe[k], k) for k in ("zeta_min", "zeta_max", "zeta_initial"))
+    if not T_lo <= T0 <= T_hi:
+        raise ParameterError(f"temperature_initial_K = {T0} lies outside [{T_lo}, {T_hi}] K")
+    running = None
+    if isinstance(formulation, CustomCost):
+        running = lambda s: formulation.running_cost(s, None)  # noqa: E731 - the cost sees the symbols only
+    model = series_hybrid_model(powertrain, thermal, running_cost=running, name=data.get("name", "thermal"),
+                                cap_power=cap_power)
+    energy = powertrain.energy_J
+    eps_bar = float(problem_opts.get("soe_correction_eps", 1.0))
+    corr = energy * powertrain.genset.marginal_gpJ / eps_bar
+    if isinstance(formulation, PlugIn):
+        k = formulation.prices.grams_per_full_battery(energy, powertrain.fuel_density_kgpL)
+        full = zmax if formulation.zeta_full is None else formulation.zeta_full
+        terminal, final = (lambda xf: (full - xf.zeta) * k), "free"
+    elif isinstance(formulation, SoeCorrected):
+        terminal, final = (lambda xf: (z0 - xf.zeta) * corr), "free"
+    elif isinstance(formulation, CustomCost):
+        terminal, final = None, formulation.final_soe
+    else:  # ChargeSustaining
+        terminal, final = None, "fixed"
+    return OCP(model, cycle, initial={"zeta": z0, "T_K": T0}, final={"zeta": final, "T_K": "free"},
+               bounds={"zeta": (zmin, zmax), "T_K": (T_lo, T_hi)}, terminal_cost=terminal, mode=mode, name=name,
+               soe_correction_gpu=corr)

@@ -171,29 +171,36 @@ class Battery:
             cell = cell + dsi * ca.fmax(0, zeta - zi)
         return self.cells_series * cell
 
-    def current_A(self, zeta, P_W):
-        """Pack current delivering terminal power ``P_W`` (positive discharging), A."""
-        return _circuit.current_A(self.voc_V(zeta), self.resistance_ohm, P_W)
+    def current_A(self, zeta, P_W, resistance_ohm=None):
+        """Pack current delivering terminal power ``P_W`` (positive discharging), A.
 
-    def effectiveness(self, zeta, P_W):
+        ``resistance_ohm`` (here and below): the pack resistance as a number or an expression
+        (e.g. of the pack temperature, :class:`~hevoc.components.thermal.PackThermal`);
+        the pack's own :attr:`resistance_ohm` if omitted."""
+        return _circuit.current_A(self.voc_V(zeta), self._R(resistance_ohm), P_W)
+
+    def effectiveness(self, zeta, P_W, resistance_ohm=None):
         """Charge-effectiveness eps(zeta, P) = V_oc I / P (4.57), 1 at P = 0."""
-        return _circuit.effectiveness(self.voc_V(zeta), self.resistance_ohm, P_W)
+        return _circuit.effectiveness(self.voc_V(zeta), self._R(resistance_ohm), P_W)
 
-    def soe_rate(self, zeta, P_W):
+    def soe_rate(self, zeta, P_W, resistance_ohm=None):
         """d zeta / dt = -V_oc I / E (4.61), 1/s."""
-        return _circuit.soe_rate(self.voc_V(zeta), self.resistance_ohm, P_W, self.energy_capacity_J)
+        return _circuit.soe_rate(self.voc_V(zeta), self._R(resistance_ohm), P_W, self.energy_capacity_J)
 
-    def power_bounds_W(self, zeta):
+    def power_bounds_W(self, zeta, resistance_ohm=None):
         """(P_min, P_max) at SOE ``zeta`` from the current limits, W."""
         voc = self.voc_V(zeta)
-        R = self.resistance_ohm
-        if R > 0:
+        R = self._R(resistance_ohm)
+        if isinstance(R, (ca.SX, ca.MX)) or R > 0:
             i_max = ca.fmin(self.current_max_A, voc / (2 * R))
         else:
             i_max = self.current_max_A + 0 * voc
         p_max = _circuit.terminal_power_W(voc, R, i_max)
         p_min = _circuit.terminal_power_W(voc, R, self.current_min_A)
         return p_min, p_max
+
+    def _R(self, resistance_ohm):
+        return self.resistance_ohm if resistance_ohm is None else resistance_ohm
 
     def check_soe_range(self, zeta_min: float, zeta_max: float) -> None:
         """Raise if the SOE range leaves the V_oc table."""
