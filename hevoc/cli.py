@@ -60,6 +60,9 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("--steps-per-interval", type=int, default=1, help="coarser mesh (trapezoidal): steps per interval")
     s.add_argument("--grid-soe", type=int, default=601, help="DP: SOE grid points")
     s.add_argument("--grid-control", type=int, default=201, help="DP: candidate controls per step")
+    s.add_argument("--grid", action="append", default=[], metavar="STATE=N",
+                   help="DP on a model with several states: grid points of STATE (repeat per state), e.g. "
+                        "--grid zeta=301 --grid T_K=21")
     s.add_argument("--cap-power", action="store_true", help="cap infeasible power requests, report unmet energy")
     s.add_argument("--json", action="store_true", help="print one JSON object of the results")
     s.add_argument("--out", metavar="FILE.csv", help="write the solution table as CSV")
@@ -137,9 +140,65 @@ def _compare(args) -> int:
     return 0
 
 
+def _ocp_options(args, problem) -> dict:
+    """Options of a method on a general OCP from the command line."""
+    from .errors import ParameterError
+
+    if args.method == "collocation":
+        return {"transcription": args.transcription, "degree": args.degree}
+    if args.method == "dp":
+        grid = {}
+        for item in args.grid:
+            name, _, value = item.partition("=")
+            try:
+                grid[problem.state_names[problem.index(name)]] = int(value)
+            except ValueError:
+                raise ParameterError(f"--grid takes STATE=N (N an integer), got {item!r}") from None
+        return {"grid": grid or None, "control_points": args.grid_control}
+    return {}
+
+
+def _solve_ocp(args, problem, t0) -> int:
+    """``hevoc solve`` on a model with several states (an OCP)."""
+    sol = solve(problem, method=args.method, **_ocp_options(args, problem))
+    wall = time.perf_counter() - t0
+    sol.scalars["wall_s"] = wall
+    summary = sol.summary()
+    if args.out:
+        sol.to_csv(args.out)
+    if args.plot:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        sol.plot().savefig(args.plot, dpi=120)
+    if args.json:
+        out = {k: summary.get(k) for k in JSON_KEYS + ("states", "final_state", "lambda0", "lambda_final")}
+        out.update({k: v for k, v in summary.items() if k not in out})
+        print(json.dumps(out))
+    elif not args.quiet:
+        s = summary
+        print(f"{s['problem']}  ({s['n_steps']} steps, method {s['method']}, states {', '.join(s['states'])})")
+        print(f"  fuel            {s['fuel_g']:12.3f} g")
+        print(f"  cost            {s['cost_g']:12.3f} {s['cost_unit']}")
+        for k in s["states"]:
+            print(f"  {k:15s} {s['initial_state'][k]:.4f} -> {s['final_state'][k]:.4f}   "
+                  f"co-state lambda0 {s['lambda0'][k]:.6g} {s['cost_unit']}/unit, lambda(tf) {s['lambda_final'][k]:.6g}")
+        print(f"  solver          {s['status']}, {s['iterations']} iterations, {wall:.3f} s wall")
+        if not s["success"]:
+            print("  NOT A VALID SOLUTION (see the status)")
+        for what, path in (("table", args.out), ("figure", args.plot)):
+            if path:
+                print(f"  {what:15s} {path}")
+    return 0 if summary["success"] else 3
+
+
 def _solve(args) -> int:
+    from .ocp import OCP
+
     t0 = time.perf_counter()
     problem = load_problem(args.problem, cycle=args.cycle, mode=args.mode, cap_power=args.cap_power)
+    if isinstance(problem, OCP):
+        return _solve_ocp(args, problem, t0)
     sol = solve(problem, method=args.method, **_method_options(args))
     wall = time.perf_counter() - t0
     sol.scalars["wall_s"] = wall

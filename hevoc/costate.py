@@ -101,8 +101,21 @@ def _jumps(lam, threshold):
 def costate_report(problem, collocation=None, pmp=None, dp=None) -> CostateReport:
     """Compare the co-state estimates of collocation, PMP and DP on ``problem`` and check the theory.
 
-    Solutions not given are computed (collocation trapezoidal, PMP, DP at their defaults).
+    Solutions not given are computed (collocation trapezoidal, PMP, DP at their defaults). On a
+    general :class:`hevoc.ocp.OCP` this is :func:`hevoc.ocp.costate.ocp_costate_report` (every
+    state's co-state; the solutions not given are computed by the methods the OCP has).
     """
+    from .ocp import OCP
+
+    if isinstance(problem, OCP):
+        from .ocp.costate import ocp_costate_report
+        from .solve import _ocp_methods, solve
+
+        have = _ocp_methods()
+        col = collocation if collocation is not None else solve(problem)
+        pm = pmp if pmp is not None or "pmp" not in have else solve(problem, method="pmp")
+        dpp = dp if dp is not None or "dp" not in have else solve(problem, method="dp")
+        return ocp_costate_report(problem, col, pm, dpp)
     from .ecms import _Causal
     from .pmp import _Model
     from .solve import solve

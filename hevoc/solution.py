@@ -78,6 +78,10 @@ class Solution:
                 return int(v)
             if isinstance(v, np.bool_):
                 return bool(v)
+            if isinstance(v, dict):
+                return {str(k): clean(x) for k, x in v.items()}
+            if isinstance(v, (list, tuple)):
+                return [clean(x) for x in v]
             return v
 
         return {k: clean(v) for k, v in self.scalars.items() if not k.startswith("_")}
@@ -107,6 +111,10 @@ class Solution:
         -------
         matplotlib.figure.Figure
         """
+        if "states" in self.scalars:
+            from .ocp.plotting import plot_ocp_solution
+
+            return plot_ocp_solution(self, axes=axes, label=label, **kwargs)
         from .plotting import plot_solution
 
         return plot_solution(self, axes=axes, label=label, **kwargs)

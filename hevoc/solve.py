@@ -10,7 +10,7 @@ from .dp import solve_dp
 from .ecms import solve_aecms, solve_ecms, solve_iecms
 from .pmp import solve_pmp
 
-__all__ = ["solve", "METHODS"]
+__all__ = ["solve", "METHODS", "OCP_METHODS"]
 
 #: method name -> solver function
 METHODS = {
@@ -21,6 +21,30 @@ METHODS = {
     "iecms": solve_iecms,
     "aecms": solve_aecms,
 }
+
+
+def _ocp_methods() -> dict:
+    """Methods on a general :class:`hevoc.ocp.OCP` (imported when first asked for)."""
+    from .ocp.collocation import solve_collocation as ocp_collocation
+
+    methods = {"collocation": ocp_collocation}
+    try:
+        from .ocp.dp import solve_dp as ocp_dp
+
+        methods["dp"] = ocp_dp
+    except ImportError:  # pragma: no cover - the module ships with the package
+        pass
+    try:
+        from .ocp.pmp import solve_pmp as ocp_pmp
+
+        methods["pmp"] = ocp_pmp
+    except ImportError:  # pragma: no cover
+        pass
+    return methods
+
+
+#: method names available on a general OCP
+OCP_METHODS = ("collocation", "dp", "pmp")
 
 
 def solve(problem, method: str = "collocation", **options):
@@ -38,8 +62,22 @@ def solve(problem, method: str = "collocation", **options):
     ...
     hevoc.errors.UnknownKeyError: unknown key 'transcripton' in options of method 'collocation' (did you mean 'transcription'?); valid keys: ...
     """
-    check_choice(method, list(METHODS), "method")
-    fn = METHODS[method]
+    from .ocp import OCP
+
+    if isinstance(problem, OCP):
+        methods = _ocp_methods()
+        if method in METHODS and method not in methods:
+            from .errors import ParameterError
+
+            raise ParameterError(
+                f"method '{method}' is defined for the one-state series hybrid only (its equivalence factor "
+                f"prices one storage state); on the general model '{problem.model.name}' use one of "
+                f"{', '.join(methods)}")
+        check_choice(method, list(methods), "method")
+        fn = methods[method]
+    else:
+        check_choice(method, list(METHODS), "method")
+        fn = METHODS[method]
     valid = [n for n, p in inspect.signature(fn).parameters.items() if p.kind == p.KEYWORD_ONLY]
     reject_unknown(options, valid, f"options of method '{method}'")
     return fn(problem, **options)

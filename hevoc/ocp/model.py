@@ -409,8 +409,26 @@ class ModelFunctions:
         #: depend on it (then its co-state is the terminal one throughout)
         self.state_enters = [bool(ca.depends_on(ca.vertcat(f, L, g, lo, hi), x[i])) for i in range(self.nx)]
         self.bounds_depend_on_state = bool(ca.depends_on(ca.vertcat(lo, hi), x))
+        #: per state: the running cost, a path constraint or a control bound depends on it directly
+        self.cost_depends_on_state = [bool(ca.depends_on(ca.vertcat(L, g, lo, hi), x[i])) for i in range(self.nx)]
+        #: per state: the other states whose rates depend on it
+        self.feeds = [[j for j in range(self.nx) if j != i and ca.depends_on(f[j], x[i])] for i in range(self.nx)]
+        #: per state: the path constraints or the control bounds depend on it
+        self.constraints_depend_on_state = [bool(ca.depends_on(ca.vertcat(g, lo, hi), x[i])) for i in range(self.nx)]
+        #: indices of the controls whose bounds depend on the state (bound rows, not variable bounds)
+        self.state_dependent_controls = [i for i in range(self.nu)
+                                         if ca.depends_on(ca.vertcat(lo[i], hi[i]), x)]
         self.path_depends_on_state = bool(model.paths) and bool(ca.depends_on(g, x))
         self._numpy: dict = {}
+
+    def states_that_matter(self, seeds) -> list[bool]:
+        """Per state: it can change the cost, directly (``seeds[i]``: the running cost, a constraint
+        or its own terminal condition, cost or active bound depends on it) or through the rate of
+        a state that can. A state that feeds only itself cannot, and its co-state is zero."""
+        matter = [bool(a) or bool(b) for a, b in zip(self.cost_depends_on_state, seeds)]
+        for _ in range(self.nx):
+            matter = [matter[i] or any(matter[j] for j in self.feeds[i]) for i in range(self.nx)]
+        return matter
 
     def numpy(self, name: str):
         """Function ``name`` evaluated by numpy on whole arrays (:func:`hevoc.numeric.numpy_function`,

@@ -194,6 +194,8 @@ class OCP:
             if not isinstance(phi, ca.SX) or phi.numel() != 1:
                 raise ParameterError(f"terminal_cost must return a scalar SX expression, got {phi!r}")
         self.terminal = ca.Function("terminal", [xf], [phi, ca.densify(ca.gradient(phi, xf))], ["xf"], ["phi", "phi_x"])
+        #: per state: the terminal cost depends on its final value
+        self.terminal_depends_on = [bool(ca.depends_on(phi, xf[i])) for i in range(fn.nx)]
         self.mode = str(mode)
         self.name = name or f"{model.name}:{getattr(cycle, 'name', 'signals')}:{self.mode}"
         self.soe_correction_gpu = soe_correction_gpu

@@ -29,12 +29,15 @@ __all__ = ["build_ocp_solution", "costate_column"]
 BOUND_TOLERANCE = 1e-5
 
 
-def costate_column(problem, state: str) -> str:
+def costate_column(state: str, cost_unit: str = "g") -> str:
     """Name of the co-state column of ``state``: ``lambda_g`` for the SOE ``zeta`` (cost units
     per unit SOE, as the one-state Solution), ``lambda_<state>_<cost unit>`` otherwise (cost units
-    per unit of the state, e.g. ``lambda_T_K_g``: grams per kelvin)."""
-    unit = problem.model.cost_unit
-    return f"lambda_{unit}" if state == "zeta" else f"lambda_{state}_{unit}"
+    per unit of the state, e.g. ``lambda_T_K_g``: grams per kelvin).
+
+    >>> costate_column("zeta"), costate_column("T_K")
+    ('lambda_g', 'lambda_T_K_g')
+    """
+    return f"lambda_{cost_unit}" if state == "zeta" else f"lambda_{state}_{cost_unit}"
 
 
 def build_ocp_solution(problem, method: str, X, U, D, Lam, *, status: str, success: bool, iterations: int,
@@ -76,7 +79,7 @@ def build_ocp_solution(problem, method: str, X, U, D, Lam, *, status: str, succe
     if "fuel_rate_gps" not in cols:
         cols["fuel_rate_gps"] = node(np.broadcast_to(fuel_rate[0], (n,)))
     for i, s in enumerate(model.states):
-        cols[costate_column(problem, s.name)] = Lam[i]
+        cols[costate_column(s.name, model.cost_unit)] = Lam[i]
     if path_multipliers is not None and model.paths:
         mu = np.asarray(path_multipliers, dtype=float).reshape(len(model.paths), n)
         for i, p in enumerate(model.paths):
@@ -125,6 +128,9 @@ def build_ocp_solution(problem, method: str, X, U, D, Lam, *, status: str, succe
         "final_condition_met": not miss,
         "state_model_error": {k: float(np.max(np.abs(sim.x[i] - X[i]))) for i, k in enumerate(names)},
         "bound_violation": {k: float(viol[i]) for i, k in enumerate(names)},
+        "state_bounds": {k: [float(problem.x_lo[i].min()), float(problem.x_hi[i].max())] for i, k in enumerate(names)},
+        "state_units": {s.name: s.unit for s in model.states},
+        "control_units": {c.name: c.unit for c in model.controls},
         "lambda0": {k: float(Lam[i, 0]) for i, k in enumerate(names)},
         "lambda_final": {k: float(Lam[i, -1]) for i, k in enumerate(names)},
         "status": status,

@@ -47,3 +47,24 @@ def test_cycles_listing(capsys):
     rows = json.loads(capsys.readouterr().out)
     us06 = next(r for r in rows if r["name"] == "us06")
     assert us06["steps"] == 600 and 115 < us06["peak_request_kW"] < 125  # DESIGN.md: US06 peaks near 120 kW
+
+
+def test_solve_json_of_a_model_with_two_states(capsys, tmp_path):
+    out = tmp_path / "thermal.csv"
+    rc = main(["solve", "problems/ecocar_thermal.toml", "--cycle", "us06", "--mode", "cs", "--method", "collocation",
+               "--json", "--out", str(out)])
+    assert rc == 0
+    data = json.loads(capsys.readouterr().out)
+    assert data["states"] == ["zeta", "T_K"]
+    assert set(data["final_state"]) == {"zeta", "T_K"} and set(data["lambda0"]) == {"zeta", "T_K"}
+    # the one-state keys keep their meaning for the SOE
+    assert data["lambda0_g"] == data["lambda0"]["zeta"]
+    assert data["zeta_final"] == pytest.approx(0.35, abs=1e-7)
+    assert data["lambda0"]["T_K"] < 0
+    assert "lambda_T_K_g" in out.read_text().splitlines()[0]
+
+
+def test_one_state_methods_are_refused_on_a_two_state_model(capsys):
+    rc = main(["solve", "problems/ecocar_thermal.toml", "--cycle", "us06", "--mode", "cs", "--method", "ecms"])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and "one-state series hybrid only" in err and "\n" not in err
