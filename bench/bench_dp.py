@@ -245,7 +245,7 @@ def source_digests() -> dict:
     """SHA-256 (16 hex digits) of each of hevoc's Python sources and problem files."""
     pkg = os.path.dirname(os.path.abspath(hevoc.__file__))
     out = {}
-    for root in (pkg, os.path.join(os.path.dirname(pkg), "problems")):
+    for root in (pkg,):  # the problem files live in the package (problems/ links to hevoc/data/problems)
         for dirpath, dirnames, filenames in os.walk(root):
             dirnames[:] = [d for d in dirnames if d != "__pycache__"]
             for name in filenames:

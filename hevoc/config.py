@@ -35,7 +35,8 @@ from .problem import Problem
 __all__ = ["load_problem", "read_problem_file", "problem_path", "MODES"]
 
 MODES = ("cs", "cd", "free")
-_ROOT = pathlib.Path(__file__).resolve().parents[1]
+#: the problem files shipped in the package (``problems/`` at the top of the repository links here)
+PACKAGE_PROBLEMS = pathlib.Path(__file__).resolve().parent / "data" / "problems"
 _SECTIONS = ("name", "description", "battery", "ultracapacitor", "genset", "fuel", "prices", "vehicle",
              "traction", "thermal", "problem", "modes")
 _FUEL_KEYS = ("name", "lhv_Jpkg", "density_kgpL")
@@ -50,16 +51,18 @@ def _fields(cls) -> list[str]:
 
 
 def problem_path(name_or_path: str | pathlib.Path) -> pathlib.Path:
-    """Resolve a problem name (``ecocar_phev``) or a path to its TOML file."""
+    """Resolve a problem name (``ecocar_phev``) or a path to its TOML file: a path as given, else
+    ``problems/<name>.toml`` in the working folder, else the problems shipped in the package
+    (``hevoc/data/problems``, found from any folder)."""
     text = str(name_or_path)
     path = pathlib.Path(text)
     if path.suffix == ".toml" and path.exists():
         return path
-    for folder in (pathlib.Path.cwd() / "problems", _ROOT / "problems"):
+    for folder in (pathlib.Path.cwd() / "problems", PACKAGE_PROBLEMS):
         candidate = folder / (text if text.endswith(".toml") else f"{text}.toml")
-        if candidate.exists():
+        if candidate.is_file():
             return candidate
-    known = sorted(p.stem for p in (_ROOT / "problems").glob("*.toml"))
+    known = sorted(p.stem for p in PACKAGE_PROBLEMS.glob("*.toml"))
     raise ParameterError(
         f"problem file '{text}' not found{nearest(path.stem, known)}; known problems: "
         f"{', '.join(known) or 'none'}, or give the path of a .toml file"
