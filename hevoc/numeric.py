@@ -23,7 +23,7 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-__all__ = ["numpy_function"]
+__all__ = ["numpy_function", "array_function", "scalar_source", "compiled_scalar"]
 
 _BINARY = {
     ca.OP_ADD: "({a} + {b})",
@@ -161,6 +161,37 @@ def numpy_function(f: ca.Function):
     return evaluate
 
 
+def array_function(f: ca.Function):
+    """``f`` evaluated by numpy (:func:`numpy_function`) with one convention for every input and
+    output: an array ``(n_i, points...)``, ``n_i`` the input's (output's) number of nonzeros, also
+    for one-element and empty ones (the convention of the general model's Functions).
+
+    >>> x = ca.SX.sym("x"); y = ca.SX.sym("y", 2)
+    >>> g = array_function(ca.Function("g", [x, y], [x * y[0], ca.vertcat(x, y[1])]))
+    >>> [o.shape for o in g(np.ones((1, 5)), np.ones((2, 5)))]
+    [(1, 5), (2, 5)]
+    """
+    raw = numpy_function(f)
+    sizes_in = [f.nnz_in(i) for i in range(f.n_in())]
+    scalar_out = [f.numel_out(j) == 1 for j in range(f.n_out())]
+
+    def evaluate(*args):
+        conv = []
+        for a, n in zip(args, sizes_in):
+            a = np.asarray(a, dtype=float)
+            if n == 0:
+                conv.append(0.0)
+            elif n == 1:
+                conv.append(a[0] if a.ndim >= 1 and a.shape[0] == 1 else a)
+            else:
+                conv.append(a)
+        return tuple(np.asarray(o, dtype=float)[None] if s else np.asarray(o, dtype=float)
+                     for o, s in zip(raw(*conv), scalar_out))
+
+    evaluate.__name__ = f.name()
+    return evaluate
+
+
 def _broadcast(value, args):
     """Give constant outputs the broadcast shape of the (per-point) inputs."""
     value = np.asarray(value, dtype=float)
@@ -246,11 +277,13 @@ _SCALAR_UNARY = {
 }
 
 
-def scalar_source(f: ca.Function, name: str = "_scalar") -> str:
+def scalar_source(f: ca.Function, name: str = "_scalar", scalar_inputs=None) -> str:
     """Straight-line scalar Python source of the SX Function ``f`` (``math`` functions only), for
     compilation (numba). Scalar inputs are arguments ``x{i}``, vector inputs arrays ``x{i}``
-    indexed by nonzero; outputs, all scalar, are returned as a tuple. Raises
-    ``NotImplementedError`` for unknown operations or matrix outputs."""
+    indexed by nonzero; outputs, all scalar, are returned as a tuple. ``scalar_inputs``: the
+    indices of the inputs passed as floats (default: those of one element), every other input an
+    array even of one element (a kernel generic in the sizes). Raises ``NotImplementedError`` for
+    unknown operations or matrix outputs."""
     if not f.is_a("SXFunction"):
         f = f.expand()
     for j in range(f.n_out()):
@@ -258,7 +291,8 @@ def scalar_source(f: ca.Function, name: str = "_scalar") -> str:
             raise NotImplementedError(f"scalar_source: output {j} of '{f.name()}' is not a scalar")
     args = [f"x{i}" for i in range(f.n_in())]
     lines = [f"def {name}({', '.join(args)}):"]
-    scalar = [f.nnz_in(i) == 1 for i in range(f.n_in())]
+    scalar = ([f.nnz_in(i) == 1 for i in range(f.n_in())] if scalar_inputs is None
+              else [i in set(scalar_inputs) for i in range(f.n_in())])
     outs = _translate(f, lines, _SCALAR_BINARY, _SCALAR_UNARY, const=_scalar_constant,
                       source=lambda i: f"x{i[0]}" if scalar[i[0]] else f"x{i[0]}[{i[1]}]")
     outs = {j: name for (j, _q), name in outs.items()}

@@ -12,6 +12,8 @@ from .model import Model
 from .problem import OCP
 from .series import from_problem, series_hybrid_model, series_signals
 from .solution import build_ocp_solution, costate_column
+from .collocation import solve_collocation
+from .pmp import PMPOptions, solve_pmp
 
 __all__ = ["Model", "OCP", "series_hybrid_model", "from_problem", "series_signals", "build_ocp_solution",
-           "costate_column"]
+           "costate_column", "solve_collocation", "solve_pmp", "PMPOptions"]

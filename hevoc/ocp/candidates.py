@@ -31,7 +31,7 @@ import itertools
 
 import numpy as np
 
-__all__ = ["StepCandidates", "step_candidates", "evaluate_candidates", "PATH_TOL"]
+__all__ = ["StepCandidates", "step_candidates", "evaluate_candidates", "unit_grid", "PATH_TOL"]
 
 #: relative tolerance of a path constraint (of max(1, |bound|)): candidates on a bound are kept
 PATH_TOL = 1e-9
@@ -48,7 +48,7 @@ class StepCandidates:
     spacing: np.ndarray
 
 
-def _unit_grid(n_gridded: int, points) -> np.ndarray:
+def unit_grid(n_gridded: int, points) -> np.ndarray:
     """Normalised positions in [0, 1] of the tensor grid, shape ``(n_gridded, G)``."""
     if n_gridded == 0:
         return np.zeros((0, 1))
@@ -57,20 +57,31 @@ def _unit_grid(n_gridded: int, points) -> np.ndarray:
     return np.array(list(itertools.product(*axes)), dtype=float).T
 
 
-def step_candidates(problem, k: int, X, points=101, unit_grid=None) -> StepCandidates:
+def _signals(problem, k, P: int) -> np.ndarray:
+    """The signals of step ``k`` (an int: ``(nw, 1)``) or of one step per point (``(nw, P)``)."""
+    if np.ndim(k) == 0:
+        return problem.W[:, int(k):int(k) + 1]
+    k = np.asarray(k, dtype=int).ravel()
+    if k.size != P:
+        raise ValueError(f"one step per state point: got {k.size} steps for {P} points")
+    return problem.W[:, k]
+
+
+def step_candidates(problem, k, X, points=101, positions=None) -> StepCandidates:
     """The candidate controls of step ``k`` at the state points ``X`` (``(nx, P)``).
 
+    ``k``: a step, or one step per point (each point then reads its own step's signals);
     ``points``: grid values per gridded control (a number, or one per gridded control);
-    ``unit_grid``: optional ``(n_gridded, G)`` positions in [0, 1] instead of the uniform grid.
+    ``positions``: optional ``(n_gridded, G)`` positions in [0, 1] instead of the uniform grid.
     """
     fn = problem.functions
     X = np.asarray(X, dtype=float).reshape(fn.nx, -1)
     P = X.shape[1]
     combos = problem.model.discrete_combinations()  # (nc, nd)
-    grid = _unit_grid(len(fn.gridded), points) if unit_grid is None else np.asarray(unit_grid, dtype=float)
+    grid = unit_grid(len(fn.gridded), points) if positions is None else np.asarray(positions, dtype=float)
     G, nc = grid.shape[1], combos.shape[0]
     C = G * nc
-    w = problem.W[:, k:k + 1]  # (nw, 1) broadcasts over points
+    w = _signals(problem, k, P)  # (nw, 1) broadcasts over the points, or (nw, P)
     D = np.broadcast_to(np.repeat(combos.T, G, axis=1)[:, None, :], (fn.nd, P, C)).copy()
     Xc = np.broadcast_to(X[:, :, None], (fn.nx, P, C))
     lo, hi = fn.numpy("control_bounds")(Xc, D, w[:, :, None])
@@ -81,7 +92,7 @@ def step_candidates(problem, k: int, X, points=101, unit_grid=None) -> StepCandi
     s = np.tile(grid, (1, nc))  # (n_gridded, C)
     for j, ci in enumerate(fn.gridded):
         U[ci] = lo[ci] + s[j][None, :] * (hi[ci] - lo[ci])
-        npts = grid.shape[1] if unit_grid is not None else (points if np.isscalar(points) else list(points)[j])
+        npts = grid.shape[1] if positions is not None else (points if np.isscalar(points) else list(points)[j])
         spacing[j] = np.max((hi[ci] - lo[ci]), axis=1) / max(int(npts) - 1, 1)
     if fn.ruled:
         U[fn.ruled] = fn.numpy("rules")(Xc, U, D, w[:, :, None])[0][fn.ruled]
@@ -99,7 +110,7 @@ def step_candidates(problem, k: int, X, points=101, unit_grid=None) -> StepCandi
     return StepCandidates(U=U, D=D, feasible=feasible, spacing=spacing)
 
 
-def evaluate_candidates(problem, k: int, X, cand: StepCandidates, substeps: int | None = None):
+def evaluate_candidates(problem, k, X, cand: StepCandidates):
     """One step of the model under every candidate: ``(x_next (nx, P, C), cost (P, C), fuel (P, C))``,
     by the model's RK4 step (:attr:`ModelFunctions.substeps` substeps), infeasible candidates
     ``inf`` in cost."""
@@ -107,10 +118,14 @@ def evaluate_candidates(problem, k: int, X, cand: StepCandidates, substeps: int 
     X = np.asarray(X, dtype=float).reshape(fn.nx, -1)
     P, C = cand.feasible.shape
     Xc = np.broadcast_to(X[:, :, None], (fn.nx, P, C))
-    w = problem.W[:, k:k + 1, None]
-    xn, cost, fuel = fn.numpy("rk4")(Xc, cand.U, cand.D, w, np.array([[[problem.h_s[k]]]]))
+    w = _signals(problem, k, P)[:, :, None]
+    h = problem.h_s[k] if np.ndim(k) == 0 else problem.h_s[np.asarray(k, dtype=int)][:, None]
+    xn, cost, fuel = fn.numpy("rk4")(Xc, cand.U, cand.D, w, np.broadcast_to(h, (P, C))[None])
     xn = np.broadcast_to(xn, (fn.nx, P, C))
     cost = np.where(cand.feasible, np.broadcast_to(cost[0], (P, C)), np.inf)
     fuel = np.broadcast_to(fuel[0], (P, C))
     cost = np.where(np.isfinite(cost) & np.all(np.isfinite(xn), axis=0), cost, np.inf)
     return xn, cost, fuel
+
+
+_unit_grid = unit_grid  # TEMPORARY alias while hevoc/ocp/dp.py is being written (removed when it lands)

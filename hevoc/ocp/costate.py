@@ -12,9 +12,9 @@ checks for each state ``x_i``:
    ``max |H_x|`` and the co-state's range over the horizon.
 2. ``lambda_i(tf) = dphi/dx_i``: transversality, for a free final state off its bounds at tf.
 3. ``lambda_i = 0 throughout``: when ``x_i`` reaches neither the running cost nor a constraint
-   (directly or through another state's rate: ``ModelFunctions.states_that_matter``), its final
-   value is free and unpriced and its bounds are never active, the state cannot affect the cost
-   and its co-state is zero at every node.
+   (directly or through another state's rate), its final value is free and unpriced (a sink:
+   ``OCP.sinks``) and its bounds are never active, the state cannot affect the cost and its
+   co-state is zero at every node.
 4. ``lambda_i constant when dH/dx_i = 0``: between the nodes where a bound of ``x_i`` is active,
    when no rate, cost or constraint depends on ``x_i`` (e.g. the SOE with a constant V_oc).
 5. ``estimates agree``: PMP and DP within 2 % of collocation (relative to the largest
@@ -174,15 +174,12 @@ def ocp_costate_report(problem, collocation, pmp=None, dp=None) -> OcpCostateRep
     span = np.max(problem.x_hi, axis=1) - np.min(problem.x_lo, axis=1)
     tol_state = BOUND_TOL * np.where(np.isfinite(span) & (span > 0), span, 1.0)
     on_bound = (X - problem.x_lo <= tol_state[:, None]) | (problem.x_hi - X <= tol_state[:, None])
-    seeds = [problem.final_kind[k] != "free" or problem.terminal_depends_on[i] or bool(on_bound[i].any())
-             for i, k in enumerate(names)]
-    matter = fn.states_that_matter(seeds)
     lam_ref = max(1e-300, float(np.max(np.abs(Lam))))
     for i, s in enumerate(names):
         rng = float(np.ptp(Lam[i]))
         tol_b = tol_state[i]
         on_b = on_bound[i]
-        inert = not matter[i]
+        inert = problem.sinks[i] and not on_b.any()
         # the co-state is resolved to ~1e-7 of its magnitude (Ipopt's tolerance): a rate below
         # 1e-6 |lambda| / duration is no rate at all
         duration = problem.t_s[-1] - problem.t_s[0]

@@ -390,27 +390,22 @@ class ModelFunctions:
         self.lam = lam
         self.f_expr, self.L_expr, self.fuel_expr, self.g_expr = f, L, fuel, g
         h = ca.SX.sym("h")
-        xn, cost, fu = x, 0, 0
-        dt = h / self.substeps
-        for _ in range(self.substeps):
-            k1 = self.rates(xn, u, d, w)
-            k2 = self.rates(xn + dt / 2 * k1, u, d, w)
-            k3 = self.rates(xn + dt / 2 * k2, u, d, w)
-            k4 = self.rates(xn + dt * k3, u, d, w)
-            l1, l2, l3, l4 = (self.running(z, u, d, w)[:2] for z in
-                              (xn, xn + dt / 2 * k1, xn + dt / 2 * k2, xn + dt * k3))
-            cost = cost + dt / 6 * (l1[0] + 2 * l2[0] + 2 * l3[0] + l4[0])
-            fu = fu + dt / 6 * (l1[1] + 2 * l2[1] + 2 * l3[1] + l4[1])
-            xn = xn + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-        self.rk4 = ca.Function("rk4", ins + [h], [xn, cost, fu], names + ["h"], ["x_next", "cost", "fuel"])
+        delta, cost, fu = self.rk4_expressions(x, u, d, w, h)
+        self.rk4 = ca.Function("rk4", ins + [h], [x + delta, cost, fu], names + ["h"], ["x_next", "cost", "fuel"])
+        #: the same step as its increment (accumulated on its own: ``x_next - x`` would lose the
+        #: digits of ``x``; 4e-17 of an SOE of 0.35 is 1e-13 g of a Hamiltonian of ~1 g)
+        self.rk4_increment = ca.Function("rk4_increment", ins + [h], [delta, cost, fu], names + ["h"],
+                                         ["dx", "cost", "fuel"])
         # structure checks, answered once
         self.rates_depend_on_state = [bool(ca.depends_on(ca.vertcat(f, L), x[i])) for i in range(self.nx)]
         #: True for state i if neither the dynamics, the cost, the path nor the control bounds
         #: depend on it (then its co-state is the terminal one throughout)
         self.state_enters = [bool(ca.depends_on(ca.vertcat(f, L, g, lo, hi), x[i])) for i in range(self.nx)]
         self.bounds_depend_on_state = bool(ca.depends_on(ca.vertcat(lo, hi), x))
-        #: per state: the running cost, a path constraint or a control bound depends on it directly
-        self.cost_depends_on_state = [bool(ca.depends_on(ca.vertcat(L, g, lo, hi), x[i])) for i in range(self.nx)]
+        #: per state: the running cost, a path constraint, a control bound or a control's rule
+        #: depends on it directly
+        self.cost_depends_on_state = [bool(ca.depends_on(ca.vertcat(L, g, lo, hi, ruled), x[i]))
+                                      for i in range(self.nx)]
         #: per state: the other states whose rates depend on it
         self.feeds = [[j for j in range(self.nx) if j != i and ca.depends_on(f[j], x[i])] for i in range(self.nx)]
         #: per state: the path constraints or the control bounds depend on it
@@ -420,6 +415,24 @@ class ModelFunctions:
                                          if ca.depends_on(ca.vertcat(lo[i], hi[i]), x)]
         self.path_depends_on_state = bool(model.paths) and bool(ca.depends_on(g, x))
         self._numpy: dict = {}
+
+    def rk4_expressions(self, x, u, d, w, h):
+        """``(increment, cost, fuel)`` of :attr:`substeps` RK4 substeps over a step of length ``h``
+        under constant ``u, d, w`` (expressions of the given ones): the one RK4 every method uses."""
+        dt = h / self.substeps
+        delta, cost, fuel = ca.SX.zeros(self.nx), 0, 0
+        for _ in range(self.substeps):
+            xs = x + delta
+            k1 = self.rates(xs, u, d, w)
+            k2 = self.rates(xs + dt / 2 * k1, u, d, w)
+            k3 = self.rates(xs + dt / 2 * k2, u, d, w)
+            k4 = self.rates(xs + dt * k3, u, d, w)
+            l1, l2, l3, l4 = (self.running(z, u, d, w)[:2]
+                              for z in (xs, xs + dt / 2 * k1, xs + dt / 2 * k2, xs + dt * k3))
+            cost = cost + dt / 6 * (l1[0] + 2 * l2[0] + 2 * l3[0] + l4[0])
+            fuel = fuel + dt / 6 * (l1[1] + 2 * l2[1] + 2 * l3[1] + l4[1])
+            delta = delta + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        return delta, cost, fuel
 
     def states_that_matter(self, seeds) -> list[bool]:
         """Per state: it can change the cost, directly (``seeds[i]``: the running cost, a constraint
@@ -435,29 +448,7 @@ class ModelFunctions:
         the same expression graph): every input as ``(n_i, points...)`` (``n_i`` its length, any
         broadcastable point shape), every output returned as ``(n_j, points...)``. Cached."""
         if name not in self._numpy:
-            from ..numeric import numpy_function
+            from ..numeric import array_function
 
-            fun = getattr(self, name)
-            raw = numpy_function(fun)
-            sizes_in = [fun.nnz_in(i) for i in range(fun.n_in())]
-
-            def evaluate(*args):
-                conv = []
-                for a, n in zip(args, sizes_in):
-                    a = np.asarray(a, dtype=float)
-                    if n == 0:
-                        conv.append(0.0)
-                    elif n == 1:
-                        conv.append(a[0] if a.ndim >= 1 and a.shape[0] == 1 else a)
-                    else:
-                        conv.append(a)
-                outs = raw(*conv)
-                res = []
-                for j, o in enumerate(outs):
-                    o = np.asarray(o, dtype=float)
-                    res.append(o[None] if fun.numel_out(j) == 1 else o)
-                return tuple(res)
-
-            evaluate.__name__ = fun.name()
-            self._numpy[name] = evaluate
+            self._numpy[name] = array_function(getattr(self, name))
         return self._numpy[name]

@@ -196,6 +196,11 @@ class OCP:
         self.terminal = ca.Function("terminal", [xf], [phi, ca.densify(ca.gradient(phi, xf))], ["xf"], ["phi", "phi_x"])
         #: per state: the terminal cost depends on its final value
         self.terminal_depends_on = [bool(ca.depends_on(phi, xf[i])) for i in range(fn.nx)]
+        #: per state: a *sink*, whose final value is free and unpriced and which reaches neither the
+        #: cost nor a constraint, directly or through the rate of a state that does: its co-state is
+        #: identically zero while its own bounds are inactive (answered once, for every method)
+        self.sinks = [not m for m in fn.states_that_matter(
+            [self.final_kind[k] != "free" or self.terminal_depends_on[i] for i, k in enumerate(names)])]
         self.mode = str(mode)
         self.name = name or f"{model.name}:{getattr(cycle, 'name', 'signals')}:{self.mode}"
         self.soe_correction_gpu = soe_correction_gpu
