@@ -43,6 +43,11 @@ JSON_KEYS = (
 )
 
 
+def cm_default_methods() -> str:
+    """The default ``--methods`` of ``hevoc compare`` (every one-state method)."""
+    return ",".join(("dp", "collocation", "pmp", "ecms", "iecms", "aecms"))
+
+
 def _parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="hevoc", description="Optimal energy management of hybrid electric vehicles.")
     sub = ap.add_subparsers(dest="command", required=True)
@@ -63,6 +68,9 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("--grid", action="append", default=[], metavar="STATE=N",
                    help="DP on a model with several states: grid points of STATE (repeat per state), e.g. "
                         "--grid zeta=301 --grid T_K=21")
+    s.add_argument("--costate", action="append", default=[], metavar="STATE=G",
+                   help="ECMS / i-ECMS on a model with several states: the equivalence co-state of STATE in g per "
+                        "unit (repeat per state), e.g. --costate zeta=-2300")
     s.add_argument("--cap-power", action="store_true", help="cap infeasible power requests, report unmet energy")
     s.add_argument("--json", action="store_true", help="print one JSON object of the results")
     s.add_argument("--out", metavar="FILE.csv", help="write the solution table as CSV")
@@ -74,8 +82,9 @@ def _parser() -> argparse.ArgumentParser:
     cm.add_argument("problem")
     cm.add_argument("--cycle", action="append", required=True, metavar="NAME_OR_CSV")
     cm.add_argument("--mode", required=True, help="cs, cd or free")
-    cm.add_argument("--methods", default=",".join(("dp", "collocation", "pmp", "ecms", "iecms", "aecms")),
-                    help="comma-separated methods (DP always runs: it is the reference)")
+    cm.add_argument("--methods", default=cm_default_methods(),
+                    help="comma-separated methods (DP always runs: it is the reference; on a model with several "
+                         "states: dp, collocation, pmp)")
     cm.add_argument("--ecms-factors", metavar="S_DIS,S_CHG", help="skip the ECMS sweep and use these factors")
     cm.add_argument("--cap-power", action="store_true")
     cm.add_argument("--json", action="store_true", help="print one JSON object")
@@ -119,6 +128,29 @@ def _compare(args) -> int:
 
             raise ParameterError(f"--ecms-factors takes S_DIS,S_CHG (two numbers), got {args.ecms_factors!r}") from None
     methods = [m.strip() for m in args.methods.split(",") if m.strip()]
+    from .ocp import OCP
+
+    if isinstance(problem, OCP):
+        from .ocp.compare import OCP_DEFAULT_METHODS
+
+        if args.methods == cm_default_methods():
+            methods = list(OCP_DEFAULT_METHODS)
+        c = compare(problem, methods)
+        paths = c.save(args.out) if args.out else {}
+        if args.json:
+            print(json.dumps({"problem": c.problem, "wall_s": c.wall_s, "states": list(c.states),
+                              "methods": {r["method"]: {k: (None if isinstance(v, float) and not np.isfinite(v) else v)
+                                                        for k, v in r.items() if k != "method"}
+                                          for r in c.table.to_dict("records")},
+                              "costate_checks": c.costate.checks.to_dict("records") if c.costate is not None else None,
+                              "files": {k: str(v) for k, v in paths.items()}}, default=float))
+        elif not args.quiet:
+            print(c.to_markdown())
+            if c.costate is not None:
+                print(c.costate.to_markdown())
+            for k, v in paths.items():
+                print(f"  {k:16s} {v}")
+        return 0
     c = compare(problem, methods, ecms_factors=factors)
     paths = c.save(args.out) if args.out else {}
     if args.json:
@@ -150,11 +182,22 @@ def _ocp_options(args, problem) -> dict:
         grid = {}
         for item in args.grid:
             name, _, value = item.partition("=")
+            state = problem.state_names[problem.index(name)]  # an unknown state: named, with the nearest
             try:
-                grid[problem.state_names[problem.index(name)]] = int(value)
+                grid[state] = int(value)
             except ValueError:
                 raise ParameterError(f"--grid takes STATE=N (N an integer), got {item!r}") from None
         return {"grid": grid or None, "control_points": args.grid_control}
+    if args.method in ("ecms", "iecms"):
+        costate = {}
+        for item in args.costate:
+            name, _, value = item.partition("=")
+            state = problem.state_names[problem.index(name)]
+            try:
+                costate[state] = float(value)
+            except ValueError:
+                raise ParameterError(f"--costate takes STATE=G (G a number of grams per unit), got {item!r}") from None
+        return {"costate_g": costate} if (costate or args.method == "ecms") else {}
     return {}
 
 

@@ -26,25 +26,22 @@ METHODS = {
 def _ocp_methods() -> dict:
     """Methods on a general :class:`hevoc.ocp.OCP` (imported when first asked for)."""
     from .ocp.collocation import solve_collocation as ocp_collocation
+    from .ocp.ecms import solve_ecms as ocp_ecms
+    from .ocp.ecms import solve_iecms as ocp_iecms
+    from .ocp.pmp import solve_pmp as ocp_pmp
 
-    methods = {"collocation": ocp_collocation}
+    methods = {"collocation": ocp_collocation, "pmp": ocp_pmp, "ecms": ocp_ecms, "iecms": ocp_iecms}
     try:
         from .ocp.dp import solve_dp as ocp_dp
 
         methods["dp"] = ocp_dp
     except ImportError:  # pragma: no cover - the module ships with the package
         pass
-    try:
-        from .ocp.pmp import solve_pmp as ocp_pmp
-
-        methods["pmp"] = ocp_pmp
-    except ImportError:  # pragma: no cover
-        pass
     return methods
 
 
 #: method names available on a general OCP
-OCP_METHODS = ("collocation", "dp", "pmp")
+OCP_METHODS = ("collocation", "dp", "pmp", "ecms", "iecms")
 
 
 def solve(problem, method: str = "collocation", **options):
@@ -70,9 +67,8 @@ def solve(problem, method: str = "collocation", **options):
             from .errors import ParameterError
 
             raise ParameterError(
-                f"method '{method}' is defined for the one-state series hybrid only (its equivalence factor "
-                f"prices one storage state); on the general model '{problem.model.name}' use one of "
-                f"{', '.join(methods)}")
+                f"method '{method}' is defined for the one-state series hybrid only (its adaptation acts on one "
+                f"SOE); on the general model '{problem.model.name}' use one of {', '.join(methods)}")
         check_choice(method, list(methods), "method")
         fn = methods[method]
     else:

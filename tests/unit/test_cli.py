@@ -65,6 +65,9 @@ def test_solve_json_of_a_model_with_two_states(capsys, tmp_path):
 
 
 def test_one_state_methods_are_refused_on_a_two_state_model(capsys):
-    rc = main(["solve", "problems/ecocar_thermal.toml", "--cycle", "us06", "--mode", "cs", "--method", "ecms"])
+    rc = main(["solve", "problems/ecocar_thermal.toml", "--cycle", "us06", "--mode", "cs", "--method", "aecms"])
     err = capsys.readouterr().err.strip()
     assert rc == 2 and "one-state series hybrid only" in err and "\n" not in err
+    rc = main(["solve", "problems/ecocar_thermal.toml", "--cycle", "us06", "--mode", "cs", "--method", "ecms"])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and "needs the equivalence co-state" in err and "\n" not in err
