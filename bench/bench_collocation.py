@@ -103,7 +103,7 @@ def run_hevoc(cycle, mode: str, start: str = "pmp") -> dict:
     problem = hevoc.load_problem(PROBLEM, cycle=cycle, mode=mode)
     sol = hevoc.solve(problem, start=start)
     t1 = time.perf_counter()
-    s = sol.scalars
+    s = {**sol.scalars, **sol.diagnostics}  # common figures and the method's own
     return {
         "wall_s": t1 - t0,
         "n_steps": int(problem.n_steps),

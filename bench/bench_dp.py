@@ -142,7 +142,7 @@ class Bench:
         key = (json.dumps(cycle), mode)
         if key not in self.references:
             sol = hevoc.solve(self.problem(cycle, mode))
-            s = sol.scalars
+            s = {**sol.scalars, **sol.diagnostics}  # common figures and the method's own
             self.references[key] = {"fuel_g": float(s["fuel_g"]), "cost_g": float(s["cost_g"]),
                                     "status": s["status"], "zeta_final": float(s["zeta_final"])}
         return self.references[key]
@@ -163,10 +163,10 @@ class Bench:
             t0 = time.perf_counter()
             sol = hevoc.solve(p, method="dp", grid_soe=nz, grid_control=M, quiet=True)
             t1 = time.perf_counter()
-            s = sol.scalars
+            s = {**sol.scalars, **sol.diagnostics}  # common figures and the method's own
             runs.append({"wall_s": t1 - t0, "backward_s": float(s["backward_s"]), "forward_s": float(s["forward_s"]),
                          "fuel_g": float(s["fuel_g"]), "cost_g": float(s["cost_g"])})
-        s = sol.scalars
+        s = {**sol.scalars, **sol.diagnostics}  # common figures and the method's own
         walls = [r["wall_s"] for r in runs]
         back = statistics.median(r["backward_s"] for r in runs)
         out = {

@@ -78,8 +78,8 @@ def main() -> int:
     warm_k = hevoc.load_problem("refuse_truck", cycle=shift.head(nk.COMPILE_FROM_INTERVALS), mode="free")
     wk, w3 = timed(lambda: hevoc.solve(warm_k))
     out["warmup_s"] = {"collocation": w1, "dp": w2, "collocation_kernels": w3}
-    out["nlp_kernel"] = wk.scalars["nlp_kernel"]
-    log(f"warm-up on approach: collocation {w1:.1f} s, dp {w2:.1f} s; kernels ({wk.scalars['nlp_kernel']}) "
+    out["nlp_kernel"] = wk.diagnostics["nlp_kernel"]
+    log(f"warm-up on approach: collocation {w1:.1f} s, dp {w2:.1f} s; kernels ({wk.diagnostics['nlp_kernel']}) "
         f"{w3:.1f} s")
 
     # baseline in this process: the same NLP with CasADi's derivatives of the mapped interval
@@ -106,10 +106,10 @@ def main() -> int:
     out["shift"] = {
         "steps": p.n_steps,
         "collocation_s": tc, "collocation_iterations": col.scalars["iterations"],
-        "collocation_transcription": col.scalars["transcription"],
+        "collocation_transcription": col.diagnostics["transcription"],
         "collocation_soe_model_error": col.scalars["soe_model_error"],
-        "dp_s": td, "dp_backward_s": dp.scalars["backward_s"], "dp_forward_s": dp.scalars["forward_s"],
-        "dp_value_function_MB": dp.scalars["memory_value_function_MB"],
+        "dp_s": td, "dp_backward_s": dp.diagnostics["backward_s"], "dp_forward_s": dp.diagnostics["forward_s"],
+        "dp_value_function_MB": dp.diagnostics["memory_value_function_MB"],
         "peak_rss_before_MB": rss0, "peak_rss_after_collocation_MB": rss_c, "peak_rss_after_dp_MB": rss_mb(),
         "collocation_fuel_corrected_g": col.fuel_corrected_g, "dp_fuel_corrected_g": dp.fuel_corrected_g,
         "dp_gap_percent": 100 * (dp.fuel_corrected_g / col.fuel_corrected_g - 1),

@@ -13,7 +13,7 @@ Examples
 'Solve_Succeeded'
 """
 
-from . import cycles, formulations
+from . import cycles, formulations, options
 from .collocation import solve_collocation
 from .components import AffineGenset, Battery, Traction, Vehicle
 from .config import load_problem
@@ -39,6 +39,7 @@ __version__ = "0.1.0"
 __all__ = [
     "cycles",
     "formulations",
+    "options",
     "solve",
     "solve_collocation",
     "compare",

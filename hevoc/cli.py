@@ -22,6 +22,7 @@ import numpy as np
 from . import cycles as _cycles
 from .config import MODES, build_model, load_problem, read_problem_file
 from .errors import HevocError, SolverError
+from .options import OPTIONS, cli_fields, options_for
 from .solve import METHODS, solve
 
 __all__ = ["main"]
@@ -57,14 +58,7 @@ def _parser() -> argparse.ArgumentParser:
                    help="built-in cycle name or CSV (time_s,speed_mps[,grade_rad]); repeat for a composite")
     s.add_argument("--mode", required=True, help="cs (charge-sustaining), cd (plug-in) or free (SOE-corrected)")
     s.add_argument("--method", default="collocation", help=f"one of {', '.join(METHODS)}")
-    s.add_argument("--transcription", default="auto",
-                   help="auto (default: trapezoidal, or rk4 when the rates depend on the SOE), trapezoidal, rk4 "
-                        "or radau (collocation)")
-    s.add_argument("--degree", type=int, default=3, help="Radau degree 1 to 5 (collocation)")
-    s.add_argument("--intervals-per-step", type=int, default=1, help="finer mesh: intervals per cycle step")
-    s.add_argument("--steps-per-interval", type=int, default=1, help="coarser mesh (trapezoidal): steps per interval")
-    s.add_argument("--grid-soe", type=int, default=601, help="DP: SOE grid points")
-    s.add_argument("--grid-control", type=int, default=201, help="DP: candidate controls per step")
+    _option_flags(s)
     s.add_argument("--grid", action="append", default=[], metavar="STATE=N",
                    help="DP on a model with several states: grid points of STATE (repeat per state), e.g. "
                         "--grid zeta=301 --grid T_K=21")
@@ -76,8 +70,6 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("--out", metavar="FILE.csv", help="write the solution table as CSV")
     s.add_argument("--plot", metavar="FILE.png", help="write the SOE / power / co-state figure")
     s.add_argument("--quiet", action="store_true", help="print nothing but errors (and --json)")
-    s.add_argument("--s-dis", type=float, default=2.8, help="ECMS: discharge equivalence factor")
-    s.add_argument("--s-chg", type=float, default=2.8, help="ECMS: charge equivalence factor")
     cm = sub.add_parser("compare", help="run every method on one problem; table normalised to DP")
     cm.add_argument("problem")
     cm.add_argument("--cycle", action="append", required=True, metavar="NAME_OR_CSV")
@@ -96,19 +88,39 @@ def _parser() -> argparse.ArgumentParser:
     return ap
 
 
+def _option_flags(parser) -> None:
+    """One flag per command-line field of every method's options (:func:`hevoc.options.cli_fields`);
+    a flag not given leaves the method's default."""
+    for name, (typ, text, metavar) in cli_fields().items():
+        flag = "--" + name.replace("_", "-")
+        if typ is bool:
+            parser.add_argument(flag, action=argparse.BooleanOptionalAction, default=None, help=text)
+        else:
+            parser.add_argument(flag, type=typ, default=None, metavar=metavar or name.upper(), help=text)
+
+
+def _given(args, cls) -> dict:
+    """The options of ``cls`` given on the command line; a flag of another method's options is an
+    error naming the methods it belongs to (nothing given is silently dropped)."""
+    from .errors import ParameterError
+
+    names = cls.names()
+    for k in cli_fields():
+        if getattr(args, k, None) is not None and k not in names:
+            owners = sorted({m for (_, m), c in OPTIONS.items() if k in c.names()})
+            raise ParameterError(f"--{k.replace('_', '-')} is an option of method {' / '.join(owners)}, not of "
+                                 f"'{cls.method}'")
+    return {k: getattr(args, k) for k in names if getattr(args, k, None) is not None}
+
+
 def _method_options(args) -> dict:
-    if args.method == "collocation":
-        return {
-            "transcription": args.transcription,
-            "degree": args.degree,
-            "intervals_per_step": args.intervals_per_step,
-            "steps_per_interval": args.steps_per_interval,
-        }
+    from ._checks import check_choice
+
+    check_choice(args.method, list(METHODS), "method")
+    opts = _given(args, options_for("series", args.method))
     if args.method == "dp":
-        return {"grid_soe": args.grid_soe, "grid_control": args.grid_control, "quiet": args.quiet or args.json}
-    if args.method == "ecms":
-        return {"s_dis": args.s_dis, "s_chg": args.s_chg}
-    return {}
+        opts["quiet"] = bool(args.quiet or args.json)
+    return opts
 
 
 def _compare(args) -> int:
@@ -176,8 +188,11 @@ def _ocp_options(args, problem) -> dict:
     """Options of a method on a general OCP from the command line."""
     from .errors import ParameterError
 
-    if args.method == "collocation":
-        return {"transcription": args.transcription, "degree": args.degree}
+    from .solve import OCP_METHODS
+
+    if args.method not in OCP_METHODS:
+        return {}  # hevoc.solve says which methods the model has (and why a one-state one is not)
+    opts = _given(args, options_for("ocp", args.method)) if ("ocp", args.method) in OPTIONS else {}
     if args.method == "dp":
         grid = {}
         for item in args.grid:
@@ -187,7 +202,9 @@ def _ocp_options(args, problem) -> dict:
                 grid[state] = int(value)
             except ValueError:
                 raise ParameterError(f"--grid takes STATE=N (N an integer), got {item!r}") from None
-        return {"grid": grid or None, "control_points": args.grid_control}
+        if grid:
+            opts["grid"] = grid
+        return opts
     if args.method in ("ecms", "iecms"):
         costate = {}
         for item in args.costate:
@@ -197,8 +214,10 @@ def _ocp_options(args, problem) -> dict:
                 costate[state] = float(value)
             except ValueError:
                 raise ParameterError(f"--costate takes STATE=G (G a number of grams per unit), got {item!r}") from None
-        return {"costate_g": costate} if (costate or args.method == "ecms") else {}
-    return {}
+        if costate:
+            opts["costate_g"] = costate
+        return opts
+    return opts
 
 
 def _solve_ocp(args, problem, t0) -> int:
@@ -260,8 +279,9 @@ def _solve(args) -> int:
         print(json.dumps(out))
     elif not args.quiet:
         s = summary
+        d = s.get("diagnostics", {})
         print(f"{s['problem']}  ({s['n_steps']} steps, method {s['method']}"
-              + (f", {s.get('transcription')}" if s.get("transcription") else "") + ")")
+              + (f", {d.get('transcription')}" if d.get("transcription") else "") + ")")
         print(f"  fuel            {s['fuel_g']:12.3f} g")
         print(f"  fuel corrected  {s['fuel_corrected_g']:12.3f} g")
         print(f"  cost            {s['cost_g']:12.3f} g-equivalent"
@@ -273,9 +293,9 @@ def _solve(args) -> int:
         if s.get("unmet_energy_J"):
             print(f"  UNMET request   {s['unmet_energy_J'] / 3.6e6:12.4f} kWh (capped)")
         if s["method"] == "dp":
-            print(f"  grid            {s['grid_soe']} SOE x {s['grid_control']} controls, "
-                  f"{s['arc_evaluations'] / 1e6:.2f} M arcs, cost-to-go {s['memory_value_function_MB']:.1f} MB, "
-                  f"peak RSS {s['peak_rss_MB']:.0f} MB")
+            print(f"  grid            {d['grid_soe']} SOE x {d['grid_control']} controls, "
+                  f"{d['arc_evaluations'] / 1e6:.2f} M arcs, cost-to-go {d['memory_value_function_MB']:.1f} MB, "
+                  f"peak RSS {d['peak_rss_MB']:.0f} MB")
             print(f"  solver          {s['status']}, {wall:.3f} s wall")
         else:
             print(f"  solver          {s['status']}, {s['iterations']} iterations, {wall:.3f} s wall")

@@ -75,11 +75,12 @@ import time
 import casadi as ca
 import numpy as np
 
-from ._checks import check_choice, positive, positive_int
+
 from .errors import ParameterError, SolverError
 from .numeric import illinois
 from .problem import row
-from .solution import Solution, build_solution
+from .solution import Solution, WarmStart, build_solution
+from .options import CollocationOptions, takes
 
 __all__ = ["solve_collocation", "TRANSCRIPTIONS", "radau_coefficients"]
 
@@ -596,6 +597,7 @@ _IPOPT_DEFAULTS = {
 }
 
 
+@takes(CollocationOptions)
 def solve_collocation(
     problem,
     *,
@@ -662,17 +664,9 @@ def solve_collocation(
     (845.4, -2385.6)
     """
     t0 = time.perf_counter()
-    check_choice(transcription, TRANSCRIPTIONS, "transcription")
+    # the options are validated by CollocationOptions (hevoc.options)
     if transcription == "auto":
         transcription = "rk4" if _rates_depend_on_soe(problem) else "trapezoidal"
-    degree = positive_int(degree, "degree")
-    if transcription == "radau" and not 1 <= degree <= 5:
-        raise ParameterError(f"Radau degree must be 1 to 5, got {degree}")
-    intervals_per_step = positive_int(intervals_per_step, "intervals_per_step")
-    steps_per_interval = positive_int(steps_per_interval, "steps_per_interval")
-    positive(tol, "tol")
-    max_iter = positive_int(max_iter, "max_iter")
-    check_choice(start, START, "start")
     tr = _Transcription(problem, transcription, degree, intervals_per_step, steps_per_interval)
 
     u_guess, z_guess = _initial_guess(problem)
@@ -692,9 +686,9 @@ def solve_collocation(
     if ipopt_options:
         opts.update(ipopt_options)
     args = {"lbx": lbx, "ubx": ubx, "lbg": lbg, "ubg": ubg}
-    nlp_warm = warm_start.scalars.get("_nlp") if warm_start is not None else None
-    if nlp_warm is not None and nlp_warm["signature"] == tr.signature:
-        args.update(x0=nlp_warm["x"], lam_x0=nlp_warm["lam_x"], lam_g0=nlp_warm["lam_g"])
+    nlp_warm = warm_start.warm_start if warm_start is not None else None
+    if nlp_warm is not None and nlp_warm.signature == tr.signature:
+        args.update(x0=nlp_warm.x, lam_x0=nlp_warm.lam_x, lam_g0=nlp_warm.lam_g)
         opts.update(
             warm_start_init_point="yes",
             warm_start_bound_push=1e-9,
@@ -751,12 +745,7 @@ def solve_collocation(
         "objective_scale": objective_scale,
         "nlp_kernel": tr.kernel,
         "blas_threads": blas,
-        "_nlp": {
-            "signature": tr.signature,
-            "x": w,
-            "lam_x": np.asarray(res["lam_x"]).ravel(),
-            "lam_g": lam_g,
-        },
+        "warm_start": WarmStart(tr.signature, w, np.asarray(res["lam_x"]).ravel(), lam_g),
     }
     sol = build_solution(
         problem,

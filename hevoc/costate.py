@@ -199,7 +199,7 @@ def costate_report(problem, collocation=None, pmp=None, dp=None) -> CostateRepor
         sign_ok = (lower and lam[j + 1] > lam[j]) or (upper and lam[j + 1] < lam[j])
         ok &= bool(sign_ok)
         details.append(f"t={t[j + 1]:g} s zeta={zj:.4f} {lam[j]:.1f}->{lam[j + 1]:.1f} g")
-    pmp_touch = list(pm.scalars.get("touch_steps", []))
+    pmp_touch = list(pm.diagnostics.get("touch_steps", []))
     lp_ = pm.table["lambda_g"].to_numpy()
     # PMP's own large jumps must each have a collocation jump within a step, and vice versa
     pmp_big = [k for k in pmp_touch if 0 < k <= N and abs(lp_[k] - lp_[k - 1]) > 1e-2 * scale]
@@ -226,7 +226,7 @@ def costate_report(problem, collocation=None, pmp=None, dp=None) -> CostateRepor
                                                     p.exogenous()))
     # the co-state that multiplies the step's increment: at the step's end for the one-step RK4
     # transcription (its discrete adjoint), at the step's midpoint for the others
-    if col.scalars.get("transcription") == "rk4":
+    if col.diagnostics.get("transcription") == "rk4":
         lam_mid = lam[1:] / grams
     else:
         lam_mid = 0.5 * (lam[:-1] + lam[1:]) / grams
@@ -235,14 +235,14 @@ def costate_report(problem, collocation=None, pmp=None, dp=None) -> CostateRepor
     interior[jumps] = False
     err5 = float(np.max(np.abs(Ha[interior]) / np.maximum(np.abs(cu[interior]), 1e-30))) if interior.any() else 0.0
     # (rk4 transcription or SOE-independent rates: exact, the solver tolerance; otherwise O(h^2))
-    tol5 = 1e-5 if (_Model.costate_is_constant(p) or col.scalars.get("transcription") == "rk4") else 5e-3
+    tol5 = 1e-5 if (_Model.costate_is_constant(p) or col.diagnostics.get("transcription") == "rk4") else 5e-3
     checks.append(_check("dH/dP = 0 at interior controls", interior.any(), err5, tol5,
                          f"{int(interior.sum())} interior steps; |dH_k/dP| of the step's arc relative to |dc_k/dP|"))
 
     # 6. i-ECMS with s(t) = -lambda eps Q / E from the collocation co-state
     eng = _Causal(p, 201)
     # the co-state of each step as check 5 takes it (the step's end for the rk4 transcription)
-    lam_steps = (lam[1:] if col.scalars.get("transcription") == "rk4" else lam[:-1]) / grams
+    lam_steps = (lam[1:] if col.diagnostics.get("transcription") == "rk4" else lam[:-1]) / grams
     zeta_e, u_e, _ = eng.run(lambda k, zz, U, d: lam_steps[k] * d, 1)
     sim = p.simulate(u_e[0], p.brake_W(u_e[0]))
     cost_e = (float(np.sum(sim.cost)) + float(p.functions()["terminal"](sim.zeta[-1]))) * grams
@@ -256,7 +256,7 @@ def costate_report(problem, collocation=None, pmp=None, dp=None) -> CostateRepor
     lp = pm.table["lambda_g"].to_numpy()
     ld = dpp.table["lambda_g"].to_numpy()
     zd = dpp.table["zeta"].to_numpy()
-    cells = 10 * (p.zeta_max - p.zeta_min) / (dpp.scalars.get("grid_soe", 601) - 1)
+    cells = 10 * (p.zeta_max - p.zeta_min) / (dpp.diagnostics.get("grid_soe", 601) - 1)
     k = np.arange(N + 1)
     away = (z > p.zeta_min + 1e-6) & (z < p.zeta_max - 1e-6)
     active = np.concatenate([at_limit | at_bound, [False]])

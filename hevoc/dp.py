@@ -45,10 +45,10 @@ import warnings
 import casadi as ca
 import numpy as np
 
-from ._checks import positive_int
-from .errors import ParameterError, SolverError
+from .errors import SolverError
 from .problem import row
 from .solution import build_solution
+from .options import DPOptions, takes
 
 __all__ = ["solve_dp"]
 
@@ -196,6 +196,7 @@ def _mark(d, c, big):
     return d, c
 
 
+@takes(DPOptions)
 def solve_dp(problem, *, grid_soe: int = 601, grid_control: int = 201, quiet: bool = True):
     """Solve ``problem`` by dynamic programming on an SOE grid.
 
@@ -228,12 +229,7 @@ def solve_dp(problem, *, grid_soe: int = 601, grid_control: int = 201, quiet: bo
     from . import _dp_kernels as K
 
     t0 = time.perf_counter()
-    nz = positive_int(grid_soe, "grid_soe")
-    M = positive_int(grid_control, "grid_control")
-    if nz < 3:
-        raise ParameterError(f"grid_soe must be >= 3, got {grid_soe}")
-    if M < 2:
-        raise ParameterError(f"grid_control must be >= 2, got {grid_control}")
+    nz, M = int(grid_soe), int(grid_control)  # validated by DPOptions
     K.warm_up()
     N = problem.n_steps
     BIG = K.BIG

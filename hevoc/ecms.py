@@ -55,6 +55,7 @@ from .errors import InfeasibleProblemError, ParameterError
 from .numeric import golden_section
 from .pmp import _Model
 from .solution import build_solution
+from .options import AECMSOptions, ECMSOptions, IECMSOptions, takes
 
 __all__ = ["solve_ecms", "solve_iecms", "solve_aecms", "ecms_sweep", "penalty", "discharge_reserve",
            "regen_reference", "kinetic_soe"]
@@ -230,6 +231,7 @@ def _ecms_settings(problem, zeta_ref, n_p1, n_p2, use_penalty):
     return zeta_ref, positive_int(n_p1 + 1, "n_p1 + 1") - 1, positive_int(n_p2 + 1, "n_p2 + 1") - 1, bool(use_penalty)
 
 
+@takes(ECMSOptions)
 def solve_ecms(problem, *, s_dis: float = 2.8, s_chg: float = 2.8, penalty_on: bool | None = None,
                zeta_ref: float | None = None, n_p1: int = 1, n_p2: int = 1, grid_control: int = 201):
     """ECMS with constant equivalence factors (4.80)-(4.82).
@@ -256,8 +258,6 @@ def solve_ecms(problem, *, s_dis: float = 2.8, s_chg: float = 2.8, penalty_on: b
     True
     """
     t0 = time.perf_counter()
-    nonnegative(s_dis, "s_dis")
-    nonnegative(s_chg, "s_chg")
     zeta_ref, n_p1, n_p2, use = _ecms_settings(problem, zeta_ref, n_p1, n_p2, penalty_on)
     eng = _Causal(problem, grid_control)
     if eng.m.compiled:
@@ -438,6 +438,7 @@ def _forced_arc(p, m, bounds, z, P, steps):
     return d
 
 
+@takes(IECMSOptions)
 def solve_iecms(problem, *, lambda0_g: float | None = None, penalty_on: bool | None = None,
                 zeta_ref=None, n_p1: int | None = None, n_p2: int | None = None, preview_s: float = PREVIEW_S,
                 grid_control: int = 201):
@@ -481,7 +482,7 @@ def solve_iecms(problem, *, lambda0_g: float | None = None, penalty_on: bool | N
     >>> import hevoc
     >>> p = hevoc.load_problem("refuse_truck", cycle=hevoc.cycles.load("return").head(200), mode="free")
     >>> sol = hevoc.solve(p, method="iecms", lambda0_g=-114.5)  # the on-ramp at t = 149-181 s
-    >>> sol.soe_bound_violation, round(sol.scalars["reserve_max"], 3)
+    >>> sol.soe_bound_violation, round(sol.diagnostics["reserve_max"], 3)
     (0.0, 0.502)
     """
     t0 = time.perf_counter()
@@ -568,6 +569,7 @@ K_P_PER_LAMBDA = 40.0
 T_I_S = 200.0
 
 
+@takes(AECMSOptions)
 def solve_aecms(problem, *, k_p: float | None = None, k_i: float | None = None, zeta_ref: float | None = None,
                 cd_margin: float = 0.02, preview_s: float = PREVIEW_S, grid_control: int = 201):
     """Adaptive ECMS: PI feedback on the SOE, no knowledge of the cycle beyond a short preview of the

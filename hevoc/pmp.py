@@ -51,6 +51,7 @@ from ._checks import positive_int
 from .errors import ParameterError, SolverError
 from .numeric import golden_section, illinois
 from .solution import build_solution
+from .options import PMPOptions, takes
 
 __all__ = ["solve_pmp"]
 
@@ -387,6 +388,7 @@ def _solve_contact_arcs(p, mdl, lam_est, residual):
     return zeta, u, lam, touches, count[0]
 
 
+@takes(PMPOptions)
 def solve_pmp(problem, *, grid_control: int = 201, tol_soe: float = 1e-10):
     """Solve ``problem`` by Pontryagin's minimum principle and co-state shooting.
 

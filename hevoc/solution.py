@@ -22,7 +22,7 @@ import pathlib
 import numpy as np
 import pandas as pd
 
-__all__ = ["Solution", "build_solution"]
+__all__ = ["Solution", "WarmStart", "build_solution"]
 
 COLUMNS = [
     "t_s",
@@ -39,6 +39,17 @@ COLUMNS = [
 ]
 
 
+@dataclasses.dataclass(frozen=True)
+class WarmStart:
+    """The NLP point a collocation solve ended at (primal values and multipliers), with the
+    signature of the NLP it belongs to: a later solve of the same NLP starts from it."""
+
+    signature: tuple
+    x: np.ndarray = dataclasses.field(repr=False)
+    lam_x: np.ndarray = dataclasses.field(repr=False)
+    lam_g: np.ndarray = dataclasses.field(repr=False)
+
+
 @dataclasses.dataclass
 class Solution:
     """The result of one method on one problem.
@@ -52,19 +63,37 @@ class Solution:
         cost-to-go around the state is penalised, e.g. in the last steps before a fixed final
         SOE or against an SOE bound).
     scalars : dict
-        ``method, mode, problem, cycle, n_steps, fuel_g, fuel_corrected_g, cost_g, cost,
-        cost_unit, zeta_initial, zeta_final, zeta_final_method, delta_zeta, lambda0_g,
-        lambda_final_g, status, success, iterations, build_s, transcription_s, solve_s,
-        wall_s`` and method-specific figures.
+        The common figures: ``method, mode, problem, cycle, n_steps, fuel_g, fuel_corrected_g,
+        cost_g, cost, cost_unit, zeta_initial, zeta_final, zeta_final_method, delta_zeta,
+        lambda0_g, lambda_final_g, status, success, iterations, build_s, transcription_s, solve_s,
+        wall_s``, the ``options`` that made it, and ``diagnostics``: the method's own figures
+        (a grid size, the arcs of PMP, the NLP kernel), kept apart so that they can never
+        overwrite a common figure. Each is also an attribute (``sol.fuel_g``, ``sol.arcs``).
+    options : hevoc.options.Options
+        The method's options.
+    warm_start : WarmStart or None
+        Where a collocation solve ended, to start another one of the same NLP.
     """
 
     table: pd.DataFrame
     scalars: dict
+    #: the options that made it (:mod:`hevoc.options`), set by the method
+    options: object = dataclasses.field(default=None, repr=False, compare=False)
+    #: where a collocation solve ended (:class:`WarmStart`)
+    warm_start: WarmStart | None = dataclasses.field(default=None, repr=False, compare=False)
+
+    @property
+    def diagnostics(self) -> dict:
+        """The method's own figures (never a common one)."""
+        return self.scalars.setdefault("diagnostics", {})
 
     def __getattr__(self, name):
         scalars = self.__dict__.get("scalars", {})
         if name in scalars:
             return scalars[name]
+        diag = scalars.get("diagnostics", {})
+        if name in diag:
+            return diag[name]
         raise AttributeError(f"Solution has no attribute or figure {name!r}")
 
     def summary(self) -> dict:
@@ -86,9 +115,14 @@ class Solution:
 
         return {k: clean(v) for k, v in self.scalars.items() if not k.startswith("_")}
 
+    def to_dict(self) -> dict:
+        """The scalar figures, options and diagnostics as plain JSON-ready values (strict: a
+        non-finite number becomes None)."""
+        return self.summary()
+
     def to_json(self) -> str:
-        """The summary as one JSON object."""
-        return json.dumps(self.summary())
+        """:meth:`to_dict` as one strict JSON object (no NaN or Infinity)."""
+        return json.dumps(self.summary(), allow_nan=False)
 
     def to_csv(self, path) -> pathlib.Path:
         """Write the table to ``path`` (CSV); returns the path."""
@@ -221,6 +255,7 @@ def build_solution(
     prices = getattr(problem.formulation, "prices", None)
     if prices is not None:
         scalars["cost_usd"] = cost * grams * prices.fuel_usd_per_g(problem.model.fuel_density_kgpL)
-    if extra:
-        scalars.update(extra)
-    return Solution(table=table, scalars=scalars)
+    extra = dict(extra or {})
+    warm = extra.pop("warm_start", None)
+    scalars["diagnostics"] = extra
+    return Solution(table=table, scalars=scalars, warm_start=warm)

@@ -2,9 +2,7 @@
 
 from __future__ import annotations
 
-import inspect
-
-from ._checks import check_choice, reject_unknown
+from ._checks import check_choice
 from .collocation import solve_collocation
 from .dp import solve_dp
 from .ecms import solve_aecms, solve_ecms, solve_iecms
@@ -26,29 +24,25 @@ METHODS = {
 def _ocp_methods() -> dict:
     """Methods on a general :class:`hevoc.ocp.OCP` (imported when first asked for)."""
     from .ocp.collocation import solve_collocation as ocp_collocation
+    from .ocp.dp import solve_dp as ocp_dp
     from .ocp.ecms import solve_ecms as ocp_ecms
     from .ocp.ecms import solve_iecms as ocp_iecms
     from .ocp.pmp import solve_pmp as ocp_pmp
 
-    methods = {"collocation": ocp_collocation, "pmp": ocp_pmp, "ecms": ocp_ecms, "iecms": ocp_iecms}
-    try:
-        from .ocp.dp import solve_dp as ocp_dp
-
-        methods["dp"] = ocp_dp
-    except ImportError:  # pragma: no cover - the module ships with the package
-        pass
-    return methods
+    return {"collocation": ocp_collocation, "dp": ocp_dp, "pmp": ocp_pmp, "ecms": ocp_ecms, "iecms": ocp_iecms}
 
 
 #: method names available on a general OCP
 OCP_METHODS = ("collocation", "dp", "pmp", "ecms", "iecms")
 
 
-def solve(problem, method: str = "collocation", **options):
+def solve(problem, method: str = "collocation", options=None, **kwargs):
     """Solve ``problem`` with ``method``; returns a :class:`hevoc.Solution`.
 
-    Options are those of the method's function (e.g. :func:`hevoc.solve_collocation`);
-    an unknown option is rejected with the nearest valid name.
+    The method's options are given as keywords (those of the method's function, e.g.
+    :func:`hevoc.solve_collocation`) or as its options object (:mod:`hevoc.options`, e.g.
+    ``options=hevoc.options.DPOptions(grid_soe=301)``); an unknown name is rejected with the
+    nearest valid one. The Solution records them (``solution.options``).
 
     Examples
     --------
@@ -58,14 +52,15 @@ def solve(problem, method: str = "collocation", **options):
     Traceback (most recent call last):
     ...
     hevoc.errors.UnknownKeyError: unknown key 'transcripton' in options of method 'collocation' (did you mean 'transcription'?); valid keys: ...
+    >>> hevoc.solve(p, method="dp", options=hevoc.options.DPOptions(grid_soe=201)).options.grid_soe
+    201
     """
+    from .errors import ParameterError
     from .ocp import OCP
 
     if isinstance(problem, OCP):
         methods = _ocp_methods()
         if method in METHODS and method not in methods:
-            from .errors import ParameterError
-
             raise ParameterError(
                 f"method '{method}' is defined for the one-state series hybrid only (its adaptation acts on one "
                 f"SOE); on the general model '{problem.model.name}' use one of {', '.join(methods)}")
@@ -74,6 +69,11 @@ def solve(problem, method: str = "collocation", **options):
     else:
         check_choice(method, list(METHODS), "method")
         fn = METHODS[method]
-    valid = [n for n, p in inspect.signature(fn).parameters.items() if p.kind == p.KEYWORD_ONLY]
-    reject_unknown(options, valid, f"options of method '{method}'")
-    return fn(problem, **options)
+    if options is not None:
+        cls = fn.options_class
+        if kwargs:
+            raise ParameterError(f"give the options of method '{method}' as options= or as keywords, not both")
+        if not isinstance(options, cls):
+            raise ParameterError(f"options of method '{method}' must be a {cls.__name__}, got {type(options).__name__}")
+        kwargs = options.kwargs()
+    return fn(problem, **kwargs)

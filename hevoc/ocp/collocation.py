@@ -49,11 +49,12 @@ import time
 import casadi as ca
 import numpy as np
 
-from .._checks import check_choice, positive, positive_int
+
 from ..errors import ParameterError, SolverError
 from ..collocation import radau_coefficients
 from ..solution import Solution
 from .solution import build_ocp_solution
+from ..options import OcpCollocationOptions, takes
 
 __all__ = ["solve_collocation", "TRANSCRIPTIONS"]
 
@@ -335,6 +336,7 @@ def _initial_guess(problem, D):
     return X, U, sim.cost
 
 
+@takes(OcpCollocationOptions)
 def solve_collocation(problem, *, transcription: str = "auto", degree: int = 3, schedule=None,
                       warm_start: Solution | None = None, tol: float = 1e-10, max_iter: int = 1000,
                       ipopt_options: dict | None = None, verbose: bool = False) -> Solution:
@@ -369,15 +371,9 @@ def solve_collocation(problem, *, transcription: str = "auto", degree: int = 3, 
         If Ipopt does not converge (``status``, ``iterations``, ``last_iterate``).
     """
     t0 = time.perf_counter()
-    check_choice(transcription, TRANSCRIPTIONS, "transcription")
-    fn = problem.functions
+    fn = problem.functions  # the options are validated by OcpCollocationOptions (hevoc.options)
     if transcription == "auto":
         transcription = "rk4" if any(fn.rates_depend_on_state) else "trapezoidal"
-    degree = positive_int(degree, "degree")
-    if transcription == "radau" and not 1 <= degree <= 5:
-        raise ParameterError(f"Radau degree must be 1 to 5, got {degree}")
-    positive(tol, "tol")
-    max_iter = positive_int(max_iter, "max_iter")
     D = _schedule(problem, schedule)
     X, U, cost = _initial_guess(problem, D)
     if warm_start is not None:

@@ -36,6 +36,7 @@ from .._checks import nearest
 from ..errors import ParameterError, UnknownKeyError
 from .candidates import step_candidates, unit_grid
 from .solution import build_ocp_solution
+from ..options import OcpECMSOptions, OcpIECMSOptions, takes
 
 __all__ = ["solve_ecms", "solve_iecms"]
 
@@ -114,7 +115,8 @@ class _Controller:
         return c.U[:, 0, j], c.D[:, 0, j]
 
 
-def solve_ecms(ocp, *, costate_g: dict, control_points: int = 101):
+@takes(OcpECMSOptions)
+def solve_ecms(ocp, *, costate_g: dict | None = None, control_points: int = 101):
     """ECMS on a general OCP with constant equivalence co-states (see the module docstring).
 
     Parameters
@@ -122,7 +124,8 @@ def solve_ecms(ocp, *, costate_g: dict, control_points: int = 101):
     ocp : OCP
     costate_g : dict
         ``{state: co-state}`` in cost units per unit of the state (negative for a storage whose
-        energy is worth fuel); unnamed states are priced at zero.
+        energy is worth fuel); unnamed states are priced at zero. Required (the default None is
+        an error that says so).
     control_points : int
         Grid values per gridded control before the refinement (>= 2).
 
@@ -138,6 +141,7 @@ def solve_ecms(ocp, *, costate_g: dict, control_points: int = 101):
     return _rollout(ocp, lam, int(control_points), "ecms", t0, {"costate_g": dict(costate_g)})
 
 
+@takes(OcpIECMSOptions)
 def solve_iecms(ocp, *, costate_g: dict | None = None, control_points: int = 101):
     """i-ECMS (4.84) on a general OCP: ECMS with the co-states of PMP's ``lambda0`` on the same
     cycle (computed when ``costate_g`` is not given; states PMP finds to be sinks get zero)."""

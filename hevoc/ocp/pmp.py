@@ -79,11 +79,13 @@ import numpy as np
 
 from ..errors import ParameterError, SolverError
 from ..numeric import array_function, golden_section, illinois
+from ..options import OcpPMPOptions as PMPOptions
+from ..options import takes
 from ._pmp_kernels import POLISH_STEP, POLISH_STEPS, ROUNDING, SNAP, compiled_rollout, pmp_functions, reduced
 from .candidates import step_candidates, unit_grid
 from .solution import build_ocp_solution
 
-__all__ = ["solve_pmp", "PMPOptions", "analyse", "SeparableRollout", "CompiledRollout"]
+__all__ = ["solve_pmp", "analyse", "SeparableRollout", "CompiledRollout"]
 
 #: candidate evaluations per chunk of the vectorised minimisation (about 40 MB per array)
 _CHUNK_ELEMENTS = 5_000_000
@@ -100,35 +102,6 @@ _WINDOW_SHARE = 1e-3
 
 
 # -- options and structure ----------------------------------------------------------------------
-@dataclasses.dataclass(frozen=True)
-class PMPOptions:
-    """Options of :func:`solve_pmp` (validated on construction; see there)."""
-
-    control_points: int | tuple = 101
-    refine_iterations: int = 30
-    tol: float = 1e-10
-    costate_guess: dict | None = None
-    rollout: str = "auto"
-    max_arcs: int = 50
-    threads: int = 1
-
-    def __post_init__(self) -> None:
-        pts = (self.control_points,) if np.isscalar(self.control_points) else tuple(self.control_points)
-        if not pts or any(isinstance(p, bool) or not isinstance(p, (int, np.integer)) or p < 2 for p in pts):
-            raise ParameterError(f"control_points must be an integer >= 2 (or one per gridded control), "
-                                 f"got {self.control_points!r}")
-        for name, lo in (("refine_iterations", 0), ("max_arcs", 1), ("threads", 1)):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < lo:
-                raise ParameterError(f"{name} must be an integer >= {lo}, got {v!r}")
-        if isinstance(self.tol, bool) or not isinstance(self.tol, (int, float)) or not 0 < self.tol < 1e-2:
-            raise ParameterError(f"tol must be a number in (0, 1e-2), got {self.tol!r}")
-        if self.rollout not in ("auto", "vectorised", "compiled"):
-            raise ParameterError(f"rollout must be 'auto', 'vectorised' or 'compiled', got {self.rollout!r}")
-        if self.costate_guess is not None and not isinstance(self.costate_guess, dict):
-            raise ParameterError(f"costate_guess must be a dict {{state name: co-state}}, got {self.costate_guess!r}")
-
-
 def analyse(ocp) -> types.SimpleNamespace:
     """What PMP needs to know of the problem's structure, answered once.
 
@@ -714,6 +687,7 @@ def _status(ocp, st, X):
     return "converged", True
 
 
+@takes(PMPOptions)
 def solve_pmp(ocp, *, control_points=101, refine_iterations: int = 30, tol: float = 1e-10,
               costate_guess: dict | None = None, rollout: str = "auto", max_arcs: int = 50, threads: int = 1):
     """Solve the general OCP ``ocp`` by Pontryagin's minimum principle and co-state shooting.

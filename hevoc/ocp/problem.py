@@ -32,7 +32,6 @@ Examples
 
 from __future__ import annotations
 
-import math
 import time
 import types
 

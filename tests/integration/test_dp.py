@@ -21,7 +21,7 @@ def test_udds_cs_default_grid_within_target(udds_dp, udds_cs):
     assert udds_dp.zeta_final == pytest.approx(0.35, abs=1e-10)  # exact landing, no SOE snapping
     assert udds_dp.soe_model_error < 1e-12  # forward pass = the continuous model
     assert udds_dp.separable and udds_dp.grid_soe == 601 and udds_dp.grid_control == 201
-    s = udds_dp.summary()
+    s = udds_dp.summary()["diagnostics"]
     for key in ("memory_value_function_MB", "peak_rss_MB", "arc_evaluations", "arcs_per_s"):
         assert s[key] > 0
 
@@ -104,7 +104,7 @@ def test_no_nan_or_inf_leaks(udds_dp):
 
 def test_bad_grid_options():
     p = hevoc.load_problem("ecocar_phev", cycle="us06", mode="cs")
-    with pytest.raises(hevoc.ParameterError, match="grid_soe must be >= 3, got 2"):
+    with pytest.raises(hevoc.ParameterError, match="grid_soe must be an integer >= 3, got 2"):
         hevoc.solve(p, method="dp", grid_soe=2)
     with pytest.raises(hevoc.UnknownKeyError, match="did you mean 'grid_soe'"):
         hevoc.solve(p, method="dp", grid_so=100)

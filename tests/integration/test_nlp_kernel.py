@@ -112,8 +112,8 @@ def test_kernel_and_graph_transcriptions_solve_alike(name, monkeypatch):
     fast = hevoc.solve(p)
     monkeypatch.setattr(col, "_NLP_KERNELS", False)
     graph = hevoc.solve(p)
-    assert graph.scalars["nlp_kernel"] == "casadi graph"
-    assert fast.scalars["nlp_kernel"] == "compiled" or fast.scalars["nlp_kernel"].startswith("virtual machine")
+    assert graph.diagnostics["nlp_kernel"] == "casadi graph"
+    assert fast.diagnostics["nlp_kernel"] == "compiled" or fast.diagnostics["nlp_kernel"].startswith("virtual machine")
     assert fast.fuel_g == pytest.approx(graph.fuel_g, rel=1e-8)
     assert np.max(np.abs(fast.table["zeta"] - graph.table["zeta"])) < 1e-6
     lam = graph.table["lambda_g"].to_numpy()

@@ -78,7 +78,7 @@ def test_us06_cs_touches_the_soe_bound_as_the_one_state_pmp():
     assert sol.success
     assert sol.fuel_g == pytest.approx(ref.fuel_g, rel=1e-6)  # measured 5e-10
     assert sol.fuel_g == pytest.approx(coll.fuel_g, rel=1e-3)
-    assert sol.diagnostics["touch_steps"] == ref.scalars["touch_steps"]  # [469]: zeta_max
+    assert sol.diagnostics["touch_steps"] == ref.diagnostics["touch_steps"]  # [469]: zeta_max
     lam = sol.table["lambda_g"].to_numpy()
     assert len(np.unique(lam)) == 2  # two arcs, a jump at the touch
     assert sol.table["zeta"].max() <= 0.38 + 1e-9
@@ -292,7 +292,7 @@ def test_candidates_of_every_step_at_once_are_the_shared_ones():
     ({"control_points": 10.5}, "control_points must be an integer >= 2"),
     ({"refine_iterations": -1}, "refine_iterations must be an integer >= 0"),
     ({"tol": 0.0}, "tol must be a number in"),
-    ({"rollout": "gpu"}, "rollout must be 'auto', 'vectorised' or 'compiled', got 'gpu'"),
+    ({"rollout": "gpu"}, "unknown rollout 'gpu'; valid: auto, vectorised, compiled"),
     ({"costate_guess": {"soc": -2000.0}}, "costate_guess: unknown state 'soc'"),
     ({"max_arcs": 0}, "max_arcs must be an integer >= 1"),
 ])

@@ -45,8 +45,8 @@ def test_pmp_with_contacts_meets_collocation(name, steps, mode, approach):
         col, pm = hevoc.solve(p), hevoc.solve(p, method="pmp")
     if mode == "cs":  # the final SOE back where it started, to the contact search's tolerance
         assert pm.table["zeta"].iloc[-1] == pytest.approx(p.zeta_initial, abs=1e-7)
-    assert pm.success and pm.scalars["state_constraints"] == "contact arcs"
-    assert pm.scalars["arcs"] >= 3  # the co-state jumps at the contacts
+    assert pm.success and pm.diagnostics["state_constraints"] == "contact arcs"
+    assert pm.diagnostics["arcs"] >= 3  # the co-state jumps at the contacts
     assert pm.fuel_corrected_g == pytest.approx(col.fuel_corrected_g, rel=1e-4)
     z = pm.table["zeta"].to_numpy()
     assert z.min() >= p.zeta_min - 1e-9 and z.max() <= p.zeta_max + 1e-9
@@ -58,9 +58,9 @@ def test_pmp_with_contacts_meets_collocation(name, steps, mode, approach):
 def test_collocation_dp_and_pmp_agree_without_contacts(route):
     p, s = route
     ref = s["collocation"].fuel_corrected_g
-    assert s["collocation"].scalars["transcription"] == "rk4"
+    assert s["collocation"].diagnostics["transcription"] == "rk4"
     assert s["collocation"].scalars["soe_model_error"] < 1e-6  # the NLP's arcs are the re-evaluation's
-    assert s["dp"].scalars["arc_path"] == "tabulated"
+    assert s["dp"].diagnostics["arc_path"] == "tabulated"
     for m in ("dp", "pmp"):
         assert s[m].fuel_corrected_g == pytest.approx(ref, rel=1e-3), m
         assert s[m].fuel_corrected_g >= ref * (1 - 1e-8), m  # nothing beats the NLP optimum
@@ -99,7 +99,7 @@ def test_causal_strategies_on_the_route(route):
     p, s = route
     ref = s["dp"].fuel_corrected_g
     ie = hevoc.solve(p, method="iecms", lambda0_g=s["pmp"].lambda0_g)
-    assert ie.scalars["penalty"]  # the co-state varies: i-ECMS with the SOE penalty (seed 4.12)
+    assert ie.diagnostics["penalty"]  # the co-state varies: i-ECMS with the SOE penalty (seed 4.12)
     assert ie.fuel_corrected_g / ref - 1 < 5e-3
     table, best = hevoc.ecms_sweep(p, [2.0, 2.3, 2.6], [2.0, 2.3, 2.6])
     assert best["fuel_corrected_g"] / ref - 1 < 2e-2
@@ -117,7 +117,7 @@ def test_iecms_keeps_the_reserve_for_the_on_ramp():
     p = hevoc.load_problem("refuse_truck", cycle=cycles.load("return").head(200), mode="free")
     dp, pm = hevoc.solve(p, method="dp"), hevoc.solve(p, method="pmp")
     ie = hevoc.solve(p, method="iecms", lambda0_g=pm.lambda0_g)
-    assert ie.scalars["zeta_ref"] == "regen_reference" and ie.scalars["reserve_max"] > 0.45
+    assert ie.diagnostics["zeta_ref"] == "regen_reference" and ie.diagnostics["reserve_max"] > 0.45
     assert ie.soe_bound_violation == 0
     assert ie.fuel_corrected_g / dp.fuel_corrected_g - 1 < 5e-3  # measured 1.4e-3
     blind = hevoc.solve(p, method="iecms", lambda0_g=pm.lambda0_g, preview_s=0.0)
@@ -159,7 +159,7 @@ def test_iecms_reference_per_step():
     p = hevoc.load_problem("refuse_truck", cycle=cycles.load("route2").head(120), mode="free")
     const = hevoc.solve(p, method="iecms", lambda0_g=-115.0, zeta_ref=0.6)
     steps = hevoc.solve(p, method="iecms", lambda0_g=-115.0, zeta_ref=np.full(p.n_steps, 0.6))
-    assert (const.scalars["zeta_ref"], steps.scalars["zeta_ref"]) == ("constant", "per_step")
+    assert (const.diagnostics["zeta_ref"], steps.diagnostics["zeta_ref"]) == ("constant", "per_step")
     np.testing.assert_array_equal(const.table["zeta"], steps.table["zeta"])
     with pytest.raises(hevoc.ParameterError, match=r"shape \(3,\).*shape \(120,\)"):
         hevoc.solve(p, method="iecms", lambda0_g=-115.0, zeta_ref=[0.5, 0.5, 0.5])
@@ -175,20 +175,20 @@ def test_iecms_with_a_reserve_beyond_the_pack():
     q = hevoc.load_problem("refuse_truck", mode="free", cycle=cycles.Cycle(
         "heavy", c.time_s, c.speed_mps, c.grade_rad, c.P_pto_W + 40e3, c.P_acc_W, c.mass_kg * 1.15))
     s = hevoc.solve(q, method="iecms", lambda0_g=-114.5)
-    assert s.scalars["reserve_max"] > q.zeta_max and s.scalars["reserve_above_zeta_max_nodes"] > 0
+    assert s.diagnostics["reserve_max"] > q.zeta_max and s.diagnostics["reserve_above_zeta_max_nodes"] > 0
     assert s.table["zeta"].max() <= q.zeta_max + 1e-9
 
 
 def test_iecms_options_are_checked():
     p = hevoc.load_problem("refuse_truck", cycle=cycles.load("route2").head(60), mode="free", zeta_initial=1.0)
     s = hevoc.solve(p, method="iecms", lambda0_g=-115.0, zeta_ref=np.full(p.n_steps, 0.6))  # zeta0 on a bound
-    assert s.scalars["zeta_ref"] == "per_step"
+    assert s.diagnostics["zeta_ref"] == "per_step"
     with pytest.raises(hevoc.ParameterError, match="zeta_ref, n_p1 shape the SOE penalty, which is off"):
         hevoc.solve(p, method="iecms", lambda0_g=-115.0, penalty_on=False, zeta_ref=0.6, n_p1=3)
     with pytest.raises(hevoc.ParameterError, match="not numeric"):
         hevoc.solve(p, method="iecms", lambda0_g=-115.0, zeta_ref=["a"] * p.n_steps)
     off = hevoc.solve(p, method="iecms", lambda0_g=-115.0, penalty_on=False)
-    assert (off.scalars["zeta_ref"], off.scalars["n_p1"]) == (None, None)
+    assert (off.diagnostics["zeta_ref"], off.diagnostics["n_p1"]) == (None, None)
 
 
 def test_compare_on_the_command_line(tmp_path, capsys):

@@ -71,3 +71,16 @@ def test_one_state_methods_are_refused_on_a_two_state_model(capsys):
     rc = main(["solve", "problems/ecocar_thermal.toml", "--cycle", "us06", "--mode", "cs", "--method", "ecms"])
     err = capsys.readouterr().err.strip()
     assert rc == 2 and "needs the equivalence co-state" in err and "\n" not in err
+
+
+def test_a_flag_of_another_method_is_an_error(capsys):
+    rc = main(["solve", "problems/ecocar_phev.toml", "--cycle", "us06", "--mode", "cs", "--method", "dp", "--s-dis", "3"])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and "--s-dis is an option of method ecms, not of 'dp'" in err
+
+
+def test_pmp_and_ecms_options_from_the_command_line(capsys):
+    rc = main(["solve", "problems/ecocar_phev.toml", "--cycle", "us06", "--mode", "cs", "--method", "ecms",
+               "--s-dis", "2.6", "--s-chg", "2.7", "--no-penalty-on", "--json"])
+    data = json.loads(capsys.readouterr().out)
+    assert rc == 0 and data["options"]["s_dis"] == 2.6 and data["options"]["penalty_on"] is False
