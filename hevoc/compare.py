@@ -123,7 +123,21 @@ def compare(problem, methods=DEFAULT_METHODS, *, ecms_factors=None, costate=True
         (both factors; default :func:`sweep_grid_for`).
     costate : bool
         Build the co-state report (needs collocation, PMP and DP).
+
+    On a general :class:`hevoc.ocp.OCP` this is :func:`hevoc.ocp.compare.compare_ocp` (methods
+    ``dp``, ``collocation``, ``pmp``; every state's final value and co-state in the table).
     """
+    from .ocp import OCP
+
+    if isinstance(problem, OCP):
+        from .ocp.compare import OCP_DEFAULT_METHODS, compare_ocp
+
+        if ecms_factors is not None or sweep_grid is not None:
+            from .errors import ParameterError
+
+            raise ParameterError("ecms_factors and sweep_grid belong to the one-state ECMS; a general model has none")
+        chosen = OCP_DEFAULT_METHODS if tuple(methods) == DEFAULT_METHODS else methods
+        return compare_ocp(problem, chosen, costate=costate)
     from .costate import costate_report
     from .ecms import ecms_sweep
     from .solve import METHODS, solve

@@ -13,7 +13,9 @@ from .problem import OCP
 from .series import from_problem, series_hybrid_model, series_signals
 from .solution import build_ocp_solution, costate_column
 from .collocation import solve_collocation
-from .pmp import PMPOptions, solve_pmp
+from .dp import solve_dp
+from .ecms import solve_ecms, solve_iecms
+from .pmp import solve_pmp
 
 __all__ = ["Model", "OCP", "series_hybrid_model", "from_problem", "series_signals", "build_ocp_solution",
-           "costate_column", "solve_collocation", "solve_pmp", "PMPOptions"]
+           "costate_column", "solve_collocation", "solve_dp", "solve_pmp", "solve_ecms", "solve_iecms"]

@@ -126,6 +126,3 @@ def evaluate_candidates(problem, k, X, cand: StepCandidates):
     fuel = np.broadcast_to(fuel[0], (P, C))
     cost = np.where(np.isfinite(cost) & np.all(np.isfinite(xn), axis=0), cost, np.inf)
     return xn, cost, fuel
-
-
-_unit_grid = unit_grid  # TEMPORARY alias while hevoc/ocp/dp.py is being written (removed when it lands)

@@ -1,0 +1,124 @@
+"""Every method on one general OCP: the table normalised to DP, overlaid figures, the co-state report.
+
+The figure of merit is the SOE-corrected fuel where the problem prices the SOE change (modes
+``cs`` and ``free``), the total cost otherwise (plug-in ``cd``, custom costs).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import pathlib
+import time
+
+import pandas as pd
+
+from .._checks import check_choice
+
+__all__ = ["compare_ocp", "OcpComparison", "OCP_DEFAULT_METHODS"]
+
+OCP_DEFAULT_METHODS = ("dp", "collocation", "pmp")
+
+
+@dataclasses.dataclass
+class OcpComparison:
+    """The comparison of methods on one OCP (``table``, one row per method), their Solutions and
+    the co-state report."""
+
+    problem: str
+    table: pd.DataFrame
+    solutions: dict
+    costate: object | None
+    wall_s: float
+    states: tuple
+
+    def to_markdown(self) -> str:
+        key = self.table.attrs.get("figure", "cost_g")
+        heads = [f"final {s}" for s in self.states] + [f"lambda0 {s}" for s in self.states]
+        lines = [f"# {self.problem}", "", f"| method | {key} | relative to DP | " + " | ".join(heads)
+                 + " | status |", "|---|---|---|" + "---|" * (len(heads) + 1)]
+        for _, r in self.table.iterrows():
+            vals = [f"{r[f'final_{s}']:.5g}" for s in self.states] + [f"{r[f'lambda0_{s}']:.5g}" for s in self.states]
+            lines.append(f"| {r['method']} | {r[key]:.3f} | {r['relative_to_dp']:.5f} | " + " | ".join(vals)
+                         + f" | {r['status']} |")
+        return "\n".join(lines) + "\n"
+
+    def plot(self):
+        """Every method's states, controls and co-states, overlaid."""
+        sols = list(self.solutions.items())
+        fig = sols[0][1].plot(label=sols[0][0])
+        for name, sol in sols[1:]:
+            sol.plot(axes=fig.axes[:2 * len(self.states) + 1], label=name, linestyle="--")
+        fig.suptitle(f"{self.problem}: " + ", ".join(n for n, _ in sols))
+        return fig
+
+    def save(self, folder) -> dict:
+        """Write ``comparison.csv``, ``comparison.md``, ``comparison.png`` and the co-state report."""
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        folder = pathlib.Path(folder)
+        folder.mkdir(parents=True, exist_ok=True)
+        paths = {"table": folder / "comparison.csv", "markdown": folder / "comparison.md",
+                 "figure": folder / "comparison.png"}
+        self.table.drop(columns=["wall_s"]).to_csv(paths["table"], index=False, float_format="%.6f")
+        paths["markdown"].write_text(self.to_markdown())
+        fig = self.plot()
+        fig.savefig(paths["figure"], dpi=100)
+        plt.close(fig)
+        if self.costate is not None:
+            paths.update(self.costate.save(folder))
+            fig = self.costate.plot()
+            fig.savefig(folder / "costate.png", dpi=100)
+            plt.close(fig)
+            paths["costate_figure"] = folder / "costate.png"
+        return paths
+
+
+def compare_ocp(problem, methods=OCP_DEFAULT_METHODS, *, options: dict | None = None,
+                costate: bool = True) -> OcpComparison:
+    """Run ``methods`` (DP always: the reference) on the OCP ``problem`` and tabulate them.
+
+    Parameters
+    ----------
+    methods : sequence of str
+        Methods of :data:`hevoc.solve.OCP_METHODS`.
+    options : dict, optional
+        ``{method: {option: value}}`` passed to each method.
+    costate : bool
+        Build the co-state report of every state (needs collocation).
+    """
+    from .costate import ocp_costate_report
+    from ..solve import OCP_METHODS, solve
+
+    options = dict(options or {})
+    methods = list(dict.fromkeys(["dp"] + [check_choice(m, list(OCP_METHODS), "method") for m in methods]))
+    for m in options:
+        check_choice(m, methods, "method of the options")
+    t_all = time.perf_counter()
+    sols, walls = {}, {}
+    for m in methods:
+        t = time.perf_counter()
+        sols[m] = solve(problem, method=m, **options.get(m, {}))
+        walls[m] = time.perf_counter() - t
+    report = None
+    if costate and "collocation" in sols:
+        report = ocp_costate_report(problem, sols["collocation"], sols.get("pmp"), sols.get("dp"))
+    key = "fuel_corrected_g" if problem.mode in ("cs", "free") and problem.soe_correction_gpu is not None else "cost_g"
+    ref = sols["dp"].scalars[key]
+    rows = []
+    names = problem.state_names
+    for m, sol in sols.items():
+        s = sol.scalars
+        row = {"method": m, "fuel_g": s["fuel_g"], "fuel_corrected_g": s.get("fuel_corrected_g", float("nan")),
+               "cost_g": s["cost_g"], "relative_to_dp": s[key] / ref}
+        row.update({f"final_{k}": s["final_state"][k] for k in names})
+        row.update({f"lambda0_{k}": s["lambda0"][k] for k in names})
+        row.update({"bound_violation": max(s["bound_violation"].values()), "success": s["success"],
+                    "status": s["status"], "wall_s": walls[m]})
+        rows.append(row)
+    table = pd.DataFrame(rows)
+    table.attrs["figure"] = key
+    return OcpComparison(problem=problem.name, table=table, solutions=sols, costate=report,
+                         wall_s=time.perf_counter() - t_all, states=tuple(names))

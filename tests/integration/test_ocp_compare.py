@@ -1,0 +1,45 @@
+"""hevoc.compare and the command line on a model with two states: every method against DP, the
+co-state report of each state."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+import hevoc
+from hevoc.cli import main
+
+
+@pytest.fixture(scope="module")
+def short_thermal():
+    return hevoc.load_problem("ecocar_thermal", cycle=hevoc.cycles.load("us06").head(200), mode="cs")
+
+
+def test_compare_two_state_model(short_thermal, tmp_path):
+    c = hevoc.compare(short_thermal)
+    t = c.table.set_index("method")
+    assert list(t.index) == ["dp", "collocation", "pmp"]
+    # the issue's agreement target: fuel within 0.1 % (collocation and PMP agree to solver tolerance)
+    assert abs(t.loc["collocation", "relative_to_dp"] - 1) < 1e-3
+    assert abs(t.loc["pmp", "relative_to_dp"] - t.loc["collocation", "relative_to_dp"]) < 1e-6
+    assert t["success"].all()
+    checks = c.costate.checks.set_index("check")
+    for state in ("zeta", "T_K"):
+        assert checks.loc[f"pmp agrees with collocation [{state}]", "passed"]
+        assert checks.loc[f"lambda' = -dH/dx [{state}]", "passed"]
+    paths = c.save(tmp_path)
+    assert paths["figure"].exists() and (tmp_path / "costate_checks.csv").exists()
+    saved = __import__("pandas").read_csv(paths["table"]).set_index("method")
+    np.testing.assert_allclose(saved["lambda0_T_K"], t["lambda0_T_K"], rtol=1e-5)
+
+
+def test_compare_cli_json(capsys, tmp_path):
+    cyc = tmp_path / "us06_head.csv"
+    hevoc.cycles.load("us06").head(120).to_frame().to_csv(cyc, index=False)
+    rc = main(["compare", "problems/ecocar_thermal.toml", "--cycle", str(cyc), "--mode", "cs", "--json"])
+    data = json.loads(capsys.readouterr().out)
+    assert rc == 0 and data["states"] == ["zeta", "T_K"]
+    assert set(data["methods"]) == {"dp", "collocation", "pmp"}
+    assert data["costate_checks"]
