@@ -20,8 +20,11 @@ the gridded controls ``ug``, the discrete controls ``d`` and the signals ``w``:
   on a state-dependent bound, a mixed state-control constraint);
 - ``costate_step(x0, x1, ug, d, w, h, lam0, act_lo, act_hi) -> lam1``: the trapezoidal rule
   ``lam1 = lam0 - h/2 (rate(x0, lam0) + rate(x1, lam1))`` over one step with its control held,
-  solved exactly (the rate is affine in ``lam``: a small linear system, solved symbolically).
-  Co-states of the *sink* states (see :func:`hevoc.ocp.pmp.analyse`) are identically zero.
+  solved exactly (the rate is affine in ``lam``: a small linear system, solved symbolically); on
+  a step with a gridded control on a state-dependent bound, the step's own sensitivity
+  ``lam0 = d/dx0 [cost + lam1^T (x0 + dx)]`` with the control ``B(x0)`` (see
+  :meth:`PMPFunctions._costate_step`). Co-states of the *sink* states (see
+  :func:`hevoc.ocp.pmp.analyse`) are identically zero.
 
 :func:`compiled_rollout` translates these to scalar code (the translator of
 :mod:`hevoc.numeric`) and compiles them with numba into one kernel that runs a batch of
@@ -32,8 +35,9 @@ bounds at the state) is scanned on ``ham`` (the continuous Hamiltonian at the st
 step's RK4 Hamiltonian ``cost + lam^T dx`` (the function the vectorised path minimises) by
 golden-section search on each gridded control between its grid neighbours, then by parabolic
 steps (``polish``: comparisons of a Hamiltonian flat to rounding stall a search at ~1e-2 W on
-the EcoCAR; its differences over a stencil do not), the best combination is kept, and the
-co-state advances by ``costate_step``. Kernels are cached by their generated source, so models
+the EcoCAR; its differences over a stencil do not), a control within ``SNAP`` spacings of a
+bound is put exactly on it (the grid's end point too), the best combination is kept, and the
+co-state advances by ``costate_step`` (the active-bound flags: the control equal to its bound). Kernels are cached by their generated source, so models
 built twice from the same expressions compile once per process.
 """
 
@@ -122,13 +126,24 @@ class PMPFunctions:
         rate = ca.substitute(ca.densify(rate * keep), lam, lam * keep)
         self.rate = ca.Function("pmp_rate", [x, ug, d, w, lam, act_lo, act_hi], [rate],
                                 ["x", "ug", "d", "w", "lam", "act_lo", "act_hi"], ["rate"])
-        self.costate_step = self._trapezoidal(keep, lam, h, ug, act_lo, act_hi)
+        self.costate_step = self._costate_step(keep, lam, h, ug, act_lo, act_hi, lo_g, hi_g, dx, cost)
         self._numpy: dict = {}
         self._rollout: dict = {}
 
-    def _trapezoidal(self, keep, lam, h, ug, act_lo, act_hi) -> ca.Function:
-        """``lam1 = lam0 - h/2 (rate(x0, lam0) + rate(x1, lam1))``, solved for ``lam1`` (the rate
-        is affine in ``lam``: ``rate(x1, lam1) = a1 + M1 lam1``)."""
+    def _costate_step(self, keep, lam, h, ug, act_lo, act_hi, lo_g, hi_g, dx, cost) -> ca.Function:
+        """One step of the co-state with the step's control held, solved for ``lam1`` (both rules
+        are affine in ``lam1``: a small linear system, solved symbolically).
+
+        Off state-dependent bounds, the trapezoidal rule ``lam1 = lam0 - h/2 (rate(x0, lam0) +
+        rate(x1, lam1))``. On a step where a gridded control sits on a bound ``B(x)`` that depends
+        on the state (an ``act_lo``/``act_hi`` flag whose bound has a non-zero ``dB/dx``), the step's
+        own sensitivity: the held control is ``B(x0)``, and
+        ``lam0 = d/dx0 [cost + lam1^T (x0 + dx)]`` with ``u = B(x0)`` (the RK4 step, the mixed term
+        ``dB/dx^T dS/du`` included). The trapezoidal rule evaluates ``H_x`` and ``H_u dB/dx`` at the
+        ends of a held step whose control leaves the moving bound; where they change fast with the
+        control (a current limit near the pack's maximum power: the current's slope in power is
+        ``1/(V - 2 R I)``, 1/33 V at 150 A on the EcoCAR) the two large terms are each off and no
+        longer cancel as on the bound (US06 cd: lambda_T(0) 0.2 % off the sensitivity ``dJ*/dT0``)."""
         fn = self.fn
         x, d, w = fn.x, fn.d, fn.w
         x1 = ca.SX.sym("x1", fn.nx)
@@ -139,6 +154,17 @@ class PMPFunctions:
         rhs = lam * keep - h / 2 * (r0 + a1)
         A = ca.DM.eye(fn.nx) + h / 2 * M1
         lam1 = ca.solve(A, rhs) if fn.nx > 1 else rhs / A
+        if self.ng and ca.depends_on(ca.vertcat(lo_g, hi_g), x):
+            J_lo, J_hi = ca.jacobian(lo_g, x), ca.jacobian(hi_g, x)
+            on_state_bound = ca.dot(act_lo, ca.sum2(J_lo**2)) + ca.dot(act_hi, ca.sum2(J_hi**2)) > 0
+            # the control as a function of x0: on its bound where flagged (there ug == B(x0))
+            u_x = ug + act_lo * (lo_g - ug) + act_hi * (hi_g - ug)
+            S = ca.substitute(cost + ca.dot(lam * keep, x + ca.densify(dx)), ug, u_x)
+            g = ca.densify(ca.gradient(S, x)) * keep + lam * (1 - keep)  # = lam0 (sinks: lam1 = 0)
+            a = ca.substitute(g, lam, ca.DM.zeros(fn.nx))
+            M = ca.jacobian(g, lam)
+            exact = ca.solve(M, lam * keep - a) if fn.nx > 1 else (lam * keep - a) / M
+            lam1 = ca.if_else(on_state_bound, exact, lam1)
         return ca.Function("pmp_costate_step", [x, x1, ug, d, w, h, lam, act_lo, act_hi],
                            [ca.densify(ca.cse(lam1 * keep))],
                            ["x0", "x1", "ug", "d", "w", "h", "lam0", "act_lo", "act_hi"], ["lam1"])
@@ -358,7 +384,11 @@ def _make_rollout(bounds_g, ham, arc, costate_step, nx, ng, nu, nd, parallel):
                     if grid_m < 0:
                         continue
                     for i in range(ng):
-                        cu[i] = lo[i] + grid[grid_m, i] * (hi[i] - lo[i])
+                        # the grid's ends exactly on the bounds: lo + 1 (hi - lo) may miss hi by an ulp,
+                        # and a control left there (no refined point is better) would not count as on
+                        # its bound (act_hi), dropping the mixed term of the co-state's rate
+                        g = grid[grid_m, i]
+                        cu[i] = hi[i] if g == 1.0 else lo[i] + g * (hi[i] - lo[i])
                         ug[i] = cu[i]
                     Hc = step_h(x, cu, dv, w, h[j], lam)
                     for i in range(ng):
@@ -381,6 +411,19 @@ def _make_rollout(bounds_g, ham, arc, costate_step, nx, ng, nu, nd, parallel):
                                 Hc = polish(x, ug, i, a, c_, sp, dv, w, h[j], lam, Hc)
                                 ui = ug[i]
                             cu[i] = ui
+                    # every control within SNAP spacings of a bound on it, whichever point was kept
+                    # (the active-bound flags below compare exactly)
+                    moved = False
+                    for i in range(ng):
+                        sp = (hi[i] - lo[i]) / max(points[i] - 1, 1)
+                        if cu[i] != lo[i] and abs(cu[i] - lo[i]) <= SNAP * sp:
+                            cu[i] = lo[i]
+                            moved = True
+                        elif cu[i] != hi[i] and abs(cu[i] - hi[i]) <= SNAP * sp:
+                            cu[i] = hi[i]
+                            moved = True
+                    if moved:
+                        Hc = step_h(x, cu, dv, w, h[j], lam)
                     if Hc < best_H:
                         best_H = Hc
                         best_c = c

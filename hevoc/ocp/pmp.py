@@ -13,19 +13,25 @@ search between its grid neighbours and by parabolic steps (a Hamiltonian flat to
 comparisons at ~1e-2 W on the EcoCAR, its differences over a stencil do not: the shooting
 residuals become smooth in the co-state), on the step's RK4 Hamiltonian
 ``cost + lam^T (x_{k+1} - x_k)`` (the model's own step, the increment accumulated without
-cancellation); the best combination is kept. A refined value within ``1e-6`` of a spacing of a
-bound is put on it.
+cancellation); the best combination is kept. A control within ``1e-6`` of a spacing of a bound
+(refined, or the grid's end point ``lo + 1 (hi - lo)``, which may miss ``hi`` by an ulp) is put
+exactly on it: the active-bound flags of the co-state compare exactly.
 
 **Co-states.** ``lam' = -H_x`` from CasADi's gradient of the reduced Hamiltonian (ruled controls
 through their rule), plus ``H_u dB/dx`` where a gridded control sits on a state-dependent
 bound ``B(x)`` (the multiplier of that mixed constraint), integrated by the **trapezoidal rule**
 over each step with the step's control held, as the one-state PMP: the rate is affine in
 ``lam``, so the implicit rule is one small linear system per step
-(:mod:`hevoc.ocp._pmp_kernels`). A state is a *sink* when only sink states' rates depend on it
-and its final value is free and unpriced (a pack temperature whose resistance does not depend on
-it): its co-state is identically zero (the homogeneous linear co-state equation from a zero
-terminal value), exactly. Every other state's co-state is an unknown of the shooting (constant
-when nothing depends on the state: :attr:`ModelFunctions.state_enters`).
+(:mod:`hevoc.ocp._pmp_kernels`). On a step whose control sits on a bound that depends on the
+state, the step's own sensitivity instead, ``lam_k = d/dx_k [cost + lam_{k+1}^T x_{k+1}]`` with
+the held control ``B(x_k)`` (the RK4 step; the trapezoidal rule's end values of a held control that
+has left its moving bound are off where the rates change fast with it: a current limit near the
+pack's maximum power, lambda_T(0) 0.2 % off ``dJ*/dT0`` on US06 cd). A state is a *sink*
+(:attr:`hevoc.ocp.OCP.sinks`) when only sink states' rates depend on it and its final value is
+free and unpriced (a pack temperature whose resistance does not depend on it): its co-state is
+identically zero (the homogeneous linear co-state equation from a zero terminal value), exactly.
+Every other state's co-state is an unknown of the shooting (constant when nothing depends on
+the state).
 
 **Rollouts.** When nothing the minimisation reads depends on a state (the one-state EcoCAR
 with a constant ``V_oc``), the candidates are evaluated once for the whole horizon and a batch of

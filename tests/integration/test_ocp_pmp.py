@@ -179,6 +179,43 @@ def test_thermal_agrees_with_collocation():
     assert sol.lambda0["T_K"] == pytest.approx(coll.lambda0["T_K"], rel=0.02)
 
 
+def _us06_cd_head(n, temperature_initial_K=298.15):
+    return hevoc.load_problem("ecocar_thermal", cycle=hevoc.cycles.load("us06").head(n), mode="cd",
+                              temperature_initial_K=temperature_initial_K)
+
+
+def test_thermal_costate_on_the_current_limits():
+    """Plug-in US06 (first 300 s): the pack discharges at its 150 A limit for long stretches, a
+    control bound that depends on the temperature through R(T), so lambda_T' carries the mixed
+    term H_u dB/dT there. The co-state agrees with collocation's multipliers away from the limits,
+    and lambda_T(0) is the sensitivity dJ*/dT0 of PMP's own optimum (central differences, +-0.05 K).
+    Before the fix: a control left on the grid's end point lo + 1 (hi - lo), an ulp off the bound,
+    was not flagged on it (the mixed term dropped on about half the limited steps), and the
+    trapezoidal rule evaluated the held step's rates where the control has left the moving bound."""
+    from hevoc.ocp.collocation import solve_collocation
+    from hevoc.ocp.costate import ocp_costate_report
+
+    problem = _us06_cd_head(300)
+    sol = solve_pmp(problem)
+    coll = solve_collocation(problem, transcription="trapezoidal")
+    assert sol.success and coll.success
+    assert sol.fuel_g == pytest.approx(coll.fuel_g, rel=1e-4)
+    current = sol.table["current_A"].to_numpy()[:-1]
+    limited = np.abs(current - 150.0) < 1e-6
+    assert limited.sum() > 40  # long stretches on the discharge limit (measured 77 steps)
+    lam, ref = sol.table["lambda_T_K_g"].to_numpy(), coll.table["lambda_T_K_g"].to_numpy()
+    near = np.convolve(np.r_[limited, False].astype(float), np.ones(5), mode="same") > 0  # within 2 steps
+    assert (~near).sum() > 100
+    assert np.max(np.abs(lam - ref)[~near]) <= 0.02 * np.max(np.abs(ref))  # measured 1.7e-4; 7.9 % before
+    checks = ocp_costate_report(problem, coll, pmp=sol).checks.set_index("check")
+    assert checks.loc["pmp agrees with collocation [T_K]", "passed"]
+    J = [solve_pmp(_us06_cd_head(300, 298.15 + dT)).cost_g for dT in (-0.05, 0.05)]
+    fd = (J[1] - J[0]) / 0.1
+    assert sol.lambda0["T_K"] == pytest.approx(fd, rel=1e-4)  # measured 4e-7; 7.8 % before (8e-4 with the
+    # flags fixed but the trapezoidal rule on the limited steps)
+    assert sol.lambda0["T_K"] == pytest.approx(coll.lambda0["T_K"], rel=1e-3)  # measured 1.7e-4
+
+
 def test_an_active_temperature_bound_is_reported_not_hidden():
     """In the plug-in mode US06 heats the pack to 317 K: a 35 C bound is active, which PMP does
     not treat; the Solution says so."""
