@@ -99,17 +99,25 @@ def _option_flags(parser) -> None:
             parser.add_argument(flag, type=typ, default=None, metavar=metavar or name.upper(), help=text)
 
 
-def _given(args, cls) -> dict:
-    """The options of ``cls`` given on the command line; a flag of another method's options is an
-    error naming the methods it belongs to (nothing given is silently dropped)."""
+#: the flags of a model with several states, and the methods that take them
+_OCP_FLAGS = {"grid": ("dp",), "costate": ("ecms", "iecms")}
+
+
+def _given(args, cls, kind: str) -> dict:
+    """The options of ``cls`` given on the command line; a flag of another method's options (or of
+    the other kind of problem) is an error naming where it belongs (nothing given is dropped)."""
     from .errors import ParameterError
 
     names = cls.names()
     for k in cli_fields():
         if getattr(args, k, None) is not None and k not in names:
-            owners = sorted({m for (_, m), c in OPTIONS.items() if k in c.names()})
-            raise ParameterError(f"--{k.replace('_', '-')} is an option of method {' / '.join(owners)}, not of "
-                                 f"'{cls.method}'")
+            owners = sorted({m for (knd, m), c in OPTIONS.items() if knd == kind and k in c.names()})
+            where = (f"of method {' / '.join(owners)}" if owners else
+                     "of the one-state series hybrid" if kind == "ocp" else "of a model with several states")
+            raise ParameterError(f"--{k.replace('_', '-')} is an option {where}, not of '{cls.method}' here")
+    for k, methods in _OCP_FLAGS.items():
+        if getattr(args, k, None) and (kind != "ocp" or cls.method not in methods):
+            raise ParameterError(f"--{k} is an option of method {' / '.join(methods)} on a model with several states")
     return {k: getattr(args, k) for k in names if getattr(args, k, None) is not None}
 
 
@@ -117,7 +125,7 @@ def _method_options(args) -> dict:
     from ._checks import check_choice
 
     check_choice(args.method, list(METHODS), "method")
-    opts = _given(args, options_for("series", args.method))
+    opts = _given(args, options_for("series", args.method), "series")
     if args.method == "dp":
         opts["quiet"] = bool(args.quiet or args.json)
     return opts
@@ -192,7 +200,7 @@ def _ocp_options(args, problem) -> dict:
 
     if args.method not in OCP_METHODS:
         return {}  # hevoc.solve says which methods the model has (and why a one-state one is not)
-    opts = _given(args, options_for("ocp", args.method)) if ("ocp", args.method) in OPTIONS else {}
+    opts = _given(args, options_for("ocp", args.method), "ocp")
     if args.method == "dp":
         grid = {}
         for item in args.grid:

@@ -583,7 +583,8 @@ _MAP_MODE: tuple = ()
 #: the 4-substep re-evaluation on the ultracapacitor truck's hardest steps (1.6e-6 with one, at
 #: 100 kW from a quarter-charged pack), at half the Hessian cost of four.
 _RK4_SUBSTEPS = 2
-_IPOPT_DEFAULTS = {
+#: Ipopt options of every collocation solve (the general model adds its own, hevoc.ocp.collocation)
+IPOPT_DEFAULTS = {
     "tol": 1e-10,
     "acceptable_tol": 1e-7,
     "max_iter": 1000,
@@ -680,7 +681,7 @@ def solve_collocation(
             )
     objective_scale = _objective_scale(problem, u_guess)
     nlp, lbx, ubx, lbg, ubg = tr.build(objective_scale)
-    opts = dict(_IPOPT_DEFAULTS, tol=tol, max_iter=max_iter)
+    opts = dict(IPOPT_DEFAULTS, tol=tol, max_iter=max_iter)
     if verbose:
         opts["print_level"] = 5
     if ipopt_options:

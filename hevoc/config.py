@@ -22,15 +22,16 @@ from __future__ import annotations
 import dataclasses
 import pathlib
 import tomllib
+import types
 from collections.abc import Sequence
 
 from . import cycles as _cycles
-from ._checks import check_choice, finite, nearest, reject_unknown
+from ._checks import check_choice, finite, nearest, positive, reject_unknown
 from .components import AffineGenset, Battery, ShaftGenset, Traction, Ultracapacitor, Vehicle
 from .errors import ParameterError
 from .formulations import ChargeSustaining, PlugIn, Prices, SoeCorrected
 from .powertrain import SeriesHybrid
-from .problem import Problem
+from .problem import Problem, soe_correction_g
 
 __all__ = ["load_problem", "read_problem_file", "problem_path", "MODES"]
 
@@ -249,7 +250,7 @@ def load_problem(
 def _thermal_problem(data, powertrain, cycle, mode, formulation, soe, problem_opts, cap_power, name):
     """The EcoCAR-like series hybrid with a pack temperature as an :class:`hevoc.ocp.OCP`."""
     from .components.thermal import PackThermal
-    from .formulations import CustomCost, PlugIn, SoeCorrected
+    from .formulations import ChargeSustaining, CustomCost, PlugIn, PlugInDollars, SoeCorrected
     from .ocp import OCP, series_hybrid_model
 
     where = data["_path"]
@@ -263,24 +264,21 @@ def _thermal_problem(data, powertrain, cycle, mode, formulation, soe, problem_op
     zmin, zmax, z0 = (finite(soe[k], k) for k in ("zeta_min", "zeta_max", "zeta_initial"))
     if not T_lo <= T0 <= T_hi:
         raise ParameterError(f"temperature_initial_K = {T0} lies outside [{T_lo}, {T_hi}] K")
-    running = None
-    if isinstance(formulation, CustomCost):
-        running = lambda s: formulation.running_cost(s, None)  # noqa: E731 - the cost sees the symbols only
-    model = series_hybrid_model(powertrain, thermal, running_cost=running, name=data.get("name", "thermal"),
-                                cap_power=cap_power)
-    energy = powertrain.energy_J
-    eps_bar = float(problem_opts.get("soe_correction_eps", 1.0))
-    corr = energy * powertrain.genset.marginal_gpJ / eps_bar
-    if isinstance(formulation, PlugIn):
-        k = formulation.prices.grams_per_full_battery(energy, powertrain.fuel_density_kgpL)
-        full = zmax if formulation.zeta_full is None else formulation.zeta_full
-        terminal, final = (lambda xf: (full - xf.zeta) * k), "free"
-    elif isinstance(formulation, SoeCorrected):
-        terminal, final = (lambda xf: (z0 - xf.zeta) * corr), "free"
-    elif isinstance(formulation, CustomCost):
-        terminal, final = None, formulation.final_soe
-    else:  # ChargeSustaining
-        terminal, final = None, "fixed"
+    eps_bar = positive(problem_opts.get("soe_correction_eps", 1.0), "soe_correction_eps")
+    # the formulation's own running and terminal costs, on a view of the problem with what they read
+    # (no second copy of the plug-in price or of the SOE correction)
+    view = types.SimpleNamespace(
+        zeta_initial=z0, zeta_min=zmin, zeta_max=zmax, model=powertrain, soe_correction_eps=eps_bar,
+        soe_correction_g=lambda zf: soe_correction_g(powertrain, z0, zf, eps_bar))
+    if not isinstance(formulation, (ChargeSustaining, PlugIn, PlugInDollars, SoeCorrected, CustomCost)):
+        raise ParameterError(
+            f"{where}: a model with a pack temperature takes the formulations ChargeSustaining, PlugIn, PlugInDollars, "
+            f"SoeCorrected or CustomCost, got {type(formulation).__name__}")
+    model = series_hybrid_model(powertrain, thermal, running_cost=lambda s: formulation.running_cost(s, view),
+                                name=data.get("name", "thermal"), cost_unit=formulation.cost_unit, cap_power=cap_power)
+    terminal = (lambda xf: formulation.terminal_cost(xf.zeta, view))
+    final = "fixed" if formulation.final_soe == "fixed" else "free"
+    corr = float(view.soe_correction_g(0.0) - view.soe_correction_g(1.0))
     return OCP(model, cycle, initial={"zeta": z0, "T_K": T0}, final={"zeta": final, "T_K": "free"},
                bounds={"zeta": (zmin, zmax), "T_K": (T_lo, T_hi)}, terminal_cost=terminal, mode=mode, name=name,
-               soe_correction_gpu=corr)
+               soe_correction_gpu=corr, grams_per_unit=formulation.grams_per_unit(view))

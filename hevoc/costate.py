@@ -109,9 +109,9 @@ def costate_report(problem, collocation=None, pmp=None, dp=None) -> CostateRepor
 
     if isinstance(problem, OCP):
         from .ocp.costate import ocp_costate_report
-        from .solve import _ocp_methods, solve
+        from .solve import ocp_methods, solve
 
-        have = _ocp_methods()
+        have = ocp_methods()
         col = collocation if collocation is not None else solve(problem)
         pm = pmp if pmp is not None or "pmp" not in have else solve(problem, method="pmp")
         dpp = dp if dp is not None or "dp" not in have else solve(problem, method="dp")

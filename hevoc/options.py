@@ -89,6 +89,11 @@ def _anything(v, name):
     return None
 
 
+def _dict_or_none(v, name):
+    if v is not None and not isinstance(v, dict):
+        raise ParameterError(f"{name} must be a dict of option names to values (or None), got {v!r}")
+
+
 def _field(default, check, help, cli=True, metavar=None):
     """A dataclass field with its validator and command-line help (``cli=False``: Python only)."""
     return dataclasses.field(default=default, metadata={"check": check, "help": help, "cli": cli, "metavar": metavar})
@@ -150,7 +155,7 @@ class CollocationOptions(Options):
     start: str = _field("pmp", _choice("pmp", "primal", "zero"), "starting point without a warm start: pmp, primal or zero")
     tol: float = _field(1e-10, _number(0.0, strict=True), "collocation: Ipopt's convergence tolerance")
     max_iter: int = _field(1000, _int_at_least(1), "Ipopt's iteration limit")
-    ipopt_options: dict | None = _field(None, _anything, "further Ipopt options", cli=False)
+    ipopt_options: dict | None = _field(None, _dict_or_none, "further Ipopt options", cli=False)
     verbose: bool = _field(False, _bool(), "print Ipopt's iteration log")
 
 
@@ -255,7 +260,7 @@ class OcpCollocationOptions(Options):
     warm_start: object = _field(None, _anything, "an earlier Solution to start from", cli=False)
     tol: float = _field(1e-10, _number(0.0, strict=True), "Ipopt's convergence tolerance")
     max_iter: int = _field(1000, _int_at_least(1), "Ipopt's iteration limit")
-    ipopt_options: dict | None = _field(None, _anything, "further Ipopt options", cli=False)
+    ipopt_options: dict | None = _field(None, _dict_or_none, "further Ipopt options", cli=False)
     verbose: bool = _field(False, _bool(), "print Ipopt's iteration log")
 
 

@@ -30,7 +30,13 @@ from .errors import InfeasibleProblemError, ParameterError
 from .formulations import Formulation
 from .powertrain import SeriesHybrid, signals
 
-__all__ = ["Problem"]
+__all__ = ["Problem", "soe_correction_g"]
+
+def soe_correction_g(powertrain, zeta_initial, zeta_final, eps_bar):
+    """SOE correction (4.62)-(4.64): ``(zeta0 - zeta_f) E m1' / eps_bar``, g, with ``m1'`` the
+    genset's fuel per electric joule (``m1``; ``m1 g10`` for a genset with a shaft)."""
+    return (zeta_initial - zeta_final) * powertrain.energy_J * powertrain.genset.marginal_gpJ / eps_bar
+
 
 def row(a) -> np.ndarray:
     """A 1-D array as a 1 x n row, the layout CasADi's map and mapaccum take."""
@@ -217,14 +223,8 @@ class Problem:
         return np.vstack([self.P_req_W, self.speed_mps, self.accel_mps2, self.P_pto_W, self.P_acc_W])
 
     def soe_correction_g(self, zeta_final):
-        """SOE correction (4.62)-(4.64): ``(zeta0 - zeta_f) E m1' / eps_bar``, g, with ``m1'`` the
-        genset's fuel per electric joule (``m1``; ``m1 g10`` for a genset with a shaft)."""
-        return (
-            (self.zeta_initial - zeta_final)
-            * self.model.energy_J
-            * self.model.genset.marginal_gpJ
-            / self.soe_correction_eps
-        )
+        """SOE correction (4.62)-(4.64) of this problem (:func:`soe_correction_g`)."""
+        return soe_correction_g(self.model, self.zeta_initial, zeta_final, self.soe_correction_eps)
 
     # -- the model as CasADi Functions of this problem -----------------------------------
     def functions(self) -> dict[str, ca.Function]:

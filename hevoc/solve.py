@@ -8,7 +8,7 @@ from .dp import solve_dp
 from .ecms import solve_aecms, solve_ecms, solve_iecms
 from .pmp import solve_pmp
 
-__all__ = ["solve", "METHODS", "OCP_METHODS"]
+__all__ = ["solve", "METHODS", "OCP_METHODS", "ocp_methods"]
 
 #: method name -> solver function
 METHODS = {
@@ -21,7 +21,7 @@ METHODS = {
 }
 
 
-def _ocp_methods() -> dict:
+def ocp_methods() -> dict:
     """Methods on a general :class:`hevoc.ocp.OCP` (imported when first asked for)."""
     from .ocp.collocation import solve_collocation as ocp_collocation
     from .ocp.dp import solve_dp as ocp_dp
@@ -59,7 +59,7 @@ def solve(problem, method: str = "collocation", options=None, **kwargs):
     from .ocp import OCP
 
     if isinstance(problem, OCP):
-        methods = _ocp_methods()
+        methods = ocp_methods()
         if method in METHODS and method not in methods:
             raise ParameterError(
                 f"method '{method}' is defined for the one-state series hybrid only (its adaptation acts on one "

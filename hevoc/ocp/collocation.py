@@ -51,7 +51,7 @@ import numpy as np
 
 
 from ..errors import ParameterError, SolverError
-from ..collocation import radau_coefficients
+from ..collocation import IPOPT_DEFAULTS, radau_coefficients
 from ..solution import Solution
 from .solution import build_ocp_solution
 from ..options import OcpCollocationOptions, takes
@@ -60,11 +60,10 @@ __all__ = ["solve_collocation", "TRANSCRIPTIONS"]
 
 TRANSCRIPTIONS = ("auto", "trapezoidal", "rk4", "radau")
 
-_IPOPT = {"tol": 1e-10, "acceptable_tol": 1e-7, "mu_strategy": "adaptive", "linear_solver": "mumps",
-          "print_level": 0, "sb": "yes", "honor_original_bounds": "yes",
-          # fixed variables (the initial state, a brake with no regenerative power) kept in the KKT
-          # system: removed as parameters they left it singular on Radau meshes (US06, thermal)
-          "fixed_variable_treatment": "relax_bounds"}
+#: the one-state collocation's Ipopt options, with fixed variables (the initial state, a brake with
+#: no regenerative power) kept in the KKT system: removed as parameters they left it singular on
+#: Radau meshes (US06, thermal)
+_IPOPT = dict(IPOPT_DEFAULTS, fixed_variable_treatment="relax_bounds")
 
 
 class _Scaling:
@@ -138,7 +137,7 @@ class _Transcription:
             defect = Dx * (zs[0] - xn)
             points = [x0, zs[0]]
         else:
-            tau, C, wq, _ = radau_coefficients(self.d)
+            _, C, wq, _ = radau_coefficients(self.d)
             allx = [x0] + zs
             defs, cost = [], 0
             for j in range(1, self.d + 1):
@@ -148,7 +147,7 @@ class _Transcription:
             defect = ca.vertcat(*defs)
             points = zs
         rows, lo_r, hi_r = [], [], []
-        pts_rows = points if (self.x_rows or self.path_x) else points[:1]
+        pts_rows = points if self.x_rows else points[:1]
         for x in pts_rows:
             r, lo, hi = self._rows(fn, x, u, dd, w)
             rows += r
@@ -402,7 +401,10 @@ def solve_collocation(problem, *, transcription: str = "auto", degree: int = 3, 
         opts["print_level"] = 5
     if ipopt_options:
         opts.update(ipopt_options)
-    solver = ca.nlpsol("collocation", "ipopt", nlp, {"ipopt": opts, "print_time": False})
+    try:
+        solver = ca.nlpsol("collocation", "ipopt", nlp, {"ipopt": opts, "print_time": False})
+    except RuntimeError as exc:  # e.g. an unknown Ipopt option
+        raise ParameterError(f"Ipopt would not start with these options: {str(exc).splitlines()[-1]}") from None
     x0 = np.clip(tr.pack(X, U), lbx, ubx)
     t1 = time.perf_counter()
     res = solver(x0=x0, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)

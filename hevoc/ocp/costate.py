@@ -7,8 +7,9 @@ checks for each state ``x_i``:
 
 1. ``lambda_i' = -dH/dx_i``: along the collocation solution, ``(lambda_{k+1} - lambda_k) / h``
    against ``-H_x`` at the step midpoint, on steps where no state bound, no state-dependent
-   control bound and no state-dependent path constraint is active (there the multipliers of
-   those constraints enter the co-state equation); the error is relative to the larger of
+   control bound and no state-dependent path constraint is active, nor on the steps next to one
+   (there the multipliers of those constraints enter the co-state equation); the error is
+   relative to the larger of
    ``max |H_x|`` and the co-state's range over the horizon.
 2. ``lambda_i(tf) = dphi/dx_i``: transversality, for a free final state off its bounds at tf.
 3. ``lambda_i = 0 throughout``: when ``x_i`` reaches neither the running cost nor a constraint
@@ -19,7 +20,8 @@ checks for each state ``x_i``:
    when no rate, cost or constraint depends on ``x_i`` (e.g. the SOE with a constant V_oc).
 5. ``estimates agree``: PMP and DP within 2 % of collocation (relative to the largest
    ``|lambda_i|`` of collocation) at the nodes where every estimate is resolved and no bound is
-   active within two steps.
+   active within two steps (for DP, with a fixed final state, before the last 5 % of the horizon,
+   where its cost-to-go is penalised around the target, as the one-state report).
 """
 
 from __future__ import annotations
@@ -151,7 +153,9 @@ def ocp_costate_report(problem, collocation, pmp=None, dp=None) -> OcpCostateRep
     n = problem.n_steps
     h = problem.h_s
     active = _active_steps(problem, X, U, D, collocation)
-    free = ~active
+    # a node shared with a step whose constraint is active carries that constraint's multiplier:
+    # the steps next to an active one are not checked either
+    free = ~(active | np.r_[False, active[:-1]] | np.r_[active[1:], False])
     mid = 0.5 * (X[:, :-1] + X[:, 1:])
     lam_mid = 0.5 * (Lam[:, :-1] + Lam[:, 1:])
     Hx = fn.numpy("hamiltonian")(mid, U, D, problem.W, lam_mid)[1]
@@ -180,11 +184,11 @@ def ocp_costate_report(problem, collocation, pmp=None, dp=None) -> OcpCostateRep
         tol_b = tol_state[i]
         on_b = on_bound[i]
         inert = problem.sinks[i] and not on_b.any()
-        # the co-state is resolved to ~1e-7 of its magnitude (Ipopt's tolerance): a rate below
-        # 1e-6 |lambda| / duration is no rate at all
+        # each node's co-state is resolved to ~1e-7 of its magnitude (Ipopt's tolerance), so the
+        # difference of two nodes over one step resolves no rate below ~1e-6 |lambda| / h
         duration = problem.t_s[-1] - problem.t_s[0]
         scale = max(float(np.max(np.abs(Hx[i][free]))) if free.any() else 0.0, rng / duration,
-                    1e-6 * float(np.max(np.abs(Lam[i]))) / duration, 1e-300)
+                    1e-6 * float(np.max(np.abs(Lam[i]))) / float(np.mean(h)), 1e-300)
         err = float(np.max(np.abs(dlam[i][free] + Hx[i][free]))) / scale if free.any() else np.nan
         checks.append(_check("lambda' = -dH/dx", s, free.any() and not inert, err, DYNAMICS_TOL,
                              f"max |dlambda/dt + dH/dx| over {scale:.3g} {unit}/s (max |dH/dx|, or range / "
@@ -212,8 +216,13 @@ def ocp_costate_report(problem, collocation, pmp=None, dp=None) -> OcpCostateRep
         for k in idx:
             near[max(0, k - 2):k + 3] = True
         big = max(float(np.max(np.abs(Lam[i]))), 1e-12)
+        # DP's cost-to-go is penalised in the last steps before a fixed final state (the landing
+        # band): as the one-state report, its co-state is compared before the last 5 % only
+        tail = np.zeros(n + 1, dtype=bool)
+        if problem.fixed_final.any():
+            tail[int(np.floor(0.95 * n)):] = True
         for method, (L, resolved) in others.items():
-            ok = resolved & ~near
+            ok = resolved & ~near & ~(tail if method == "dp" else False)
             e = float(np.max(np.abs(L[i][ok] - Lam[i][ok]))) / big if ok.any() else np.nan
             checks.append(_check(f"{method} agrees with collocation", s, ok.any(), e, AGREEMENT_TOL,
                                  f"max |lambda_{method} - lambda_collocation| over max |lambda| = {big:.4g} "

@@ -32,7 +32,7 @@ import time
 
 import numpy as np
 
-from .._checks import nearest
+from .._checks import finite, nearest
 from ..errors import ParameterError, UnknownKeyError
 from .candidates import step_candidates, unit_grid
 from .solution import build_ocp_solution
@@ -58,9 +58,7 @@ def _costates(ocp, costate_g) -> np.ndarray:
     for key, value in costate_g.items():
         if key not in names:
             raise UnknownKeyError(f"costate_g: unknown state '{key}'{nearest(key, names)}; states: {', '.join(names)}")
-        v = float(value)
-        if not np.isfinite(v):
-            raise ParameterError(f"costate_g['{key}'] must be finite, got {value!r}")
+        v = finite(value, f"costate_g['{key}']")
         lam[names.index(key)] = v
     return lam
 
@@ -94,11 +92,16 @@ class _Controller:
         pick = np.where(keep, score, np.inf) if keep.any() else np.where(viol == viol.min(), score, np.inf)
         return int(np.argmin(pick)), pick
 
+    #: steps at which no candidate was admissible (the controller then took the first one)
+    no_admissible = 0
+
     def __call__(self, k, x):
         ng = len(self.fn.gridded)
         grid = unit_grid(ng, self.points)
         c, score, viol = self._score(k, x, grid)
         j, pick = self._pick(score, viol)
+        if not np.isfinite(pick[j]):
+            self.no_admissible += 1
         G = grid.shape[1]
         if ng == 1 and G > 2 and np.isfinite(pick[j]):
             # nested grids between the neighbours of the best candidate (every discrete combination):
@@ -136,8 +139,6 @@ def solve_ecms(ocp, *, costate_g: dict | None = None, control_points: int = 101)
     """
     t0 = time.perf_counter()
     lam = _costates(ocp, costate_g)
-    if isinstance(control_points, bool) or int(control_points) != control_points or control_points < 2:
-        raise ParameterError(f"control_points must be an integer >= 2, got {control_points!r}")
     return _rollout(ocp, lam, int(control_points), "ecms", t0, {"costate_g": dict(costate_g)})
 
 
@@ -151,8 +152,6 @@ def solve_iecms(ocp, *, costate_g: dict | None = None, control_points: int = 101
 
         costate_g = dict(solve_pmp(ocp).lambda0)
     lam = _costates(ocp, costate_g)
-    if isinstance(control_points, bool) or int(control_points) != control_points or control_points < 2:
-        raise ParameterError(f"control_points must be an integer >= 2, got {control_points!r}")
     return _rollout(ocp, lam, int(control_points), "iecms", t0, {"costate_g": dict(costate_g)})
 
 
@@ -171,6 +170,8 @@ def _rollout(ocp, lam, points, method, t0, diagnostics):
         X[:, k + 1] = X[:, k] + dx[:, 0]
     Lam = np.repeat(lam[:, None], n + 1, axis=1)
     unpriced = [k for i, k in enumerate(ocp.state_names) if lam[i] == 0.0 and not ocp.sinks[i]]
-    diagnostics = dict(diagnostics, unpriced_states=unpriced, control_points=points)
-    return build_ocp_solution(ocp, method, X, U, D, Lam, status="causal rollout", success=True, iterations=0,
+    diagnostics = dict(diagnostics, unpriced_states=unpriced, control_points=points,
+                       no_admissible_steps=ctrl.no_admissible)
+    status = "causal rollout" + (f"; no admissible control at {ctrl.no_admissible} step(s)" if ctrl.no_admissible else "")
+    return build_ocp_solution(ocp, method, X, U, D, Lam, status=status, success=not ctrl.no_admissible, iterations=0,
                               solve_s=time.perf_counter() - t0, diagnostics=diagnostics)

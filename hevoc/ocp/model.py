@@ -96,10 +96,23 @@ class PathSpec:
     upper: float
 
 
+def _number(value, what: str) -> float:
+    """``value`` as a float (infinite allowed), or a ParameterError naming it."""
+    try:
+        x = float(value)
+    except (TypeError, ValueError):
+        raise ParameterError(f"{what} must be a number, got {value!r}") from None
+    if math.isnan(x) or isinstance(value, bool):
+        raise ParameterError(f"{what} must be a number (not NaN or a bool), got {value!r}")
+    return x
+
+
 def _as_sx(value, what: str) -> ca.SX:
     if isinstance(value, ca.MX):
         raise ParameterError(f"{what}: write the model with the SX symbols the Model returns, not MX")
     if isinstance(value, (int, float, np.floating, np.integer)) and not isinstance(value, bool):
+        if math.isnan(float(value)):
+            raise ParameterError(f"{what} is NaN; give a number (or +-inf for no bound) or an expression")
         return ca.SX(float(value))
     if isinstance(value, (ca.SX, ca.DM)):
         e = ca.SX(value)
@@ -166,7 +179,7 @@ class Model:
     def state(self, name: str, *, unit: str, lower: float = -math.inf, upper: float = math.inf) -> ca.SX:
         """Declare a state; returns its symbol. ``lower``/``upper`` are default bounds."""
         self._new_name(name, "state")
-        lo, hi = float(lower), float(upper)
+        lo, hi = _number(lower, f"state '{name}' lower bound"), _number(upper, f"state '{name}' upper bound")
         if math.isnan(lo) or math.isnan(hi) or lo >= hi:
             raise ParameterError(f"state '{name}': bounds must satisfy lower < upper, got [{lower}, {upper}]")
         sym = ca.SX.sym(name)
@@ -185,6 +198,9 @@ class Model:
         sym = ca.SX.sym(name)
         spec = ControlSpec(name, str(unit), _as_sx(lower, f"control '{name}' lower bound"),
                            _as_sx(upper, f"control '{name}' upper bound"), None, sym)
+        if spec.lower.is_constant() and spec.upper.is_constant() and float(spec.lower) > float(spec.upper):
+            raise ParameterError(f"control '{name}': lower bound {float(spec.lower):g} above upper bound "
+                                 f"{float(spec.upper):g}")
         self.controls.append(spec)
         if rule is not None:
             self.set_rule(name, rule)
@@ -202,7 +218,7 @@ class Model:
     def discrete_control(self, name: str, values, *, unit: str = "-") -> ca.SX:
         """Declare a discrete control taking the (finite, distinct) ``values``; returns its symbol."""
         self._new_name(name, "discrete control")
-        vals = tuple(float(v) for v in values)
+        vals = tuple(_number(v, f"discrete control '{name}' value") for v in values)
         if not vals or len(set(vals)) != len(vals) or not all(math.isfinite(v) for v in vals):
             raise ParameterError(f"discrete control '{name}': give a non-empty set of distinct finite values, got {values!r}")
         sym = ca.SX.sym(name)
@@ -242,7 +258,7 @@ class Model:
     def path(self, name: str, expr, *, lower: float = -math.inf, upper: float = math.inf) -> None:
         """Add a path constraint ``lower <= expr <= upper`` (at least one side finite)."""
         self._new_name(name, "path constraint")
-        lo, hi = float(lower), float(upper)
+        lo, hi = _number(lower, f"path constraint '{name}' lower bound"), _number(upper, f"path constraint '{name}' upper bound")
         if not (math.isfinite(lo) or math.isfinite(hi)) or lo > hi:
             raise ParameterError(f"path constraint '{name}': need lower <= upper with one finite, got [{lower}, {upper}]")
         self.paths.append(PathSpec(name, _as_sx(expr, f"path constraint '{name}'"), lo, hi))
@@ -296,19 +312,22 @@ class Model:
             exprs_fuel = []
         if not self.costs:
             raise ParameterError(f"model '{self.name}' has no running cost term (m.cost(...))")
-        known = ca.vertcat(*[s.symbol for s in self.states], *[c.symbol for c in self.controls],
-                           *[d.symbol for d in self.discrete], *self._signal_syms)
+        known = [s.symbol for s in self.states] + [c.symbol for c in self.controls] + \
+            [d.symbol for d in self.discrete] + list(self._signal_syms)
         exprs = ([("dynamics of " + k, e) for k, e in self._rates.items()] + [("cost " + n, e) for n, e in self.costs]
                  + [("path " + p.name, p.expr) for p in self.paths] + [("output " + n, e) for n, e in self.outputs]
                  + [(f"bounds of control {c.name}", ca.vertcat(c.lower, c.upper)) for c in self.controls]
                  + [(f"rule of control {c.name}", c.rule) for c in self.controls if c.rule is not None]
                  + exprs_fuel)
         for what, e in exprs:
-            free = set(str(v) for v in ca.symvar(e)) - set(str(v) for v in ca.symvar(known))
+            # by identity, not by name: a symbol of an earlier Model with the same name (a notebook
+            # cell run twice) is not this model's
+            free = [v for v in ca.symvar(e) if not any(ca.is_equal(v, k) for k in known)]
             if free:
                 raise ParameterError(
-                    f"model '{self.name}': {what} uses symbol(s) {', '.join(sorted(free))} the model did not "
-                    "declare (use the symbols m.state/m.control/m.signal return)")
+                    f"model '{self.name}': {what} uses symbol(s) {', '.join(sorted(str(v) for v in free))} the model "
+                    "did not declare (use the symbols this model's m.state/m.control/m.signal return; a symbol of "
+                    "another Model, e.g. from an earlier run of the cell, does not count)")
         u = ca.vertcat(*[c.symbol for c in self.controls])
         for c in self.controls:
             if ca.depends_on(ca.vertcat(c.lower, c.upper), u):
@@ -387,7 +406,6 @@ class ModelFunctions:
         H = L + ca.dot(lam, f)
         self.hamiltonian = ca.Function("hamiltonian", ins + [lam], [H, ca.densify(ca.gradient(H, x)), ca.densify(ca.gradient(H, u))],
                                        names + ["lam"], ["H", "H_x", "H_u"])
-        self.lam = lam
         self.f_expr, self.L_expr, self.fuel_expr, self.g_expr = f, L, fuel, g
         h = ca.SX.sym("h")
         delta, cost, fu = self.rk4_expressions(x, u, d, w, h)
@@ -398,9 +416,6 @@ class ModelFunctions:
                                          ["dx", "cost", "fuel"])
         # structure checks, answered once
         self.rates_depend_on_state = [bool(ca.depends_on(ca.vertcat(f, L), x[i])) for i in range(self.nx)]
-        #: True for state i if neither the dynamics, the cost, the path nor the control bounds
-        #: depend on it (then its co-state is the terminal one throughout)
-        self.state_enters = [bool(ca.depends_on(ca.vertcat(f, L, g, lo, hi), x[i])) for i in range(self.nx)]
         self.bounds_depend_on_state = bool(ca.depends_on(ca.vertcat(lo, hi), x))
         #: per state: the running cost, a path constraint, a control bound or a control's rule
         #: depends on it directly

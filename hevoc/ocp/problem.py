@@ -46,14 +46,42 @@ __all__ = ["OCP"]
 
 
 def _per_node(value, n_nodes: int, what: str) -> np.ndarray:
-    arr = np.asarray(value, dtype=float)
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ParameterError(f"{what}: give a number or one value per node ({n_nodes}), got {value!r}") from None
     if arr.ndim == 0:
+        if np.isnan(arr):
+            raise ParameterError(f"{what} is NaN")
         return np.full(n_nodes, float(arr))
     if arr.shape != (n_nodes,):
         raise ParameterError(f"{what}: give a number or one value per node ({n_nodes}), got shape {arr.shape}")
     if np.any(np.isnan(arr)):
         raise ParameterError(f"{what}: NaN at node {int(np.flatnonzero(np.isnan(arr))[0])}")
     return arr
+
+
+def _scalar(value, what: str) -> float:
+    try:
+        x = float(value)
+    except (TypeError, ValueError):
+        raise ParameterError(f"{what}: not a number: {value!r}") from None
+    if np.isnan(x):
+        raise ParameterError(f"{what} is NaN")
+    return x
+
+
+class _FinalStates:
+    """The final states a terminal cost receives (``xf.<state>``); an unknown name is an error with
+    the nearest state."""
+
+    def __init__(self, symbols: dict) -> None:
+        self.__dict__.update(symbols)
+        self._names = list(symbols)
+
+    def __getattr__(self, name):
+        raise UnknownKeyError(f"terminal_cost: unknown state '{name}'{nearest(name, self._names)}; "
+                              f"states: {', '.join(self._names)}")
 
 
 class OCP:
@@ -84,16 +112,25 @@ class OCP:
     soe_correction_gpu : float, optional
         Grams of fuel per unit of the state ``zeta`` for the SOE-corrected fuel
         ``fuel_corrected_g = fuel_g + (zeta0 - zeta_f) soe_correction_gpu`` (4.62)-(4.64).
+    grams_per_unit : float
+        Grams of fuel one cost unit is worth (the model's ``cost_unit``; 1 for a cost in grams):
+        Solutions report ``cost_g`` and the SOE's ``lambda0_g`` in grams.
     """
 
     def __init__(self, model: Model, cycle=None, *, time_s=None, signals=None, initial: dict,
                  final: dict | None = None, bounds: dict | None = None, terminal_cost=None,
-                 mode: str = "custom", name: str | None = None, soe_correction_gpu: float | None = None) -> None:
+                 mode: str = "custom", name: str | None = None, soe_correction_gpu: float | None = None,
+                 grams_per_unit: float = 1.0) -> None:
         t0 = time.perf_counter()
         if not isinstance(model, Model):
             raise ParameterError(f"model must be a hevoc.Model, got {model!r}")
         self.model = model
         fn = model.functions()
+        from ..cycles import Cycle
+
+        if cycle is not None and not isinstance(cycle, Cycle):
+            raise ParameterError(f"cycle must be a hevoc Cycle (hevoc.cycles.load(...)), got {type(cycle).__name__}; "
+                                 "give time nodes as time_s=")
         self.cycle = cycle
         if time_s is None:
             if cycle is None:
@@ -118,7 +155,10 @@ class OCP:
         for i, key in enumerate(model.signal_names):
             if key not in values:
                 raise ParameterError(f"signal '{key}' has no values: pass signals={{'{key}': array of {n}}} or a cycle")
-            arr = np.asarray(values[key], dtype=float).ravel()
+            try:
+                arr = np.asarray(values[key], dtype=float)
+            except (TypeError, ValueError):
+                raise ParameterError(f"signal '{key}': need {n} numbers (one per step), got {values[key]!r}") from None
             if arr.shape != (n,):
                 raise ParameterError(f"signal '{key}': need one value per step ({n}), got {arr.size}")
             if not np.all(np.isfinite(arr)):
@@ -141,7 +181,11 @@ class OCP:
         self.x_lo = np.zeros((fn.nx, n + 1))
         self.x_hi = np.zeros((fn.nx, n + 1))
         for i, spec in enumerate(model.states):
-            lo, hi = bounds.get(spec.name, (spec.lower, spec.upper))
+            pair = bounds.get(spec.name, (spec.lower, spec.upper))
+            if not isinstance(pair, (tuple, list)) or len(pair) != 2:
+                raise ParameterError(f"bounds of '{spec.name}': give (lower, upper), each a number or one value "
+                                     f"per node, got {pair!r}")
+            lo, hi = pair
             self.x_lo[i] = _per_node(lo, n + 1, f"bounds of '{spec.name}' (lower)")
             self.x_hi[i] = _per_node(hi, n + 1, f"bounds of '{spec.name}' (upper)")
             if np.any(self.x_lo[i] >= self.x_hi[i]):
@@ -167,15 +211,17 @@ class OCP:
                 if cond == "fixed":
                     self.x_final_lo[i] = self.x_final_hi[i] = self.x0[i]
                 self.final_kind[key] = cond
-            elif isinstance(cond, (tuple, list)) and len(cond) == 2:
-                lo, hi = float(cond[0]), float(cond[1])
+            elif isinstance(cond, (tuple, list)):
+                if len(cond) != 2:
+                    raise ParameterError(f"final window of '{key}' must be (lo, hi), got {cond!r}")
+                lo, hi = (_scalar(c, f"final window of '{key}'") for c in cond)
                 if not lo < hi:
                     raise ParameterError(f"final window of '{key}' must have lo < hi, got {cond!r}")
                 self.x_final_lo[i] = max(lo, self.x_final_lo[i])
                 self.x_final_hi[i] = min(hi, self.x_final_hi[i])
                 self.final_kind[key] = "window"
             else:
-                v = float(cond)
+                v = _scalar(cond, f"final condition of '{key}' (a number, 'fixed', 'free' or (lo, hi))")
                 self.x_final_lo[i] = self.x_final_hi[i] = v
                 self.final_kind[key] = "fixed"
             if self.x_final_lo[i] > self.x_final_hi[i] or not (
@@ -186,13 +232,17 @@ class OCP:
         if terminal_cost is None:
             phi = ca.SX(0.0)
         else:
-            ns = types.SimpleNamespace(**{k: xf[i] for i, k in enumerate(names)})
-            phi = terminal_cost(ns)
+            phi = terminal_cost(_FinalStates({k: xf[i] for i, k in enumerate(names)}))
             if isinstance(phi, (int, float)):
                 phi = ca.SX(float(phi))
             if not isinstance(phi, ca.SX) or phi.numel() != 1:
                 raise ParameterError(f"terminal_cost must return a scalar SX expression, got {phi!r}")
-        self.terminal = ca.Function("terminal", [xf], [phi, ca.densify(ca.gradient(phi, xf))], ["xf"], ["phi", "phi_x"])
+        try:
+            self.terminal = ca.Function("terminal", [xf], [phi, ca.densify(ca.gradient(phi, xf))], ["xf"],
+                                        ["phi", "phi_x"])
+        except RuntimeError:
+            raise ParameterError("terminal_cost uses a symbol other than the final states it receives "
+                                 f"(xf.{', xf.'.join(names)})") from None
         #: per state: the terminal cost depends on its final value
         self.terminal_depends_on = [bool(ca.depends_on(phi, xf[i])) for i in range(fn.nx)]
         #: per state: a *sink*, whose final value is free and unpriced and which reaches neither the
@@ -203,6 +253,9 @@ class OCP:
         self.mode = str(mode)
         self.name = name or f"{model.name}:{getattr(cycle, 'name', 'signals')}:{self.mode}"
         self.soe_correction_gpu = soe_correction_gpu
+        from .._checks import positive
+
+        self.grams_per_unit = positive(grams_per_unit, "grams_per_unit")
         self._simulate = None
         self.build_s = time.perf_counter() - t0
 

@@ -163,4 +163,5 @@ def from_problem(problem) -> OCP:
                final={"zeta": "fixed" if form.final_soe == "fixed" else "free"},
                bounds={"zeta": (problem.zeta_min, problem.zeta_max)},
                terminal_cost=lambda xf: form.terminal_cost(xf.zeta, problem), mode=problem.mode,
-               name=problem.name, soe_correction_gpu=float(problem.soe_correction_g(0.0) - problem.soe_correction_g(1.0)))
+               name=problem.name, soe_correction_gpu=float(problem.soe_correction_g(0.0) - problem.soe_correction_g(1.0)),
+               grams_per_unit=form.grams_per_unit(problem))

@@ -27,6 +27,41 @@ __all__ = ["build_ocp_solution", "costate_column"]
 #: relative tolerance (of each state's range) under which a bound violation of the re-evaluated
 #: trajectory is the method's discretisation, not a failure
 BOUND_TOLERANCE = 1e-5
+#: relative tolerance (of max(1, |bound|)) of the control bounds and path constraints re-checked on
+#: the returned controls (Ipopt's bound relaxation is 1e-8 of a bound)
+CONTROL_TOLERANCE = 1e-6
+#: methods that impose the final conditions (a miss makes their Solution unsuccessful; a causal
+#: strategy cannot impose them, and its status only says so)
+IMPOSES_FINAL_CONDITIONS = ("collocation", "dp", "pmp")
+
+
+def _control_violations(problem, X, U, D) -> dict:
+    """``{control or path constraint: number of steps}`` where the returned controls leave their
+    bounds (at the step's start state) or a path constraint is violated (at the step's start)."""
+    fn = problem.functions
+    n = problem.n_steps
+    out = {}
+    xk = X[:, :-1]
+    if fn.nu:
+        lo, hi = fn.numpy("control_bounds")(xk, D, problem.W)
+        lo = np.broadcast_to(lo, (fn.nu, n))
+        hi = np.broadcast_to(hi, (fn.nu, n))
+        for i, name in enumerate(problem.model.control_names):
+            tol_lo = CONTROL_TOLERANCE * np.maximum(1.0, np.abs(lo[i]))
+            tol_hi = CONTROL_TOLERANCE * np.maximum(1.0, np.abs(hi[i]))
+            bad = ~((U[i] >= lo[i] - tol_lo) & (U[i] <= hi[i] + tol_hi))
+            if bad.any():
+                out[name] = int(bad.sum())
+    if problem.model.paths:
+        g = np.broadcast_to(fn.numpy("path")(xk, U, D, problem.W)[0], (len(problem.model.paths), n))
+        for i, p in enumerate(problem.model.paths):
+            lo_t = CONTROL_TOLERANCE * max(1.0, abs(p.lower)) if np.isfinite(p.lower) else 0.0
+            hi_t = CONTROL_TOLERANCE * max(1.0, abs(p.upper)) if np.isfinite(p.upper) else 0.0
+            scale = CONTROL_TOLERANCE * max(1.0, float(np.nanmax(np.abs(g[i]))))
+            bad = ~((g[i] >= p.lower - lo_t - scale) & (g[i] <= p.upper + hi_t + scale))
+            if bad.any():
+                out[p.name] = int(bad.sum())
+    return out
 
 
 def costate_column(state: str, cost_unit: str = "g") -> str:
@@ -99,17 +134,27 @@ def build_ocp_solution(problem, method: str, X, U, D, Lam, *, status: str, succe
     cost = float(np.sum(sim.cost)) + terminal
     fuel = float(np.sum(sim.fuel_g))
     ok = bool(success)
-    flagged = [k for i, k in enumerate(names)
-               if viol[i] > BOUND_TOLERANCE * (span[i] if finite[i] else max(1.0, abs(problem.x0[i])))]
-    fixed = problem.fixed_final
-    miss = [k for i, k in enumerate(names) if fixed[i] and not abs(xf[i] - problem.x_final_lo[i]) <= BOUND_TOLERANCE
-            * (span[i] if finite[i] else max(1.0, abs(problem.x0[i])))]
+    scale = np.where(finite, span, np.maximum(1.0, np.abs(problem.x0)))
+    flagged = [k for i, k in enumerate(names) if viol[i] > BOUND_TOLERANCE * scale[i]]
+    # every final condition (a fixed value, a window, the bounds at tf) on the re-evaluated state
+    tol_f = BOUND_TOLERANCE * scale
+    miss = [k for i, k in enumerate(names)
+            if not (problem.x_final_lo[i] - tol_f[i] <= xf[i] <= problem.x_final_hi[i] + tol_f[i])]
+    control_violations = _control_violations(problem, X, U, D)
     if ok and flagged:
         ok = False
         status = f"{status}; leaves the bounds of {', '.join(flagged)}"
+    if ok and control_violations:
+        ok = False
+        status = f"{status}; violates {', '.join(f'{k} at {v} step(s)' for k, v in control_violations.items())}"
+    if miss and method in IMPOSES_FINAL_CONDITIONS:
+        ok = False
+    if miss:
+        status = f"{status}; final condition of {', '.join(miss)} not met"
     if ok and (not np.isfinite(cost)):
         ok = False
         status = f"{status}; cost not finite"
+    grams = float(problem.grams_per_unit)
     scalars = {
         "method": method,
         "mode": problem.mode,
@@ -118,14 +163,16 @@ def build_ocp_solution(problem, method: str, X, U, D, Lam, *, status: str, succe
         "n_steps": n,
         "states": list(names),
         "fuel_g": fuel,
-        "cost_g": cost,
+        "cost_g": cost * grams,
         "cost": cost,
         "cost_unit": model.cost_unit,
         "initial_state": {k: float(problem.x0[i]) for i, k in enumerate(names)},
         "final_state": {k: float(xf[i]) for i, k in enumerate(names)},
         "final_state_method": {k: float(X[i, -1]) for i, k in enumerate(names)},
-        "final_condition_error": {k: float(xf[i] - problem.x_final_lo[i]) for i, k in enumerate(names) if fixed[i]},
+        "final_condition_error": {k: float(xf[i] - problem.x_final_lo[i]) for i, k in enumerate(names)
+                                  if problem.fixed_final[i]},
         "final_condition_met": not miss,
+        "control_violations": control_violations,
         "state_model_error": {k: float(np.max(np.abs(sim.x[i] - X[i]))) for i, k in enumerate(names)},
         "bound_violation": {k: float(viol[i]) for i, k in enumerate(names)},
         "state_bounds": {k: [float(problem.x_lo[i].min()), float(problem.x_hi[i].max())] for i, k in enumerate(names)},
@@ -151,8 +198,8 @@ def build_ocp_solution(problem, method: str, X, U, D, Lam, *, status: str, succe
             "delta_zeta": float(xf[i] - problem.x0[i]),
             "soe_model_error": scalars["state_model_error"]["zeta"],
             "soe_bound_violation": float(viol[i]),
-            "lambda0_g": float(Lam[i, 0]),
-            "lambda_final_g": float(Lam[i, -1]),
+            "lambda0_g": float(Lam[i, 0]) * grams,
+            "lambda_final_g": float(Lam[i, -1]) * grams,
         })
         if problem.soe_correction_gpu is not None:
             scalars["fuel_corrected_g"] = fuel + (problem.x0[i] - xf[i]) * problem.soe_correction_gpu

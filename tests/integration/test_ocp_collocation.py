@@ -144,7 +144,10 @@ def test_thermal_tight_temperature_bound_is_active_and_costs_fuel():
     assert loose.table["T_K"].max() > 315.0
     assert tight.table["T_K"].max() <= 308.15 + 1e-6
     assert tight.table["T_K"].max() > 308.15 - 1e-4
-    assert tight.cost_g > loose.cost_g + 1.0  # measured +14 g-equivalent
+    # the bound limits the current, so the pack can deliver less of its charge: measured cost
+    # 711.27 -> 844.71 g-equivalent, final SOE 0.400 -> 0.583
+    assert tight.cost_g > loose.cost_g + 100.0
+    assert tight.zeta_final > loose.zeta_final + 0.1
     assert tight.success
 
 
@@ -195,3 +198,67 @@ def test_bad_input_is_named():
     m2.cost("c", other**2)
     with pytest.raises(ParameterError, match="did not declare"):
         OCP(m2, time_s=t, initial={"x": 0.0})
+
+
+def _toy(name="toy"):
+    m = Model(name)
+    m.state("zeta", unit="-", lower=0.0, upper=1.0)
+    u = m.control("u", unit="-", lower=-1.0, upper=1.0)
+    return m, u
+
+
+def test_more_bad_input_is_named():
+    t = np.arange(11.0)
+    # a notebook cell run twice: the symbol of the first model has the same name, not the same identity
+    _, stale = _toy()
+    m, _ = _toy()
+    m.dynamics(zeta=stale)
+    m.cost("c", stale**2)
+    with pytest.raises(ParameterError, match="did not declare"):
+        OCP(m, time_s=t, initial={"zeta": 0.5})
+    with pytest.raises(ParameterError, match="lower bound is NaN"):
+        Model("x").control("u", unit="-", lower=float("nan"))
+    with pytest.raises(ParameterError, match="lower bound 1 above upper bound -1"):
+        Model("x").control("u", unit="-", lower=1, upper=-1)
+    with pytest.raises(ParameterError, match="must be a number, got 'a'"):
+        Model("x").state("z", unit="-", lower="a")
+    m, u = _toy()
+    w = m.signal("w", unit="-")
+    m.dynamics(zeta=u * w)
+    m.cost("c", u**2)
+    with pytest.raises(ParameterError, match="need one value per step"):
+        OCP(m, time_s=t, initial={"zeta": 0.5}, signals={"w": np.ones((2, 5))})
+    good = {"w": np.ones(10)}
+    with pytest.raises(ParameterError, match=r"give \(lower, upper\)"):
+        OCP(m, time_s=t, signals=good, initial={"zeta": 0.5}, bounds={"zeta": 0.3})
+    with pytest.raises(ParameterError, match="not a number: None"):
+        OCP(m, time_s=t, signals=good, initial={"zeta": 0.5}, final={"zeta": None})
+    with pytest.raises(ParameterError, match=r"must be \(lo, hi\)"):
+        OCP(m, time_s=t, signals=good, initial={"zeta": 0.5}, final={"zeta": (0.1, 0.2, 0.3)})
+    with pytest.raises(hevoc.UnknownKeyError, match="unknown state 'soc'"):
+        OCP(m, time_s=t, signals=good, initial={"zeta": 0.5}, terminal_cost=lambda xf: xf.soc)
+    ocp = OCP(m, time_s=t, signals=good, initial={"zeta": 0.5})
+    with pytest.raises(ParameterError, match="ipopt_options must be a dict"):
+        hevoc.solve(ocp, ipopt_options=[1])
+    with pytest.raises(ParameterError, match="No such IPOPT option: nope"):
+        hevoc.solve(ocp, ipopt_options={"nope": 1})
+    with pytest.raises(ParameterError, match="cycle must be a hevoc Cycle"):
+        OCP(m, t, signals=good, initial={"zeta": 0.5})
+
+
+def test_a_solution_that_breaks_a_control_bound_or_its_final_condition_is_flagged():
+    """The Solution re-checks the returned controls and every final condition itself."""
+    from hevoc.ocp.solution import build_ocp_solution
+
+    m, u = _toy()
+    m.dynamics(zeta=u / 10)
+    m.cost("c", u**2)
+    ocp = OCP(m, time_s=np.arange(11.0), initial={"zeta": 0.5}, final={"zeta": (0.55, 0.6)})
+    X = np.full((1, 11), 0.5)
+    ok = build_ocp_solution(ocp, "collocation", X, np.zeros((1, 10)), None, np.zeros((1, 11)), status="s",
+                            success=True, iterations=0, solve_s=0.0)
+    assert not ok.success and "final condition of zeta not met" in ok.status
+    U = np.full((1, 10), 2.0)  # beyond the upper bound 1
+    bad = build_ocp_solution(ocp, "ecms", 0.5 + np.r_[0, np.cumsum(U[0]) / 10][None], U, None, np.zeros((1, 11)),
+                             status="s", success=True, iterations=0, solve_s=0.0)
+    assert not bad.success and bad.control_violations == {"u": 10}

@@ -11,11 +11,11 @@ import pytest
 import hevoc
 from hevoc.errors import ParameterError, UnknownKeyError
 from hevoc.options import OPTIONS, DPOptions, cli_fields
-from hevoc.solve import METHODS, _ocp_methods
+from hevoc.solve import METHODS, ocp_methods
 
 
 def _functions():
-    ocp = _ocp_methods()  # imports every method (one may register its options class)
+    ocp = ocp_methods()  # imports every method (one may register its options class)
     for (kind, method), cls in list(OPTIONS.items()):
         fn = (METHODS if kind == "series" else ocp)[method]
         yield kind, method, cls, fn
