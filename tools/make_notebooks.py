@@ -271,6 +271,99 @@ c.costate.checks[["check", "applicable", "passed", "error", "tolerance"]]"""),
 `.venv/bin/python bench/bench_truck.py` solves it by collocation and DP and fits the scaling of
 time with the horizon."""),
     ],
+    "06_custom_model": [
+        ("md", """# Your own model: two states, every method, every co-state
+
+The general interface (`hevoc.ocp.Model`) takes any model written as CasADi expressions: states,
+controls (continuous, with bounds that may depend on the state; or discrete), signals from the
+cycle, dynamics, cost terms, path constraints. Here a series hybrid with a **pack temperature** is
+written from scratch in one cell (not the built-in model): the battery resistance falls as the
+pack warms, R(T) = R_25 exp(B (1/T - 1/T_25)), the pack heats by R(T) I^2 and cools to the
+ambient. Collocation, two-dimensional DP and two-co-state PMP solve the same model; the co-state
+report checks each state's co-state. Parameters: the EcoCAR of `problems/ecocar_thermal.toml`
+(DESIGN.md section 5b: thermal values assumed)."""),
+        ("code", SETUP),
+        ("code", """import casadi as ca
+from hevoc.ocp import Model, OCP, series_signals
+from hevoc.config import build_model, read_problem_file
+
+V_oc, R_25, E = 363.0, 1.1, 24.8e6              # V, ohm, J: seed Table 4.5 (110 cells)
+I_max, I_min = 150.0, -120.0                     # A: seed Table 4.5
+C_th, hA, T_amb, B = 2.0e5, 20.0, 298.15, 3500.0  # J/K, W/K, K, K: assumed (DESIGN.md 5b)
+m0, m1, P_gen_max = 0.15, 1e-4, 95e3             # g/s, g/J, W: DESIGN.md 4
+
+m = Model("my_thermal_hybrid")
+zeta = m.state("zeta", unit="-")
+T = m.state("T_K", unit="K")
+P_req = m.signal("P_req_W", unit="W")            # electric power request of the step
+P_regen = m.signal("P_regen_W", unit="W")        # what the friction brakes may take
+R = R_25 * ca.exp(B * (1 / T - 1 / T_amb))
+P_lo = V_oc * I_min - R * I_min**2               # charge limit at the current limit
+P_hi = V_oc * I_max - R * I_max**2               # discharge limit
+P = m.control("P_batt_W", unit="W", lower=ca.fmax(P_lo, P_req - P_gen_max), upper=ca.fmin(P_hi, P_req + P_regen))
+Bk = m.control("P_brake_W", unit="W", lower=0.0, upper=P_regen,
+               rule=ca.fmin(P_regen, ca.fmax(0.0, P - P_req)))   # grid methods: the least braking
+I = 2 * P / (V_oc + ca.sqrt(V_oc**2 - 4 * R * P))
+P_gen = P_req + Bk - P
+m.dynamics(zeta=-V_oc * I / E, T_K=(R * I**2 - hA * (T - T_amb)) / C_th)
+m.cost("fuel_rate_gps", m0 + m1 * P_gen, fuel=True)
+m.path("P_gen_W", P_gen, lower=0.0, upper=P_gen_max)
+m.output("current_A", I)
+m"""),
+        ("md", """The signals come from the cycle through the vehicle model of the EcoCAR (the electric power
+request per step and the regenerative power); any arrays of one value per step would do."""),
+        ("code", """cycle = hevoc.cycles.load("us06")
+if QUICK:
+    cycle = cycle.head(300)
+sig = series_signals(cycle, build_model(read_problem_file("ecocar_thermal")))
+ocp = OCP(m, time_s=cycle.time_s, signals={"P_req_W": sig["P_req_W"], "P_regen_W": sig["P_regen_W"]},
+          initial={"zeta": 0.35, "T_K": 298.15}, final={"zeta": "fixed", "T_K": "free"},
+          bounds={"zeta": (0.32, 0.38), "T_K": (200.0, 333.15)}, mode="cs")
+col = hevoc.solve(ocp)                                    # collocation (rk4: the rates depend on T)
+col.table[["t_s", "zeta", "T_K", "P_batt_W", "lambda_g", "lambda_T_K_g"]].head()"""),
+        ("md", """## The same model, three methods
+
+DP on the tensor grid (SOE x temperature), PMP shooting on the two initial co-states. Fuel is
+re-evaluated on the continuous model for every method."""),
+        ("code", """dp = hevoc.solve(ocp, method="dp")
+pmp = hevoc.solve(ocp, method="pmp")
+pd.DataFrame([{"method": s.method, "fuel_g": s.fuel_g, "zeta_final": s.final_state["zeta"],
+               "T_final_K": s.final_state["T_K"], "lambda0_zeta_g": s.lambda0["zeta"],
+               "lambda0_T_gpK": s.lambda0["T_K"], "wall_s": s.wall_s, "status": s.status}
+              for s in (col, dp, pmp)]).set_index("method")"""),
+        ("code", """axes = col.plot().axes
+for s in (dp, pmp):
+    s.plot(axes=axes, label=s.method, linestyle="--")"""),
+        ("md", """## The co-state of each state
+
+lambda_T is negative: a warmer pack has a lower resistance and loses less, so a kelvin more is worth
+grams of fuel. It is zero at the end (the final temperature is free and unpriced) and obeys
+lambda_T' = -dH/dT along the solution; the SOE co-state is constant between the bound contacts
+(nothing in H depends on zeta with a constant V_oc)."""),
+        ("code", """report = hevoc.costate_report(ocp, collocation=col, pmp=pmp, dp=dp)
+fig = report.plot()
+report.checks[["check", "applicable", "passed", "error", "tolerance"]]"""),
+        ("md", """## Three checks with known answers
+
+(a) With R independent of temperature the temperature cannot change the cost: the two-state
+optimum equals the one-state one and lambda_T = 0. (c) In the plug-in mode US06 heats the pack to
+about 317 K; a 35 C bound becomes active and costs fuel."""),
+        ("code", """flat = hevoc.ocp.series_hybrid_model(build_model(read_problem_file("ecocar_thermal")),
+                                     hevoc.components.thermal.PackThermal(C_th, hA, T_amb, activation_K=0.0))
+ocp_a = OCP(flat, cycle, initial={"zeta": 0.35, "T_K": 298.15}, final={"zeta": "fixed"},
+            bounds={"zeta": (0.32, 0.38), "T_K": (200.0, 333.15)})
+one = hevoc.solve(hevoc.load_problem("ecocar_phev", cycle=cycle, mode="cs"))
+a = hevoc.solve(ocp_a)
+print(f"(a) fuel {a.fuel_g:.6f} g (one state {one.fuel_g:.6f} g), max |lambda_T| "
+      f"{np.max(np.abs(a.table.lambda_T_K_g)):.1e} g/K")"""),
+        ("code", """cd_cycle = hevoc.cycles.load("us06")
+loose = hevoc.solve(hevoc.load_problem("ecocar_thermal", cycle=cd_cycle, mode="cd"))
+tight = hevoc.solve(hevoc.load_problem("ecocar_thermal", cycle=cd_cycle, mode="cd", temperature_max_K=308.15))
+print(f"(c) plug-in cost {loose.cost_g:.2f} g (T max {loose.table.T_K.max():.2f} K) -> "
+      f"{tight.cost_g:.2f} g with T <= 308.15 K (T max {tight.table.T_K.max():.2f} K)")
+axes = loose.plot().axes
+tight.plot(axes=axes, label="T <= 35 C");"""),
+    ],
 }
 
 

@@ -40,6 +40,14 @@ OUT = ROOT / "results" / "ecocar"
 CASES = [(c, m) for c in ("udds", "hwfet", "us06") for m in ("cs", "cd")]
 OUT_TRUCK = ROOT / "results" / "refuse_truck"
 TRUCK_CASES = [(c, "free") for c in ("approach", "route1", "route2", "route3", "return")]
+OUT_THERMAL = ROOT / "results" / "ecocar_thermal"
+#: the pack-temperature study: (folder, cycle, mode, load_problem overrides, description)
+THERMAL_CASES = [
+    ("us06_cs", "us06", "cs", {}, "charge-sustaining, R(T), loose 60 C bound (check b)"),
+    ("udds_cs", "udds", "cs", {}, "charge-sustaining, R(T), loose 60 C bound (check b)"),
+    ("us06_cd", "us06", "cd", {}, "plug-in, R(T), loose 60 C bound: the pack reaches ~44 C"),
+    ("us06_cd_35C", "us06", "cd", {"temperature_max_K": 308.15}, "plug-in, R(T), 35 C bound active (check c)"),
+]
 SEED_TABLE_4_9 = {"approach": (1.005, 1.021), "route1": (1.003, 1.033), "route2": (1.005, 1.030),
                   "route3": (1.005, 1.035), "return": (1.008, 1.076)}
 #: columns of the committed tables (reproducible to solver tolerance; wall times are not)
@@ -110,11 +118,53 @@ def truck_summary(all_: pd.DataFrame) -> None:
     (OUT_TRUCK / "summary.md").write_text("\n".join(lines) + "\n")
 
 
+def run_thermal_case(folder_name: str, cycle: str, mode: str, overrides: dict, folder: pathlib.Path):
+    """One case of the pack-temperature study: DP, collocation and PMP on the two-state model."""
+    problem = hevoc.load_problem("ecocar_thermal", cycle=cycle, mode=mode, **overrides)
+    c = hevoc.compare(problem)
+    folder.mkdir(parents=True, exist_ok=True)
+    c.save(folder)
+    c.table[["method", "wall_s"]].to_csv(folder / "timing.csv", index=False, float_format="%.4f")
+    return c.table.assign(case=folder_name)
+
+
+def thermal() -> None:
+    """results/ecocar_thermal: the general-model issue's pack-temperature checks, every method."""
+    tables, lines = [], ["# EcoCAR with a pack temperature: every method against DP", "",
+                         "States zeta and T_K (problems/ecocar_thermal.toml: R(T) = 1.1 ohm exp(3500 K (1/T - "
+                         "1/298.15 K)), C_th = 2e5 J/K, hA = 20 W/K; assumed values of DESIGN.md 5b). Figure of merit: "
+                         "SOE-corrected fuel (cs) or plug-in cost (cd), relative to DP; co-states in g per unit "
+                         "of each state.", "",
+                         "| case | description | collocation / DP | PMP / DP | T max (K) | lambda0_T collocation "
+                         "(g/K) | lambda0_T PMP | lambda0_T DP | co-state checks |", "|---|---|---|---|---|---|---|---|---|"]
+    for name, cycle, mode, overrides, text in THERMAL_CASES:
+        print(f"comparing ecocar_thermal {name} ...", file=sys.stderr)
+        t = run_thermal_case(name, cycle, mode, overrides, OUT_THERMAL / name)
+        tables.append(t)
+        r = t.set_index("method")
+        report = (OUT_THERMAL / name / "costate_checks.csv")
+        checks = pd.read_csv(report)
+        app = checks[checks["applicable"]]
+        verdict = "all pass" if app["passed"].all() else f"{int((~app['passed']).sum())} of {len(app)} fail"
+        col = hevoc.load_problem("ecocar_thermal", cycle=cycle, mode=mode, **overrides)
+        lines.append(f"| {name} | {text} | {r.loc['collocation', 'relative_to_dp']:.5f} | "
+                     f"{r.loc['pmp', 'relative_to_dp']:.5f} | {col.x_hi[1].max():.2f} bound | "
+                     f"{r.loc['collocation', 'lambda0_T_K']:.4f} | {r.loc['pmp', 'lambda0_T_K']:.4f} | "
+                     f"{r.loc['dp', 'lambda0_T_K']:.4f} | {verdict} |")
+    (OUT_THERMAL / "summary.md").write_text("\n".join(lines) + "\n")
+    environment(OUT_THERMAL)
+    print(f"wrote {OUT_THERMAL}", file=sys.stderr)
+
+
 def main() -> int:
     only = sys.argv[sys.argv.index("--only") + 1] if "--only" in sys.argv else None
-    if only not in (None, "ecocar", "refuse_truck"):
-        print(f"--only takes ecocar or refuse_truck, got {only!r}", file=sys.stderr)
+    if only not in (None, "ecocar", "refuse_truck", "ecocar_thermal"):
+        print(f"--only takes ecocar, refuse_truck or ecocar_thermal, got {only!r}", file=sys.stderr)
         return 2
+    if only in (None, "ecocar_thermal"):
+        thermal()
+    if only == "ecocar_thermal":
+        return 0
     if only != "ecocar":
         truck()
     if only == "refuse_truck":

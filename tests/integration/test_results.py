@@ -39,7 +39,10 @@ def test_every_case_is_committed():
         folder = ROOT / "results" / study / f"{cycle}_{mode}"
         for name in FILES:
             assert (folder / name).exists(), folder / name
-    for study in ("ecocar", "refuse_truck"):
+    for name, *_ in tool.THERMAL_CASES:
+        for f in ("comparison.csv", "comparison.md", "comparison.png", "costate_report.md", "costate_checks.csv"):
+            assert (ROOT / "results" / "ecocar_thermal" / name / f).exists(), (name, f)
+    for study in ("ecocar", "refuse_truck", "ecocar_thermal"):
         assert (ROOT / "results" / study / "summary.md").exists()
 
 
@@ -64,3 +67,26 @@ def test_refuse_truck_targets_and_a_fresh_iecms_run():
         np.testing.assert_allclose(ie.fuel_corrected_g, t.loc["iecms", "fuel_corrected_g"], rtol=5e-5, err_msg=cycle)
         assert ie.fuel_corrected_g / t.loc["dp", "fuel_corrected_g"] - 1 < 5e-3, cycle  # the fresh run too
         assert ie.soe_bound_violation == 0, cycle
+
+
+def test_ecocar_thermal_results_meet_the_targets_and_reproduce(tmp_path):
+    """results/ecocar_thermal (the general-model issue's pack-temperature study): collocation, DP
+    and PMP within 0.1 % of each other where the temperature bound is loose; lambda_T negative and
+    zero at tf; the 35 C bound active in the plug-in mode; one case re-run here (the same table)."""
+    tool = load_tool()
+    for name, _cycle, _mode, overrides, _text in tool.THERMAL_CASES:
+        t = pd.read_csv(ROOT / "results" / "ecocar_thermal" / name / "comparison.csv").set_index("method")
+        assert t["success"].all() or "temperature_max_K" in overrides, name
+        if "temperature_max_K" not in overrides:
+            rel = t["relative_to_dp"]
+            assert abs(rel["collocation"] - 1) < 1e-3 and abs(rel["pmp"] - 1) < 1e-3, name
+            assert t.loc["collocation", "lambda0_T_K"] < 0, name
+        else:
+            assert t.loc["collocation", "final_T_K"] <= overrides["temperature_max_K"] + 1e-6
+    name, cycle, mode, overrides, _ = tool.THERMAL_CASES[2]  # us06_cd: the quickest (~12 s)
+    committed = pd.read_csv(ROOT / "results" / "ecocar_thermal" / name / "comparison.csv")
+    tool.run_thermal_case(name, cycle, mode, overrides, tmp_path)
+    fresh = pd.read_csv(tmp_path / "comparison.csv")
+    assert list(fresh["method"]) == list(committed["method"])
+    for col in ("fuel_g", "cost_g", "lambda0_zeta", "lambda0_T_K", "final_T_K"):
+        np.testing.assert_allclose(fresh[col], committed[col], rtol=1e-6, atol=1e-6, err_msg=col)
