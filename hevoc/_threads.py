@@ -1,4 +1,4 @@
-"""One BLAS thread for Ipopt's linear solver.
+"""Threads: one BLAS thread for Ipopt's linear solver; numba's thread count around a parallel kernel.
 
 CasADi's wheel links MUMPS against its own OpenBLAS (``libcasadi-tp-openblas``), which starts
 one thread per core. On the banded KKT systems of hevoc's transcriptions MUMPS's dense fronts
@@ -39,3 +39,24 @@ def single_threaded_blas() -> str:
         return f"unchanged ({exc})"
     _DONE = True
     return "1 thread"
+
+
+class numba_threads:
+    """Context: numba's thread count while a parallel kernel runs (restored after); ``threads``
+    <= 1 leaves numba alone (the kernels then run serially)."""
+
+    def __init__(self, threads: int):
+        self.threads = threads
+
+    def __enter__(self):
+        if self.threads > 1:
+            import numba
+
+            self.saved = numba.get_num_threads()
+            numba.set_num_threads(min(self.threads, numba.config.NUMBA_NUM_THREADS))
+
+    def __exit__(self, *exc):
+        if self.threads > 1:
+            import numba
+
+            numba.set_num_threads(self.saved)

@@ -18,7 +18,7 @@ import pandas as pd
 from ._checks import check_choice
 from .solution import Solution
 
-__all__ = ["compare", "Comparison", "DEFAULT_METHODS"]
+__all__ = ["compare", "Comparison", "DEFAULT_METHODS", "write_comparison"]
 
 DEFAULT_METHODS = ("dp", "collocation", "pmp", "ecms", "iecms", "aecms")
 #: default ECMS sweep grids (the offline tuning of ECMS, seed 4.9.5): around the charge-sustaining
@@ -35,6 +35,33 @@ def sweep_grid_for(problem) -> np.ndarray:
         return SWEEP_GRIDS[problem.mode]
     s0 = problem.model.genset.marginal_gpJ * problem.model.fuel_lhv_Jpkg / 1e3 / problem.soe_correction_eps
     return np.round(s0 * np.linspace(0.7, 1.3, 13), 3)
+
+
+def write_comparison(folder, table, markdown: str, plot, costate, dpi: int = 110) -> dict:
+    """Write a comparison into ``folder``: ``comparison.csv`` (``table``), ``comparison.md``
+    (``markdown``), ``comparison.png`` (the figure ``plot()`` draws) and, with a co-state report,
+    its tables, Markdown and ``costate.png``. Returns the paths by kind."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    folder = pathlib.Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    paths = {"table": folder / "comparison.csv", "markdown": folder / "comparison.md",
+             "figure": folder / "comparison.png"}
+    table.to_csv(paths["table"], index=False, float_format="%.6f")
+    paths["markdown"].write_text(markdown)
+    fig = plot()
+    fig.savefig(paths["figure"], dpi=dpi)
+    plt.close(fig)
+    if costate is not None:
+        paths.update(costate.save(folder))
+        fig = costate.plot()
+        fig.savefig(folder / "costate.png", dpi=dpi)
+        plt.close(fig)
+        paths["costate_figure"] = folder / "costate.png"
+    return paths
 
 
 @dataclasses.dataclass
@@ -83,26 +110,8 @@ class Comparison:
         return fig
 
     def save(self, folder) -> dict:
-        import matplotlib
-
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-
+        paths = write_comparison(folder, self.table, self.to_markdown(), self.plot, self.costate, dpi=110)
         folder = pathlib.Path(folder)
-        folder.mkdir(parents=True, exist_ok=True)
-        paths = {"table": folder / "comparison.csv", "markdown": folder / "comparison.md",
-                 "figure": folder / "comparison.png"}
-        self.table.to_csv(paths["table"], index=False, float_format="%.6f")
-        paths["markdown"].write_text(self.to_markdown())
-        fig = self.plot()
-        fig.savefig(paths["figure"], dpi=110)
-        plt.close(fig)
-        if self.costate is not None:
-            paths.update(self.costate.save(folder))
-            fig = self.costate.plot()
-            fig.savefig(folder / "costate.png", dpi=110)
-            plt.close(fig)
-            paths["costate_figure"] = folder / "costate.png"
         if self.sweep is not None:
             self.sweep.to_csv(folder / "ecms_sweep.csv", index=False, float_format="%.6f")
             paths["sweep"] = folder / "ecms_sweep.csv"

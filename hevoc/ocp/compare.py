@@ -7,7 +7,6 @@ The figure of merit is the SOE-corrected fuel where the problem prices the SOE c
 from __future__ import annotations
 
 import dataclasses
-import pathlib
 import time
 
 import pandas as pd
@@ -52,28 +51,12 @@ class OcpComparison:
         return fig
 
     def save(self, folder) -> dict:
-        """Write ``comparison.csv``, ``comparison.md``, ``comparison.png`` and the co-state report."""
-        import matplotlib
+        """Write ``comparison.csv`` (without the wall times), ``comparison.md``, ``comparison.png``
+        and the co-state report (:func:`hevoc.compare.write_comparison`)."""
+        from ..compare import write_comparison
 
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-
-        folder = pathlib.Path(folder)
-        folder.mkdir(parents=True, exist_ok=True)
-        paths = {"table": folder / "comparison.csv", "markdown": folder / "comparison.md",
-                 "figure": folder / "comparison.png"}
-        self.table.drop(columns=["wall_s"]).to_csv(paths["table"], index=False, float_format="%.6f")
-        paths["markdown"].write_text(self.to_markdown())
-        fig = self.plot()
-        fig.savefig(paths["figure"], dpi=100)
-        plt.close(fig)
-        if self.costate is not None:
-            paths.update(self.costate.save(folder))
-            fig = self.costate.plot()
-            fig.savefig(folder / "costate.png", dpi=100)
-            plt.close(fig)
-            paths["costate_figure"] = folder / "costate.png"
-        return paths
+        return write_comparison(folder, self.table.drop(columns=["wall_s"]), self.to_markdown(), self.plot,
+                                self.costate, dpi=100)
 
 
 def compare_ocp(problem, methods=OCP_DEFAULT_METHODS, *, options: dict | None = None,

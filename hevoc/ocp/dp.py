@@ -81,6 +81,7 @@ import casadi as ca
 import numpy as np
 
 from .._checks import nearest
+from .._threads import numba_threads
 from ..errors import ParameterError, SolverError, UnknownKeyError
 from . import _dp_kernels as K
 from ..options import OcpDPOptions, takes
@@ -282,7 +283,7 @@ class _Arcs:
         DX = np.zeros((P, C, 2))
         if self.backend == "compiled":
             COST = np.empty((P, C))
-            with _numba_threads(self.threads):
+            with numba_threads(self.threads):
                 self._grid_c(X, S, D, w, h, DX, COST)
             return DX, COST
         Z = np.empty((P, C, self.nin))
@@ -346,26 +347,6 @@ class _Arcs:
         """Terminal cost at the end states ``XN`` ``(R, nx)``."""
         v = self._phi(np.asarray(XN, dtype=float).T.reshape(self.nx, -1) if self.nx > 1 else XN[:, 0])[0]
         return np.broadcast_to(np.asarray(v, dtype=float).reshape(-1), (XN.shape[0],))
-
-
-class _numba_threads:
-    """Context: numba's thread count while a parallel kernel runs (restored after)."""
-
-    def __init__(self, threads: int):
-        self.threads = threads
-
-    def __enter__(self):
-        if self.threads > 1:
-            import numba
-
-            self.saved = numba.get_num_threads()
-            numba.set_num_threads(min(self.threads, numba.config.NUMBA_NUM_THREADS))
-
-    def __exit__(self, *exc):
-        if self.threads > 1:
-            import numba
-
-            numba.set_num_threads(self.saved)
 
 
 _KERNELS: dict = {}

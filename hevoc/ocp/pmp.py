@@ -83,6 +83,7 @@ import types
 import casadi as ca
 import numpy as np
 
+from .._threads import numba_threads
 from ..errors import ParameterError, SolverError
 from ..numeric import array_function, golden_section, illinois
 from ..options import OcpPMPOptions as PMPOptions
@@ -291,26 +292,6 @@ class SeparableRollout:
         return Batch(X, U.copy(), D.copy(), Lam, np.full(B, n))
 
 
-class _numba_threads:
-    """Context: numba's thread count while a parallel kernel runs (restored after)."""
-
-    def __init__(self, threads: int):
-        self.threads = threads
-
-    def __enter__(self):
-        if self.threads > 1:
-            import numba
-
-            self.saved = numba.get_num_threads()
-            numba.set_num_threads(min(self.threads, numba.config.NUMBA_NUM_THREADS))
-
-    def __exit__(self, *exc):
-        if self.threads > 1:
-            import numba
-
-            numba.set_num_threads(self.saved)
-
-
 class CompiledRollout:
     """Rollouts of a state-dependent model in the compiled kernel of :mod:`hevoc.ocp._pmp_kernels`
     (a batch of co-states in parallel, forward step by step)."""
@@ -334,7 +315,7 @@ class CompiledRollout:
         X, L = np.empty((B, n + 1, fn.nx)), np.empty((B, n + 1, fn.nx))
         U, D = np.empty((B, n, fn.nu)), np.empty((B, n, fn.nd))
         fail, cost, fuel = np.empty(B, dtype=np.int64), np.empty(B), np.empty(B)
-        with _numba_threads(self.threads):
+        with numba_threads(self.threads):
             self.kernel(lam0, np.array(x0, dtype=float), self.W[k0:], np.ascontiguousarray(self.ocp.h_s[k0:]),
                         self.grid, self.combos, self.points, self.iters, X, U, D, L, fail, cost, fuel)
         t = (0, 2, 1)
