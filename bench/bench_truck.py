@@ -7,7 +7,7 @@ Run from the repository root::
 
 What is measured, in one process, with ``time.perf_counter`` (``load_problem`` not timed):
 
-0. The NLP kernels against CasADi's own derivatives (the baseline, ``_NLP_KERNELS = False``) on
+0. The NLP kernels against CasADi's own derivatives (the baseline, ``hevoc.settings.nlp_kernels = False``) on
    the first 7,800 steps of the shift: both times, the speed-up, the iterations, the fuel difference.
 1. The full shift (``cycle="shift"``: approach, 16 routes, return; 31,200 steps at 1 s), mode
    "free" (SOE-corrected fuel): ``hevoc.solve(p)`` (collocation, the ``auto`` transcription,
@@ -40,8 +40,6 @@ sys.path.insert(0, str(__import__("pathlib").Path(__file__).resolve().parent))
 import _machine  # noqa: E402
 
 import hevoc  # noqa: E402
-import hevoc._nlp_kernel as nk  # noqa: E402
-from hevoc import collocation as colloc  # noqa: E402
 from hevoc import cycles  # noqa: E402
 
 
@@ -75,7 +73,7 @@ def main() -> int:
     _, w2 = timed(lambda: hevoc.solve(warm, method="dp", quiet=True))
     shift = cycles.load("shift")
     # the compiled NLP kernels (hevoc._nlp_kernel): compiled once per model and machine, cached
-    warm_k = hevoc.load_problem("refuse_truck", cycle=shift.head(nk.COMPILE_FROM_INTERVALS), mode="free")
+    warm_k = hevoc.load_problem("refuse_truck", cycle=shift.head(hevoc.settings.compile_from_intervals), mode="free")
     wk, w3 = timed(lambda: hevoc.solve(warm_k))
     out["warmup_s"] = {"collocation": w1, "dp": w2, "collocation_kernels": w3}
     out["nlp_kernel"] = wk.diagnostics["nlp_kernel"]
@@ -83,14 +81,11 @@ def main() -> int:
         f"{w3:.1f} s")
 
     # baseline in this process: the same NLP with CasADi's derivatives of the mapped interval
-    # Function (hevoc.collocation._NLP_KERNELS = False), a quarter of the shift
+    # Function (hevoc.settings.nlp_kernels = False), a quarter of the shift
     quarter = hevoc.load_problem("refuse_truck", cycle=shift.head(7800), mode="free")
     qk, tqk = timed(lambda: hevoc.solve(quarter))
-    colloc._NLP_KERNELS = False
-    try:
+    with hevoc.settings.override(nlp_kernels=False):
         qg, tqg = timed(lambda: hevoc.solve(quarter))
-    finally:
-        colloc._NLP_KERNELS = True
     out["kernels_vs_graph"] = {
         "steps": quarter.n_steps, "kernels_s": tqk, "graph_s": tqg, "speedup": tqg / tqk,
         "kernels_iterations": qk.iterations, "graph_iterations": qg.iterations,

@@ -14,6 +14,7 @@ Examples
 """
 
 from . import cycles, formulations, options
+from .settings import settings
 from .collocation import solve_collocation
 from .components import AffineGenset, Battery, Traction, Vehicle
 from .config import load_problem
@@ -40,6 +41,7 @@ __all__ = [
     "cycles",
     "formulations",
     "options",
+    "settings",
     "solve",
     "solve_collocation",
     "compare",

@@ -47,8 +47,9 @@ _FAILED: dict[str, str] = {}
 
 def cache_dir() -> Path:
     """Where compiled libraries are kept (``$HEVOC_CACHE_DIR`` or ``~/.cache/hevoc``)."""
-    env = os.environ.get("HEVOC_CACHE_DIR")
-    return Path(env) if env else Path.home() / ".cache" / "hevoc"
+    from .settings import settings
+
+    return settings.cache_path
 
 
 def _compiler() -> str | None:
@@ -81,8 +82,11 @@ def compile_functions(functions, tag: str = "hevoc", with_jacobian=()):
         ``how`` is ``"compiled"`` or ``"virtual machine: <reason>"``.
     """
     functions = list(functions)
-    if os.environ.get("HEVOC_COMPILE", "1") == "0":
-        return functions, "virtual machine: HEVOC_COMPILE=0"
+    from .settings import settings
+
+    if not settings.compiling:
+        return functions, ("virtual machine: HEVOC_COMPILE=0" if settings.compile_kernels is None
+                           else "virtual machine: hevoc.settings.compile_kernels is False")
     cc = _compiler()
     if cc is None:
         return functions, "virtual machine: no C compiler on the PATH"

@@ -27,13 +27,11 @@ import numpy as np
 
 from .collocation import genset_rows
 from .problem import row
+from .settings import settings
 
 __all__ = ["nodal_nlp"]
 
 _KW = 1000.0
-#: meshes from this many intervals up are evaluated by compiled kernels (below, compiling the
-#: kernels would cost more than it saves: a fraction of a second per model, once per machine)
-COMPILE_FROM_INTERVALS = 2000
 
 
 def _kernels(f_int, n_data):
@@ -99,7 +97,7 @@ def nodal_nlp(tr, f_int, objective_scale, compile_kernels: bool | None = None):
     data = np.vstack([tr.sub_t, tr.sub_h, np.full(S, tr.D), np.full(S, 1.0 / objective_scale), exo])
     (kval, kjac, kgrad, khess), m, (jr, jc), (hr, hc) = _kernels(f_int, data.shape[0])
     if compile_kernels is None:
-        compile_kernels = S >= COMPILE_FROM_INTERVALS
+        compile_kernels = S >= settings.compile_from_intervals
     how = "virtual machine: small mesh"
     if compile_kernels:
         from ._ccompile import compile_functions

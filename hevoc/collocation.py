@@ -79,6 +79,7 @@ import numpy as np
 from .errors import ParameterError, SolverError
 from .numeric import illinois
 from .problem import row
+from .settings import settings
 from .solution import Solution, WarmStart, build_solution
 from .options import CollocationOptions, takes
 
@@ -348,7 +349,7 @@ class _Transcription:
     def build(self, objective_scale: float):
         """The NLP (MX, the interval Function mapped over the mesh) and its bounds."""
         p = self.p
-        if self.nodal and self.A is None and _NLP_KERNELS:
+        if self.nodal and self.A is None and settings.nlp_kernels:
             from ._nlp_kernel import nodal_nlp
 
             nlp, self.nlpsol_options, self.kernel, n_path, kept = nodal_nlp(
@@ -572,10 +573,8 @@ _PMP_START_OPTIONS = {
 }
 START = ("pmp", "primal", "zero")
 _NLPSOL_EXTRA: dict = {}
-#: nodal transcriptions on the cycle steps (or finer) take their NLP derivatives from per-interval
-#: kernels (:mod:`hevoc._nlp_kernel`); False: CasADi's algorithmic differentiation of the mapped
-#: interval Function (the same NLP; kept as the baseline of bench/bench_truck.py and the tests)
-_NLP_KERNELS = True
+# nodal transcriptions on the cycle steps (or finer) take their NLP derivatives from per-interval
+# kernels (:mod:`hevoc._nlp_kernel`) unless hevoc.settings.nlp_kernels is False
 #: how the interval Function is mapped over the mesh (CasADi's serial map; "thread" measured ~10 %
 #: faster on two cores but competes with other work on a shared machine)
 _MAP_MODE: tuple = ()

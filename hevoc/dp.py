@@ -49,15 +49,14 @@ from .errors import SolverError
 from .problem import row
 from .solution import build_solution
 from .options import DPOptions, takes
+from .settings import settings
 
 __all__ = ["solve_dp"]
 
 #: steps per chunk of arcs evaluated at once (bounds the memory of the backward pass)
 _CHUNK_STEPS = 2000
 _LANDING_POINTS = 4001
-#: arc evaluations above which the state-dependent path compiles the model (measured: UDDS with a
-#: V_oc table at 601 x 201, 1.7e8 arcs, 46 s in numpy, 28 s compiled; below ~2e7 compiling costs more)
-_COMPILE_ABOVE = 2e7
+# the state-dependent path compiles the model above hevoc.settings.dp_compile_above arc evaluations
 _REFINE_POINTS = 17
 #: relative spread of the cost-to-go's slopes around a state above which the co-state is a kink
 _KINK = 0.02
@@ -305,7 +304,7 @@ def solve_dp(problem, *, grid_soe: int = 601, grid_control: int = 201, quiet: bo
     # state-dependent arcs: numpy on whole (grid x controls) arrays, or, for large problems where
     # the compilation (a few seconds per model) pays off, the model compiled into the loop
     tabulated = not separable and _is_tabulable(problem)
-    use_compiled = not separable and not tabulated and nz * (M + 5) * N > _COMPILE_ABOVE
+    use_compiled = not separable and not tabulated and nz * (M + 5) * N > settings.dp_compile_above
     out = np.empty(nz)
     if tabulated:
         from .numeric import compiled_scalar

@@ -105,13 +105,13 @@ def test_compile_functions_caches_by_code(tmp_path, monkeypatch):
 
 
 @pytest.mark.parametrize("name", ["truck", "ecocar"])
-def test_kernel_and_graph_transcriptions_solve_alike(name, monkeypatch):
+def test_kernel_and_graph_transcriptions_solve_alike(name):
     """The same optimum from both NLP assemblies (Ipopt tol 1e-10: 1e-8 relative in fuel)."""
     p = truck(400) if name == "truck" else ecocar()
-    monkeypatch.setattr(nk, "COMPILE_FROM_INTERVALS", 1)
-    fast = hevoc.solve(p)
-    monkeypatch.setattr(col, "_NLP_KERNELS", False)
-    graph = hevoc.solve(p)
+    with hevoc.settings.override(compile_from_intervals=1):
+        fast = hevoc.solve(p)
+        with hevoc.settings.override(nlp_kernels=False):
+            graph = hevoc.solve(p)
     assert graph.diagnostics["nlp_kernel"] == "casadi graph"
     assert fast.diagnostics["nlp_kernel"] == "compiled" or fast.diagnostics["nlp_kernel"].startswith("virtual machine")
     assert fast.fuel_g == pytest.approx(graph.fuel_g, rel=1e-8)
@@ -133,16 +133,16 @@ def test_limits_bind_at_step_ends_only_when_monotone(tmp_path):
     assert not tr.ends_bind and n_path == 4 * tr.S
 
 
-def test_warm_start_from_a_problem_with_other_path_rows(monkeypatch):
+def test_warm_start_from_a_problem_with_other_path_rows():
     """Which path rows exist depends on the step bounds: a warm start from a problem whose rows
     differ takes the primal values only (the multipliers would not line up)."""
-    monkeypatch.setattr(nk, "COMPILE_FROM_INTERVALS", 10**9)
     cyc = cycles.load("route1").head(200)
-    a = hevoc.solve(hevoc.load_problem("refuse_truck", cycle=cyc, mode="free"))
-    q = hevoc.load_problem("refuse_truck", cycle=cyc, mode="free", zeta_min=0.35)
-    b = hevoc.solve(q, warm_start=a)
-    assert b.success
-    assert b.fuel_corrected_g == pytest.approx(hevoc.solve(q).fuel_corrected_g, rel=1e-8)
+    with hevoc.settings.override(compile_from_intervals=10**9):
+        a = hevoc.solve(hevoc.load_problem("refuse_truck", cycle=cyc, mode="free"))
+        q = hevoc.load_problem("refuse_truck", cycle=cyc, mode="free", zeta_min=0.35)
+        b = hevoc.solve(q, warm_start=a)
+        assert b.success
+        assert b.fuel_corrected_g == pytest.approx(hevoc.solve(q).fuel_corrected_g, rel=1e-8)
 
 
 def test_a_damaged_cached_library_is_dropped(tmp_path, monkeypatch):

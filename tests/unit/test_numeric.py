@@ -68,14 +68,12 @@ def test_compiled_scalar_matches_casadi():
     np.testing.assert_allclose([lo, hi], [float(x) for x in p.functions()["power_bounds"](0.35)], rtol=1e-14)
 
 
-def test_compiled_dp_path_matches_numpy_path(monkeypatch):
+def test_compiled_dp_path_matches_numpy_path():
     """The state-dependent DP path gives the same result compiled or in numpy."""
     from conftest import voc_problem
 
-    import hevoc.dp as dp
-
     p = voc_problem(cycle="us06")
     a = hevoc.solve(p, method="dp", grid_soe=101, grid_control=31)
-    monkeypatch.setattr(dp, "_COMPILE_ABOVE", 0)
-    b = hevoc.solve(p, method="dp", grid_soe=101, grid_control=31)
+    with hevoc.settings.override(dp_compile_above=0):
+        b = hevoc.solve(p, method="dp", grid_soe=101, grid_control=31)
     assert b.cost_g == pytest.approx(a.cost_g, rel=1e-10)

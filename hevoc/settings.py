@@ -1,0 +1,96 @@
+"""Run-time settings of hevoc in one object: the switches that change how a method computes, not
+what it computes (the same optimum either way), with their environment variables.
+
+``hevoc.settings`` is the one instance; change it for a block with :meth:`Settings.override`
+(tests and benchmarks do), or set the attributes for the process.
+
+Examples
+--------
+>>> import hevoc
+>>> hevoc.settings.nlp_kernels
+True
+>>> with hevoc.settings.override(nlp_kernels=False):
+...     hevoc.settings.nlp_kernels
+False
+>>> hevoc.settings.override(nlp_kernel=False)
+Traceback (most recent call last):
+...
+hevoc.errors.UnknownKeyError: unknown key 'nlp_kernel' in hevoc.settings (did you mean 'nlp_kernels'?); valid keys: ...
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import os
+import pathlib
+
+from ._checks import reject_unknown
+
+__all__ = ["Settings", "settings"]
+
+
+@dataclasses.dataclass
+class Settings:
+    """hevoc's run-time switches (see the module docstring).
+
+    Attributes
+    ----------
+    nlp_kernels : bool
+        One-state collocation on the cycle steps takes its NLP derivatives from per-interval kernels
+        (:mod:`hevoc._nlp_kernel`); False: CasADi's derivatives of the mapped interval Function
+        (the same NLP; the baseline of ``bench/bench_truck.py``).
+    compile_from_intervals : int
+        Meshes of at least this many intervals compile their NLP kernels to C (below, compiling
+        would cost more than it saves: a fraction of a second per model, once per machine).
+    compile_kernels : bool or None
+        Compile kernels to C at all; None: unless ``HEVOC_COMPILE=0`` is set.
+    cache_dir : path or None
+        Where compiled libraries are kept; None: ``$HEVOC_CACHE_DIR`` or ``~/.cache/hevoc``.
+    dp_compile_above : float
+        The one-state DP's state-dependent path compiles the model into its numba loop above this
+        many arc evaluations (grid x candidates x steps; measured: UDDS with a V_oc table at
+        601 x 201, 1.7e8 arcs, 46 s in numpy, 28 s compiled; below ~2e7 compiling costs more).
+    """
+
+    nlp_kernels: bool = True
+    compile_from_intervals: int = 2000
+    compile_kernels: bool | None = None
+    cache_dir: str | None = None
+    dp_compile_above: float = 2e7
+
+    @property
+    def compiling(self) -> bool:
+        """Whether kernels are compiled to C (the setting, else the environment)."""
+        if self.compile_kernels is not None:
+            return bool(self.compile_kernels)
+        return os.environ.get("HEVOC_COMPILE", "1") != "0"
+
+    @property
+    def cache_path(self) -> pathlib.Path:
+        """The cache folder of compiled libraries (the setting, else the environment, else home)."""
+        if self.cache_dir is not None:
+            return pathlib.Path(self.cache_dir)
+        env = os.environ.get("HEVOC_CACHE_DIR")
+        return pathlib.Path(env) if env else pathlib.Path.home() / ".cache" / "hevoc"
+
+    def override(self, **changes):
+        """Change settings for a ``with`` block (restored after, also on an error); an unknown
+        name is rejected at once, with the nearest valid one."""
+        reject_unknown(changes, [f.name for f in dataclasses.fields(self)], "hevoc.settings")
+        return self._changed(changes)
+
+    @contextlib.contextmanager
+    def _changed(self, changes):
+        saved = {k: getattr(self, k) for k in changes}
+        for k, v in changes.items():
+            setattr(self, k, v)
+        try:
+            yield self
+        finally:
+            for k, v in saved.items():
+                setattr(self, k, v)
+
+
+#: the settings of this process
+settings = Settings()
