@@ -228,9 +228,55 @@ def _ocp_options(args, problem) -> dict:
     return opts
 
 
-def _solve_ocp(args, problem, t0) -> int:
-    """``hevoc solve`` on a model with several states (an OCP)."""
-    sol = solve(problem, method=args.method, **_ocp_options(args, problem))
+#: the --json keys of a model with several states, beside the one-state ones (kept for the SOE)
+OCP_JSON_KEYS = ("states", "final_state", "lambda0", "lambda_final")
+
+
+def _print_ocp(s: dict, wall: float) -> None:
+    """The text summary of a solution on a model with several states."""
+    print(f"{s['problem']}  ({s['n_steps']} steps, method {s['method']}, states {', '.join(s['states'])})")
+    print(f"  fuel            {s['fuel_g']:12.3f} g")
+    print(f"  cost            {s['cost_g']:12.3f} g-equivalent")
+    for k in s["states"]:
+        print(f"  {k:15s} {s['initial_state'][k]:.4f} -> {s['final_state'][k]:.4f}   "
+              f"co-state lambda0 {s['lambda0'][k]:.6g} {s['cost_unit']}/unit, lambda(tf) {s['lambda_final'][k]:.6g}")
+    print(f"  solver          {s['status']}, {s['iterations']} iterations, {wall:.3f} s wall")
+    if not s["success"]:
+        print("  NOT A VALID SOLUTION (see the status)")
+
+
+def _print_series(s: dict, wall: float) -> None:
+    """The text summary of a one-state solution."""
+    d = s.get("diagnostics", {})
+    print(f"{s['problem']}  ({s['n_steps']} steps, method {s['method']}"
+          + (f", {d.get('transcription')}" if d.get("transcription") else "") + ")")
+    print(f"  fuel            {s['fuel_g']:12.3f} g")
+    print(f"  fuel corrected  {s['fuel_corrected_g']:12.3f} g")
+    print(f"  cost            {s['cost_g']:12.3f} g-equivalent"
+          + (f"  ({s['cost_usd']:.3f} USD)" if s.get("cost_usd") is not None else ""))
+    print(f"  SOE             {s['zeta_initial']:.4f} -> {s['zeta_final']:.4f}")
+    print(f"  co-state        lambda0 {s['lambda0_g']:.2f} g, lambda(tf) {s['lambda_final_g']:.2f} g")
+    if (s.get("brake_energy_J") or 0) > 1.0:
+        print(f"  friction brakes {s['brake_energy_J'] / 3.6e6:12.4f} kWh")
+    if s.get("unmet_energy_J"):
+        print(f"  UNMET request   {s['unmet_energy_J'] / 3.6e6:12.4f} kWh (capped)")
+    if s["method"] == "dp":
+        print(f"  grid            {d['grid_soe']} SOE x {d['grid_control']} controls, "
+              f"{d['arc_evaluations'] / 1e6:.2f} M arcs, cost-to-go {d['memory_value_function_MB']:.1f} MB, "
+              f"peak RSS {d['peak_rss_MB']:.0f} MB")
+        print(f"  solver          {s['status']}, {wall:.3f} s wall")
+    else:
+        print(f"  solver          {s['status']}, {s['iterations']} iterations, {wall:.3f} s wall")
+
+
+def _solve(args) -> int:
+    from .ocp import OCP
+
+    t0 = time.perf_counter()
+    problem = load_problem(args.problem, cycle=args.cycle, mode=args.mode, cap_power=args.cap_power)
+    several = isinstance(problem, OCP)
+    opts = _ocp_options(args, problem) if several else _method_options(args)
+    sol = solve(problem, method=args.method, **opts)
     wall = time.perf_counter() - t0
     sol.scalars["wall_s"] = wall
     summary = sol.summary()
@@ -242,76 +288,16 @@ def _solve_ocp(args, problem, t0) -> int:
         matplotlib.use("Agg")
         sol.plot().savefig(args.plot, dpi=120)
     if args.json:
-        out = {k: summary.get(k) for k in JSON_KEYS + ("states", "final_state", "lambda0", "lambda_final")}
+        out = {k: summary.get(k) for k in JSON_KEYS + (OCP_JSON_KEYS if several else ())}
         out.update({k: v for k, v in summary.items() if k not in out})
-        print(json.dumps(out))
+        print(json.dumps(out, allow_nan=False))
     elif not args.quiet:
-        s = summary
-        print(f"{s['problem']}  ({s['n_steps']} steps, method {s['method']}, states {', '.join(s['states'])})")
-        print(f"  fuel            {s['fuel_g']:12.3f} g")
-        print(f"  cost            {s['cost_g']:12.3f} {s['cost_unit']}")
-        for k in s["states"]:
-            print(f"  {k:15s} {s['initial_state'][k]:.4f} -> {s['final_state'][k]:.4f}   "
-                  f"co-state lambda0 {s['lambda0'][k]:.6g} {s['cost_unit']}/unit, lambda(tf) {s['lambda_final'][k]:.6g}")
-        print(f"  solver          {s['status']}, {s['iterations']} iterations, {wall:.3f} s wall")
-        if not s["success"]:
-            print("  NOT A VALID SOLUTION (see the status)")
+        (_print_ocp if several else _print_series)(summary, wall)
         for what, path in (("table", args.out), ("figure", args.plot)):
             if path:
                 print(f"  {what:15s} {path}")
-    return 0 if summary["success"] else 3
-
-
-def _solve(args) -> int:
-    from .ocp import OCP
-
-    t0 = time.perf_counter()
-    problem = load_problem(args.problem, cycle=args.cycle, mode=args.mode, cap_power=args.cap_power)
-    if isinstance(problem, OCP):
-        return _solve_ocp(args, problem, t0)
-    sol = solve(problem, method=args.method, **_method_options(args))
-    wall = time.perf_counter() - t0
-    sol.scalars["wall_s"] = wall
-    summary = sol.summary()
-    if args.out:
-        sol.to_csv(args.out)
-    if args.plot:
-        import matplotlib
-
-        matplotlib.use("Agg")
-        fig = sol.plot()
-        fig.savefig(args.plot, dpi=120)
-    if args.json:
-        out = {k: summary.get(k) for k in JSON_KEYS}
-        out.update({k: v for k, v in summary.items() if k not in out})
-        print(json.dumps(out))
-    elif not args.quiet:
-        s = summary
-        d = s.get("diagnostics", {})
-        print(f"{s['problem']}  ({s['n_steps']} steps, method {s['method']}"
-              + (f", {d.get('transcription')}" if d.get("transcription") else "") + ")")
-        print(f"  fuel            {s['fuel_g']:12.3f} g")
-        print(f"  fuel corrected  {s['fuel_corrected_g']:12.3f} g")
-        print(f"  cost            {s['cost_g']:12.3f} g-equivalent"
-              + (f"  ({s['cost_usd']:.3f} USD)" if s.get("cost_usd") is not None else ""))
-        print(f"  SOE             {s['zeta_initial']:.4f} -> {s['zeta_final']:.4f}")
-        print(f"  co-state        lambda0 {s['lambda0_g']:.2f} g, lambda(tf) {s['lambda_final_g']:.2f} g")
-        if (s.get("brake_energy_J") or 0) > 1.0:
-            print(f"  friction brakes {s['brake_energy_J'] / 3.6e6:12.4f} kWh")
-        if s.get("unmet_energy_J"):
-            print(f"  UNMET request   {s['unmet_energy_J'] / 3.6e6:12.4f} kWh (capped)")
-        if s["method"] == "dp":
-            print(f"  grid            {d['grid_soe']} SOE x {d['grid_control']} controls, "
-                  f"{d['arc_evaluations'] / 1e6:.2f} M arcs, cost-to-go {d['memory_value_function_MB']:.1f} MB, "
-                  f"peak RSS {d['peak_rss_MB']:.0f} MB")
-            print(f"  solver          {s['status']}, {wall:.3f} s wall")
-        else:
-            print(f"  solver          {s['status']}, {s['iterations']} iterations, {wall:.3f} s wall")
-        if args.out:
-            print(f"  table           {args.out}")
-        if args.plot:
-            print(f"  figure          {args.plot}")
-    return 0
+    # a general model's Solution re-checks itself: an invalid one exits as a failed solve
+    return 3 if several and not summary["success"] else 0
 
 
 def _cycles_cmd(args) -> int:

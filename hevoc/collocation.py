@@ -597,6 +597,17 @@ IPOPT_DEFAULTS = {
 }
 
 
+def ipopt_settings(base: dict, tol: float, max_iter: int, verbose: bool, extra: dict | None) -> dict:
+    """Ipopt's options of a collocation solve: ``base`` with the tolerance, the iteration limit,
+    the log level (``verbose``) and the user's own options on top."""
+    opts = dict(base, tol=tol, max_iter=max_iter)
+    if verbose:
+        opts["print_level"] = 5
+    if extra:
+        opts.update(extra)
+    return opts
+
+
 @takes(CollocationOptions)
 def solve_collocation(
     problem,
@@ -680,11 +691,7 @@ def solve_collocation(
             )
     objective_scale = _objective_scale(problem, u_guess)
     nlp, lbx, ubx, lbg, ubg = tr.build(objective_scale)
-    opts = dict(IPOPT_DEFAULTS, tol=tol, max_iter=max_iter)
-    if verbose:
-        opts["print_level"] = 5
-    if ipopt_options:
-        opts.update(ipopt_options)
+    opts = ipopt_settings(IPOPT_DEFAULTS, tol, max_iter, verbose, ipopt_options)
     args = {"lbx": lbx, "ubx": ubx, "lbg": lbg, "ubg": ubg}
     nlp_warm = warm_start.warm_start if warm_start is not None else None
     if nlp_warm is not None and nlp_warm.signature == tr.signature:

@@ -51,7 +51,7 @@ import numpy as np
 
 
 from ..errors import ParameterError, SolverError
-from ..collocation import IPOPT_DEFAULTS, radau_coefficients
+from ..collocation import IPOPT_DEFAULTS, ipopt_settings, radau_coefficients
 from ..solution import Solution
 from .solution import build_ocp_solution
 from ..options import OcpCollocationOptions, takes
@@ -396,11 +396,7 @@ def solve_collocation(problem, *, transcription: str = "auto", degree: int = 3, 
     else:
         tr.g_scale = np.ones(0)
     nlp, lbx, ubx, lbg, ubg = tr.build(D)
-    opts = dict(_IPOPT, tol=tol, max_iter=max_iter)
-    if verbose:
-        opts["print_level"] = 5
-    if ipopt_options:
-        opts.update(ipopt_options)
+    opts = ipopt_settings(_IPOPT, tol, max_iter, verbose, ipopt_options)
     try:
         solver = ca.nlpsol("collocation", "ipopt", nlp, {"ipopt": opts, "print_time": False})
     except RuntimeError as exc:  # e.g. an unknown Ipopt option
