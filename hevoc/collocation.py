@@ -77,7 +77,7 @@ import numpy as np
 
 
 from .errors import ParameterError, SolverError
-from .numeric import illinois
+from .guess import constant_power_guess
 from .problem import row
 from .settings import settings
 from .solution import Solution, WarmStart, build_solution
@@ -149,69 +149,11 @@ def radau_coefficients(degree: int):
     return tau, C, w, extrap
 
 
-def _initial_guess(problem):
-    """The storage delivers one constant power, clipped to each step's bounds, the level chosen
-    by regula falsi so the SOE ends where it starts. This is the structure of the optimum for an
-    affine fuel map and a constant V_oc (PMP with a constant co-state), and a good start otherwise;
-    it halves Ipopt's iterations against a load-following guess."""
-    f = problem.mapped("soe_rate")
-    lo, hi = problem.P_lo_W, np.maximum(problem.P_lo_W, problem.P_hi_nobrake_W)
-    bus = problem.P_bus_W
-    h = problem.h_s
-    z0 = problem.zeta_initial
-
-    def delta(c):
-        u = np.clip(np.full_like(bus, -c), lo, hi)
-        return float(np.sum(h * np.asarray(f(z0, row(u))).ravel())), u
-
-    # delta(c) increases with c; Illinois regula falsi on the bracket of all admissible levels
-    a, b = -float(np.max(hi)) - 1.0, -float(np.min(lo)) + 1.0
-    fa, _ = delta(a)
-    fb, _ = delta(b)
-    c = 0.5 * (a + b)
-    if fa < 0 < fb:
-        c, _, _ = illinois(lambda x: delta(x)[0], a, b, fa, fb, 1e-10, 1e-6, budget=60)  # a guess
-    _, u = delta(c)
-    zeta = z0 + np.concatenate([[0.0], np.cumsum(h * np.asarray(f(z0, row(u))).ravel())])
-    margin = 1e-3 * (problem.zeta_max - problem.zeta_min)
-    zeta = np.clip(zeta, problem.zeta_min + margin, problem.zeta_max - margin)
-    zeta[0] = z0
-    if problem.soe_dependent_bounds:
-        # keep the guess inside the storage limits at both ends of each step (the limits are
-        # monotone in zeta through V_oc), so the model is evaluated where it is defined
-        pb = problem.mapped("power_bounds", problem.n_steps + 1)
-        lo_n, hi_n = (np.asarray(v).ravel() for v in pb(row(zeta)))
-        u = np.clip(u, np.maximum(lo_n[:-1], lo_n[1:]), np.minimum(hi_n[:-1], hi_n[1:]))
-    return u, zeta
-
-
 def genset_rows(problem, U_kW, B_kW):
     """The genset power of the braking steps in kW, ``P_bus + b - u`` (rows bounded by the
     genset's limits), from the MX storage powers ``U_kW`` (all steps) and brake powers ``B_kW``."""
     kb = problem.brake_steps
     return ca.DM(problem.P_bus_W[kb] / _KW) + B_kW - U_kW[kb.tolist()]
-
-
-def _limits_bind_at_step_ends(problem, samples: int = 1001) -> bool:
-    """True if the storage's charge limit ``P_min(zeta)`` does not rise and its discharge limit
-    ``P_max(zeta)`` does not fall over the SOE range (checked on ``samples`` points): a charge
-    (zeta rising) then meets its tightest limit at the step's start, a discharge at its end."""
-    z = np.linspace(problem.zeta_min, problem.zeta_max, samples)
-    lo, hi = (np.asarray(v).ravel() for v in problem.mapped("power_bounds", samples)(row(z)))
-    # the argument also needs a charge limit <= 0 <= the discharge limit (a positive power
-    # discharges, so zeta falls over the step) and finite limits
-    if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi)) and np.all(lo <= 0) and np.all(hi >= 0)):
-        return False
-    tol = 1e-9 * max(1.0, float(np.max(np.abs(hi))), float(np.max(np.abs(lo))))
-    return bool(np.all(np.diff(lo) <= tol) and np.all(np.diff(hi) >= -tol))
-
-
-def _rates_depend_on_soe(problem) -> bool:
-    """True if the SOE rate or the running cost depends on the SOE (structurally)."""
-    f = problem.functions()["ode"]
-    args = [ca.SX.sym(f"a{i}", f.size_in(i)) for i in range(f.n_in())]
-    fdot, cost, _ = f(*args)
-    return bool(ca.depends_on(ca.vertcat(fdot, cost), args[0]))
 
 
 class _Transcription:
@@ -272,7 +214,7 @@ class _Transcription:
             self.interval_t1 = self.sub_t + self.sub_h
         self.S = self.sub_h.size
         self.D = problem.model.energy_J / (_KW * float(np.mean(self.sub_h)))
-        self.ends_bind = problem.soe_dependent_bounds and _limits_bind_at_step_ends(problem)
+        self.ends_bind = problem.soe_dependent_bounds and problem.structure.limits_bind_at_step_ends
         self.signature = (transcription, self.d, self.n, self.m, N, problem.brake_steps.size,
                           problem.soe_dependent_bounds, self.ends_bind)
         self.nlpsol_options: dict = {}
@@ -677,10 +619,10 @@ def solve_collocation(
     t0 = time.perf_counter()
     # the options are validated by CollocationOptions (hevoc.options)
     if transcription == "auto":
-        transcription = "rk4" if _rates_depend_on_soe(problem) else "trapezoidal"
+        transcription = "rk4" if problem.structure.rates_depend_on_soe else "trapezoidal"
     tr = _Transcription(problem, transcription, degree, intervals_per_step, steps_per_interval)
 
-    u_guess, z_guess = _initial_guess(problem)
+    u_guess, z_guess = constant_power_guess(problem)
     if warm_start is not None:
         if not isinstance(warm_start, Solution):
             raise ParameterError(f"warm_start must be a hevoc Solution, got {type(warm_start).__name__}")

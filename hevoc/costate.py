@@ -117,7 +117,6 @@ def costate_report(problem, collocation=None, pmp=None, dp=None) -> CostateRepor
         dpp = dp if dp is not None or "dp" not in have else solve(problem, method="dp")
         return ocp_costate_report(problem, col, pm, dpp)
     from .ecms import _Causal
-    from .pmp import _Model
     from .solve import solve
 
     p = problem
@@ -125,7 +124,7 @@ def costate_report(problem, collocation=None, pmp=None, dp=None) -> CostateRepor
     pm = pmp if pmp is not None else solve(p, method="pmp")
     if dp is None:
         # the general (SOE-dependent) DP path evaluates every grid state: use a lighter grid there
-        dp_grid = {} if _Model.is_separable(p) else {"grid_soe": 201, "grid_control": 61}
+        dp_grid = {} if p.structure.separable else {"grid_soe": 201, "grid_control": 61}
         dp = solve(p, method="dp", **dp_grid)
     dpp = dp
     tab = col.table
@@ -157,7 +156,7 @@ def costate_report(problem, collocation=None, pmp=None, dp=None) -> CostateRepor
     checks = []
 
     # 1. constant co-state
-    constant = _Model.costate_is_constant(p)
+    constant = p.structure.costate_constant
     arcs = np.split(lam, jumps + 1)
     spread = max(float(np.ptp(a) / max(1e-12, np.max(np.abs(a)))) for a in arcs if a.size)
     checks.append(_check("lambda constant when d eps/d zeta = 0", constant, spread, 1e-6,
@@ -235,7 +234,7 @@ def costate_report(problem, collocation=None, pmp=None, dp=None) -> CostateRepor
     interior[jumps] = False
     err5 = float(np.max(np.abs(Ha[interior]) / np.maximum(np.abs(cu[interior]), 1e-30))) if interior.any() else 0.0
     # (rk4 transcription or SOE-independent rates: exact, the solver tolerance; otherwise O(h^2))
-    tol5 = 1e-5 if (_Model.costate_is_constant(p) or col.diagnostics.get("transcription") == "rk4") else 5e-3
+    tol5 = 1e-5 if (p.structure.costate_constant or col.diagnostics.get("transcription") == "rk4") else 5e-3
     checks.append(_check("dH/dP = 0 at interior controls", interior.any(), err5, tol5,
                          f"{int(interior.sum())} interior steps; |dH_k/dP| of the step's arc relative to |dc_k/dP|"))
 

@@ -45,6 +45,7 @@ import warnings
 import casadi as ca
 import numpy as np
 
+from .candidates import BRAKE_POINTS, control_candidates
 from .errors import SolverError
 from .problem import row
 from .solution import build_solution
@@ -101,22 +102,6 @@ def _arcs(problem, z, u, steps):
     return np.broadcast_to(d, z.shape).reshape(shape), np.broadcast_to(c, z.shape).reshape(shape)
 
 
-_BRAKE_POINTS = 6
-
-
-def _controls(problem, k0, k1, m):
-    """Candidate controls of steps k0..k1-1, shape (steps, m + 5): ``m`` points spanning each
-    step's admissible interval without extra braking, and 5 more up to the bound that lets the
-    friction brakes take the regenerative power (used when the storage is full)."""
-    s = np.linspace(0.0, 1.0, m)
-    lo = problem.P_lo_W[k0:k1, None]
-    top = np.maximum(problem.P_lo_W, problem.P_hi_nobrake_W)[k0:k1, None]
-    hi = problem.P_hi_W[k0:k1, None]
-    main = lo + (top - lo) * s[None, :]
-    extra = top + (hi - top) * np.linspace(0.0, 1.0, _BRAKE_POINTS)[None, 1:]
-    return np.hstack([main, extra])
-
-
 def _compiled_general_step(problem):
     """The backward step of the state-dependent path with the model compiled into the loop."""
     from . import _dp_kernels as K
@@ -128,32 +113,9 @@ def _compiled_general_step(problem):
     return K.make_general_backward(arc, bounds, bool(problem.soe_dependent_bounds))
 
 
-def _is_tabulable(problem) -> bool:
-    """True if the SOE increment of an arc depends on the state and the power only (not on the
-    step's request, time or exogenous signals), the cost not on the state, and the step is
-    uniform: then one table of increments over (SOE grid x a fine power grid) serves every step."""
-    h = problem.h_s
-    if not np.allclose(h, h[0], rtol=1e-12, atol=0):
-        return False
-    f = problem.functions()["arc_increment"]
-    args = [ca.SX.sym(f"a{i}", f.size_in(i)) for i in range(f.n_in())]
-    inc, cost, _ = f(*args)
-    others = ca.vertcat(args[2], args[3], args[5])
-    return not (ca.depends_on(inc, others) or ca.depends_on(cost, args[0]))
-
-
 #: power points of the increment table of the tabulated path (linear interpolation in the power
 #: between them: an error below 1e-9 in SOE for a 2 MJ ultracapacitor at 100 W spacing)
 _TABLE_POWER_POINTS = 4001
-
-
-def _is_separable(problem) -> bool:
-    """True if the arc's SOE increment and cost are structurally independent of the SOE."""
-    f = problem.functions()["rk4_increment"]
-    z = ca.SX.sym("z")
-    args = [z] + [ca.SX.sym(f"a{i}", f.size_in(i)) for i in range(1, f.n_in())]
-    inc, cost, _ = f(*args)
-    return not (ca.depends_on(inc, z) or ca.depends_on(cost, z))
 
 
 def _soften(Vk, zg, big):
@@ -237,7 +199,7 @@ def solve_dp(problem, *, grid_soe: int = 601, grid_control: int = 201, quiet: bo
     dz = (z1g - z0g) / (nz - 1)
     fixed = problem.formulation.final_soe == "fixed"
     target = problem.zeta_initial
-    separable = _is_separable(problem) and not problem.soe_dependent_bounds
+    separable = problem.structure.arcs_separable and not problem.soe_dependent_bounds
     V = np.empty((N + 1, nz))
     soft = np.zeros((N + 1, nz), dtype=bool)  # penalised (infeasible) nodes, see _soften
     arc_count = 0
@@ -303,7 +265,7 @@ def solve_dp(problem, *, grid_soe: int = 601, grid_control: int = 201, quiet: bo
     compiled_step = None
     # state-dependent arcs: numpy on whole (grid x controls) arrays, or, for large problems where
     # the compilation (a few seconds per model) pays off, the model compiled into the loop
-    tabulated = not separable and _is_tabulable(problem)
+    tabulated = not separable and problem.structure.arcs_tabulable
     use_compiled = not separable and not tabulated and nz * (M + 5) * N > settings.dp_compile_above
     out = np.empty(nz)
     if tabulated:
@@ -324,7 +286,7 @@ def solve_dp(problem, *, grid_soe: int = 601, grid_control: int = 201, quiet: bo
     k1 = k_end
     while k1 > 0:
         k0 = max(0, k1 - _CHUNK_STEPS)
-        U = _controls(problem, k0, k1, M)
+        U = control_candidates(problem, M, k0, k1)
         if separable:
             steps = np.repeat(np.arange(k0, k1)[:, None], U.shape[1], axis=1)
             d, c = _arcs(problem, np.full(U.shape, target), U, steps)
@@ -390,7 +352,7 @@ def solve_dp(problem, *, grid_soe: int = 601, grid_control: int = 201, quiet: bo
         # then again among the candidates plus a local refinement around each first choice
         for k0 in range(0, n_free, _CHUNK_STEPS):
             k1 = min(n_free, k0 + _CHUNK_STEPS)
-            U = _controls(problem, k0, k1, M)
+            U = control_candidates(problem, M, k0, k1)
             steps = np.repeat(np.arange(k0, k1)[:, None], U.shape[1], axis=1)
             d, c = _mark(*_arcs(problem, np.full(U.shape, target), U, steps), BIG)
             m = np.empty(k1 - k0, dtype=np.int64)
@@ -427,7 +389,7 @@ def solve_dp(problem, *, grid_soe: int = 601, grid_control: int = 201, quiet: bo
         gmin = float(problem.model.genset.power_min_W)
         for k0 in range(0, n_free, _CHUNK_STEPS):
             k1 = min(n_free, k0 + _CHUNK_STEPS)
-            U = np.ascontiguousarray(_controls(problem, k0, k1, M))
+            U = np.ascontiguousarray(control_candidates(problem, M, k0, k1))
             sl = slice(k0, k1)
             us = np.empty(k1 - k0)
             zs = np.empty(k1 - k0)
@@ -448,7 +410,7 @@ def solve_dp(problem, *, grid_soe: int = 601, grid_control: int = 201, quiet: bo
         step_fn = problem.mapped("rk4_step", 1)
         for k in range(n_free):
             zk = zeta[k]
-            U = _controls(problem, k, k + 1, M)[0]
+            U = control_candidates(problem, M, k, k + 1)[0]
             d, c = _mark(*_arcs(problem, np.full(U.size, zk), U, np.full(U.size, k)), BIG)
             m, best = K.choose(V[k + 1], z0g, dz, zk, d, c)
             if m < 0:
@@ -507,7 +469,7 @@ def solve_dp(problem, *, grid_soe: int = 601, grid_control: int = 201, quiet: bo
         "backward_s": t_back - t0,
         "forward_s": t_fwd - t_back,
         "arcs_per_s": float(arc_count / max(t_fwd - t0, 1e-12)),
-        "interpolations": int(k_end) * nz * (M + _BRAKE_POINTS - 1),  # candidates incl. the braking ones
+        "interpolations": int(k_end) * nz * (M + BRAKE_POINTS - 1),  # candidates incl. the braking ones
         "memory_value_function_MB": v_mb + soft.nbytes / 2**20,
         "peak_rss_MB": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
         "cost_to_go_g": float(v0) * grams,

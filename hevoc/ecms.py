@@ -80,7 +80,7 @@ class _Causal:
 
     def __init__(self, problem, grid_control):
         self.p = problem
-        separable = _Model.is_separable(problem)
+        separable = problem.structure.separable
         # separable arcs are tabulated once: a fine grid then replaces the golden search
         M = grid_control if not separable else max(grid_control, min(_FINE_GRID, int(2e7 // max(problem.n_steps, 1))))
         self.m = _Model(problem, M)
@@ -494,7 +494,7 @@ def solve_iecms(problem, *, lambda0_g: float | None = None, penalty_on: bool | N
         lambda0_g = solve_pmp(p).lambda0_g
     lam0 = finite(lambda0_g, "lambda0_g") / grams
     if penalty_on is None:
-        penalty_on = not _Model.costate_is_constant(p)
+        penalty_on = not p.structure.costate_constant
     if not penalty_on:
         given = [k for k, v in (("zeta_ref", zeta_ref), ("n_p1", n_p1), ("n_p2", n_p2)) if v is not None]
         if given:

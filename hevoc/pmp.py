@@ -48,7 +48,9 @@ import casadi as ca
 import numpy as np
 
 from ._checks import positive_int
+from .candidates import candidate_spacing, control_candidates
 from .errors import ParameterError, SolverError
+from .guess import constant_power_guess
 from .numeric import golden_section, illinois
 from .solution import build_solution
 from .options import PMPOptions, takes
@@ -57,41 +59,22 @@ __all__ = ["solve_pmp"]
 
 #: candidate values evaluated at once in the Hamiltonian minimisation (about 40 MB per array)
 _CHUNK_ELEMENTS = 5_000_000
-_BRAKE_POINTS = 6
 
 
 class _Model:
     """The problem's arcs and Hamiltonian gradient, vectorised, with the candidate grid."""
 
-    @staticmethod
-    def costate_is_constant(problem) -> bool:
-        """True if dH/dzeta is structurally zero (nothing depends on zeta)."""
-        f = problem.functions()["hamiltonian_x"]
-        z = ca.SX.sym("z")
-        args = [z] + [ca.SX.sym(f"a{i}", f.size_in(i)) for i in range(1, 6)]
-        return not ca.depends_on(f(*args), ca.vertcat(*args))
-
-    @staticmethod
-    def is_separable(problem) -> bool:
-        return _Model.costate_is_constant(problem) and not problem.soe_dependent_bounds
-
     def __init__(self, problem, M):
         self.p = problem
         self.M = M
         self.arc = problem.numpy("arc_increment")
-        self.costate_constant = self.costate_is_constant(problem)
+        self.costate_constant = problem.structure.costate_constant
         self.separable = self.costate_constant and not problem.soe_dependent_bounds
         if not self.costate_constant or problem.soe_dependent_bounds:
             self.pb = problem.numpy("power_bounds")
-        lo = problem.P_lo_W
-        top = np.maximum(problem.P_lo_W, problem.P_hi_nobrake_W)
-        hi = problem.P_hi_W
-        s = np.linspace(0.0, 1.0, M)
-        main = lo[:, None] + (top - lo)[:, None] * s[None, :]
-        extra = top[:, None] + (hi - top)[:, None] * np.linspace(0.0, 1.0, _BRAKE_POINTS)[None, 1:]
-        self.U = np.hstack([main, extra])  # (N, M + 5)
-        self.lo, self.hi = lo, hi
-        self.spacing = np.maximum((top - lo) / (M - 1), (hi - top) / (_BRAKE_POINTS - 1))
+        self.U = control_candidates(problem, M)  # (N, M + 5)
+        self.lo, self.hi = problem.P_lo_W, problem.P_hi_W
+        self.spacing = candidate_spacing(problem, M)
         self.exo = problem.exogenous()
         #: state-dependent models run their rollouts in compiled code (the model's CasADi Functions
         #: translated to numba); a per-step Python loop takes minutes on a 1,000-step cycle
@@ -446,9 +429,7 @@ def solve_pmp(problem, *, grid_control: int = 201, tol_soe: float = 1e-10):
         return r
 
     # a first co-state estimate: stationarity at the interior steps of the constant-power guess
-    from .collocation import _initial_guess
-
-    u_g, z_g = _initial_guess(p)
+    u_g, z_g = constant_power_guess(p)
     hu = p.numpy("hamiltonian_u")
     fdu = p.numpy("soe_rate_du")
     Lp, _ = hu(z_g[:-1], u_g, p.P_bus_W, p.t_s[:-1], p.exogenous(), np.zeros(N))

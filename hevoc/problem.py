@@ -1,5 +1,11 @@
 """The optimal control problem: a powertrain, a cycle, a formulation and SOE limits.
 
+Three parts, each with one job: a :class:`ProblemSpec` (frozen: what the user chose, validated on
+construction), its :class:`StepData` (the per-step signals and control bounds, a pure function of
+the specification, :func:`discretise`) and a :class:`ProblemFunctions` (the CasADi Functions of the
+problem, their numeric backends and the cached :class:`ProblemStructure` checks). :class:`Problem`
+holds the three and reads their fields through.
+
 State ``zeta`` (SOE) in ``[zeta_min, zeta_max]``; control ``P_ress`` (W, positive
 discharging), piecewise constant over each cycle step; dynamics (4.61)
 ``d zeta/dt = -eps(zeta, P) P / E``; time-varying control bounds (4.59)
@@ -18,6 +24,8 @@ meet at any SOE raises :class:`~hevoc.errors.InfeasibleProblemError` unless
 
 from __future__ import annotations
 
+import dataclasses
+import functools
 import time
 import types
 
@@ -30,7 +38,8 @@ from .errors import InfeasibleProblemError, ParameterError
 from .formulations import Formulation
 from .powertrain import SeriesHybrid, signals
 
-__all__ = ["Problem", "soe_correction_g"]
+__all__ = ["Problem", "ProblemSpec", "StepData", "ProblemFunctions", "ProblemStructure", "discretise",
+           "soe_correction_g"]
 
 def soe_correction_g(powertrain, zeta_initial, zeta_final, eps_bar):
     """SOE correction (4.62)-(4.64): ``(zeta0 - zeta_f) E m1' / eps_bar``, g, with ``m1'`` the
@@ -65,56 +74,30 @@ def _rk4(ode, z, p, bus, t, h, exo, n):
     return inc, ck, fk
 
 
-class Problem:
-    """A state-constrained optimal control problem on one drive cycle.
 
-    Parameters
-    ----------
-    model : SeriesHybrid
-    cycle : hevoc.cycles.Cycle
-    formulation : Formulation
-    zeta_min, zeta_max : float
-        SOE bounds, ``0 <= zeta_min < zeta_max <= 1``.
-    zeta_initial : float
-        Initial SOE, within the bounds.
-    cap_power : bool
-        Cap power requests the powertrain cannot meet (and report the unmet energy)
-        instead of raising.
-    soe_correction_eps : float
-        ``eps_bar`` of the SOE correction (4.62)-(4.64) (assumption: 1.0 unless set).
-    name : str, optional
-        A label for reports.
+@dataclasses.dataclass(frozen=True)
+class ProblemSpec:
+    """What defines a problem, validated on construction (see :class:`Problem` for the fields)."""
 
-    Examples
-    --------
-    >>> import hevoc
-    >>> p = hevoc.load_problem("ecocar_phev", cycle="udds", mode="cs")
-    >>> p.n_steps, p.zeta_initial, p.zeta_final_target
-    (1369, 0.35, 0.35)
-    """
+    model: SeriesHybrid
+    cycle: object
+    formulation: Formulation
+    zeta_min: float
+    zeta_max: float
+    zeta_initial: float
+    cap_power: bool = False
+    soe_correction_eps: float = 1.0
+    name: str | None = None
 
-    def __init__(
-        self,
-        model: SeriesHybrid,
-        cycle,
-        formulation: Formulation,
-        *,
-        zeta_min: float,
-        zeta_max: float,
-        zeta_initial: float,
-        cap_power: bool = False,
-        soe_correction_eps: float = 1.0,
-        name: str | None = None,
-    ) -> None:
-        t_start = time.perf_counter()
-        if not isinstance(formulation, Formulation):
+    def __post_init__(self) -> None:
+        if not isinstance(self.formulation, Formulation):
             raise ParameterError(
                 f"formulation must be a hevoc Formulation (ChargeSustaining, PlugIn, ...), "
-                f"got {formulation!r}"
+                f"got {self.formulation!r}"
             )
-        zmin = finite(zeta_min, "zeta_min")
-        zmax = finite(zeta_max, "zeta_max")
-        z0 = finite(zeta_initial, "zeta_initial")
+        zmin = finite(self.zeta_min, "zeta_min")
+        zmax = finite(self.zeta_max, "zeta_max")
+        z0 = finite(self.zeta_initial, "zeta_initial")
         if not 0 <= zmin < zmax <= 1:
             raise ParameterError(
                 f"SOE bounds must satisfy 0 <= zeta_min < zeta_max <= 1, got zeta_min={zmin!r}, "
@@ -124,109 +107,185 @@ class Problem:
             raise ParameterError(
                 f"initial SOE zeta_initial={z0!r} lies outside the SOE bounds [{zmin}, {zmax}]"
             )
-        model.ress.check_soe_range(zmin, zmax)
+        self.model.ress.check_soe_range(zmin, zmax)
+        cycle, model = self.cycle, self.model
         if cycle.has_shaft_loads and not model.genset.takes_shaft_loads:
             raise ParameterError(
                 f"cycle '{cycle.name}' carries PTO/accessory loads on the engine shaft, but the genset "
                 f"{type(model.genset).__name__} has no shaft to take them (they would be lost); use a "
                 "ShaftGenset ([genset] with g00_W, g10, engine_power_max_W) or a cycle without them"
             )
-        self.model = model
-        self.cycle = cycle
-        self.formulation = formulation
-        self.zeta_min, self.zeta_max, self.zeta_initial = zmin, zmax, z0
-        self.soe_correction_eps = positive(soe_correction_eps, "soe_correction_eps")
-        self.name = name or f"{cycle.name}-{formulation.mode}"
-        self.cap_power = bool(cap_power)
+        fix = functools.partial(object.__setattr__, self)
+        fix("zeta_min", zmin)
+        fix("zeta_max", zmax)
+        fix("zeta_initial", z0)
+        fix("soe_correction_eps", positive(self.soe_correction_eps, "soe_correction_eps"))
+        fix("cap_power", bool(self.cap_power))
+        fix("name", self.name or f"{cycle.name}-{self.formulation.mode}")
 
-        road = power_request(cycle, model.vehicle, model.traction, cap=cap_power)
-        self.road = road
-        self.P_pto_W = cycle.step_mean("P_pto_W")
-        self.P_acc_W = cycle.step_mean("P_acc_W")
-        self.t_s = np.asarray(cycle.time_s, dtype=float)
-        self.h_s = cycle.step_s
-        self.speed_mps = road.speed_mean_mps
-        self.accel_mps2 = road.accel_mps2
-        P_req = road.P_req_W.copy()
-        unmet = road.unmet_W.copy()
 
-        gmin = model.genset.power_min_W
-        #: genset electric power limit per step (what the shaft loads leave of the engine)
-        self.P_gen_max_W = gmax = model.genset.electric_max_W(self.P_pto_W + self.P_acc_W)
-        low = np.flatnonzero(gmax < gmin)
-        if low.size:
-            raise InfeasibleProblemError(
-                f"cycle '{cycle.name}': the shaft loads leave the engine less than the genset's minimum "
-                f"electric power at {low.size} step(s) (first at step {low[0]}, t = {self.t_s[low[0]]:g} s: "
-                f"{(self.P_pto_W + self.P_acc_W)[low[0]] / 1e3:.1f} kW of PTO + accessories)"
-            )
-        pmin_hi, pmin_lo, pmax_hi = model.power_bounds_range_W(zmin, zmax)
-        self.soe_dependent_bounds = model.bounds_depend_on_soe()
-        deficit = P_req - (pmax_hi + gmax)
-        short = np.flatnonzero(deficit > 1e-9)
-        if short.size and not cap_power:
-            worst = short[np.argmax(deficit[short])]
-            avail = pmax_hi + gmax[worst]
-            raise InfeasibleProblemError(
-                f"cycle '{cycle.name}': storage and genset cannot deliver the power request at "
-                f"{short.size} step(s) (first at step {short[0]}, t = {self.t_s[short[0]]:g} s; "
-                f"worst at step {worst}: request {P_req[worst] / 1e3:.2f} kW, at most "
-                f"{avail / 1e3:.2f} kW available, shortfall "
-                f"{deficit[worst] / 1e3:.2f} kW); pass cap_power=True (--cap-power) to cap it "
-                "and report the unmet energy"
-            )
-        if short.size:
-            unmet[short] += deficit[short]
-            P_req[short] = pmax_hi + gmax[short]
-        self.P_req_W = P_req
-        self.unmet_energy_J = float(np.sum(unmet * self.h_s))
-        # friction brakes: with SOE-independent storage limits, what neither storage nor genset
-        # can absorb at any SOE is fixed; beyond that, at every regenerating step, the brakes may
-        # take the rest of the regenerative power (needed when the storage is full)
-        regen = np.maximum(0.0, -road.P_em_W)
-        brake_need = np.maximum(0.0, pmin_hi + gmin - P_req)
-        if self.soe_dependent_bounds:
-            self.P_brake_fixed_W = np.zeros_like(P_req)
-        else:
-            self.P_brake_fixed_W = np.minimum(brake_need, regen)
-        self.brake_max_W = np.maximum(0.0, regen - self.P_brake_fixed_W)
-        self.brake_steps = np.flatnonzero(self.brake_max_W > 0)
-        self.P_bus_W = P_req + self.P_brake_fixed_W
-        self.motor_brake_energy_J = float(np.sum(road.P_em_brake_W * self.h_s))
-        # per-step control bounds without the SOE-dependent storage limits
-        self.P_lo_W = np.maximum(self.P_bus_W - gmax, pmin_lo)
-        self.P_hi_W = np.minimum(self.P_bus_W + self.brake_max_W - gmin, pmax_hi)
-        #: the upper bound without braking beyond the fixed part (where good controls lie)
-        self.P_hi_nobrake_W = np.minimum(self.P_bus_W - gmin, pmax_hi)
-        if not self.soe_dependent_bounds:
-            self.P_lo_W = np.maximum(self.P_lo_W, pmin_hi)
-        self._functions = None
-        self._check_reachable()
-        self.build_s = time.perf_counter() - t_start
+def _frozen(a) -> np.ndarray:
+    a = np.array(a, dtype=float) if not isinstance(a, np.ndarray) or a.dtype != float else a.copy()
+    a.flags.writeable = False
+    return a
 
-    # -- sizes and labels ----------------------------------------------------------------
+
+@dataclasses.dataclass(frozen=True)
+class StepData:
+    """The discretised problem: per-step signals and control bounds (read-only arrays), from
+    :func:`discretise`. Powers in W per step (``n_steps``), ``t_s`` per node (``n_steps + 1``)."""
+
+    road: object
+    t_s: np.ndarray
+    h_s: np.ndarray
+    speed_mps: np.ndarray
+    accel_mps2: np.ndarray
+    P_pto_W: np.ndarray
+    P_acc_W: np.ndarray
+    #: the power request, capped where ``cap_power`` allowed it
+    P_req_W: np.ndarray
+    unmet_energy_J: float
+    #: genset electric power limit per step (what the shaft loads leave of the engine)
+    P_gen_max_W: np.ndarray
+    soe_dependent_bounds: bool
+    P_brake_fixed_W: np.ndarray
+    brake_max_W: np.ndarray
+    brake_steps: np.ndarray
+    P_bus_W: np.ndarray
+    motor_brake_energy_J: float
+    #: per-step control bounds without the SOE-dependent storage limits
+    P_lo_W: np.ndarray
+    P_hi_W: np.ndarray
+    #: the upper bound without braking beyond the fixed part (where good controls lie)
+    P_hi_nobrake_W: np.ndarray
+
     @property
     def n_steps(self) -> int:
-        return self.cycle.n_steps
-
-    @property
-    def mode(self) -> str:
-        return self.formulation.mode
-
-    @property
-    def zeta_final_target(self) -> float | None:
-        """The imposed final SOE (charge-sustaining), or None if free."""
-        return self.zeta_initial if self.formulation.final_soe == "fixed" else None
+        return int(self.P_req_W.size)
 
     def exogenous(self) -> np.ndarray:
         """Exogenous signals per step, shape (len(EXOGENOUS), n_steps)."""
         return np.vstack([self.P_req_W, self.speed_mps, self.accel_mps2, self.P_pto_W, self.P_acc_W])
 
-    def soe_correction_g(self, zeta_final):
-        """SOE correction (4.62)-(4.64) of this problem (:func:`soe_correction_g`)."""
-        return soe_correction_g(self.model, self.zeta_initial, zeta_final, self.soe_correction_eps)
 
-    # -- the model as CasADi Functions of this problem -----------------------------------
+def discretise(spec: ProblemSpec) -> StepData:
+    """The step data of ``spec``: power request, friction-brake split and control bounds per step.
+
+    Raises :class:`~hevoc.errors.InfeasibleProblemError` where the powertrain cannot serve the
+    request (unless ``cap_power``) or the shaft loads leave the genset below its minimum.
+    """
+    model, cycle, cap_power = spec.model, spec.cycle, spec.cap_power
+    zmin, zmax = spec.zeta_min, spec.zeta_max
+    road = power_request(cycle, model.vehicle, model.traction, cap=cap_power)
+    P_pto = cycle.step_mean("P_pto_W")
+    P_acc = cycle.step_mean("P_acc_W")
+    t_s = np.asarray(cycle.time_s, dtype=float)
+    h_s = cycle.step_s
+    P_req = road.P_req_W.copy()
+    unmet = road.unmet_W.copy()
+
+    gmin = model.genset.power_min_W
+    gmax = model.genset.electric_max_W(P_pto + P_acc)
+    low = np.flatnonzero(gmax < gmin)
+    if low.size:
+        raise InfeasibleProblemError(
+            f"cycle '{cycle.name}': the shaft loads leave the engine less than the genset's minimum "
+            f"electric power at {low.size} step(s) (first at step {low[0]}, t = {t_s[low[0]]:g} s: "
+            f"{(P_pto + P_acc)[low[0]] / 1e3:.1f} kW of PTO + accessories)"
+        )
+    pmin_hi, pmin_lo, pmax_hi = model.power_bounds_range_W(zmin, zmax)
+    soe_dependent = bool(model.bounds_depend_on_soe())
+    deficit = P_req - (pmax_hi + gmax)
+    short = np.flatnonzero(deficit > 1e-9)
+    if short.size and not cap_power:
+        worst = short[np.argmax(deficit[short])]
+        avail = pmax_hi + gmax[worst]
+        raise InfeasibleProblemError(
+            f"cycle '{cycle.name}': storage and genset cannot deliver the power request at "
+            f"{short.size} step(s) (first at step {short[0]}, t = {t_s[short[0]]:g} s; "
+            f"worst at step {worst}: request {P_req[worst] / 1e3:.2f} kW, at most "
+            f"{avail / 1e3:.2f} kW available, shortfall "
+            f"{deficit[worst] / 1e3:.2f} kW); pass cap_power=True (--cap-power) to cap it "
+            "and report the unmet energy"
+        )
+    if short.size:
+        unmet[short] += deficit[short]
+        P_req[short] = pmax_hi + gmax[short]
+    # friction brakes: with SOE-independent storage limits, what neither storage nor genset
+    # can absorb at any SOE is fixed; beyond that, at every regenerating step, the brakes may
+    # take the rest of the regenerative power (needed when the storage is full)
+    regen = np.maximum(0.0, -road.P_em_W)
+    brake_need = np.maximum(0.0, pmin_hi + gmin - P_req)
+    brake_fixed = np.zeros_like(P_req) if soe_dependent else np.minimum(brake_need, regen)
+    brake_max = np.maximum(0.0, regen - brake_fixed)
+    bus = P_req + brake_fixed
+    P_lo = np.maximum(bus - gmax, pmin_lo)
+    P_hi = np.minimum(bus + brake_max - gmin, pmax_hi)
+    P_hi_nobrake = np.minimum(bus - gmin, pmax_hi)
+    if not soe_dependent:
+        P_lo = np.maximum(P_lo, pmin_hi)
+    brake_steps = np.flatnonzero(brake_max > 0)
+    brake_steps.flags.writeable = False
+    return StepData(
+        road=road, t_s=_frozen(t_s), h_s=_frozen(h_s), speed_mps=_frozen(road.speed_mean_mps),
+        accel_mps2=_frozen(road.accel_mps2), P_pto_W=_frozen(P_pto), P_acc_W=_frozen(P_acc),
+        P_req_W=_frozen(P_req), unmet_energy_J=float(np.sum(unmet * h_s)), P_gen_max_W=_frozen(gmax),
+        soe_dependent_bounds=soe_dependent, P_brake_fixed_W=_frozen(brake_fixed), brake_max_W=_frozen(brake_max),
+        brake_steps=brake_steps, P_bus_W=_frozen(bus),
+        motor_brake_energy_J=float(np.sum(road.P_em_brake_W * h_s)),
+        P_lo_W=_frozen(P_lo), P_hi_W=_frozen(P_hi), P_hi_nobrake_W=_frozen(P_hi_nobrake),
+    )
+
+
+def check_reachable(spec: ProblemSpec, steps: StepData) -> None:
+    """Raise if a fixed final SOE lies outside what the extreme policies can reach."""
+    if spec.formulation.final_soe != "fixed":
+        return
+    f = spec.model.functions()
+    gmax = ca.SX.sym("gmax")
+    bus = ca.SX.sym("bus")
+    top = ca.SX.sym("top")  # the highest storage power of the step (friction brakes included)
+    h = ca.SX.sym("h")
+    # explicit Euler on [genset at full power, all-electric]; without the SOE bounds this
+    # over-estimates the reachable range, so a target outside it is surely unreachable
+    zz = ca.SX.sym("zz", 2)
+    lo_c, _ = f["power_bounds"](zz[0])
+    _, hi_d = f["power_bounds"](zz[1])
+    # clipped to the SOE bounds: a trajectory cannot leave them, and the model (e.g. a V_oc
+    # table) is only defined inside
+    nxt = ca.fmin(spec.zeta_max, ca.fmax(spec.zeta_min, ca.vertcat(
+        zz[0] + h * f["soe_rate"](zz[0], ca.fmax(bus - gmax, lo_c)),
+        zz[1] + h * f["soe_rate"](zz[1], ca.fmin(top, hi_d)),
+    )))
+    run = ca.Function("extreme", [zz, bus, top, h, gmax], [nxt]).mapaccum("extremes", steps.n_steps)
+    out = np.asarray(run(ca.DM([spec.zeta_initial] * 2), row(steps.P_bus_W), row(steps.P_hi_W), row(steps.h_s),
+                         row(steps.P_gen_max_W)))
+    z_hi, z_lo = float(out[0, -1]), float(out[1, -1])
+    target = spec.zeta_initial
+    if not (np.isfinite(z_hi) and np.isfinite(z_lo)):
+        return  # the model is undefined on an extreme policy: leave the verdict to the method
+    if not z_lo - 1e-9 <= target <= z_hi + 1e-9:
+        raise InfeasibleProblemError(
+            f"charge-sustaining target zeta(tf) = {target} is out of reach on cycle "
+            f"'{spec.cycle.name}': from zeta0 = {target} the powertrain can end anywhere in "
+            f"[{z_lo:.4f}, {z_hi:.4f}] at best (genset at full power throughout gives the upper "
+            "end, all-electric with the brakes taking the regeneration the lower); change the SOE "
+            "target or the genset limits"
+        )
+
+
+class ProblemFunctions:
+    """The CasADi Functions of one problem, their numeric backends (mapped CasADi, numpy) and the
+    structure checks (:class:`ProblemStructure`), each built once on first use."""
+
+    def __init__(self, problem: "Problem") -> None:
+        self.problem = problem
+        self._functions = None
+        self._rk4: dict = {}
+        self._mapped: dict = {}
+        self._numpy: dict = {}
+        self.structure = ProblemStructure(self)
+
     def functions(self) -> dict[str, ca.Function]:
         """CasADi Functions shared by every method (built once per problem).
 
@@ -238,7 +297,8 @@ class Problem:
         """
         if self._functions is not None:
             return self._functions
-        base = self.model.functions()
+        problem = self.problem
+        base = problem.model.functions()
         z = ca.SX.sym("zeta")
         p = ca.SX.sym("P_ress_W")
         bus = ca.SX.sym("P_bus_W")
@@ -247,8 +307,8 @@ class Problem:
         lam = ca.SX.sym("lam")
         named = {k: exo[i] for i, k in enumerate(EXOGENOUS)}
         named["t_s"] = t
-        s = signals(self.model, z, p, bus, named)
-        cost = self.formulation.running_cost(s, self)
+        s = signals(problem.model, z, p, bus, named)
+        cost = problem.formulation.running_cost(s, problem)
         cost = ca.SX(cost) if not isinstance(cost, ca.SX) else cost
         if cost.numel() != 1:
             raise ParameterError(f"the running cost must be a scalar expression, got shape {cost.shape}")
@@ -256,7 +316,7 @@ class Problem:
         fuel = s.fuel_rate_gps
         ode = ca.Function("ode", [z, p, bus, t, exo], [fdot, cost, fuel])
         zf = ca.SX.sym("zeta_f")
-        term = self.formulation.terminal_cost(zf, self)
+        term = problem.formulation.terminal_cost(zf, problem)
         term = ca.SX(term) if not isinstance(term, ca.SX) else term
         terminal = ca.Function("terminal", [zf], [term])
         ham = cost + lam * fdot
@@ -287,14 +347,14 @@ class Problem:
             rk4_step=step,
             rk4_increment=increment,
             arc_increment=exact,
-            simulate=step.mapaccum("simulate", self.n_steps),
+            simulate=step.mapaccum("simulate", problem.n_steps),
         )
         return self._functions
 
     def rk4_increment(self, substeps: int) -> ca.Function:
         """``(zeta, P, P_bus, t, h, exo) -> (d zeta, cost, fuel)`` over one step by RK4 with
         ``substeps`` substeps (``functions()["rk4_increment"]`` has 4), cached."""
-        cache = self.__dict__.setdefault("_rk4", {})
+        cache = self._rk4
         n = int(substeps)
         if n not in cache:
             z, p, bus, t, h = (ca.SX.sym(k) for k in ("zeta", "P_ress_W", "P_bus_W", "t_s", "h"))
@@ -309,12 +369,203 @@ class Problem:
         Call it with 1 x n rows (see :func:`row`); this is how grid methods evaluate the
         model on whole arrays.
         """
-        n = self.n_steps if n is None else int(n)
+        n = self.problem.n_steps if n is None else int(n)
         key = (name, n)
-        cache = self.__dict__.setdefault("_mapped", {})
+        cache = self._mapped
         if key not in cache:
             cache[key] = self.functions()[name].map(n)
         return cache[key]
+
+    def numpy(self, name: str):
+        """``functions()[name]`` as a numpy function (:func:`hevoc.numeric.numpy_function`), cached.
+
+        Inputs are arrays over points (a multi-row input such as ``exo`` as ``(rows, points)``).
+        """
+        cache = self._numpy
+        if name not in cache:
+            from .numeric import numpy_function
+
+            cache[name] = numpy_function(self.functions()[name])
+        return cache[name]
+
+
+
+class ProblemStructure:
+    """What the problem's equations depend on, answered once from the CasADi expressions
+    (structural dependence, not numbers) and cached: the methods choose their paths by these."""
+
+    def __init__(self, functions: ProblemFunctions) -> None:
+        self._f = functions
+
+    @functools.cached_property
+    def soe_dependent_bounds(self) -> bool:
+        """The storage power limits vary with the SOE."""
+        return bool(self._f.problem.steps.soe_dependent_bounds)
+
+    @functools.cached_property
+    def rates_depend_on_soe(self) -> bool:
+        """The SOE rate or the running cost depends on the SOE."""
+        f = self._f.functions()["ode"]
+        args = [ca.SX.sym(f"a{i}", f.size_in(i)) for i in range(f.n_in())]
+        fdot, cost, _ = f(*args)
+        return bool(ca.depends_on(ca.vertcat(fdot, cost), args[0]))
+
+    @functools.cached_property
+    def costate_constant(self) -> bool:
+        """dH/dzeta is structurally zero (nothing in the Hamiltonian depends on zeta)."""
+        f = self._f.functions()["hamiltonian_x"]
+        z = ca.SX.sym("z")
+        args = [z] + [ca.SX.sym(f"a{i}", f.size_in(i)) for i in range(1, 6)]
+        return not ca.depends_on(f(*args), ca.vertcat(*args))
+
+    @functools.cached_property
+    def separable(self) -> bool:
+        """The co-state is constant and the storage limits do not depend on the SOE: every arc is
+        the same from any state, so methods evaluate each (step, control) once."""
+        return self.costate_constant and not self.soe_dependent_bounds
+
+    @functools.cached_property
+    def arcs_separable(self) -> bool:
+        """The RK4 arc's SOE increment and cost are structurally independent of the SOE."""
+        f = self._f.functions()["rk4_increment"]
+        z = ca.SX.sym("z")
+        args = [z] + [ca.SX.sym(f"a{i}", f.size_in(i)) for i in range(1, f.n_in())]
+        inc, cost, _ = f(*args)
+        return not (ca.depends_on(inc, z) or ca.depends_on(cost, z))
+
+    @functools.cached_property
+    def arcs_tabulable(self) -> bool:
+        """The arc's SOE increment depends on the state and the power only (not on the step's
+        request, time or exogenous signals), the cost not on the state, and the step is uniform:
+        one table of increments over (SOE x power) then serves every step."""
+        h = self._f.problem.h_s
+        if not np.allclose(h, h[0], rtol=1e-12, atol=0):
+            return False
+        f = self._f.functions()["arc_increment"]
+        args = [ca.SX.sym(f"a{i}", f.size_in(i)) for i in range(f.n_in())]
+        inc, cost, _ = f(*args)
+        others = ca.vertcat(args[2], args[3], args[5])
+        return not (ca.depends_on(inc, others) or ca.depends_on(cost, args[0]))
+
+    @functools.cached_property
+    def limits_bind_at_step_ends(self) -> bool:
+        """The storage's charge limit ``P_min(zeta)`` does not rise and its discharge limit
+        ``P_max(zeta)`` does not fall over the SOE range (on 1001 points): a charge (zeta rising)
+        then meets its tightest limit at the step's start, a discharge at its end."""
+        p = self._f.problem
+        samples = 1001
+        z = np.linspace(p.zeta_min, p.zeta_max, samples)
+        lo, hi = (np.asarray(v).ravel() for v in self._f.mapped("power_bounds", samples)(row(z)))
+        # the argument also needs a charge limit <= 0 <= the discharge limit (a positive power
+        # discharges, so zeta falls over the step) and finite limits
+        if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi)) and np.all(lo <= 0) and np.all(hi >= 0)):
+            return False
+        tol = 1e-9 * max(1.0, float(np.max(np.abs(hi))), float(np.max(np.abs(lo))))
+        return bool(np.all(np.diff(lo) <= tol) and np.all(np.diff(hi) >= -tol))
+
+
+class Problem:
+    """A state-constrained optimal control problem on one drive cycle.
+
+    Parameters
+    ----------
+    model : SeriesHybrid
+    cycle : hevoc.cycles.Cycle
+    formulation : Formulation
+    zeta_min, zeta_max : float
+        SOE bounds, ``0 <= zeta_min < zeta_max <= 1``.
+    zeta_initial : float
+        Initial SOE, within the bounds.
+    cap_power : bool
+        Cap power requests the powertrain cannot meet (and report the unmet energy)
+        instead of raising.
+    soe_correction_eps : float
+        ``eps_bar`` of the SOE correction (4.62)-(4.64) (assumption: 1.0 unless set).
+    name : str, optional
+        A label for reports.
+
+    Attributes
+    ----------
+    spec : ProblemSpec
+        The arguments above, validated (read through: ``problem.zeta_min`` ...).
+    steps : StepData
+        The per-step data (read through: ``problem.P_bus_W`` ...).
+    model_functions : ProblemFunctions
+        The CasADi Functions and their backends; ``problem.structure`` its checks.
+
+    Examples
+    --------
+    >>> import hevoc
+    >>> p = hevoc.load_problem("ecocar_phev", cycle="udds", mode="cs")
+    >>> p.n_steps, p.zeta_initial, p.zeta_final_target
+    (1369, 0.35, 0.35)
+    >>> p.structure.separable, p.P_bus_W.flags.writeable
+    (True, False)
+    """
+
+    def __init__(
+        self,
+        model: SeriesHybrid,
+        cycle,
+        formulation: Formulation,
+        *,
+        zeta_min: float,
+        zeta_max: float,
+        zeta_initial: float,
+        cap_power: bool = False,
+        soe_correction_eps: float = 1.0,
+        name: str | None = None,
+    ) -> None:
+        t_start = time.perf_counter()
+        self.spec = ProblemSpec(model, cycle, formulation, zeta_min, zeta_max, zeta_initial,
+                                cap_power, soe_correction_eps, name)
+        self.steps = discretise(self.spec)
+        check_reachable(self.spec, self.steps)
+        self.model_functions = ProblemFunctions(self)
+        self.build_s = time.perf_counter() - t_start
+
+    # -- sizes and labels ----------------------------------------------------------------
+    @property
+    def n_steps(self) -> int:
+        return self.cycle.n_steps
+
+    @property
+    def mode(self) -> str:
+        return self.formulation.mode
+
+    @property
+    def structure(self) -> ProblemStructure:
+        return self.model_functions.structure
+
+    @property
+    def zeta_final_target(self) -> float | None:
+        """The imposed final SOE (charge-sustaining), or None if free."""
+        return self.zeta_initial if self.formulation.final_soe == "fixed" else None
+
+    def exogenous(self) -> np.ndarray:
+        """Exogenous signals per step, shape (len(EXOGENOUS), n_steps)."""
+        return self.steps.exogenous()
+
+    def soe_correction_g(self, zeta_final):
+        """SOE correction (4.62)-(4.64) of this problem (:func:`soe_correction_g`)."""
+        return soe_correction_g(self.model, self.zeta_initial, zeta_final, self.soe_correction_eps)
+
+    # -- the model Functions (owned by model_functions) ----------------------------------
+    def functions(self) -> dict[str, ca.Function]:
+        """:meth:`ProblemFunctions.functions`."""
+        return self.model_functions.functions()
+
+    def rk4_increment(self, substeps: int) -> ca.Function:
+        """:meth:`ProblemFunctions.rk4_increment`."""
+        return self.model_functions.rk4_increment(substeps)
+
+    def mapped(self, name: str, n: int | None = None) -> ca.Function:
+        """:meth:`ProblemFunctions.mapped`."""
+        return self.model_functions.mapped(name, n)
+
+    def numpy(self, name: str):
+        """:meth:`ProblemFunctions.numpy`."""
+        return self.model_functions.numpy(name)
 
     def brake_W(self, P_ress_W, steps=None):
         """Total friction-brake power for storage powers ``P_ress_W`` at ``steps`` (default: all):
@@ -324,18 +575,6 @@ class Problem:
         bus = self.P_bus_W[steps]
         need = np.maximum(0.0, self.model.genset.power_min_W + np.asarray(P_ress_W, dtype=float) - bus)
         return self.P_brake_fixed_W[steps] + np.minimum(need, self.brake_max_W[steps])
-
-    def numpy(self, name: str):
-        """``functions()[name]`` as a numpy function (:func:`hevoc.numeric.numpy_function`), cached.
-
-        Inputs are arrays over points (a multi-row input such as ``exo`` as ``(rows, points)``).
-        """
-        cache = self.__dict__.setdefault("_numpy", {})
-        if name not in cache:
-            from .numeric import numpy_function
-
-            cache[name] = numpy_function(self.functions()[name])
-        return cache[name]
 
     def simulate(self, P_ress_W, P_brake_W=None) -> types.SimpleNamespace:
         """Integrate the continuous model (RK4, 4 substeps per step) under a control trajectory.
@@ -366,44 +605,20 @@ class Problem:
             P_bus_W=bus,
         )
 
-    def _check_reachable(self) -> None:
-        """Raise if a fixed final SOE lies outside what the extreme policies can reach."""
-        if self.formulation.final_soe != "fixed":
-            return
-        f = self.model.functions()
-        gmax = ca.SX.sym("gmax")
-        bus = ca.SX.sym("bus")
-        top = ca.SX.sym("top")  # the highest storage power of the step (friction brakes included)
-        h = ca.SX.sym("h")
-        # explicit Euler on [genset at full power, all-electric]; without the SOE bounds this
-        # over-estimates the reachable range, so a target outside it is surely unreachable
-        zz = ca.SX.sym("zz", 2)
-        lo_c, _ = f["power_bounds"](zz[0])
-        _, hi_d = f["power_bounds"](zz[1])
-        # clipped to the SOE bounds: a trajectory cannot leave them, and the model (e.g. a V_oc
-        # table) is only defined inside
-        nxt = ca.fmin(self.zeta_max, ca.fmax(self.zeta_min, ca.vertcat(
-            zz[0] + h * f["soe_rate"](zz[0], ca.fmax(bus - gmax, lo_c)),
-            zz[1] + h * f["soe_rate"](zz[1], ca.fmin(top, hi_d)),
-        )))
-        run = ca.Function("extreme", [zz, bus, top, h, gmax], [nxt]).mapaccum("extremes", self.n_steps)
-        out = np.asarray(run(ca.DM([self.zeta_initial] * 2), row(self.P_bus_W), row(self.P_hi_W), row(self.h_s),
-                             row(self.P_gen_max_W)))
-        z_hi, z_lo = float(out[0, -1]), float(out[1, -1])
-        target = self.zeta_initial
-        if not (np.isfinite(z_hi) and np.isfinite(z_lo)):
-            return  # the model is undefined on an extreme policy: leave the verdict to the method
-        if not z_lo - 1e-9 <= target <= z_hi + 1e-9:
-            raise InfeasibleProblemError(
-                f"charge-sustaining target zeta(tf) = {target} is out of reach on cycle "
-                f"'{self.cycle.name}': from zeta0 = {target} the powertrain can end anywhere in "
-                f"[{z_lo:.4f}, {z_hi:.4f}] at best (genset at full power throughout gives the upper "
-                "end, all-electric with the brakes taking the regeneration the lower); change the SOE "
-                "target or the genset limits"
-            )
-
     def __repr__(self) -> str:
         return (
             f"Problem({self.name!r}, {self.n_steps} steps, mode={self.mode!r}, "
             f"zeta in [{self.zeta_min}, {self.zeta_max}], zeta0={self.zeta_initial})"
         )
+
+
+def _read_through(part: str, name: str) -> property:
+    return property(lambda self: getattr(getattr(self, part), name),
+                    doc=f"``{part}.{name}`` (read-only)")
+
+
+for _f in dataclasses.fields(ProblemSpec):
+    setattr(Problem, _f.name, _read_through("spec", _f.name))
+for _f in dataclasses.fields(StepData):
+    setattr(Problem, _f.name, _read_through("steps", _f.name))
+del _f

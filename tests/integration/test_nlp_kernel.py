@@ -14,6 +14,7 @@ import pytest
 
 import hevoc
 import hevoc._nlp_kernel as nk
+from hevoc.guess import constant_power_guess
 from hevoc import collocation as col
 from hevoc import cycles
 from hevoc._ccompile import compile_functions
@@ -29,7 +30,7 @@ def ecocar():
 
 def built(p, transcription, compile_kernels=False, intervals_per_step=1):
     tr = col._Transcription(p, transcription, 3, intervals_per_step, 1)
-    u, z = col._initial_guess(p)
+    u, z = constant_power_guess(p)
     scale = col._objective_scale(p, u)
     tr.n_defects = tr.S
     nlp, opts, how, n_path, _ = nk.nodal_nlp(tr, tr._interval_function(), scale, compile_kernels)
@@ -121,14 +122,14 @@ def test_kernel_and_graph_transcriptions_solve_alike(name):
 
 
 def test_limits_bind_at_step_ends_only_when_monotone(tmp_path):
-    assert col._limits_bind_at_step_ends(truck(50))
+    assert truck(50).structure.limits_bind_at_step_ends
     # a terminal-voltage ceiling makes charging a full pack harder than a half-full one: the charge
     # limit rises with zeta, so the four-row form (both ends of the step) is kept
     text = (Path(__file__).parents[2] / "problems" / "refuse_truck.toml").read_text()
     text = text.replace("[ultracapacitor]", "[ultracapacitor]\nterminal_voltage_max_V = 510.0", 1)
     (tmp_path / "capped.toml").write_text(text)
     capped = hevoc.load_problem(tmp_path / "capped.toml", cycle=cycles.load("route1").head(50), mode="free")
-    assert not col._limits_bind_at_step_ends(capped)
+    assert not capped.structure.limits_bind_at_step_ends
     tr, nlp, _, _, n_path, _ = built(capped, "rk4")
     assert not tr.ends_bind and n_path == 4 * tr.S
 
