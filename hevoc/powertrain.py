@@ -78,6 +78,22 @@ class SeriesHybrid:
             object.__setattr__(self, "_functions", cache)
         return cache
 
+    def friction_brake_W(self, P_ress_W, P_req_W, P_regen_W):
+        """The friction-brake power of a storage power: the least that keeps the genset at or above
+        its minimum (4.55 with the brakes: ``P_gen = P_req + P_brake - P_ress >= P_gen_min``),
+        within the regenerative power the brakes may take (more never pays with a fuel cost).
+
+        The rule the grid methods use for the brake decision; CasADi or numpy arguments.
+
+        Examples
+        --------
+        >>> import hevoc
+        >>> m = hevoc.load_problem("ecocar_phev", cycle="udds", mode="cs").model
+        >>> float(m.friction_brake_W(-20e3, -25e3, 30e3)), float(m.friction_brake_W(-30e3, -25e3, 30e3))
+        (5000.0, 0.0)
+        """
+        return ca.fmin(P_regen_W, ca.fmax(0.0, self.genset.power_min_W + P_ress_W - P_req_W))
+
     def bounds_depend_on_soe(self) -> bool:
         """True if the storage power limits vary with the SOE."""
         f = self.functions()["power_bounds"]

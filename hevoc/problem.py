@@ -150,6 +150,8 @@ class StepData:
     soe_dependent_bounds: bool
     P_brake_fixed_W: np.ndarray
     brake_max_W: np.ndarray
+    #: the regenerative power the friction brakes may take in all (fixed part + decision)
+    P_regen_W: np.ndarray
     brake_steps: np.ndarray
     P_bus_W: np.ndarray
     motor_brake_energy_J: float
@@ -231,6 +233,7 @@ def discretise(spec: ProblemSpec) -> StepData:
         accel_mps2=_frozen(road.accel_mps2), P_pto_W=_frozen(P_pto), P_acc_W=_frozen(P_acc),
         P_req_W=_frozen(P_req), unmet_energy_J=float(np.sum(unmet * h_s)), P_gen_max_W=_frozen(gmax),
         soe_dependent_bounds=soe_dependent, P_brake_fixed_W=_frozen(brake_fixed), brake_max_W=_frozen(brake_max),
+        P_regen_W=_frozen(brake_fixed + brake_max),
         brake_steps=brake_steps, P_bus_W=_frozen(bus),
         motor_brake_energy_J=float(np.sum(road.P_em_brake_W * h_s)),
         P_lo_W=_frozen(P_lo), P_hi_W=_frozen(P_hi), P_hi_nobrake_W=_frozen(P_hi_nobrake),
@@ -292,7 +295,8 @@ class ProblemFunctions:
         ``ode(zeta, P_ress, P_bus, t, exo) -> [zeta_dot, cost_rate, fuel_rate]``,
         ``terminal(zeta_f) -> cost``, ``hamiltonian_x(zeta, P, P_bus, t, exo, lam) -> dH/dzeta``,
         ``simulate``: RK4 over every step (``mapaccum``); ``rk4_step`` / ``rk4_increment`` one
-        step of it; ``arc_increment``: the increments of one step, exact in one evaluation when
+        step of it; ``brake(P_ress, P_req, P_regen)``: the friction-brake rule
+        (:meth:`SeriesHybrid.friction_brake_W`); ``arc_increment``: the increments of one step, exact in one evaluation when
         the rates depend on neither zeta nor t (else the RK4 increment); and the model Functions.
         """
         if self._functions is not None:
@@ -336,8 +340,11 @@ class ProblemFunctions:
             exact = ca.Function("arc_increment", [z, p, bus, t, h, exo], [h * fdot, h * cost, h * fuel])
         else:
             exact = ca.Function("arc_increment", [z, p, bus, t, h, exo], [inc, ck, fk])
+        P_req, regen = ca.SX.sym("P_req_W"), ca.SX.sym("P_regen_W")
+        brake = ca.Function("brake", [p, P_req, regen], [problem.model.friction_brake_W(p, P_req, regen)])
         self._functions = dict(
             base,
+            brake=brake,
             soe_rate_du=ca.Function("soe_rate_du", [z, p], [ca.gradient(fdot, p)]),
             ode=ode,
             terminal=terminal,
@@ -569,12 +576,14 @@ class Problem:
 
     def brake_W(self, P_ress_W, steps=None):
         """Total friction-brake power for storage powers ``P_ress_W`` at ``steps`` (default: all):
-        the fixed part plus the least extra braking that keeps the genset at or above its minimum
-        power (4.55 with the brakes). Arrays broadcast; this is the one place the rule is written."""
+        :meth:`SeriesHybrid.friction_brake_W` (the least braking that keeps the genset at or above
+        its minimum power) within the step's regenerative power, evaluated from its CasADi
+        expression (``functions()["brake"]``). At an admissible power it includes the fixed part
+        ``P_brake_fixed_W``. Arrays broadcast."""
         steps = slice(None) if steps is None else steps
-        bus = self.P_bus_W[steps]
-        need = np.maximum(0.0, self.model.genset.power_min_W + np.asarray(P_ress_W, dtype=float) - bus)
-        return self.P_brake_fixed_W[steps] + np.minimum(need, self.brake_max_W[steps])
+        d = self.steps
+        (out,) = self.model_functions.numpy("brake")(P_ress_W, d.P_req_W[steps], d.P_regen_W[steps])
+        return out[()] if out.ndim == 0 else out
 
     def simulate(self, P_ress_W, P_brake_W=None) -> types.SimpleNamespace:
         """Integrate the continuous model (RK4, 4 substeps per step) under a control trajectory.

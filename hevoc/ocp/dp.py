@@ -465,6 +465,8 @@ class _Grid:
                                              np.where(hull[1][i] < reach[1][i], hull[1][i], np.nan)])
                                    for i in range(len(names))] + [np.zeros((0, N + 1))] * (2 - len(names))
         self.A, self.uniform = [], []
+        #: per state, the time nodes whose axis was widened beyond the reachable set (see _axes)
+        self.widened = np.zeros((2, N + 1), dtype=bool)
         for i, name in enumerate(names):
             if counts[i] is None:
                 nodes = np.asarray(spec[name], dtype=float)
@@ -500,7 +502,9 @@ class _Grid:
         # only rise: nodes below it would be unreachable and bias the co-state at t0)
         span = ocp.x_hi[i] - ocp.x_lo[i]
         wmin = 1e-3 * np.where(np.isfinite(span), span, max(1.0, abs(ocp.x0[i])))
-        for k in np.flatnonzero(hi - lo < wmin):
+        narrow = np.flatnonzero(hi - lo < wmin)
+        self.widened[i, narrow] = True
+        for k in narrow:
             nk = min(k + 1, lo.size - 1)
             room_lo = max(ocp.x_lo[i, k], min(lo[k], lo[nk]) if nk != k else ocp.x_lo[i, k])
             room_hi = min(ocp.x_hi[i, k], max(hi[k], hi[nk]) if nk != k else ocp.x_hi[i, k])
@@ -1010,7 +1014,8 @@ def _unresolved_near_edges(ocp, grid: _Grid, path: _Path) -> np.ndarray:
     """``(N + 1,)`` True where no co-state is resolved: within a tenth of a state's span of a grid
     edge the feasible set sets (the cost-to-go bends towards it, e.g. over the closing stretch
     before a fixed target; the continuous problem's co-state need not), within two cells of a
-    state bound, and, before a fixed final state, over the stretch where the gridded controls
+    state bound, where an axis is widened beyond a reachable set narrower than a thousandth of the
+    bounds (the first nodes from ``x0``), and, before a fixed final state, over the stretch where the gridded controls
     stay on a bound to the end (a kink along the path)."""
     N, nx = ocp.n_steps, ocp.functions.nx
     span = _state_span(ocp)
@@ -1024,6 +1029,10 @@ def _unresolved_near_edges(ocp, grid: _Grid, path: _Path) -> np.ndarray:
             # within two cells of a state bound: the stencil reads the bound's nodes
             cell = np.min(np.diff(grid.A[i], axis=1), axis=1)
             out |= (np.abs(x - grid.lo[i]) < 2 * cell) | (np.abs(grid.hi[i] - x) < 2 * cell)
+        # an axis widened beyond a reachable set narrower than a thousandth of the bounds (the
+        # first nodes from x0): its lower or upper nodes cannot reach the next node's axis, and
+        # the penalty those carry bends the cost-to-go through the interpolation
+        out |= grid.widened[i]
     if ocp.fixed_final.any() and path.S.size:
         on_bound = np.all(np.minimum(path.S, 1.0 - path.S) <= 1e-3, axis=0)
         on_bound[-1] = True

@@ -102,7 +102,7 @@ def series_hybrid_model(powertrain, thermal: PackThermal | None = None, *, runni
     P = m.control("P_ress_W", unit="W", lower=ca.fmax(p_min, w["P_req_W"] - w["P_gen_max_W"]),
                   upper=ca.fmin(p_max, w["P_req_W"] + w["P_regen_W"] - gmin))
     B = m.control("P_brake_W", unit="W", lower=0.0, upper=w["P_regen_W"],
-                  rule=ca.fmin(w["P_regen_W"], ca.fmax(0.0, gmin + P - w["P_req_W"])))
+                  rule=powertrain.friction_brake_W(P, w["P_req_W"], w["P_regen_W"]))
     bus = w["P_req_W"] + B
     P_gen = bus - P
     mech = w["P_pto_W"] + w["P_acc_W"]
@@ -151,7 +151,7 @@ def from_problem(problem) -> OCP:
                                 name=problem.name.split(":")[0], cost_unit=form.cost_unit)
     signals = {
         "P_req_W": problem.P_req_W,
-        "P_regen_W": problem.P_brake_fixed_W + problem.brake_max_W,
+        "P_regen_W": problem.P_regen_W,
         "P_gen_max_W": problem.P_gen_max_W,
         "speed_mps": problem.speed_mps,
         "accel_mps2": problem.accel_mps2,
