@@ -278,8 +278,8 @@ def check_reachable(spec: ProblemSpec, steps: StepData) -> None:
 
 
 class ProblemFunctions:
-    """The CasADi Functions of one problem, their numeric backends (mapped CasADi, numpy) and the
-    structure checks (:class:`ProblemStructure`), each built once on first use."""
+    """The CasADi Functions of one problem, their numeric backends (mapped CasADi, numpy, numba
+    scalar code; the collocation compiles its NLP kernels to C from them) and the structure checks (:class:`ProblemStructure`), each built once on first use."""
 
     def __init__(self, problem: "Problem") -> None:
         self.problem = problem
@@ -296,7 +296,8 @@ class ProblemFunctions:
         ``terminal(zeta_f) -> cost``, ``hamiltonian_x(zeta, P, P_bus, t, exo, lam) -> dH/dzeta``,
         ``simulate``: RK4 over every step (``mapaccum``); ``rk4_step`` / ``rk4_increment`` one
         step of it; ``brake(P_ress, P_req, P_regen)``: the friction-brake rule
-        (:meth:`SeriesHybrid.friction_brake_W`); ``arc_increment``: the increments of one step, exact in one evaluation when
+        (:meth:`SeriesHybrid.friction_brake_W`); ``power_bounds_dzeta``: the storage limits
+        slopes; ``arc_increment``: the increments of one step, exact in one evaluation when
         the rates depend on neither zeta nor t (else the RK4 increment); and the model Functions.
         """
         if self._functions is not None:
@@ -342,9 +343,12 @@ class ProblemFunctions:
             exact = ca.Function("arc_increment", [z, p, bus, t, h, exo], [inc, ck, fk])
         P_req, regen = ca.SX.sym("P_req_W"), ca.SX.sym("P_regen_W")
         brake = ca.Function("brake", [p, P_req, regen], [problem.model.friction_brake_W(p, P_req, regen)])
+        lo, hi = base["power_bounds"](z)
+        dbounds = ca.Function("power_bounds_dzeta", [z], [ca.gradient(lo, z), ca.gradient(hi, z)])
         self._functions = dict(
             base,
             brake=brake,
+            power_bounds_dzeta=dbounds,
             soe_rate_du=ca.Function("soe_rate_du", [z, p], [ca.gradient(fdot, p)]),
             ode=ode,
             terminal=terminal,
@@ -395,6 +399,13 @@ class ProblemFunctions:
             cache[name] = numpy_function(self.functions()[name])
         return cache[name]
 
+
+    def scalar(self, name: str):
+        """``functions()[name]`` compiled by numba as a scalar function (:func:`hevoc.numeric.compiled_scalar`),
+        for the compiled loops of DP, PMP and the ECMS family; cached in the process by the model."""
+        from .numeric import compiled_scalar
+
+        return compiled_scalar(self.functions()[name])
 
 
 class ProblemStructure:
