@@ -28,6 +28,7 @@ import casadi as ca
 import numpy as np
 import pandas as pd
 
+from . import _atomic
 from .problem import row
 
 __all__ = ["costate_report", "CostateReport"]
@@ -83,9 +84,11 @@ class CostateReport:
             "costate_checks": folder / "costate_checks.csv",
             "costate_report": folder / "costate_report.md",
         }
-        self.table.to_csv(paths["costate_table"], index=False, float_format="%.10g")
-        self.checks.to_csv(paths["costate_checks"], index=False)
-        paths["costate_report"].write_text(self.to_markdown())
+        with _atomic.write_file(paths["costate_table"], "w", newline="") as fh:
+            self.table.to_csv(fh, index=False, float_format="%.10g")
+        with _atomic.write_file(paths["costate_checks"], "w", newline="") as fh:
+            self.checks.to_csv(fh, index=False)
+        _atomic.write_text(paths["costate_report"], self.to_markdown())
         return paths
 
 

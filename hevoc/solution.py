@@ -125,10 +125,14 @@ class Solution:
         return json.dumps(self.summary(), allow_nan=False)
 
     def to_csv(self, path) -> pathlib.Path:
-        """Write the table to ``path`` (CSV); returns the path."""
+        """Write the table to ``path`` (CSV) atomically (a temporary file beside it, flushed, then
+        renamed: a reader never sees a partial table); returns the path."""
+        from . import _atomic
+
         path = pathlib.Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
-        self.table.to_csv(path, index=False, float_format="%.10g")
+        with _atomic.write_file(path, "w", newline="") as fh:
+            self.table.to_csv(fh, index=False, float_format="%.10g")
         return path
 
     def plot(self, axes=None, label: str | None = None, **kwargs):
