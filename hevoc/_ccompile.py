@@ -10,6 +10,15 @@ writable by others, is not loaded; one that fails to load is deleted. Nothing is
 distinct model leaves one small library (tens of kB) there. The loaded Functions carry the
 first derivatives given by ``with_jacobian`` only.
 
+The cache heals itself. A library is compiled in a temporary build folder of the cache (locked
+while the compiler runs), ``fsync``-ed and renamed into place, so no process ever loads a file
+another one is still writing; then its size and SHA-256 are written atomically beside it
+(``<library>.sha256``). Before loading, the library is checked against that record: a truncated
+or altered library, a missing or damaged record (a library from an older hevoc, or one whose
+record another process has not yet written) all lead to a rebuild instead of a crash. Build
+folders older than :data:`STALE_BUILD_S` whose lock no process holds (a killed compile) are
+removed before each build.
+
 The compiled Functions evaluate the same expression graphs as the originals (CasADi generates
 the code from them; nothing is re-derived). Without a C compiler, or if compiling fails, the
 originals are returned with the reason, and callers use CasADi's virtual machine instead.
@@ -38,9 +47,20 @@ from pathlib import Path
 
 import casadi as ca
 
+from . import _atomic
+
+try:
+    import fcntl
+except ImportError:  # not POSIX: build folders are not locked (the age alone says they are stale)
+    fcntl = None
+
 __all__ = ["compile_functions", "cache_dir", "library_path"]
 
 _FLAGS = ("-O2", "-shared", "-fPIC")
+#: build folders in the cache are named so; one older than STALE_BUILD_S s and not locked is removed
+_BUILD_PREFIX = ".build-"
+_LOCK = ".lock"
+STALE_BUILD_S = 3600.0
 _LOADED: dict[str, list] = {}
 _FAILED: dict[str, str] = {}
 
@@ -99,32 +119,107 @@ def compile_functions(functions, tag: str = "hevoc", with_jacobian=()):
     lib = library_path(key, tag)
     if lib.exists() and not _owned(lib):
         return functions, _fail(key, f"virtual machine: {lib} is not this user's (not loaded)")
-    if not lib.exists():
+    if not _verified(lib):
         try:
             folder.mkdir(mode=0o700, parents=True, exist_ok=True)
-            with tempfile.TemporaryDirectory(dir=folder) as tmp:
-                src = Path(tmp, "k.c")
-                src.write_text(code)
-                out = Path(tmp, "k.so")
-                run = subprocess.run([cc, *_FLAGS, str(src), "-o", str(out), "-lm"],
-                                     capture_output=True, text=True, timeout=600)
-                if run.returncode != 0:
-                    return functions, _fail(key, f"virtual machine: {Path(cc).name} failed "
-                                                 f"({run.stderr.strip()[:200]})")
-                os.replace(out, lib)  # atomic: concurrent processes never load a partial file
+            _clean_stale_builds(folder)
+            reason = _build(code, cc, lib)
         except (OSError, subprocess.SubprocessError) as exc:
             return functions, _fail(key, f"virtual machine: compiling failed ({exc})")
+        if reason:
+            return functions, _fail(key, reason)
     try:
         loaded = [ca.external(f.name(), str(lib)) for f in functions]
     except RuntimeError as exc:
-        # a damaged or foreign library: drop it (the next process compiles it again)
-        try:
-            lib.unlink()
-        except OSError:
-            pass
+        # a verified library CasADi cannot load (a foreign one): drop it (the next process compiles it again)
+        _drop(lib)
         return functions, _fail(key, f"virtual machine: loading {lib.name} failed ({str(exc).strip()[:200]})")
     _LOADED[key] = loaded
     return loaded, "compiled"
+
+
+def _build(code: str, cc: str, lib: Path) -> str | None:
+    """Compile ``code`` into ``lib`` (in a locked temporary folder of the cache, then renamed into
+    place, then its sidecar); returns the reason of a failure, None on success."""
+    build = Path(tempfile.mkdtemp(prefix=_BUILD_PREFIX, dir=lib.parent))
+    try:
+        with open(build / _LOCK, "w") as lock:
+            if fcntl is not None:
+                fcntl.flock(lock, fcntl.LOCK_EX)  # held while compiling: the folder is in use
+            src = build / "k.c"
+            src.write_text(code)
+            out = build / "k.so"
+            run = subprocess.run([cc, *_FLAGS, str(src), "-o", str(out), "-lm"],
+                                 capture_output=True, text=True, timeout=600)
+            if run.returncode != 0:
+                return f"virtual machine: {Path(cc).name} failed ({run.stderr.strip()[:200]})"
+            with open(out, "rb") as fh:
+                os.fsync(fh.fileno())
+            size, digest = _atomic.file_digest(out)
+            os.replace(out, lib)  # atomic: no process ever sees a partial library under this name
+            _atomic.fsync_folder(lib.parent)
+            # the sidecar last: a library without a matching one is never loaded
+            _atomic.write_text(_sidecar(lib), f"{size} {digest}\n")
+    finally:
+        shutil.rmtree(build, ignore_errors=True)
+    return None
+
+
+def _sidecar(lib: Path) -> Path:
+    """The file beside ``lib`` recording its size and SHA-256 (``"<bytes> <hex digest>"``)."""
+    return lib.with_name(lib.name + ".sha256")
+
+
+def _verified(lib: Path) -> bool:
+    """True if ``lib`` exists and matches the size and SHA-256 of its sidecar. A library without a
+    sidecar (being written by another process, or from an older hevoc) or with a damaged one is
+    not verified, and is rebuilt."""
+    try:
+        recorded = _sidecar(lib).read_bytes().split()
+        size, digest = int(recorded[0]), recorded[1].decode("ascii")
+    except (OSError, ValueError, IndexError, UnicodeDecodeError):
+        return False
+    try:
+        if lib.stat().st_size != size:
+            return False
+        return _atomic.file_digest(lib) == (size, digest)
+    except OSError:
+        return False
+
+
+def _drop(lib: Path) -> None:
+    for p in (_sidecar(lib), lib):
+        try:
+            p.unlink()
+        except OSError:
+            pass
+
+
+def _locked(folder: Path) -> bool:
+    """True if a process holds the lock of the build folder ``folder`` (it is compiling)."""
+    if fcntl is None:
+        return False
+    try:
+        with open(folder / _LOCK, "a") as fh:
+            try:
+                fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except OSError:
+                return True
+            fcntl.flock(fh, fcntl.LOCK_UN)
+            return False
+    except OSError:
+        return False
+
+
+def _clean_stale_builds(folder: Path) -> list[Path]:
+    """Remove the build folders older than :data:`STALE_BUILD_S` whose lock no process holds (left by
+    a killed compile) and stray temporary files of the atomic writes; returns what was removed."""
+    removed = _atomic.clean_stale(folder, _BUILD_PREFIX + "*", STALE_BUILD_S, locked=_locked)
+    removed += _atomic.clean_stale(folder, ".*.tmp", STALE_BUILD_S)
+    # the build folders of earlier hevoc versions (tempfile's "tmp*", holding k.c / k.so only)
+    removed += _atomic.clean_stale(folder, "tmp*", STALE_BUILD_S, locked=lambda p: not p.is_dir() or any(
+        q.name not in ("k.c", "k.so") for q in p.iterdir()))
+    return removed
 
 
 def _source(functions, cc, with_jacobian=()):

@@ -146,7 +146,7 @@ def test_warm_start_from_a_problem_with_other_path_rows():
         assert b.fuel_corrected_g == pytest.approx(hevoc.solve(q).fuel_corrected_g, rel=1e-8)
 
 
-def test_a_damaged_cached_library_is_dropped(tmp_path, monkeypatch):
+def test_a_damaged_cached_library_is_rebuilt(tmp_path, monkeypatch):
     import hevoc._ccompile as cc
 
     monkeypatch.setenv("HEVOC_CACHE_DIR", str(tmp_path))
@@ -157,6 +157,6 @@ def test_a_damaged_cached_library_is_dropped(tmp_path, monkeypatch):
         pytest.skip("no C compiler")
     _, key = cc._source([f], compiler)
     lib = cc.library_path(key, "dmg")
-    lib.write_bytes(b"not a library")  # (never loaded in this process before)
+    lib.write_bytes(b"not a library")  # (never loaded in this process before; no size and hash beside it)
     (h,), how = compile_functions([f], "dmg")
-    assert how.startswith("virtual machine: loading") and h is f and not lib.exists()
+    assert how == "compiled" and float(h(2.0)) == 6.0 and cc._verified(lib)  # rebuilt, not loaded as it was
