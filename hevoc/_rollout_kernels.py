@@ -38,7 +38,7 @@ from __future__ import annotations
 
 import math
 
-from numba import njit, prange
+from ._numba_cache import njit, prange
 
 GOLDEN = 0.5 * (5.0**0.5 - 1.0)
 

@@ -257,7 +257,7 @@ _KERNELS: dict = {}
 
 
 def _make_rollout(bounds_g, ham, arc, costate_step, nx, ng, nu, nd, parallel):
-    from numba import njit, prange
+    from .._numba_cache import njit, prange
 
     loop = prange if parallel else range
 

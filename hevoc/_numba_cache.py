@@ -1,0 +1,200 @@
+"""numba's on-disk cache, made to heal: a damaged cache file is removed and the function recompiled.
+
+numba (``numba/core/caching.py``) keeps each ``@njit(cache=True)`` function in an index file
+(``<function>-<line>.pyXY.nbi``: the numba version, then a pickle of the source stamp and the
+overloads) and one data file per signature (``...<n>.nbc``: a pickle of the compiled library),
+loaded by ``FunctionCache.load_overload`` whenever the function is first called with a signature.
+A truncated or altered file there raises (``UnpicklingError``, ``EOFError``, an LLVM error) on every
+later run, or loads machine code that is not what was compiled.
+
+:func:`njit` is ``numba.njit``; with ``cache=True`` the function gets a :class:`HealingCache`
+instead of numba's ``FunctionCache``:
+
+- its files carry a header with the SHA-256 of their content (written as
+  ``<function>-<line>.pyXY.hevoc.nbi`` and ``...hevoc.<n>.nbc``, so numba's own loader never reads
+  them and an older hevoc never reads numba's), checked before unpickling;
+- each file is written to a temporary name in the same folder, flushed, ``fsync``-ed and renamed
+  (:func:`hevoc._atomic.write_file`), so no process reads a file still being written;
+- any failure to load (a damaged file, a pickle of another numba, a library LLVM refuses) removes
+  the function's damaged files (all of them if none is visibly damaged), logs one line on the
+  ``hevoc.cache`` logger, and lets numba compile the function again and save it afresh;
+- a failure to save is logged and ignored (the cache is an optimisation).
+
+A kernel module uses it by one import, ``from ._numba_cache import njit`` (``prange`` is here too).
+
+Examples
+--------
+>>> from hevoc.ocp import _dp_kernels       # its kernels: @njit(cache=True) from this module
+>>> type(_dp_kernels._locate._cache).__name__
+'HealingCache'
+>>> njit(lambda x: 2 * x)(21)                 # without cache=True: numba.njit itself
+42
+"""
+
+from __future__ import annotations
+
+import hashlib
+import io
+import logging
+import os
+import pickle
+
+import numba
+from numba import prange
+from numba.core.caching import FunctionCache, IndexDataCacheFile
+
+from . import _atomic
+
+__all__ = ["njit", "prange", "HealingCache", "CorruptCacheFile"]
+
+_LOG = logging.getLogger("hevoc.cache")
+#: the first bytes of every file a HealingCache writes (then 32 bytes of SHA-256, then the content)
+MAGIC = b"HEVOCNB1"
+
+
+class CorruptCacheFile(Exception):
+    """A cache file whose header or checksum does not match its content."""
+
+
+def _seal(payload: bytes) -> bytes:
+    return MAGIC + hashlib.sha256(payload).digest() + payload
+
+
+def _unseal(raw: bytes, path) -> bytes:
+    head = len(MAGIC) + 32
+    if len(raw) < head or raw[:len(MAGIC)] != MAGIC:
+        raise CorruptCacheFile(f"{path}: no hevoc header (truncated or foreign)")
+    payload = raw[head:]
+    if hashlib.sha256(payload).digest() != raw[len(MAGIC):head]:
+        raise CorruptCacheFile(f"{path}: checksum mismatch ({len(raw)} bytes)")
+    return payload
+
+
+class _CheckedCacheFile(IndexDataCacheFile):
+    """numba's index and data files, each with a checksummed header and written atomically."""
+
+    def __init__(self, cache_path, filename_base, source_stamp):
+        super().__init__(cache_path, filename_base, source_stamp)
+        self._index_name = f"{filename_base}.hevoc.nbi"
+        self._index_path = os.path.join(cache_path, self._index_name)
+        self._data_name_pattern = f"{filename_base}.hevoc.{{number:d}}.nbc"
+        self._data_prefix = f"{filename_base}.hevoc."
+
+    def files(self) -> list[str]:
+        """Paths of this function's index and data files that exist."""
+        try:
+            names = os.listdir(self._cache_path)
+        except OSError:
+            return []
+        return [os.path.join(self._cache_path, n) for n in names
+                if n == self._index_name or (n.startswith(self._data_prefix) and n.endswith(".nbc"))]
+
+    def _open_for_write(self, filepath):
+        return _atomic.write_file(filepath, "wb")
+
+    def _save_index(self, overloads):
+        payload = pickle.dumps(self._version, protocol=-1) + self._dump((self._source_stamp, overloads))
+        with self._open_for_write(self._index_path) as f:
+            f.write(_seal(payload))
+
+    def _load_index(self):
+        try:
+            with open(self._index_path, "rb") as f:
+                raw = f.read()
+        except FileNotFoundError:
+            return {}
+        stream = io.BytesIO(_unseal(raw, self._index_path))
+        if pickle.load(stream) != self._version:
+            return {}  # another numba's: not unpickled further, overwritten on save
+        stamp, overloads = pickle.loads(stream.read())
+        return overloads if stamp == self._source_stamp else {}
+
+    def _save_data(self, name, data):
+        with self._open_for_write(self._data_path(name)) as f:
+            f.write(_seal(self._dump(data)))
+
+    def _load_data(self, name):
+        path = self._data_path(name)
+        with open(path, "rb") as f:
+            raw = f.read()
+        return pickle.loads(_unseal(raw, path))
+
+
+def _damaged(path) -> bool:
+    try:
+        with open(path, "rb") as f:
+            _unseal(f.read(), path)
+    except FileNotFoundError:
+        return False
+    except (OSError, CorruptCacheFile):
+        return True
+    return False
+
+
+class HealingCache(FunctionCache):
+    """numba's per-function disk cache that recovers from damaged files (see the module notes)."""
+
+    def __init__(self, py_func):
+        super().__init__(py_func)
+        self._cache_file = _CheckedCacheFile(self._cache_path, self._impl.filename_base,
+                                             self._impl.locator.get_source_stamp())
+
+    def load_overload(self, sig, target_context):
+        """numba's load; on any failure the damaged files are removed and None returned (numba
+        then compiles the function and saves it again)."""
+        try:
+            return super().load_overload(sig, target_context)
+        except Exception as exc:  # noqa: BLE001 - whatever a damaged file raises, the remedy is the same
+            self._heal(exc)
+            return None
+
+    def save_overload(self, sig, data):
+        """numba's save; a failure is logged, not raised (the function is compiled either way)."""
+        try:
+            super().save_overload(sig, data)
+        except Exception as exc:  # noqa: BLE001
+            _LOG.warning("hevoc: numba cache of %s not saved (%s: %s)", self._py_func.__qualname__,
+                         type(exc).__name__, str(exc)[:200])
+
+    def _heal(self, exc: Exception) -> list[str]:
+        files = self._cache_file.files()
+        bad = [p for p in files if _damaged(p)] or files
+        removed = []
+        for p in bad:
+            try:
+                os.unlink(p)
+                removed.append(p)
+            except OSError:
+                pass
+        _LOG.warning("hevoc: numba cache of %s could not be loaded (%s: %s); removed %d file(s), recompiling",
+                     self._py_func.__qualname__, type(exc).__name__, str(exc).splitlines()[0][:160] if str(exc) else "",
+                     len(removed))
+        return removed
+
+
+def njit(*args, **kwargs):
+    """``numba.njit``; with ``cache=True`` the function's disk cache is a :class:`HealingCache`.
+
+    Takes what ``numba.njit`` takes (bare ``@njit``, ``@njit(**options)``, ``@njit(signature,
+    **options)``: a signature is compiled at once, after the cache is in place).
+    """
+    if not kwargs.get("cache"):
+        return numba.njit(*args, **kwargs)
+    options = dict(kwargs, cache=False)
+    sigs = None
+    if args and not (len(args) == 1 and callable(args[0]) and not isinstance(args[0], str)):
+        sigs = args[0] if isinstance(args[0], (list, tuple)) else [args[0]]
+        args = args[1:]
+
+    def decorate(func):
+        disp = numba.njit(**options)(func)
+        disp._cache = HealingCache(disp.py_func)  # what Dispatcher.enable_caching does with FunctionCache
+        for sig in sigs or ():
+            disp.compile(sig)
+        if sigs:
+            disp.disable_compile()
+        return disp
+
+    if args:
+        return decorate(args[0])
+    return decorate

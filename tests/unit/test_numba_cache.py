@@ -1,0 +1,146 @@
+"""numba's disk cache heals (hevoc._numba_cache): a truncated or altered index or data file, or
+one numba wrote in its own format, is removed and the function recompiled, with the same numbers.
+
+The in-process cases use a small kernel module written into a temporary folder (numba caches it
+in that folder's ``__pycache__``), imported afresh for each "run"; the end-to-end case runs one
+of hevoc's kernels (hevoc.ocp._dp_kernels) in fresh processes with ``NUMBA_CACHE_DIR``."""
+
+import importlib.util
+import itertools
+import logging
+import os
+import pickle
+import subprocess
+import sys
+import textwrap
+
+import pytest
+
+from hevoc import _numba_cache
+
+KERNEL = textwrap.dedent("""
+    import math
+    from hevoc._numba_cache import njit
+
+    @njit(cache=True)
+    def kernel(n, x):
+        total = 0.0
+        for i in range(n):
+            total += math.sin(x * i) / (1.0 + i)
+        return total
+""")
+_count = itertools.count()
+
+
+def _run(folder):
+    """Import the kernel module of ``folder`` as a new module and call it: (value, cache hits)."""
+    spec = importlib.util.spec_from_file_location(f"_hevoc_test_kernel_{next(_count)}", folder / "kern.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    value = mod.kernel(1000, 0.37)
+    return value, sum(mod.kernel.stats.cache_hits.values()), mod.kernel
+
+
+def _files(folder):
+    cache = folder / "__pycache__"
+    return (sorted(cache.glob("kern.kernel-*.hevoc.nbi")), sorted(cache.glob("kern.kernel-*.hevoc.*.nbc")))
+
+
+@pytest.fixture
+def kernel_folder(tmp_path):
+    (tmp_path / "kern.py").write_text(KERNEL)
+    value, hits, disp = _run(tmp_path)
+    assert hits == 0 and type(disp._cache).__name__ == "HealingCache"
+    index, data = _files(tmp_path)
+    assert len(index) == 1 and len(data) == 1
+    value2, hits2, _ = _run(tmp_path)
+    assert hits2 == 1 and value2 == value  # loaded from the cache
+    return tmp_path, value
+
+
+def _truncate(path, size=None):
+    with open(path, "r+b") as fh:
+        fh.truncate(path.stat().st_size // 2 if size is None else size)
+
+
+def _flip(path, at):
+    data = bytearray(path.read_bytes())
+    data[at] ^= 0x5A
+    path.write_bytes(bytes(data))
+
+
+@pytest.mark.parametrize("damage", ["truncated_data", "flipped_data", "truncated_index", "flipped_index",
+                                    "empty_index", "numba_format_data", "foreign_pickle_data"])
+def test_a_damaged_cache_file_is_removed_and_recompiled(kernel_folder, damage, caplog):
+    folder, value = kernel_folder
+    (index,), (data,) = _files(folder)
+    if damage == "truncated_data":
+        _truncate(data)
+    elif damage == "flipped_data":
+        _flip(data, data.stat().st_size // 2)
+    elif damage == "truncated_index":
+        _truncate(index)
+    elif damage == "flipped_index":
+        _flip(index, index.stat().st_size - 5)
+    elif damage == "empty_index":
+        _truncate(index, 0)
+    elif damage == "numba_format_data":  # a plain numba pickle, no header (e.g. from another tool)
+        data.write_bytes(pickle.dumps(("not", "a", "library")))
+    else:  # a valid header over a pickle that is not a compiled library: the rebuild fails
+        data.write_bytes(_numba_cache._seal(pickle.dumps(("not", "a", "library"))))
+    with caplog.at_level(logging.WARNING, logger="hevoc.cache"):
+        again, hits, _ = _run(folder)
+    assert again == value and hits == 0  # recompiled, the same number
+    assert any("could not be loaded" in r.getMessage() and "recompiling" in r.getMessage() for r in caplog.records)
+    third, hits, _ = _run(folder)
+    assert third == value and hits == 1  # and saved afresh: the next run loads it
+
+
+def test_a_cache_that_cannot_be_written_is_not_an_error(kernel_folder, monkeypatch, caplog):
+    folder, value = kernel_folder
+    (index,), (data,) = _files(folder)
+    _truncate(data)
+
+    def refuse(*a, **k):
+        raise PermissionError("read-only cache")
+
+    monkeypatch.setattr(_numba_cache._CheckedCacheFile, "_save_data", refuse)
+    with caplog.at_level(logging.WARNING, logger="hevoc.cache"):
+        again, hits, _ = _run(folder)
+    assert again == value and any("not saved" in r.getMessage() for r in caplog.records)
+
+
+def test_njit_passes_through_without_cache():
+    def f(x):
+        return x + 1
+
+    plain = _numba_cache.njit(f)
+    assert plain(1) == 2 and type(plain._cache).__name__ == "NullCache"
+    with_sig = _numba_cache.njit("float64(float64)", cache=True)(lambda x: 2 * x)
+    assert with_sig(2.0) == 4.0 and type(with_sig._cache).__name__ == "HealingCache"
+
+
+def test_a_truncated_kernel_cache_does_not_break_the_next_dp_run(tmp_path):
+    """End to end, in fresh processes with NUMBA_CACHE_DIR: a kernel of the general DP is cached,
+    its data file truncated; the next run works, says so in one line, and gives the same numbers
+    (before: an UnpicklingError on every run)."""
+    script = textwrap.dedent("""
+        import numpy as np
+        from hevoc.ocp import _dp_kernels as k
+        a = np.linspace(0.0, 1.0, 11)
+        print(k._locate(a, 10.0, 0.37), k._locate(a, 0.0, 0.73), sum(k._locate.stats.cache_hits.values()))
+    """)
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path), PYTHONPATH=os.pathsep.join(sys.path))
+
+    def run():
+        r = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, env=env, timeout=120)
+        assert r.returncode == 0, r.stderr
+        return r.stdout.rsplit(" ", 1), r.stderr
+
+    (first, hits), _ = run()
+    assert hits.strip() == "0"
+    (data,) = tmp_path.rglob("_dp_kernels._locate-*.hevoc.*.nbc")
+    _truncate(data, 40)
+    (second, hits), err = run()
+    assert second == first and hits.strip() == "0"
+    assert "numba cache of _locate could not be loaded" in err and len(err.strip().splitlines()) == 1
