@@ -6,22 +6,32 @@
 solves one problem; ``hevoc compare PROBLEM.toml --cycle ... --mode cs|cd|free [--methods ...] [--json]
 [--out DIR]`` runs every method and normalises to DP; ``hevoc cycles`` lists the built-in cycles.
 
-A user mistake (bad file, unknown name, infeasible problem) exits with status 2 and a
-one-line message on stderr; a solver that does not converge exits with status 3.
+A user mistake (bad file, unknown name, infeasible problem, an output path that cannot be
+written) exits with status 2 and a one-line message on stderr, before any solving; a solver that
+does not converge (or a general model's invalid solution) exits with status 3; Ctrl-C exits with
+status 130 and one line; a closed standard output (``hevoc ... --json | head``) exits with
+status 141 and no message. Output files are written atomically (:mod:`hevoc._atomic`): ``--out`` and
+``--plot`` through a temporary file beside them, renamed when complete; ``compare --out DIR``
+through a fresh temporary folder swapped in whole, with a ``manifest.json``.
 """
 
 from __future__ import annotations
 
 import argparse
+import io
 import json
+import os
+import pathlib
+import signal
 import sys
 import time
 
 import numpy as np
 
+from . import _atomic
 from . import cycles as _cycles
-from .config import MODES, build_model, load_problem, read_problem_file
-from .errors import HevocError, SolverError
+from .config import MODES, build_model, load_problem, problem_path, read_problem_file
+from .errors import HevocError, ParameterError, SolverError
 from .options import OPTIONS, cli_fields, options_for
 from .solve import METHODS, solve
 
@@ -131,11 +141,75 @@ def _method_options(args) -> dict:
     return opts
 
 
+#: exit statuses of the command line
+EXIT_OK, EXIT_USER_ERROR, EXIT_SOLVER_FAILED, EXIT_INTERRUPTED, EXIT_BROKEN_PIPE = 0, 2, 3, 130, 141
+
+
+def _input_files(args) -> list[pathlib.Path]:
+    """The files a run reads: the problem TOML and the cycle CSVs given as paths."""
+    files = [problem_path(args.problem)]
+    for c in args.cycle:
+        if c not in _cycles.builtin_names() and pathlib.Path(c).is_file():
+            files.append(pathlib.Path(c))
+    return files
+
+
+def _figure_suffixes() -> list[str]:
+    from matplotlib.backend_bases import FigureCanvasBase
+
+    return sorted("." + k for k in FigureCanvasBase.get_supported_filetypes())
+
+
+def _check_solve_outputs(args) -> None:
+    """Refuse, before solving, an ``--out`` or ``--plot`` that cannot be written (one line, exit 2)."""
+    if not (args.out or args.plot):
+        return
+    inputs = _input_files(args)
+    if args.out:
+        _atomic.check_writable_file(args.out, "--out", inputs=inputs)
+    if args.plot:
+        if args.out and pathlib.Path(args.plot).resolve() == pathlib.Path(args.out).resolve():
+            raise ParameterError(f"--plot and --out name the same file {args.plot!r}; give two file names")
+        _atomic.check_writable_file(args.plot, "--plot", inputs=inputs, suffixes=_figure_suffixes())
+
+
+def _digest(path) -> str | None:
+    try:
+        return _atomic.file_digest(path)[1]
+    except OSError:
+        return None
+
+
+def _compare_manifest(args, methods) -> dict:
+    """What ``compare --out``'s manifest.json records of the run (beside the version, time, files)."""
+    problem = problem_path(args.problem)
+    cycles = []
+    for c in args.cycle:
+        if c not in _cycles.builtin_names() and pathlib.Path(c).is_file():
+            cycles.append({"path": str(pathlib.Path(c).absolute()), "sha256": _digest(c)})
+        else:
+            cycles.append({"builtin": c})
+    return {"command": "compare", "argv": list(args.argv or []),
+            "inputs": {"problem": {"path": str(problem.absolute()), "sha256": _digest(problem)}, "cycles": cycles},
+            "options": {"mode": args.mode, "methods": methods, "cap_power": bool(args.cap_power),
+                        "ecms_factors": args.ecms_factors}}
+
+
+def _save_comparison(c, args, methods) -> dict:
+    """Write the comparison into ``args.out``, built in a fresh folder swapped in whole."""
+    with _atomic.replace_folder(args.out, _compare_manifest(args, methods)) as stage:
+        paths = c.save(stage)
+        paths["manifest"] = stage / _atomic.MANIFEST
+    return _atomic.relocate(paths, stage, args.out)
+
+
 def _compare(args) -> int:
     from ._checks import check_choice
     from .compare import compare
 
     check_choice(args.mode, MODES, "mode")
+    if args.out:
+        _atomic.check_replaceable_folder(args.out, "--out", inputs=_input_files(args))
     t0 = time.perf_counter()
     problem = load_problem(args.problem, cycle=args.cycle, mode=args.mode, cap_power=args.cap_power)
     factors = None
@@ -156,7 +230,7 @@ def _compare(args) -> int:
         if args.methods == cm_default_methods():
             methods = list(OCP_DEFAULT_METHODS)
         c = compare(problem, methods)
-        paths = c.save(args.out) if args.out else {}
+        paths = _save_comparison(c, args, methods) if args.out else {}
         if args.json:
             print(json.dumps({"problem": c.problem, "wall_s": c.wall_s, "states": list(c.states),
                               "methods": {r["method"]: {k: (None if isinstance(v, float) and not np.isfinite(v) else v)
@@ -172,7 +246,7 @@ def _compare(args) -> int:
                 print(f"  {k:16s} {v}")
         return 0
     c = compare(problem, methods, ecms_factors=factors)
-    paths = c.save(args.out) if args.out else {}
+    paths = _save_comparison(c, args, methods) if args.out else {}
     if args.json:
         out = {
             "problem": c.problem, "wall_s": c.wall_s, "sweep_s": c.sweep_s, "total_s": time.perf_counter() - t0,
@@ -272,6 +346,7 @@ def _print_series(s: dict, wall: float) -> None:
 def _solve(args) -> int:
     from .ocp import OCP
 
+    _check_solve_outputs(args)
     t0 = time.perf_counter()
     problem = load_problem(args.problem, cycle=args.cycle, mode=args.mode, cap_power=args.cap_power)
     several = isinstance(problem, OCP)
@@ -283,10 +358,7 @@ def _solve(args) -> int:
     if args.out:
         sol.to_csv(args.out)
     if args.plot:
-        import matplotlib
-
-        matplotlib.use("Agg")
-        sol.plot().savefig(args.plot, dpi=120)
+        _write_figure(sol, args.plot)
     if args.json:
         out = {k: summary.get(k) for k in JSON_KEYS + (OCP_JSON_KEYS if several else ())}
         out.update({k: v for k, v in summary.items() if k not in out})
@@ -298,6 +370,24 @@ def _solve(args) -> int:
                 print(f"  {what:15s} {path}")
     # a general model's Solution re-checks itself: an invalid one exits as a failed solve
     return 3 if several and not summary["success"] else 0
+
+
+def _write_figure(sol, path) -> None:
+    """Draw the solution's figure into ``path`` atomically (the format from the extension)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig = sol.plot()
+    try:
+        with _atomic.write_file(path, "wb") as fh:
+            fig.savefig(fh, dpi=120, format=pathlib.Path(path).suffix.lstrip(".").lower())
+    except (OSError, ValueError, RuntimeError) as exc:
+        raise ParameterError(f"--plot {str(path)!r}: the figure could not be written "
+                             f"({str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__})") from None
+    finally:
+        plt.close(fig)
 
 
 def _cycles_cmd(args) -> int:
@@ -329,24 +419,103 @@ def _cycles_cmd(args) -> int:
     return 0
 
 
-def main(argv=None) -> int:
-    args = _parser().parse_args(argv)
+def _one_line(exc) -> str:
+    text = " ".join(str(exc).split())
+    return text if len(text) <= 2000 else text[:1997] + "..."
+
+
+def _stdout_closed() -> None:
+    """Standard output was closed by the reader (``| head``): point it at the null device so that
+    Python's final flush does not fail again."""
     try:
+        fd = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(fd, sys.stdout.fileno())
+        os.close(fd)
+    except (OSError, ValueError, AttributeError):
+        pass
+
+
+class _Interrupts:
+    """Ctrl-C while :func:`main` runs: noted, then raised as usual (``KeyboardInterrupt``). CasADi
+    turns an interrupt during Ipopt into a failed solve and prints a warning: the note tells main
+    it was Ctrl-C, and what is written on stderr after it is dropped (the one line is main's)."""
+
+    def __init__(self):
+        self.seen = False
+        self._previous = None
+        self._stderr = None
+
+    def _handler(self, signum, frame):
+        if not self.seen:
+            self.seen = True
+            self._stderr, sys.stderr = sys.stderr, io.StringIO()
+        raise KeyboardInterrupt
+
+    def __enter__(self):
+        try:
+            if signal.getsignal(signal.SIGINT) is not signal.SIG_IGN:  # an ignored SIGINT stays ignored
+                self._previous = signal.signal(signal.SIGINT, self._handler)
+        except ValueError:  # not the main thread: nothing to install
+            self._previous = None
+        return self
+
+    def __exit__(self, *exc):
+        if self._previous is not None:
+            signal.signal(signal.SIGINT, self._previous)
+        if self._stderr is not None:
+            sys.stderr = self._stderr
+        return False
+
+
+def main(argv=None) -> int:
+    """Run the command line (``argv`` without the program name; ``sys.argv[1:]`` if None) and
+    return the exit status: 0 success, 2 a user mistake, 3 a failed solve, 130 interrupted
+    (Ctrl-C), 141 standard output closed by its reader."""
+    rc = None
+    with _Interrupts() as interrupts:
+        try:
+            rc = _main(argv, interrupts)
+        except KeyboardInterrupt:
+            rc = None
+        except BaseException:
+            if not interrupts.seen:
+                raise
+            rc = None
+    if rc is None or interrupts.seen:
+        print("hevoc: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    return rc
+
+
+def _main(argv, interrupts) -> int:
+    try:
+        args = _parser().parse_args(argv)
+        args.argv = list(sys.argv[1:] if argv is None else argv)
         if args.command == "solve":
             if args.mode not in MODES:
                 from ._checks import check_choice
 
                 check_choice(args.mode, MODES, "mode")
-            return _solve(args)
-        if args.command == "compare":
-            return _compare(args)
-        return _cycles_cmd(args)
+            rc = _solve(args)
+        elif args.command == "compare":
+            rc = _compare(args)
+        else:
+            rc = _cycles_cmd(args)
+        sys.stdout.flush()
+        return rc
     except SolverError as exc:
-        print(f"hevoc: solver failed: {exc}", file=sys.stderr)
-        return 3
+        if interrupts.seen:  # Ipopt stopped by Ctrl-C (CasADi reports it as a failed solve)
+            raise KeyboardInterrupt from None
+        print(f"hevoc: solver failed: {_one_line(exc)}", file=sys.stderr)
+        return EXIT_SOLVER_FAILED
     except HevocError as exc:
-        print(f"hevoc: error: {exc}", file=sys.stderr)
-        return 2
+        if interrupts.seen:
+            raise KeyboardInterrupt from None
+        print(f"hevoc: error: {_one_line(exc)}", file=sys.stderr)
+        return EXIT_USER_ERROR
+    except BrokenPipeError:
+        _stdout_closed()
+        return EXIT_BROKEN_PIPE
 
 
 if __name__ == "__main__":

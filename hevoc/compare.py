@@ -15,6 +15,7 @@ import time
 import numpy as np
 import pandas as pd
 
+from . import _atomic
 from ._checks import check_choice
 from .solution import Solution
 
@@ -37,31 +38,57 @@ def sweep_grid_for(problem) -> np.ndarray:
     return np.round(s0 * np.linspace(0.7, 1.3, 13), 3)
 
 
-def write_comparison(folder, table, markdown: str, plot, costate, dpi: int = 110) -> dict:
+def write_comparison(folder, table, markdown: str, plot, costate, dpi: int = 110, manifest: dict | None = None,
+                     extra=None) -> dict:
     """Write a comparison into ``folder``: ``comparison.csv`` (``table``), ``comparison.md``
     (``markdown``), ``comparison.png`` (the figure ``plot()`` draws) and, with a co-state report,
-    its tables, Markdown and ``costate.png``. Returns the paths by kind."""
+    its tables, Markdown and ``costate.png``; then ``manifest.json`` (the hevoc version, the time,
+    ``manifest``'s entries and every file with its size and SHA-256).
+
+    The files are built in a fresh temporary folder beside ``folder``, which is swapped in whole
+    at the end (:func:`hevoc._atomic.replace_folder`): no file of an earlier run is left beside the
+    new ones, and an interrupted run leaves the previous folder as it was. An existing ``folder``
+    holding files hevoc did not write is refused (:class:`~hevoc.errors.ParameterError`).
+
+    Parameters
+    ----------
+    extra : callable, optional
+        ``extra(stage) -> dict`` writes more files into the folder being built and returns their
+        paths by kind (e.g. :meth:`Comparison.save`'s solution tables).
+
+    Returns
+    -------
+    dict
+        The paths (in ``folder``) by kind.
+    """
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     folder = pathlib.Path(folder)
-    folder.mkdir(parents=True, exist_ok=True)
-    paths = {"table": folder / "comparison.csv", "markdown": folder / "comparison.md",
-             "figure": folder / "comparison.png"}
-    table.to_csv(paths["table"], index=False, float_format="%.6f")
-    paths["markdown"].write_text(markdown)
-    fig = plot()
-    fig.savefig(paths["figure"], dpi=dpi)
-    plt.close(fig)
-    if costate is not None:
-        paths.update(costate.save(folder))
-        fig = costate.plot()
-        fig.savefig(folder / "costate.png", dpi=dpi)
+    with _atomic.replace_folder(folder, manifest) as stage:
+        paths = {"table": stage / "comparison.csv", "markdown": stage / "comparison.md",
+                 "figure": stage / "comparison.png"}
+        with _atomic.write_file(paths["table"], "w", newline="") as fh:
+            table.to_csv(fh, index=False, float_format="%.6f")
+        _atomic.write_text(paths["markdown"], markdown)
+        _save_figure(plot(), paths["figure"], dpi, plt)
+        if costate is not None:
+            paths.update(costate.save(stage))
+            _save_figure(costate.plot(), stage / "costate.png", dpi, plt)
+            paths["costate_figure"] = stage / "costate.png"
+        if extra is not None:
+            paths.update(extra(stage))
+    return _atomic.relocate(paths, stage, folder)
+
+
+def _save_figure(fig, path, dpi, plt) -> None:
+    try:
+        with _atomic.write_file(path, "wb") as fh:
+            fig.savefig(fh, dpi=dpi, format=pathlib.Path(path).suffix.lstrip(".") or "png")
+    finally:
         plt.close(fig)
-        paths["costate_figure"] = folder / "costate.png"
-    return paths
 
 
 @dataclasses.dataclass
@@ -109,15 +136,22 @@ class Comparison:
         fig.suptitle(f"{self.problem}: every method (cf. seed Figs 4.53-4.58)")
         return fig
 
-    def save(self, folder) -> dict:
-        paths = write_comparison(folder, self.table, self.to_markdown(), self.plot, self.costate, dpi=110)
-        folder = pathlib.Path(folder)
-        if self.sweep is not None:
-            self.sweep.to_csv(folder / "ecms_sweep.csv", index=False, float_format="%.6f")
-            paths["sweep"] = folder / "ecms_sweep.csv"
-        for name, sol in self.solutions.items():
-            sol.to_csv(folder / f"solution_{name}.csv")
-        return paths
+    def save(self, folder, manifest: dict | None = None) -> dict:
+        """Write the comparison into ``folder`` (:func:`write_comparison`), with the ECMS sweep
+        (``ecms_sweep.csv``) and every method's table (``solution_<method>.csv``), swapped in
+        whole; returns the paths by kind."""
+        def extra(stage):
+            paths = {}
+            if self.sweep is not None:
+                with _atomic.write_file(stage / "ecms_sweep.csv", "w", newline="") as fh:
+                    self.sweep.to_csv(fh, index=False, float_format="%.6f")
+                paths["sweep"] = stage / "ecms_sweep.csv"
+            for name, sol in self.solutions.items():
+                sol.to_csv(stage / f"solution_{name}.csv")
+            return paths
+
+        return write_comparison(folder, self.table, self.to_markdown(), self.plot, self.costate, dpi=110,
+                                manifest=manifest, extra=extra)
 
 
 def compare(problem, methods=DEFAULT_METHODS, *, ecms_factors=None, costate=True, sweep_grid=None) -> Comparison:

@@ -31,6 +31,7 @@ import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
 import hevoc  # noqa: E402
+from hevoc import _atomic  # noqa: E402
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1] / "bench"))
 import _machine  # noqa: E402  (bench/_machine.py: the CPU model)
@@ -57,23 +58,26 @@ COLUMNS = ["method", "fuel_g", "fuel_corrected_g", "cost_g", "relative_to_dp", "
 
 def run_case(cycle: str, mode: str, folder: pathlib.Path, problem: str = "ecocar_phev") -> pd.DataFrame:
     c = hevoc.compare(hevoc.load_problem(problem, cycle=cycle, mode=mode))
-    folder.mkdir(parents=True, exist_ok=True)
-    c.save(folder)
-    for f in folder.glob("solution_*.csv"):
-        f.unlink()  # the per-method tables are large and regenerate on demand
-    c.table[COLUMNS].to_csv(folder / "comparison.csv", index=False, float_format="%.6f")
-    c.table[["method", "wall_s"]].to_csv(folder / "timing.csv", index=False, float_format="%.4f")
-    key = c.table.attrs.get("figure", "fuel_corrected_g")
-    title = "EcoCAR" if problem == "ecocar_phev" else problem.replace("_", " ")
-    lines = [f"# {title}, {cycle.upper()}, mode {mode}", "",
-             f"Figure of merit: {key}, relative to DP. Co-state checks: "
-             f"{'all pass' if c.costate.passed else 'SOME FAIL'} (costate_report.md).", "",
-             f"| method | {key} | relative to DP | delta SOE | lambda0 (g) |", "|---|---|---|---|---|"]
-    for _, r in c.table.iterrows():
-        flag = "" if r["soe_bound_violation"] <= 1e-6 else " (leaves the SOE bounds: infeasible)"
-        lines.append(f"| {r['method']}{flag} | {r[key]:.2f} | {r['relative_to_dp']:.4f} | {r['delta_zeta']:+.4f} | "
-                     f"{r['lambda0_g']:.1f} |")
-    (folder / "comparison.md").write_text("\n".join(lines) + "\n")
+    folder.parent.mkdir(parents=True, exist_ok=True)
+    # every file built in a fresh folder, swapped in whole with its manifest (hevoc._atomic)
+    with _atomic.replace_folder(folder, {"command": "tools/make_results.py", "problem": problem, "cycle": cycle,
+                                         "mode": mode}) as stage:
+        c.save(stage)
+        for f in stage.glob("solution_*.csv"):
+            f.unlink()  # the per-method tables are large and regenerate on demand
+        c.table[COLUMNS].to_csv(stage / "comparison.csv", index=False, float_format="%.6f")
+        c.table[["method", "wall_s"]].to_csv(stage / "timing.csv", index=False, float_format="%.4f")
+        key = c.table.attrs.get("figure", "fuel_corrected_g")
+        title = "EcoCAR" if problem == "ecocar_phev" else problem.replace("_", " ")
+        lines = [f"# {title}, {cycle.upper()}, mode {mode}", "",
+                 f"Figure of merit: {key}, relative to DP. Co-state checks: "
+                 f"{'all pass' if c.costate.passed else 'SOME FAIL'} (costate_report.md).", "",
+                 f"| method | {key} | relative to DP | delta SOE | lambda0 (g) |", "|---|---|---|---|---|"]
+        for _, r in c.table.iterrows():
+            flag = "" if r["soe_bound_violation"] <= 1e-6 else " (leaves the SOE bounds: infeasible)"
+            lines.append(f"| {r['method']}{flag} | {r[key]:.2f} | {r['relative_to_dp']:.4f} | {r['delta_zeta']:+.4f} | "
+                         f"{r['lambda0_g']:.1f} |")
+        (stage / "comparison.md").write_text("\n".join(lines) + "\n")
     return c.table.assign(cycle=cycle, mode=mode)
 
 
@@ -122,9 +126,11 @@ def run_thermal_case(folder_name: str, cycle: str, mode: str, overrides: dict, f
     """One case of the pack-temperature study: DP, collocation and PMP on the two-state model."""
     problem = hevoc.load_problem("ecocar_thermal", cycle=cycle, mode=mode, **overrides)
     c = hevoc.compare(problem)
-    folder.mkdir(parents=True, exist_ok=True)
-    c.save(folder)
-    c.table[["method", "wall_s"]].to_csv(folder / "timing.csv", index=False, float_format="%.4f")
+    folder.parent.mkdir(parents=True, exist_ok=True)
+    with _atomic.replace_folder(folder, {"command": "tools/make_results.py", "problem": "ecocar_thermal",
+                                         "cycle": cycle, "mode": mode, "overrides": overrides}) as stage:
+        c.save(stage)
+        c.table[["method", "wall_s"]].to_csv(stage / "timing.csv", index=False, float_format="%.4f")
     return c.table.assign(case=folder_name)
 
 

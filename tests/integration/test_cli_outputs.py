@@ -1,0 +1,109 @@
+"""The command line's files after real solves: ``compare --out DIR`` swapped in whole with a
+manifest (no file of an earlier run left, an interrupted run leaves the previous result),
+``solve --out/--plot`` written atomically, a real Ctrl-C from outside (one line, exit 130)."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pandas as pd
+import pytest
+
+import hevoc
+import hevoc.cli as cli
+from hevoc.cli import main
+
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+PROBLEM = os.path.join(ROOT, "problems", "ecocar_phev.toml")
+
+
+@pytest.fixture(scope="module")
+def short_cycles(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("cycles")
+    paths = []
+    for name, n in (("us06", 60), ("udds", 40)):
+        path = folder / f"{name}_{n}.csv"
+        hevoc.cycles.load(name).head(n).to_frame().to_csv(path, index=False)
+        paths.append(path)
+    return paths
+
+
+def test_compare_out_is_swapped_in_whole_with_a_manifest(tmp_path, short_cycles, capsys):
+    a, b = short_cycles
+    out = tmp_path / "cmp"
+    out.mkdir()  # the folder of an earlier run with more methods, on another cycle
+    for name in ("comparison.csv", "solution_pmp.csv", "ecms_sweep.csv", "costate_report.md"):
+        (out / name).write_text("of an earlier run\n")
+    assert main(["compare", PROBLEM, "--cycle", str(b), "--mode", "cs", "--methods", "dp", "--out", str(out),
+                 "--json"]) == 0
+    first = json.loads(capsys.readouterr().out)
+    assert first["files"]["manifest"] == str(out / "manifest.json")
+    assert all(os.path.dirname(p) == str(out) for p in first["files"].values())  # the final folder, not the stage
+    assert set(os.listdir(out)) == {"comparison.csv", "comparison.md", "comparison.png", "manifest.json",
+                                    "solution_dp.csv"}
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["written_by"] == "hevoc" and manifest["hevoc_version"] == hevoc.__version__
+    assert manifest["inputs"]["cycles"][0]["path"] == str(b) and len(manifest["inputs"]["cycles"][0]["sha256"]) == 64
+    assert manifest["inputs"]["problem"]["path"] == PROBLEM
+    assert manifest["options"] == {"mode": "cs", "methods": ["dp"], "cap_power": False, "ecms_factors": None}
+    assert {f["name"] for f in manifest["files"]} == set(os.listdir(out)) - {"manifest.json"}
+    assert len(pd.read_csv(out / "solution_dp.csv")) == 41  # the 40-step cycle's nodes
+    assert sorted(os.listdir(tmp_path)) == ["cmp"]
+
+
+def test_an_interrupted_compare_keeps_the_previous_result(tmp_path, short_cycles, capsys, monkeypatch):
+    a, b = short_cycles
+    out = tmp_path / "cmp"
+    assert main(["compare", PROBLEM, "--cycle", str(a), "--mode", "cs", "--methods", "dp", "--out", str(out),
+                 "--quiet"]) == 0
+    before = {name: (out / name).read_bytes() for name in os.listdir(out)}
+    import importlib
+
+    compare_module = importlib.import_module("hevoc.compare")  # (hevoc.compare is also the function)
+
+    def interrupted(fig, path, dpi, plt):  # Ctrl-C while the figure is written
+        plt.close(fig)
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(compare_module, "_save_figure", interrupted)
+    assert main(["compare", PROBLEM, "--cycle", str(b), "--mode", "cs", "--methods", "dp", "--out", str(out),
+                 "--quiet"]) == 130
+    assert capsys.readouterr().err == "hevoc: interrupted\n"
+    assert {name: (out / name).read_bytes() for name in os.listdir(out)} == before
+    assert sorted(os.listdir(tmp_path)) == ["cmp"]
+
+
+def test_solve_out_and_plot_are_written_whole(tmp_path, short_cycles, monkeypatch):
+    a, _ = short_cycles
+    out, svg = tmp_path / "t.csv", tmp_path / "f.svg"
+    out.write_text("an earlier table\n")
+    assert main(["solve", PROBLEM, "--cycle", str(a), "--mode", "cs", "--out", str(out), "--plot", str(svg),
+                 "--quiet"]) == 0
+    assert len(pd.read_csv(out)) == 61 and svg.read_text().lstrip().startswith("<?xml")
+    first = out.read_bytes()
+
+    def fails(*a, **k):  # the figure cannot be written (a full disk, say): the table is untouched
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(cli._atomic.os, "fsync", fails)
+    with pytest.raises(OSError):
+        sol = hevoc.solve(hevoc.load_problem(PROBLEM, cycle=str(a), mode="cs"))
+        sol.to_csv(out)
+    assert out.read_bytes() == first and sorted(os.listdir(tmp_path)) == ["f.svg", "t.csv"]
+
+
+def test_ctrl_c_from_outside_is_one_line_and_exit_130():
+    """A real SIGINT to ``python -m hevoc`` during a long solve (or, on a slow machine, while the
+    modules load): one line on stderr, exit 130, no traceback."""
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(sys.path), MPLBACKEND="Agg")
+    proc = subprocess.Popen([sys.executable, "-m", "hevoc", "solve", PROBLEM, "--cycle", "udds", "--cycle", "hwfet",
+                             "--cycle", "us06", "--cycle", "udds", "--mode", "cd", "--transcription", "radau", "--quiet"],
+                            env=env, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    time.sleep(3.5)
+    proc.send_signal(signal.SIGINT)
+    out, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    assert err == "hevoc: interrupted\n" and out == ""
