@@ -43,7 +43,10 @@ def check_choice(value: str, valid: Iterable[str], what: str) -> str:
 
 
 def finite(value, name: str) -> float:
-    """Return ``value`` as a float, raising if it is not a finite real number."""
+    """Return ``value`` as a float, raising if it is not a finite real number (a boolean or a
+    string is not a number, even one ``float()`` would take)."""
+    if isinstance(value, (bool, str, bytes)) or type(value).__name__ == "bool_":
+        raise ParameterError(f"{name} must be a number, got {value!r}")
     try:
         x = float(value)
     except (TypeError, ValueError):

@@ -45,6 +45,12 @@ class SeriesHybrid:
     fuel_lhv_Jpkg: float
     fuel_density_kgpL: float
 
+    def __post_init__(self) -> None:
+        from ._checks import positive
+
+        positive(self.fuel_lhv_Jpkg, "fuel.lhv_Jpkg")
+        positive(self.fuel_density_kgpL, "fuel.density_kgpL")
+
     @property
     def energy_J(self) -> float:
         """Energy capacity of the storage, J."""

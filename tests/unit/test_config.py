@@ -58,11 +58,11 @@ def test_unknown_keys_name_the_nearest_valid_key(tmp_path, old, new, match):
 @pytest.mark.parametrize(
     "old, new, match",
     [
-        ("mass_kg = 1900.0", "mass_kg = 0.0", "vehicle.mass_kg must be > 0"),
-        ("energy_J = 24.8e6", "energy_J = -1.0", "battery.energy_J must be > 0"),
-        ("cell_capacity_Ah = 19.6", "cell_capacity_Ah = 0", "cell_capacity_Ah must be > 0"),
-        ("current_min_A = -120.0", "current_min_A = 120.0", "current_min_A is the charge limit and must be < 0"),
-        ("current_max_A = 150.0", "current_max_A = -150.0", "current_max_A is the discharge limit"),
+        ("mass_kg = 1900.0", "mass_kg = 0.0", r"\[vehicle\] mass_kg = 0.0: out of range; valid: a number > 0, in kg"),
+        ("energy_J = 24.8e6", "energy_J = -1.0", r"\[battery\] energy_J = -1.0: out of range; valid: a number > 0"),
+        ("cell_capacity_Ah = 19.6", "cell_capacity_Ah = 0", r"cell_capacity_Ah = 0: out of range; valid: a number > 0"),
+        ("current_min_A = -120.0", "current_min_A = 120.0", r"current_min_A = 120.0: .* < 0, in A \(the charge limit"),
+        ("current_max_A = 150.0", "current_max_A = -150.0", r"current_max_A = -150.0: .*\(the discharge limit"),
     ],
 )
 def test_bad_values(tmp_path, old, new, match):
@@ -134,7 +134,7 @@ def test_exception_hierarchy():
 def test_zeta_full_is_checked():
     with pytest.raises(ParameterError, match="belongs to the plug-in cost of mode 'cd'"):
         hevoc.load_problem("ecocar_phev", cycle="udds", mode="cs", zeta_full=0.9)
-    with pytest.raises(ParameterError, match=r"zeta_full must lie in \[0, 1\], got 5.0"):
+    with pytest.raises(ParameterError, match=r"zeta_full = 5.0: out of range; valid: a number in \[0, 1\]"):
         hevoc.load_problem("ecocar_phev", cycle="udds", mode="cd", zeta_full=5.0)
     p = hevoc.load_problem("ecocar_phev", cycle="udds", mode="cd", zeta_full=0.95)
     assert p.formulation.zeta_full == 0.95
