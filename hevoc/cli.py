@@ -18,6 +18,7 @@ through a fresh temporary folder swapped in whole, with a ``manifest.json``.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import io
 import json
 import os
@@ -31,7 +32,7 @@ import numpy as np
 from . import _atomic
 from . import cycles as _cycles
 from .config import MODES, build_model, load_problem, problem_path, read_problem_file
-from .errors import HevocError, ParameterError, SolverError
+from .errors import HevocError, OutputError, ParameterError, SolverError
 from .options import OPTIONS, cli_fields, options_for
 from .solve import METHODS, solve
 
@@ -197,7 +198,7 @@ def _compare_manifest(args, methods) -> dict:
 
 def _save_comparison(c, args, methods) -> dict:
     """Write the comparison into ``args.out``, built in a fresh folder swapped in whole."""
-    with _atomic.replace_folder(args.out, _compare_manifest(args, methods)) as stage:
+    with _writing("--out", args.out), _atomic.replace_folder(args.out, _compare_manifest(args, methods)) as stage:
         paths = c.save(stage)
         paths["manifest"] = stage / _atomic.MANIFEST
     return _atomic.relocate(paths, stage, args.out)
@@ -356,7 +357,8 @@ def _solve(args) -> int:
     sol.scalars["wall_s"] = wall
     summary = sol.summary()
     if args.out:
-        sol.to_csv(args.out)
+        with _writing("--out", args.out):
+            sol.to_csv(args.out)
     if args.plot:
         _write_figure(sol, args.plot)
     if args.json:
@@ -381,13 +383,25 @@ def _write_figure(sol, path) -> None:
 
     fig = sol.plot()
     try:
-        with _atomic.write_file(path, "wb") as fh:
+        with _writing("--plot", path, (OSError, ValueError, RuntimeError)), _atomic.write_file(path, "wb") as fh:
             fig.savefig(fh, dpi=120, format=pathlib.Path(path).suffix.lstrip(".").lower())
-    except (OSError, ValueError, RuntimeError) as exc:
-        raise ParameterError(f"--plot {str(path)!r}: the figure could not be written "
-                             f"({str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__})") from None
     finally:
         plt.close(fig)
+
+
+@contextlib.contextmanager
+def _writing(what: str, path, errors=(OSError,)):
+    """An output that cannot be written (a full disk; for a figure also a backend that fails): one
+    line (:class:`~hevoc.errors.OutputError`); the atomic writers leave the previous file as it was."""
+    try:
+        yield
+    except errors as exc:
+        if isinstance(exc, HevocError):
+            raise
+        reason = (exc.strerror if isinstance(exc, OSError) and exc.strerror else
+                  str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__)
+        raise OutputError(f"{what} {str(path)!r} could not be written ({reason}); "
+                          "what was there before is unchanged") from None
 
 
 def _cycles_cmd(args) -> int:

@@ -15,6 +15,7 @@ __all__ = [
     "CycleError",
     "InfeasibleProblemError",
     "SolverError",
+    "OutputError",
 ]
 
 
@@ -63,3 +64,9 @@ class SolverError(HevocError, RuntimeError):
         self.status = status
         self.iterations = iterations
         self.last_iterate = last_iterate
+
+
+class OutputError(HevocError, OSError):
+    """An output file or folder could not be written (a full disk, a folder that became
+    unwritable during the run). Outputs are written atomically: what was there before is left as
+    it was."""

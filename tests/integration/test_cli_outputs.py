@@ -4,6 +4,7 @@ manifest (no file of an earlier run left, an interrupted run leaves the previous
 
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -107,3 +108,35 @@ def test_ctrl_c_from_outside_is_one_line_and_exit_130():
     out, err = proc.communicate(timeout=60)
     assert proc.returncode == 130, err
     assert err == "hevoc: interrupted\n" and out == ""
+
+
+@pytest.fixture
+def full_disk(tmp_path):
+    """A 64 kB file system (tmpfs) holding an old table and a filler, with one page left: where the
+    machine allows mounting one (root with the capability); else the test is skipped (the patched
+    write of tests/unit/test_atomic.py covers the same path)."""
+    mnt = tmp_path / "tiny"
+    mnt.mkdir()
+    if shutil.which("mount") is None or shutil.which("umount") is None:
+        pytest.skip("no mount command")
+    r = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=64k,mode=0700", "tmpfs", str(mnt)],
+                       capture_output=True, text=True)
+    if r.returncode != 0:
+        pytest.skip(f"cannot mount a small file system here: {r.stderr.strip()[:100]}")
+    try:
+        (mnt / "t.csv").write_text("an earlier table\n")
+        (mnt / "filler").write_bytes(b"x" * (14 * 4096))
+        yield mnt
+    finally:
+        subprocess.run(["umount", "-l", str(mnt)], capture_output=True)
+
+
+def test_a_full_disk_leaves_the_previous_table(full_disk, short_cycles, capsys):
+    a, _ = short_cycles
+    out = full_disk / "t.csv"
+    rc = main(["solve", PROBLEM, "--cycle", str(a), "--mode", "cs", "--out", str(out), "--quiet"])
+    err = capsys.readouterr().err
+    assert rc == 2 and err.startswith("hevoc: error: --out") and "No space left on device" in err, err
+    assert len(err.strip().splitlines()) == 1
+    assert out.read_text() == "an earlier table\n"
+    assert sorted(os.listdir(full_disk)) == ["filler", "t.csv"]  # no temporary file left
