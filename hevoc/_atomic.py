@@ -45,7 +45,7 @@ import time
 from .errors import ParameterError
 
 __all__ = ["write_file", "write_text", "write_bytes", "replace_folder", "check_writable_file",
-           "check_replaceable_folder", "file_digest", "clean_stale", "fsync_folder", "MANIFEST"]
+           "check_replaceable_folder", "file_digest", "clean_stale", "fsync_folder", "relocate", "MANIFEST"]
 
 #: the manifest a folder written by :func:`replace_folder` carries
 MANIFEST = "manifest.json"

@@ -90,6 +90,8 @@ class _CheckedCacheFile(IndexDataCacheFile):
                 if n == self._index_name or (n.startswith(self._data_prefix) and n.endswith(".nbc"))]
 
     def _open_for_write(self, filepath):
+        # temporary files of this function left by a killed process (an hour old) go first
+        _atomic.clean_stale(self._cache_path, f".{self._data_prefix}*.tmp")
         return _atomic.write_file(filepath, "wb")
 
     def _save_index(self, overloads):

@@ -13,6 +13,7 @@ import pickle
 import subprocess
 import sys
 import textwrap
+import time
 
 import pytest
 
@@ -94,6 +95,20 @@ def test_a_damaged_cache_file_is_removed_and_recompiled(kernel_folder, damage, c
     assert any("could not be loaded" in r.getMessage() and "recompiling" in r.getMessage() for r in caplog.records)
     third, hits, _ = _run(folder)
     assert third == value and hits == 1  # and saved afresh: the next run loads it
+
+
+def test_a_killed_writers_temporary_file_is_cleaned(kernel_folder):
+    folder, value = kernel_folder
+    (index,), (data,) = _files(folder)
+    stale = data.with_name(f".{data.name}.k1ll3d.tmp")  # what _atomic.write_file leaves when killed
+    stale.write_bytes(b"half")
+    recent = data.with_name(f".{data.name}.wr1t1ng.tmp")  # another process writing now
+    recent.write_bytes(b"half")
+    old = time.time() - 7200
+    os.utime(stale, (old, old))
+    _truncate(data)  # so that the next run saves
+    assert _run(folder)[0] == value
+    assert not stale.exists() and recent.exists()
 
 
 def test_a_cache_that_cannot_be_written_is_not_an_error(kernel_folder, monkeypatch, caplog):
