@@ -22,6 +22,7 @@ from .errors import (
     CycleError,
     HevocError,
     InfeasibleProblemError,
+    OutputError,
     ParameterError,
     SolverError,
     UnknownKeyError,
@@ -68,4 +69,5 @@ __all__ = [
     "CycleError",
     "InfeasibleProblemError",
     "SolverError",
+    "OutputError",
 ]
