@@ -72,7 +72,7 @@ def main() -> int:
     _, w1 = timed(lambda: hevoc.solve(warm))
     _, w2 = timed(lambda: hevoc.solve(warm, method="dp", quiet=True))
     shift = cycles.load("shift")
-    # the compiled NLP kernels (hevoc._nlp_kernel): compiled once per model and machine, cached
+    # the compiled NLP kernels (hevoc.collocation.kernel): compiled once per model and machine, cached
     warm_k = hevoc.load_problem("refuse_truck", cycle=shift.head(hevoc.settings.compile_from_intervals), mode="free")
     wk, w3 = timed(lambda: hevoc.solve(warm_k))
     out["warmup_s"] = {"collocation": w1, "dp": w2, "collocation_kernels": w3}

@@ -38,8 +38,8 @@ class Settings:
     ----------
     nlp_kernels : bool
         One-state collocation on the cycle steps takes its NLP derivatives from per-interval kernels
-        (:mod:`hevoc._nlp_kernel`); False: CasADi's derivatives of the mapped interval Function
-        (the same NLP; the baseline of ``bench/bench_truck.py``).
+        (:mod:`hevoc.collocation.kernel`); False: CasADi's derivatives of the mapped interval
+        Function (the same NLP; the baseline of ``bench/bench_truck.py``).
     compile_from_intervals : int
         Meshes of at least this many intervals compile their NLP kernels to C (below, compiling
         would cost more than it saves: a fraction of a second per model, once per machine).

@@ -1,4 +1,4 @@
-"""The collocation NLP assembled from per-interval kernels (hevoc._nlp_kernel) is CasADi's NLP.
+"""The collocation NLP assembled from per-interval kernels (hevoc.collocation.kernel) is CasADi's NLP.
 
 Its gradient, Jacobian and Hessian are checked against CasADi's algorithmic differentiation of
 the very same f and g at a random interior point (exact arithmetic up to rounding: 1e-9 relative
@@ -13,9 +13,10 @@ import numpy as np
 import pytest
 
 import hevoc
-import hevoc._nlp_kernel as nk
+from hevoc.collocation.base import objective_scale
+from hevoc.collocation.kernel import nodal_nlp
+from hevoc.collocation.transcriptions import make_transcription
 from hevoc.guess import constant_power_guess
-from hevoc import collocation as col
 from hevoc import cycles
 from hevoc._ccompile import compile_functions
 
@@ -29,12 +30,10 @@ def ecocar():
 
 
 def built(p, transcription, compile_kernels=False, intervals_per_step=1):
-    tr = col._Transcription(p, transcription, 3, intervals_per_step, 1)
+    tr = make_transcription(p, transcription, intervals_per_step=intervals_per_step)
     u, z = constant_power_guess(p)
-    scale = col._objective_scale(p, u)
-    tr.n_defects = tr.S
-    nlp, opts, how, n_path, _ = nk.nodal_nlp(tr, tr._interval_function(), scale, compile_kernels)
-    tr._bounds(n_path)
+    scale = objective_scale(p, u)
+    nlp, opts, how, n_path, _ = nodal_nlp(tr, tr.interval_function(), scale, compile_kernels)
     return tr, nlp, opts, how, n_path, tr.guess_from(u, z)
 
 

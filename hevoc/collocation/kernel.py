@@ -25,13 +25,12 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from .collocation import genset_rows
-from .problem import row
-from .settings import settings
+from .._ccompile import compile_functions
+from ..problem import row
+from ..settings import settings
+from .rows import KW, genset_rows
 
 __all__ = ["nodal_nlp"]
-
-_KW = 1000.0
 
 
 def _kernels(f_int, n_data):
@@ -43,7 +42,7 @@ def _kernels(f_int, n_data):
     xl, xr, u, bkw = (ca.SX.sym(k) for k in ("xl", "xr", "u_kW", "bus_kW"))
     a = ca.vertcat(xl, xr, u, bkw)
     d = ca.SX.sym("data", n_data)
-    inc, cost, path = f_int(xl, xr, u, _KW * bkw, d[0], d[1], d[4:])
+    inc, cost, path = f_int(xl, xr, u, KW * bkw, d[0], d[1], d[4:])
     rows = ca.vertcat(d[2] * (xr - xl - inc), path)
     fc = cost * d[3]
     m = int(path.numel())
@@ -83,25 +82,34 @@ def nodal_nlp(tr, f_int, objective_scale, compile_kernels: bool | None = None):
     nodal transcription ``tr`` (one step per interval or finer, not coarser) with interval
     Function ``f_int``.
 
-    The variables and constraint rows are ordered as in ``_Transcription.build``: ``x`` (SOE at
-    the mesh nodes), ``u`` (kW per step), ``b`` (kW per braking step); defects, genset rows of
-    the braking steps, path rows interval by interval. ``how`` says how the kernels run.
+    The variables and constraint rows are ordered as in
+    :meth:`hevoc.collocation.base.Transcription.build`: ``x`` (SOE at the mesh nodes), ``u`` (kW
+    per step), ``b`` (kW per braking step); defects, genset rows of the braking steps, path rows
+    interval by interval. ``how`` says how the kernels run.
+
+    Examples
+    --------
+    >>> import hevoc
+    >>> from hevoc.collocation.transcriptions import make_transcription
+    >>> p = hevoc.load_problem("ecocar_phev", cycle="udds", mode="cs")
+    >>> tr = make_transcription(p, "trapezoidal")
+    >>> nlp, opts, how, n_path, kept = nodal_nlp(tr, tr.interval_function(), 0.1)
+    >>> sorted(opts), how, n_path, nlp["g"].numel() == tr.S + p.brake_steps.size
+    (['grad_f', 'hess_lag', 'jac_g'], 'virtual machine: small mesh', 0, True)
     """
     p = tr.p
-    N, S, ns = p.n_steps, tr.S, tr.M
+    N, S, ns = p.n_steps, tr.S, tr.ns
     kb = p.brake_steps
     nb = kb.size
     nv = ns + N + nb
-    sub = np.asarray(tr.sub_step, dtype=np.int64)
+    sub = np.asarray(tr.mesh.sub_step, dtype=np.int64)
     exo = p.exogenous()[:, sub]
-    data = np.vstack([tr.sub_t, tr.sub_h, np.full(S, tr.D), np.full(S, 1.0 / objective_scale), exo])
+    data = np.vstack([tr.mesh.sub_t, tr.mesh.sub_h, np.full(S, tr.D), np.full(S, 1.0 / objective_scale), exo])
     (kval, kjac, kgrad, khess), m, (jr, jc), (hr, hc) = _kernels(f_int, data.shape[0])
     if compile_kernels is None:
         compile_kernels = S >= settings.compile_from_intervals
     how = "virtual machine: small mesh"
     if compile_kernels:
-        from ._ccompile import compile_functions
-
         (kval, kjac, kgrad, khess), how = compile_functions([kval, kjac, kgrad, khess], "nlp_kernel",
                                                             with_jacobian=(0,))
     # path rows: with the limits binding at the step ends (charge row at the start, discharge row
@@ -130,7 +138,7 @@ def nodal_nlp(tr, f_int, objective_scale, compile_kernels: bool | None = None):
     par = ca.MX.sym("p", 0)
     X, U, B = w[:ns], w[ns:ns + N], w[ns + N:]
     u_sub = U.T if np.array_equal(sub, np.arange(N)) else U[sub.tolist()].T
-    bus = ca.DM(row(p.P_bus_W[sub] / _KW))
+    bus = ca.DM(row(p.P_bus_W[sub] / KW))
     if nb:
         on = np.flatnonzero(brake_pos[sub] >= 0)
         pick = ca.DM.triplet(brake_pos[sub][on].tolist(), on.tolist(), ca.DM.ones(on.size), nb, S)

@@ -1,0 +1,227 @@
+"""What every transcription of the one-state NLP shares: the variables, the bus power with the
+friction brakes, the genset rows of the braking steps, the bounds, the scaling, the primal guess
+and the unpacking of the solution; the NLP assembled from the interval Function mapped over the
+mesh (CasADi's derivatives).
+
+A transcription (:mod:`~hevoc.collocation.trapezoidal`, :mod:`~hevoc.collocation.rk4`,
+:mod:`~hevoc.collocation.radau`) gives the equations of one mesh interval
+(:meth:`Transcription.interval_equations`), how they make the defect rows
+(:meth:`Transcription.collocation_rows`), where its states are (:meth:`Transcription.n_states`,
+:meth:`Transcription.guess_states`, :meth:`Transcription.node_soe`) and how its multipliers map
+to the co-state (:meth:`Transcription.defect_weights`, :meth:`Transcription.node_costate`).
+
+Examples
+--------
+>>> import hevoc
+>>> from hevoc.guess import constant_power_guess
+>>> p = hevoc.load_problem("ecocar_phev", cycle="udds", mode="cs")
+>>> u, _ = constant_power_guess(p)
+>>> round(objective_scale(p, u), 6)
+0.1
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+
+from ..problem import row
+from .rows import KW, genset_rows, limits_bind_at_step_ends, sparse
+
+__all__ = ["Transcription", "objective_scale"]
+
+#: how the interval Function is mapped over the mesh (CasADi's serial map; "thread" measured ~10 %
+#: faster on two cores but competes with other work on a shared machine)
+MAP_MODE: tuple = ()
+
+
+def objective_scale(problem, u_guess) -> float:
+    """Marginal running cost of 1 kW over a mean step, from the guess (so NLP gradients are O(1))."""
+    N = problem.n_steps
+    dLdP, _ = problem.mapped("hamiltonian_u")(
+        row(np.full(N, problem.zeta_initial)),
+        row(u_guess),
+        row(problem.P_bus_W),
+        row(problem.t_s[:-1]),
+        problem.exogenous(),
+        row(np.zeros(N)),
+    )
+    g = np.abs(np.asarray(dLdP).ravel())
+    g = g[np.isfinite(g) & (g > 0)]
+    scale = float(np.median(g)) * KW * float(np.mean(problem.h_s)) if g.size else 1.0
+    return scale if scale > 0 else 1.0
+
+
+class Transcription:
+    """The NLP of one transcription on a mesh, and the map of its solution to the cycle nodes.
+
+    Variables ``x`` (the states, :meth:`n_states`), ``u`` (storage power per step, kW), ``b``
+    (friction-brake power per braking step, kW); rows: the defects (``D`` times the equations,
+    ``D = E / (1 kW mean h)``), the genset rows of the braking steps, :meth:`extra_rows`, the
+    path rows of SOE-dependent storage limits. The objective is divided by ``J_scale``
+    (:func:`objective_scale`).
+
+    Attributes
+    ----------
+    name : str
+        The transcription (``solve_collocation``'s ``transcription=``).
+    d : int
+        Collocation points per mesh interval.
+    signature : tuple
+        What a warm start's NLP must match (completed by :meth:`build`).
+    kernel : str
+        How the NLP's derivatives are computed (set by :meth:`build`).
+    """
+
+    name: str = ""
+    d: int = 1
+
+    def __init__(self, problem, mesh) -> None:
+        self.p = problem
+        self.mesh = mesh
+        self.S = mesh.S
+        self.D = problem.model.energy_J / (KW * float(np.mean(mesh.sub_h)))
+        self.ends_bind = limits_bind_at_step_ends(problem)
+        self.ns = self.n_states()
+        self.nb = problem.brake_steps.size
+        self.n_defects = self.defect_weights().size
+        self.signature = (self.name, self.d, mesh.n, mesh.m, problem.n_steps, self.nb,
+                          problem.soe_dependent_bounds, self.ends_bind)
+        self.nlpsol_options: dict = {}
+        self.kernel = "casadi graph"
+
+    # -- what a transcription defines ----------------------------------------------------------
+    def n_states(self) -> int:
+        """Number of state variables."""
+        raise NotImplementedError
+
+    def interval_equations(self, u, bus, t, h, exo, P) -> ca.Function:
+        """The interval Function from the symbols of its control (kW), bus power (W), start
+        time, length, exogenous signals and the storage power ``P`` (W)."""
+        raise NotImplementedError
+
+    def collocation_rows(self, X, U, B, F, Fc, data):
+        """``(defects, costs, path rows)`` of the mesh from the variables ``X, U, B``, the interval
+        Function ``F`` and its cost-only copy ``Fc`` (both mapped over the mesh) and the per
+        interval ``data = (u, bus, t, h, exo)``."""
+        raise NotImplementedError
+
+    def guess_states(self, zeta_nodes) -> np.ndarray:
+        """The state variables interpolated from an SOE at the cycle nodes."""
+        raise NotImplementedError
+
+    def defect_weights(self) -> np.ndarray:
+        """Per defect row, the quadrature weight relating its multiplier to the co-state (one
+        entry per defect row: their number)."""
+        raise NotImplementedError
+
+    def node_soe(self, w) -> np.ndarray:
+        """The SOE at the cycle nodes from the NLP solution ``w``."""
+        raise NotImplementedError
+
+    def node_costate(self, zeta_rows, u, brake, lam) -> np.ndarray:
+        """The co-state (cost units) at the cycle nodes from the scaled defect multipliers
+        ``lam = -nu D J_scale``."""
+        raise NotImplementedError
+
+    def extra_rows(self, X, U, B) -> list:
+        """Rows after the genset rows (none unless a transcription adds some)."""
+        return []
+
+    def extra_row_bounds(self):
+        """``(lower, upper)`` of :meth:`extra_rows`."""
+        return np.zeros(0), np.zeros(0)
+
+    # -- the NLP -------------------------------------------------------------------------------
+    def interval_function(self) -> ca.Function:
+        """The equations of one mesh interval as an SX Function (mapped over the mesh)."""
+        u = ca.SX.sym("u_kW")
+        bus = ca.SX.sym("P_bus_W")
+        t = ca.SX.sym("t_s")
+        h = ca.SX.sym("h_s")
+        exo = ca.SX.sym("exo", self.p.exogenous().shape[0])
+        return self.interval_equations(u, bus, t, h, exo, KW * u)
+
+    def build(self, objective_scale: float):
+        """``(nlp, lbx, ubx, lbg, ubg)``: the NLP and its bounds."""
+        return self.graph_nlp(objective_scale)
+
+    def graph_nlp(self, objective_scale: float):
+        """The NLP as MX, the interval Function mapped over the mesh, with its bounds (CasADi
+        derives the gradient, Jacobian and Hessian)."""
+        p = self.p
+        N, nb, ns = p.n_steps, self.nb, self.ns
+        X = ca.MX.sym("x", ns)
+        U = ca.MX.sym("u_kW", N)
+        B = ca.MX.sym("b_kW", nb)
+        bus = ca.MX(ca.DM(p.P_bus_W).T)
+        if nb:
+            pick = sparse(np.arange(nb), p.brake_steps, KW, (nb, N))
+            bus = bus + ca.mtimes(B.T, pick)
+        sel = self.mesh.sub_step
+        if sel.size == N and np.array_equal(sel, np.arange(N)):
+            u_sub, bus_sub = U.T, bus
+        else:
+            rep = sparse(sel, np.arange(self.S), 1.0, (N, self.S))
+            u_sub, bus_sub = ca.mtimes(U.T, rep), ca.mtimes(bus, rep)
+        data = (u_sub, bus_sub, row(self.mesh.sub_t), row(self.mesh.sub_h), p.exogenous()[:, sel])
+        f_int = self.interval_function()
+        F = f_int.map(self.S, *MAP_MODE)
+        # the objective through a cost-only copy of the interval Function: its gradient then does
+        # not sweep back through the defect equations (half of Ipopt's function time otherwise)
+        sx_in = f_int.sx_in()
+        Fc = ca.Function(f"{f_int.name()}_cost", sx_in, [f_int(*sx_in)[1]]).map(self.S, *MAP_MODE)
+        defect, cost, path = self.collocation_rows(X, U, B, F, Fc, data)
+        g = [self.D * defect]
+        if nb:
+            g.append(genset_rows(p, U, B))
+        g += self.extra_rows(X, U, B)
+        if path.numel():
+            g.append(ca.reshape(path, path.numel(), 1))
+        J = (ca.sum2(cost) + p.functions()["terminal"](X[-1])) / objective_scale
+        nlp = {"x": ca.vertcat(X, U, B), "f": J, "g": ca.vertcat(*g)}
+        return (nlp,) + self.bounds(int(path.numel()))
+
+    def bounds(self, n_path: int):
+        """``(lbx, ubx, lbg, ubg)``: variables ``x, u, b``; rows: defects, genset rows of the
+        braking steps, :meth:`extra_rows`, ``n_path`` path rows."""
+        p = self.p
+        ns, nb = self.ns, self.nb
+        lo_extra, hi_extra = self.extra_row_bounds()
+        lbg = [np.zeros(self.n_defects), np.full(nb, p.model.genset.power_min_W / KW), lo_extra,
+               np.zeros(n_path)]
+        ubg = [np.zeros(self.n_defects), p.P_gen_max_W[p.brake_steps] / KW, hi_extra,
+               np.full(n_path, np.inf)]
+        lbx = np.concatenate([np.full(ns, p.zeta_min), p.P_lo_W / KW, np.zeros(nb)])
+        ubx = np.concatenate(
+            [np.full(ns, p.zeta_max), p.P_hi_W / KW, p.brake_max_W[p.brake_steps] / KW]
+        )
+        lbx[0] = ubx[0] = p.zeta_initial
+        if p.formulation.final_soe == "fixed":
+            lbx[ns - 1] = ubx[ns - 1] = p.zeta_initial
+        return lbx, ubx, np.concatenate(lbg), np.concatenate(ubg)
+
+    # -- guesses and results -------------------------------------------------------------------
+    def guess_from(self, P_steps_W, zeta_nodes, brake_W=None) -> np.ndarray:
+        """Primal starting point from per-step powers and node SOEs (and the brake powers)."""
+        p = self.p
+        x = self.guess_states(zeta_nodes)
+        u = np.clip(np.asarray(P_steps_W, float), p.P_lo_W, p.P_hi_W) / KW
+        if brake_W is None:
+            b = np.zeros(self.nb)
+        else:
+            b = np.maximum(0.0, np.asarray(brake_W, float) - p.P_brake_fixed_W)[p.brake_steps] / KW
+        return np.concatenate([x, u, b])
+
+    def unpack(self, w, lam_g, objective_scale):
+        """Node SOE, step powers, brake, and the co-state (cost units) at the cycle nodes."""
+        p = self.p
+        N, ns, nb = p.n_steps, self.ns, self.nb
+        u = w[ns:ns + N] * KW
+        brake = p.P_brake_fixed_W.copy()
+        if nb:
+            brake[p.brake_steps] += w[ns + N:] * KW
+        nu = lam_g[: self.n_defects]
+        zeta_rows = self.node_soe(w)
+        lam = -nu * (self.D * objective_scale)  # the co-state in cost units, before the mapping
+        return zeta_rows, u, brake, self.node_costate(zeta_rows, u, brake, lam)

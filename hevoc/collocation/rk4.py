@@ -1,0 +1,59 @@
+"""The rk4 transcription: the one-step defect ``x_{j+1} - x_j - F(x_j, u_j)`` with ``F`` the
+explicit RK4 increment of the interval (:data:`RK4_SUBSTEPS` substeps), the cost by the same RK4
+quadrature; states at the mesh nodes.
+
+For models whose rates depend on the SOE (an ultracapacitor's ``V_oc = V_max sqrt(zeta)``) the
+trapezoidal rule is only second order: over a 30,000-step shift its SOE drifts far from the
+re-evaluated one, while this transcription has no model error at all.
+
+Examples
+--------
+>>> import hevoc
+>>> from hevoc.collocation.mesh import StepMesh
+>>> p = hevoc.load_problem("ecocar_phev", cycle="udds", mode="cs")
+>>> tr = RK4(p, StepMesh(p, 1))
+>>> tr.interval_function().name(), tr.substeps
+('rk4', 2)
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+
+from .multipliers import rk4_adjoint_costate
+from .nodal import NodalTranscription
+from .rows import step_limit_rows
+
+__all__ = ["RK4", "RK4_SUBSTEPS"]
+
+#: RK4 substeps per mesh interval. Two keep its SOE within ~1e-7 per step of the 4-substep
+#: re-evaluation on the ultracapacitor truck's hardest steps (1.6e-6 with one, at 100 kW from a
+#: quarter-charged pack), at half the Hessian cost of four.
+RK4_SUBSTEPS = 2
+
+
+class RK4(NodalTranscription):
+    """Explicit RK4 over each mesh interval with ``substeps`` substeps. The defect multiplier is
+    the co-state at the interval's end node; on the cycle steps the node values are the exact
+    discrete adjoint of the one-step defect."""
+
+    name = "rk4"
+
+    def __init__(self, problem, mesh, substeps: int = RK4_SUBSTEPS) -> None:
+        self.substeps = substeps
+        super().__init__(problem, mesh)
+
+    def interval_equations(self, u, bus, t, h, exo, P) -> ca.Function:
+        xl, xr = ca.SX.sym("xl"), ca.SX.sym("xr")
+        inc, cost, _ = self.p.rk4_increment(self.substeps)(xl, P, bus, t, h, exo)
+        path = step_limit_rows(self.p, P, xl, xr)
+        return ca.Function("rk4", [xl, xr, u, bus, t, h, exo], [inc, cost, path])
+
+    def multiplier_times(self, j) -> np.ndarray:
+        return self.mesh.interval_t1[j]
+
+    def node_costate(self, zeta_rows, u, brake, lam) -> np.ndarray:
+        if self.mesh.n == 1:
+            return rk4_adjoint_costate(self.p, self.substeps, zeta_rows, u, brake, lam)
+        return super().node_costate(zeta_rows, u, brake, lam)

@@ -1,0 +1,130 @@
+"""``solve_collocation``: the one-state problem by direct collocation with Ipopt (the method's
+options, its transcription, starting point, the solve, and the Solution)."""
+
+from __future__ import annotations
+
+import time
+
+import casadi as ca
+import numpy as np
+
+from .._threads import single_threaded_blas
+from ..errors import ParameterError, SolverError
+from ..guess import constant_power_guess
+from ..options import CollocationOptions, takes
+from ..solution import Solution, WarmStart, build_solution
+from .base import objective_scale
+from .ipopt import IPOPT_DEFAULTS, ipopt_settings
+from .start import check_warm_start, starting_point
+from .transcriptions import make_transcription
+
+__all__ = ["solve_collocation"]
+
+
+@takes(CollocationOptions)
+def solve_collocation(
+    problem,
+    *,
+    transcription: str = "auto",
+    degree: int = 3,
+    intervals_per_step: int = 1,
+    steps_per_interval: int = 1,
+    warm_start: Solution | None = None,
+    start: str = "pmp",
+    tol: float = 1e-10,
+    max_iter: int = 1000,
+    ipopt_options: dict | None = None,
+    verbose: bool = False,
+) -> Solution:
+    """Solve ``problem`` by direct collocation with Ipopt (MUMPS).
+
+    Parameters
+    ----------
+    problem : hevoc.Problem
+    transcription : {"auto", "trapezoidal", "rk4", "radau"}
+        See the module notes; ``"auto"``: trapezoidal when the rates do not depend on the SOE,
+        else ``"rk4"``.
+    degree : int
+        Radau degree, 1 to 5 (ignored for trapezoidal).
+    intervals_per_step : int
+        Mesh intervals per cycle step (finer mesh), >= 1.
+    steps_per_interval : int
+        Cycle steps per mesh interval (coarser mesh, trapezoidal only), >= 1.
+    warm_start : Solution, optional
+        An earlier solution: its primal values (and multipliers, if it came from the same
+        transcription of a problem of the same size) start Ipopt.
+    start : {"pmp", "primal", "zero"}
+        Starting point when there is no ``warm_start``. ``"primal"``: the storage delivers one
+        constant power (clipped to each step's bounds) whose level makes the SOE end where it
+        starts, the structure of the optimum for an affine fuel map and a constant V_oc.
+        ``"pmp"`` (default): the same, and when the final SOE is fixed also the multipliers of a
+        constant co-state estimated from the guess's interior steps (``lambda = -L_P / f_P``),
+        with Ipopt's warm-start options. ``"zero"``: no storage power, constant SOE.
+    tol : float
+        Ipopt's convergence tolerance.
+    max_iter : int
+        Ipopt's iteration limit.
+    ipopt_options : dict, optional
+        Further Ipopt options (names as in Ipopt's documentation).
+    verbose : bool
+        Print Ipopt's iteration log.
+
+    Returns
+    -------
+    Solution
+        ``method="collocation"``; ``lambda_g`` from the multipliers of the collocation equations.
+
+    Raises
+    ------
+    SolverError
+        If Ipopt does not converge; ``.status``, ``.iterations`` and ``.last_iterate``.
+
+    Examples
+    --------
+    >>> import hevoc
+    >>> p = hevoc.load_problem("ecocar_phev", cycle="udds", mode="cs")
+    >>> sol = solve_collocation(p)
+    >>> round(sol.fuel_g, 1), round(sol.lambda0_g, 1)
+    (845.4, -2385.6)
+    """
+    t0 = time.perf_counter()
+    # the options are validated by CollocationOptions (hevoc.options)
+    tr = make_transcription(problem, transcription, degree, intervals_per_step, steps_per_interval)
+    guess = constant_power_guess(problem)
+    check_warm_start(problem, warm_start)
+    scale = objective_scale(problem, guess[0])
+    nlp, lbx, ubx, lbg, ubg = tr.build(scale)
+    opts = ipopt_settings(IPOPT_DEFAULTS, tol, max_iter, verbose, ipopt_options)
+    x0, start_opts = starting_point(tr, warm_start, start, guess, scale, lbg.size)
+    opts.update(start_opts)
+    blas = single_threaded_blas()
+    nlpsol_options = {"ipopt": opts, "print_time": False, "error_on_fail": False, **tr.nlpsol_options}
+    try:
+        solver = ca.nlpsol("hevoc_collocation", "ipopt", nlp, nlpsol_options)
+    except RuntimeError as exc:
+        raise ParameterError(f"Ipopt rejected the options {ipopt_options!r}: {exc}") from None
+    t1 = time.perf_counter()
+    res = solver(lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg, **x0)
+    t2 = time.perf_counter()
+    stats = solver.stats()
+    status, success = str(stats.get("return_status", "unknown")), bool(stats.get("success", False))
+    iterations = int(stats.get("iter_count", 0))
+    w, lam_g = np.asarray(res["x"]).ravel(), np.asarray(res["lam_g"]).ravel()
+    zeta_rows, u, brake, lam_rows = tr.unpack(w, lam_g, scale)
+    extra = {
+        "transcription": tr.name, "degree": tr.d, "intervals_per_step": intervals_per_step,
+        "steps_per_interval": steps_per_interval, "nlp_variables": int(w.size),
+        "nlp_constraints": int(lam_g.size), "objective_scale": scale, "nlp_kernel": tr.kernel,
+        "blas_threads": blas,
+        "warm_start": WarmStart(tr.signature, w, np.asarray(res["lam_x"]).ravel(), lam_g),
+    }
+    lambda_g = lam_rows * problem.formulation.grams_per_unit(problem)
+    sol = build_solution(problem, "collocation", zeta_rows, u, lambda_g, P_brake_W=brake, status=status,
+                         success=success, iterations=iterations, transcription_s=t1 - t0, solve_s=t2 - t1,
+                         extra=extra)
+    if not success:
+        raise SolverError(
+            f"Ipopt did not converge on {problem.name} ({tr.name}): status {status} after "
+            f"{iterations} iterations; the last iterate is in .last_iterate",
+            status=status, iterations=iterations, last_iterate=sol)
+    return sol
