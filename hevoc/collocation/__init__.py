@@ -97,8 +97,11 @@ Examples
 
 from .ipopt import IPOPT_DEFAULTS, ipopt_settings
 from .quadrature import radau_coefficients
+from .rows import genset_rows
 from .solve import solve_collocation
+from .start import START
 from .transcriptions import TRANSCRIPTIONS
 
+# the public names of the former module hevoc/collocation.py
 __all__ = ["solve_collocation", "TRANSCRIPTIONS", "radau_coefficients", "IPOPT_DEFAULTS",
-           "ipopt_settings"]
+           "ipopt_settings", "genset_rows", "START"]

@@ -61,8 +61,14 @@ class Transcription:
     path rows of SOE-dependent storage limits. The objective is divided by ``J_scale``
     (:func:`objective_scale`).
 
+    A transcription sets what :meth:`n_states` and :meth:`defect_weights` need before calling
+    this constructor.
+
     Attributes
     ----------
+    p : hevoc.Problem
+    mesh : StepMesh or CoarseMesh
+        The mesh (:mod:`hevoc.collocation.mesh`).
     name : str
         The transcription (``solve_collocation``'s ``transcription=``).
     d : int
