@@ -29,6 +29,7 @@ import numpy as np
 import pandas as pd
 
 from .problem import row
+from .rollout import CausalRollout
 
 __all__ = ["costate_report", "CostateReport"]
 
@@ -116,7 +117,6 @@ def costate_report(problem, collocation=None, pmp=None, dp=None) -> CostateRepor
         pm = pmp if pmp is not None or "pmp" not in have else solve(problem, method="pmp")
         dpp = dp if dp is not None or "dp" not in have else solve(problem, method="dp")
         return ocp_costate_report(problem, col, pm, dpp)
-    from .ecms import _Causal
     from .solve import solve
 
     p = problem
@@ -239,7 +239,7 @@ def costate_report(problem, collocation=None, pmp=None, dp=None) -> CostateRepor
                          f"{int(interior.sum())} interior steps; |dH_k/dP| of the step's arc relative to |dc_k/dP|"))
 
     # 6. i-ECMS with s(t) = -lambda eps Q / E from the collocation co-state
-    eng = _Causal(p, 201)
+    eng = CausalRollout(p, 201)
     # the co-state of each step as check 5 takes it (the step's end for the rk4 transcription)
     lam_steps = (lam[1:] if col.diagnostics.get("transcription") == "rk4" else lam[:-1]) / grams
     zeta_e, u_e, _ = eng.run(lambda k, zz, U, d: lam_steps[k] * d, 1)

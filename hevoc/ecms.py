@@ -36,10 +36,10 @@ minimises an equivalent cost over the step's admissible set (4.59)/(4.81):
   ``k_i = k_p / 200 s``; the anticipating reference never goes below ``zeta_min``;
   they are the same for every cycle.
 
-The minimisation is the one of :mod:`hevoc.pmp` (grid over the admissible set, ``u = 0``
-included for the ECMS kink, then golden-section refinement); candidate controls whose
-step would leave ``[zeta_min, zeta_max]`` are excluded (a battery management system would
-refuse them). :func:`ecms_sweep` runs many ``(s_dis, s_chg)`` pairs at once (vectorised)
+The minimisation is the shared causal rollout :class:`hevoc.rollout.CausalRollout` (grid over
+the admissible set, ``u = 0`` included for the ECMS kink, then golden-section refinement);
+candidate controls whose step would leave ``[zeta_min, zeta_max]`` are excluded (a battery
+management system would refuse them). :func:`ecms_sweep` runs many ``(s_dis, s_chg)`` pairs at once (vectorised)
 and returns the maps of the seed's Figs 4.44-4.49 and the best pair (Table 4.7).
 """
 
@@ -52,20 +52,12 @@ import pandas as pd
 
 from ._checks import finite, nonnegative, positive_int
 from .errors import InfeasibleProblemError, ParameterError
-from .numeric import golden_section
-from .pmp import _Model
+from .rollout import ArcModel, CausalRollout
 from .solution import build_solution
 from .options import AECMSOptions, ECMSOptions, IECMSOptions, takes
 
 __all__ = ["solve_ecms", "solve_iecms", "solve_aecms", "ecms_sweep", "penalty", "discharge_reserve",
            "regen_reference", "kinetic_soe"]
-
-#: golden-section steps after the grid: the bracket shrinks to 0.618**16 ~ 5e-4 of one grid spacing
-_REFINE_ITERATIONS = 16
-#: candidates per step when the arcs are tabulated (state-independent model): 2001 points put
-#: the control within 0.05 % of the admissible range of the step, no search needed
-_FINE_GRID = 2001
-
 
 def penalty(zeta, zeta_ref, zeta_min, zeta_max, n_p1=1, n_p2=1):
     """SOE penalty p(zeta) of (4.82): 1 at ``zeta_ref``, 2 at ``zeta_min``, 0 at ``zeta_max``."""
@@ -73,113 +65,6 @@ def penalty(zeta, zeta_ref, zeta_min, zeta_max, n_p1=1, n_p2=1):
     below = 1.0 + ((zeta_ref - zeta) / (zeta_ref - zeta_min)) ** (2 * n_p1 + 1)
     above = 1.0 - ((zeta - zeta_ref) / (zeta_max - zeta_ref)) ** (2 * n_p2 + 1)
     return np.where(zeta < zeta_ref, below, above)
-
-
-class _Causal:
-    """Step-by-step rollout of a batch of causal strategies on the continuous model."""
-
-    def __init__(self, problem, grid_control):
-        self.p = problem
-        separable = problem.structure.separable
-        # separable arcs are tabulated once: a fine grid then replaces the golden search
-        M = grid_control if not separable else max(grid_control, min(_FINE_GRID, int(2e7 // max(problem.n_steps, 1))))
-        self.m = _Model(problem, M)
-        # u = 0 as an extra candidate (the ECMS kink), clipped into each step's bounds
-        zero = np.clip(0.0, problem.P_lo_W, problem.P_hi_W)[:, None]
-        self.m.U = np.hstack([self.m.U, zero])
-        if self.m.separable:
-            steps = np.repeat(np.arange(problem.n_steps)[:, None], 1, axis=1)
-            d0, c0 = self.m.arcs(np.full(zero.shape, problem.zeta_initial), zero, steps)
-            self.m.d = np.hstack([self.m.d, d0])
-            self.m.c = np.hstack([self.m.c, c0])
-        self.q_lhv_Jpg = problem.model.fuel_lhv_Jpkg / 1000.0
-
-    def step_arcs(self, k, z, U):
-        """Arcs of candidates ``U`` (B, C) at step k from states z (B,)."""
-        if self.m.separable:
-            return self.m.d[k][None, :], self.m.c[k][None, :]
-        Z = np.repeat(z[:, None], U.shape[1], axis=1)
-        return self.m.arcs(Z, U, np.full(U.shape, k))
-
-    def run_compiled(self, kind, par, ref_k=None, floor=None):
-        """The rollouts of :meth:`run` in compiled code for a state-dependent model: ``kind`` and
-        ``par`` as in :mod:`hevoc._rollout_kernels` (one row per strategy); ``floor`` as :meth:`run`."""
-        zeta, u, lam, _ = self.m.compiled_rollout(0, self.p.n_steps, self.p.zeta_initial, par, kind=kind,
-                                                  clamp=True, ref_k=ref_k, iterations=_REFINE_ITERATIONS,
-                                                  zeta_floor=floor)
-        return zeta, u, lam
-
-    def run(self, price, n_batch, floor=None):
-        """``price(k, z (B,), u (B, C), d (B, C)) -> (B, C)``: the term added to the running cost.
-
-        ``floor`` (N+1,): a lower SOE bound per node tighter than ``zeta_min`` (a reserve).
-        Returns zeta (B, N+1), u (B, N), and the equivalent co-state (B, N+1) the price implies
-        (``price / d`` at the chosen control, in cost units per unit SOE; NaN where d = 0).
-        """
-        p = self.p
-        N = p.n_steps
-        B = n_batch
-        zeta = np.empty((B, N + 1))
-        u = np.empty((B, N))
-        lam = np.full((B, N + 1), np.nan)
-        zeta[:, 0] = p.zeta_initial
-        hi_z = p.zeta_max
-        lo_nodes = np.full(N + 1, p.zeta_min) if floor is None else np.maximum(p.zeta_min, floor)
-        for k in range(N):
-            lo_z = lo_nodes[k + 1]
-            z = zeta[:, k]
-            U = np.broadcast_to(self.m.U[k], (B, self.m.U.shape[1]))
-            d, c = self.step_arcs(k, z, U)
-            d = np.broadcast_to(d, U.shape)
-            c = np.broadcast_to(c, U.shape)
-            nxt = z[:, None] + d
-            ok = (nxt >= lo_z - 1e-12) & (nxt <= hi_z + 1e-12) & np.isfinite(c)
-            # if nothing is admissible (the storage cannot stay within bounds), take the candidate
-            # that leaves them least; the solution reports the violation
-            none = ~ok.any(axis=1)
-            if none.any():
-                # inside [zeta_min, zeta_max] first (a reserve above zeta_min yields), then the least miss
-                outside = (nxt < p.zeta_min - 1e-12) | (nxt > hi_z + 1e-12) | ~np.isfinite(c)
-                miss = np.maximum(lo_z - nxt, nxt - hi_z) + np.where(outside, 10.0, 0.0)
-                ok[none] = miss[none] == miss[none].min(axis=1, keepdims=True)
-            H = np.where(ok, c + price(k, z, U, d), np.inf)
-            m = np.argmin(H, axis=1)
-            best = U[np.arange(B), m]
-            if self.m.separable:
-                dk = d[np.arange(B), m]
-                pr = price(k, z, best[:, None], dk[:, None])[:, 0]
-                with np.errstate(invalid="ignore", divide="ignore"):
-                    lam[:, k] = np.where(np.abs(dk) > 1e-15, pr / dk, np.nan)
-                u[:, k] = best
-                zeta[:, k + 1] = z + dk
-                continue
-            sp = self.m.spacing[k]
-            a = np.maximum(self.m.lo[k], best - sp)
-            b = np.minimum(self.m.hi[k], best + sp)
-
-            def H_at(x):
-                dd, cc = self.m.arcs(z, x, np.full(B, k))
-                nx = z + dd
-                bad = (nx < lo_z - 1e-12) | (nx > hi_z + 1e-12)
-                return np.where(bad, np.inf, cc + price(k, z, x[:, None], dd[:, None])[:, 0])
-
-            ur = golden_section(H_at, a, b, _REFINE_ITERATIONS)
-            uk = np.where(H_at(ur) <= H[np.arange(B), m], ur, best)
-            dk, _ = self.m.arcs(z, uk, np.full(B, k))
-            pr = price(k, z, uk[:, None], dk[:, None])[:, 0]
-            with np.errstate(invalid="ignore", divide="ignore"):
-                lam[:, k] = np.where(np.abs(dk) > 1e-15, pr / dk, np.nan)
-            u[:, k] = uk
-            zeta[:, k + 1] = z + dk
-        # a co-state-like figure where the step has no SOE change: carry the neighbours
-        for b_ in range(B):
-            row = lam[b_]
-            good = np.isfinite(row)
-            if good.any():
-                row[~good] = np.interp(np.flatnonzero(~good), np.flatnonzero(good), row[good])
-            else:
-                row[:] = 0.0
-        return zeta, u, lam
 
 
 def _solution(problem, method, zeta, u, lam, t0, extra):
@@ -259,8 +144,8 @@ def solve_ecms(problem, *, s_dis: float = 2.8, s_chg: float = 2.8, penalty_on: b
     """
     t0 = time.perf_counter()
     zeta_ref, n_p1, n_p2, use = _ecms_settings(problem, zeta_ref, n_p1, n_p2, penalty_on)
-    eng = _Causal(problem, grid_control)
-    if eng.m.compiled:
+    eng = CausalRollout(problem, grid_control)
+    if eng.model.compiled:
         zeta, u, lam = eng.run_compiled(1, _ecms_par(problem, [s_dis], [s_chg], use, zeta_ref, n_p1, n_p2,
                                                      eng.q_lhv_Jpg))
     else:
@@ -292,11 +177,11 @@ def ecms_sweep(problem, s_dis_values, s_chg_values, *, penalty_on: bool | None =
     zeta_ref, n_p1, n_p2, use = _ecms_settings(problem, zeta_ref, n_p1, n_p2, penalty_on)
     sd, sc = np.meshgrid(np.asarray(s_dis_values, float), np.asarray(s_chg_values, float), indexing="ij")
     sd, sc = sd.ravel(), sc.ravel()
-    eng = _Causal(problem, grid_control)
+    eng = CausalRollout(problem, grid_control)
     rows = []
     for i in range(0, sd.size, batch):
         j = slice(i, min(sd.size, i + batch))
-        if eng.m.compiled:
+        if eng.model.compiled:
             zeta, u, _ = eng.run_compiled(1, _ecms_par(problem, sd[j], sc[j], use, zeta_ref, n_p1, n_p2,
                                                        eng.q_lhv_Jpg))
         else:
@@ -324,7 +209,7 @@ def ecms_sweep(problem, s_dis_values, s_chg_values, *, penalty_on: bool | None =
     cand = table[table["feasible"]]
     if cand.empty:
         raise ParameterError(
-            f"no (s_dis, s_chg) pair of the sweep keeps the SOE bounds"
+            "no (s_dis, s_chg) pair of the sweep keeps the SOE bounds"
             + (f" and |delta_zeta| <= {max_delta_zeta}" if problem.formulation.final_soe == "fixed" else "")
             + "; widen the ranges"
         )
@@ -398,7 +283,7 @@ def discharge_reserve(problem, preview_s: float) -> np.ndarray:
     forced = np.maximum(p.P_lo_W, 0.0)
     if preview_s == 0.0 or not (forced > 0).any():
         return need
-    m = _Model(p, 3)
+    m = ArcModel(p, 3)
     bounds = p.numpy("power_bounds")
     t = p.t_s
     ks = np.arange(N)
@@ -516,8 +401,8 @@ def solve_iecms(problem, *, lambda0_g: float | None = None, penalty_on: bool | N
             else:
                 ref_k, ref_name = np.full(p.n_steps, ref_const), "constant"
     floor, reserve_info = _reserve_floor(p, preview_s)
-    eng = _Causal(p, grid_control)
-    if eng.m.compiled:
+    eng = CausalRollout(p, grid_control)
+    if eng.model.compiled:
         zeta, u, lam = eng.run_compiled(0, [[lam0, 0.0, 1.0 if penalty_on else 0.0, ref_const, n_p1 or 0,
                                              n_p2 or 0, 1.0]], ref_k=ref_k, floor=floor)
     elif penalty_on:
@@ -632,8 +517,8 @@ def solve_aecms(problem, *, k_p: float | None = None, k_i: float | None = None, 
         return lam
 
     floor, reserve_info = _reserve_floor(p, preview_s)
-    eng = _Causal(p, grid_control)
-    if eng.m.compiled:
+    eng = CausalRollout(p, grid_control)
+    if eng.model.compiled:
         zeta, u, lam = eng.run_compiled(2, [[lam_cs, kp, ki, 1.0 if cd else 0.0, lam_prior]], ref_k=ref_k,
                                         floor=floor)
     else:

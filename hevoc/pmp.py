@@ -32,7 +32,8 @@ compiled code (:mod:`hevoc._rollout_kernels`) and include the mixed constraint o
 SOE-dependent power limits in the co-state: where the control sits on ``P_min(zeta)`` or
 ``P_max(zeta)``, ``lambda' = -(H_zeta + H_u dP_lim/dzeta)`` (its multiplier is ``|dH/du|``).
 Their state constraints are solved by *contact arcs*
-(:func:`_solve_contact_arcs`): from each contact on, the co-states are classed by the bound their
+(:func:`_solve_contact_arcs`; the arcs, the candidate grid and the rollouts are
+:class:`hevoc.rollout.ArcModel`): from each contact on, the co-states are classed by the bound their
 (clamped) trajectory presses on first, the class boundaries found by batched bisection, and the
 arc's co-state is the terminal condition's root among the contact-free ones, or the boundary
 whose trajectory makes the earlier contact. On the refuse truck, where braking fills the small
@@ -48,157 +49,14 @@ import casadi as ca
 import numpy as np
 
 from ._checks import positive_int
-from .candidates import candidate_spacing, control_candidates
 from .errors import ParameterError, SolverError
 from .guess import constant_power_guess
-from .numeric import golden_section, illinois
+from .numeric import illinois
+from .rollout import ArcModel
 from .solution import build_solution
 from .options import PMPOptions, takes
 
 __all__ = ["solve_pmp"]
-
-#: candidate values evaluated at once in the Hamiltonian minimisation (about 40 MB per array)
-_CHUNK_ELEMENTS = 5_000_000
-
-
-class _Model:
-    """The problem's arcs and Hamiltonian gradient, vectorised, with the candidate grid."""
-
-    def __init__(self, problem, M):
-        self.p = problem
-        self.M = M
-        self.arc = problem.numpy("arc_increment")
-        self.costate_constant = problem.structure.costate_constant
-        self.separable = self.costate_constant and not problem.soe_dependent_bounds
-        if not self.costate_constant or problem.soe_dependent_bounds:
-            self.pb = problem.numpy("power_bounds")
-        self.U = control_candidates(problem, M)  # (N, M + 5)
-        self.lo, self.hi = problem.P_lo_W, problem.P_hi_W
-        self.spacing = candidate_spacing(problem, M)
-        self.exo = problem.exogenous()
-        #: state-dependent models run their rollouts in compiled code (the model's CasADi Functions
-        #: translated to numba); a per-step Python loop takes minutes on a 1,000-step cycle
-        self.compiled = not self.separable
-        if self.separable:
-            steps = np.repeat(np.arange(problem.n_steps)[:, None], self.U.shape[1], axis=1)
-            self.d, self.c = self.arcs(np.full(self.U.shape, problem.zeta_initial), self.U, steps)
-
-    def compiled_rollout(self, k0, k1, z0, par, kind=0, clamp=False, ref_k=None, iterations=24, stop_after=0,
-                         zeta_floor=None):
-        """Rollouts over steps k0..k1-1 in compiled code (:mod:`hevoc._rollout_kernels`) for the
-        strategies in the rows of ``par``: zeta (B, n+1), u (B, n), lambda (B, n+1), clamped (B, n).
-        ``zeta_floor`` (N+1,): a lower SOE bound per node of the whole problem (default ``zeta_min``).
-        ``self.last_cost``, ``last_first``, ``last_side``, ``last_stop``: see the kernel's notes."""
-        from ._rollout_kernels import cached_rollout
-
-        p = self.p
-        roll = cached_rollout(p)
-        par = np.ascontiguousarray(np.atleast_2d(np.asarray(par, dtype=float)))
-        B, n = par.shape[0], k1 - k0
-        sl = slice(k0, k1)
-        out_z = np.empty((B, n + 1))
-        out_u = np.empty((B, n))
-        out_l = np.empty((B, n + 1))
-        out_c = np.zeros((B, n), dtype=np.bool_)
-        self.last_cost = np.empty(B)
-        self.last_first = np.empty(B, dtype=np.int64)
-        self.last_side = np.empty(B, dtype=np.int64)
-        self.last_stop = np.empty(B, dtype=np.int64)
-        ref = np.zeros(n) if ref_k is None else np.ascontiguousarray(ref_k[sl], dtype=float)
-        if zeta_floor is not None and np.shape(zeta_floor) != (p.n_steps + 1,):
-            raise ParameterError(f"zeta_floor has shape {np.shape(zeta_floor)}; it is a lower SOE bound per node, "
-                                 f"shape ({p.n_steps + 1},)")
-        zlo = np.full(n + 1, float(p.zeta_min)) if zeta_floor is None else \
-            np.ascontiguousarray(np.maximum(p.zeta_min, zeta_floor[k0:k1 + 1]), dtype=float)
-        roll(int(kind), par, float(z0), np.ascontiguousarray(self.U[sl]), p.P_req_W[sl], p.P_brake_fixed_W[sl],
-             p.P_bus_W[sl], p.brake_max_W[sl], float(p.model.genset.power_min_W), p.t_s[sl], p.h_s[sl],
-             np.ascontiguousarray(self.exo[:, sl].T), float(p.zeta_min), float(p.zeta_max),
-             np.ascontiguousarray(self.spacing[sl]), np.ascontiguousarray(self.lo[sl]),
-             np.ascontiguousarray(self.hi[sl]), int(iterations), ref, zlo, bool(clamp), out_z, out_u, out_l, out_c,
-             self.last_cost, int(stop_after), self.last_first, self.last_side, self.last_stop)
-        return out_z, out_u, out_l, out_c
-
-    def arcs(self, z, u, steps):
-        p = self.p
-        bus = p.P_req_W[steps] + p.brake_W(u, steps)
-        d, c, _ = self.arc(z, u, bus, p.t_s[steps], p.h_s[steps], self.exo[:, steps])
-        d = np.broadcast_to(d, np.shape(u))
-        c = np.broadcast_to(c, np.shape(u))
-        bad = ~(np.isfinite(d) & np.isfinite(c))
-        if bad.any():
-            c = np.where(bad, np.inf, c)
-            d = np.where(bad, 0.0, d)
-        if p.soe_dependent_bounds:
-            lo, hi = self.pb(z)
-            c = np.where((u < lo - 1e-6) | (u > hi + 1e-6), np.inf, c)
-        return d, c
-
-    def minimise(self, k, z, lam):
-        """Argmin of H over step(s) ``k`` (array) from states ``z`` with co-states ``lam`` (same shape).
-
-        Large batches (co-states x steps x candidates) are taken in chunks of steps, which bounds
-        the memory of the candidate arrays on long horizons.
-        """
-        k = np.asarray(k)
-        z = np.broadcast_to(z, k.shape)
-        lam = np.broadcast_to(lam, k.shape)
-        if k.ndim == 2 and k.size * self.U.shape[1] > _CHUNK_ELEMENTS:
-            step = max(1, _CHUNK_ELEMENTS // (k.shape[0] * self.U.shape[1]))
-            return np.concatenate([self._minimise(k[:, j:j + step], z[:, j:j + step], lam[:, j:j + step])
-                                   for j in range(0, k.shape[1], step)], axis=1)
-        return self._minimise(k, z, lam)
-
-    def _minimise(self, k, z, lam):
-        if self.separable:
-            d, c = self.d[k], self.c[k]
-        else:
-            Z = np.repeat(np.asarray(z)[..., None], self.U.shape[1], axis=-1)
-            K = np.repeat(k[..., None], self.U.shape[1], axis=-1)
-            d, c = self.arcs(Z, self.U[k], K)
-        H = c + np.asarray(lam)[..., None] * d
-        m = np.argmin(H, axis=-1)
-        if not np.all(np.isfinite(np.take_along_axis(H, m[..., None], -1))):
-            raise SolverError(
-                "PMP: no admissible control with a finite Hamiltonian at some step", status="no_admissible_control"
-            )
-        U = self.U[k]
-        best = np.take_along_axis(U, m[..., None], -1)[..., 0]
-        # bracket: one candidate spacing either side of the best point, within the step's bounds
-        # (the convex Hamiltonian's minimum lies there; duplicates in the grid cannot collapse it)
-        a = np.maximum(self.lo[k], best - self.spacing[k])
-        b = np.minimum(self.hi[k], best + self.spacing[k])
-        kk = np.broadcast_to(k, best.shape)
-        zz = np.broadcast_to(z, best.shape)
-        ll = np.broadcast_to(lam, best.shape)
-
-        def H_at(u):
-            d_, c_ = self.arcs(zz, u, kk)
-            return c_ + ll * d_
-
-        # golden-section search between the grid neighbours of the best point; the whole horizon
-        # at once (separable) is cheap: refine to ~1e-5 of a grid spacing; step by step
-        # (state-dependent model) to ~1e-4, where each iteration is a Python-level call
-        u = golden_section(H_at, a, b, 36 if self.separable else 20)
-        # keep the grid point if the search ended worse (a non-convex H)
-        return np.where(H_at(u) <= H_at(best), u, best)
-
-    def rollout(self, k0, k1, z0, lam0):
-        """Trajectories over steps k0..k1-1 for co-states ``lam0`` (array of B): zeta (B, n+1),
-        u (B, n), lambda (B, n+1)."""
-        lam0 = np.atleast_1d(np.asarray(lam0, dtype=float))
-        B, n = lam0.size, k1 - k0
-        if self.costate_constant and not self.p.soe_dependent_bounds:
-            ks = np.broadcast_to(np.arange(k0, k1), (B, n))
-            lam = np.broadcast_to(lam0[:, None], (B, n))
-            u = self.minimise(ks, np.full((B, n), z0), lam)
-            d, _ = self.arcs(np.full((B, n), z0), u, ks)
-            zeta = z0 + np.concatenate([np.zeros((B, 1)), np.cumsum(d, axis=1)], axis=1)
-            return zeta, u, np.broadcast_to(lam0[:, None], (B, n + 1)).copy()
-        # every other model is compiled (``self.compiled``: not separable)
-        par = np.column_stack([lam0, np.ones(B)])
-        zeta, u, lam, _ = self.compiled_rollout(k0, k1, z0, par)
-        return zeta, u, lam
-
 
 def _root(fun, guess, what, tol, budget=80, scale=1.0):
     """Root of a monotone scalar function: batched bracketing around ``guess``, then Illinois
@@ -401,12 +259,10 @@ def solve_pmp(problem, *, grid_control: int = 201, tol_soe: float = 1e-10):
     t0 = time.perf_counter()
     M = positive_int(grid_control, "grid_control")
     if M < 3:
-        from .errors import ParameterError
-
         raise ParameterError(f"grid_control must be >= 3, got {grid_control}")
     p = problem
     N = p.n_steps
-    mdl = _Model(p, M)
+    mdl = ArcModel(p, M)
     fixed = p.formulation.final_soe == "fixed"
     target = p.zeta_initial
     zf = ca.SX.sym("zf")

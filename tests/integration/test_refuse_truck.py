@@ -132,8 +132,8 @@ def test_discharge_reserve_is_what_the_forced_discharges_take():
     maximum, the storage supplying the rest) end exactly at zeta_min: the backward integration
     on the model's arcs is exact up to its one fixed-point correction (second order in a step's
     SOE change, ~1e-8 here)."""
-    from hevoc.ecms import _Causal, discharge_reserve
-    from hevoc.pmp import _Model
+    from hevoc.ecms import discharge_reserve
+    from hevoc.rollout import ArcModel, CausalRollout
 
     p = hevoc.load_problem("refuse_truck", cycle=cycles.load("return").head(200), mode="free")
     r = discharge_reserve(p, 60.0)
@@ -141,7 +141,7 @@ def test_discharge_reserve_is_what_the_forced_discharges_take():
     # the ramp's need (33 s at ~15 kW: 0.25 of the pack) from 60 s before it, falling through it
     assert r[149] == pytest.approx(0.502, abs=1e-3) and np.all(r[182:] == p.zeta_min)
     assert np.all(np.diff(r[149:183]) < 0)
-    m = _Model(p, 3)
+    m = ArcModel(p, 3)
     for k in (int(np.argmax(r)), 140, 160):
         z, j = r[k], k
         while j < p.n_steps and p.t_s[j] < p.t_s[k] + 60.0:
@@ -150,7 +150,7 @@ def test_discharge_reserve_is_what_the_forced_discharges_take():
         assert z == pytest.approx(p.zeta_min, abs=1e-6), k
     np.testing.assert_array_equal(discharge_reserve(p, 0.0), p.zeta_min)  # no preview: no reserve
     with pytest.raises(hevoc.ParameterError, match="zeta_floor has shape"):
-        _Causal(p, 21).run_compiled(0, [[-1.0, 0.0]], floor=r[:-1])
+        CausalRollout(p, 21).run_compiled(0, [[-1.0, 0.0]], floor=r[:-1])
     with pytest.raises(hevoc.ParameterError, match="preview_s"):
         discharge_reserve(p, -1.0)
 

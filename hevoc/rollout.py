@@ -1,0 +1,404 @@
+"""The one-state arc model and the causal rollout the grid methods share (PMP, the ECMS family,
+the co-state report).
+
+:class:`ArcModel` holds the problem's step arcs (the CasADi ``arc_increment``: SOE increment
+``d_k(zeta, u)`` and running cost ``c_k(zeta, u)`` of one step), vectorised with numpy over
+states, controls and steps, the candidate control grid of each step (:mod:`hevoc.candidates`),
+the minimisation of the step Hamiltonian ``c + lambda d`` over that grid (then refined by
+golden-section search between the grid neighbours of the best point) and the forward rollouts
+of co-states: tabulated once per (step, candidate) when the arcs do not depend on the SOE
+(:attr:`hevoc.problem.ProblemStructure.separable`), in compiled code
+(:mod:`hevoc._rollout_kernels`) otherwise.
+
+:class:`CausalRollout` runs batches of causal strategies on that model: at each step, from the
+current SOE only, the candidate that minimises the running cost plus a price on the SOE
+increment, among those whose step stays within the SOE bounds.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .candidates import candidate_spacing, control_candidates
+from .errors import ParameterError, SolverError
+from .numeric import golden_section
+
+__all__ = ["ArcModel", "CausalRollout", "REFINE_ITERATIONS", "FINE_GRID"]
+
+#: candidate values evaluated at once in the Hamiltonian minimisation (about 40 MB per array)
+_CHUNK_ELEMENTS = 5_000_000
+#: golden-section steps of the causal rollout after the grid: the bracket shrinks to
+#: 0.618**16 ~ 5e-4 of one grid spacing
+REFINE_ITERATIONS = 16
+#: candidates per step of the causal rollout when the arcs are tabulated (state-independent
+#: model): 2001 points put the control within 0.05 % of the admissible range of the step, no
+#: search needed
+FINE_GRID = 2001
+
+
+class ArcModel:
+    """The problem's step arcs and Hamiltonian, vectorised, with the candidate control grid.
+
+    Parameters
+    ----------
+    problem : hevoc.Problem
+    M : int
+        Grid points spanning each step's admissible interval up to the highest power without
+        extra braking (:func:`hevoc.candidates.control_candidates`), >= 3.
+
+    Attributes
+    ----------
+    U : ndarray (N, C)
+        The candidate controls of each step, W.
+    lo, hi : ndarray (N,)
+        Each step's control bounds without the SOE-dependent storage limits, W.
+    spacing : ndarray (N,)
+        The widest gap between neighbouring candidates of each step, W.
+    costate_constant : bool
+        Nothing in the Hamiltonian depends on the SOE.
+    separable : bool
+        Every arc is the same from any state: ``d`` and ``c`` (N, C) tabulate the arcs of the
+        candidates once (from the initial SOE).
+    compiled : bool
+        The rollouts run in compiled code (every model that is not separable).
+
+    Examples
+    --------
+    >>> import hevoc
+    >>> from hevoc.rollout import ArcModel
+    >>> p = hevoc.load_problem("ecocar_phev", cycle="udds", mode="cs")
+    >>> m = ArcModel(p, 11)
+    >>> m.U.shape, m.separable, m.compiled
+    ((1369, 16), True, False)
+    >>> zeta, u, lam = m.rollout(0, 100, p.zeta_initial, [-2500.0, -2300.0])  # cost units per unit SOE
+    >>> zeta.shape, u.shape, bool(zeta[0, -1] > zeta[1, -1])  # the more negative co-state stores more
+    ((2, 101), (2, 100), True)
+    """
+
+    def __init__(self, problem, M):
+        self.problem = problem
+        self.M = M
+        self.arc = problem.numpy("arc_increment")
+        self.costate_constant = problem.structure.costate_constant
+        self.separable = self.costate_constant and not problem.soe_dependent_bounds
+        if not self.costate_constant or problem.soe_dependent_bounds:
+            self.pb = problem.numpy("power_bounds")
+        self.U = control_candidates(problem, M)  # (N, M + 5)
+        self.lo, self.hi = problem.P_lo_W, problem.P_hi_W
+        self.spacing = candidate_spacing(problem, M)
+        self.exo = problem.exogenous()
+        #: state-dependent models run their rollouts in compiled code (the model's CasADi Functions
+        #: translated to numba); a per-step Python loop takes minutes on a 1,000-step cycle
+        self.compiled = not self.separable
+        if self.separable:
+            steps = np.repeat(np.arange(problem.n_steps)[:, None], self.U.shape[1], axis=1)
+            self.d, self.c = self.arcs(np.full(self.U.shape, problem.zeta_initial), self.U, steps)
+
+    def append_candidates(self, U):
+        """Add the candidate controls ``U`` (N, 1) to each step's grid (and to the tabulated arcs
+        of a separable model); the spacing of the grid is unchanged."""
+        p = self.problem
+        self.U = np.hstack([self.U, U])
+        if self.separable:
+            steps = np.repeat(np.arange(p.n_steps)[:, None], 1, axis=1)
+            d0, c0 = self.arcs(np.full(U.shape, p.zeta_initial), U, steps)
+            self.d = np.hstack([self.d, d0])
+            self.c = np.hstack([self.c, c0])
+
+    def compiled_rollout(self, k0, k1, z0, par, kind=0, clamp=False, ref_k=None, iterations=24, stop_after=0,
+                         zeta_floor=None):
+        """Rollouts over steps ``k0 .. k1 - 1`` in compiled code for the strategies in the rows of ``par``.
+
+        Parameters
+        ----------
+        k0, k1 : int
+            The first step and one past the last.
+        z0 : float
+            The SOE at node ``k0``.
+        par : array_like (B, P)
+            One row per strategy; ``kind`` and the columns as in :mod:`hevoc._rollout_kernels`.
+        kind : int
+            0 co-state (PMP, i-ECMS), 1 ECMS, 2 adaptive ECMS.
+        clamp : bool
+            Candidates whose step leaves the SOE bounds are inadmissible.
+        ref_k : ndarray (N,), optional
+            The penalty's reference per step (whole problem).
+        iterations : int
+            Golden-section steps after the grid.
+        stop_after : int
+            0 never, 1 after the first clamped step, 2 after the first stretch on a bound.
+        zeta_floor : ndarray (N+1,), optional
+            A lower SOE bound per node of the whole problem (default ``zeta_min``).
+
+        Returns
+        -------
+        zeta : ndarray (B, n+1)
+        u : ndarray (B, n)
+        lam : ndarray (B, n+1)
+        clamped : ndarray of bool (B, n)
+            Where the unconstrained choice would have left the bounds. ``last_cost``,
+            ``last_first``, ``last_side`` and ``last_stop`` (B,) are set on the model (see the
+            kernel's notes).
+        """
+        from ._rollout_kernels import cached_rollout
+
+        p = self.problem
+        roll = cached_rollout(p)
+        par = np.ascontiguousarray(np.atleast_2d(np.asarray(par, dtype=float)))
+        B, n = par.shape[0], k1 - k0
+        sl = slice(k0, k1)
+        out_z = np.empty((B, n + 1))
+        out_u = np.empty((B, n))
+        out_l = np.empty((B, n + 1))
+        out_c = np.zeros((B, n), dtype=np.bool_)
+        self.last_cost = np.empty(B)
+        self.last_first = np.empty(B, dtype=np.int64)
+        self.last_side = np.empty(B, dtype=np.int64)
+        self.last_stop = np.empty(B, dtype=np.int64)
+        ref = np.zeros(n) if ref_k is None else np.ascontiguousarray(ref_k[sl], dtype=float)
+        if zeta_floor is not None and np.shape(zeta_floor) != (p.n_steps + 1,):
+            raise ParameterError(f"zeta_floor has shape {np.shape(zeta_floor)}; it is a lower SOE bound per node, "
+                                 f"shape ({p.n_steps + 1},)")
+        zlo = np.full(n + 1, float(p.zeta_min)) if zeta_floor is None else \
+            np.ascontiguousarray(np.maximum(p.zeta_min, zeta_floor[k0:k1 + 1]), dtype=float)
+        roll(int(kind), par, float(z0), np.ascontiguousarray(self.U[sl]), p.P_req_W[sl], p.P_brake_fixed_W[sl],
+             p.P_bus_W[sl], p.brake_max_W[sl], float(p.model.genset.power_min_W), p.t_s[sl], p.h_s[sl],
+             np.ascontiguousarray(self.exo[:, sl].T), float(p.zeta_min), float(p.zeta_max),
+             np.ascontiguousarray(self.spacing[sl]), np.ascontiguousarray(self.lo[sl]),
+             np.ascontiguousarray(self.hi[sl]), int(iterations), ref, zlo, bool(clamp), out_z, out_u, out_l, out_c,
+             self.last_cost, int(stop_after), self.last_first, self.last_side, self.last_stop)
+        return out_z, out_u, out_l, out_c
+
+    def arcs(self, z, u, steps):
+        """SOE increment ``d`` and running cost ``c`` of controls ``u`` at steps ``steps`` from
+        states ``z`` (arrays of one shape). Non-finite arcs, and controls outside the
+        SOE-dependent storage limits, cost ``inf`` (``d = 0`` where the arc is not finite)."""
+        p = self.problem
+        bus = p.P_req_W[steps] + p.brake_W(u, steps)
+        d, c, _ = self.arc(z, u, bus, p.t_s[steps], p.h_s[steps], self.exo[:, steps])
+        d = np.broadcast_to(d, np.shape(u))
+        c = np.broadcast_to(c, np.shape(u))
+        bad = ~(np.isfinite(d) & np.isfinite(c))
+        if bad.any():
+            c = np.where(bad, np.inf, c)
+            d = np.where(bad, 0.0, d)
+        if p.soe_dependent_bounds:
+            lo, hi = self.pb(z)
+            c = np.where((u < lo - 1e-6) | (u > hi + 1e-6), np.inf, c)
+        return d, c
+
+    def minimise(self, k, z, lam):
+        """Argmin of H over step(s) ``k`` (array) from states ``z`` with co-states ``lam`` (same shape).
+
+        Large batches (co-states x steps x candidates) are taken in chunks of steps, which bounds
+        the memory of the candidate arrays on long horizons.
+        """
+        k = np.asarray(k)
+        z = np.broadcast_to(z, k.shape)
+        lam = np.broadcast_to(lam, k.shape)
+        if k.ndim == 2 and k.size * self.U.shape[1] > _CHUNK_ELEMENTS:
+            step = max(1, _CHUNK_ELEMENTS // (k.shape[0] * self.U.shape[1]))
+            return np.concatenate([self._minimise(k[:, j:j + step], z[:, j:j + step], lam[:, j:j + step])
+                                   for j in range(0, k.shape[1], step)], axis=1)
+        return self._minimise(k, z, lam)
+
+    def _minimise(self, k, z, lam):
+        if self.separable:
+            d, c = self.d[k], self.c[k]
+        else:
+            Z = np.repeat(np.asarray(z)[..., None], self.U.shape[1], axis=-1)
+            K = np.repeat(k[..., None], self.U.shape[1], axis=-1)
+            d, c = self.arcs(Z, self.U[k], K)
+        H = c + np.asarray(lam)[..., None] * d
+        m = np.argmin(H, axis=-1)
+        if not np.all(np.isfinite(np.take_along_axis(H, m[..., None], -1))):
+            raise SolverError(
+                "PMP: no admissible control with a finite Hamiltonian at some step", status="no_admissible_control"
+            )
+        U = self.U[k]
+        best = np.take_along_axis(U, m[..., None], -1)[..., 0]
+        # bracket: one candidate spacing either side of the best point, within the step's bounds
+        # (the convex Hamiltonian's minimum lies there; duplicates in the grid cannot collapse it)
+        a = np.maximum(self.lo[k], best - self.spacing[k])
+        b = np.minimum(self.hi[k], best + self.spacing[k])
+        kk = np.broadcast_to(k, best.shape)
+        zz = np.broadcast_to(z, best.shape)
+        ll = np.broadcast_to(lam, best.shape)
+
+        def H_at(u):
+            d_, c_ = self.arcs(zz, u, kk)
+            return c_ + ll * d_
+
+        # golden-section search between the grid neighbours of the best point; the whole horizon
+        # at once (separable) is cheap: refine to ~1e-5 of a grid spacing; step by step
+        # (state-dependent model) to ~1e-4, where each iteration is a Python-level call
+        u = golden_section(H_at, a, b, 36 if self.separable else 20)
+        # keep the grid point if the search ended worse (a non-convex H)
+        return np.where(H_at(u) <= H_at(best), u, best)
+
+    def rollout(self, k0, k1, z0, lam0):
+        """Trajectories over steps ``k0 .. k1 - 1`` from SOE ``z0`` for co-states ``lam0`` (array of B,
+        cost units per unit SOE): zeta (B, n+1), u (B, n), lambda (B, n+1). The co-state follows
+        ``lambda' = -dH/dzeta`` (constant on a separable model)."""
+        lam0 = np.atleast_1d(np.asarray(lam0, dtype=float))
+        B, n = lam0.size, k1 - k0
+        if self.costate_constant and not self.problem.soe_dependent_bounds:
+            ks = np.broadcast_to(np.arange(k0, k1), (B, n))
+            lam = np.broadcast_to(lam0[:, None], (B, n))
+            u = self.minimise(ks, np.full((B, n), z0), lam)
+            d, _ = self.arcs(np.full((B, n), z0), u, ks)
+            zeta = z0 + np.concatenate([np.zeros((B, 1)), np.cumsum(d, axis=1)], axis=1)
+            return zeta, u, np.broadcast_to(lam0[:, None], (B, n + 1)).copy()
+        # every other model is compiled (``self.compiled``: not separable)
+        par = np.column_stack([lam0, np.ones(B)])
+        zeta, u, lam, _ = self.compiled_rollout(k0, k1, z0, par)
+        return zeta, u, lam
+
+
+class CausalRollout:
+    """Step-by-step rollout of a batch of causal strategies on the continuous model.
+
+    Each strategy, at each step and from its current SOE only, takes the candidate control that
+    minimises the running cost plus a price on the step's SOE increment, among the candidates
+    whose step stays within the SOE bounds (then refined by golden-section search on a model
+    whose arcs depend on the SOE). The grid is the :class:`ArcModel`'s with ``u = 0`` added (the
+    kink of ECMS's equivalent cost); separable arcs are tabulated once on a fine grid
+    (``FINE_GRID`` points) that replaces the search.
+
+    Parameters
+    ----------
+    problem : hevoc.Problem
+    grid_control : int
+        Candidate controls per step before refinement (at least ``FINE_GRID`` on a separable
+        model, as far as 2e7 tabulated arcs allow).
+
+    Attributes
+    ----------
+    model : ArcModel
+        The arcs and the candidate grid.
+    q_lhv_Jpg : float
+        The fuel's lower heating value, J/g.
+
+    Examples
+    --------
+    >>> import hevoc
+    >>> from hevoc.rollout import CausalRollout
+    >>> p = hevoc.load_problem("ecocar_phev", cycle="udds", mode="cs")
+    >>> eng = CausalRollout(p, 201)
+    >>> zeta, u, lam = eng.run(lambda k, z, U, d: -2385.6 * d, 1)  # a constant co-state (cost units)
+    >>> zeta.shape, round(float(zeta[0, -1]), 4), round(float(lam[0, 0]), 1)
+    ((1, 1370), 0.35, -2385.6)
+    """
+
+    def __init__(self, problem, grid_control):
+        self.problem = problem
+        separable = problem.structure.separable
+        # separable arcs are tabulated once: a fine grid then replaces the golden search
+        M = grid_control if not separable else max(grid_control, min(FINE_GRID, int(2e7 // max(problem.n_steps, 1))))
+        self.model = ArcModel(problem, M)
+        # u = 0 as an extra candidate (the ECMS kink), clipped into each step's bounds
+        self.model.append_candidates(np.clip(0.0, problem.P_lo_W, problem.P_hi_W)[:, None])
+        self.q_lhv_Jpg = problem.model.fuel_lhv_Jpkg / 1000.0
+
+    def step_arcs(self, k, z, U):
+        """Arcs of candidates ``U`` (B, C) at step ``k`` from states ``z`` (B,)."""
+        if self.model.separable:
+            return self.model.d[k][None, :], self.model.c[k][None, :]
+        Z = np.repeat(z[:, None], U.shape[1], axis=1)
+        return self.model.arcs(Z, U, np.full(U.shape, k))
+
+    def run_compiled(self, kind, par, ref_k=None, floor=None):
+        """The rollouts of :meth:`run` in compiled code for a state-dependent model: ``kind`` and
+        ``par`` as in :mod:`hevoc._rollout_kernels` (one row per strategy), ``ref_k`` the penalty's
+        reference per step; ``floor`` as :meth:`run`. Returns zeta (B, N+1), u (B, N) and the
+        co-state (B, N+1)."""
+        zeta, u, lam, _ = self.model.compiled_rollout(0, self.problem.n_steps, self.problem.zeta_initial, par,
+                                                      kind=kind, clamp=True, ref_k=ref_k,
+                                                      iterations=REFINE_ITERATIONS, zeta_floor=floor)
+        return zeta, u, lam
+
+    def run(self, price, n_batch, floor=None):
+        """Roll ``n_batch`` strategies forward over the whole horizon.
+
+        Parameters
+        ----------
+        price : callable
+            ``price(k, z (B,), u (B, C), d (B, C)) -> (B, C)``: the term added to the running cost.
+        n_batch : int
+            Strategies in the batch (B).
+        floor : ndarray (N+1,), optional
+            A lower SOE bound per node tighter than ``zeta_min`` (a reserve).
+
+        Returns
+        -------
+        zeta : ndarray (B, N+1)
+        u : ndarray (B, N)
+        lam : ndarray (B, N+1)
+            The equivalent co-state the price implies (``price / d`` at the chosen control, in
+            cost units per unit SOE; carried over from the neighbours where ``d = 0``).
+        """
+        p = self.problem
+        mdl = self.model
+        N = p.n_steps
+        B = n_batch
+        zeta = np.empty((B, N + 1))
+        u = np.empty((B, N))
+        lam = np.full((B, N + 1), np.nan)
+        zeta[:, 0] = p.zeta_initial
+        hi_z = p.zeta_max
+        lo_nodes = np.full(N + 1, p.zeta_min) if floor is None else np.maximum(p.zeta_min, floor)
+        for k in range(N):
+            lo_z = lo_nodes[k + 1]
+            z = zeta[:, k]
+            U = np.broadcast_to(mdl.U[k], (B, mdl.U.shape[1]))
+            d, c = self.step_arcs(k, z, U)
+            d = np.broadcast_to(d, U.shape)
+            c = np.broadcast_to(c, U.shape)
+            nxt = z[:, None] + d
+            ok = (nxt >= lo_z - 1e-12) & (nxt <= hi_z + 1e-12) & np.isfinite(c)
+            # if nothing is admissible (the storage cannot stay within bounds), take the candidate
+            # that leaves them least; the solution reports the violation
+            none = ~ok.any(axis=1)
+            if none.any():
+                # inside [zeta_min, zeta_max] first (a reserve above zeta_min yields), then the least miss
+                outside = (nxt < p.zeta_min - 1e-12) | (nxt > hi_z + 1e-12) | ~np.isfinite(c)
+                miss = np.maximum(lo_z - nxt, nxt - hi_z) + np.where(outside, 10.0, 0.0)
+                ok[none] = miss[none] == miss[none].min(axis=1, keepdims=True)
+            H = np.where(ok, c + price(k, z, U, d), np.inf)
+            m = np.argmin(H, axis=1)
+            best = U[np.arange(B), m]
+            if mdl.separable:
+                dk = d[np.arange(B), m]
+                pr = price(k, z, best[:, None], dk[:, None])[:, 0]
+                with np.errstate(invalid="ignore", divide="ignore"):
+                    lam[:, k] = np.where(np.abs(dk) > 1e-15, pr / dk, np.nan)
+                u[:, k] = best
+                zeta[:, k + 1] = z + dk
+                continue
+            sp = mdl.spacing[k]
+            a = np.maximum(mdl.lo[k], best - sp)
+            b = np.minimum(mdl.hi[k], best + sp)
+
+            def H_at(x):
+                dd, cc = mdl.arcs(z, x, np.full(B, k))
+                nx = z + dd
+                bad = (nx < lo_z - 1e-12) | (nx > hi_z + 1e-12)
+                return np.where(bad, np.inf, cc + price(k, z, x[:, None], dd[:, None])[:, 0])
+
+            ur = golden_section(H_at, a, b, REFINE_ITERATIONS)
+            uk = np.where(H_at(ur) <= H[np.arange(B), m], ur, best)
+            dk, _ = mdl.arcs(z, uk, np.full(B, k))
+            pr = price(k, z, uk[:, None], dk[:, None])[:, 0]
+            with np.errstate(invalid="ignore", divide="ignore"):
+                lam[:, k] = np.where(np.abs(dk) > 1e-15, pr / dk, np.nan)
+            u[:, k] = uk
+            zeta[:, k + 1] = z + dk
+        # a co-state-like figure where the step has no SOE change: carry the neighbours
+        for b_ in range(B):
+            row = lam[b_]
+            good = np.isfinite(row)
+            if good.any():
+                row[~good] = np.interp(np.flatnonzero(~good), np.flatnonzero(good), row[good])
+            else:
+                row[:] = 0.0
+        return zeta, u, lam
