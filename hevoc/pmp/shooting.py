@@ -1,0 +1,138 @@
+"""Co-state shooting: the terminal condition, the first co-state estimate and the root finder."""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+
+from ..errors import SolverError
+from ..guess import constant_power_guess
+from ..numeric import illinois
+
+__all__ = ["TerminalCondition", "costate_estimate", "find_root"]
+
+
+class TerminalCondition:
+    """The condition the last arc meets: ``zeta(tf) = zeta(t0)`` with a fixed final SOE, else the
+    transversality condition ``lambda(tf) = dphi/dzeta`` (4.78).
+
+    Called with final SOEs and co-states (arrays or scalars, cost units), it returns the
+    residual, increasing in the arc's co-state: a more negative co-state stores more (``zeta(tf)``
+    rises), so the fixed condition's residual is ``zeta(t0) - zeta(tf)``.
+
+    Examples
+    --------
+    >>> import hevoc
+    >>> p = hevoc.load_problem("ecocar_phev", cycle="udds", mode="cs")
+    >>> cond = TerminalCondition(p)
+    >>> cond.fixed, round(cond(0.34, -2400.0), 12), cond.missed(0.35 + 1e-9, 1e-10)
+    (True, 0.01, False)
+    """
+
+    def __init__(self, problem):
+        self.fixed = problem.formulation.final_soe == "fixed"
+        self.target = problem.zeta_initial
+        zf = ca.SX.sym("zf")
+        #: the terminal cost's gradient, dphi/dzeta (CasADi)
+        self.dphi = ca.Function("dphi", [zf], [ca.gradient(problem.functions()["terminal"](zf), zf)])
+
+    def __call__(self, zeta_f, lam_f):
+        z = np.asarray(zeta_f, dtype=float)
+        if self.fixed:
+            r = self.target - z
+        else:
+            r = np.asarray(lam_f, dtype=float) - np.asarray(self.dphi(z.reshape(1, -1))).reshape(z.shape)
+        return r if r.ndim else float(r)
+
+    def missed(self, zeta_f: float, tol_soe: float) -> bool:
+        """A fixed final SOE ``zeta_f`` misses the target by more than ``1e3 tol_soe``."""
+        return bool(self.fixed and abs(zeta_f - self.target) > 1e3 * tol_soe)
+
+
+def costate_estimate(problem) -> float:
+    """A first co-state estimate (cost units): the median, over the interior steps of the
+    constant-power guess (:func:`hevoc.guess.constant_power_guess`), of the co-state that makes
+    the Hamiltonian stationary there (``-dL/du / df/du``); -1 if no step is interior.
+
+    Examples
+    --------
+    >>> import hevoc
+    >>> round(costate_estimate(hevoc.load_problem("ecocar_phev", cycle="udds", mode="cs")), 1)
+    -2385.6
+    """
+    p = problem
+    u_g, z_g = constant_power_guess(p)
+    hu = p.numpy("hamiltonian_u")
+    fdu = p.numpy("soe_rate_du")
+    Lp, _ = hu(z_g[:-1], u_g, p.P_bus_W, p.t_s[:-1], p.exogenous(), np.zeros(p.n_steps))
+    fp = np.broadcast_to(fdu(z_g[:-1], u_g)[0], Lp.shape)
+    inner = (u_g > p.P_lo_W + 1) & (u_g < p.P_hi_nobrake_W - 1) & (np.abs(fp) > 0)
+    return float(np.median(-Lp[inner] / fp[inner])) if inner.any() else -1.0
+
+
+def find_root(fun, guess, what, tol, budget=80, scale=1.0):
+    """Root of a monotone scalar function: batched bracketing around ``guess``, then Illinois
+    regula falsi.
+
+    Parameters
+    ----------
+    fun : callable
+        Maps an array of co-states to an array of residuals.
+    guess : float
+        Where the bracketing starts.
+    what : str
+        What the root is, for the error messages.
+    tol : float
+        Tolerance on the residual.
+    budget : int
+        Regula falsi iterations.
+    scale : float
+        The bracket's first half-width is ``2 max(|guess|, |scale|)``, widened fourfold until the
+        residual changes sign (12 times at most).
+
+    Returns
+    -------
+    root : float
+    evaluations : int
+
+    Raises
+    ------
+    SolverError
+        ``"no_bracket"``: no sign change found; ``"no_root"``: the residual jumps across zero.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> root, n = find_root(lambda x: x**3 - 8.0, 1.0, "a cube root", 1e-12)
+    >>> round(root, 12), n > 0
+    (2.0, True)
+    """
+    g = guess
+    scale = max(abs(g), abs(scale))
+    offsets = np.array([-2.0, -1.0, -0.5, -0.2, -0.05, 0.0, 0.05, 0.2, 0.5, 1.0, 2.0])
+    evals = 0
+    for _ in range(12):
+        cands = g + scale * offsets
+        r = fun(cands)
+        evals += cands.size
+        exact = np.flatnonzero(r == 0)
+        if exact.size:
+            return float(cands[exact[0]]), evals
+        change = np.flatnonzero(np.sign(r[:-1]) != np.sign(r[1:]))
+        if change.size:
+            i = change[np.argmin(np.abs(cands[change] - g))]
+            a, b, fa, fb = cands[i], cands[i + 1], r[i], r[i + 1]
+            break
+        scale *= 4.0
+    else:
+        raise SolverError(f"PMP: could not bracket {what} around {guess:g}", status="no_bracket", iterations=evals)
+    root, n, res = illinois(lambda c: fun(np.array([c]))[0], a, b, fa, fb, tol, 1e-13 * max(1.0, abs(a), abs(b)), budget)
+    if not abs(res) <= max(tol, 1e3 * tol):
+        raise SolverError(
+            f"PMP: {what} has no root in [{a:g}, {b:g}]: the residual jumps there (|residual| "
+            f"{abs(res):.3g} > {tol:g}); a control constraint switches (e.g. the brakes) -- use "
+            "collocation or DP for this problem",
+            status="no_root",
+            iterations=evals + n,
+        )
+    return root, evals + n
