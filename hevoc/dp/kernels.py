@@ -1,9 +1,9 @@
 """Compiled inner loops of the dynamic programme (numba, cached on disk).
 
 These loops only interpolate and compare numbers: every model quantity they see (SOE
-increments, arc costs) comes from the problem's CasADi Functions, evaluated by
-:mod:`hevoc.dp`. ``BIG`` marks an infeasible state or arc; a value ``>= BIG / 2`` is
-infeasible wherever it appears.
+increments, arc costs) comes from the problem's CasADi Functions, evaluated by the arc
+evaluators of :mod:`hevoc.dp.arcs`. ``BIG`` marks an infeasible state or arc; a value
+``>= BIG / 2`` is infeasible wherever it appears.
 """
 
 from __future__ import annotations

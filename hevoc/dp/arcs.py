@@ -1,0 +1,310 @@
+"""The arc evaluators of the one-state dynamic programme: one strategy per way of evaluating the
+arcs ``(d_k, c_k)`` (SOE increment and running cost of a step), behind one interface.
+
+- :class:`SeparableArcs` ("separable"): the arcs do not depend on the SOE; each (step, control)
+  is evaluated once, ``grid_control`` evaluations per step instead of ``grid_soe x grid_control``.
+- :class:`TabulatedArcs` ("tabulated"): the increment depends on the SOE and the power only,
+  the cost not on the SOE, the step is uniform: one increment table over (SOE x power) serves
+  every step.
+- :class:`CompiledArcs` ("compiled"): the model compiled into the numba loop
+  (:func:`hevoc.numeric.compiled_scalar`), for problems above ``hevoc.settings.dp_compile_above``
+  arc evaluations, where the compilation (a few seconds per model) pays off.
+- :class:`NumpyArcs` ("numpy"): the model evaluated in numpy on whole (grid x controls) arrays.
+
+:func:`arc_evaluator` chooses among them from ``problem.structure`` and the settings.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..errors import SolverError
+from ..candidates import BRAKE_POINTS
+from ..numeric import compiled_scalar
+from ..problem import row
+from ..settings import settings
+from . import kernels as K
+from .kernels import BIG
+from .model import arcs, mark, step
+
+__all__ = ["ArcEvaluator", "SeparableArcs", "TabulatedArcs", "CompiledArcs", "NumpyArcs", "arc_evaluator",
+           "CHUNK_STEPS", "REFINE_POINTS"]
+
+#: steps per chunk of arcs evaluated at once (bounds the memory of the backward pass)
+CHUNK_STEPS = 2000
+#: points of the forward pass's local refinement between the neighbours of a chosen candidate
+REFINE_POINTS = 17
+#: power points of the increment table of the tabulated path (linear interpolation in the power
+#: between them: an error below 1e-9 in SOE for a 2 MJ ultracapacitor at 100 W spacing)
+TABLE_POWER_POINTS = 4001
+
+
+def arc_evaluator(problem, grid, n_controls: int) -> "ArcEvaluator":
+    """The arc evaluator for ``problem`` on ``grid`` with ``n_controls`` candidates per step (plus
+    the braking ones): separable, else tabulated, else compiled above
+    ``hevoc.settings.dp_compile_above`` arc evaluations, else numpy.
+
+    Examples
+    --------
+    >>> import hevoc
+    >>> from hevoc.dp.grid import Grid
+    >>> p = hevoc.load_problem("ecocar_phev", cycle="udds", mode="cs")
+    >>> arc_evaluator(p, Grid(p.zeta_min, p.zeta_max, 601), 201).name
+    'separable'
+    """
+    if problem.structure.arcs_separable and not problem.soe_dependent_bounds:
+        return SeparableArcs(problem, grid)
+    if problem.structure.arcs_tabulable:
+        return TabulatedArcs(problem, grid)
+    if grid.n * (n_controls + BRAKE_POINTS - 1) * problem.n_steps > settings.dp_compile_above:
+        return CompiledArcs(problem, grid)
+    return NumpyArcs(problem, grid)
+
+
+def _no_control(problem, k, nz, where="on the forward pass"):
+    return SolverError(
+        f"dynamic programming: no feasible control at step {k} (t = {problem.t_s[k]:g} s) "
+        f"{where}; the SOE grid is too coarse for this problem (grid_soe={nz})",
+        status="infeasible_forward",
+    )
+
+
+class ArcEvaluator:
+    """The interface of an arc evaluator.
+
+    The backward recursion calls :meth:`begin_chunk` with the candidates of steps ``k0 .. k1 - 1``,
+    then :meth:`backward_step` for ``k = k1 - 1`` down to ``k0``; the forward pass calls
+    :meth:`forward` on chunks of ``forward_steps`` steps; the exact landing of a fixed final SOE
+    reads :meth:`landing_arcs`. ``arc_count`` adds up the arc evaluations.
+
+    Attributes
+    ----------
+    name : str
+        The path, as the Solution's ``arc_path`` diagnostic reports it.
+    state_independent : bool
+        The arcs are the same from every state (:meth:`landing_arcs` returns one row for all).
+    forward_steps : int
+        Steps per :meth:`forward` call.
+    """
+
+    name = ""
+    state_independent = False
+    forward_steps = CHUNK_STEPS
+
+    def __init__(self, problem, grid) -> None:
+        self.problem, self.grid = problem, grid
+        self.arc_count = 0
+
+    def landing_arcs(self, k: int, U: np.ndarray):
+        """``(d, c)`` of the controls ``U`` on step ``k``: shape ``(U.size,)`` if
+        ``state_independent``, else ``(grid.n, U.size)`` from every grid state."""
+        raise NotImplementedError
+
+    def begin_chunk(self, k0: int, U: np.ndarray) -> None:
+        """Prepare the backward steps ``k0 .. k0 + len(U) - 1``; ``U``: their candidates."""
+        self.k0, self.U = k0, U
+
+    def backward_step(self, Vn: np.ndarray, k: int, out: np.ndarray) -> None:
+        """``out[i] = min_u c_k(z_i, u) + V_{k+1}(z_i + d_k(z_i, u))`` over the candidates of
+        step ``k`` (``Vn``: ``V_{k+1}`` on the grid)."""
+        raise NotImplementedError
+
+    def forward(self, V: np.ndarray, k0: int, U: np.ndarray, zeta0: float):
+        """Controls and states of steps ``k0 .. k0 + len(U) - 1`` from the state ``zeta0``, chosen
+        against the stored cost-to-go ``V`` on the continuous model: ``(P, zeta)``, ``zeta`` the
+        states after each step. Raises :class:`hevoc.SolverError` if a step has no feasible
+        control."""
+        raise NotImplementedError
+
+
+class SeparableArcs(ArcEvaluator):
+    """Arcs independent of the SOE: evaluated once per (step, control), at any state (the
+    initial SOE)."""
+
+    name = "separable"
+    state_independent = True
+
+    def _at(self, U, steps):
+        p = self.problem
+        return mark(*arcs(p, np.full(U.shape, p.zeta_initial), U, steps))
+
+    def landing_arcs(self, k, U):
+        self.arc_count += U.size
+        return self._at(U, np.full(U.size, k))
+
+    def begin_chunk(self, k0, U):
+        super().begin_chunk(k0, U)
+        self.d, self.c = self._at(U, np.arange(k0, k0 + U.shape[0])[:, None])
+        self.arc_count += self.d.size
+
+    def backward_step(self, Vn, k, out):
+        g = self.grid
+        K.backward_separable(Vn, g.lo, g.step, self.d[k - self.k0], self.c[k - self.k0], out)
+
+    def forward(self, V, k0, U, zeta0):
+        # the arcs do not depend on the state: choose along the whole chunk in compiled code,
+        # then again among the candidates plus a local refinement around each first choice
+        g, n = self.grid, U.shape[0]
+        steps = np.arange(k0, k0 + n)[:, None]
+        d, c = self._at(U, steps)
+        m = np.empty(n, dtype=np.int64)
+        zs = np.empty(n)
+        fail = K.forward_separable(V, k0, g.lo, g.step, zeta0, d, c, m, zs)
+        if fail < 0:
+            rows = np.arange(n)
+            a_ = U[rows, np.maximum(m - 1, 0)]
+            b_ = U[rows, np.minimum(m + 1, U.shape[1] - 1)]
+            Ur = a_[:, None] + (b_ - a_)[:, None] * np.linspace(0.0, 1.0, REFINE_POINTS)[None, :]
+            dr, cr = self._at(Ur, steps)
+            U = np.hstack([U, Ur])
+            d, c = np.hstack([d, dr]), np.hstack([c, cr])
+            self.arc_count += Ur.size
+            fail = K.forward_separable(V, k0, g.lo, g.step, zeta0, d, c, m, zs)
+        if fail >= 0:
+            raise _no_control(self.problem, fail, g.n)
+        self.arc_count += n
+        return U[np.arange(n), m], zs
+
+
+class _StateDependent(ArcEvaluator):
+    """Arcs that depend on the SOE, with the storage power limits at the grid states when they
+    depend on the SOE; the landing's arcs in numpy from every grid state."""
+
+    def __init__(self, problem, grid):
+        super().__init__(problem, grid)
+        self.check_bounds = bool(problem.soe_dependent_bounds)
+        if self.check_bounds:
+            self.lo_z, self.hi_z = (np.asarray(v).ravel() for v in problem.mapped("power_bounds", grid.n)(row(grid.nodes)))
+
+    def grid_arcs(self, k, U):
+        """(grid.n, U.size) increments and costs at every grid state, SOE-dependent limits applied
+        (at the arc's start and end states)."""
+        p, g = self.problem, self.grid
+        Z = np.repeat(g.nodes[:, None], U.size, axis=1)
+        UU = np.repeat(U[None, :], g.n, axis=0)
+        d, c = arcs(p, Z, UU, np.full(Z.shape, k))
+        if self.check_bounds:
+            zn = np.clip(Z + d, g.lo, g.hi)
+            lo_n = np.interp(zn, g.nodes, self.lo_z)
+            hi_n = np.interp(zn, g.nodes, self.hi_z)
+            ok = (UU >= np.maximum(self.lo_z[:, None], lo_n) - 1e-6) & (UU <= np.minimum(self.hi_z[:, None], hi_n) + 1e-6)
+            c = np.where(ok, c, BIG)
+        return mark(d, c)
+
+    def landing_arcs(self, k, U):
+        d, c = self.grid_arcs(k, U)
+        self.arc_count += d.size
+        return d, c
+
+
+class _CompiledForward(_StateDependent):
+    """The forward pass with the model compiled into the loop (:func:`kernels.make_general_forward`):
+    candidates, local refinement, the storage's limits and the controls landing on an SOE bound,
+    from the actual (off-grid) state."""
+
+    _fwd = None
+
+    def forward(self, V, k0, U, zeta0):
+        p, g, n = self.problem, self.grid, U.shape[0]
+        if self._fwd is None:
+            f = p.functions()
+            self._fwd = K.make_general_forward(compiled_scalar(f["arc_increment"]), compiled_scalar(f["power_bounds"]),
+                                               self.check_bounds)
+            self._exo = np.ascontiguousarray(p.exogenous().T)
+        U = np.ascontiguousarray(U)
+        sl = slice(k0, k0 + n)
+        us = np.empty(n)
+        zs = np.empty(n)
+        fail = self._fwd(V, k0, g.lo, g.step, zeta0, U, p.P_req_W[sl], p.P_brake_fixed_W[sl], p.P_bus_W[sl],
+                         p.brake_max_W[sl], float(p.model.genset.power_min_W), p.t_s[sl], p.h_s[sl], self._exo[sl],
+                         REFINE_POINTS, g.lo, g.hi, us, zs)
+        if fail >= 0:
+            raise _no_control(p, fail, g.n)
+        self.arc_count += n * (U.shape[1] + REFINE_POINTS + 1)
+        return us, zs
+
+
+class TabulatedArcs(_CompiledForward):
+    """One table of SOE increments over (grid state x power) for every step (the increment depends
+    on the state and the power only, the step is uniform); the costs, independent of the state,
+    evaluated once per (step, control)."""
+
+    name = "tabulated"
+
+    def __init__(self, problem, grid):
+        super().__init__(problem, grid)
+        nz = grid.n
+        arc = compiled_scalar(problem.functions()["arc_increment"])
+        P_table = np.linspace(float(problem.P_lo_W.min()), float(problem.P_hi_W.max()), TABLE_POWER_POINTS)
+        self.P0, self.dP = P_table[0], P_table[1] - P_table[0]
+        self.D = np.empty((nz, P_table.size))
+        K.make_table_builder(arc)(grid.nodes, P_table, float(problem.h_s[0]), np.zeros(problem.exogenous().shape[0]),
+                                  self.D)
+        self.arc_count += self.D.size
+        if self.check_bounds:
+            self.lo_t = np.ascontiguousarray(self.lo_z, dtype=float)
+            self.hi_t = np.ascontiguousarray(self.hi_z, dtype=float)
+            self.lo_s, self.hi_s = np.empty(nz), np.empty(nz)
+            K.safe_limits(self.D, grid.lo, grid.step, self.lo_t, self.hi_t, self.lo_s, self.hi_s)
+        else:
+            self.lo_t = self.hi_t = self.lo_s = self.hi_s = np.zeros(nz)
+
+    def begin_chunk(self, k0, U):
+        super().begin_chunk(k0, U)
+        p = self.problem
+        _, c = arcs(p, np.full(U.shape, p.zeta_initial), U, np.arange(k0, k0 + U.shape[0])[:, None])
+        self.c = np.where(np.isfinite(c), c, BIG)
+
+    def backward_step(self, Vn, k, out):
+        g, j = self.grid, k - self.k0
+        K.backward_table(Vn, g.lo, g.step, np.ascontiguousarray(self.U[j]), np.ascontiguousarray(self.c[j]), self.D,
+                         self.P0, self.dP, self.lo_t, self.hi_t, self.lo_s, self.hi_s, self.check_bounds, out)
+        self.arc_count += g.n * self.U.shape[1]
+
+
+class CompiledArcs(_CompiledForward):
+    """The model compiled into the backward loop (:func:`kernels.make_general_backward`): the arcs
+    evaluated inside it, no (grid x controls) arrays."""
+
+    name = "compiled"
+
+    def __init__(self, problem, grid):
+        super().__init__(problem, grid)
+        f = problem.functions()
+        self.step_fn = K.make_general_backward(compiled_scalar(f["arc_increment"]), compiled_scalar(f["power_bounds"]),
+                                               self.check_bounds)
+        self.exo = np.ascontiguousarray(problem.exogenous().T)
+
+    def backward_step(self, Vn, k, out):
+        p, g = self.problem, self.grid
+        Uk = np.ascontiguousarray(self.U[k - self.k0])
+        bus = p.P_req_W[k] + p.brake_W(Uk, k)
+        self.step_fn(Vn, g.lo, g.step, Uk, bus, p.t_s[k], p.h_s[k], self.exo[k], out)
+        self.arc_count += g.n * Uk.size
+
+
+class NumpyArcs(_StateDependent):
+    """The model in numpy on whole (grid x controls) arrays; the forward pass step by step."""
+
+    name = "numpy"
+    forward_steps = 1
+
+    def backward_step(self, Vn, k, out):
+        g = self.grid
+        d, c = self.grid_arcs(k, self.U[k - self.k0])
+        self.arc_count += d.size
+        K.backward_general(Vn, g.lo, g.step, d, c, out)
+
+    def forward(self, V, k0, U, zeta0):
+        p, g, k, U = self.problem, self.grid, k0, U[0]
+        d, c = mark(*arcs(p, np.full(U.size, zeta0), U, np.full(U.size, k)))
+        m, best = K.choose(V[k + 1], g.lo, g.step, zeta0, d, c)
+        if m < 0:
+            raise _no_control(p, k, g.n, f"from zeta = {zeta0:.6f}")
+        a_, b_ = U[max(m - 1, 0)], U[min(m + 1, U.size - 1)]
+        Ur = np.linspace(a_, b_, REFINE_POINTS)
+        dr, cr = mark(*arcs(p, np.full(Ur.size, zeta0), Ur, np.full(Ur.size, k)))
+        mr, best_r = K.choose(V[k + 1], g.lo, g.step, zeta0, dr, cr)
+        Pk = Ur[mr] if (mr >= 0 and best_r <= best) else U[m]
+        self.arc_count += U.size + REFINE_POINTS
+        return np.array([Pk]), np.array([step(p, k, zeta0, Pk)])

@@ -1,0 +1,122 @@
+"""The one-state dynamic programme's solve: grid, terminal cost-to-go, backward recursion through
+an arc evaluator, forward pass, co-state, Solution (the method: :mod:`hevoc.dp`)."""
+
+from __future__ import annotations
+
+import resource
+import time
+
+import numpy as np
+
+from ..candidates import BRAKE_POINTS, control_candidates
+from ..errors import SolverError
+from ..options import DPOptions, takes
+from ..solution import build_solution
+from . import kernels as K
+from .arcs import CHUNK_STEPS, arc_evaluator
+from .costate import costate
+from .grid import Grid
+from .progress import Progress
+from .terminal import final_step, terminal_cost_to_go
+
+__all__ = ["solve_dp"]
+
+
+@takes(DPOptions)
+def solve_dp(problem, *, grid_soe: int = 601, grid_control: int = 201, quiet: bool = True):
+    """Solve ``problem`` by dynamic programming on an SOE grid.
+
+    Parameters
+    ----------
+    problem : hevoc.Problem
+    grid_soe : int
+        SOE grid points spanning ``[zeta_min, zeta_max]`` (>= 3).
+    grid_control : int
+        Candidate controls per step, spanning the step's admissible interval (>= 2).
+    quiet : bool
+        No progress report on stderr (reports appear for horizons of 2000 steps or more).
+
+    Returns
+    -------
+    Solution
+        ``method="dp"``; fuel and cost re-evaluated on the continuous model from the forward
+        pass; ``lambda_g`` = dV/dzeta along the trajectory; figures ``grid_soe``,
+        ``grid_control``, ``arc_evaluations``, ``arcs_per_s``, ``memory_value_function_MB``,
+        ``peak_rss_MB``, ``separable``.
+
+    Examples
+    --------
+    >>> import hevoc
+    >>> p = hevoc.load_problem("ecocar_phev", cycle="udds", mode="cs")
+    >>> sol = hevoc.solve(p, method="dp")
+    >>> round(sol.fuel_g, 0), round(sol.zeta_final, 6)
+    (845.0, 0.35)
+    """
+    t0 = time.perf_counter()
+    M, N = int(grid_control), problem.n_steps  # validated by DPOptions
+    K.warm_up()
+    grid = Grid(problem.zeta_min, problem.zeta_max, grid_soe)
+    arcs = arc_evaluator(problem, grid, M)
+    V = np.empty((N + 1, grid.n))
+    soft = np.zeros((N + 1, grid.n), dtype=bool)  # penalised (infeasible) nodes, see Grid.soften
+    k_end = terminal_cost_to_go(problem, grid, arcs, M, V, soft)
+
+    prog, out, k1 = Progress(k_end, "DP backward", quiet), np.empty(grid.n), k_end
+    while k1 > 0:
+        k0 = max(0, k1 - CHUNK_STEPS)
+        arcs.begin_chunk(k0, control_candidates(problem, M, k0, k1))
+        for k in range(k1 - 1, k0 - 1, -1):
+            arcs.backward_step(V[k + 1], k, out)
+            V[k] = out
+            soft[k] = grid.soften(V[k])
+            prog.update(k_end - k)
+        k1 = k0
+    t_back = time.perf_counter()
+    v0 = _start_value(problem, grid, V, soft)
+
+    prog, zeta, P = Progress(N, "DP forward", quiet), np.empty(N + 1), np.empty(N)
+    zeta[0] = problem.zeta_initial
+    fixed = problem.formulation.final_soe == "fixed"
+    n_free = N - 1 if fixed else N  # steps chosen against the cost-to-go
+    for k0 in range(0, n_free, arcs.forward_steps):
+        k1 = min(n_free, k0 + arcs.forward_steps)
+        P[k0:k1], zeta[k0 + 1:k1 + 1] = arcs.forward(V, k0, control_candidates(problem, M, k0, k1), zeta[k0])
+        prog.update(k1)
+    if fixed:
+        P[N - 1], zeta[N] = final_step(problem, zeta[N - 1])
+    t_fwd = time.perf_counter()
+
+    lam, resolved = costate(problem, V, soft, grid, zeta, P)
+    grams = problem.formulation.grams_per_unit(problem)
+    extra = {
+        "grid_soe": grid.n,
+        "grid_control": M,
+        "separable": arcs.state_independent,
+        "arc_path": arcs.name,
+        "arc_evaluations": int(arcs.arc_count),
+        "backward_s": t_back - t0,
+        "forward_s": t_fwd - t_back,
+        "arcs_per_s": float(arcs.arc_count / max(t_fwd - t0, 1e-12)),
+        "interpolations": int(k_end) * grid.n * (M + BRAKE_POINTS - 1),  # candidates incl. the braking ones
+        "memory_value_function_MB": V.nbytes / 2**20 + soft.nbytes / 2**20,
+        "peak_rss_MB": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
+        "cost_to_go_g": float(v0) * grams,
+    }
+    return build_solution(problem, "dp", zeta, P, lam * grams, P_brake_W=problem.brake_W(P), lambda_resolved=resolved,
+                          status="optimal_on_grid", success=True, iterations=0, transcription_s=0.0,
+                          solve_s=t_fwd - t0, extra=extra)
+
+
+def _start_value(problem, grid, V, soft) -> float:
+    """The cost-to-go at the initial SOE; raises :class:`hevoc.SolverError` if it is infeasible
+    or penalised there."""
+    z = problem.zeta_initial
+    v0 = grid.value(V[0], z)
+    if v0 >= K.BIG / 2 or grid.value(soft[0].astype(np.float64), z) > 0.5:
+        raise SolverError(
+            f"dynamic programming found no feasible trajectory from zeta0 = {z} "
+            f"on the {grid.n}-point SOE grid (the cost-to-go is infeasible there); refine grid_soe or "
+            "check the SOE bounds and the final-SOE target",
+            status="infeasible_on_grid",
+        )
+    return v0
