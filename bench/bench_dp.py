@@ -55,7 +55,7 @@ What is measured, all in one process, with ``time.perf_counter``, on the EcoCAR 
    speed-up ratios of hevoc's measured 601x401 median time against them and whether
    hevoc's gap is smaller. The quoted gaps are relative to the optimum used in the issue,
    hevoc's to its own collocation optimum; the grids have the same sizes, but hevoc's
-   control grid spans each step's admissible interval (see ``hevoc/dp.py``).
+   control grid spans each step's admissible interval (see ``hevoc/dp/``).
 
 Noise: the backward pass runs one parallel (numba ``prange``) region per step, so on a machine
 where other processes compete for the CPUs a solve can slow down far more than in proportion
