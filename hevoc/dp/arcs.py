@@ -174,7 +174,8 @@ class _StateDependent(ArcEvaluator):
         super().__init__(problem, grid)
         self.check_bounds = bool(problem.soe_dependent_bounds)
         if self.check_bounds:
-            self.lo_z, self.hi_z = (np.asarray(v).ravel() for v in problem.mapped("power_bounds", grid.n)(row(grid.nodes)))
+            bounds = problem.mapped("power_bounds", grid.n)(row(grid.nodes))
+            self.lo_z, self.hi_z = (np.asarray(v).ravel() for v in bounds)
 
     def grid_arcs(self, k, U):
         """(grid.n, U.size) increments and costs at every grid state, SOE-dependent limits applied
@@ -187,8 +188,9 @@ class _StateDependent(ArcEvaluator):
             zn = np.clip(Z + d, g.lo, g.hi)
             lo_n = np.interp(zn, g.nodes, self.lo_z)
             hi_n = np.interp(zn, g.nodes, self.hi_z)
-            ok = (UU >= np.maximum(self.lo_z[:, None], lo_n) - 1e-6) & (UU <= np.minimum(self.hi_z[:, None], hi_n) + 1e-6)
-            c = np.where(ok, c, BIG)
+            lo = np.maximum(self.lo_z[:, None], lo_n)
+            hi = np.minimum(self.hi_z[:, None], hi_n)
+            c = np.where((UU >= lo - 1e-6) & (UU <= hi + 1e-6), c, BIG)
         return mark(d, c)
 
     def landing_arcs(self, k, U):

@@ -99,7 +99,8 @@ def _slopes(problem, V, soft, grid, zeta):
     # whatever its SOE), its derivative is set-valued and no single co-state is identified by it
     bad = ~np.isfinite(lam)
     with np.errstate(invalid="ignore"):
-        spread = (np.nanmax(diff, axis=1) - np.nanmin(diff, axis=1)) / np.maximum(np.nanmax(np.abs(diff), axis=1), 1e-300)
+        top = np.maximum(np.nanmax(np.abs(diff), axis=1), 1e-300)
+        spread = (np.nanmax(diff, axis=1) - np.nanmin(diff, axis=1)) / top
     kink = np.isfinite(spread) & (spread > KINK)
     kink[N] = False
     if bad.any():

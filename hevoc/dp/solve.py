@@ -42,7 +42,7 @@ def solve_dp(problem, *, grid_soe: int = 601, grid_control: int = 201, quiet: bo
         ``method="dp"``; fuel and cost re-evaluated on the continuous model from the forward
         pass; ``lambda_g`` = dV/dzeta along the trajectory; figures ``grid_soe``,
         ``grid_control``, ``arc_evaluations``, ``arcs_per_s``, ``memory_value_function_MB``,
-        ``peak_rss_MB``, ``separable``.
+        ``peak_rss_MB``, ``separable``, ``arc_path`` (the arc evaluator, :mod:`hevoc.dp.arcs`).
 
     Examples
     --------
@@ -88,7 +88,17 @@ def solve_dp(problem, *, grid_soe: int = 601, grid_control: int = 201, quiet: bo
 
     lam, resolved = costate(problem, V, soft, grid, zeta, P)
     grams = problem.formulation.grams_per_unit(problem)
-    extra = {
+    extra = _diagnostics(arcs, grid, M, k_end, V, soft, float(v0) * grams, (t0, t_back, t_fwd))
+    return build_solution(problem, "dp", zeta, P, lam * grams, P_brake_W=problem.brake_W(P), lambda_resolved=resolved,
+                          status="optimal_on_grid", success=True, iterations=0, transcription_s=0.0,
+                          solve_s=t_fwd - t0, extra=extra)
+
+
+def _diagnostics(arcs, grid, M, k_end, V, soft, cost_to_go_g, times) -> dict:
+    """The Solution's method figures (``sol.diagnostics``); ``times``: the start of the solve, the
+    end of the backward recursion, the end of the forward pass."""
+    t0, t_back, t_fwd = times
+    return {
         "grid_soe": grid.n,
         "grid_control": M,
         "separable": arcs.state_independent,
@@ -100,11 +110,8 @@ def solve_dp(problem, *, grid_soe: int = 601, grid_control: int = 201, quiet: bo
         "interpolations": int(k_end) * grid.n * (M + BRAKE_POINTS - 1),  # candidates incl. the braking ones
         "memory_value_function_MB": V.nbytes / 2**20 + soft.nbytes / 2**20,
         "peak_rss_MB": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
-        "cost_to_go_g": float(v0) * grams,
+        "cost_to_go_g": cost_to_go_g,
     }
-    return build_solution(problem, "dp", zeta, P, lam * grams, P_brake_W=problem.brake_W(P), lambda_resolved=resolved,
-                          status="optimal_on_grid", success=True, iterations=0, transcription_s=0.0,
-                          solve_s=t_fwd - t0, extra=extra)
 
 
 def _start_value(problem, grid, V, soft) -> float:
