@@ -132,6 +132,12 @@ class Model:
     cost_unit : str
         Unit of the running cost integral (``"g"``, grams of fuel, by default); co-states are in
         cost units per unit of each state.
+    step : {"rk4", "euler"}
+        The step every method takes over a cycle step under constant controls: ``"rk4"``
+        (:attr:`ModelFunctions.substeps` RK4 substeps of the continuous model, the default), or
+        ``"euler"``: one explicit Euler step, ``x_next = x + h f(x)``, cost ``h L(x)``, the
+        discrete-time model of a published example that updates its state so (DynaProg's P2
+        example: ``SOC_next = SOC - I dt / Q``).
 
     Notes
     -----
@@ -141,9 +147,15 @@ class Model:
     frozen by its first use in a problem (:meth:`functions`); declarations after that raise.
     """
 
-    def __init__(self, name: str, cost_unit: str = "g") -> None:
+    STEPS = ("rk4", "euler")
+
+    def __init__(self, name: str, cost_unit: str = "g", step: str = "rk4") -> None:
         self.name = str(name)
         self.cost_unit = str(cost_unit)
+        if step not in self.STEPS:
+            raise ParameterError(f"model '{name}': step {step!r}{nearest(str(step), self.STEPS)}; valid: "
+                                 f"{', '.join(self.STEPS)}")
+        self.step = step
         self.states: list[StateSpec] = []
         self.controls: list[ControlSpec] = []
         self.discrete: list[DiscreteSpec] = []
@@ -366,7 +378,7 @@ class ModelFunctions:
     ``control_bounds(x, d, w) -> [lo, hi]``; ``rules(x, u, d, w) -> u`` with every ruled control
     replaced by its rule; ``outputs(x, u, d, w)``; ``hamiltonian(x, u, d, w, lam) -> [H, H_x, H_u]``
     with ``H = L + lam^T f``; ``rk4(x, u, d, w, h) -> [x_next, cost, fuel]`` by :attr:`substeps`
-    RK4 substeps.
+    RK4 substeps (one explicit Euler step for a model with ``step="euler"``).
     """
 
     substeps = 4
@@ -433,7 +445,11 @@ class ModelFunctions:
 
     def rk4_expressions(self, x, u, d, w, h):
         """``(increment, cost, fuel)`` of :attr:`substeps` RK4 substeps over a step of length ``h``
-        under constant ``u, d, w`` (expressions of the given ones): the one RK4 every method uses."""
+        under constant ``u, d, w`` (expressions of the given ones): the one RK4 every method uses;
+        one explicit Euler step for a model declared with ``step="euler"``."""
+        if self.model.step == "euler":
+            L, fuel = self.running(x, u, d, w)[:2]
+            return h * self.rates(x, u, d, w), h * L, h * fuel
         dt = h / self.substeps
         delta, cost, fuel = ca.SX.zeros(self.nx), 0, 0
         for _ in range(self.substeps):

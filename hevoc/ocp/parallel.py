@@ -1,0 +1,296 @@
+"""The P2 parallel hybrid (gears, engine on/off, torque split) on the general model interface.
+
+:class:`ParallelHybrid` holds the components of the data (``hevoc/data/p2/data.json``: DynaProg's
+P2 example on ADVISOR components) and :meth:`ParallelHybrid.model` writes the model once, as
+CasADi expressions every method evaluates:
+
+- state ``zeta``, the battery SOC (a fraction);
+- continuous control ``split``: the machine's share of the requested shaft torque (the data's
+  ``u2``), in ``[-1, 1]`` with the engine on, fixed at 1 (pure electric) with it off;
+- discrete controls ``gear`` in 1..5 and ``engine_on`` in {0, 1}. ``engine_on = 0`` is the data's
+  ``u2 = 1``: engine unfuelled, zero engine torque and fuel, no engine inertia. ``engine_on = 1``
+  frees the split; the engine is *fuelled* where its torque is positive (the output
+  ``engine_fuelled``): a positive request and ``split < 1`` (while braking, ``split`` in (0, 1] is
+  the regenerated share of the braking torque and the engine stays unfuelled);
+- signals per stage (:meth:`ParallelHybrid.stage_signals`): ``speed_mps``, ``accel_mps2`` and the
+  gearbox efficiency of each gear ``eta_gearbox_<g>`` (the data's map is queried at the gearbox
+  *output*, so it depends on the cycle only: the lookup is made once per stage, not per candidate);
+- running cost: the fuel rate ``fuel_rate_gps``; one explicit Euler step per stage
+  (``Model(step="euler")``): ``SOC_next = SOC - I dt / (3600 Q)``, the stage's fuel ``mdot dt``.
+
+**The published convention** (``variant="published"``, the default) is MODEL.md exactly: each
+stage at the speed at its start with the forward-difference acceleration (the last one 0), the
+gearbox's braking-loss sign, the engine inertia dropped only for pure-electric operation
+(``split == 1``), the fuel map clamped and zero at zero torque, the 0.9 coulombic factor on
+charge, and the data's infeasibility rules as path constraints (each ``>= 0`` or ``<= 0``):
+
+========================================  =====================================================
+``motoring_while_braking_Nm`` (<= 0)       machine torque at the shaft while the request is < 0
+``engine_torque_margin_Nm``                ``T_max,eng(w) - T_eng`` (even unfuelled, as the code)
+``engine_speed_low_margin_radps``          ``w - 104.5`` where fuelled
+``engine_speed_high_margin_radps``         ``596.9 - w`` where fuelled
+``em_torque_min_margin_Nm``                ``T_em - T_min(w_em)`` where ``T_em < 0``
+``em_torque_max_margin_Nm``                ``T_max(w_em) - T_em`` where ``T_em >= 0``
+``charge_current_margin_A``                ``I - I_min(SOC)`` where ``P_b <= 0``
+``discharge_power_margin_W``               ``P_max(SOC) - P_b`` where ``P_b > 0``
+========================================  =====================================================
+
+and the SOC within ``[0.4, 0.7]`` at every node (the OCP's state bounds: DynaProg's
+``EnforceStateGrid``).
+
+``variant="smooth"`` is the same model for an NLP with a fixed discrete schedule: the engine and
+machine maps with rounded kinks (:meth:`~hevoc.components.lookup.Table2D.smooth`), and the engine
+on means *fuelled and turning its inertia* wherever the request is positive, at any split (no
+isolated jump at ``split == 1``: that point is ``engine_on = 0``). :func:`smooth_deviation`
+reports how far its maps lie from the linear ones.
+
+Examples
+--------
+>>> hy = ParallelHybrid.from_data()
+>>> m = hy.model()
+>>> m.discrete_names, m.control_names, m.step
+(['gear', 'engine_on'], ['split'], 'euler')
+>>> t, w = hy.stage_signals([0.0, 5.0, 6.0], dt_s=1.0)
+>>> t.tolist(), w["speed_mps"].tolist(), w["accel_mps2"].tolist()
+([0.0, 1.0, 2.0, 3.0], [0.0, 5.0, 6.0], [5.0, 1.0, 0.0])
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import casadi as ca
+import numpy as np
+
+from ..components import p2_data
+from ..components.driveline import FinalDrive, Gearbox, RoadLoad, TorqueCoupler
+from ..components.electric_machine import MapMachine, PowerElectronics
+from ..components.map_engine import TorqueMapEngine
+from ..components.tabulated_battery import TabulatedBattery
+from ..errors import CycleError, ParameterError
+from .model import Model
+from .problem import OCP
+
+__all__ = ["ParallelHybrid", "VARIANTS", "MODES", "parallel_ocp", "fixed_schedule", "smooth_deviation",
+           "SPLIT_VALUES"]
+
+VARIANTS = ("published", "smooth")
+#: final-SOC conditions: ``cs`` the initial SOC, ``window`` the data's [0.599, 0.601]
+MODES = ("cs", "window")
+#: the data's split grid, -1:0.1:1 (21 values), as the DP candidates place it between the bounds
+SPLIT_VALUES = 21
+
+
+@dataclasses.dataclass(frozen=True)
+class ParallelHybrid:
+    """The P2 parallel hybrid's components (each from :mod:`hevoc.components`)."""
+
+    road: RoadLoad
+    final_drive: FinalDrive
+    gearbox: Gearbox
+    coupler: TorqueCoupler
+    engine: TorqueMapEngine
+    machine: MapMachine
+    electronics: PowerElectronics
+    battery: TabulatedBattery
+
+    @classmethod
+    def from_data(cls, data: dict | None = None) -> "ParallelHybrid":
+        """Every component from a parsed ``data.json`` (the packaged copy by default)."""
+        d = data or p2_data.load()
+        return cls(RoadLoad.from_data(d), FinalDrive.from_data(d), Gearbox.from_data(d), TorqueCoupler.from_data(d),
+                   TorqueMapEngine.from_data(d), MapMachine.from_data(d), PowerElectronics.from_data(d),
+                   TabulatedBattery.from_data(d))
+
+    @property
+    def gears(self) -> tuple:
+        return tuple(range(1, self.gearbox.n_gears + 1))
+
+    # -- the cycle ---------------------------------------------------------------------------
+    def stage_signals(self, speed_mps, dt_s: float = 1.0):
+        """``(time_s, signals)`` of the published convention: one stage per speed sample, at the
+        speed at its start with the forward-difference acceleration (the last stage's 0), and the
+        gearbox efficiency of each gear at the stage's final-drive speed and torque.
+
+        ``time_s`` has one node more than there are samples (``OCP(time_s=..., signals=...)``).
+        """
+        v = np.asarray(speed_mps, dtype=float).ravel()
+        if v.size < 1 or not np.all(np.isfinite(v)) or np.any(v < 0):
+            raise CycleError(f"speed_mps: need finite speeds >= 0, got {speed_mps!r}")
+        if not (np.isfinite(dt_s) and dt_s > 0):
+            raise CycleError(f"dt_s must be a positive number of seconds, got {dt_s!r}")
+        a = np.append(np.diff(v) / dt_s, 0.0)
+        vs, as_ = ca.SX.sym("v"), ca.SX.sym("a")
+        wh = self._wheel(vs, as_)
+        f = ca.Function("fd", [vs, as_], [wh["w_fd"], wh["T_fd"]])
+        w_fd, T_fd = (np.asarray(o, dtype=float).ravel() for o in f.map(v.size)(v.reshape(1, -1), a.reshape(1, -1)))
+        signals = {"speed_mps": v, "accel_mps2": a}
+        for g in self.gears:
+            signals[f"eta_gearbox_{g}"] = self.gearbox.efficiency_values(g, w_fd, T_fd)
+        return dt_s * np.arange(v.size + 1, dtype=float), signals
+
+    def cycle_signals(self, cycle):
+        """:meth:`stage_signals` of a :class:`hevoc.cycles.Cycle` (its speed samples, uniform step),
+        and the cycle's start time added to the nodes."""
+        dt = cycle.uniform_step_s()
+        t, w = self.stage_signals(cycle.speed_mps, dt)
+        return float(cycle.time_s[0]) + t, w
+
+    # -- the model ---------------------------------------------------------------------------
+    def _wheel(self, v, a):
+        r, fd = self.road, self.final_drive
+        T_wh = r.wheel_torque_Nm(v, a)
+        return {"w_fd": fd.input_speed_radps(r.wheel_speed_radps(v)),
+                "alpha_fd": fd.ratio * r.wheel_accel_radps2(a), "T_fd": fd.input_torque_Nm(T_wh)}
+
+    def model(self, variant: str = "published", *, smoothing: float = 0.1, name: str = "p2_parallel") -> Model:
+        """The model on the general interface (module docstring).
+
+        Parameters
+        ----------
+        variant : {"published", "smooth"}
+        smoothing : float
+            For ``smooth``: the rounding width of the maps' kinks as a fraction of each axis's
+            smallest breakpoint spacing.
+        name : str
+        """
+        if variant not in VARIANTS:
+            raise ParameterError(f"variant {variant!r} is not one of {', '.join(VARIANTS)}")
+        smooth = variant == "smooth"
+        eng, em, bat, gb = self.engine, self.machine, self.battery, self.gearbox
+        m = Model(name, step="euler")
+        z = m.state("zeta", unit="-", lower=0.0, upper=1.0)
+        v = m.signal("speed_mps", unit="m/s")
+        a = m.signal("accel_mps2", unit="m/s^2")
+        etas = [m.signal(f"eta_gearbox_{g}", unit="-") for g in self.gears]
+        gear = m.discrete_control("gear", self.gears)
+        on = m.discrete_control("engine_on", (0, 1))
+        u = m.control("split", unit="-", lower=1 - 2 * on, upper=1.0)
+        wh = self._wheel(v, a)
+        sel = [gear == g for g in self.gears]
+        ratio = sum((s * r for s, r in zip(sel, gb.ratios)), ca.SX(0.0))
+        eta = sum((s * e for s, e in zip(sel, etas)), ca.SX(0.0))
+        w_s = ratio * wh["w_fd"]
+        alpha_s = ratio * wh["alpha_fd"]
+        T_s = gb.shaft_torque_Nm(wh["T_fd"], eta, ratio, alpha_s, gb.inertia_kgm2)
+        J_eng = eng.inertia_kgm2 * alpha_s
+        if smooth:
+            T_req = ca.if_else(on == 1, J_eng, 0.0) + em.inertia_kgm2 * alpha_s + T_s
+        else:
+            T_req = ca.if_else(u != 1, J_eng, 0.0) + em.inertia_kgm2 * alpha_s + T_s
+        drive = ca.logic_and(w_s > 0, T_req > 0)
+        T_eng = ca.if_else(drive, (1 - u) * T_req, 0.0)
+        T_em_s = ca.if_else(w_s > 0, u * T_req, 0.0)
+        w_em = self.coupler.machine_speed_radps(w_s)
+        T_em = self.coupler.machine_torque_Nm(T_em_s)
+        if smooth:
+            fuelled = ca.logic_and(on == 1, drive)
+            fuel = ca.if_else(fuelled, eng.fuel_table.smooth(w_s, T_eng, smoothing), 0.0)
+            P_em = em.electric_power_W(w_em, T_em, smooth=smoothing)
+        else:
+            fuelled = T_eng > 0
+            fuel = eng.fuel_rate_gps(w_s, T_eng)
+            P_em = em.electric_power_W(w_em, T_em)
+        P_b = self.electronics.battery_power_W(P_em)
+        I = bat.current_A(z, P_b)
+        m.dynamics(zeta=-I / (3600.0 * bat.capacity_Ah))
+        m.cost("fuel_rate_gps", fuel, fuel=True)
+        m.path("motoring_while_braking_Nm", ca.if_else(T_req < 0, T_em_s, 0.0), upper=0.0)
+        m.path("engine_torque_margin_Nm", eng.torque_max_Nm(w_s) - T_eng, lower=0.0)
+        m.path("engine_speed_low_margin_radps", ca.if_else(fuelled, w_s - eng.speed_min_fuelled_radps, 0.0), lower=0.0)
+        m.path("engine_speed_high_margin_radps", ca.if_else(fuelled, eng.speed_max_fuelled_radps - w_s, 0.0),
+               lower=0.0)
+        m.path("em_torque_min_margin_Nm", ca.if_else(T_em < 0, T_em - em.torque_min_Nm(w_em), 0.0), lower=0.0)
+        m.path("em_torque_max_margin_Nm", ca.if_else(T_em >= 0, em.torque_max_Nm(w_em) - T_em, 0.0), lower=0.0)
+        m.path("charge_current_margin_A", ca.if_else(P_b <= 0, I - bat.current_min_A(z), 0.0), lower=0.0)
+        m.path("discharge_power_margin_W", ca.if_else(P_b > 0, bat.power_max_W(z) - P_b, 0.0), lower=0.0)
+        m.output("T_req_Nm", T_req)
+        m.output("T_eng_Nm", T_eng)
+        m.output("w_eng_radps", w_s)
+        m.output("T_em_Nm", T_em)
+        m.output("w_em_radps", w_em)
+        m.output("P_em_W", P_em)
+        m.output("P_batt_W", P_b)
+        m.output("current_A", I)
+        m.output("engine_fuelled", ca.if_else(fuelled, 1.0, 0.0))
+        m.signal_source = lambda cycle: self.cycle_signals(cycle)[1]
+        return m
+
+
+def _final(mode: str, zeta_initial: float, window):
+    if mode not in MODES:
+        raise ParameterError(f"mode {mode!r} is not one of {', '.join(MODES)} (cs: final SOC = initial; window: "
+                             "the final SOC within the data's window)")
+    if mode == "cs":
+        return "fixed"
+    lo, hi = (float(x) for x in window)
+    if not lo < hi:
+        raise ParameterError(f"final SOC window must have lo < hi, got {window!r}")
+    return (lo, hi)
+
+
+def parallel_ocp(hybrid: ParallelHybrid | None = None, speed_mps=None, *, cycle=None, dt_s: float = 1.0,
+                 mode: str = "window", zeta_initial: float = 0.6, zeta_bounds=(0.4, 0.7), window=(0.599, 0.601),
+                 variant: str = "published", smoothing: float = 0.1, name: str | None = None) -> OCP:
+    """The P2 problem as an :class:`~hevoc.ocp.OCP` (defaults: the data's initial SOC, SOC bounds
+    and final window).
+
+    Parameters
+    ----------
+    hybrid : ParallelHybrid, optional
+        The components (the packaged data by default).
+    speed_mps : array, optional
+        Speed samples, one stage each (``dt_s`` apart); or give ``cycle``.
+    cycle : hevoc.cycles.Cycle, optional
+        Its speed samples and uniform step (the data's UDDS by default, :func:`hevoc.components.p2_data.cycle`).
+    mode : {"cs", "window"}
+    zeta_initial : float
+    zeta_bounds : (float, float)
+        SOC bounds at every node.
+    window : (float, float)
+        Final SOC window of mode ``window``.
+    variant : {"published", "smooth"}
+    smoothing : float
+    name : str, optional
+
+    Examples
+    --------
+    >>> ocp = parallel_ocp(speed_mps=[0.0, 2.0, 4.0, 4.0], mode="cs")
+    >>> ocp.n_steps, ocp.final_kind
+    (4, {'zeta': 'fixed'})
+    """
+    hy = hybrid or ParallelHybrid.from_data()
+    model = hy.model(variant, smoothing=smoothing)
+    if speed_mps is not None and cycle is not None:
+        raise ParameterError("give speed_mps or cycle, not both")
+    if speed_mps is None:
+        cycle = cycle if cycle is not None else p2_data.cycle()
+        t, w = hy.cycle_signals(cycle)
+        label = cycle.name
+    else:
+        t, w = hy.stage_signals(speed_mps, dt_s)
+        label = "speed"
+    z0 = float(zeta_initial)
+    final = _final(mode, z0, window)
+    return OCP(model, time_s=t, signals=w, initial={"zeta": z0}, final={"zeta": final},
+               bounds={"zeta": tuple(float(b) for b in zeta_bounds)}, mode=mode,
+               name=name or f"{model.name}:{label}:{mode}")
+
+
+def fixed_schedule(solution) -> dict:
+    """The discrete schedule of a DP or PMP Solution, for collocation (``schedule=``): ``gear`` as
+    chosen, and ``engine_on`` 0 wherever the split is 1 (pure electric: the same arc as engine on
+    with split 1, and the NLP then keeps the split there), else 1."""
+    tab = solution.table
+    split = tab["split"].to_numpy()[:-1]
+    gear = tab["gear"].to_numpy()[:-1]
+    on = np.where(split == 1.0, 0.0, 1.0)
+    return {"gear": gear.astype(float), "engine_on": on}
+
+
+def smooth_deviation(hybrid: ParallelHybrid | None = None, smoothing: float = 0.1) -> dict:
+    """Largest departure of the smooth maps from the linear ones (over each map and one cell
+    beyond): ``engine_fuel_gps`` (g/s) and ``em_efficiency`` (-)."""
+    hy = hybrid or ParallelHybrid.from_data()
+    return {"engine_fuel_gps": hy.engine.smooth_deviation_gps(smoothing),
+            "em_efficiency": hy.machine.efficiency_table.deviation(smoothing)}
