@@ -146,6 +146,21 @@ def build_model(data: dict) -> SeriesHybrid:
     )
 
 
+def _parallel_problem(name_or_path, cycle, mode, formulation, overrides):
+    """The OCP of a problem file of ``kind = "parallel"`` (the P2 parallel hybrid, built by
+    :func:`hevoc.ocp.parallel.problem_from_file`), or None for any other file."""
+    path = problem_path(name_or_path)
+    try:
+        data = tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError:
+        return None  # read_problem_file reports it
+    if data.get("kind") != "parallel":
+        return None
+    from .ocp.parallel import problem_from_file
+
+    return problem_from_file(data, str(path), cycle=cycle, mode=mode, formulation=formulation, **overrides)
+
+
 def load_problem(
     name_or_path,
     cycle: str | Sequence | _cycles.Cycle = "udds",
@@ -181,6 +196,8 @@ def load_problem(
     Problem, or :class:`hevoc.ocp.OCP` for a file whose model goes beyond the one-state series
     hybrid (a ``[thermal]`` table: states ``zeta`` and ``T_K``).
     """
+    if (parallel := _parallel_problem(name_or_path, cycle, mode, formulation, overrides)) is not None:
+        return parallel
     check_choice(mode, MODES, "mode")
     data = read_problem_file(name_or_path)
     thermal = "thermal" in data

@@ -72,7 +72,7 @@ from .model import Model
 from .problem import OCP
 
 __all__ = ["ParallelHybrid", "VARIANTS", "MODES", "parallel_ocp", "fixed_schedule", "smooth_deviation",
-           "SPLIT_VALUES"]
+           "SPLIT_VALUES", "problem_from_file", "dp_settings", "DATA_CYCLE"]
 
 VARIANTS = ("published", "smooth")
 #: final-SOC conditions: ``cs`` the initial SOC, ``window`` the data's [0.599, 0.601]
@@ -294,3 +294,73 @@ def smooth_deviation(hybrid: ParallelHybrid | None = None, smoothing: float = 0.
     hy = hybrid or ParallelHybrid.from_data()
     return {"engine_fuel_gps": hy.engine.smooth_deviation_gps(smoothing),
             "em_efficiency": hy.machine.efficiency_table.deviation(smoothing)}
+
+
+# -- problem files (kind = "parallel") ----------------------------------------------------------------
+_FILE_KEYS = ("name", "kind", "description", "data", "problem", "dp", "modes")
+_PROBLEM_KEYS = ("variant", "zeta_min", "zeta_max", "zeta_initial", "smoothing")
+_DP_KEYS = ("soc_points", "split_points")
+_MODE_KEYS = {"cs": (), "window": ("zeta_final_min", "zeta_final_max")}
+_DATA_SETS = ("p2",)
+#: the name of the data's own UDDS trace (``hevoc/data/p2/udds.csv``) as a cycle
+DATA_CYCLE = "udds_p2"
+
+
+def dp_settings(data: dict) -> dict:
+    """The ``[dp]`` table of a parsed problem file as :func:`hevoc.ocp.solve_dp` keywords
+    (``grid``, ``control_points``): the data's grids."""
+    dp = dict(data.get("dp", {}))
+    out = {}
+    if "soc_points" in dp:
+        out["grid"] = {"zeta": int(dp["soc_points"])}
+    if "split_points" in dp:
+        out["control_points"] = int(dp["split_points"])
+    return out
+
+
+def problem_from_file(data: dict, where: str, *, cycle="udds", mode: str = "cs", formulation=None, **overrides) -> OCP:
+    """The OCP of a parsed problem file of ``kind = "parallel"`` (``where``: its path, for messages).
+
+    ``cycle``: a :class:`hevoc.cycles.Cycle`, a name or path :func:`hevoc.cycles.load` takes, or
+    ``"udds_p2"`` (the data's own trace); ``mode``: a mode the file declares (``cs``, ``window``);
+    ``overrides``: keys of ``[problem]`` or of the mode's table.
+    """
+    from .._checks import reject_unknown
+    from .. import cycles as _cycles
+
+    reject_unknown(data.keys(), _FILE_KEYS, f"{where} (top level)")
+    if data.get("data", "p2") not in _DATA_SETS:
+        raise ParameterError(f"{where}: data = {data.get('data')!r}; known data sets: {', '.join(_DATA_SETS)}")
+    if formulation is not None:
+        raise ParameterError(f"{where}: the parallel hybrid takes no formulation (its cost is the fuel; the mode "
+                             "sets the final SOC)")
+    problem = dict(data.get("problem", {}))
+    reject_unknown(problem, _PROBLEM_KEYS, f"{where} [problem]")
+    reject_unknown(data.get("dp", {}), _DP_KEYS, f"{where} [dp]")
+    modes = data.get("modes", {})
+    reject_unknown(modes, tuple(_MODE_KEYS), f"{where} [modes]")
+    if mode not in modes:
+        raise ParameterError(f"{where} has no [modes.{mode}] table; modes it declares: {', '.join(modes) or 'none'}")
+    table = dict(modes[mode])
+    reject_unknown(table, _MODE_KEYS[mode], f"{where} [modes.{mode}]")
+    reject_unknown(overrides, _PROBLEM_KEYS + _MODE_KEYS[mode], "load_problem overrides")
+    for key, value in overrides.items():
+        (problem if key in _PROBLEM_KEYS else table)[key] = value
+    for key in ("zeta_min", "zeta_max", "zeta_initial"):
+        if key not in problem:
+            raise ParameterError(f"{where} [problem] needs {key}")
+    window = (table.get("zeta_final_min"), table.get("zeta_final_max"))
+    if mode == "window" and None in window:
+        raise ParameterError(f"{where} [modes.window] needs zeta_final_min and zeta_final_max")
+    if isinstance(cycle, _cycles.Cycle):
+        cyc = cycle
+    elif str(cycle) == DATA_CYCLE:
+        cyc = p2_data.cycle()
+    else:
+        cyc = _cycles.load(cycle)
+    name = f"{data.get('name', 'p2_parallel')}:{cyc.name}:{mode}"
+    return parallel_ocp(cycle=cyc, mode=mode, zeta_initial=problem["zeta_initial"],
+                        zeta_bounds=(problem["zeta_min"], problem["zeta_max"]),
+                        window=window if mode == "window" else (0.0, 1.0),
+                        variant=problem.get("variant", "published"), smoothing=problem.get("smoothing", 0.1),
+                        name=name)
