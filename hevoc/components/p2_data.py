@@ -37,7 +37,12 @@ def load() -> dict:
 
 
 def cycle():
-    """The UDDS trace of the data (1370 samples at 1 s) as a :class:`hevoc.cycles.Cycle`."""
-    from ..cycles import from_csv
+    """The UDDS trace of the data (1370 samples at 1 s) as a :class:`hevoc.cycles.Cycle`: the
+    speeds of ``data.json`` (``speed_kmh / 3.6`` of the example's ``UDDS.mat``, exactly;
+    ``udds.csv`` prints them to 6 decimals, 4e-15 m/s off)."""
+    import numpy as np
 
-    return from_csv(DATA_DIR / "udds.csv", name="udds_p2")
+    from ..cycles import Cycle
+
+    c = _read()["drive_cycle"]
+    return Cycle(name="udds_p2", time_s=np.array(c["time_s"], dtype=float), speed_mps=np.array(c["speed_mps"], dtype=float))

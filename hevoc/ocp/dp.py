@@ -244,6 +244,9 @@ class _Arcs:
         delta, cost, fuel = fn.rk4_increment(x, u, d, w, h)
         outs = ([delta[i] for i in range(nx)] + [cost, fuel] + [u[j] for j in range(self.nu)]
                 + [lo[j] for j in range(self.nu)] + [hi[j] for j in range(self.nu)] + [g[q] for q in range(g.numel())])
+        # one evaluation of every subexpression the dynamics, cost, bounds and paths share (the
+        # model's Functions are inlined here separately): structurally equal nodes merged, values unchanged
+        outs = ca.vertsplit(ca.cse(ca.vertcat(*outs)))
         return ca.Function("dp_arc", [z], outs)
 
     def _build(self, backend: str) -> str:

@@ -323,11 +323,14 @@ class CompiledRollout:
 
 
 # -- shooting ----------------------------------------------------------------------------------
-def _root(fun, guess, scale, tol, what, budget=80, offsets=None):
+def _root(fun, guess, scale, tol, what, budget=80, offsets=None, accept=None):
     """Root of a monotone scalar function of a co-state: batched bracketing around ``guess`` (one
     call of ``fun`` on an array of co-states per round, ``offsets`` times ``scale``, widening 4x),
     then Illinois. Returns ``(root, evaluations)``; raises :class:`SolverError` if there is no
-    bracket or the residual jumps across it."""
+    bracket or the residual jumps across it, unless ``accept`` (``co-states -> bool array``: their
+    rollouts meet the terminal conditions, e.g. end inside a final window) accepts one of the
+    co-states Illinois tried: then the one of smallest residual is returned and ``accept.jump`` set
+    to its residual (a discrete control switching with the co-state; the window holds)."""
     scale = max(abs(scale), 1e-300)
     offsets = _OFFSETS if offsets is None else offsets
     evals = 0
@@ -348,7 +351,21 @@ def _root(fun, guess, scale, tol, what, budget=80, offsets=None):
         scale *= 4.0
     else:
         raise SolverError(f"PMP: could not bracket {what} around {guess:g}", status="no_bracket", iterations=evals)
-    root, n, res = illinois(lambda c: fun(np.array([c]))[0], a, b, fa, fb, tol, 1e-14 * max(abs(a), abs(b)), budget)
+    tried = [(a, fa), (b, fb)]
+
+    def one(c):
+        r = fun(np.array([c]))[0]
+        tried.append((c, r))
+        return r
+
+    root, n, res = illinois(one, a, b, fa, fb, tol, 1e-14 * max(abs(a), abs(b)), budget)
+    if not abs(res) <= 1e3 * tol and accept is not None:
+        cs, rs = np.array([c for c, _ in tried]), np.array([r for _, r in tried])
+        ok = np.asarray(accept(cs), dtype=bool)
+        if ok.any():
+            j = np.flatnonzero(ok)[np.argmin(np.abs(rs[ok]))]
+            accept.jump = float(abs(rs[j]))
+            return float(cs[j]), evals + n + cs.size
     if not abs(res) <= 1e3 * tol:
         raise SolverError(f"PMP: {what} has no root in [{a:.10g}, {b:.10g}]: the residual jumps there "
                           f"(|residual| {abs(res):.3g} > {1e3 * tol:g}): a control switches with the co-state (a "
@@ -395,6 +412,9 @@ class Trajectory:
     evals: int
     #: per arc, the primary co-state of its terminal root and of its tangency root (warm starts)
     hints: list = dataclasses.field(default_factory=list)
+    #: the terminal residual where the final root was taken at a jump of the residual inside the
+    #: final window (:func:`_root`'s ``accept``), else None
+    terminal_jump: float | None = None
 
 
 class ArcShooting:
@@ -441,6 +461,19 @@ class ArcShooting:
         below, above = x_last < ocp.x_lo[p, k], x_last > ocp.x_hi[p, k]
         return np.where(below, ocp.x_final_lo[p] - x_last, np.where(above, ocp.x_final_hi[p] - x_last, np.nan))
 
+    def _inside(self, k0, x, lam):
+        """``co-states -> bool``: the rollout reaches tf with every final state inside its final
+        window (to the terminal tolerance): the terminal condition holds without a root."""
+        ocp, tol = self.ocp, self.term.tol_x
+
+        def ok(values):
+            b = self._batch(k0, x, lam, values)
+            xN = b.X[:, :, -1]
+            inside = np.all((xN >= ocp.x_final_lo - tol) & (xN <= ocp.x_final_hi + tol), axis=1)
+            return inside & (b.fail == b.X.shape[2] - 1)
+        ok.jump = None
+        return ok
+
     def _tangency(self, k0, x, lam, upper):
         bound = (self.ocp.x_hi if upper else self.ocp.x_lo)[self.p, k0 + 1:]
 
@@ -461,13 +494,15 @@ class ArcShooting:
         X, Lam = np.full((nx, N + 1), np.nan), np.full((nx, N + 1), np.nan)
         U, D = np.full((ocp.functions.nu, N), np.nan), np.full((ocp.functions.nd, N), np.nan)
         k0, x, lam, touches, evals, used = 0, ocp.x0.copy(), np.array(lam_init, dtype=float), [], 0, []
+        jump = None
         self._partial, self._last = (X, U, D, Lam), None
         while True:
             warm = len(used) < len(hints)
             hint = hints[len(used)] if warm else (lam[p], lam[p])
             offsets = _WARM_OFFSETS if warm else None
+            inside = self._inside(k0, x, lam)
             l_a, n = _root(self._terminal(k0, x, lam), hint[0], guess_scale, tol_x, f"lambda0 of {self._name}",
-                           offsets=offsets)
+                           offsets=offsets, accept=inside if np.all(ocp.x_final_hi > ocp.x_final_lo) else None)
             evals += n
             b = self._batch(k0, x, lam, [l_a])
             xs = b.X[0, p]
@@ -476,6 +511,7 @@ class ArcShooting:
             if not (above.any() or below.any()):
                 self._keep(X, U, D, Lam, k0, b, N - k0)
                 used.append((l_a, l_a))
+                jump = inside.jump
                 break
             upper = (np.argmax(above) if above.any() else N) < (np.argmax(below) if below.any() else N)
             l_t, n = _root(self._tangency(k0, x, lam, upper), hint[1] if warm else l_a, guess_scale, tol_x,
@@ -495,6 +531,9 @@ class ArcShooting:
                                   f"{self._name}", status="too_many_arcs", iterations=evals)
             k0, x, lam = kt, X[:, kt].copy(), Lam[:, kt].copy()
         r = self.term(p, X[:, -1:], Lam[:, -1:])[0]
+        tol_all = self.term.tol_x
+        if jump is not None and np.all((X[:, -1] >= ocp.x_final_lo - tol_all) & (X[:, -1] <= ocp.x_final_hi + tol_all)):
+            return Trajectory(X, U, D, Lam, touches, evals, used, terminal_jump=jump)
         if not abs(r) <= 1e3 * tol_x:
             raise SolverError(f"PMP: the last arc of {self._name} ends on its bound at tf, missing the terminal "
                               f"condition (residual {r:.3g}); use collocation or DP", status="terminal_condition_not_met",
@@ -770,6 +809,7 @@ def _diagnostics(ocp, st, opts, traj, vectorised) -> dict:
         "arcs": len(traj.touches) + 1,
         "touch_steps": list(traj.touches),
         "shooting_evaluations": traj.evals,
+        "terminal_jump": traj.terminal_jump,
         "control_points": opts.control_points,
         "refine_iterations": opts.refine_iterations,
         "threads": opts.threads,
