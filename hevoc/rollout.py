@@ -80,7 +80,7 @@ class ArcModel:
         self.M = M
         self.arc = problem.numpy("arc_increment")
         self.costate_constant = problem.structure.costate_constant
-        self.separable = self.costate_constant and not problem.soe_dependent_bounds
+        self.separable = problem.structure.separable
         if not self.costate_constant or problem.soe_dependent_bounds:
             self.pb = problem.numpy("power_bounds")
         self.U = control_candidates(problem, M)  # (N, M + 5)
