@@ -281,9 +281,9 @@ def problem_path(name_or_path: str | pathlib.Path) -> pathlib.Path:
     )
 
 
-def read_problem_file(name_or_path) -> dict:
-    """Read and check the keys of a problem TOML file; returns the parsed dict."""
-    path = problem_path(name_or_path)
+def _parse_toml(path) -> dict:
+    """The parsed TOML file ``path``; a folder, an unreadable file, text that is not UTF-8 or not
+    TOML: a one-line ParameterError."""
     try:
         raw = path.read_bytes()
     except IsADirectoryError:
@@ -297,9 +297,15 @@ def read_problem_file(name_or_path) -> dict:
         raise ParameterError(f"{path}: not UTF-8 text (byte 0x{raw[exc.start]:02x} at line {line}); "
                              "a TOML file must be saved as UTF-8") from None
     try:
-        data = tomllib.loads(text)
+        return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ParameterError(f"{path}: not valid TOML: {' '.join(str(exc).split())}") from None
+
+
+def read_problem_file(name_or_path) -> dict:
+    """Read and check the keys of a problem TOML file; returns the parsed dict."""
+    path = problem_path(name_or_path)
+    data = _parse_toml(path)
     where = str(path)
     reject_unknown(data.keys(), _SECTIONS, f"{where} (top level)")
     for section in _SECTIONS:
@@ -392,10 +398,7 @@ def _parallel_problem(name_or_path, cycle, mode, formulation, overrides):
     """The OCP of a problem file of ``kind = "parallel"`` (the P2 parallel hybrid, built by
     :func:`hevoc.ocp.parallel.problem_from_file`), or None for any other file."""
     path = problem_path(name_or_path)
-    try:
-        data = tomllib.loads(path.read_text())
-    except tomllib.TOMLDecodeError:
-        return None  # read_problem_file reports it
+    data = _parse_toml(path)
     if data.get("kind") != "parallel":
         return None
     from .ocp.parallel import problem_from_file

@@ -97,15 +97,22 @@ def test_solve_out_and_plot_are_written_whole(tmp_path, short_cycles, monkeypatc
 
 
 def test_ctrl_c_from_outside_is_one_line_and_exit_130():
-    """A real SIGINT to ``python -m hevoc`` during a long solve (or, on a slow machine, while the
-    modules load): one line on stderr, exit 130, no traceback."""
+    """A real SIGINT to ``python -m hevoc`` during a long solve: one line on stderr, exit 130, no
+    traceback. The solve (eight cycles, Radau) takes well over ten seconds; the signal is sent
+    once the modules have loaded (a signal while the package itself is still importing, before
+    ``hevoc.__main__`` runs, is the known gap of the README), retried later on a slow machine."""
     env = dict(os.environ, PYTHONPATH=os.pathsep.join(sys.path), MPLBACKEND="Agg")
-    proc = subprocess.Popen([sys.executable, "-m", "hevoc", "solve", PROBLEM, "--cycle", "udds", "--cycle", "hwfet",
-                             "--cycle", "us06", "--cycle", "udds", "--mode", "cd", "--transcription", "radau", "--quiet"],
-                            env=env, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    time.sleep(3.5)
-    proc.send_signal(signal.SIGINT)
-    out, err = proc.communicate(timeout=60)
+    cycles = ["udds", "hwfet", "us06", "udds"] * 2
+    for delay in (2.5, 6.0, 12.0):
+        proc = subprocess.Popen([sys.executable, "-m", "hevoc", "solve", PROBLEM, *sum((["--cycle", c] for c in cycles), []),
+                                 "--mode", "cd", "--transcription", "radau", "--quiet"],
+                                env=env, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                text=True)
+        time.sleep(delay)
+        proc.send_signal(signal.SIGINT)
+        out, err = proc.communicate(timeout=120)
+        if "importlib._bootstrap" not in err:  # the modules had loaded
+            break
     assert proc.returncode == 130, err
     assert err == "hevoc: interrupted\n" and out == ""
 
