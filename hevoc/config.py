@@ -305,7 +305,11 @@ def _parse_toml(path) -> dict:
 def read_problem_file(name_or_path) -> dict:
     """Read and check the keys of a problem TOML file; returns the parsed dict."""
     path = problem_path(name_or_path)
-    data = _parse_toml(path)
+    return _checked_problem_data(_parse_toml(path), path)
+
+
+def _checked_problem_data(data: dict, path) -> dict:
+    """``data`` (a parsed series-hybrid problem file at ``path``) with its keys checked."""
     where = str(path)
     reject_unknown(data.keys(), _SECTIONS, f"{where} (top level)")
     for section in _SECTIONS:
@@ -394,13 +398,9 @@ def build_model(data: dict) -> SeriesHybrid:
     )
 
 
-def _parallel_problem(name_or_path, cycle, mode, formulation, overrides):
-    """The OCP of a problem file of ``kind = "parallel"`` (the P2 parallel hybrid, built by
-    :func:`hevoc.ocp.parallel.problem_from_file`), or None for any other file."""
-    path = problem_path(name_or_path)
-    data = _parse_toml(path)
-    if data.get("kind") != "parallel":
-        return None
+def _parallel_problem(data, path, cycle, mode, formulation, overrides):
+    """The OCP of a parsed problem file of ``kind = "parallel"`` (the P2 parallel hybrid, built by
+    :func:`hevoc.ocp.parallel.problem_from_file`)."""
     from .ocp.parallel import problem_from_file
 
     return problem_from_file(data, str(path), cycle=cycle, mode=mode, formulation=formulation, **overrides)
@@ -441,10 +441,12 @@ def load_problem(
     Problem, or :class:`hevoc.ocp.OCP` for a file whose model goes beyond the one-state series
     hybrid (a ``[thermal]`` table: states ``zeta`` and ``T_K``).
     """
-    if (parallel := _parallel_problem(name_or_path, cycle, mode, formulation, overrides)) is not None:
-        return parallel
+    path = problem_path(name_or_path)
+    data = _parse_toml(path)  # read once: its kind picks the model
+    if data.get("kind") == "parallel":
+        return _parallel_problem(data, path, cycle, mode, formulation, overrides)
     check_choice(mode, MODES, "mode")
-    data = read_problem_file(name_or_path)
+    data = _checked_problem_data(data, path)
     thermal = "thermal" in data
     reject_unknown(overrides, _MODE_KEYS + _PROBLEM_KEYS + (_THERMAL_MODE_KEYS if thermal else ()),
                    "load_problem overrides")

@@ -125,7 +125,8 @@ class ProblemSpec:
 
 
 def _frozen(a) -> np.ndarray:
-    a = np.array(a, dtype=float) if not isinstance(a, np.ndarray) or a.dtype != float else a.copy()
+    """A read-only float copy of ``a``."""
+    a = np.array(a, dtype=float)
     a.flags.writeable = False
     return a
 
