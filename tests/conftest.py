@@ -44,5 +44,6 @@ def voc_problem(mode="cs", cycle="udds"):
     data = read_problem_file("ecocar_phev")
     data["battery"] = dict(data["battery"], voc_table_soe=[0.0, 1.0], voc_table_cell_V=[3.1, 3.5])
     model = build_model(data)
-    return hevoc.Problem(model, hevoc.cycles.load(cycle), hevoc.ChargeSustaining(),
+    cycle = hevoc.cycles.load(cycle) if isinstance(cycle, str) else cycle
+    return hevoc.Problem(model, cycle, hevoc.ChargeSustaining(),
                          zeta_min=0.32, zeta_max=0.38, zeta_initial=0.35)

@@ -68,12 +68,23 @@ def test_compiled_scalar_matches_casadi():
     np.testing.assert_allclose([lo, hi], [float(x) for x in p.functions()["power_bounds"](0.35)], rtol=1e-14)
 
 
+@pytest.mark.xfail(strict=True, reason=(
+    "known discrepancy, open: on steps of unequal length the numpy and the compiled state-dependent "
+    "DP paths differ (US06 uneven, 101x31: cost 0.038 % vs 0.054 % above collocation; 201x61: 0.026 % "
+    "vs 0.032 %), both upper bounds converging with the grid; the test ran the tabulated path twice "
+    "before, so it never compared them"))
 def test_compiled_dp_path_matches_numpy_path():
-    """The state-dependent DP path gives the same result compiled or in numpy."""
+    """The state-dependent DP path gives the same result compiled or in numpy. Steps of unequal
+    length (every seventh US06 sample dropped) keep the arcs from being tabulated, so the two
+    solves take those two paths."""
     from conftest import voc_problem
 
-    p = voc_problem(cycle="us06")
+    us06 = hevoc.cycles.load("us06")
+    keep = np.arange(us06.time_s.size) % 7 != 3
+    cycle = hevoc.cycles.Cycle("us06-uneven", us06.time_s[keep], us06.speed_mps[keep])
+    p = voc_problem(cycle=cycle)
     a = hevoc.solve(p, method="dp", grid_soe=101, grid_control=31)
     with hevoc.settings.override(dp_compile_above=0):
         b = hevoc.solve(p, method="dp", grid_soe=101, grid_control=31)
+    assert (a.diagnostics["arc_path"], b.diagnostics["arc_path"]) == ("numpy", "compiled")
     assert b.cost_g == pytest.approx(a.cost_g, rel=1e-10)
