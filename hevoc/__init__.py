@@ -18,6 +18,7 @@ from .settings import settings
 from .collocation import solve_collocation
 from .components import AffineGenset, Battery, Traction, Vehicle
 from .config import load_problem
+from .params import parameters
 from .errors import (
     CycleError,
     HevocError,
@@ -50,6 +51,7 @@ __all__ = [
     "ecms_sweep",
     "METHODS",
     "load_problem",
+    "parameters",
     "Problem",
     "Solution",
     "SeriesHybrid",

@@ -31,7 +31,7 @@ import numpy as np
 
 from . import _atomic
 from . import cycles as _cycles
-from .config import MODES, build_model, load_problem, problem_path, read_problem_file
+from .config import build_model, load_problem, problem_path, read_problem_file
 from .errors import HevocError, OutputError, ParameterError, SolverError
 from .options import OPTIONS, cli_fields, options_for
 from .solve import METHODS, solve
@@ -61,13 +61,17 @@ def cm_default_methods() -> str:
 
 
 def _parser() -> argparse.ArgumentParser:
+    from . import __version__
+
     ap = argparse.ArgumentParser(prog="hevoc", description="Optimal energy management of hybrid electric vehicles.")
+    ap.add_argument("--version", action="version", version=f"hevoc {__version__}")
     sub = ap.add_subparsers(dest="command", required=True)
     s = sub.add_parser("solve", help="solve one problem on one cycle (or a composite)")
     s.add_argument("problem", help="problem TOML file (e.g. problems/ecocar_phev.toml) or its name")
     s.add_argument("--cycle", action="append", required=True, metavar="NAME_OR_CSV",
                    help="built-in cycle name or CSV (time_s,speed_mps[,grade_rad]); repeat for a composite")
-    s.add_argument("--mode", required=True, help="cs (charge-sustaining), cd (plug-in) or free (SOE-corrected)")
+    s.add_argument("--mode", required=True, help="cs (charge-sustaining), cd (plug-in) or free (SOE-corrected); "
+                   "a problem file may declare others (p2_parallel: window)")
     s.add_argument("--method", default="collocation", help=f"one of {', '.join(METHODS)}")
     _option_flags(s)
     s.add_argument("--grid", action="append", default=[], metavar="STATE=N",
@@ -77,26 +81,69 @@ def _parser() -> argparse.ArgumentParser:
                    help="ECMS / i-ECMS on a model with several states: the equivalence co-state of STATE in g per "
                         "unit (repeat per state), e.g. --costate zeta=-2300")
     s.add_argument("--cap-power", action="store_true", help="cap infeasible power requests, report unmet energy")
+    _set_flag(s)
     s.add_argument("--json", action="store_true", help="print one JSON object of the results")
     s.add_argument("--out", metavar="FILE.csv", help="write the solution table as CSV")
     s.add_argument("--plot", metavar="FILE.png", help="write the SOE / power / co-state figure")
     s.add_argument("--quiet", action="store_true", help="print nothing but errors (and --json)")
     cm = sub.add_parser("compare", help="run every method on one problem; table normalised to DP")
-    cm.add_argument("problem")
-    cm.add_argument("--cycle", action="append", required=True, metavar="NAME_OR_CSV")
-    cm.add_argument("--mode", required=True, help="cs, cd or free")
+    cm.add_argument("problem", help="problem TOML file (e.g. problems/ecocar_phev.toml) or its name")
+    cm.add_argument("--cycle", action="append", required=True, metavar="NAME_OR_CSV",
+                    help="built-in cycle name or CSV (time_s,speed_mps[,grade_rad]); repeat for a composite")
+    cm.add_argument("--mode", required=True, help="cs, cd or free (or a mode the problem file declares)")
     cm.add_argument("--methods", default=cm_default_methods(),
                     help="comma-separated methods (DP always runs: it is the reference; on a model with several "
                          "states: dp, collocation, pmp)")
     cm.add_argument("--ecms-factors", metavar="S_DIS,S_CHG", help="skip the ECMS sweep and use these factors")
-    cm.add_argument("--cap-power", action="store_true")
+    cm.add_argument("--cap-power", action="store_true", help="cap infeasible power requests, report unmet energy")
+    _set_flag(cm)
     cm.add_argument("--json", action="store_true", help="print one JSON object")
     cm.add_argument("--out", metavar="DIR", help="write tables, figures and the co-state report here")
-    cm.add_argument("--quiet", action="store_true")
+    cm.add_argument("--quiet", action="store_true", help="print nothing but errors (and --json)")
     c = sub.add_parser("cycles", help="list the built-in cycles")
     c.add_argument("--problem", default="ecocar_phev", help="problem whose vehicle gives the peak power request")
-    c.add_argument("--json", action="store_true")
+    c.add_argument("--json", action="store_true", help="print a JSON list of the cycles")
+    pa = sub.add_parser("params", help="list every parameter of a problem file: value, unit, source")
+    pa.add_argument("problem", help="problem TOML file or its name")
+    _set_flag(pa)
+    pa.add_argument("--json", action="store_true", help="print a JSON list of {key, value, unit, source}")
     return ap
+
+
+def _set_flag(parser) -> None:
+    parser.add_argument("--set", action="append", default=[], metavar="NAME=VALUE", dest="set_params",
+                        help="change a parameter of the file, by dotted name (repeatable): "
+                             "--set battery.energy_J=30e6 --set genset.power_max_W=50e3; `hevoc params PROBLEM` "
+                             "lists them")
+
+
+def _params_of(args) -> dict:
+    """The ``--set NAME=VALUE`` assignments as the ``params`` of :func:`load_problem` (a name given
+    twice is refused: which one was meant?)."""
+    from .params import parse_assignment
+
+    params = {}
+    for text in args.set_params:
+        name, value = parse_assignment(text)
+        if name in params:
+            raise ParameterError(f"--set {name} given twice ({params[name]!r} and {value!r}); give it once")
+        params[name] = value
+    return params
+
+
+def _params_cmd(args) -> int:
+    from .params import parameters
+
+    table = parameters(args.problem, _params_of(args))
+    if args.json:
+        print(json.dumps(table.to_dict("records"), allow_nan=False))
+        return 0
+    width = max(len(k) for k in table["key"])
+    for row in table.itertuples():
+        value = f"{row.value:g}" if isinstance(row.value, float) else str(row.value)
+        unit = row.unit or "-"
+        print(f"{row.key:{width}s}  {value:>12s} {unit:8s} {row.source}")
+    return 0
 
 
 def _option_flags(parser) -> None:
@@ -205,14 +252,13 @@ def _save_comparison(c, args, methods) -> dict:
 
 
 def _compare(args) -> int:
-    from ._checks import check_choice
     from .compare import compare
 
-    check_choice(args.mode, MODES, "mode")
     if args.out:
         _atomic.check_replaceable_folder(args.out, "--out", inputs=_input_files(args))
     t0 = time.perf_counter()
-    problem = load_problem(args.problem, cycle=args.cycle, mode=args.mode, cap_power=args.cap_power)
+    problem = load_problem(args.problem, cycle=args.cycle, mode=args.mode, cap_power=args.cap_power,
+                           params=_params_of(args))
     factors = None
     if args.ecms_factors:
         try:
@@ -349,7 +395,8 @@ def _solve(args) -> int:
 
     _check_solve_outputs(args)
     t0 = time.perf_counter()
-    problem = load_problem(args.problem, cycle=args.cycle, mode=args.mode, cap_power=args.cap_power)
+    problem = load_problem(args.problem, cycle=args.cycle, mode=args.mode, cap_power=args.cap_power,
+                           params=_params_of(args))
     several = isinstance(problem, OCP)
     opts = _ocp_options(args, problem) if several else _method_options(args)
     sol = solve(problem, method=args.method, **opts)
@@ -506,13 +553,11 @@ def _main(argv, interrupts) -> int:
         args = _parser().parse_args(argv)
         args.argv = list(sys.argv[1:] if argv is None else argv)
         if args.command == "solve":
-            if args.mode not in MODES:
-                from ._checks import check_choice
-
-                check_choice(args.mode, MODES, "mode")
             rc = _solve(args)
         elif args.command == "compare":
             rc = _compare(args)
+        elif args.command == "params":
+            rc = _params_cmd(args)
         else:
             rc = _cycles_cmd(args)
         sys.stdout.flush()

@@ -281,7 +281,7 @@ def problem_path(name_or_path: str | pathlib.Path) -> pathlib.Path:
     )
 
 
-def _parse_toml(path) -> dict:
+def parse_toml(path) -> dict:
     """The parsed TOML file ``path``; a folder, an unreadable file, text that is not UTF-8 or not
     TOML: a one-line ParameterError."""
     try:
@@ -305,7 +305,48 @@ def _parse_toml(path) -> dict:
 def read_problem_file(name_or_path) -> dict:
     """Read and check the keys of a problem TOML file; returns the parsed dict."""
     path = problem_path(name_or_path)
-    return _checked_problem_data(_parse_toml(path), path)
+    return _checked_problem_data(parse_toml(path), path)
+
+
+def section_keys(data: dict) -> dict[str, tuple[str, ...]]:
+    """The keys each table of the parsed series-hybrid problem file ``data`` may hold.
+
+    Keyed by table (``"battery"``, ``"genset"``, ..., ``"modes.cs"``): the storage table the file has
+    (``battery`` or ``ultracapacitor``; both when it has neither), ``thermal`` when it has one, and
+    every table the file may add (``prices``, ``problem``, each mode). The fields of the component
+    each table builds (:class:`~hevoc.components.Battery`, ...), so a key is valid exactly where the
+    model takes it.
+
+    Examples
+    --------
+    >>> from hevoc.config import read_problem_file, section_keys
+    >>> keys = section_keys(read_problem_file("ecocar_phev"))
+    >>> "ultracapacitor" in keys, keys["modes.cd"]
+    (False, ('zeta_min', 'zeta_max', 'zeta_initial', 'zeta_full'))
+    """
+    keys = {}
+    storage = [k for k in ("battery", "ultracapacitor") if k in data] or ["battery", "ultracapacitor"]
+    for section in storage:
+        keys[section] = tuple(_fields(Battery if section == "battery" else Ultracapacitor))
+    keys["genset"] = tuple(sorted(set(_fields(AffineGenset)) | set(_fields(ShaftGenset))))
+    keys["fuel"] = _FUEL_KEYS
+    keys["vehicle"] = tuple(_fields(Vehicle))
+    keys["traction"] = tuple(_fields(Traction))
+    keys["prices"] = tuple(_fields(Prices))
+    keys["problem"] = _PROBLEM_KEYS
+    if "thermal" in data:
+        from .components.thermal import PackThermal
+
+        keys["thermal"] = tuple(_fields(PackThermal))
+    mode_keys = _MODE_KEYS + (_THERMAL_MODE_KEYS if "thermal" in data else ())
+    keys.update({f"modes.{mode}": mode_keys for mode in MODES})
+    return keys
+
+
+def value_spec(section: str, key: str):
+    """The type and range a value of ``[section] key`` must have (``section`` ``"modes.cs"`` for a
+    mode's table), or None for a key with no range of its own (a name)."""
+    return _SPEC.get("modes" if section.startswith("modes.") else section, {}).get(key)
 
 
 def _checked_problem_data(data: dict, path) -> dict:
@@ -327,25 +368,16 @@ def _checked_problem_data(data: dict, path) -> dict:
     for section in ("genset", "fuel", "vehicle", "traction"):
         if section not in data:
             raise ParameterError(f"{where}: missing table [{section}]")
-    if "battery" in data:
-        reject_unknown(data["battery"], _fields(Battery), f"{where} [battery]")
-    else:
-        reject_unknown(data["ultracapacitor"], _fields(Ultracapacitor), f"{where} [ultracapacitor]")
-    reject_unknown(data["genset"], sorted(set(_fields(AffineGenset)) | set(_fields(ShaftGenset))), f"{where} [genset]")
-    reject_unknown(data["fuel"], _FUEL_KEYS, f"{where} [fuel]")
-    reject_unknown(data["vehicle"], _fields(Vehicle), f"{where} [vehicle]")
-    reject_unknown(data["traction"], _fields(Traction), f"{where} [traction]")
-    reject_unknown(data.get("prices", {}), _fields(Prices), f"{where} [prices]")
-    reject_unknown(data.get("problem", {}), _PROBLEM_KEYS, f"{where} [problem]")
+    keys = section_keys(data)
+    for section in ("battery", "ultracapacitor", "genset", "fuel", "vehicle", "traction", "prices", "problem",
+                    "thermal"):
+        if section in data:
+            reject_unknown(data[section], keys[section], f"{where} [{section}]")
     modes = data.get("modes", {})
     reject_unknown(modes, MODES, f"{where} [modes]")
-    mode_keys = _MODE_KEYS + (_THERMAL_MODE_KEYS if "thermal" in data else ())
     for mode, table in modes.items():
-        reject_unknown(table, mode_keys, f"{where} [modes.{mode}]")
+        reject_unknown(table, keys[f"modes.{mode}"], f"{where} [modes.{mode}]")
     if "thermal" in data:
-        from .components.thermal import PackThermal
-
-        reject_unknown(data["thermal"], _fields(PackThermal), f"{where} [thermal]")
         if "battery" not in data:
             raise ParameterError(f"{where}: [thermal] needs a [battery] (the pack whose temperature it models)")
     for key in ("lhv_Jpkg", "density_kgpL"):
@@ -412,6 +444,7 @@ def load_problem(
     mode: str = "cs",
     formulation=None,
     cap_power: bool = False,
+    params=None,
     **overrides,
 ) -> Problem:
     """Build a :class:`Problem` from a problem file.
@@ -431,6 +464,10 @@ def load_problem(
         bounds still come from ``mode``.
     cap_power : bool
         Cap infeasible power requests instead of raising.
+    params : mapping, optional
+        Parameters of the file to change, by dotted name: ``{"battery.energy_J": 30e6,
+        "genset.power_max_W": 50e3}`` (see :mod:`hevoc.params`; ``hevoc params NAME`` lists them).
+        Names and values are checked as the file's own.
     **overrides
         ``zeta_min``, ``zeta_max``, ``zeta_initial``, ``zeta_full``, ``soe_correction_eps``; for a
         file with a pack temperature also ``temperature_initial_K``, ``temperature_max_K``,
@@ -439,11 +476,26 @@ def load_problem(
     Returns
     -------
     Problem, or :class:`hevoc.ocp.OCP` for a file whose model goes beyond the one-state series
-    hybrid (a ``[thermal]`` table: states ``zeta`` and ``T_K``).
+    hybrid (a ``[thermal]`` table: states ``zeta`` and ``T_K``). Its ``provenance``
+    (:class:`~hevoc.params.Provenance`) records these arguments: ``problem.with_params(...)``
+    builds it again with parameters changed.
     """
+    from .params import Provenance, apply_params
+
     path = problem_path(name_or_path)
-    data = _parse_toml(path)  # read once: its kind picks the model
+    data = apply_params(parse_toml(path), params)  # read once: its kind picks the model
+    problem = _problem_of(data, path, cycle, mode, formulation, cap_power, overrides)
+    problem.provenance = Provenance(str(path), cycle, mode, formulation, cap_power, dict(overrides),
+                                    dict(params or {}))
+    return problem
+
+
+def _problem_of(data, path, cycle, mode, formulation, cap_power, overrides):
+    """The problem of the parsed (and changed) file ``data``: :func:`load_problem` without its record."""
     if data.get("kind") == "parallel":
+        if cap_power:
+            raise ParameterError(f"{path}: cap_power is not available for the parallel hybrid (its demand is met "
+                                 "or the step is infeasible)")
         return _parallel_problem(data, path, cycle, mode, formulation, overrides)
     check_choice(mode, MODES, "mode")
     data = _checked_problem_data(data, path)

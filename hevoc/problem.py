@@ -626,6 +626,19 @@ class Problem:
             P_bus_W=bus,
         )
 
+    #: where the problem came from (:class:`hevoc.params.Provenance`; set by :func:`hevoc.load_problem`)
+    provenance = None
+
+    def with_params(self, params=None):
+        """This problem built again from its file with the dotted ``params`` changed (same name,
+        cycle, mode and options; see :mod:`hevoc.params`)::
+
+            bigger = problem.with_params({"battery.energy_J": 30e6})
+        """
+        from .params import with_params
+
+        return with_params(self, params)
+
     def __repr__(self) -> str:
         return (
             f"Problem({self.name!r}, {self.n_steps} steps, mode={self.mode!r}, "

@@ -43,13 +43,12 @@ fig = sol.plot()"""),
         ("md", """## Change a parameter and solve again
 
 A heavier vehicle (+300 kg, e.g. a full load): the power request changes, the NLP has the same
-size, so the earlier solution is a good starting point (`warm_start`)."""),
-        ("code", """from hevoc.config import build_model, read_problem_file
-
-data = read_problem_file("ecocar_phev")
-data["vehicle"] = dict(data["vehicle"], mass_kg=data["vehicle"]["mass_kg"] + 300)
-heavy = hevoc.Problem(build_model(data), hevoc.cycles.load("udds"), hevoc.ChargeSustaining(),
-                      zeta_min=0.32, zeta_max=0.38, zeta_initial=0.35, name="udds-cs-heavy")
+size, so the earlier solution is a good starting point (`warm_start`). Parameters are named by
+their table in the problem file (`vehicle.mass_kg`, `battery.energy_J`, ...): `hevoc.parameters`
+lists them with their units and sources, `problem.with_params` changes some (the same as
+`load_problem(..., params=...)` and, on the command line, `--set vehicle.mass_kg=2200`)."""),
+        ("code", """hevoc.parameters("ecocar_phev").query("key.str.startswith('vehicle')")"""),
+        ("code", """heavy = problem.with_params({"vehicle.mass_kg": 2200.0})
 sol_heavy = hevoc.solve(heavy, warm_start=sol)
 pd.DataFrame([sol.summary(), sol_heavy.summary()], index=["1900 kg", "2200 kg"])[
     ["fuel_g", "lambda0_g", "iterations", "wall_s"]]"""),

@@ -301,6 +301,13 @@ _FILE_KEYS = ("name", "kind", "description", "data", "problem", "dp", "modes")
 _PROBLEM_KEYS = ("variant", "zeta_min", "zeta_max", "zeta_initial", "smoothing")
 _DP_KEYS = ("soc_points", "split_points")
 _MODE_KEYS = {"cs": (), "window": ("zeta_final_min", "zeta_final_max")}
+
+
+def file_table_keys(data: dict) -> dict[str, tuple[str, ...]]:
+    """The keys each table of a parsed ``kind = "parallel"`` problem file may hold (``problem``,
+    ``dp``, ``modes.<mode>``), for :mod:`hevoc.params`. The component data of ``data.json`` is not
+    among them (it is a fixed published data set)."""
+    return {"problem": _PROBLEM_KEYS, "dp": _DP_KEYS, **{f"modes.{m}": keys for m, keys in _MODE_KEYS.items()}}
 _DATA_SETS = ("p2",)
 #: the name of the data's own UDDS trace (``hevoc/data/p2/udds.csv``) as a cycle
 DATA_CYCLE = "udds_p2"
@@ -352,12 +359,16 @@ def problem_from_file(data: dict, where: str, *, cycle="udds", mode: str = "cs",
     window = (table.get("zeta_final_min"), table.get("zeta_final_max"))
     if mode == "window" and None in window:
         raise ParameterError(f"{where} [modes.window] needs zeta_final_min and zeta_final_max")
-    if isinstance(cycle, _cycles.Cycle):
-        cyc = cycle
-    elif str(cycle) == DATA_CYCLE:
-        cyc = p2_data.cycle()
+    def one(c):
+        if isinstance(c, _cycles.Cycle):
+            return c
+        return p2_data.cycle() if str(c) == DATA_CYCLE else _cycles.load(c)
+
+    if isinstance(cycle, (list, tuple)):  # several (the CLI's repeatable --cycle): a composite
+        parts = [one(c) for c in cycle]
+        cyc = parts[0] if len(parts) == 1 else _cycles.concatenate(parts)
     else:
-        cyc = _cycles.load(cycle)
+        cyc = one(cycle)
     name = f"{data.get('name', 'p2_parallel')}:{cyc.name}:{mode}"
     return parallel_ocp(cycle=cyc, mode=mode, zeta_initial=problem["zeta_initial"],
                         zeta_bounds=(problem["zeta_min"], problem["zeta_max"]),

@@ -305,6 +305,19 @@ class OCP:
     def terminal_cost(self, xf) -> float:
         return float(self.terminal(np.asarray(xf, dtype=float))[0])
 
+    #: where the problem came from (:class:`hevoc.params.Provenance`; set by :func:`hevoc.load_problem`)
+    provenance = None
+
+    def with_params(self, params=None):
+        """This problem built again from its file with the dotted ``params`` changed (same name,
+        cycle, mode and options; see :mod:`hevoc.params`)::
+
+            bigger = problem.with_params({"battery.energy_J": 30e6})
+        """
+        from ..params import with_params
+
+        return with_params(self, params)
+
     def __repr__(self) -> str:
         conds = ", ".join(f"{k}: {v}" for k, v in self.final_kind.items())
         return f"OCP({self.name!r}, {self.n_steps} steps, states {self.state_names}, final {{{conds}}})"
