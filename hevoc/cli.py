@@ -185,7 +185,7 @@ def _method_options(args) -> dict:
     check_choice(args.method, list(METHODS), "method")
     opts = _given(args, options_for("series", args.method), "series")
     if args.method == "dp":
-        opts["quiet"] = bool(args.quiet or args.json)
+        opts["quiet"] = True if args.quiet else None  # bars go to stderr: --json's stdout stays clean
     return opts
 
 
@@ -552,14 +552,17 @@ def _main(argv, interrupts) -> int:
     try:
         args = _parser().parse_args(argv)
         args.argv = list(sys.argv[1:] if argv is None else argv)
-        if args.command == "solve":
-            rc = _solve(args)
-        elif args.command == "compare":
-            rc = _compare(args)
-        elif args.command == "params":
-            rc = _params_cmd(args)
-        else:
-            rc = _cycles_cmd(args)
+        from .settings import settings
+
+        with settings.override(progress=False) if getattr(args, "quiet", False) else contextlib.nullcontext():
+            if args.command == "solve":
+                rc = _solve(args)
+            elif args.command == "compare":
+                rc = _compare(args)
+            elif args.command == "params":
+                rc = _params_cmd(args)
+            else:
+                rc = _cycles_cmd(args)
         sys.stdout.flush()
         return rc
     except SolverError as exc:

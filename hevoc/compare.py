@@ -17,6 +17,7 @@ import pandas as pd
 
 from . import _atomic
 from ._checks import check_choice
+from .progress import progress
 from .solution import Solution
 
 __all__ = ["compare", "Comparison", "DEFAULT_METHODS", "write_comparison"]
@@ -190,7 +191,9 @@ def compare(problem, methods=DEFAULT_METHODS, *, ecms_factors=None, costate=True
     sols: dict[str, Solution] = {}
     walls = {}
     sweep_table, sweep_s = None, 0.0
+    bar = progress(len(methods), f"compare {problem.name}", unit="method")
     for m in methods:
+        bar.set_postfix_str(m)
         opts = {}
         if m == "ecms":
             if ecms_factors is None:
@@ -205,6 +208,8 @@ def compare(problem, methods=DEFAULT_METHODS, *, ecms_factors=None, costate=True
         t = time.perf_counter()
         sols[m] = solve(problem, method=m, **opts)
         walls[m] = time.perf_counter() - t
+        bar.update()
+    bar.close()
     report = None
     if costate and {"dp", "collocation", "pmp"} <= set(sols):
         report = costate_report(problem, sols["collocation"], sols["pmp"], sols["dp"])

@@ -55,6 +55,7 @@ from .errors import InfeasibleProblemError, ParameterError
 from .rollout import ArcModel, CausalRollout
 from .solution import build_solution
 from .options import AECMSOptions, ECMSOptions, IECMSOptions, takes
+from .progress import progress
 
 __all__ = ["solve_ecms", "solve_iecms", "solve_aecms", "ecms_sweep", "penalty", "discharge_reserve",
            "regen_reference", "kinetic_soe"]
@@ -179,6 +180,7 @@ def ecms_sweep(problem, s_dis_values, s_chg_values, *, penalty_on: bool | None =
     sd, sc = sd.ravel(), sc.ravel()
     eng = CausalRollout(problem, grid_control)
     rows = []
+    bar = progress(sd.size, "ECMS sweep", unit="pair")
     for i in range(0, sd.size, batch):
         j = slice(i, min(sd.size, i + batch))
         if eng.model.compiled:
@@ -199,6 +201,8 @@ def ecms_sweep(problem, s_dis_values, s_chg_values, *, penalty_on: bool | None =
                 "soe_bound_violation": float(max(0.0, sim.zeta.max() - problem.zeta_max,
                                                  problem.zeta_min - sim.zeta.min())),
             })
+        bar.update(j.stop - j.start)
+    bar.close()
     table = pd.DataFrame(rows)
     cd = problem.mode == "cd"
     table["feasible"] = table["soe_bound_violation"] <= 1e-6

@@ -166,7 +166,8 @@ class DPOptions(Options):
     method: ClassVar[str] = "dp"
     grid_soe: int = _field(601, _int_at_least(3), "DP: SOE grid points")
     grid_control: int = _field(201, _int_at_least(2), "candidate controls per step (DP, PMP, ECMS family)")
-    quiet: bool = _field(True, _bool(), "no progress report on stderr", cli=False)
+    quiet: bool | None = _field(None, _bool(optional=True), "True: no progress bar; False: always one; None: "
+                                "where someone watches (hevoc.progress)", cli=False)
 
 
 @dataclasses.dataclass(frozen=True)

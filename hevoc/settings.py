@@ -51,6 +51,9 @@ class Settings:
         The one-state DP's state-dependent path compiles the model into its numba loop above this
         many arc evaluations (grid x candidates x steps; measured: UDDS with a V_oc table at
         601 x 201, 1.7e8 arcs, 46 s in numpy, 28 s compiled; below ~2e7 compiling costs more).
+    progress : bool or None
+        Progress bars on long operations (:mod:`hevoc.progress`); None: on a terminal or in Jupyter
+        unless ``HEVOC_PROGRESS=0`` (the CLI's ``--quiet`` sets False).
     """
 
     nlp_kernels: bool = True
@@ -58,6 +61,7 @@ class Settings:
     compile_kernels: bool | None = None
     cache_dir: str | None = None
     dp_compile_above: float = 2e7
+    progress: bool | None = None
 
     @property
     def compiling(self) -> bool:

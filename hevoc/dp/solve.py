@@ -23,7 +23,7 @@ __all__ = ["solve_dp"]
 
 
 @takes(DPOptions)
-def solve_dp(problem, *, grid_soe: int = 601, grid_control: int = 201, quiet: bool = True):
+def solve_dp(problem, *, grid_soe: int = 601, grid_control: int = 201, quiet: bool | None = None):
     """Solve ``problem`` by dynamic programming on an SOE grid.
 
     Parameters
@@ -33,8 +33,9 @@ def solve_dp(problem, *, grid_soe: int = 601, grid_control: int = 201, quiet: bo
         SOE grid points spanning ``[zeta_min, zeta_max]`` (>= 3).
     grid_control : int
         Candidate controls per step, spanning the step's admissible interval (>= 2).
-    quiet : bool
-        No progress report on stderr (reports appear for horizons of 2000 steps or more).
+    quiet : bool or None
+        True: no progress bar; False: always one; None (default): where someone watches, a
+        terminal or Jupyter (:mod:`hevoc.progress`; a bar appears only after half a second).
 
     Returns
     -------

@@ -12,6 +12,7 @@ import time
 import pandas as pd
 
 from .._checks import check_choice
+from ..progress import progress
 
 __all__ = ["compare_ocp", "OcpComparison", "OCP_DEFAULT_METHODS"]
 
@@ -81,10 +82,14 @@ def compare_ocp(problem, methods=OCP_DEFAULT_METHODS, *, options: dict | None = 
         check_choice(m, methods, "method of the options")
     t_all = time.perf_counter()
     sols, walls = {}, {}
+    bar = progress(len(methods), f"compare {problem.name}", unit="method")
     for m in methods:
+        bar.set_postfix_str(m)
         t = time.perf_counter()
         sols[m] = solve(problem, method=m, **options.get(m, {}))
         walls[m] = time.perf_counter() - t
+        bar.update()
+    bar.close()
     report = None
     if costate and "collocation" in sols:
         report = ocp_costate_report(problem, sols["collocation"], sols.get("pmp"), sols.get("dp"))

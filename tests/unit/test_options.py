@@ -47,7 +47,7 @@ def test_solutions_record_their_options_and_solve_takes_the_object():
     p = hevoc.load_problem("ecocar_phev", cycle=hevoc.cycles.load("us06").head(120), mode="free")
     sol = hevoc.solve(p, method="dp", options=DPOptions(grid_soe=101, grid_control=51))
     assert sol.options == DPOptions(grid_soe=101, grid_control=51)
-    assert sol.summary()["options"] == {"method": "dp", "grid_soe": 101, "grid_control": 51, "quiet": True}
+    assert sol.summary()["options"] == {"method": "dp", "grid_soe": 101, "grid_control": 51, "quiet": None}
     with pytest.raises(ParameterError, match="must be a DPOptions"):
         hevoc.solve(p, method="dp", options=hevoc.options.PMPOptions())
     with pytest.raises(ParameterError, match="not both"):
