@@ -20,7 +20,7 @@ before), on a shared machine (the general DP is single-threaded by default):
 
 The first solve of each model compiles its arc kernels (numba, a few seconds, counted in
 ``grid_s`` of that solve); every grid is first solved once untimed, so the timed runs are warm.
-The generic kernels load from numba's disk cache (``hevoc/ocp/__pycache__``).
+The generic kernels load from numba's disk cache (``hevoc/ocp/dp/__pycache__``).
 """
 
 from __future__ import annotations

@@ -24,8 +24,8 @@ A kernel module uses it by one import, ``from ._numba_cache import njit`` (``pra
 
 Examples
 --------
->>> from hevoc.ocp import _dp_kernels       # its kernels: @njit(cache=True) from this module
->>> type(_dp_kernels._locate._cache).__name__
+>>> from hevoc.ocp.dp import kernels          # its kernels: @njit(cache=True) from this module
+>>> type(kernels._locate._cache).__name__
 'HealingCache'
 >>> njit(lambda x: 2 * x)(21)                 # without cache=True: numba.njit itself
 42

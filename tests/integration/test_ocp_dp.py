@@ -19,10 +19,9 @@ from hevoc.components.thermal import PackThermal
 from hevoc.config import build_model, read_problem_file
 from hevoc.errors import ParameterError, UnknownKeyError
 from hevoc.ocp import OCP, Model, from_problem, series_hybrid_model
-from hevoc.ocp import dp as dpmod
 from hevoc.ocp.candidates import evaluate_candidates, step_candidates
 from hevoc.ocp.collocation import solve_collocation
-from hevoc.ocp.dp import solve_dp
+from hevoc.ocp.dp import Arcs, solve_dp
 
 from conftest import UDDS_CS_FUEL_G, UDDS_CS_LAMBDA_G
 
@@ -164,7 +163,7 @@ def test_candidates_are_the_shared_grid():
     """The fused arc Function evaluates exactly the candidates of hevoc.ocp.candidates (the set PMP
     uses): same feasibility, same end states and costs."""
     ocp = thermal()
-    arcs = dpmod._Arcs(ocp, (21,), 1, "compiled", 1)
+    arcs = Arcs(ocp, (21,), 1, "compiled", 1)
     X = np.array([[0.35, 298.15], [0.33, 299.0], [0.379, 310.0]])
     for k in (0, 37, 120):
         cand = step_candidates(ocp, k, X.T, points=21)

@@ -3,7 +3,7 @@ one numba wrote in its own format, is removed and the function recompiled, with 
 
 The in-process cases use a small kernel module written into a temporary folder (numba caches it
 in that folder's ``__pycache__``), imported afresh for each "run"; the end-to-end case runs one
-of hevoc's kernels (hevoc.ocp._dp_kernels) in fresh processes with ``NUMBA_CACHE_DIR``."""
+of hevoc's kernels (hevoc.ocp.dp.kernels) in fresh processes with ``NUMBA_CACHE_DIR``."""
 
 import importlib.util
 import itertools
@@ -141,7 +141,7 @@ def test_a_truncated_kernel_cache_does_not_break_the_next_dp_run(tmp_path):
     (before: an UnpicklingError on every run)."""
     script = textwrap.dedent("""
         import numpy as np
-        from hevoc.ocp import _dp_kernels as k
+        from hevoc.ocp.dp import kernels as k
         a = np.linspace(0.0, 1.0, 11)
         print(k._locate(a, 10.0, 0.37), k._locate(a, 0.0, 0.73), sum(k._locate.stats.cache_hits.values()))
     """)
@@ -154,7 +154,7 @@ def test_a_truncated_kernel_cache_does_not_break_the_next_dp_run(tmp_path):
 
     (first, hits), _ = run()
     assert hits.strip() == "0"
-    (data,) = tmp_path.rglob("_dp_kernels._locate-*.hevoc.*.nbc")
+    (data,) = tmp_path.rglob("kernels._locate-*.hevoc.*.nbc")
     _truncate(data, 40)
     (second, hits), err = run()
     assert second == first and hits.strip() == "0"

@@ -2,7 +2,7 @@
 
 These loops only interpolate and compare numbers: every model quantity they see (state
 increments, arc costs) comes from the model's CasADi Functions, evaluated by
-:mod:`hevoc.ocp.dp`. The state grid is a tensor grid of at most two axes; a one-state problem
+:mod:`hevoc.ocp.dp.arcs`. The state grid is a tensor grid of at most two axes; a one-state problem
 runs with a second axis of one node (``n1 = 1``), which every kernel reads as "no second state".
 Each axis has its own nodes at every time node (``A0[k]``, ``A1[k]``), uniform (``inv`` its
 inverse spacing) or not (``inv = 0``: binary search).
@@ -27,7 +27,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from .._numba_cache import njit
+from ..._numba_cache import njit
 
 BIG = 1e30
 HALF_BIG = 0.5e30

@@ -1,0 +1,103 @@
+"""The backward recursion of the general dynamic programme (:func:`backward`): the cost-to-go of
+every time node on the state grid (:class:`Tables`), from the exact last step back to ``t0``, with
+the local refinement of the best candidates and the penalty on infeasible nodes."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from ...errors import SolverError
+from . import kernels as K
+from .arcs import Arcs
+from .grid import Grid, bound_targets
+from .terminal import final_step
+
+__all__ = ["Tables", "backward", "start_value"]
+
+
+@dataclasses.dataclass
+class Tables:
+    """The cost-to-go ``V`` ``(N + 1, n0, n1)`` and the nodes at the edge of the feasible set
+    ``S`` (penalised, or their best arc reads a penalised node)."""
+
+    V: np.ndarray
+    S: np.ndarray
+
+    @property
+    def nbytes(self) -> int:
+        return int(self.V.nbytes + self.S.nbytes)
+
+
+def backward(ocp, arcs: Arcs, grid: Grid) -> Tables:
+    N, nx = ocp.n_steps, arcs.nx
+    n0, n1 = grid.shape
+    V = np.empty((N + 1, n0, n1))
+    S = np.zeros((N + 1, n0, n1), dtype=np.bool_)
+    arg = np.empty((n0, n1), dtype=np.int64)
+    Y = np.zeros((n0, n1, 2))  # the best arcs' end states
+    kappa = np.zeros(2)
+    XN = grid.nodes(N)[:, :nx]
+    V[N] = arcs.phi(XN).reshape(n0, n1)
+    S[N] = grid.outside(N)
+    V[N][S[N]] = K.BIG
+    amap = grid.active_index(arcs.passive)
+    act0, act1 = grid.active_flags(arcs.passive)
+    DX, COST = arcs.grid(N - 1, grid.active_nodes(N - 1, arcs.passive))
+    V[N - 1] = final_step(ocp, arcs, grid, grid.nodes(N - 1)[:, :nx], DX[amap], COST[amap]).total.reshape(n0, n1)
+    P = np.zeros((n0, n1), dtype=np.bool_)  # penalised or penalty-derived nodes of the step after
+    _close(V, S, P, grid, N - 1, kappa)
+    for k in range(N - 2, -1, -1):
+        Xa = grid.active_nodes(k, arcs.passive)
+        DX, COST = arcs.grid(k, Xa)
+        ts, tv = bound_targets(grid, nx, k + 1)
+        nxt = (grid.A[0][k + 1], grid.A[1][k + 1], *grid.inv(k + 1), V[k + 1], grid.lo[:, k + 1],
+               grid.hi[:, k + 1], grid.tol)
+        if act0:
+            K.backward_step(grid.A[0][k], grid.A[1][k], act0, act1, DX, COST, arcs.line, *nxt, ts, tv, V[k], Y, arg)
+        else:  # the same, loops ordered for a passive first state
+            K.backward_step_passive0(grid.A[0][k], grid.A[1][k], act1, DX, COST, arcs.line, *nxt, ts, tv, V[k], Y, arg)
+        if arcs.refine > 1:
+            DXr, COSTr = _refined_arcs(arcs, grid, k, Xa, amap, arg.ravel())
+            K.backward_rows(grid.A[0][k], grid.A[1][k], DXr, COSTr, *nxt, ts, tv, V[k], Y)
+        P_k = np.empty_like(P)
+        K.edge_weights(Y, V[k], grid.A[0][k + 1], grid.A[1][k + 1], *grid.inv(k + 1), P, S[k + 1], P_k, S[k])
+        P = P_k
+        _close(V, S, P, grid, k, kappa)
+    return Tables(V, S)
+
+
+def _refined_arcs(arcs: Arcs, grid: Grid, k: int, Xa, amap, arg):
+    """The arcs of the refined positions between the line neighbours of each node's best
+    candidate ``arg`` (``(P,)``, -1: none): ``(DX (P, W, 2), COST (P, W))``, evaluated once per
+    distinct (active node, best candidate): nodes along a passive axis share them."""
+    key = amap * arcs.C + np.maximum(arg, 0)
+    pairs, inverse = np.unique(key, return_inverse=True)
+    a, c = pairs // arcs.C, pairs % arcs.C
+    seg = arcs.segment(c)
+    U, W = seg.shape
+    DXr, COSTr, _f, _u = arcs.rows(k, np.repeat(Xa[a], W, axis=0), arcs.S_fine[seg.ravel()], arcs.D_fine[seg.ravel()])
+    DXr, COSTr = DXr.reshape(U, W, 2)[inverse], COSTr.reshape(U, W)[inverse]
+    COSTr[arg < 0] = K.BIG
+    return np.ascontiguousarray(DXr), np.ascontiguousarray(COSTr)
+
+
+def _close(V, S, P, grid: Grid, k: int, kappa) -> None:
+    """Nodes outside the bounds of time node ``k`` infeasible (explicit grids), then the
+    penalty of :func:`_dp_kernels.soften` (penalised nodes flagged in ``S`` and ``P``)."""
+    V[k][grid.outside(k)] = K.BIG
+    bad = V[k] >= K.HALF_BIG
+    K.soften(V[k], P, grid.A[0][k], grid.A[1][k], kappa)
+    S[k] |= bad
+
+
+def start_value(ocp, grid: Grid, tables: Tables) -> float:
+    x1 = float(ocp.x0[1]) if ocp.functions.nx > 1 else 0.0
+    v, edge = K.value_start(tables.V[0], tables.S[0], grid.A[0][0], grid.A[1][0], *grid.inv(0), float(ocp.x0[0]), x1)
+    if v >= K.HALF_BIG or edge > 0.5:
+        raise SolverError(
+            f"dynamic programming found no feasible trajectory from {dict(zip(ocp.state_names, ocp.x0.tolist()))} "
+            f"on the grid {dict(zip(ocp.state_names, grid.shape))} (the cost-to-go is infeasible or penalised "
+            "there); refine the grid or check the bounds and the final condition", status="infeasible_on_grid")
+    return float(v)

@@ -1,0 +1,102 @@
+"""The general dynamic programme's solve: options, arcs, state grid, backward recursion, forward
+pass, co-states, Solution (the method: :mod:`hevoc.ocp.dp`)."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from ...options import OcpDPOptions, takes
+from ..solution import build_ocp_solution
+from .arcs import Arcs
+from .backward import backward, start_value
+from .costate import costates
+from .diagnostics import diagnostics
+from .forward import forward
+from .grid import Grid
+from .kernels import warm_up
+from .options import parse_options
+from .terminal import check_terminal
+
+__all__ = ["solve_dp"]
+
+
+@takes(OcpDPOptions)
+def solve_dp(ocp, *, grid=None, control_points=101, refine: int = 8, backend: str = "auto", threads: int = 1):
+    """Solve the general ``ocp`` (one or two states) by dynamic programming.
+
+    Parameters
+    ----------
+    ocp : hevoc.ocp.OCP
+    grid : dict, optional
+        ``{state: points or array of nodes}``; defaults :data:`~hevoc.ocp.dp.options.DEFAULT_GRID` (601 points for one
+        state, 201 x 25 for two). Points span, at every time node, the state's bounds within the
+        set reachable from ``x0``; arrays are the same nodes at every time node (increasing,
+        possibly non-uniform), nodes outside the bounds infeasible.
+    control_points : int or sequence of int
+        Candidate values of each gridded control per step, both bounds included (>= 2): one
+        number, or one per gridded control. Discrete controls are enumerated, ruled controls
+        follow their rule.
+    refine : int
+        Local refinement of the innermost gridded control (>= 1; 1: none): between the two
+        neighbours of each state's best candidate, positions ``refine`` times finer are tried,
+        backwards and forwards. The DP's error from the control grid is linear in its spacing
+        where the optimum sits on a kink of the cost (the genset reaching its minimum as the
+        brakes start, a bound of another control), so this pays: UDDS charge-sustaining, 101
+        candidates, ``V_0`` 1.1 g above the optimum without it, 0.1 g with 8.
+    backend : {"auto", "compiled", "numpy"}
+        Evaluation of the model's arcs: compiled with numba (``auto``, unless the model uses an
+        operation the compiler does not translate) or numpy on whole arrays (slower, no compile).
+    threads : int
+        Threads of the compiled candidate evaluation (1: single-threaded, which suits a busy
+        machine; the recursion itself is single-threaded).
+
+    Returns
+    -------
+    Solution
+        ``method="dp"``, built by :func:`~hevoc.ocp.solution.build_ocp_solution` (fuel and cost
+        re-evaluated on the continuous model); ``diagnostics``: ``grid`` (points per state),
+        ``grid_varying``, ``control_points``, ``candidates_per_step``, ``backend``, ``threads``,
+        ``passive_states``, ``arc_grid`` (the states the arcs are evaluated on), ``landing``
+        (the fixed final state landed on), ``arc_evaluations``, ``cost_to_go_bytes``,
+        ``cost_to_go_shape``, ``edge_node_fraction``, ``cost_to_go`` (``V_0(x0)``, cost units),
+        ``compile_s``, ``grid_s``, ``backward_s``, ``forward_s``.
+
+    Raises
+    ------
+    ParameterError
+        More than two states, bad options, more than one fixed final state, a fixed final state
+        without a gridded control to land with.
+    SolverError
+        No feasible trajectory on the grid (``status``: ``infeasible_on_grid``,
+        ``infeasible_forward``, ``infeasible_reachable_set``).
+
+    Examples
+    --------
+    >>> import hevoc
+    >>> from hevoc.ocp import from_problem
+    >>> from hevoc.ocp.dp import solve_dp
+    >>> ocp = from_problem(hevoc.load_problem("ecocar_phev", cycle=hevoc.cycles.load("udds").head(100), mode="cs"))
+    >>> sol = solve_dp(ocp, grid={"zeta": 101}, backend="numpy")  # numpy: no compile for a short run
+    >>> round(sol.fuel_g, 2), round(sol.final_state["zeta"], 9), sol.diagnostics["arc_grid"]
+    (69.66, 0.35, 'none (every state passive)')
+    """
+    t0 = time.perf_counter()
+    opts = parse_options(ocp, grid, control_points, refine, backend, threads)
+    check_terminal(ocp)
+    warm_up()
+    arcs = Arcs(ocp, opts.control_points, opts.refine, opts.backend, opts.threads)
+    t_compile = time.perf_counter()
+    state_grid = Grid(ocp, arcs, opts.grid)
+    t_grid = time.perf_counter()
+    tables = backward(ocp, arcs, state_grid)
+    t_back = time.perf_counter()
+    v0 = start_value(ocp, state_grid, tables)
+    path = forward(ocp, arcs, state_grid, tables)
+    lam, resolved = costates(ocp, state_grid, tables, path)
+    t_fwd = time.perf_counter()
+    figures = diagnostics(ocp, opts, arcs, state_grid, tables, v0, (t0, t_compile, t_grid, t_back, t_fwd))
+    return build_ocp_solution(ocp, "dp", path.X, path.U, path.D, lam, status="optimal_on_grid", success=True,
+                              iterations=0, solve_s=t_fwd - t0, lambda_resolved=np.all(resolved, axis=0),
+                              diagnostics=figures)
