@@ -60,7 +60,8 @@ nodes around. At ``t_f`` a free state's co-state is ``dphi/dx``.
 (``diagnostics["cost_to_go_bytes"]``), plus one step's arcs.
 
 The package: :mod:`~hevoc.ocp.dp.solve` (:func:`solve_dp`), :mod:`~hevoc.ocp.dp.options`,
-:mod:`~hevoc.ocp.dp.arcs` (the candidates and their arcs, compiled or numpy),
+:mod:`~hevoc.ocp.dp.arcs` (the candidates and their arcs), :mod:`~hevoc.ocp.dp.backends` (their
+evaluation, compiled or numpy),
 :mod:`~hevoc.ocp.dp.grid` (the state grid, the reachable and feasible sets),
 :mod:`~hevoc.ocp.dp.terminal` (the exact last step, the landings on a value),
 :mod:`~hevoc.ocp.dp.backward` (the cost-to-go tables), :mod:`~hevoc.ocp.dp.forward` (the

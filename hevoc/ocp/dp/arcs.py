@@ -1,18 +1,18 @@
 """The candidates of the general dynamic programme and their arcs, ``(Delta x, L)`` of one RK4
 step of the model (:class:`Arcs`): one fused CasADi Function, evaluated compiled (numba) or by
-numpy, with the feasibility test of :func:`~hevoc.ocp.candidates.step_candidates`."""
+numpy (:mod:`~hevoc.ocp.dp.backends`), with the feasibility test of
+:func:`~hevoc.ocp.candidates.step_candidates`."""
 
 from __future__ import annotations
 
-import math
 import time
 
 import casadi as ca
 import numpy as np
 
-from ..._threads import numba_threads
+from ...numeric import numpy_function
 from ..candidates import PATH_TOL, unit_grid
-from . import kernels as K
+from .backends import CompiledBackend, NumpyBackend
 
 __all__ = ["Arcs"]
 
@@ -23,9 +23,46 @@ class Arcs:
     One SX Function of a packed input ``z = [x, s, d, w, h]`` (``s`` the normalised positions of
     the gridded controls between their bounds, as :mod:`~hevoc.ocp.candidates` places them)
     returns the state increments, cost, fuel, controls (rules applied), control bounds and path
-    values; it is evaluated compiled (numba, :func:`hevoc.numeric.compiled_scalar`) or by numpy
-    (:func:`hevoc.numeric.numpy_function`), with the feasibility test of
+    values; it is evaluated compiled (numba, :class:`~hevoc.ocp.dp.backends.CompiledBackend`) or
+    by numpy (:class:`~hevoc.ocp.dp.backends.NumpyBackend`), with the feasibility test of
     :func:`~hevoc.ocp.candidates.step_candidates`.
+
+    Parameters
+    ----------
+    ocp : hevoc.ocp.OCP
+    points : sequence of int
+        Candidate points of each gridded control (both bounds included).
+    refine : int
+        The innermost gridded control's refinement (1: none; see :func:`~hevoc.ocp.dp.solve_dp`).
+    backend : {"auto", "compiled", "numpy"}
+        The evaluation; "auto": compiled unless the model uses an operation the compiler does not
+        translate.
+    threads : int
+        Threads of the compiled candidate evaluation.
+
+    Attributes
+    ----------
+    C : int
+        Candidates per state (``S`` ``(C, ng)`` positions, ``D`` ``(C, nd)`` discrete values); the
+        innermost gridded control varies fastest, along lines of ``line`` candidates.
+    passive : list of bool
+        Per state, True where nothing depends on it (its arcs are shared along its axis).
+    backend : str
+        The evaluation chosen, as ``diagnostics["backend"]`` reports it.
+    evaluations : int
+        Arcs evaluated so far.
+
+    Examples
+    --------
+    The candidates of the first step of US06 from two states of the pack-temperature problem:
+
+    >>> import hevoc, numpy as np
+    >>> from hevoc.ocp.dp import Arcs
+    >>> ocp = hevoc.load_problem("ecocar_thermal", cycle=hevoc.cycles.load("us06").head(20), mode="cs")
+    >>> arcs = Arcs(ocp, (21,), 1, "numpy", 1)
+    >>> DX, COST = arcs.grid(0, np.array([[0.35, 298.15], [0.33, 299.0]]))
+    >>> DX.shape, COST.shape, arcs.passive
+    ((2, 21, 2), (2, 21), [True, False])
     """
 
     def __init__(self, ocp, points, refine: int, backend: str, threads: int):
@@ -65,8 +102,6 @@ class Arcs:
         self.backend = self._build(backend)
         self.compile_s = time.perf_counter() - t0
         xf = ca.SX.sym("xf", self.nx)
-        from ...numeric import numpy_function
-
         self._phi = numpy_function(ca.Function("phi", [xf], [ocp.terminal(xf)[0]]))
 
     def _fused(self, fn) -> ca.Function:
@@ -89,22 +124,19 @@ class Arcs:
         return ca.Function("dp_arc", [z], outs)
 
     def _build(self, backend: str) -> str:
-        from ...numeric import numpy_function
-
-        self._np = numpy_function(self.F)
+        """Choose the evaluation of the fused Function: compiled unless ``backend`` is "numpy" or
+        the model uses an operation the compiler does not translate (then numpy, unless
+        ``backend`` is "compiled"); its name, as ``diagnostics["backend"]`` reports it."""
+        shape = (self.nx, self.nu, self.ng, self.nd, self.nw)
+        self._eval = NumpyBackend(self.F, *shape, self.glo, self.ghi)
         if backend == "numpy":
             return "numpy"
         try:
-            from ...numeric import compiled_scalar
-
-            arc = compiled_scalar(self.F)
+            self._eval = CompiledBackend(self.F, *shape, self.glo, self.ghi, self.threads)
         except NotImplementedError:
             if backend == "compiled":
                 raise
             return "numpy (the model uses an operation the compiler does not translate)"
-        self._grid_c, self._rows_c = _compiled_kernels(arc, self.nx, self.nu, self.ng, self.nd, self.nw,
-                                                       self.glo, self.ghi, self.threads > 1)
-        self.backend = "compiled"
         x0 = self.ocp.x0[None, :]
         self.grid(0, x0)  # compile now (numba compiles on the first call), so compile_s says what it costs
         self.rows(0, x0, self.S[:1], self.D[:1])
@@ -123,20 +155,7 @@ class Arcs:
         h = float(self.ocp.h_s[k])
         self.evaluations += P * C
         DX = np.zeros((P, C, 2))
-        if self.backend == "compiled":
-            COST = np.empty((P, C))
-            with numba_threads(self.threads):
-                self._grid_c(X, S, D, w, h, DX, COST)
-            return DX, COST
-        Z = np.empty((P, C, self.nin))
-        Z[:, :, :self.nx] = X[:, None, :]
-        Z[:, :, self.nx:self.nx + self.ng] = S[None]
-        Z[:, :, self.nx + self.ng:self.nx + self.ng + self.nd] = D[None]
-        Z[:, :, self.nx + self.ng + self.nd:-1] = w
-        Z[:, :, -1] = h
-        dx, cost, _fuel, _u, ok = self._rows_numpy(Z.reshape(P * C, self.nin))
-        DX[:, :, :self.nx] = np.where(ok[:, None], dx, 0.0).reshape(P, C, self.nx)
-        return DX, np.where(ok, cost, K.BIG).reshape(P, C)
+        return DX, self._eval.grid(X, S, D, w, h, DX)
 
     def segment(self, c):
         """Indices into the refined grid of the positions between the line neighbours of the
@@ -159,120 +178,11 @@ class Arcs:
         Z[:, -1] = self.ocp.h_s[k]
         self.evaluations += R
         DX = np.zeros((R, 2))
-        if self.backend == "compiled":
-            COST, FUEL, U = np.empty(R), np.empty(R), np.empty((R, max(self.nu, 1)))
-            self._rows_c(Z, DX, COST, FUEL, U)
-            return DX, COST, FUEL, U[:, :self.nu]
-        dx, cost, fuel, u, ok = self._rows_numpy(Z)
-        DX[:, :self.nx] = np.where(ok[:, None], dx, 0.0)
-        return DX, np.where(ok, cost, K.BIG), np.array(fuel), np.array(u)
-
-    def _rows_numpy(self, Z):
-        """The fused Function by numpy on rows ``Z`` and the feasibility test of the candidates."""
-        out = [np.broadcast_to(np.asarray(o, dtype=float).reshape(-1), (Z.shape[0],)) for o in self._np(Z.T)]
-        nx, nu = self.nx, self.nu
-        dx = np.stack(out[:nx], axis=1)
-        cost, fuel = out[nx], out[nx + 1]
-        u = np.stack(out[nx + 2:nx + 2 + nu], axis=1) if nu else np.zeros((Z.shape[0], 0))
-        lo = np.stack(out[nx + 2 + nu:nx + 2 + 2 * nu], axis=1) if nu else u
-        hi = np.stack(out[nx + 2 + 2 * nu:nx + 2 + 3 * nu], axis=1) if nu else u
-        with np.errstate(invalid="ignore"):
-            tl, th = PATH_TOL * np.maximum(1.0, np.abs(lo)), PATH_TOL * np.maximum(1.0, np.abs(hi))
-            ok = np.all((lo <= hi + th) & (u >= lo - tl) & (u <= hi + th) & np.isfinite(u), axis=1)
-            for q in range(self.glo.size):
-                g = out[nx + 2 + 3 * nu + q]
-                ok &= (g >= self.glo[q]) & (g <= self.ghi[q])
-        ok &= np.isfinite(cost) & np.all(np.isfinite(dx), axis=1)
-        return dx, cost, fuel, u, ok
+        COST, FUEL, U = self._eval.rows(Z, DX)
+        return DX, COST, FUEL, U
 
     def phi(self, XN):
         """Terminal cost at the end states ``XN`` ``(R, nx)``."""
         v = self._phi(np.asarray(XN, dtype=float).T.reshape(self.nx, -1) if self.nx > 1 else XN[:, 0])[0]
         return np.broadcast_to(np.asarray(v, dtype=float).reshape(-1), (XN.shape[0],))
 
-
-_KERNELS: dict = {}
-
-
-def _compiled_kernels(arc, nx, nu, ng, nd, nw, glo, ghi, parallel: bool):
-    """The model-specific loops (one per compiled fused Function, cached in the process): the
-    grid of candidates at a set of states, and arbitrary rows."""
-    key = (arc, bool(parallel))
-    if key not in _KERNELS:
-        _KERNELS[key] = _make_kernels(arc, nx, nu, ng, nd, nw, np.array(glo, dtype=float), np.array(ghi, dtype=float),
-                                      parallel)
-    return _KERNELS[key]
-
-
-def _make_kernels(arc, nx, nu, ng, nd, nw, glo, ghi, parallel):
-    from numba import njit, prange
-
-    nin = nx + ng + nd + nw + 1
-    npath = glo.size
-    nub = max(nu, 1)
-    TOL = PATH_TOL
-    BIG = K.BIG
-
-    @njit(inline="always")
-    def evaluate(z, dx, u):
-        r = arc(z)
-        ok = True
-        for i in range(nx):
-            dx[i] = r[i]
-            if not math.isfinite(r[i]):
-                ok = False
-        cost = r[nx]
-        fuel = r[nx + 1]
-        if not math.isfinite(cost):
-            ok = False
-        for j in range(nu):
-            uj = r[nx + 2 + j]
-            lo = r[nx + 2 + nu + j]
-            hi = r[nx + 2 + 2 * nu + j]
-            u[j] = uj
-            th = TOL * max(1.0, abs(hi))
-            if not (lo <= hi + th and uj >= lo - TOL * max(1.0, abs(lo)) and uj <= hi + th and math.isfinite(uj)):
-                ok = False
-        for q in range(npath):
-            g = r[nx + 2 + 3 * nu + q]
-            if not (g >= glo[q] and g <= ghi[q]):
-                ok = False
-        return ok, cost, fuel
-
-    @njit(parallel=parallel)
-    def grid(X, S, DD, w, h, DX, COST):
-        P = X.shape[0]
-        C = S.shape[0]
-        for p in prange(P):
-            z = np.empty(nin)
-            dx = np.empty(nx)
-            u = np.empty(nub)
-            for i in range(nx):
-                z[i] = X[p, i]
-            for q in range(nw):
-                z[nx + ng + nd + q] = w[q]
-            z[nin - 1] = h
-            for c in range(C):
-                for j in range(ng):
-                    z[nx + j] = S[c, j]
-                for j in range(nd):
-                    z[nx + ng + j] = DD[c, j]
-                ok, cost, _fuel = evaluate(z, dx, u)
-                COST[p, c] = cost if ok else BIG
-                for i in range(nx):
-                    DX[p, c, i] = dx[i] if ok else 0.0
-
-    @njit
-    def rows(Z, DX, COST, FUEL, U):
-        dx = np.empty(nx)
-        u = np.empty(nub)
-        for r in range(Z.shape[0]):
-            ok, cost, fuel = evaluate(Z[r], dx, u)
-            COST[r] = cost if ok else BIG
-            FUEL[r] = fuel
-            for i in range(nx):
-                DX[r, i] = dx[i] if ok else 0.0
-            for j in range(nub):
-                U[r, j] = u[j] if nu else 0.0
-
-    return grid, rows
