@@ -95,12 +95,8 @@ class CompiledBackend:
 
     Parameters
     ----------
-    F : casadi.Function
-        The fused arc Function of one packed input of ``nx + ng + nd + nw + 1`` entries.
-    nx, nu, ng, nd, nw : int
-        States, controls, gridded controls, discrete controls and signals.
-    glo, ghi : ndarray
-        The path values' bounds, tolerances included (``-inf``/``inf`` where none).
+    F, nx, nu, ng, nd, nw, glo, ghi
+        As :class:`NumpyBackend`.
     threads : int
         Threads of :meth:`grid` (1: single-threaded).
 

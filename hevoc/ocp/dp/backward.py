@@ -27,10 +27,25 @@ class Tables:
 
     @property
     def nbytes(self) -> int:
+        """Bytes of the two tables (``diagnostics["cost_to_go_bytes"]``)."""
         return int(self.V.nbytes + self.S.nbytes)
 
 
 def backward(ocp, arcs: Arcs, grid: Grid) -> Tables:
+    """The cost-to-go of every time node on ``grid``, backwards from the terminal cost.
+
+    ``V_N`` is the terminal cost at the nodes (infeasible outside the final bounds), ``V_{N-1}``
+    the exact last step (:func:`~hevoc.ocp.dp.terminal.final_step`); each earlier step takes the
+    best candidate of every node against the interpolated ``V_{k+1}``, the arcs that land on the
+    bounds and feasible-set edges of ``k + 1`` between two candidates, and (``arcs.refine > 1``)
+    the refined positions around the best; then the infeasible nodes are penalised
+    (:func:`~hevoc.ocp.dp.kernels.soften`).
+
+    Returns
+    -------
+    Tables
+        ``V`` and the edge flags ``S``, ``(N + 1, n0, n1)`` each.
+    """
     N, nx = ocp.n_steps, arcs.nx
     n0, n1 = grid.shape
     V = np.empty((N + 1, n0, n1))
@@ -85,7 +100,7 @@ def _refined_arcs(arcs: Arcs, grid: Grid, k: int, Xa, amap, arg):
 
 def _close(V, S, P, grid: Grid, k: int, kappa) -> None:
     """Nodes outside the bounds of time node ``k`` infeasible (explicit grids), then the
-    penalty of :func:`_dp_kernels.soften` (penalised nodes flagged in ``S`` and ``P``)."""
+    penalty of :func:`~hevoc.ocp.dp.kernels.soften` (penalised nodes flagged in ``S`` and ``P``)."""
     V[k][grid.outside(k)] = K.BIG
     bad = V[k] >= K.HALF_BIG
     K.soften(V[k], P, grid.A[0][k], grid.A[1][k], kappa)
@@ -93,6 +108,13 @@ def _close(V, S, P, grid: Grid, k: int, kappa) -> None:
 
 
 def start_value(ocp, grid: Grid, tables: Tables) -> float:
+    """The cost-to-go at ``x0`` (``V_0``, cost units).
+
+    Raises
+    ------
+    SolverError
+        ``status="infeasible_on_grid"``: it is infeasible there, or reads penalised nodes.
+    """
     x1 = float(ocp.x0[1]) if ocp.functions.nx > 1 else 0.0
     v, edge = K.value_start(tables.V[0], tables.S[0], grid.A[0][0], grid.A[1][0], *grid.inv(0), float(ocp.x0[0]), x1)
     if v >= K.HALF_BIG or edge > 0.5:

@@ -12,6 +12,9 @@ __all__ = ["diagnostics"]
 
 
 def diagnostics(ocp, opts: Options, arcs: Arcs, grid: Grid, tables: Tables, v0: float, times) -> dict:
+    """The Solution's method figures (listed in :func:`~hevoc.ocp.dp.solve_dp`); ``v0`` the
+    cost-to-go at ``x0``; ``times``: the start of the solve and the ends of the arcs' build, the
+    grid, the backward recursion and the forward pass with the co-states."""
     t0, t_compile, t_grid, t_back, t_fwd = times
     names = ocp.state_names
     passive = [n for n, p in zip(names, arcs.passive) if p]

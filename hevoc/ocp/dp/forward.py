@@ -20,6 +20,10 @@ __all__ = ["Path", "forward"]
 
 @dataclasses.dataclass
 class Path:
+    """The forward pass's trajectory: states ``X`` ``(nx, N + 1)``, controls ``U`` ``(nu, N)``,
+    discrete controls ``D`` ``(nd, N)``, the gridded controls' positions ``S`` ``(ng, N)`` and the
+    fuel of each step."""
+
     X: np.ndarray
     U: np.ndarray
     D: np.ndarray
@@ -69,6 +73,14 @@ def _forward_step(ocp, arcs: Arcs, grid: Grid, tables: Tables, k: int, x):
 
 
 def forward(ocp, arcs: Arcs, grid: Grid, tables: Tables) -> Path:
+    """The trajectory from ``x0`` on the model, each step chosen against the stored cost-to-go
+    (the last one landing exactly, :func:`~hevoc.ocp.dp.terminal.final_step`).
+
+    Raises
+    ------
+    SolverError
+        ``status="infeasible_forward"``: a step has no feasible candidate.
+    """
     N, nx, nu, nd = ocp.n_steps, arcs.nx, arcs.nu, arcs.nd
     X = np.empty((nx, N + 1))
     X[:, 0] = ocp.x0

@@ -158,6 +158,13 @@ def final_step(ocp, arcs: Arcs, grid: Grid, X, DX, COST) -> Choice:
 
 
 def check_terminal(ocp) -> None:
+    """Check that the final conditions can be landed on.
+
+    Raises
+    ------
+    ParameterError
+        More than one fixed final state, or a fixed final state and no gridded control.
+    """
     fixed = [k for k in ocp.state_names if ocp.final_kind[k] == "fixed"]
     if len(fixed) > 1:
         raise ParameterError(
