@@ -88,6 +88,7 @@ from ..errors import ParameterError, SolverError
 from ..numeric import array_function, golden_section, illinois
 from ..options import OcpPMPOptions as PMPOptions
 from ..options import takes
+from ..roots import OFFSETS, find_root
 from ._pmp_kernels import POLISH_STEP, POLISH_STEPS, ROUNDING, SNAP, compiled_rollout, pmp_functions, reduced
 from .candidates import step_candidates, unit_grid
 from .solution import build_ocp_solution
@@ -96,8 +97,6 @@ __all__ = ["solve_pmp", "analyse", "SeparableRollout", "CompiledRollout"]
 
 #: candidate evaluations per chunk of the vectorised minimisation (about 40 MB per array)
 _CHUNK_ELEMENTS = 5_000_000
-#: relative offsets of the first bracketing round (one rollout batch per round)
-_OFFSETS = np.array([-2.0, -1.0, -0.5, -0.2, -0.05, 0.0, 0.05, 0.2, 0.5, 1.0, 2.0])
 #: offsets of a warm start (a guess from a neighbouring solve, its expected error the scale)
 _WARM_OFFSETS = np.array([-1.0, 0.0, 1.0])
 #: bracket scale of an inner solve warm-started from one earlier solve, and the least one from an
@@ -323,56 +322,16 @@ class CompiledRollout:
 
 
 # -- shooting ----------------------------------------------------------------------------------
-def _root(fun, guess, scale, tol, what, budget=80, offsets=None, accept=None):
-    """Root of a monotone scalar function of a co-state: batched bracketing around ``guess`` (one
-    call of ``fun`` on an array of co-states per round, ``offsets`` times ``scale``, widening 4x),
-    then Illinois. Returns ``(root, evaluations)``; raises :class:`SolverError` if there is no
-    bracket or the residual jumps across it, unless ``accept`` (``co-states -> bool array``: their
-    rollouts meet the terminal conditions, e.g. end inside a final window) accepts one of the
-    co-states Illinois tried: then the one of smallest residual is returned and ``accept.jump`` set
-    to its residual (a discrete control switching with the co-state; the window holds)."""
-    scale = max(abs(scale), 1e-300)
-    offsets = _OFFSETS if offsets is None else offsets
-    evals = 0
-    for _ in range(12):
-        cands = guess + scale * offsets
-        r = fun(cands)
-        evals += cands.size
-        if np.any(~np.isfinite(r)):
-            raise SolverError(f"PMP: {what}: a rollout has no admissible control (residual not finite)",
-                              status="no_admissible_control", iterations=evals)
-        if np.any(r == 0):
-            return float(cands[np.flatnonzero(r == 0)[0]]), evals
-        change = np.flatnonzero(np.sign(r[:-1]) != np.sign(r[1:]))
-        if change.size:
-            i = change[np.argmin(np.abs(cands[change] - guess))]
-            a, b, fa, fb = cands[i], cands[i + 1], r[i], r[i + 1]
-            break
-        scale *= 4.0
-    else:
-        raise SolverError(f"PMP: could not bracket {what} around {guess:g}", status="no_bracket", iterations=evals)
-    tried = [(a, fa), (b, fb)]
+#: the advice of a terminal or tangency residual that jumps across zero
+_JUMP_ADVICE = (": a control switches with the co-state (a discrete control, a constraint such as the brakes); "
+                "give the final state a window or a terminal cost, or use DP")
 
-    def one(c):
-        r = fun(np.array([c]))[0]
-        tried.append((c, r))
-        return r
 
-    root, n, res = illinois(one, a, b, fa, fb, tol, 1e-14 * max(abs(a), abs(b)), budget)
-    if not abs(res) <= 1e3 * tol and accept is not None:
-        cs, rs = np.array([c for c, _ in tried]), np.array([r for _, r in tried])
-        ok = np.asarray(accept(cs), dtype=bool)
-        if ok.any():
-            j = np.flatnonzero(ok)[np.argmin(np.abs(rs[ok]))]
-            accept.jump = float(abs(rs[j]))
-            return float(cs[j]), evals + n + cs.size
-    if not abs(res) <= 1e3 * tol:
-        raise SolverError(f"PMP: {what} has no root in [{a:.10g}, {b:.10g}]: the residual jumps there "
-                          f"(|residual| {abs(res):.3g} > {1e3 * tol:g}): a control switches with the co-state (a "
-                          "discrete control, a constraint such as the brakes); give the final state a window or "
-                          "a terminal cost, or use DP",
-                          status="no_root", iterations=evals + n)
-    return root, evals + n
+def _root(fun, guess, scale, tol, what, offsets=None, accept=None):
+    """Root of a monotone residual of a co-state (:func:`hevoc.roots.find_root`, a non-finite residual
+    stopping the search); ``offsets`` default :data:`hevoc.roots.OFFSETS`; ``accept`` as there."""
+    return find_root(fun, guess, max(abs(scale), 1e-300), tol, what, offsets=OFFSETS if offsets is None else offsets,
+                     require_finite=True, accept=accept, advice=_JUMP_ADVICE)
 
 
 class Terminal:

@@ -5,9 +5,8 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from ..errors import SolverError
+from .. import roots
 from ..guess import constant_power_guess
-from ..numeric import illinois
 
 __all__ = ["TerminalCondition", "costate_estimate", "find_root"]
 
@@ -71,8 +70,9 @@ def costate_estimate(problem) -> float:
 
 
 def find_root(fun, guess, what, tol, budget=80, scale=1.0):
-    """Root of a monotone scalar function: batched bracketing around ``guess``, then Illinois
-    regula falsi.
+    """Root of a monotone scalar function: :func:`hevoc.roots.find_root` with the one-state PMP's
+    settings (the first bracket's half-width ``2 max(|guess|, |scale|)``, Illinois stopping on a
+    bracket narrower than ``1e-13 max(1, |a|, |b|)``, residuals taken as they are).
 
     Parameters
     ----------
@@ -107,32 +107,6 @@ def find_root(fun, guess, what, tol, budget=80, scale=1.0):
     >>> round(root, 12), n > 0
     (2.0, True)
     """
-    g = guess
-    scale = max(abs(g), abs(scale))
-    offsets = np.array([-2.0, -1.0, -0.5, -0.2, -0.05, 0.0, 0.05, 0.2, 0.5, 1.0, 2.0])
-    evals = 0
-    for _ in range(12):
-        cands = g + scale * offsets
-        r = fun(cands)
-        evals += cands.size
-        exact = np.flatnonzero(r == 0)
-        if exact.size:
-            return float(cands[exact[0]]), evals
-        change = np.flatnonzero(np.sign(r[:-1]) != np.sign(r[1:]))
-        if change.size:
-            i = change[np.argmin(np.abs(cands[change] - g))]
-            a, b, fa, fb = cands[i], cands[i + 1], r[i], r[i + 1]
-            break
-        scale *= 4.0
-    else:
-        raise SolverError(f"PMP: could not bracket {what} around {guess:g}", status="no_bracket", iterations=evals)
-    root, n, res = illinois(lambda c: fun(np.array([c]))[0], a, b, fa, fb, tol, 1e-13 * max(1.0, abs(a), abs(b)), budget)
-    if not abs(res) <= max(tol, 1e3 * tol):
-        raise SolverError(
-            f"PMP: {what} has no root in [{a:g}, {b:g}]: the residual jumps there (|residual| "
-            f"{abs(res):.3g} > {tol:g}); a control constraint switches (e.g. the brakes) -- use "
-            "collocation or DP for this problem",
-            status="no_root",
-            iterations=evals + n,
-        )
-    return root, evals + n
+    return roots.find_root(fun, guess, max(abs(guess), abs(scale)), tol, what, budget=budget, xtol_rel=1e-13,
+                           xtol_floor=1.0, advice="; a control constraint switches (e.g. the brakes) -- use "
+                           "collocation or DP for this problem")
