@@ -83,15 +83,15 @@ import types
 import casadi as ca
 import numpy as np
 
-from .._threads import numba_threads
-from ..errors import ParameterError, SolverError
-from ..numeric import array_function, golden_section, illinois
-from ..options import OcpPMPOptions as PMPOptions
-from ..options import takes
-from ..roots import OFFSETS, find_root
-from ._pmp_kernels import POLISH_STEP, POLISH_STEPS, ROUNDING, SNAP, compiled_rollout, pmp_functions, reduced
-from .candidates import step_candidates, unit_grid
-from .solution import build_ocp_solution
+from ..._threads import numba_threads
+from ...errors import ParameterError, SolverError
+from ...numeric import array_function, golden_section, illinois
+from ...options import OcpPMPOptions as PMPOptions
+from ...options import takes
+from ...roots import OFFSETS, find_root
+from .kernels import POLISH_STEP, POLISH_STEPS, ROUNDING, SNAP, compiled_rollout, pmp_functions, reduced
+from ..candidates import step_candidates, unit_grid
+from ..solution import build_ocp_solution
 
 __all__ = ["solve_pmp", "analyse", "SeparableRollout", "CompiledRollout"]
 

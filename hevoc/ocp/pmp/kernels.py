@@ -49,8 +49,8 @@ import weakref
 import casadi as ca
 import numpy as np
 
-from ..numeric import array_function, scalar_source
-from .candidates import PATH_TOL
+from ...numeric import array_function, scalar_source
+from ..candidates import PATH_TOL
 
 __all__ = ["PMPFunctions", "pmp_functions", "compiled_rollout", "reduced"]
 
@@ -257,7 +257,7 @@ _KERNELS: dict = {}
 
 
 def _make_rollout(bounds_g, ham, arc, costate_step, nx, ng, nu, nd, parallel):
-    from .._numba_cache import njit, prange
+    from ..._numba_cache import njit, prange
 
     loop = prange if parallel else range
 
