@@ -84,6 +84,14 @@ def find_root(fun, guess, scale, tol, what, *, budget=80, offsets=OFFSETS, xtol_
     Traceback (most recent call last):
     ...
     hevoc.errors.SolverError: PMP: a step has no root in [0.2, 0.5]: the residual jumps there (|residual| 1 > 1e-09)
+    >>> on = lambda cs: np.abs(cs - 0.3) < 1e-6  # e.g. rollouts that end inside a final window
+    >>> root, n = find_root(lambda x: np.sign(x - 0.3), 0.0, 1.0, 1e-12, "a step", accept=on)
+    >>> abs(root - 0.3) < 1e-6, on.jump  # the tried co-state of smallest residual the window takes
+    (True, 1.0)
+    >>> find_root(lambda x: np.where(x > 1.5, np.nan, x - 1.0), 1.0, 1.0, 1e-12, "x", require_finite=True)
+    Traceback (most recent call last):
+    ...
+    hevoc.errors.SolverError: PMP: x: a rollout has no admissible control (residual not finite)
     """
     evals = 0
     for _ in range(12):

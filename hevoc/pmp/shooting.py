@@ -1,4 +1,5 @@
-"""Co-state shooting: the terminal condition, the first co-state estimate and the root finder."""
+"""Co-state shooting: the terminal condition, the first co-state estimate and the root finder (the
+shared :func:`hevoc.roots.find_root` with the one-state settings)."""
 
 from __future__ import annotations
 

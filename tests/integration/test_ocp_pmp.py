@@ -309,6 +309,30 @@ def test_compiled_and_vectorised_rollouts_agree():
     np.testing.assert_array_equal(a.table["engine_on"], b.table["engine_on"])
 
 
+def test_each_rollout_strategy_runs_alone_behind_one_interface():
+    """The two rollout strategies of hevoc.ocp.pmp.rollouts, built and called without the solver:
+    a batch of co-states from a step, the same choices from both."""
+    from hevoc.ocp.pmp.kernels import pmp_functions
+    from hevoc.ocp.pmp.rollouts import CompiledRollout, SeparableRollout, make_rollout
+    from hevoc.options import OcpPMPOptions
+
+    ocp = _engine_on_off()
+    st = analyse(ocp)
+    pf = pmp_functions(ocp.functions, st.sinks)
+    opts = OcpPMPOptions()
+    assert isinstance(make_rollout(ocp, pf, st, opts), SeparableRollout)
+    lam = on_off("vectorised").lambda0["zeta"] * np.array([[1.02], [1.0], [0.98]])
+    a = SeparableRollout(ocp, pf, st, opts)(10, ocp.x0, lam)
+    b = CompiledRollout(ocp, pf, st, opts)(10, ocp.x0, lam)
+    n = ocp.n_steps - 10
+    assert a.X.shape == b.X.shape == (3, 1, n + 1) and a.U.shape == b.U.shape
+    np.testing.assert_array_equal(a.fail, np.full(3, n))
+    np.testing.assert_array_equal(b.fail, a.fail)
+    np.testing.assert_array_equal(b.D, a.D)
+    np.testing.assert_allclose(b.X, a.X, rtol=0, atol=1e-9)
+    np.testing.assert_array_equal(b.Lam, a.Lam)  # nothing depends on zeta: constant co-states, exactly
+
+
 def test_candidates_of_every_step_at_once_are_the_shared_ones():
     """The vectorised rollout evaluates step_candidates once with every step as a point."""
     from hevoc.ocp.candidates import step_candidates
