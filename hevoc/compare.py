@@ -115,26 +115,32 @@ class Comparison:
         return "\n".join(lines) + "\n"
 
     def plot(self):
-        """SOE, storage power and co-state of every method, overlaid."""
+        """SOE, storage power and co-state of every method, overlaid: a colour per method
+        (:mod:`hevoc.style`), the SOE bounds, DP's unresolved co-state left out, every method
+        and its fuel in the title."""
         import matplotlib.pyplot as plt
 
-        fig, axes = plt.subplots(3, 1, sharex=True, figsize=(10, 8), constrained_layout=True)
+        from . import style
+        from .plotting import plot_solution
+
+        fig, axes = plt.subplots(3, 1, sharex=True, figsize=(11, 8), layout="constrained")
+        first = next(iter(self.solutions.values()), None)
+        heading = style.heading_of(first.scalars) if first is not None else self.problem
+        style.set_heading(fig, f"{heading}: every method (cf. seed Figs 4.53-4.58)")
         for name, sol in self.solutions.items():
-            t = sol.table["t_s"].to_numpy()
-            axes[0].plot(t, sol.table["zeta"], label=name, linewidth=1)
-            axes[1].step(t[:-1], sol.table["P_ress_W"].to_numpy()[:-1] / 1e3, where="post", label=name, linewidth=0.7)
-            lam = sol.table["lambda_g"].where(sol.table["lambda_resolved"])  # DP: only where resolved
-            axes[2].plot(t, lam, label=name, linewidth=1)
-        axes[0].set_ylabel("SOE zeta (-)")
+            plot_solution(sol, axes=axes, label=name, powers=("storage",))
         axes[1].set_ylabel("storage power (kW)")
-        axes[2].set_ylabel("co-state lambda (g)")
-        axes[2].set_xlabel("time (s)")
-        axes[2].ticklabel_format(axis="y", useOffset=False)
-        for ax in axes:
-            ax.grid(True, alpha=0.3)
-            ax.legend(fontsize="small", ncol=3)
-        fig.suptitle(f"{self.problem}: every method (cf. seed Figs 4.53-4.58)")
         return fig
+
+    def __repr__(self) -> str:
+        from ._display import comparison_repr
+
+        return comparison_repr(self)
+
+    def _repr_html_(self) -> str:
+        from ._display import comparison_html
+
+        return comparison_html(self)
 
     def save(self, folder, manifest: dict | None = None) -> dict:
         """Write the comparison into ``folder`` (:func:`write_comparison`), with the ECMS sweep

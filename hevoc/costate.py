@@ -59,23 +59,40 @@ class CostateReport:
         return "\n".join(lines) + "\n"
 
     def plot(self, ax=None):
-        """The three estimates against time (the co-state figure of the comparison)."""
-        import matplotlib.pyplot as plt
+        """The three estimates against time (the co-state figure of the comparison): a colour
+        per method (:mod:`hevoc.style`), DP's unresolved nodes not drawn (the legend says how
+        many)."""
+        from . import style
 
         if ax is None:
-            fig, ax = plt.subplots(figsize=(9, 4), constrained_layout=True)
+            import matplotlib.pyplot as plt
+
+            fig, ax = plt.subplots(figsize=(10.5, 4), layout="constrained")
         t = self.table["t_s"]
-        for col, style in (("lambda_collocation_g", "-"), ("lambda_pmp_g", "--"), ("lambda_dp_g", ":")):
-            if col in self.table:
-                y = self.table[col].where(self.table["dp_resolved"]) if col == "lambda_dp_g" else self.table[col]
-                ax.plot(t, y, style, label=col.replace("lambda_", "").replace("_g", ""))
+        methods = [m for m in ("collocation", "pmp", "dp") if f"lambda_{m}_g" in self.table]
+        for layer, method in enumerate(methods):
+            col = f"lambda_{method}_g"
+            resolved = self.table["dp_resolved"] if method == "dp" and "dp_resolved" in self.table else None
+            y, n_bad = style.mask_unresolved(self.table[col], resolved)
+            ax.plot(t, y, label=style.unresolved_label(method, n_bad),
+                    **style.line_style("costate", method, layer=layer, n_layers=len(methods)))
         ax.set_xlabel("time (s)")
-        ax.set_ylabel("co-state lambda (g)")
-        ax.set_title(f"Co-state estimates, {self.problem}")
-        ax.ticklabel_format(axis="y", useOffset=False)
+        ax.set_ylabel("co-state lambda (g per unit SOE)")
+        ax.set_title(f"Co-state estimates of {', '.join(methods)}: {self.problem}")
+        style.fit_constant(ax)
         ax.grid(True, alpha=0.3)
-        ax.legend()
+        style.legend(ax)
         return ax.figure
+
+    def __repr__(self) -> str:
+        from ._display import report_repr
+
+        return report_repr(self)
+
+    def _repr_html_(self) -> str:
+        from ._display import report_html
+
+        return report_html(self)
 
     def save(self, folder) -> dict:
         folder = pathlib.Path(folder)

@@ -141,9 +141,14 @@ class Solution:
         Parameters
         ----------
         axes : sequence of 3 matplotlib Axes, optional
-            Draw into these (to overlay solutions); a new figure otherwise.
+            Draw into these (to overlay solutions); a new figure otherwise. Labels, units,
+            legends and the title (every solution drawn, with its fuel) are set either way.
+            A general model's Solution takes ``2 * n_states + 1`` axes
+            (:func:`hevoc.ocp.plotting.plot_ocp_solution`).
         label : str, optional
             Legend label (default: the method).
+        **kwargs
+            ``title``, ``powers`` (:func:`hevoc.plotting.plot_solution`) or line keywords.
 
         Returns
         -------
@@ -158,13 +163,14 @@ class Solution:
         return plot_solution(self, axes=axes, label=label, **kwargs)
 
     def __repr__(self) -> str:
-        s = self.scalars
-        return (
-            f"Solution(method={s.get('method')!r}, mode={s.get('mode')!r}, "
-            f"fuel_g={s.get('fuel_g', float('nan')):.3f}, cost_g={s.get('cost_g', float('nan')):.3f}, "
-            f"zeta_final={s.get('zeta_final', float('nan')):.5f}, "
-            f"lambda0_g={s.get('lambda0_g', float('nan')):.2f}, status={s.get('status')!r})"
-        )
+        from ._display import solution_repr
+
+        return solution_repr(self)
+
+    def _repr_html_(self) -> str:
+        from ._display import solution_html
+
+        return solution_html(self)
 
 
 def build_solution(

@@ -42,13 +42,29 @@ class OcpComparison:
         return "\n".join(lines) + "\n"
 
     def plot(self):
-        """Every method's states, controls and co-states, overlaid."""
-        sols = list(self.solutions.items())
-        fig = sols[0][1].plot(label=sols[0][0])
-        for name, sol in sols[1:]:
-            sol.plot(axes=fig.axes[:2 * len(self.states) + 1], label=name, linestyle="--")
-        fig.suptitle(f"{self.problem}: " + ", ".join(n for n, _ in sols))
+        """Every method's states, controls and co-states, overlaid: a colour per method
+        (:mod:`hevoc.style`), every method and its fuel in the title."""
+        import matplotlib.pyplot as plt
+
+        from .. import style
+
+        n_ax = 2 * len(self.states) + 1
+        fig, axes = plt.subplots(n_ax, 1, sharex=True, figsize=(11, 2.2 * n_ax), layout="constrained")
+        first = next(iter(self.solutions.values()))
+        style.set_heading(fig, f"{style.heading_of(first.scalars) or self.problem}: every method")
+        for name, sol in self.solutions.items():
+            sol.plot(axes=axes, label=name)
         return fig
+
+    def __repr__(self) -> str:
+        from .._display import comparison_repr
+
+        return comparison_repr(self)
+
+    def _repr_html_(self) -> str:
+        from .._display import comparison_html
+
+        return comparison_html(self)
 
     def save(self, folder) -> dict:
         """Write ``comparison.csv`` (without the wall times), ``comparison.md``, ``comparison.png``

@@ -44,39 +44,48 @@ AGREEMENT_TOL = 0.02
 BOUND_TOL = 1e-6
 
 
-@dataclasses.dataclass
+@dataclasses.dataclass(repr=False)  # the short repr of CostateReport
 class OcpCostateReport(CostateReport):
     """The co-state estimates of every state (``table``: ``lambda_<state>_<method>_<unit>``)
     and the checks (``checks``, one row per check and state)."""
 
     states: tuple = ()
     cost_unit: str = "g"
+    #: state -> unit (for the axis labels)
+    state_units: dict | None = None
 
     def plot(self, ax=None):
-        """Every state's estimates against time, one panel per state."""
-        import matplotlib.pyplot as plt
+        """Every state's estimates against time, one panel per state: a colour per method
+        (:mod:`hevoc.style`), DP's unresolved nodes not drawn (the legend says how many)."""
+        from .. import style
 
         n = len(self.states)
         if ax is None:
-            fig, axes = plt.subplots(n, 1, sharex=True, figsize=(9, 3 * n), constrained_layout=True, squeeze=False)
+            import matplotlib.pyplot as plt
+
+            fig, axes = plt.subplots(n, 1, sharex=True, figsize=(10.5, 3 * n), layout="constrained", squeeze=False)
             axes = axes[:, 0]
         else:
             axes = np.atleast_1d(ax)
         t = self.table["t_s"]
+        units = self.state_units or {}
+        shown = []
         for a, state in zip(axes, self.states):
-            for method, style in (("collocation", "-"), ("pmp", "--"), ("dp", ":")):
+            methods = [m for m in ("collocation", "pmp", "dp") if _col(state, m, self.cost_unit) in self.table]
+            for layer, method in enumerate(methods):
                 col = _col(state, method, self.cost_unit)
-                if col in self.table:
-                    y = self.table[col]
-                    if method == "dp" and "dp_resolved" in self.table:
-                        y = y.where(self.table["dp_resolved"])
-                    a.plot(t, y, style, label=method)
-            a.set_ylabel(f"lambda {state} ({self.cost_unit}/unit)")
-            a.ticklabel_format(axis="y", useOffset=False)
+                resolved = self.table["dp_resolved"] if method == "dp" and "dp_resolved" in self.table else None
+                y, n_bad = style.mask_unresolved(self.table[col], resolved)
+                a.plot(t, y, label=style.unresolved_label(method, n_bad),
+                       **style.line_style("costate", method, layer=layer, n_layers=len(methods)))
+                if method not in shown:
+                    shown.append(method)
+            a.set_ylabel(f"lambda {state} ({self.cost_unit}/{units.get(state, 'unit')})")
+            style.fit_constant(a)
             a.grid(True, alpha=0.3)
-            a.legend(fontsize="small")
+            style.legend(a)
         axes[-1].set_xlabel("time (s)")
-        axes[0].set_title(f"Co-state estimates, {self.problem}")
+        axes[0].set_title(f"Co-state estimates of {', '.join(shown)}: {self.problem}")
         return axes[0].figure
 
 
@@ -228,4 +237,5 @@ def ocp_costate_report(problem, collocation, pmp=None, dp=None) -> OcpCostateRep
                                  f"max |lambda_{method} - lambda_collocation| over max |lambda| = {big:.4g} "
                                  f"{unit}, {int(ok.sum())} nodes (resolved, no active bound within 2 steps)"))
     return OcpCostateReport(table=table, checks=pd.DataFrame(checks), problem=problem.name,
-                            states=tuple(names), cost_unit=unit)
+                            states=tuple(names), cost_unit=unit,
+                            state_units={s.name: s.unit for s in problem.model.states})
