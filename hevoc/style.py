@@ -67,7 +67,8 @@ CONTROL_QUANTITIES = {"P_ress_W": "storage", "P_batt_W": "storage", "P_gen_W": "
 WIDTH_SINGLE = 1.6
 #: line widths (points) of overlaid solutions, the last drawn thinnest: each earlier one is wider
 #: by enough to leave a visible edge around the next, so lines that coincide (collocation, PMP and
-#: DP on one SOE trajectory) all stay visible; n solutions take the last n (WIDTH_MIN before them)
+#: DP on one SOE trajectory) all stay visible; n solutions take the last n of them (more than
+#: len(WIDTHS): all of them, then WIDTH_MIN)
 WIDTHS = (3.6, 2.5, 1.5, 0.9)
 WIDTH_MIN = 0.8
 #: width of step lines (powers: they change every step, a thick line hides them)
@@ -111,13 +112,13 @@ def _lighten(color: str, amount: float) -> str:
 def layer_width(layer: int, n_layers: int) -> float:
     """The width of the ``layer``-th of ``n_layers`` overlaid lines (0 is drawn first, widest).
 
-    >>> layer_width(0, 1), [layer_width(i, 3) for i in range(3)]
-    (1.6, [2.5, 1.5, 0.9])
+    >>> layer_width(0, 1), [layer_width(i, 3) for i in range(3)], [layer_width(i, 6) for i in range(6)]
+    (1.6, [2.5, 1.5, 0.9], [3.6, 2.5, 1.5, 0.9, 0.8, 0.8])
     """
     if n_layers <= 1:
         return WIDTH_SINGLE
-    i = layer - (n_layers - len(WIDTHS))
-    return WIDTH_MIN if i < 0 or i >= len(WIDTHS) else WIDTHS[i]
+    i = layer + max(0, len(WIDTHS) - n_layers)
+    return WIDTHS[i] if i < len(WIDTHS) else WIDTH_MIN
 
 
 def line_style(quantity: str, method: str | None = None, variant: int = 0, layer: int = 0, n_layers: int = 1,

@@ -145,6 +145,12 @@ def test_overlaid_lines_are_layered_widest_first():
     assert line_of(fig.axes[0], "dp").get_linewidth() == style.WIDTH_SINGLE
     one_state("collocation").plot(axes=fig.axes)
     assert line_of(fig.axes[0], "dp").get_linewidth() > line_of(fig.axes[0], "collocation").get_linewidth()
+    for n in range(2, 9):  # never wider than the one drawn before
+        widths = [style.layer_width(i, n) for i in range(n)]
+        assert widths == sorted(widths, reverse=True) and widths[0] > widths[1], (n, widths)
+    fig = comparison().plot()
+    widths = [line_of(fig.axes[0], m).get_linewidth() for m in ("dp", "collocation", "pmp")]
+    assert widths[0] > widths[1] > widths[2]
 
 
 # ---- unresolved co-state ---------------------------------------------------------------------
