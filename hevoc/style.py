@@ -21,7 +21,6 @@ co-state reports' ``plot``) draws through the helpers below.
 
 from __future__ import annotations
 
-import textwrap
 import weakref
 import zlib
 
@@ -290,10 +289,21 @@ def update_title(fig, width: int = 110) -> None:
     entries = rec["entries"]
     if len(entries) == 1:
         e = entries[0]
-        body = f"{e['label']}: fuel {e['fuel_g']:.2f} g" + (f", {e['extra']}" if e["extra"] else "")
+        chunks = [f"{e['label']}: fuel {e['fuel_g']:.2f} g" + (f", {e['extra']}" if e["extra"] else "")]
     else:
-        body = "fuel " + ", ".join(f"{e['label']} {e['fuel_g']:.2f} g" for e in entries)
-    lines = ([rec["heading"]] if rec["heading"] else []) + textwrap.wrap(body, width)
+        chunks = [f"{e['label']} ({e['fuel_g']:.2f} g)" for e in entries]
+        if chunks:
+            chunks[0] = "fuel: " + chunks[0]
+    lines = [rec["heading"]] if rec["heading"] else []
+    line = ""
+    for chunk in chunks:  # wrapped between solutions, never inside one
+        if line and len(line) + 2 + len(chunk) > width:
+            lines.append(line + ",")
+            line = chunk
+        else:
+            line = f"{line}, {chunk}" if line else chunk
+    if line:
+        lines.append(line)
     fig.suptitle("\n".join(lines))
 
 

@@ -182,12 +182,23 @@ def test_overlay_title_names_every_solution_with_its_fuel():
     one_state("dp", fuel=846.02).plot(axes=axes, label="dp 601")
     title = axes[0].figure._suptitle.get_text()
     assert "ecocar_phev:udds:cs" in title
-    assert "collocation 845.41 g" in title and "dp 601 846.02 g" in title
+    assert "fuel: collocation (845.41 g), dp 601 (846.02 g)" in title
     fig = comparison().plot()
     title = fig._suptitle.get_text()
     assert all(m in title for m in ("dp", "collocation", "pmp"))
     fig = ocp_comparison().plot()
     assert all(m in fig._suptitle.get_text() for m in ("dp", "collocation", "pmp"))
+
+
+def test_a_long_title_wraps_between_solutions():
+    fig = None
+    for i in range(8):
+        sol = one_state(fuel=1000.0 + i)
+        fig = sol.plot(axes=None if fig is None else fig.axes, label=f"a long label number {i}")
+    lines = fig._suptitle.get_text().split("\n")
+    assert len(lines) >= 3 and all(len(line) <= 111 for line in lines)
+    for i in range(8):
+        assert any(f"a long label number {i} ({1000 + i:.2f} g)" in line for line in lines)
 
 
 def test_a_given_title_is_kept():
@@ -278,5 +289,5 @@ def test_real_dp_and_collocation_overlay():
     resolved = dp.table["lambda_resolved"].to_numpy()
     assert np.isnan(y[~resolved]).all() and np.isfinite(y[resolved]).all()
     title = axes[0].figure._suptitle.get_text()
-    assert f"collocation {col.fuel_g:.2f} g" in title and f"dp {dp.fuel_g:.2f} g" in title
+    assert f"collocation ({col.fuel_g:.2f} g), dp ({dp.fuel_g:.2f} g)" in title
     assert len(repr(col)) < 300 and "<table" in col._repr_html_()
