@@ -9,9 +9,13 @@ power request dotted grey, the brake dash-dot; the SOE, the other states and the
 in a panel of its own, are solid lines, the state bounds dashed grey. Where several solutions are
 overlaid, each later one is drawn thinner, so that lines which coincide (collocation, PMP and DP
 on one SOE trajectory) all stay visible: a dash pattern would break that (matplotlib scales dashes
-with the line width, so dashed lines of different widths do not line up). Every plotting function of hevoc (:func:`hevoc.plotting.plot_solution`,
+with the line width, so dashed lines of different widths do not line up).
+
+Every plotting function of hevoc (:func:`hevoc.plotting.plot_solution`,
 :func:`hevoc.ocp.plotting.plot_ocp_solution`, ``Comparison.plot``, ``OcpComparison.plot`` and the
-co-state reports' ``plot``) draws through the helpers below.
+co-state reports' ``plot``) draws through the helpers below. A figure's record (the solutions
+drawn into it, for the title and the layered widths) is kept beside it, keyed weakly by the
+figure.
 
 >>> method_color("dp"), method_color("collocation")
 ('#000000', '#0072b2')
@@ -26,7 +30,7 @@ import zlib
 
 import numpy as np
 
-__all__ = ["METHOD_COLORS", "LINESTYLES", "method_color", "linestyle", "line_style", "legend",
+__all__ = ["METHOD_COLORS", "LINESTYLES", "method_color", "linestyle", "control_quantity", "line_style", "legend",
            "mask_unresolved", "unresolved_label", "draw_bounds", "register", "restack", "layer_width",
            "set_heading", "update_title", "fit_constant", "heading_of"]
 
@@ -77,16 +81,22 @@ WIDTH_STEP_LINE = 0.8
 def method_color(method: str | None, variant: int = 0) -> str:
     """The colour of ``method`` (a spare colour, fixed by the name, for another name).
 
-    ``variant`` > 0 gives a shade of it (lighter, darker, lighter, ...): another solution of the
-    same method in the same axes (a parameter study) keeps the method's colour family."""
+    ``variant`` > 0 gives a shade of it (lighter, darker, lighter, ...; greys for DP's black):
+    another solution of the same method in the same axes (a parameter study) keeps the method's
+    colour family.
+
+    >>> len({method_color("dp", v) for v in range(4)}), len({method_color("pmp", v) for v in range(5)})
+    (4, 5)
+    """
     base = METHOD_COLORS.get(str(method).lower()) if method is not None else None
     if base is None:
         base = SPARE_COLORS[zlib.crc32(str(method).encode()) % len(SPARE_COLORS)]
     if variant <= 0:
         return base
-    k = (variant + 1) // 2
-    amount = min(0.8, 0.3 * k)
-    if variant % 2 == 1 or base == "#000000":  # black only gets lighter
+    if base == "#000000":  # black only gets lighter: greys
+        return _lighten(base, min(0.8, 0.25 * variant))
+    amount = min(0.8, 0.3 * ((variant + 1) // 2))
+    if variant % 2 == 1:
         return _lighten(base, amount)
     rgb = np.array([int(base[i:i + 2], 16) / 255 for i in (1, 3, 5)]) * (1 - amount)
     return "#" + "".join(f"{int(round(255 * v)):02x}" for v in rgb)
