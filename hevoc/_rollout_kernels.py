@@ -2,7 +2,9 @@
 
 The model enters as the problem's CasADi Functions compiled to scalar code
 (:func:`hevoc.numeric.compiled_scalar`): ``arc(z, u, bus, t, h, exo) -> (d, c, fuel)``
-(the RK4 arc of one step), ``bounds(z) -> (P_min, P_max)``,
+(the RK4 arc of one step), ``bounds(z) -> (P_min, P_max)``, the friction-brake rule
+``brake(u, P_req, P_regen) -> P_brake`` (:meth:`hevoc.Problem.brake_W`; the bus of control ``u`` is
+``P_req + P_brake``) and its derivative ``brake_du(u, P_req, P_regen) -> dP_brake/du``,
 ``hx(z, u, bus, t, exo, lam) -> dH/dzeta``, ``hu(...) -> (dH/du, H)``,
 ``hbus(z, u, bus, t, exo) -> dL/dbus`` and
 ``dbounds(z) -> (dP_min/dzeta, dP_max/dzeta)``. A batch of strategies (co-states, pairs of
@@ -43,7 +45,7 @@ from ._numba_cache import njit, prange
 GOLDEN = 0.5 * (5.0**0.5 - 1.0)
 
 
-def make_rollout(arc, bounds, hx, hu, hbus, dbounds, check_bounds: bool):
+def make_rollout(arc, bounds, brake, brake_du, hx, hu, hbus, dbounds, check_bounds: bool):
     """The compiled rollout for one problem's model (see the module notes)."""
 
     @njit(inline="always")
@@ -53,9 +55,9 @@ def make_rollout(arc, bounds, hx, hu, hbus, dbounds, check_bounds: bool):
         return 1.0 - ((z - zref) / max(zmax - zref, 1e-9)) ** (2 * n2 + 1)
 
     @njit(inline="always")
-    def evaluate(z, u, ld, lc, lo_i, hi_i, req, pbf, pbus, bm, gmin, t, h, exo, zmin, zmax, clamp):
+    def evaluate(z, u, ld, lc, lo_i, hi_i, req, regen, t, h, exo, zmin, zmax, clamp):
         """(H, d, miss, unconstrained H) of control u at state z."""
-        bus = req + pbf + min(max(0.0, gmin + u - pbus), bm)
+        bus = req + brake(u, req, regen)[0]
         d, c, _f = arc(z, u, bus, t, h, exo)
         inf = math.inf
         if not (math.isfinite(d) and math.isfinite(c)):
@@ -70,7 +72,7 @@ def make_rollout(arc, bounds, hx, hu, hbus, dbounds, check_bounds: bool):
         return H, d, miss, H
 
     @njit(inline="always")
-    def costate_rate(z, u, bus, t, exo, lam, side, gmin, pbus, bm):
+    def costate_rate(z, u, bus, t, exo, lam, side, req, regen):
         """-lambda' at (z, lam) with control u: H_zeta, plus H_u dP_lim/dzeta on a storage limit (side
         -1: the charge limit P_min(zeta), +1: the discharge limit; 0: none). A mixed state-control
         constraint's multiplier mu = |dH/du| adds mu dg/dzeta to the co-state's rate."""
@@ -78,15 +80,15 @@ def make_rollout(arc, bounds, hx, hu, hbus, dbounds, check_bounds: bool):
         if side != 0:
             dlo, dhi = dbounds(z)
             Hu = hu(z, u, bus, t, exo, lam)[0]
-            extra = gmin + u - pbus
-            if 0.0 < extra < bm:
-                # the brakes take the margin: the bus follows the control (d bus/du = 1)
-                Hu += hbus(z, u, bus, t, exo)[0]
+            dbrake = brake_du(u, req, regen)[0]
+            if dbrake != 0.0:
+                # where the brakes take the margin the bus follows the control (d bus/du = d brake/du)
+                Hu += dbrake * hbus(z, u, bus, t, exo)[0]
             rate += Hu * (dlo if side < 0 else dhi)
         return rate
 
     @njit(parallel=True)
-    def rollout(kind, par, z0, U, P_req, Pbf, P_bus, bmax, gmin, t, h, exo, zmin, zmax, spacing, lo, hi,
+    def rollout(kind, par, z0, U, P_req, P_regen, t, h, exo, zmin, zmax, spacing, lo, hi,
                 iters, ref_k, zlo, clamp, out_z, out_u, out_l, out_clamp, out_cost, stop_after, out_first, out_side, out_stop):
         B = par.shape[0]
         n = U.shape[0]
@@ -137,8 +139,8 @@ def make_rollout(arc, bounds, hx, hu, hbus, dbounds, check_bounds: bool):
                 least = math.inf
                 arg_least = -1
                 for m in range(C):
-                    H, d, miss, Hf = evaluate(z, U[j, m], ld, lc, lo_i, hi_i, P_req[j], Pbf[j], P_bus[j], bmax[j],
-                                              gmin, t[j], h[j], exo[j], zlo[j + 1], zmax, clamp)
+                    H, d, miss, Hf = evaluate(z, U[j, m], ld, lc, lo_i, hi_i, P_req[j], P_regen[j],
+                                              t[j], h[j], exo[j], zlo[j + 1], zmax, clamp)
                     if H < best:
                         best = H
                         arg = m
@@ -162,8 +164,8 @@ def make_rollout(arc, bounds, hx, hu, hbus, dbounds, check_bounds: bool):
                         ul = lo_i if side == 0 else hi_i
                         if ul < lo[j] or ul > hi[j]:
                             continue
-                        H, d, miss, Hf = evaluate(z, ul, ld, lc, lo_i, hi_i, P_req[j], Pbf[j], P_bus[j], bmax[j],
-                                                  gmin, t[j], h[j], exo[j], zlo[j + 1], zmax, clamp)
+                        H, d, miss, Hf = evaluate(z, ul, ld, lc, lo_i, hi_i, P_req[j], P_regen[j],
+                                                  t[j], h[j], exo[j], zlo[j + 1], zmax, clamp)
                         if H < best:
                             best = H
                             u_lim = ul
@@ -176,9 +178,9 @@ def make_rollout(arc, bounds, hx, hu, hbus, dbounds, check_bounds: bool):
                     c_ = min(hi[j], ub + spacing[j])
                     x1 = c_ - GOLDEN * (c_ - a)
                     x2 = a + GOLDEN * (c_ - a)
-                    f1 = evaluate(z, x1, ld, lc, lo_i, hi_i, P_req[j], Pbf[j], P_bus[j], bmax[j], gmin, t[j], h[j],
+                    f1 = evaluate(z, x1, ld, lc, lo_i, hi_i, P_req[j], P_regen[j], t[j], h[j],
                                   exo[j], zlo[j + 1], zmax, clamp)[0]
-                    f2 = evaluate(z, x2, ld, lc, lo_i, hi_i, P_req[j], Pbf[j], P_bus[j], bmax[j], gmin, t[j], h[j],
+                    f2 = evaluate(z, x2, ld, lc, lo_i, hi_i, P_req[j], P_regen[j], t[j], h[j],
                                   exo[j], zlo[j + 1], zmax, clamp)[0]
                     for _ in range(iters):
                         if f1 < f2:
@@ -186,17 +188,17 @@ def make_rollout(arc, bounds, hx, hu, hbus, dbounds, check_bounds: bool):
                             x2 = x1
                             f2 = f1
                             x1 = c_ - GOLDEN * (c_ - a)
-                            f1 = evaluate(z, x1, ld, lc, lo_i, hi_i, P_req[j], Pbf[j], P_bus[j], bmax[j], gmin, t[j],
+                            f1 = evaluate(z, x1, ld, lc, lo_i, hi_i, P_req[j], P_regen[j], t[j],
                                           h[j], exo[j], zlo[j + 1], zmax, clamp)[0]
                         else:
                             a = x1
                             x1 = x2
                             f1 = f2
                             x2 = a + GOLDEN * (c_ - a)
-                            f2 = evaluate(z, x2, ld, lc, lo_i, hi_i, P_req[j], Pbf[j], P_bus[j], bmax[j], gmin, t[j],
+                            f2 = evaluate(z, x2, ld, lc, lo_i, hi_i, P_req[j], P_regen[j], t[j],
                                           h[j], exo[j], zlo[j + 1], zmax, clamp)[0]
                     xm = 0.5 * (a + c_)
-                    fm = evaluate(z, xm, ld, lc, lo_i, hi_i, P_req[j], Pbf[j], P_bus[j], bmax[j], gmin, t[j], h[j],
+                    fm = evaluate(z, xm, ld, lc, lo_i, hi_i, P_req[j], P_regen[j], t[j], h[j],
                                   exo[j], zlo[j + 1], zmax, clamp)[0]
                     uk = xm if fm <= best else (ub if math.isnan(u_lim) else u_lim)
                     if check_bounds:
@@ -208,7 +210,7 @@ def make_rollout(arc, bounds, hx, hu, hbus, dbounds, check_bounds: bool):
                         elif abs(uk - hi_i) <= tol_u and hi_i <= hi[j]:
                             uk = hi_i
                             u_lim = hi_i
-                bus = P_req[j] + Pbf[j] + min(max(0.0, gmin + uk - P_bus[j]), bmax[j])
+                bus = P_req[j] + brake(uk, P_req[j], P_regen[j])[0]
                 d, ck, _f = arc(z, uk, bus, t[j], h[j], exo[j])
                 total += ck
                 out_clamp[b, j] = free_miss > 1e-12
@@ -228,9 +230,9 @@ def make_rollout(arc, bounds, hx, hu, hbus, dbounds, check_bounds: bool):
                             side = -1 if uk == lo_i else 1
                         t1 = t[j] + h[j]
                         z1 = z + d
-                        r0 = costate_rate(z, uk, bus, t[j], exo[j], lam, side, gmin, P_bus[j], bmax[j])
-                        a1 = costate_rate(z1, uk, bus, t1, exo[j], 0.0, side, gmin, P_bus[j], bmax[j])
-                        b1 = costate_rate(z1, uk, bus, t1, exo[j], 1.0, side, gmin, P_bus[j], bmax[j]) - a1
+                        r0 = costate_rate(z, uk, bus, t[j], exo[j], lam, side, P_req[j], P_regen[j])
+                        a1 = costate_rate(z1, uk, bus, t1, exo[j], 0.0, side, P_req[j], P_regen[j])
+                        b1 = costate_rate(z1, uk, bus, t1, exo[j], 1.0, side, P_req[j], P_regen[j]) - a1
                         lam = (lam - 0.5 * h[j] * (r0 + a1)) / (1.0 + 0.5 * h[j] * b1)
                 else:
                     out_l[b, j] = ld if uk >= 0.0 else lc
@@ -264,13 +266,16 @@ def cached_rollout(problem):
 
     arc = compiled_scalar(f["arc_increment"])
     bounds = compiled_scalar(f["power_bounds"])
+    brake = compiled_scalar(f["brake"])
+    u, req, regen = ca.SX.sym("P_ress_W"), ca.SX.sym("P_req_W"), ca.SX.sym("P_regen_W")
+    brake_du = compiled_scalar(ca.Function("brake_du", [u, req, regen], [ca.jacobian(f["brake"](u, req, regen), u)]))
     hx = compiled_scalar(f["hamiltonian_x"])
     hu = compiled_scalar(f["hamiltonian_u"])
     hbus = compiled_scalar(f["running_cost_bus"])
     z = ca.SX.sym("z")
     lo, hi = f["power_bounds"](z)
     dbounds = compiled_scalar(ca.Function("power_bounds_dzeta", [z], [ca.gradient(lo, z), ca.gradient(hi, z)]))
-    key = (arc, bounds, hx, hu, hbus, dbounds, bool(problem.soe_dependent_bounds))
+    key = (arc, bounds, brake, brake_du, hx, hu, hbus, dbounds, bool(problem.soe_dependent_bounds))
     if key not in _ROLLOUTS:
-        _ROLLOUTS[key] = make_rollout(arc, bounds, hx, hu, hbus, dbounds, bool(problem.soe_dependent_bounds))
+        _ROLLOUTS[key] = make_rollout(*key)
     return _ROLLOUTS[key]

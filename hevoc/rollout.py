@@ -161,9 +161,8 @@ class ArcModel:
                                  f"shape ({p.n_steps + 1},)")
         zlo = np.full(n + 1, float(p.zeta_min)) if zeta_floor is None else \
             np.ascontiguousarray(np.maximum(p.zeta_min, zeta_floor[k0:k1 + 1]), dtype=float)
-        roll(int(kind), par, float(z0), np.ascontiguousarray(self.U[sl]), p.P_req_W[sl], p.P_brake_fixed_W[sl],
-             p.P_bus_W[sl], p.brake_max_W[sl], float(p.model.genset.power_min_W), p.t_s[sl], p.h_s[sl],
-             np.ascontiguousarray(self.exo[:, sl].T), float(p.zeta_min), float(p.zeta_max),
+        roll(int(kind), par, float(z0), np.ascontiguousarray(self.U[sl]), p.P_req_W[sl], p.P_regen_W[sl], p.t_s[sl],
+             p.h_s[sl], np.ascontiguousarray(self.exo[:, sl].T), float(p.zeta_min), float(p.zeta_max),
              np.ascontiguousarray(self.spacing[sl]), np.ascontiguousarray(self.lo[sl]),
              np.ascontiguousarray(self.hi[sl]), int(iterations), ref, zlo, bool(clamp), out_z, out_u, out_l, out_c,
              self.last_cost, int(stop_after), self.last_first, self.last_side, self.last_stop)

@@ -211,15 +211,14 @@ class _CompiledForward(_StateDependent):
         if self._fwd is None:
             f = p.functions()
             self._fwd = K.make_general_forward(compiled_scalar(f["arc_increment"]), compiled_scalar(f["power_bounds"]),
-                                               self.check_bounds)
+                                               compiled_scalar(f["brake"]), self.check_bounds)
             self._exo = np.ascontiguousarray(p.exogenous().T)
         U = np.ascontiguousarray(U)
         sl = slice(k0, k0 + n)
         us = np.empty(n)
         zs = np.empty(n)
-        fail = self._fwd(V, k0, g.lo, g.step, zeta0, U, p.P_req_W[sl], p.P_brake_fixed_W[sl], p.P_bus_W[sl],
-                         p.brake_max_W[sl], float(p.model.genset.power_min_W), p.t_s[sl], p.h_s[sl], self._exo[sl],
-                         REFINE_POINTS, g.lo, g.hi, us, zs)
+        fail = self._fwd(V, k0, g.lo, g.step, zeta0, U, p.P_req_W[sl], p.P_regen_W[sl], p.t_s[sl], p.h_s[sl],
+                         self._exo[sl], REFINE_POINTS, g.lo, g.hi, us, zs)
         if fail >= 0:
             raise _no_control(p, fail, g.n)
         self.arc_count += n * (U.shape[1] + REFINE_POINTS + 1)

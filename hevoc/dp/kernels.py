@@ -422,8 +422,9 @@ def make_table_builder(arc):
     return _cached(("table", arc), lambda: _make_table_builder(arc))
 
 
-def make_general_forward(arc, bounds, check_bounds: bool):
-    return _cached(("forward", arc, bounds, check_bounds), lambda: _make_general_forward(arc, bounds, check_bounds))
+def make_general_forward(arc, bounds, brake, check_bounds: bool):
+    return _cached(("forward", arc, bounds, brake, check_bounds),
+                   lambda: _make_general_forward(arc, bounds, brake, check_bounds))
 
 
 def _make_table_builder(arc):
@@ -439,30 +440,32 @@ def _make_table_builder(arc):
     return table
 
 
-def _make_general_forward(arc, bounds, check_bounds: bool):
+def _make_general_forward(arc, bounds, brake, check_bounds: bool):
     """A compiled forward pass for state-dependent arcs: from the actual (off-grid) state, each
     step evaluates its candidates with the model, chooses against the stored cost-to-go, refines
     between the neighbours of the choice (``R`` points), tries the storage's own limits and the
     controls that land on an SOE bound, and integrates the chosen arc.
 
-    Brake rule (:meth:`hevoc.Problem.brake_W`): ``bus = P_req + Pbf + min(max(0, gmin + u - P_bus),
-    bmax)``. Returns the first step with no feasible candidate, or -1.
+    ``brake(u, P_req, P_regen) -> (P_brake,)``: the problem's friction-brake rule (the CasADi
+    ``brake`` Function, :meth:`hevoc.Problem.brake_W`, compiled by
+    :func:`hevoc.numeric.compiled_scalar`); the arc of ``u`` sees ``bus = P_req + P_brake``.
+    Returns the first step with no feasible candidate, or -1.
     """
 
     @njit(inline="always")
-    def increment(z, u, req, pbf, pbus, bm, gmin, t, h, exo):
+    def increment(z, u, req, regen, t, h, exo):
         """The arc (d, c) of control u at state z, with the step's brake rule."""
-        bus = req + pbf + min(max(0.0, gmin + u - pbus), bm)
+        bus = req + brake(u, req, regen)[0]
         d, c, _f = arc(z, u, bus, t, h, exo)
         return d, c
 
     @njit(inline="always")
-    def candidate(Vn, z0, dz, nz, z, u, lo_i, hi_i, req, pbf, pbus, bm, gmin, t, h, exo, zmin, zmax, snap):
+    def candidate(Vn, z0, dz, nz, z, u, lo_i, hi_i, req, regen, t, h, exo, zmin, zmax, snap):
         """(arc cost + cost-to-go, status, lo_n, hi_n) of control u from z: status 0 feasible,
         1 arc not finite, 2 outside the storage limits of the start or end state (lo_n, hi_n: the
         end state's), 3 infeasible cost-to-go. ``snap``: read the cost-to-go at the end state
         clipped into the bounds (a control that lands on a bound)."""
-        d, c = increment(z, u, req, pbf, pbus, bm, gmin, t, h, exo)
+        d, c = increment(z, u, req, regen, t, h, exo)
         if not (math.isfinite(d) and math.isfinite(c)):
             return BIG, 1, -math.inf, math.inf
         zn = min(max(z + d, zmin), zmax)
@@ -478,14 +481,13 @@ def _make_general_forward(arc, bounds, check_bounds: bool):
         return c + v, 0, lo_n, hi_n
 
     @njit
-    def forward(V, k0, z0, dz, zeta_start, U, P_req, Pbf, P_bus, bmax, gmin, t, h, exo, R, zmin, zmax,
-                out_u, out_z):
+    def forward(V, k0, z0, dz, zeta_start, U, P_req, P_regen, t, h, exo, R, zmin, zmax, out_u, out_z):
         nz = V.shape[1]
         z = zeta_start
         M = U.shape[1]
         for j in range(U.shape[0]):
             Vn = V[k0 + j + 1]
-            req, pbf, pbus, bm, tj, hj, ex = P_req[j], Pbf[j], P_bus[j], bmax[j], t[j], h[j], exo[j]
+            req, regen, tj, hj, ex = P_req[j], P_regen[j], t[j], h[j], exo[j]
             lo_i = -math.inf
             hi_i = math.inf
             if check_bounds:
@@ -493,7 +495,7 @@ def _make_general_forward(arc, bounds, check_bounds: bool):
             best = BIG
             arg = -1
             for m in range(M):
-                tot, st, _l, _h = candidate(Vn, z0, dz, nz, z, U[j, m], lo_i, hi_i, req, pbf, pbus, bm, gmin, tj, hj, ex, zmin, zmax, False)
+                tot, st, _l, _h = candidate(Vn, z0, dz, nz, z, U[j, m], lo_i, hi_i, req, regen, tj, hj, ex, zmin, zmax, False)
                 if st == 0 and tot < best:
                     best = tot
                     arg = m
@@ -504,7 +506,7 @@ def _make_general_forward(arc, bounds, check_bounds: bool):
             uk = U[j, arg]
             for r in range(R):
                 u = ua + (ub - ua) * r / (R - 1)
-                tot, st, _l, _h = candidate(Vn, z0, dz, nz, z, u, lo_i, hi_i, req, pbf, pbus, bm, gmin, tj, hj, ex, zmin, zmax, False)
+                tot, st, _l, _h = candidate(Vn, z0, dz, nz, z, u, lo_i, hi_i, req, regen, tj, hj, ex, zmin, zmax, False)
                 if st == 0 and tot < best:
                     best = tot
                     uk = u
@@ -514,7 +516,7 @@ def _make_general_forward(arc, bounds, check_bounds: bool):
                 for u0 in (lo_i, hi_i):
                     u = min(max(u0, U[j, 0]), U[j, M - 1])
                     for _it in range(3):
-                        tot, st, lo_n, hi_n = candidate(Vn, z0, dz, nz, z, u, lo_i, hi_i, req, pbf, pbus, bm, gmin, tj, hj, ex, zmin, zmax, False)
+                        tot, st, lo_n, hi_n = candidate(Vn, z0, dz, nz, z, u, lo_i, hi_i, req, regen, tj, hj, ex, zmin, zmax, False)
                         if st != 2:
                             if st == 0 and tot < best:
                                 best = tot
@@ -526,22 +528,22 @@ def _make_general_forward(arc, bounds, check_bounds: bool):
                 target = zmax if side == 0 else zmin
                 ua = U[j, 0]
                 ub = U[j, M - 1]
-                fa = z + increment(z, ua, req, pbf, pbus, bm, gmin, tj, hj, ex)[0] - target
-                fb = z + increment(z, ub, req, pbf, pbus, bm, gmin, tj, hj, ex)[0] - target
+                fa = z + increment(z, ua, req, regen, tj, hj, ex)[0] - target
+                fb = z + increment(z, ub, req, regen, tj, hj, ex)[0] - target
                 if not (fa >= 0.0 >= fb):
                     continue
                 for _ in range(60):
                     um = 0.5 * (ua + ub)
-                    if z + increment(z, um, req, pbf, pbus, bm, gmin, tj, hj, ex)[0] - target >= 0.0:
+                    if z + increment(z, um, req, regen, tj, hj, ex)[0] - target >= 0.0:
                         ua = um
                     else:
                         ub = um
                 u = ua if side == 0 else ub  # the side that stays within the bound
-                tot, st, _l, _h = candidate(Vn, z0, dz, nz, z, u, lo_i, hi_i, req, pbf, pbus, bm, gmin, tj, hj, ex, zmin, zmax, True)
+                tot, st, _l, _h = candidate(Vn, z0, dz, nz, z, u, lo_i, hi_i, req, regen, tj, hj, ex, zmin, zmax, True)
                 if st == 0 and tot < best:
                     best = tot
                     uk = u
-            z = z + increment(z, uk, req, pbf, pbus, bm, gmin, tj, hj, ex)[0]
+            z = z + increment(z, uk, req, regen, tj, hj, ex)[0]
             out_u[j] = uk
             out_z[j] = z
         return -1
