@@ -11,6 +11,12 @@ arcs ``(d_k, c_k)`` (SOE increment and running cost of a step), behind one inter
   arc evaluations, where the compilation (a few seconds per model) pays off.
 - :class:`NumpyArcs` ("numpy"): the model evaluated in numpy on whole (grid x controls) arrays.
 
+Compiled and numpy are one discretisation evaluated two ways: the same arcs, the same storage-limit
+test (:meth:`_StateDependent.within_limits`, the model's limits at both ends of an arc), the same
+forward choice (the candidates and the local refinement, by the criterion of the backward step,
+4.70), so they agree to rounding. The tabulated path also offers the storage's own limits and the
+controls that land on an SOE bound, in both of its passes.
+
 :func:`arc_evaluator` chooses among them from ``problem.structure`` and the settings.
 """
 
@@ -177,21 +183,28 @@ class _StateDependent(ArcEvaluator):
             bounds = problem.mapped("power_bounds", grid.n)(row(grid.nodes))
             self.lo_z, self.hi_z = (np.asarray(v).ravel() for v in bounds)
 
+    def within_limits(self, z, u, d, c):
+        """The costs ``c`` of the arcs ``(d, c)`` of controls ``u`` from states ``z`` (arrays of
+        one shape), ``BIG`` where ``u`` leaves the storage power limits (4.59) of the start state
+        or of the end state (clipped into the grid), both from the model's ``power_bounds``: the
+        test of the compiled steps (:func:`kernels.make_general_backward`,
+        :func:`kernels.make_general_forward`)."""
+        if not self.check_bounds:
+            return c
+        g, pb = self.grid, self.problem.numpy("power_bounds")
+        lo_i, hi_i = pb(z)
+        lo_n, hi_n = pb(np.clip(z + d, g.lo, g.hi))
+        ok = (u >= np.maximum(lo_i, lo_n) - 1e-6) & (u <= np.minimum(hi_i, hi_n) + 1e-6)
+        return np.where(ok, c, BIG)
+
     def grid_arcs(self, k, U):
         """(grid.n, U.size) increments and costs at every grid state, SOE-dependent limits applied
-        (at the arc's start and end states)."""
+        (at the arc's start and end states, :meth:`within_limits`)."""
         p, g = self.problem, self.grid
         Z = np.repeat(g.nodes[:, None], U.size, axis=1)
         UU = np.repeat(U[None, :], g.n, axis=0)
         d, c = arcs(p, Z, UU, np.full(Z.shape, k))
-        if self.check_bounds:
-            zn = np.clip(Z + d, g.lo, g.hi)
-            lo_n = np.interp(zn, g.nodes, self.lo_z)
-            hi_n = np.interp(zn, g.nodes, self.hi_z)
-            lo = np.maximum(self.lo_z[:, None], lo_n)
-            hi = np.minimum(self.hi_z[:, None], hi_n)
-            c = np.where((UU >= lo - 1e-6) & (UU <= hi + 1e-6), c, BIG)
-        return mark(d, c)
+        return mark(d, self.within_limits(Z, UU, d, c))
 
     def landing_arcs(self, k, U):
         d, c = self.grid_arcs(k, U)
@@ -201,17 +214,20 @@ class _StateDependent(ArcEvaluator):
 
 class _CompiledForward(_StateDependent):
     """The forward pass with the model compiled into the loop (:func:`kernels.make_general_forward`):
-    candidates, local refinement, the storage's limits and the controls landing on an SOE bound,
-    from the actual (off-grid) state."""
+    candidates and local refinement from the actual (off-grid) state, chosen by the backward step's
+    own criterion; with ``forward_extras`` (a path whose backward step offers them) also the
+    storage's limits and the controls landing on an SOE bound."""
 
     _fwd = None
+    forward_extras = False
 
     def forward(self, V, k0, U, zeta0):
         p, g, n = self.problem, self.grid, U.shape[0]
         if self._fwd is None:
             f = p.functions()
             self._fwd = K.make_general_forward(compiled_scalar(f["arc_increment"]), compiled_scalar(f["power_bounds"]),
-                                               compiled_scalar(f["brake"]), self.check_bounds)
+                                               compiled_scalar(f["brake"]), self.check_bounds,
+                                               self.forward_extras)
             self._exo = np.ascontiguousarray(p.exogenous().T)
         U = np.ascontiguousarray(U)
         sl = slice(k0, k0 + n)
@@ -231,6 +247,7 @@ class TabulatedArcs(_CompiledForward):
     evaluated once per (step, control)."""
 
     name = "tabulated"
+    forward_extras = True  # backward_table offers the storage's limits and the SOE-bound landings
 
     def __init__(self, problem, grid):
         super().__init__(problem, grid)
@@ -296,15 +313,22 @@ class NumpyArcs(_StateDependent):
         self.arc_count += d.size
         K.backward_general(Vn, g.lo, g.step, d, c, out)
 
+    def _from(self, k, z, U):
+        """The arcs of the controls ``U`` on step ``k`` from the state ``z``, the storage limits
+        applied as in the backward step."""
+        zz = np.full(U.size, z)
+        d, c = arcs(self.problem, zz, U, np.full(U.size, k))
+        return mark(d, self.within_limits(zz, U, d, c))
+
     def forward(self, V, k0, U, zeta0):
         p, g, k, U = self.problem, self.grid, k0, U[0]
-        d, c = mark(*arcs(p, np.full(U.size, zeta0), U, np.full(U.size, k)))
+        d, c = self._from(k, zeta0, U)
         m, best = K.choose(V[k + 1], g.lo, g.step, zeta0, d, c)
         if m < 0:
             raise _no_control(p, k, g.n, f"from zeta = {zeta0:.6f}")
         a_, b_ = U[max(m - 1, 0)], U[min(m + 1, U.size - 1)]
         Ur = np.linspace(a_, b_, REFINE_POINTS)
-        dr, cr = mark(*arcs(p, np.full(Ur.size, zeta0), Ur, np.full(Ur.size, k)))
+        dr, cr = self._from(k, zeta0, Ur)
         mr, best_r = K.choose(V[k + 1], g.lo, g.step, zeta0, dr, cr)
         Pk = Ur[mr] if (mr >= 0 and best_r <= best) else U[m]
         self.arc_count += U.size + REFINE_POINTS

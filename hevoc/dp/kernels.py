@@ -45,26 +45,6 @@ def _interp(V, z0, dz, nz, z):
     return (1.0 - w) * a + w * b
 
 
-@njit(cache=True, inline="always")
-def _interp_smooth(V, z0, dz, nz, z):
-    """Cubic (Catmull-Rom) interpolation of V at z where the four surrounding nodes are
-    feasible, else :func:`_interp`. C1 in z: a forward choice ``c(u) + V(z + d(u))`` made with it
-    is not pulled to the grid nodes by the kinks of the linear interpolant (with an SOE step
-    far below one cell per step, linear interpolation quantises the chosen SOE rate)."""
-    x = (z - z0) / dz
-    j = int(math.floor(x))
-    if j < 1 or j > nz - 3:
-        return _interp(V, z0, dz, nz, z)
-    a = V[j - 1]
-    b = V[j]
-    c = V[j + 1]
-    d = V[j + 2]
-    if a >= HALF_BIG or b >= HALF_BIG or c >= HALF_BIG or d >= HALF_BIG:
-        return _interp(V, z0, dz, nz, z)
-    w = x - j
-    return b + 0.5 * w * (c - a + w * (2.0 * a - 5.0 * b + 4.0 * c - d + w * (3.0 * (b - c) + d - a)))
-
-
 @njit(cache=True, parallel=True)
 def backward_separable(Vn, z0, dz, d, c, out):
     """One backward step when the arcs do not depend on the state.
@@ -422,9 +402,9 @@ def make_table_builder(arc):
     return _cached(("table", arc), lambda: _make_table_builder(arc))
 
 
-def make_general_forward(arc, bounds, brake, check_bounds: bool):
-    return _cached(("forward", arc, bounds, brake, check_bounds),
-                   lambda: _make_general_forward(arc, bounds, brake, check_bounds))
+def make_general_forward(arc, bounds, brake, check_bounds: bool, extras: bool):
+    return _cached(("forward", arc, bounds, brake, check_bounds, extras),
+                   lambda: _make_general_forward(arc, bounds, brake, check_bounds, extras))
 
 
 def _make_table_builder(arc):
@@ -440,11 +420,16 @@ def _make_table_builder(arc):
     return table
 
 
-def _make_general_forward(arc, bounds, brake, check_bounds: bool):
+def _make_general_forward(arc, bounds, brake, check_bounds: bool, extras: bool):
     """A compiled forward pass for state-dependent arcs: from the actual (off-grid) state, each
     step evaluates its candidates with the model, chooses against the stored cost-to-go, refines
-    between the neighbours of the choice (``R`` points), tries the storage's own limits and the
-    controls that land on an SOE bound, and integrates the chosen arc.
+    between the neighbours of the choice (``R`` points), with ``extras`` tries the storage's own
+    limits and the controls that land on an SOE bound, and integrates the chosen arc.
+
+    The choice minimises what the backward step minimised (4.69)-(4.70): the arc cost plus the
+    cost-to-go read by the same linear interpolation (:func:`_interp`), among controls within the
+    storage limits of the start and the end state. ``extras`` only where the backward step offers
+    those controls too (:func:`backward_table`).
 
     ``brake(u, P_req, P_regen) -> (P_brake,)``: the problem's friction-brake rule (the CasADi
     ``brake`` Function, :meth:`hevoc.Problem.brake_W`, compiled by
@@ -475,7 +460,7 @@ def _make_general_forward(arc, bounds, brake, check_bounds: bool):
             lo_n, hi_n = bounds(zn)
             if u < max(lo_i, lo_n) - 1e-6 or u > min(hi_i, hi_n) + 1e-6:
                 return BIG, 2, lo_n, hi_n
-        v = _interp_smooth(Vn, z0, dz, nz, zn if snap else z + d)
+        v = _interp(Vn, z0, dz, nz, zn if snap else z + d)
         if v >= HALF_BIG:
             return BIG, 3, lo_n, hi_n
         return c + v, 0, lo_n, hi_n
@@ -512,7 +497,7 @@ def _make_general_forward(arc, bounds, brake, check_bounds: bool):
                     uk = u
             # the storage's power limits at this state (see backward_table); where the end state's
             # limit binds, move to it and try again
-            if check_bounds:
+            if check_bounds and extras:
                 for u0 in (lo_i, hi_i):
                     u = min(max(u0, U[j, 0]), U[j, M - 1])
                     for _it in range(3):
@@ -524,7 +509,7 @@ def _make_general_forward(arc, bounds, brake, check_bounds: bool):
                             break
                         u = min(max(min(max(u, max(lo_i, lo_n)), min(hi_i, hi_n)), U[j, 0]), U[j, M - 1])
             # the controls that end exactly on an SOE bound (see backward_table), by bisection
-            for side in range(2):
+            for side in range(2 if extras else 0):
                 target = zmax if side == 0 else zmin
                 ua = U[j, 0]
                 ub = U[j, M - 1]

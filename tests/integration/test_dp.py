@@ -96,6 +96,29 @@ def test_custom_cost_and_soe_dependent_model():
     assert dp.cost_g >= col.cost_g * (1 - 1e-6)
 
 
+def test_compiled_and_numpy_paths_agree_where_the_storage_limits_bind():
+    """The first 240 s of the truck's Approach with every seventh sample dropped (unequal steps:
+    the general state-dependent paths), where the hard braking charges near the current limit.
+    The numpy forward pass did not test the storage's SOE-dependent limits: it chose a control
+    11 kW beyond the charge limit (and 0.05 % below the collocation optimum), while the compiled
+    pass, which tests them, chose otherwise."""
+    from hevoc import cycles
+
+    c = cycles.load("approach").head(240)
+    keep = np.arange(c.time_s.size) % 7 != 3
+    p = hevoc.load_problem("refuse_truck", cycle=cycles.Cycle("approach-uneven", c.time_s[keep], c.speed_mps[keep]),
+                           mode="free")
+    a = hevoc.solve(p, method="dp", grid_soe=101, grid_control=31)
+    with hevoc.settings.override(dp_compile_above=0):
+        b = hevoc.solve(p, method="dp", grid_soe=101, grid_control=31)
+    assert (a.diagnostics["arc_path"], b.diagnostics["arc_path"]) == ("numpy", "compiled")
+    assert b.cost_g == pytest.approx(a.cost_g, rel=1e-10)
+    for s in (a, b):
+        z, u = s.table["zeta"].to_numpy(), s.table["P_ress_W"].to_numpy()[:-1]
+        (lo0, hi0), (lo1, hi1) = p.numpy("power_bounds")(z[:-1]), p.numpy("power_bounds")(z[1:])
+        assert (u >= np.maximum(lo0, lo1) - 1e-6).all() and (u <= np.minimum(hi0, hi1) + 1e-6).all()
+
+
 def test_no_nan_or_inf_leaks(udds_dp):
     tab = udds_dp.table.iloc[:-1]
     assert np.all(np.isfinite(tab.drop(columns=["lambda_resolved"]).to_numpy(dtype=float)))

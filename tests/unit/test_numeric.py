@@ -68,15 +68,11 @@ def test_compiled_scalar_matches_casadi():
     np.testing.assert_allclose([lo, hi], [float(x) for x in p.functions()["power_bounds"](0.35)], rtol=1e-14)
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "known discrepancy, open: on steps of unequal length the numpy and the compiled state-dependent "
-    "DP paths differ (US06 uneven, 101x31: cost 0.038 % vs 0.054 % above collocation; 201x61: 0.026 % "
-    "vs 0.032 %), both upper bounds converging with the grid; the test ran the tabulated path twice "
-    "before, so it never compared them"))
 def test_compiled_dp_path_matches_numpy_path():
     """The state-dependent DP path gives the same result compiled or in numpy. Steps of unequal
     length (every seventh US06 sample dropped) keep the arcs from being tabulated, so the two
-    solves take those two paths."""
+    solves take those two paths. (They differed by 0.016 % while the compiled forward pass read
+    the cost-to-go by a cubic interpolation, and tried controls its backward pass never offered.)"""
     from conftest import voc_problem
 
     us06 = hevoc.cycles.load("us06")
