@@ -145,6 +145,9 @@ class StepData:
     P_acc_W: np.ndarray
     #: the power request, capped where ``cap_power`` allowed it
     P_req_W: np.ndarray
+    #: the part of each step's request that was capped (``cap_power``): beyond the traction motor's
+    #: limit, then beyond what storage and genset deliver together (0 where nothing was capped)
+    P_unmet_W: np.ndarray
     unmet_energy_J: float
     #: genset electric power limit per step (what the shaft loads leave of the engine)
     P_gen_max_W: np.ndarray
@@ -227,12 +230,19 @@ def discretise(spec: ProblemSpec) -> StepData:
     P_hi_nobrake = np.minimum(bus - gmin, pmax_hi)
     if not soe_dependent:
         P_lo = np.maximum(P_lo, pmin_hi)
+    # a request at the powertrain's limit (capped, or within the 1e-9 W tolerance above) leaves one
+    # control, the storage at its highest power with the genset at its maximum: its two bounds are
+    # the same number computed two ways (bus - P_gen_max and P_max), which round-off can order the
+    # wrong way by an ulp (Ipopt then refuses the problem as ill-posed: lower bound above upper)
+    at_limit = np.flatnonzero(deficit > -1e-6)
+    P_lo[at_limit] = np.minimum(P_lo[at_limit], P_hi[at_limit])
     brake_steps = np.flatnonzero(brake_max > 0)
     brake_steps.flags.writeable = False
     return StepData(
         road=road, t_s=_frozen(t_s), h_s=_frozen(h_s), speed_mps=_frozen(road.speed_mean_mps),
         accel_mps2=_frozen(road.accel_mps2), P_pto_W=_frozen(P_pto), P_acc_W=_frozen(P_acc),
-        P_req_W=_frozen(P_req), unmet_energy_J=float(np.sum(unmet * h_s)), P_gen_max_W=_frozen(gmax),
+        P_req_W=_frozen(P_req), P_unmet_W=_frozen(unmet), unmet_energy_J=float(np.sum(unmet * h_s)),
+        P_gen_max_W=_frozen(gmax),
         soe_dependent_bounds=soe_dependent, P_brake_fixed_W=_frozen(brake_fixed), brake_max_W=_frozen(brake_max),
         P_regen_W=_frozen(brake_fixed + brake_max),
         brake_steps=brake_steps, P_bus_W=_frozen(bus),

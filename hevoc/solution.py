@@ -1,9 +1,11 @@
 """The Solution every method returns: one table, scalar figures, the solver status.
 
 Rows are the cycle's time nodes ``t_0 .. t_N``. ``zeta`` and ``lambda_g`` are node
-values; the step quantities (``P_ress_W``, ``P_gen_W``, ``P_req_W``, ``P_brake_W``,
-``fuel_rate_gps``, ``current_A``, ``eps``) hold the value of the step that starts at
-the node, so the last row (no step after ``t_N``) has NaN there.
+values; the step quantities (``P_ress_W``, ``P_gen_W``, ``P_req_W``, ``P_unmet_W``,
+``P_brake_W``, ``fuel_rate_gps``, ``current_A``, ``eps``) hold the value of the step that starts
+at the node, so the last row (no step after ``t_N``) has NaN there. With ``cap_power``,
+``P_req_W`` is the capped request the powertrain serves and ``P_unmet_W`` the part of the
+request it could not (``unmet_energy_J`` and ``capped_steps`` in the scalars).
 
 Scalar figures are re-evaluated on the continuous model from the method's control
 trajectory (:meth:`hevoc.Problem.simulate`, RK4): ``fuel_g``, ``cost_g``,
@@ -30,6 +32,7 @@ COLUMNS = [
     "P_ress_W",
     "P_gen_W",
     "P_req_W",
+    "P_unmet_W",
     "P_brake_W",
     "fuel_rate_gps",
     "current_A",
@@ -57,16 +60,18 @@ class Solution:
     Attributes
     ----------
     table : pandas.DataFrame
-        One row per time node, columns ``t_s, zeta, P_ress_W, P_gen_W, P_req_W, P_brake_W,
-        fuel_rate_gps, current_A, eps, lambda_g, lambda_resolved``. ``lambda_resolved`` is
-        False where the method cannot resolve the co-state (dynamic programming: the
-        cost-to-go around the state is penalised, e.g. in the last steps before a fixed final
-        SOE or against an SOE bound).
+        One row per time node, columns ``t_s, zeta, P_ress_W, P_gen_W, P_req_W, P_unmet_W,
+        P_brake_W, fuel_rate_gps, current_A, eps, lambda_g, lambda_resolved`` (``P_req_W`` the
+        request as served, capped where ``cap_power`` allowed it; ``P_unmet_W`` what was
+        capped). ``lambda_resolved`` is False where the method cannot resolve the co-state
+        (dynamic programming: the cost-to-go around the state is penalised, e.g. in the last
+        steps before a fixed final SOE or against an SOE bound).
     scalars : dict
         The common figures: ``method, mode, problem, cycle, n_steps, fuel_g, fuel_corrected_g,
         cost_g, cost, cost_unit, zeta_initial, zeta_final, zeta_final_method, delta_zeta,
-        lambda0_g, lambda_final_g, status, success, iterations, build_s, transcription_s, solve_s,
-        wall_s``, the ``options`` that made it, and ``diagnostics``: the method's own figures
+        soe_bound_violation, unmet_energy_J, capped_steps, lambda0_g, lambda_final_g, status,
+        success, iterations, build_s, transcription_s, solve_s, wall_s``, the ``options`` that
+        made it, and ``diagnostics``: the method's own figures
         (a grid size, the arcs of PMP, the NLP kernel), kept apart so that they can never
         overwrite a common figure. Each is also an attribute (``sol.fuel_g``, ``sol.arcs``).
     options : hevoc.options.Options
@@ -206,6 +211,7 @@ def build_solution(
             "P_ress_W": node(P),
             "P_gen_W": node(bus - P),
             "P_req_W": node(problem.P_req_W),
+            "P_unmet_W": node(problem.P_unmet_W),
             "P_brake_W": node(bus - problem.P_req_W),
             "fuel_rate_gps": node(sim.fuel_g / problem.h_s),
             "current_A": node(current),
@@ -248,6 +254,7 @@ def build_solution(
         "brake_energy_J": float(np.sum((bus - problem.P_req_W) * problem.h_s))
         + problem.motor_brake_energy_J,
         "unmet_energy_J": problem.unmet_energy_J,
+        "capped_steps": int(np.count_nonzero(problem.P_unmet_W > 0)),
         "status": status,
         "success": bool(success),
         "iterations": int(iterations),
