@@ -20,16 +20,13 @@ from __future__ import annotations
 import argparse
 import contextlib
 import io
-import json
 import os
 import pathlib
 import signal
 import sys
 import time
 
-import numpy as np
-
-from . import _atomic
+from . import _atomic, _json
 from . import cycles as _cycles
 from .config import MODES, build_model, load_problem, problem_path, read_problem_file
 from .errors import HevocError, OutputError, ParameterError, SolverError
@@ -233,38 +230,46 @@ def _compare(args) -> int:
         c = compare(problem, methods)
         paths = _save_comparison(c, args, methods) if args.out else {}
         if args.json:
-            print(json.dumps({"problem": c.problem, "wall_s": c.wall_s, "states": list(c.states),
-                              "methods": {r["method"]: {k: (None if isinstance(v, float) and not np.isfinite(v) else v)
-                                                        for k, v in r.items() if k != "method"}
-                                          for r in c.table.to_dict("records")},
-                              "costate_checks": c.costate.checks.to_dict("records") if c.costate is not None else None,
-                              "files": {k: str(v) for k, v in paths.items()}}, default=float))
+            print(_json.dumps({"problem": c.problem, "wall_s": c.wall_s, "states": list(c.states),
+                               "methods": {r["method"]: {k: v for k, v in r.items() if k != "method"}
+                                           for r in c.table.to_dict("records")},
+                               "costate_checks": c.costate.checks.to_dict("records") if c.costate is not None else None,
+                               "files": {k: str(v) for k, v in paths.items()}}))
         elif not args.quiet:
             print(c.to_markdown())
             if c.costate is not None:
                 print(c.costate.to_markdown())
             for k, v in paths.items():
                 print(f"  {k:16s} {v}")
-        return 0
+        return _compare_status(c)
     c = compare(problem, methods, ecms_factors=factors)
     paths = _save_comparison(c, args, methods) if args.out else {}
     if args.json:
         out = {
             "problem": c.problem, "wall_s": c.wall_s, "sweep_s": c.sweep_s, "total_s": time.perf_counter() - t0,
             "figure": c.table.attrs.get("figure"),
-            "methods": {r["method"]: {k: (None if isinstance(v, float) and not np.isfinite(v) else v)
-                                      for k, v in r.items() if k != "method"} for r in c.table.to_dict("records")},
+            "methods": {r["method"]: {k: v for k, v in r.items() if k != "method"} for r in c.table.to_dict("records")},
             "costate_checks": c.costate.checks.to_dict("records") if c.costate is not None else None,
             "files": {k: str(v) for k, v in paths.items()},
         }
-        print(json.dumps(out, default=float))
+        print(_json.dumps(out))
     elif not args.quiet:
         print(c.to_markdown())
         if c.costate is not None:
             print(c.costate.to_markdown())
         for k, v in paths.items():
             print(f"  {k:16s} {v}")
-    return 0
+    return _compare_status(c)
+
+
+def _compare_status(c) -> int:
+    """Exit 3, with one line on stderr, if a method's Solution is invalid (it re-checks itself: the
+    bounds left, a figure not finite); the comparison was printed and written all the same."""
+    bad = [(m, sol.status) for m, sol in c.solutions.items() if not sol.success]
+    if not bad:
+        return EXIT_OK
+    print("hevoc: solver failed: " + _one_line("; ".join(f"{m}: {status}" for m, status in bad)), file=sys.stderr)
+    return EXIT_SOLVER_FAILED
 
 
 def _ocp_options(args, problem) -> dict:
@@ -342,6 +347,8 @@ def _print_series(s: dict, wall: float) -> None:
         print(f"  solver          {s['status']}, {wall:.3f} s wall")
     else:
         print(f"  solver          {s['status']}, {s['iterations']} iterations, {wall:.3f} s wall")
+    if not s["success"]:
+        print("  NOT A VALID SOLUTION (see the status)")
 
 
 def _solve(args) -> int:
@@ -364,14 +371,19 @@ def _solve(args) -> int:
     if args.json:
         out = {k: summary.get(k) for k in JSON_KEYS + (OCP_JSON_KEYS if several else ())}
         out.update({k: v for k, v in summary.items() if k not in out})
-        print(json.dumps(out, allow_nan=False))
-    elif not args.quiet:
-        (_print_ocp if several else _print_series)(summary, wall)
+        print(_json.dumps(out))
+    elif not args.quiet:  # the figures as computed (a NaN prints as nan)
+        (_print_ocp if several else _print_series)(sol.scalars, wall)
         for what, path in (("table", args.out), ("figure", args.plot)):
             if path:
                 print(f"  {what:15s} {path}")
-    # a general model's Solution re-checks itself: an invalid one exits as a failed solve
-    return 3 if several and not summary["success"] else 0
+    # every Solution re-checks itself (bounds left, a figure not finite): an invalid one exits as
+    # a failed solve, with its status on stderr
+    if not summary["success"]:
+        print(f"hevoc: solver failed: {summary['method']} on {summary['problem']}: {_one_line(summary['status'])}",
+              file=sys.stderr)
+        return EXIT_SOLVER_FAILED
+    return EXIT_OK
 
 
 def _write_figure(sol, path) -> None:
@@ -423,7 +435,7 @@ def _cycles_cmd(args) -> int:
             "peak_request_kW": float(np.max(rl.P_req_W)) / 1000,
         })
     if args.json:
-        print(json.dumps(rows))
+        print(_json.dumps(rows))
         return 0
     print(f"{'name':8s} {'steps':>6s} {'duration':>9s} {'distance':>9s} {'v max':>8s} {'peak request':>13s}")
     for r in rows:

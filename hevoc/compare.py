@@ -108,15 +108,20 @@ class Comparison:
                  "|---|---|---|---|---|---|"]
         for _, r in self.table.iterrows():
             flag = "" if r["soe_bound_violation"] <= 1e-6 else f" (leaves the SOE bounds by {r['soe_bound_violation']:.3g})"
+            if not r.get("success", True):
+                flag += " (NOT A VALID SOLUTION)"
             lines.append(f"| {r['method']}{flag} | {r[key]:.2f} | {r['relative_to_dp']:.4f} | {r['delta_zeta']:+.4f} | "
                          f"{r['lambda0_g']:.1f} | {r['wall_s']:.3f} |")
         lines.append("")
+        invalid = self.table[~self.table["success"].astype(bool)] if "success" in self.table else self.table.iloc[:0]
+        for _, r in invalid.iterrows():
+            lines.append(f"NOT A VALID SOLUTION: {r['method']}: {r['status']}.")
         unmet = float(self.table["unmet_energy_J"].max()) if "unmet_energy_J" in self.table else 0.0
         if unmet > 0:
             sol = next(iter(self.solutions.values()))
             lines.append(f"UNMET request: {unmet / 3.6e6:.4f} kWh at {sol.scalars.get('capped_steps', 0)} capped step(s) "
                          "(cap_power: every method serves the same capped request; P_unmet_W in the tables).")
-        if unmet > 0:
+        if len(invalid) or unmet > 0:
             lines.append("")
         lines.append(f"Total wall time {self.wall_s:.2f} s (ECMS sweep excluded: {self.sweep_s:.2f} s).")
         return "\n".join(lines) + "\n"
@@ -224,7 +229,7 @@ def compare(problem, methods=DEFAULT_METHODS, *, ecms_factors=None, costate=True
         rows.append({"method": m, "fuel_g": s["fuel_g"], "fuel_corrected_g": s["fuel_corrected_g"], "cost_g": s["cost_g"],
                      "relative_to_dp": s[key] / ref, "delta_zeta": s["delta_zeta"], "lambda0_g": s["lambda0_g"],
                      "soe_bound_violation": s["soe_bound_violation"], "unmet_energy_J": s["unmet_energy_J"],
-                     "wall_s": walls[m], "status": s["status"]})
+                     "wall_s": walls[m], "status": s["status"], "success": s["success"]})
     table = pd.DataFrame(rows)
     table.attrs["figure"] = key
     return Comparison(problem=problem.name, table=table, solutions=sols, costate=report, sweep=sweep_table,

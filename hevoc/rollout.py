@@ -334,8 +334,10 @@ class CausalRollout:
         zeta : ndarray (B, N+1)
         u : ndarray (B, N)
         lam : ndarray (B, N+1)
-            The equivalent co-state the price implies (``price / d`` at the chosen control, in
-            cost units per unit SOE; carried over from the neighbours where ``d = 0``).
+            The equivalent co-state each step used: the price per unit SOE increment at the chosen
+            control (``price`` with ``d = 1``; every price is linear in ``d``), cost units per unit
+            SOE, also where the chosen control leaves the SOE unchanged (the last node repeats the
+            last step's).
         """
         p = self.problem
         mdl = self.model
@@ -369,9 +371,7 @@ class CausalRollout:
             best = U[np.arange(B), m]
             if mdl.separable:
                 dk = d[np.arange(B), m]
-                pr = price(k, z, best[:, None], dk[:, None])[:, 0]
-                with np.errstate(invalid="ignore", divide="ignore"):
-                    lam[:, k] = np.where(np.abs(dk) > 1e-15, pr / dk, np.nan)
+                lam[:, k] = price(k, z, best[:, None], np.ones((B, 1)))[:, 0]
                 u[:, k] = best
                 zeta[:, k + 1] = z + dk
                 continue
@@ -388,17 +388,8 @@ class CausalRollout:
             ur = golden_section(H_at, a, b, REFINE_ITERATIONS)
             uk = np.where(H_at(ur) <= H[np.arange(B), m], ur, best)
             dk, _ = mdl.arcs(z, uk, np.full(B, k))
-            pr = price(k, z, uk[:, None], dk[:, None])[:, 0]
-            with np.errstate(invalid="ignore", divide="ignore"):
-                lam[:, k] = np.where(np.abs(dk) > 1e-15, pr / dk, np.nan)
+            lam[:, k] = price(k, z, uk[:, None], np.ones((B, 1)))[:, 0]
             u[:, k] = uk
             zeta[:, k + 1] = z + dk
-        # a co-state-like figure where the step has no SOE change: carry the neighbours
-        for b_ in range(B):
-            row = lam[b_]
-            good = np.isfinite(row)
-            if good.any():
-                row[~good] = np.interp(np.flatnonzero(~good), np.flatnonzero(good), row[good])
-            else:
-                row[:] = 0.0
+        lam[:, N] = lam[:, N - 1]  # the last node: the co-state of the last step
         return zeta, u, lam

@@ -12,6 +12,10 @@ trajectory (:meth:`hevoc.Problem.simulate`, RK4): ``fuel_g``, ``cost_g``,
 ``zeta_final``, ``delta_zeta``, ``fuel_corrected_g`` (4.62)-(4.64). The method's
 own final state is ``zeta_final_method``; the two differ by the method's
 discretisation error (``soe_model_error``).
+
+Every Solution is checked on that re-evaluation: a trajectory that leaves the SOE bounds by more
+than :data:`BOUND_TOLERANCE` of the SOE window, or a fuel, cost or final SOE that is not finite,
+makes ``success`` False and the status says which (whatever the method reported).
 """
 
 from __future__ import annotations
@@ -24,7 +28,13 @@ import pathlib
 import numpy as np
 import pandas as pd
 
-__all__ = ["Solution", "WarmStart", "build_solution"]
+__all__ = ["Solution", "WarmStart", "build_solution", "BOUND_TOLERANCE"]
+
+#: share of the SOE window by which a re-evaluated trajectory may leave the SOE bounds before its
+#: Solution is flagged: the methods' own discretisation error stays far below it (collocation and
+#: PMP measured at 1e-8 of the EcoCAR's 0.06 window, DP 0); a causal strategy that cannot keep
+#: the bounds leaves them by a share of the window
+BOUND_TOLERANCE = 1e-5
 
 COLUMNS = [
     "t_s",
@@ -102,27 +112,15 @@ class Solution:
         raise AttributeError(f"Solution has no attribute or figure {name!r}")
 
     def summary(self) -> dict:
-        """JSON-ready scalar figures (NaN becomes None)."""
+        """JSON-ready scalar figures: a number that is not finite becomes None, with its reason in
+        ``null_reasons`` (:mod:`hevoc._json`)."""
+        from ._json import strict
 
-        def clean(v):
-            if isinstance(v, (np.floating, float)):
-                v = float(v)
-                return None if not math.isfinite(v) else v
-            if isinstance(v, np.integer):
-                return int(v)
-            if isinstance(v, np.bool_):
-                return bool(v)
-            if isinstance(v, dict):
-                return {str(k): clean(x) for k, x in v.items()}
-            if isinstance(v, (list, tuple)):
-                return [clean(x) for x in v]
-            return v
-
-        return {k: clean(v) for k, v in self.scalars.items() if not k.startswith("_")}
+        return strict({k: v for k, v in self.scalars.items() if not k.startswith("_")})
 
     def to_dict(self) -> dict:
         """The scalar figures, options and diagnostics as plain JSON-ready values (strict: a
-        non-finite number becomes None)."""
+        non-finite number becomes None, its reason in ``null_reasons``)."""
         return self.summary()
 
     def to_json(self) -> str:
@@ -263,6 +261,10 @@ def build_solution(
         "solve_s": solve_s,
         "wall_s": problem.build_s + transcription_s + solve_s,
     }
+    problems = _invalid(problem, sim.zeta, scalars)
+    if problems:
+        scalars["success"] = False
+        scalars["status"] = f"{status}; " + "; ".join(problems)
     prices = getattr(problem.formulation, "prices", None)
     if prices is not None:
         scalars["cost_usd"] = cost * grams * prices.fuel_usd_per_g(problem.model.fuel_density_kgpL)
@@ -270,3 +272,25 @@ def build_solution(
     warm = extra.pop("warm_start", None)
     scalars["diagnostics"] = extra
     return Solution(table=table, scalars=scalars, warm_start=warm)
+
+
+def _invalid(problem, zeta, scalars) -> list[str]:
+    """What makes the re-evaluated trajectory ``zeta`` (nodes) and its figures invalid: the SOE
+    bounds left (by more than :data:`BOUND_TOLERANCE` of the window), a figure not finite."""
+    out = []
+    lo, hi = problem.zeta_min, problem.zeta_max
+    t = problem.t_s
+    bad = np.flatnonzero(~np.isfinite(zeta))
+    if bad.size:
+        out.append(f"the SOE is not finite from t = {t[bad[0]]:g} s (the trajectory leaves the model's domain)")
+    else:
+        tol = BOUND_TOLERANCE * (hi - lo)
+        off = np.flatnonzero((zeta < lo - tol) | (zeta > hi + tol))
+        if off.size:
+            out.append(f"the SOE leaves its bounds [{lo:g}, {hi:g}] by up to {scalars['soe_bound_violation']:.3g} "
+                       f"at {off.size} node(s), first at t = {t[off[0]]:g} s (zeta {zeta[off[0]]:.4f}; range "
+                       f"{float(np.min(zeta)):.4f} to {float(np.max(zeta)):.4f})")
+    for key in ("fuel_g", "cost_g"):
+        if not math.isfinite(scalars[key]):
+            out.append(f"{key} is {scalars[key]} (not finite)")
+    return out

@@ -122,9 +122,19 @@ def solve_collocation(
     sol = build_solution(problem, "collocation", zeta_rows, u, lambda_g, P_brake_W=brake, status=status,
                          success=success, iterations=iterations, transcription_s=t1 - t0, solve_s=t2 - t1,
                          extra=extra)
+    if success and not sol.success:  # Ipopt converged, but the re-evaluated trajectory is invalid
+        raise SolverError(
+            f"collocation on {problem.name} ({tr.name}): {sol.status}; the last iterate is in .last_iterate",
+            status=sol.status, iterations=iterations, last_iterate=sol)
     if not success:
+        if status == "Invalid_Number_Detected":
+            status_hint = ("; the cost or the model is not finite (NaN or inf) at the starting point or "
+                           "an iterate: check a custom cost's domain (sqrt or log of a negative value, a division by "
+                           "zero)")
+        else:
+            status_hint = ""
         raise SolverError(
             f"Ipopt did not converge on {problem.name} ({tr.name}): status {status} after "
-            f"{iterations} iterations; the last iterate is in .last_iterate",
+            f"{iterations} iterations{status_hint}; the last iterate is in .last_iterate",
             status=status, iterations=iterations, last_iterate=sol)
     return sol

@@ -1,7 +1,9 @@
-"""Issue 13, the rest: --cap-power in every method and in compare."""
+"""Issue 13, the rest: --cap-power in every method and in compare, results that are right or
+flagged (exit 3), strict JSON, the lambda0 the causal strategies use."""
 
 import json
 import pathlib
+import re
 
 import numpy as np
 import pytest
@@ -64,9 +66,89 @@ def test_compare_with_cap_power_reports_the_unmet_energy(genset40, capsys):
     p = hevoc.load_problem(genset40, cycle="us06", mode="cs", cap_power=True)
     c = hevoc.compare(p, ["dp", "collocation"], costate=False)
     assert list(c.table["unmet_energy_J"]) == pytest.approx([UNMET_J] * 2, rel=1e-6)
+    assert c.table["success"].all()
     assert f"UNMET request: {UNMET_J / 3.6e6:.4f} kWh at {CAPPED_STEPS} capped step(s)" in c.to_markdown()
     rc = main(["compare", str(genset40), "--cycle", "us06", "--mode", "cs", "--cap-power", "--methods",
                "collocation", "--json"])
     assert rc == 0
     data = _strict(capsys.readouterr().out)
     assert data["methods"]["collocation"]["unmet_energy_J"] == pytest.approx(UNMET_J, rel=1e-6)
+
+
+def test_ecms_family_flags_a_trajectory_that_leaves_the_soe_bounds(genset40):
+    # a window of +-0.005 around zeta0 with a 40 kW genset on US06: the capped steps' forced
+    # discharges (29.7 kW each) empty it, whatever the strategy
+    p = hevoc.load_problem(genset40, cycle="us06", mode="free", cap_power=True, zeta_min=0.345, zeta_max=0.355)
+    for method in ("ecms", "iecms", "aecms"):
+        kw = {"lambda0_g": -2500.0} if method == "iecms" else {}
+        sol = hevoc.solve(p, method=method, **kw)
+        assert not sol.success, method
+        assert sol.soe_bound_violation > 5e-3, method
+        assert "the SOE leaves its bounds [0.345, 0.355] by up to" in sol.status, method
+    # the EcoCAR's own window is kept (US06, the causal strategies' defaults)
+    p = hevoc.load_problem("ecocar_phev", cycle="us06", mode="free")
+    for method in ("ecms", "iecms", "aecms"):
+        sol = hevoc.solve(p, method=method)
+        assert sol.success and sol.status == "completed" and sol.soe_bound_violation == 0.0, method
+
+
+def test_cli_exits_3_on_an_invalid_causal_result(tmp_path, capsys):
+    text = (ROOT / "problems" / "ecocar_phev.toml").read_text()
+    narrow, n = re.subn(r"\[modes\.free\][^\[]*", "[modes.free]\nzeta_min = 0.349\nzeta_max = 0.351\n"
+                        "zeta_initial = 0.35\n\n", text)
+    assert n == 1
+    path = tmp_path / "narrow.toml"
+    path.write_text(narrow)
+    rc = main(["solve", str(path), "--cycle", "us06", "--mode", "free", "--method", "ecms"])
+    cap = capsys.readouterr()
+    assert rc == 3
+    assert "NOT A VALID SOLUTION" in cap.out and "the SOE leaves its bounds [0.349, 0.351]" in cap.out
+    err = cap.err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("hevoc: solver failed: ecms on ")
+    rc = main(["solve", str(path), "--cycle", "us06", "--mode", "free", "--method", "ecms", "--json"])
+    cap = capsys.readouterr()
+    assert rc == 3 and _strict(cap.out)["success"] is False
+
+
+def test_a_nan_cost_is_flagged_with_strict_json():
+    import casadi as ca
+
+    cyc = hevoc.cycles.load("udds").head(200)
+    # the terminal cost is NaN below zeta = 0.36: where ECMS ends
+    f = hevoc.CustomCost(lambda s: s.fuel_rate_gps, terminal=lambda zf, pr: 1000 * ca.sqrt(zf - 0.36))
+    p = hevoc.load_problem("ecocar_phev", cycle=cyc, mode="cs", formulation=f)
+    sol = hevoc.solve(p, method="ecms")
+    assert not sol.success and "cost_g is nan (not finite)" in sol.status
+    data = _strict(sol.to_json())
+    assert data["cost_g"] is None and data["null_reasons"]["cost_g"] == "NaN (not a number)"
+
+
+def test_causal_strategies_report_the_costate_they_used():
+    p = hevoc.load_problem("ecocar_phev", cycle="udds", mode="cs")
+    a = hevoc.solve(p, method="aecms")
+    # adaptive ECMS starts on its prior -m1 E = -1e-4 g/J x 24.8 MJ with no SOE error
+    assert a.lambda0_g == pytest.approx(-2480.0, abs=1e-9)
+    assert a.diagnostics["lambda_prior_g"] == pytest.approx(-2480.0, abs=1e-9)
+    i = hevoc.solve(p, method="iecms", lambda0_g=-2385.6)
+    assert i.lambda0_g == pytest.approx(-2385.6, abs=1e-9) and i.lambda_final_g == pytest.approx(-2385.6, abs=1e-9)
+    e = hevoc.solve(p, method="ecms", s_dis=2.8, s_chg=2.8)
+    # -s p(zeta0) E / Q_lhv with p(zeta0) = 1: -2.8 x 24.8e6 / 29.2e3 g
+    assert e.lambda0_g == pytest.approx(-2.8 * 24.8e6 / 29.2e3, rel=1e-12)
+    assert np.all(np.isfinite(a.table["lambda_g"])) and np.all(np.isfinite(e.table["lambda_g"]))
+    # at standstill every step keeps the storage idle (no SOE change to divide the price by): the
+    # co-state reported was 0.0 there, for the -2480 g the strategies used
+    idle = hevoc.cycles.Cycle("idle", np.arange(31.0), np.zeros(31))
+    q = hevoc.load_problem("ecocar_phev", cycle=idle, mode="cs")
+    assert hevoc.solve(q, method="aecms").lambda0_g == pytest.approx(-2480.0, abs=1e-9)
+    s = hevoc.solve(q, method="iecms", lambda0_g=-2480.0)
+    assert s.lambda0_g == pytest.approx(-2480.0, abs=1e-9) and s.lambda_final_g == pytest.approx(-2480.0, abs=1e-9)
+
+
+def test_compare_json_is_strict_with_reasons(capsys):
+    rc = main(["compare", "problems/ecocar_phev.toml", "--cycle", "us06", "--mode", "cs", "--methods",
+               "collocation,pmp", "--json"])
+    assert rc == 0
+    data = _strict(capsys.readouterr().out)
+    tf = next(c for c in data["costate_checks"] if c["check"].startswith("lambda(tf) = dphi/dzeta"))
+    assert tf["applicable"] is False and tf["error"] is None
+    assert tf["null_reasons"] == {"error": "NaN (not a number)"}
