@@ -19,6 +19,7 @@ from .collocation import solve_collocation
 from .components import AffineGenset, Battery, Traction, Vehicle
 from .config import load_problem
 from .errors import (
+    CustomCostError,
     CycleError,
     HevocError,
     InfeasibleProblemError,
@@ -26,6 +27,7 @@ from .errors import (
     ParameterError,
     SolverError,
     UnknownKeyError,
+    UnknownSymbolError,
 )
 from .formulations import ChargeSustaining, CustomCost, PlugIn, PlugInDollars, Prices, SoeCorrected
 from .powertrain import SeriesHybrid
@@ -66,6 +68,8 @@ __all__ = [
     "HevocError",
     "ParameterError",
     "UnknownKeyError",
+    "CustomCostError",
+    "UnknownSymbolError",
     "CycleError",
     "InfeasibleProblemError",
     "SolverError",

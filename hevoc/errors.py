@@ -12,6 +12,8 @@ __all__ = [
     "HevocError",
     "ParameterError",
     "UnknownKeyError",
+    "CustomCostError",
+    "UnknownSymbolError",
     "CycleError",
     "InfeasibleProblemError",
     "SolverError",
@@ -35,6 +37,19 @@ class UnknownKeyError(ParameterError, KeyError):
 
     def __str__(self) -> str:  # KeyError would quote the message otherwise
         return str(self.args[0]) if self.args else ""
+
+
+class CustomCostError(ParameterError):
+    """A custom cost (:class:`hevoc.CustomCost`) that cannot be used: its function raised, or returned
+    something other than one scalar CasADi expression of the symbols it was given (None, a string,
+    a Python number for a running cost, a vector, an MX expression, an expression of symbols of
+    its own). The message names the cost, what it returned and what is expected."""
+
+
+class UnknownSymbolError(CustomCostError, UnknownKeyError, AttributeError):
+    """A cost read a symbol that does not exist (``s.fuel_rate`` for ``s.fuel_rate_gps``); the
+    message names it, the nearest valid symbol and every valid one. Also an ``AttributeError``, as
+    for any attribute that is not there."""
 
 
 class CycleError(HevocError, ValueError):

@@ -26,11 +26,19 @@ A battery-wear term on top of fuel (``s`` carries the symbols listed in
 from __future__ import annotations
 
 import dataclasses
+import math
+import numbers
+import types
 from collections.abc import Callable
 
-from ._checks import check_choice, positive
+import casadi as ca
+import numpy as np
+
+from ._checks import check_choice, nearest, positive
+from .errors import CustomCostError, HevocError, UnknownSymbolError
 
 __all__ = [
+    "Symbols",
     "Formulation",
     "ChargeSustaining",
     "PlugIn",
@@ -69,6 +77,98 @@ class Prices:
         electricity (the magnitude of the plug-in terminal co-state (4.78))."""
         usd = energy_J / 3.6e6 * self.electricity_usd_per_kWh
         return usd / self.fuel_usd_per_g(fuel_density_kgpL)
+
+
+class Symbols(types.SimpleNamespace):
+    """The named symbols a cost receives (:func:`hevoc.powertrain.signals`): a namespace whose
+    unknown names raise :class:`~hevoc.errors.UnknownSymbolError` (a ``HevocError`` and an
+    ``AttributeError``) naming the symbol, the nearest valid one and every valid one.
+
+    >>> s = Symbols(fuel_rate_gps=1.0, current_A=2.0)
+    >>> s.fuel_rate
+    Traceback (most recent call last):
+    ...
+    hevoc.errors.UnknownSymbolError: unknown symbol s.fuel_rate (did you mean 'fuel_rate_gps'?); valid symbols: current_A, fuel_rate_gps
+    """
+
+    def __getattr__(self, name):
+        if name.startswith("__"):  # Python's and numpy's protocols (copy, pickle, __array__...)
+            raise AttributeError(name)
+        valid = sorted(vars(self))
+        raise UnknownSymbolError(f"unknown symbol s.{name}{nearest(name, valid)}; valid symbols: {', '.join(valid)}")
+
+
+def _symbols_in(values) -> dict:
+    """``{element hash: symbol}`` of the CasADi SX symbols the expressions ``values`` are built on."""
+    out = {}
+    for v in values:
+        if isinstance(v, ca.SX):
+            for x in ca.symvar(v):
+                out[x.element_hash()] = x
+    return out
+
+
+def _reason(exc: BaseException) -> str:
+    """One line of what an exception says (CasADi's messages: the lines that are not its source
+    locations; the first line of an overload list)."""
+    lines = [ln.strip() for ln in str(exc).splitlines() if ln.strip()]
+    if isinstance(exc, NotImplementedError) and lines:  # CasADi's "Wrong number or type of arguments"
+        return lines[0]
+    kept = [ln for ln in lines if ".../casadi/" not in ln and not ln.startswith("Error in Function")]
+    text = " ".join(kept or lines) or type(exc).__name__
+    return text if len(text) <= 300 else text[:297] + "..."
+
+
+def checked_cost(fn, args, where: str, allowed: dict, constant_ok: bool, given: str) -> ca.SX:
+    """Call a user's cost function ``fn(*args)`` and return its value as one scalar SX expression
+    of the symbols ``allowed`` (:func:`_symbols_in`); every mistake is a one-line
+    :class:`~hevoc.errors.CustomCostError` that names ``where`` (the cost and its function), what
+    came back and what is expected. ``constant_ok``: a Python number is a valid (constant) value
+    (a terminal cost), else it is refused (a running cost that reads no symbol is a slip); ``given``
+    names the symbols for the messages."""
+    try:
+        value = fn(*args)
+    except HevocError as exc:  # an unknown symbol: say which cost read it
+        raise type(exc)(f"{where}: {exc}") from None
+    except Exception as exc:  # noqa: BLE001 -- anything the user's function raises becomes one line
+        raise CustomCostError(f"{where} raised {type(exc).__name__}: {_reason(exc)}") from exc
+    expected = "one scalar CasADi expression of the symbols it is given"
+    if isinstance(value, np.ndarray):
+        if value.size != 1:
+            raise CustomCostError(f"{where} returned a numpy array of shape {value.shape}; expected {expected}")
+        value = value.reshape(()).item()
+    if value is None:
+        raise CustomCostError(f"{where} returned None (a missing return?); expected {expected}, e.g. "
+                              "s.fuel_rate_gps + 1e-4 * s.current_A**2")
+    if isinstance(value, (bool, np.bool_)) or isinstance(value, (str, bytes)):
+        raise CustomCostError(f"{where} returned {value!r} ({type(value).__name__}); expected {expected}")
+    if isinstance(value, ca.MX):
+        raise CustomCostError(f"{where} returned a CasADi MX expression; expected {expected} (SX: build it from "
+                              "the symbols given, create no symbols of your own)")
+    if isinstance(value, (numbers.Real, np.number, ca.DM)):
+        dm = ca.DM(value) if not isinstance(value, ca.DM) else value
+        if dm.numel() != 1:
+            raise CustomCostError(f"{where} returned a CasADi DM of shape {dm.shape}; expected {expected}")
+        x = float(dm)
+        if not math.isfinite(x):
+            raise CustomCostError(f"{where} returned the number {x}; a cost must be finite")
+        if not constant_ok:
+            raise CustomCostError(
+                f"{where} returned the constant {x!r} ({type(value).__name__}), which reads none of the symbols (every "
+                f"control would cost the same); return an expression of them, e.g. s.fuel_rate_gps, or, for a constant "
+                f"on purpose, 0 * s.zeta + {x!r}")
+        return ca.SX(x)
+    if not isinstance(value, ca.SX):
+        raise CustomCostError(f"{where} returned a {type(value).__name__} ({str(value)[:60]!r}); expected {expected}")
+    if value.numel() != 1:
+        raise CustomCostError(f"{where} returned an expression of shape {value.shape}; expected {expected} (sum the "
+                              "terms, e.g. with casadi.sum1)")
+    free = [x.name() for h, x in _symbols_in([value]).items() if h not in allowed]
+    if free:
+        raise CustomCostError(
+            f"{where} returned an expression of symbol(s) {', '.join(sorted(set(free)))} that it was not given (a "
+            f"casadi.SX.sym of its own?); write it with the symbols it is given ({given})")
+    return value
 
 
 class Formulation:
@@ -209,12 +309,20 @@ class CustomCost(Formulation):
         self.name = name
 
     def running_cost(self, s, problem):
-        return self._running(s)
+        """``running(s)`` checked (:func:`checked_cost`): one scalar SX expression of the symbols."""
+        if not isinstance(s, Symbols):
+            s = Symbols(**vars(s))
+        allowed = _symbols_in(vars(s).values())
+        return checked_cost(self._running, (s,), f"custom cost {self.name!r}: running(s)", allowed, False,
+                            "s." + ", s.".join(sorted(vars(s))))
 
     def terminal_cost(self, zeta_final, problem):
+        """``terminal(zeta_final, problem)`` checked (:func:`checked_cost`); 0 without one."""
         if self._terminal is None:
             return 0 * zeta_final
-        return self._terminal(zeta_final, problem)
+        return checked_cost(self._terminal, (zeta_final, problem),
+                            f"custom cost {self.name!r}: terminal(zeta_final, problem)",
+                            _symbols_in([zeta_final]), True, "zeta_final, and numbers from problem")
 
     def grams_per_unit(self, problem) -> float:
         return self._grams

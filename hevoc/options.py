@@ -335,11 +335,16 @@ OPTIONS: dict = {
 def takes(options_cls):
     """Decorate a method's function: its keyword options become ``options_cls`` (validated, defaults
     from the class, an unknown name rejected with the nearest valid one), and the Solution it
-    returns records them (``solution.options``, ``scalars["options"]``)."""
+    returns records them (``solution.options``, ``scalars["options"]``). Before the method runs, a
+    one-state problem's cost is probed (:meth:`hevoc.Problem.check_finite_cost`: a cost that is NaN
+    for every control of a step is an error naming the step, not a method's failure)."""
     def decorate(fn):
         @functools.wraps(fn)
         def wrapper(problem, **kwargs):
             opts = options_cls.from_kwargs(kwargs)
+            check = getattr(problem, "check_finite_cost", None)
+            if check is not None:
+                check()
             sol = fn(problem, **opts.kwargs())
             sol.options = opts
             sol.scalars["options"] = opts.to_dict()

@@ -11,12 +11,12 @@ numerically on whole arrays.
 from __future__ import annotations
 
 import dataclasses
-import types
 
 import casadi as ca
 import numpy as np
 
 from .components import AffineGenset, Battery, ShaftGenset, Traction, Ultracapacitor, Vehicle
+from .formulations import Symbols
 
 __all__ = ["SeriesHybrid", "signals"]
 
@@ -122,7 +122,7 @@ class SeriesHybrid:
         return float(lo.max()), float(lo.min()), float(hi.max())
 
 
-def signals(model: SeriesHybrid, zeta, P_ress_W, P_bus_W, exogenous: dict) -> types.SimpleNamespace:
+def signals(model: SeriesHybrid, zeta, P_ress_W, P_bus_W, exogenous: dict) -> Symbols:
     """Named symbols a cost function receives (CasADi expressions).
 
     Attributes
@@ -144,7 +144,7 @@ def signals(model: SeriesHybrid, zeta, P_ress_W, P_bus_W, exogenous: dict) -> ty
     mech = exogenous.get("P_pto_W", 0.0) + exogenous.get("P_acc_W", 0.0)
     current = f["current"](zeta, P_ress_W)
     eps = f["effectiveness"](zeta, P_ress_W)
-    ns = types.SimpleNamespace(
+    ns = Symbols(
         zeta=zeta,
         P_ress_W=P_ress_W,
         P_gen_W=P_bus_W - P_ress_W,

@@ -52,6 +52,9 @@ def row(a) -> np.ndarray:
     return np.asarray(a, dtype=float).reshape(1, -1)
 
 
+#: candidate powers per step at which :meth:`ProblemFunctions.check_finite_cost` probes the cost
+PROBE_CONTROLS = 11
+
 #: exogenous signals of a step passed to cost functions, in this order
 EXOGENOUS = ("P_req_W", "speed_mps", "accel_mps2", "P_pto_W", "P_acc_W")
 
@@ -298,6 +301,7 @@ class ProblemFunctions:
         self._rk4: dict = {}
         self._mapped: dict = {}
         self._numpy: dict = {}
+        self._cost_checked = False
         self.structure = ProblemStructure(self)
 
     def functions(self) -> dict[str, ca.Function]:
@@ -372,6 +376,66 @@ class ProblemFunctions:
             simulate=step.mapaccum("simulate", problem.n_steps),
         )
         return self._functions
+
+    def check_finite_cost(self) -> None:
+        """Raise :class:`~hevoc.errors.ParameterError` (a :class:`~hevoc.errors.CustomCostError` for
+        a custom cost) if the running cost or the SOE rate is not finite at some step for every
+        probe: ``PROBE_CONTROLS`` candidate powers spanning the step's admissible interval, at
+        ``zeta_min``, ``zeta_initial`` and ``zeta_max``; or the terminal cost at all three. A cost
+        that is NaN or infinite only on part of the admissible set is left to the methods (grid
+        methods treat those controls as inadmissible). Checked once per problem."""
+        if self._cost_checked:
+            return
+        from .candidates import control_candidates
+        from .errors import CustomCostError
+        from .formulations import CustomCost
+
+        problem = self.problem
+        N = problem.n_steps
+        U = control_candidates(problem, PROBE_CONTROLS)  # (N, C)
+        C = U.shape[1]
+        steps = np.repeat(np.arange(N), C)
+        u = U.ravel()
+        bus = problem.P_req_W[steps] + problem.brake_W(u, steps)
+        exo = problem.exogenous()[:, steps]
+        t = problem.t_s[:-1][steps]
+        zs = (problem.zeta_min, problem.zeta_initial, problem.zeta_max)
+        ok = np.zeros(N, dtype=bool)
+        cost_at = None
+        with np.errstate(all="ignore"):
+            for z in zs:
+                fdot, cost, _ = self._evaluate("ode", np.full(u.size, z), u, bus, t, exo)
+                good = (np.isfinite(fdot) & np.isfinite(cost)).reshape(N, C).any(axis=1)
+                ok |= good
+                if cost_at is None:
+                    cost_at = (z, np.asarray(cost).reshape(N, C), np.asarray(fdot).reshape(N, C))
+            term = np.array([float(self.functions()["terminal"](z)) for z in zs])
+        error = CustomCostError if isinstance(problem.formulation, CustomCost) else ParameterError
+        hint = "check the cost's domain (a sqrt or log of a negative value, a division by zero) and its units"
+        bad = np.flatnonzero(~ok)
+        if bad.size:
+            k = bad[0]
+            z, cost, fdot = cost_at
+            j = int(np.argmin(np.abs(U[k])))
+            raise error(
+                f"{problem.name}: the running cost (or the SOE rate) is not finite at {bad.size} step(s), first at step "
+                f"{k} (t = {problem.t_s[k]:g} s), for every storage power in [{U[k, 0] / 1e3:.3g}, {U[k, -1] / 1e3:.3g}] kW "
+                f"at SOE {', '.join(f'{v:g}' for v in zs)} (e.g. P_ress_W = {U[k, j]:.4g} W at zeta = {z:g}: cost "
+                f"{float(cost[k, j]):g}, SOE rate {float(fdot[k, j]):g}); {hint}")
+        if not np.isfinite(term).any():
+            raise error(f"{problem.name}: the terminal cost is not finite at any final SOE probed "
+                        f"({', '.join(f'{v:g}: {c:g}' for v, c in zip(zs, term))}); {hint}")
+        self._cost_checked = True
+
+    def _evaluate(self, name, *args):
+        """``functions()[name]`` on arrays of points (numpy; CasADi's map for an operation the numpy
+        translation does not know)."""
+        try:
+            return self.numpy(name)(*args)
+        except NotImplementedError:
+            n = np.size(args[0])
+            out = self.mapped(name, n)(*[a.reshape(-1, n) if np.ndim(a) > 1 else row(a) for a in args])
+            return tuple(np.asarray(o).ravel() for o in out)
 
     def rk4_increment(self, substeps: int) -> ca.Function:
         """``(zeta, P, P_bus, t, h, exo) -> (d zeta, cost, fuel)`` over one step by RK4 with
@@ -595,6 +659,10 @@ class Problem:
     def numpy(self, name: str):
         """:meth:`ProblemFunctions.numpy`."""
         return self.model_functions.numpy(name)
+
+    def check_finite_cost(self) -> None:
+        """:meth:`ProblemFunctions.check_finite_cost` (every method runs it first)."""
+        self.model_functions.check_finite_cost()
 
     def brake_W(self, P_ress_W, steps=None):
         """Total friction-brake power for storage powers ``P_ress_W`` at ``steps`` (default: all):

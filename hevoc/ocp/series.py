@@ -25,7 +25,6 @@ Model('ecocar_phev': states zeta [-]; controls P_ress_W [W], P_brake_W [W]; sign
 
 from __future__ import annotations
 
-import types
 
 import casadi as ca
 import numpy as np
@@ -34,6 +33,7 @@ from ..components import Battery
 from ..components.thermal import PackThermal
 from ..components.vehicle import power_request
 from ..errors import ParameterError
+from ..formulations import Symbols
 from .model import Model
 from .problem import OCP
 
@@ -120,7 +120,7 @@ def series_hybrid_model(powertrain, thermal: PackThermal | None = None, *, runni
     if T is not None:
         rates["T_K"] = thermal.temperature_rate(T, loss)
     m.dynamics(**rates)
-    s = types.SimpleNamespace(zeta=z, P_ress_W=P, P_brake_W=B, P_gen_W=P_gen, P_bus_W=bus, fuel_rate_gps=fuel,
+    s = Symbols(zeta=z, P_ress_W=P, P_brake_W=B, P_gen_W=P_gen, P_bus_W=bus, fuel_rate_gps=fuel,
                               P_mech_W=mech, current_A=current, voc_V=ress.voc_V(z), eps=eps,
                               P_internal_W=eps * P, P_loss_W=loss, energy_J=powertrain.energy_J,
                               resistance_ohm=R, **{k: v for k, v in w.items()})

@@ -65,3 +65,83 @@ def test_time_of_use_price_uses_the_time_symbol():
     ea = np.sum(a.table["P_ress_W"].to_numpy()[:-1][late])
     eb = np.sum(b.table["P_ress_W"].to_numpy()[:-1][late])
     assert eb < ea
+
+
+# -- mistakes in a custom cost: one line each, a HevocError naming what is wrong ------------------
+X = ca.SX.sym("x")
+MISTAKES = {
+    "unknown symbol": (lambda s: s.fuel_rate + 0, hevoc.UnknownSymbolError,
+                       "custom cost 'c': running(s): unknown symbol s.fuel_rate (did you mean 'fuel_rate_gps'?); "
+                       "valid symbols: P_acc_W, P_brake_W, P_bus_W, P_gen_W, P_internal_W, P_loss_W, P_mech_W, P_pto_W, "
+                       "P_req_W, P_ress_W, accel_mps2, current_A, energy_J, eps, fuel_rate_gps, speed_mps, t_s, voc_V, zeta"),
+    "None": (lambda s: None, hevoc.CustomCostError, "custom cost 'c': running(s) returned None (a missing return?)"),
+    "float": (lambda s: 1.5, hevoc.CustomCostError,
+              "custom cost 'c': running(s) returned the constant 1.5 (float), which reads none of the symbols"),
+    "string": (lambda s: "fuel", hevoc.CustomCostError, "custom cost 'c': running(s) returned 'fuel' (str)"),
+    "vector": (lambda s: ca.vertcat(s.fuel_rate_gps, s.current_A), hevoc.CustomCostError,
+               "custom cost 'c': running(s) returned an expression of shape (2, 1)"),
+    "numpy array": (lambda s: np.array([s.fuel_rate_gps, s.zeta]), hevoc.CustomCostError,
+                    "custom cost 'c': running(s) returned a numpy array of shape (2,)"),
+    "own symbol": (lambda s: s.fuel_rate_gps + X, hevoc.CustomCostError,
+                   "custom cost 'c': running(s) returned an expression of symbol(s) x that it was not given"),
+    "MX": (lambda s: ca.MX.sym("m"), hevoc.CustomCostError, "custom cost 'c': running(s) returned a CasADi MX expression"),
+    "raises": (lambda s: 1 / 0, hevoc.CustomCostError, "custom cost 'c': running(s) raised ZeroDivisionError: division by zero"),
+    "CasADi error": (lambda s: ca.mtimes(ca.SX.sym("a", 2, 3), ca.SX.sym("b", 2, 3)), hevoc.CustomCostError,
+                     "custom cost 'c': running(s) raised RuntimeError: Matrix product with incompatible dimensions. "
+                     "Lhs is 2x3 and rhs is 2x3."),
+}
+
+
+@pytest.mark.parametrize("case", list(MISTAKES))
+def test_custom_cost_mistakes_are_one_line_errors(case):
+    running, error, message = MISTAKES[case]
+    p = hevoc.load_problem("ecocar_phev", cycle=hevoc.cycles.load("udds").head(30), mode="cs",
+                           formulation=hevoc.CustomCost(running, final_soe="fixed", name="c"))
+    with pytest.raises(error) as info:
+        hevoc.solve(p, method="ecms")
+    text = str(info.value)
+    assert text.startswith(message) and "\n" not in text
+    assert isinstance(info.value, hevoc.ParameterError)
+    if case == "unknown symbol":
+        assert isinstance(info.value, AttributeError) and isinstance(info.value, KeyError)
+
+
+def test_terminal_cost_mistakes_and_a_constant_terminal_cost():
+    cyc = hevoc.cycles.load("udds").head(30)
+    bad = hevoc.CustomCost(lambda s: s.fuel_rate_gps, terminal=lambda zf, p: p.zeta_maximum - zf, name="t")
+    with pytest.raises(hevoc.CustomCostError, match=r"^custom cost 't': terminal\(zeta_final, problem\) raised "
+                                                    r"AttributeError: 'Problem' object has no attribute 'zeta_maximum'"):
+        hevoc.solve(hevoc.load_problem("ecocar_phev", cycle=cyc, mode="cs", formulation=bad), method="ecms")
+    const = hevoc.CustomCost(lambda s: s.fuel_rate_gps, terminal=lambda zf, p: 0.0)  # no terminal cost: fine
+    sol = hevoc.solve(hevoc.load_problem("ecocar_phev", cycle=cyc, mode="cs", formulation=const), method="ecms")
+    assert sol.success and sol.cost_g == pytest.approx(sol.fuel_g, rel=1e-12)
+
+
+def test_the_same_checks_on_the_model_with_a_pack_temperature():
+    cost = hevoc.CustomCost(lambda s: s.fuel_rate_gps + 1e-3 * s.T, final_soe="fixed", name="hot")
+    with pytest.raises(hevoc.UnknownSymbolError, match=r"unknown symbol s\.T \(did you mean 'T_K'\?\)"):
+        hevoc.load_problem("ecocar_thermal", cycle=hevoc.cycles.load("us06").head(30), mode="cs", formulation=cost)
+
+
+def test_a_cost_nan_for_every_control_is_an_error_naming_the_step_for_every_method():
+    """sqrt(P - 1 GW) is NaN at every admissible power: every method refuses it before running (DP
+    ended in numpy's "zero-size array to reduction operation minimum which has no identity")."""
+    cost = hevoc.CustomCost(lambda s: s.fuel_rate_gps + ca.sqrt(s.P_ress_W - 1e9), final_soe="fixed", name="nan")
+    p = hevoc.load_problem("ecocar_phev", cycle=hevoc.cycles.load("udds").head(30), mode="cs", formulation=cost)
+    for method in ("dp", "collocation", "pmp", "ecms", "iecms", "aecms"):
+        with pytest.raises(hevoc.CustomCostError) as info:
+            hevoc.solve(p, method=method)
+        text = str(info.value)
+        assert text.startswith("ecocar_phev:udds[:30]:cs: the running cost (or the SOE rate) is not finite at 30 "
+                               "step(s), first at step 0 (t = 0 s), for every storage power in"), method
+        assert "cost nan" in text and "\n" not in text
+
+
+def test_a_cost_nan_on_part_of_the_controls_leaves_them_out():
+    """log(P) is NaN below P = 0 (no charging at all): DP finds no charge-sustaining trajectory and
+    says so; ECMS never picks a control of NaN cost."""
+    cost = hevoc.CustomCost(lambda s: s.fuel_rate_gps + ca.log(s.P_ress_W + 1e5), final_soe="fixed", name="log")
+    p = hevoc.load_problem("ecocar_phev", cycle=hevoc.cycles.load("udds").head(120), mode="cs", formulation=cost)
+    sol = hevoc.solve(p, method="ecms")
+    assert sol.success and np.isfinite(sol.cost_g)
+    assert np.all(sol.table["P_ress_W"].to_numpy()[:-1] > -1e5)
