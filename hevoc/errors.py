@@ -14,6 +14,7 @@ __all__ = [
     "UnknownKeyError",
     "CustomCostError",
     "UnknownSymbolError",
+    "InsufficientMemoryError",
     "CycleError",
     "InfeasibleProblemError",
     "SolverError",
@@ -50,6 +51,11 @@ class UnknownSymbolError(CustomCostError, UnknownKeyError, AttributeError):
     """A cost read a symbol that does not exist (``s.fuel_rate`` for ``s.fuel_rate_gps``); the
     message names it, the nearest valid symbol and every valid one. Also an ``AttributeError``, as
     for any attribute that is not there."""
+
+
+class InsufficientMemoryError(ParameterError, MemoryError):
+    """A method's tables or mesh would need more memory than the machine has available (estimated
+    before allocating); the message says how much and what to reduce."""
 
 
 class CycleError(HevocError, ValueError):

@@ -51,6 +51,10 @@ class Settings:
         The one-state DP's state-dependent path compiles the model into its numba loop above this
         many arc evaluations (grid x candidates x steps; measured: UDDS with a V_oc table at
         601 x 201, 1.7e8 arcs, 46 s in numpy, 28 s compiled; below ~2e7 compiling costs more).
+    memory_limit_MB : float or None
+        The memory a method's estimated tables or mesh may take (:mod:`hevoc._memory`: DP grids,
+        collocation meshes, checked before allocating); None: what the machine has available when
+        the method starts (MemAvailable, a cgroup limit, ``ulimit -v``).
     """
 
     nlp_kernels: bool = True
@@ -58,6 +62,7 @@ class Settings:
     compile_kernels: bool | None = None
     cache_dir: str | None = None
     dp_compile_above: float = 2e7
+    memory_limit_MB: float | None = None
 
     @property
     def compiling(self) -> bool:

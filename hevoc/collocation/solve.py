@@ -18,7 +18,32 @@ from .ipopt import IPOPT_DEFAULTS, ipopt_settings
 from .start import check_warm_start, starting_point
 from .transcriptions import make_transcription
 
-__all__ = ["solve_collocation"]
+__all__ = ["solve_collocation", "check_memory", "BYTES_PER_NLP_ENTRY"]
+
+#: memory per NLP variable or constraint row (CasADi's expressions and derivatives, Ipopt, MUMPS's
+#: factor), measured on UDDS (peak RSS above the loaded problem, divided by variables + rows):
+#: trapezoidal 32 intervals per step 1.6 kB, Radau degree 3 with 8 intervals 1.7 kB, Radau on the
+#: steps 2.6 kB; the estimate takes the lowest, so that it refuses only meshes that cannot fit
+BYTES_PER_NLP_ENTRY = 1500.0
+
+
+def check_memory(problem, transcription: str, degree: int, intervals_per_step: int, steps_per_interval: int) -> None:
+    """Refuse, before building anything, a mesh whose NLP does not fit in memory
+    (:func:`hevoc._memory.check_fits`): ``BYTES_PER_NLP_ENTRY`` per variable and constraint row, the
+    rows and variables counted from the mesh (intervals x collocation points, per cycle step a control
+    and, with SOE-dependent storage limits, two path rows per interval)."""
+    from .._memory import check_fits
+
+    N = problem.n_steps
+    S = N * int(intervals_per_step) if int(steps_per_interval) <= 1 else -(-N // int(steps_per_interval))
+    points = int(degree) if transcription == "radau" else 1
+    states = S * points + 1
+    rows = S * points + problem.brake_steps.size + (2 * S if problem.soe_dependent_bounds else 0)
+    variables = states + N + problem.brake_steps.size
+    parts = {"NLP": BYTES_PER_NLP_ENTRY * (variables + rows), "mesh arrays": 8.0 * 8 * S}
+    check_fits(sum(parts.values()), f"collocation on {problem.name} ({S} mesh intervals: {N} steps x "
+               f"intervals_per_step={intervals_per_step}, about {variables + rows:,} NLP variables and rows)",
+               "intervals_per_step (or the Radau degree, or the cycle's length)", parts)
 
 
 @takes(CollocationOptions)
@@ -89,6 +114,7 @@ def solve_collocation(
     """
     t0 = time.perf_counter()
     # the options are validated by CollocationOptions (hevoc.options)
+    check_memory(problem, transcription, degree, intervals_per_step, steps_per_interval)
     tr = make_transcription(problem, transcription, degree, intervals_per_step, steps_per_interval)
     guess = constant_power_guess(problem)
     check_warm_start(problem, warm_start)

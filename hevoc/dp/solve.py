@@ -54,6 +54,7 @@ def solve_dp(problem, *, grid_soe: int = 601, grid_control: int = 201, quiet: bo
     """
     t0 = time.perf_counter()
     M, N = int(grid_control), problem.n_steps  # validated by DPOptions
+    check_memory(problem, int(grid_soe), M)
     K.warm_up()
     grid = Grid(problem.zeta_min, problem.zeta_max, grid_soe)
     arcs = arc_evaluator(problem, grid, M)
@@ -92,6 +93,28 @@ def solve_dp(problem, *, grid_soe: int = 601, grid_control: int = 201, quiet: bo
     return build_solution(problem, "dp", zeta, P, lam * grams, P_brake_W=problem.brake_W(P), lambda_resolved=resolved,
                           status="optimal_on_grid", success=True, iterations=0, transcription_s=0.0,
                           solve_s=t_fwd - t0, extra=extra)
+
+
+def check_memory(problem, nz: int, M: int) -> None:
+    """Refuse, before allocating, a grid whose arrays do not fit in memory
+    (:func:`hevoc._memory.check_fits`): the cost-to-go and its penalty mask ((N + 1) x grid_soe),
+    a chunk of candidate controls and their arcs (CHUNK_STEPS x candidates), the (grid_soe x
+    candidates) arcs of a state-dependent step and the increment table of the tabulated path."""
+    from .._memory import check_fits
+    from .arcs import TABLE_POWER_POINTS
+
+    N, C = problem.n_steps, M + BRAKE_POINTS - 1
+    chunk = min(CHUNK_STEPS, N) * C
+    parts = {"cost-to-go": 8.0 * (N + 1) * nz, "its penalty mask": 1.0 * (N + 1) * nz,
+             "candidate controls and arcs": 3 * 8.0 * chunk}
+    structure = problem.structure
+    if not (structure.arcs_separable and not problem.soe_dependent_bounds):
+        parts["arcs of a step from every grid state"] = 4 * 8.0 * nz * C
+        if structure.arcs_tabulable:
+            parts["increment table"] = 8.0 * nz * TABLE_POWER_POINTS
+    check_fits(sum(parts.values()), f"dynamic programming on {problem.name} ({N} steps, grid_soe={nz}, "
+               f"grid_control={M})", "grid_soe (the SOE grid), grid_control (the candidates per step) or the "
+               "cycle's length", parts)
 
 
 def _diagnostics(arcs, grid, M, k_end, V, soft, cost_to_go_g, times) -> dict:

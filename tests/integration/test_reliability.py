@@ -1,7 +1,9 @@
 """Issue 13, the rest: --cap-power in every method and in compare, results that are right or
-flagged (exit 3), strict JSON, the lambda0 the causal strategies use."""
+flagged (exit 3), strict JSON, the lambda0 the causal strategies use, memory estimated before
+allocating."""
 
 import json
+import math
 import pathlib
 import re
 
@@ -152,3 +154,36 @@ def test_compare_json_is_strict_with_reasons(capsys):
     tf = next(c for c in data["costate_checks"] if c["check"].startswith("lambda(tf) = dphi/dzeta"))
     assert tf["applicable"] is False and tf["error"] is None
     assert tf["null_reasons"] == {"error": "NaN (not a number)"}
+
+
+def test_memory_is_estimated_before_allocating(capsys):
+    p = hevoc.load_problem("ecocar_phev", cycle="udds", mode="cs")
+    with hevoc.settings.override(memory_limit_MB=50.0):
+        # 1370 x 10001 cost-to-go (8 bytes each, 104.5 MiB) and its mask (1 byte each, 13.1 MiB), and the
+        # candidates of a chunk of 1369 steps with their arcs (3 x 1369 x 206 x 8 bytes, 6.45 MiB)
+        with pytest.raises(hevoc.InsufficientMemoryError) as info:
+            hevoc.solve(p, method="dp", grid_soe=10001)
+        msg = str(info.value)
+        assert ("needs about 124 MiB (cost-to-go 105 MiB, its penalty mask 13.1 MiB, candidate controls and arcs "
+                "6.45 MiB), more than the 50 MiB allowed (hevoc.settings.memory_limit_MB); reduce grid_soe") in msg
+        with pytest.raises(hevoc.InsufficientMemoryError, match=r"collocation on .* \(136900 mesh intervals: "
+                                                                 r"1369 steps x intervals_per_step=100.*reduce intervals_per_step"):
+            hevoc.solve(p, intervals_per_step=100)
+        assert isinstance(info.value, MemoryError) and isinstance(info.value, hevoc.ParameterError)
+    # without a setting: what the machine has (no machine has a terabyte for one DP)
+    rc = main(["solve", "problems/ecocar_phev.toml", "--cycle", "udds", "--mode", "cs", "--method", "dp",
+               "--grid-soe", "100000000"])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and len(err.splitlines()) == 1
+    assert "needs about 1.12 TiB" in err and "reduce grid_soe" in err
+    rc = main(["solve", "problems/ecocar_thermal.toml", "--cycle", "us06", "--mode", "cs", "--method", "dp",
+               "--grid", "zeta=100000", "--grid", "T_K=100000"])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and "needs about 54.7 TiB" in err and "reduce the grid points of the states" in err
+
+
+def test_check_fits_without_a_known_limit(monkeypatch):
+    from hevoc import _memory
+
+    monkeypatch.setattr(_memory, "available_bytes", lambda: (None, "unknown"))
+    _memory.check_fits(math.inf, "anything", "nothing")  # nothing can be told: nothing is refused
