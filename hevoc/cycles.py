@@ -259,8 +259,23 @@ def from_csv(path: str | pathlib.Path, name: str | None = None) -> Cycle:
         raise CycleError(f"cycle file '{path}' does not exist")
     try:
         df = pd.read_csv(path)
+    except UnicodeDecodeError as exc:
+        where = f"{exc.reason}"
+        try:  # pandas decodes in chunks: the offset in the file is found again on the bytes
+            data = path.read_bytes()
+            data.decode("utf-8")
+        except UnicodeDecodeError as full:
+            line = data.count(b"\n", 0, full.start) + 1
+            where = f"byte {full.start}, line {line}: {full.reason}"
+        except OSError:
+            pass
+        raise CycleError(f"cycle file '{path}' is not UTF-8 text ({where}); save it as UTF-8 CSV with columns "
+                         "time_s,speed_mps") from None
     except Exception as exc:  # pandas raises several types for unreadable files
-        raise CycleError(f"cycle file '{path}' is not a readable CSV: {exc}") from None
+        reason = " ".join(str(exc).split()) or type(exc).__name__
+        raise CycleError(f"cycle file '{path}' is not a readable CSV: {reason}; expected a header line "
+                         "time_s,speed_mps[,grade_rad,P_pto_W,P_acc_W,mass_kg] and one number per column on "
+                         "every row") from None
     df.columns = [str(c).strip() for c in df.columns]
     required = ["time_s", "speed_mps"]
     allowed = required + ["grade_rad", *_OPTIONAL]
