@@ -119,7 +119,8 @@ class Comparison:
         unmet = float(self.table["unmet_energy_J"].max()) if "unmet_energy_J" in self.table else 0.0
         if unmet > 0:
             sol = next(iter(self.solutions.values()))
-            lines.append(f"UNMET request: {unmet / 3.6e6:.4f} kWh at {sol.scalars.get('capped_steps', 0)} capped step(s) "
+            steps = sol.scalars.get("capped_steps", 0)
+            lines.append(f"UNMET request: {unmet / 3.6e6:.4f} kWh at {steps} capped step(s) "
                          "(cap_power: every method serves the same capped request; P_unmet_W in the tables).")
         if len(invalid) or unmet > 0:
             lines.append("")

@@ -418,8 +418,9 @@ class ProblemFunctions:
             z, cost, fdot = cost_at
             j = int(np.argmin(np.abs(U[k])))
             raise error(
-                f"{problem.name}: the running cost (or the SOE rate) is not finite at {bad.size} step(s), first at step "
-                f"{k} (t = {problem.t_s[k]:g} s), for every storage power in [{U[k, 0] / 1e3:.3g}, {U[k, -1] / 1e3:.3g}] kW "
+                f"{problem.name}: the running cost (or the SOE rate) is not finite at {bad.size} step(s), first at "
+                f"step {k} (t = {problem.t_s[k]:g} s), for every storage power in "
+                f"[{U[k, 0] / 1e3:.3g}, {U[k, -1] / 1e3:.3g}] kW "
                 f"at SOE {', '.join(f'{v:g}' for v in zs)} (e.g. P_ress_W = {U[k, j]:.4g} W at zeta = {z:g}: cost "
                 f"{float(cost[k, j]):g}, SOE rate {float(fdot[k, j]):g}); {hint}")
         if not np.isfinite(term).any():

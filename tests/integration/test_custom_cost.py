@@ -72,8 +72,9 @@ X = ca.SX.sym("x")
 MISTAKES = {
     "unknown symbol": (lambda s: s.fuel_rate + 0, hevoc.UnknownSymbolError,
                        "custom cost 'c': running(s): unknown symbol s.fuel_rate (did you mean 'fuel_rate_gps'?); "
-                       "valid symbols: P_acc_W, P_brake_W, P_bus_W, P_gen_W, P_internal_W, P_loss_W, P_mech_W, P_pto_W, "
-                       "P_req_W, P_ress_W, accel_mps2, current_A, energy_J, eps, fuel_rate_gps, speed_mps, t_s, voc_V, zeta"),
+                       "valid symbols: P_acc_W, P_brake_W, P_bus_W, P_gen_W, P_internal_W, P_loss_W, P_mech_W, "
+                       "P_pto_W, P_req_W, P_ress_W, accel_mps2, current_A, energy_J, eps, fuel_rate_gps, speed_mps, "
+                       "t_s, voc_V, zeta"),
     "None": (lambda s: None, hevoc.CustomCostError, "custom cost 'c': running(s) returned None (a missing return?)"),
     "float": (lambda s: 1.5, hevoc.CustomCostError,
               "custom cost 'c': running(s) returned the constant 1.5 (float), which reads none of the symbols"),
@@ -84,8 +85,10 @@ MISTAKES = {
                     "custom cost 'c': running(s) returned a numpy array of shape (2,)"),
     "own symbol": (lambda s: s.fuel_rate_gps + X, hevoc.CustomCostError,
                    "custom cost 'c': running(s) returned an expression of symbol(s) x that it was not given"),
-    "MX": (lambda s: ca.MX.sym("m"), hevoc.CustomCostError, "custom cost 'c': running(s) returned a CasADi MX expression"),
-    "raises": (lambda s: 1 / 0, hevoc.CustomCostError, "custom cost 'c': running(s) raised ZeroDivisionError: division by zero"),
+    "MX": (lambda s: ca.MX.sym("m"), hevoc.CustomCostError,
+           "custom cost 'c': running(s) returned a CasADi MX expression"),
+    "raises": (lambda s: 1 / 0, hevoc.CustomCostError,
+               "custom cost 'c': running(s) raised ZeroDivisionError: division by zero"),
     "CasADi error": (lambda s: ca.mtimes(ca.SX.sym("a", 2, 3), ca.SX.sym("b", 2, 3)), hevoc.CustomCostError,
                      "custom cost 'c': running(s) raised RuntimeError: Matrix product with incompatible dimensions. "
                      "Lhs is 2x3 and rhs is 2x3."),
@@ -109,8 +112,9 @@ def test_custom_cost_mistakes_are_one_line_errors(case):
 def test_terminal_cost_mistakes_and_a_constant_terminal_cost():
     cyc = hevoc.cycles.load("udds").head(30)
     bad = hevoc.CustomCost(lambda s: s.fuel_rate_gps, terminal=lambda zf, p: p.zeta_maximum - zf, name="t")
-    with pytest.raises(hevoc.CustomCostError, match=r"^custom cost 't': terminal\(zeta_final, problem\) raised "
-                                                    r"AttributeError: 'Problem' object has no attribute 'zeta_maximum'"):
+    with pytest.raises(hevoc.CustomCostError,
+                       match=r"^custom cost 't': terminal\(zeta_final, problem\) raised AttributeError: 'Problem' object "
+                             r"has no attribute 'zeta_maximum'"):
         hevoc.solve(hevoc.load_problem("ecocar_phev", cycle=cyc, mode="cs", formulation=bad), method="ecms")
     const = hevoc.CustomCost(lambda s: s.fuel_rate_gps, terminal=lambda zf, p: 0.0)  # no terminal cost: fine
     sol = hevoc.solve(hevoc.load_problem("ecocar_phev", cycle=cyc, mode="cs", formulation=const), method="ecms")

@@ -166,8 +166,9 @@ def test_memory_is_estimated_before_allocating(capsys):
         msg = str(info.value)
         assert ("needs about 124 MiB (cost-to-go 105 MiB, its penalty mask 13.1 MiB, candidate controls and arcs "
                 "6.45 MiB), more than the 50 MiB allowed (hevoc.settings.memory_limit_MB); reduce grid_soe") in msg
-        with pytest.raises(hevoc.InsufficientMemoryError, match=r"collocation on .* \(136900 mesh intervals: "
-                                                                 r"1369 steps x intervals_per_step=100.*reduce intervals_per_step"):
+        with pytest.raises(hevoc.InsufficientMemoryError,
+                           match=r"collocation on .* \(136900 mesh intervals: 1369 steps x intervals_per_step=100.*"
+                                 r"reduce intervals_per_step"):
             hevoc.solve(p, intervals_per_step=100)
         assert isinstance(info.value, MemoryError) and isinstance(info.value, hevoc.ParameterError)
     # without a setting: what the machine has (no machine has a terabyte for one DP)
