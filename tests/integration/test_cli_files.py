@@ -103,7 +103,7 @@ def test_ctrl_c_from_outside_is_one_line_and_exit_130():
     ``hevoc.__main__`` runs, is the known gap of the README), retried later on a slow machine."""
     env = dict(os.environ, PYTHONPATH=os.pathsep.join(sys.path), MPLBACKEND="Agg")
     cycles = ["udds", "hwfet", "us06", "udds"] * 2
-    for delay in (2.5, 6.0, 12.0):
+    for delay in (2.5, 6.0, 12.0, 25.0):
         proc = subprocess.Popen([sys.executable, "-m", "hevoc", "solve", PROBLEM, *sum((["--cycle", c] for c in cycles), []),
                                  "--mode", "cd", "--transcription", "radau", "--quiet"],
                                 env=env, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
@@ -111,7 +111,9 @@ def test_ctrl_c_from_outside_is_one_line_and_exit_130():
         time.sleep(delay)
         proc.send_signal(signal.SIGINT)
         out, err = proc.communicate(timeout=120)
-        if "importlib._bootstrap" not in err:  # the modules had loaded
+        # the modules had loaded: no traceback of the package's own import (runpy importing hevoc before
+        # hevoc.__main__ runs; on a loaded machine that takes more than twelve seconds)
+        if "importlib._bootstrap" not in err and "<frozen runpy>" not in err:
             break
     assert proc.returncode == 130, err
     assert err == "hevoc: interrupted\n" and out == ""
