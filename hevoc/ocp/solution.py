@@ -31,7 +31,8 @@ BOUND_TOLERANCE = 1e-5
 #: the returned controls (Ipopt's bound relaxation is 1e-8 of a bound)
 CONTROL_TOLERANCE = 1e-6
 #: methods that impose the final conditions (a miss makes their Solution unsuccessful; a causal
-#: strategy cannot impose them, and its status only says so)
+#: strategy cannot impose a fixed final value, and its status only says so, but a final window is a
+#: bound it must keep)
 IMPOSES_FINAL_CONDITIONS = ("collocation", "dp", "pmp")
 
 
@@ -147,10 +148,17 @@ def build_ocp_solution(problem, method: str, X, U, D, Lam, *, status: str, succe
     if ok and control_violations:
         ok = False
         status = f"{status}; violates {', '.join(f'{k} at {v} step(s)' for k, v in control_violations.items())}"
-    if miss and method in IMPOSES_FINAL_CONDITIONS:
+    # a final window is a bound at tf, which a causal strategy must keep too (a fixed final value it
+    # cannot impose: its status only says so)
+    windows = [k for k in miss if problem.final_kind.get(k) == "window"]
+    if miss and (method in IMPOSES_FINAL_CONDITIONS or windows):
         ok = False
     if miss:
         status = f"{status}; final condition of {', '.join(miss)} not met"
+    for k in windows:
+        i = names.index(k)
+        status = (f"{status} (final window of {k} [{problem.x_final_lo[i]:g}, {problem.x_final_hi[i]:g}], "
+                  f"reached {xf[i]:.6g})")
     if ok and (not np.isfinite(cost)):
         ok = False
         status = f"{status}; cost not finite"

@@ -262,3 +262,12 @@ def test_a_solution_that_breaks_a_control_bound_or_its_final_condition_is_flagge
     bad = build_ocp_solution(ocp, "ecms", 0.5 + np.r_[0, np.cumsum(U[0]) / 10][None], U, None, np.zeros((1, 11)),
                              status="s", success=True, iterations=0, solve_s=0.0)
     assert not bad.success and bad.control_violations == {"u": 10}
+    # a causal strategy that ends outside a final window: invalid too (a bound at tf), and says where it ended
+    low = build_ocp_solution(ocp, "ecms", X, np.zeros((1, 10)), None, np.zeros((1, 11)), status="causal rollout",
+                             success=True, iterations=0, solve_s=0.0)
+    assert not low.success
+    assert low.status == "causal rollout; final condition of zeta not met (final window of zeta [0.55, 0.6], reached 0.5)"
+    fixed = OCP(m, time_s=np.arange(11.0), initial={"zeta": 0.5}, final={"zeta": "fixed"})
+    miss = build_ocp_solution(fixed, "ecms", 0.5 + np.r_[0, np.full(10, 0.01).cumsum()][None], np.full((1, 10), 0.1),
+                              None, np.zeros((1, 11)), status="causal rollout", success=True, iterations=0, solve_s=0.0)
+    assert miss.success and miss.status == "causal rollout; final condition of zeta not met"  # cannot impose it
