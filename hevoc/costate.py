@@ -280,7 +280,7 @@ def costate_report(problem, collocation=None, pmp=None, dp=None) -> CostateRepor
     checks.append(_check("PMP co-state within 2 % of collocation (no bound active)", m_pmp.any(), e_pmp, 0.02,
                          f"{int(m_pmp.sum())} nodes compared"))
     checks.append(_check("DP co-state within 2 % of collocation (no bound active)", m_dp.any(), e_dp, 0.02,
-                         f"{int(m_dp.sum())} nodes compared (DP grid {dpp.scalars.get('grid_soe')})"))
+                         f"{int(m_dp.sum())} nodes compared (DP grid {dpp.diagnostics.get('grid_soe')})"))
 
     table = pd.DataFrame({
         "t_s": t, "zeta": z, "lambda_collocation_g": lam, "lambda_pmp_g": lp, "lambda_dp_g": ld,
