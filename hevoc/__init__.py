@@ -20,13 +20,16 @@ from .components import AffineGenset, Battery, Traction, Vehicle
 from .config import load_problem
 from .params import parameters
 from .errors import (
+    CustomCostError,
     CycleError,
     HevocError,
     InfeasibleProblemError,
+    InsufficientMemoryError,
     OutputError,
     ParameterError,
     SolverError,
     UnknownKeyError,
+    UnknownSymbolError,
 )
 from .formulations import ChargeSustaining, CustomCost, PlugIn, PlugInDollars, Prices, SoeCorrected
 from .powertrain import SeriesHybrid
@@ -68,6 +71,9 @@ __all__ = [
     "HevocError",
     "ParameterError",
     "UnknownKeyError",
+    "CustomCostError",
+    "UnknownSymbolError",
+    "InsufficientMemoryError",
     "CycleError",
     "InfeasibleProblemError",
     "SolverError",

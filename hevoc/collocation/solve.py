@@ -18,7 +18,32 @@ from .ipopt import IPOPT_DEFAULTS, ipopt_settings
 from .start import check_warm_start, starting_point
 from .transcriptions import make_transcription
 
-__all__ = ["solve_collocation"]
+__all__ = ["solve_collocation", "check_memory", "BYTES_PER_NLP_ENTRY"]
+
+#: memory per NLP variable or constraint row (CasADi's expressions and derivatives, Ipopt, MUMPS's
+#: factor), measured on UDDS (peak RSS above the loaded problem, divided by variables + rows):
+#: trapezoidal 32 intervals per step 1.6 kB, Radau degree 3 with 8 intervals 1.7 kB, Radau on the
+#: steps 2.6 kB; the estimate takes the lowest, so that it refuses only meshes that cannot fit
+BYTES_PER_NLP_ENTRY = 1500.0
+
+
+def check_memory(problem, transcription: str, degree: int, intervals_per_step: int, steps_per_interval: int) -> None:
+    """Refuse, before building anything, a mesh whose NLP does not fit in memory
+    (:func:`hevoc._memory.check_fits`): ``BYTES_PER_NLP_ENTRY`` per variable and constraint row, the
+    rows and variables counted from the mesh (intervals x collocation points, per cycle step a control
+    and, with SOE-dependent storage limits, two path rows per interval)."""
+    from .._memory import check_fits
+
+    N = problem.n_steps
+    S = N * int(intervals_per_step) if int(steps_per_interval) <= 1 else -(-N // int(steps_per_interval))
+    points = int(degree) if transcription == "radau" else 1
+    states = S * points + 1
+    rows = S * points + problem.brake_steps.size + (2 * S if problem.soe_dependent_bounds else 0)
+    variables = states + N + problem.brake_steps.size
+    parts = {"NLP": BYTES_PER_NLP_ENTRY * (variables + rows), "mesh arrays": 8.0 * 8 * S}
+    check_fits(sum(parts.values()), f"collocation on {problem.name} ({S} mesh intervals: {N} steps x "
+               f"intervals_per_step={intervals_per_step}, about {variables + rows:,} NLP variables and rows)",
+               "intervals_per_step (or the Radau degree, or the cycle's length)", parts)
 
 
 @takes(CollocationOptions)
@@ -89,6 +114,7 @@ def solve_collocation(
     """
     t0 = time.perf_counter()
     # the options are validated by CollocationOptions (hevoc.options)
+    check_memory(problem, transcription, degree, intervals_per_step, steps_per_interval)
     tr = make_transcription(problem, transcription, degree, intervals_per_step, steps_per_interval)
     guess = constant_power_guess(problem)
     check_warm_start(problem, warm_start)
@@ -122,9 +148,19 @@ def solve_collocation(
     sol = build_solution(problem, "collocation", zeta_rows, u, lambda_g, P_brake_W=brake, status=status,
                          success=success, iterations=iterations, transcription_s=t1 - t0, solve_s=t2 - t1,
                          extra=extra)
+    if success and not sol.success:  # Ipopt converged, but the re-evaluated trajectory is invalid
+        raise SolverError(
+            f"collocation on {problem.name} ({tr.name}): {sol.status}; the last iterate is in .last_iterate",
+            status=sol.status, iterations=iterations, last_iterate=sol)
     if not success:
+        if status == "Invalid_Number_Detected":
+            status_hint = ("; the cost or the model is not finite (NaN or inf) at the starting point or "
+                           "an iterate: check a custom cost's domain (sqrt or log of a negative value, a division by "
+                           "zero)")
+        else:
+            status_hint = ""
         raise SolverError(
             f"Ipopt did not converge on {problem.name} ({tr.name}): status {status} after "
-            f"{iterations} iterations; the last iterate is in .last_iterate",
+            f"{iterations} iterations{status_hint}; the last iterate is in .last_iterate",
             status=status, iterations=iterations, last_iterate=sol)
     return sol
