@@ -38,7 +38,7 @@ from ._checks import reject_unknown
 from .errors import ParameterError
 
 __all__ = ["Options", "CollocationOptions", "DPOptions", "PMPOptions", "ECMSOptions", "IECMSOptions",
-           "AECMSOptions", "OcpCollocationOptions", "OcpDPOptions", "OcpPMPOptions", "OcpECMSOptions", "OcpIECMSOptions",
+           "AECMSOptions", "RuleOptions", "OcpCollocationOptions", "OcpDPOptions", "OcpPMPOptions", "OcpECMSOptions", "OcpIECMSOptions",
            "options_for", "cli_fields", "takes", "OPTIONS"]
 
 
@@ -233,6 +233,43 @@ class AECMSOptions(Options):
     grid_control: int = _field(201, _int_at_least(2), "candidate controls per step (DP, PMP, ECMS family)")
 
 
+@dataclasses.dataclass(frozen=True)
+class RuleOptions(Options):
+    """Options of :func:`hevoc.rules.solve_rule` (the defaults that depend on the problem, the
+    thresholds and the genset's power, are derived by the method)."""
+
+    method: ClassVar[str] = "rule"
+    rule: str = _field("thermostat", _choice("thermostat", "follower"), "rule-based: thermostat or follower")
+    zeta_on: float | None = _field(None, _number(optional=True),
+                                   "thermostat: SOE at which the genset switches on (default: a quarter of the "
+                                   "window above zeta_min)")
+    zeta_off: float | None = _field(None, _number(optional=True),
+                                    "thermostat: SOE at which it switches off (default: a quarter of the window "
+                                    "below zeta_max)")
+    genset_on_W: float | None = _field(None, _number(0.0, strict=True, optional=True),
+                                       "thermostat: genset electric power while on, W (default: a quarter of its "
+                                       "range)")
+    zeta_ref: float | None = _field(None, _number(optional=True), "follower / MPC: the SOE it steers to "
+                                    "(default: the initial SOE)")
+    recharge_s: float | None = _field(None, _number(0.0, strict=True, optional=True),
+                                      "follower: time constant of the SOE correction, s (default: from the SOE "
+                                      "window and the genset's range)")
+
+    #: the options each rule uses (beside ``rule``)
+    USES: ClassVar[dict] = {"thermostat": ("zeta_on", "zeta_off", "genset_on_W"), "follower": ("zeta_ref", "recharge_s")}
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        other = "follower" if self.rule == "thermostat" else "thermostat"
+        given = [k for k in self.USES[other] if getattr(self, k) is not None]
+        if given:
+            raise ParameterError(f"{', '.join(f'{k}={getattr(self, k)!r}' for k in given)}: an option of rule "
+                                 f"'{other}', not of rule={self.rule!r}")
+        if self.zeta_on is not None and self.zeta_off is not None and not self.zeta_on < self.zeta_off:
+            raise ParameterError(f"zeta_on={self.zeta_on!r} must be below zeta_off={self.zeta_off!r} (the "
+                                 "thermostat's hysteresis band)")
+
+
 # -- the general model ---------------------------------------------------------------------------
 def _state_map(kind):
     def check(v, name):
@@ -325,6 +362,7 @@ OPTIONS: dict = {
     ("series", "ecms"): ECMSOptions,
     ("series", "iecms"): IECMSOptions,
     ("series", "aecms"): AECMSOptions,
+    ("series", "rule"): RuleOptions,
     ("ocp", "collocation"): OcpCollocationOptions,
     ("ocp", "dp"): OcpDPOptions,
     ("ocp", "pmp"): OcpPMPOptions,

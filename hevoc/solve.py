@@ -7,6 +7,7 @@ from .collocation import solve_collocation
 from .dp import solve_dp
 from .ecms import solve_aecms, solve_ecms, solve_iecms
 from .pmp import solve_pmp
+from .rules import solve_rule
 
 __all__ = ["solve", "METHODS", "OCP_METHODS", "ocp_methods"]
 
@@ -18,6 +19,7 @@ METHODS = {
     "ecms": solve_ecms,
     "iecms": solve_iecms,
     "aecms": solve_aecms,
+    "rule": solve_rule,
 }
 
 
