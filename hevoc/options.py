@@ -38,7 +38,7 @@ from ._checks import reject_unknown
 from .errors import ParameterError
 
 __all__ = ["Options", "CollocationOptions", "DPOptions", "PMPOptions", "ECMSOptions", "IECMSOptions",
-           "AECMSOptions", "RuleOptions", "OcpCollocationOptions", "OcpDPOptions", "OcpPMPOptions", "OcpECMSOptions", "OcpIECMSOptions",
+           "AECMSOptions", "RuleOptions", "MPCOptions", "OcpCollocationOptions", "OcpDPOptions", "OcpPMPOptions", "OcpECMSOptions", "OcpIECMSOptions",
            "options_for", "cli_fields", "takes", "OPTIONS"]
 
 
@@ -270,6 +270,42 @@ class RuleOptions(Options):
                                  "thermostat's hysteresis band)")
 
 
+def _predictor(v, name):
+    if callable(v):
+        return
+    _choice("perfect", "constant", "decay")(v, name)
+
+
+@dataclasses.dataclass(frozen=True)
+class MPCOptions(Options):
+    """Options of :func:`hevoc.mpc.solve_mpc`."""
+
+    method: ClassVar[str] = "mpc"
+    horizon_s: float = _field(30.0, _number(0.0, strict=True), "MPC: length of each horizon, s")
+    every_s: float = _field(1.0, _number(0.0, strict=True), "MPC: re-solve every this many seconds")
+    predictor: object = _field("perfect", _predictor, "MPC: perfect, constant (speed) or decay (exponentially "
+                               "decaying speed); a callable from Python")
+    decay_s: float = _field(20.0, _number(0.0, strict=True), "MPC: time constant of the decay predictor, s")
+    costate_source: str = _field("cs", _choice("cs", "adaptive"), "MPC: terminal co-state from the "
+                                 "charge-sustaining optimum (cs) or adapted from the SOE (adaptive)")
+    lambda0_g: float | None = _field(None, _number(optional=True), "MPC: terminal co-state in g (overrides "
+                                     "costate_source)")
+    zeta_ref: float | None = _field(None, _number(optional=True), "follower / MPC: the SOE it steers to "
+                                    "(default: the initial SOE)")
+    soe_weight: float = _field(0.1, _number(0.0), "MPC: weight of the terminal steering to the SOE reference")
+    transcription: str = _field("auto", _choice("auto", "trapezoidal", "rk4"),
+                                "auto (trapezoidal, or rk4 when the rates depend on the SOE), trapezoidal, rk4 or radau")
+    tol: float = _field(1e-8, _number(0.0, strict=True), "MPC: Ipopt's tolerance per horizon")
+    max_iter: int = _field(200, _int_at_least(1), "Ipopt's iteration limit")
+    ipopt_options: dict | None = _field(None, _dict_or_none, "further Ipopt options", cli=False)
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.every_s > self.horizon_s:
+            raise ParameterError(f"every_s={self.every_s!r} exceeds horizon_s={self.horizon_s!r}: a plan would be "
+                                 "applied beyond its horizon")
+
+
 # -- the general model ---------------------------------------------------------------------------
 def _state_map(kind):
     def check(v, name):
@@ -363,6 +399,7 @@ OPTIONS: dict = {
     ("series", "iecms"): IECMSOptions,
     ("series", "aecms"): AECMSOptions,
     ("series", "rule"): RuleOptions,
+    ("series", "mpc"): MPCOptions,
     ("ocp", "collocation"): OcpCollocationOptions,
     ("ocp", "dp"): OcpDPOptions,
     ("ocp", "pmp"): OcpPMPOptions,

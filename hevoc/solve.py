@@ -7,6 +7,7 @@ from .collocation import solve_collocation
 from .dp import solve_dp
 from .ecms import solve_aecms, solve_ecms, solve_iecms
 from .pmp import solve_pmp
+from .mpc import solve_mpc
 from .rules import solve_rule
 
 __all__ = ["solve", "METHODS", "OCP_METHODS", "ocp_methods"]
@@ -20,6 +21,7 @@ METHODS = {
     "iecms": solve_iecms,
     "aecms": solve_aecms,
     "rule": solve_rule,
+    "mpc": solve_mpc,
 }
 
 
