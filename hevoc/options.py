@@ -38,7 +38,7 @@ from ._checks import reject_unknown
 from .errors import ParameterError
 
 __all__ = ["Options", "CollocationOptions", "DPOptions", "PMPOptions", "ECMSOptions", "IECMSOptions",
-           "AECMSOptions", "RuleOptions", "MPCOptions", "OcpCollocationOptions", "OcpDPOptions", "OcpPMPOptions", "OcpECMSOptions", "OcpIECMSOptions",
+           "AECMSOptions", "RuleOptions", "MPCOptions", "SDPOptions", "OcpCollocationOptions", "OcpDPOptions", "OcpPMPOptions", "OcpECMSOptions", "OcpIECMSOptions",
            "options_for", "cli_fields", "takes", "OPTIONS"]
 
 
@@ -306,6 +306,49 @@ class MPCOptions(Options):
                                  "applied beyond its horizon")
 
 
+def _policy(v, name):
+    if v is None or isinstance(v, str) or type(v).__name__ in ("SDPPolicy", "PosixPath", "WindowsPath"):
+        return
+    raise ParameterError(f"{name} must be an SDPPolicy or the path of a saved one (.npz), got {v!r:.80}")
+
+
+def _cycles_or_none(v, name):
+    if v is None:
+        return
+    if isinstance(v, (str, bytes)) or not hasattr(v, "__iter__") or not len(v):
+        raise ParameterError(f"{name} must be a non-empty list of cycles (built-in names, CSV paths or Cycles), "
+                             f"got {v!r:.80}")
+
+
+@dataclasses.dataclass(frozen=True)
+class SDPOptions(Options):
+    """Options of :func:`hevoc.sdp.solve_sdp`."""
+
+    method: ClassVar[str] = "sdp"
+    train_cycles: tuple | None = _field(None, _cycles_or_none, "SDP: training cycles (default: the built-in ones "
+                                        "other than the problem's own)", cli=False)
+    policy: object = _field(None, _policy, "SDP: a trained policy (.npz) to run instead of training one",
+                            metavar="FILE.npz")
+    bins: int = _field(24, _int_at_least(1), "SDP: power-request bins of the Markov chain")
+    grid_soe: int = _field(121, _int_at_least(3), "DP: SOE grid points")
+    grid_control: int = _field(201, _int_at_least(2), "candidate controls per step (DP, PMP, ECMS family)")
+    terminal_costate_g: float | None = _field(None, _number(optional=True), "SDP: price of the SOE at the trip's "
+                                              "end, g per unit (default: from the training cycles)")
+    band: float | None = _field(None, _number(0.0, optional=True), "SDP: half-width of the charge-sustaining "
+                                "terminal set (default 0.01; none for a free final SOE)")
+    band_penalty: float | None = _field(None, _number(0.0, optional=True), "SDP: price of the SOE outside the "
+                                        "terminal set, in multiples of the terminal co-state (default 10)")
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.policy is not None:
+            given = [f.name for f in dataclasses.fields(self) if f.name not in ("policy",)
+                     and getattr(self, f.name) != f.default]
+            if given:
+                raise ParameterError(f"{', '.join(given)}: training options, but a trained policy is given "
+                                     f"(policy={self.policy!r:.60}); give one or the other")
+
+
 # -- the general model ---------------------------------------------------------------------------
 def _state_map(kind):
     def check(v, name):
@@ -400,6 +443,7 @@ OPTIONS: dict = {
     ("series", "aecms"): AECMSOptions,
     ("series", "rule"): RuleOptions,
     ("series", "mpc"): MPCOptions,
+    ("series", "sdp"): SDPOptions,
     ("ocp", "collocation"): OcpCollocationOptions,
     ("ocp", "dp"): OcpDPOptions,
     ("ocp", "pmp"): OcpPMPOptions,

@@ -9,6 +9,7 @@ from .ecms import solve_aecms, solve_ecms, solve_iecms
 from .pmp import solve_pmp
 from .mpc import solve_mpc
 from .rules import solve_rule
+from .sdp import solve_sdp
 
 __all__ = ["solve", "METHODS", "OCP_METHODS", "ocp_methods"]
 
@@ -22,6 +23,7 @@ METHODS = {
     "aecms": solve_aecms,
     "rule": solve_rule,
     "mpc": solve_mpc,
+    "sdp": solve_sdp,
 }
 
 
