@@ -80,6 +80,9 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("--costate", action="append", default=[], metavar="STATE=G",
                    help="ECMS / i-ECMS on a model with several states: the equivalence co-state of STATE in g per "
                         "unit (repeat per state), e.g. --costate zeta=-2300")
+    s.add_argument("--train-cycle", action="append", default=[], metavar="NAME_OR_CSV",
+                   help="SDP: a training cycle (repeat; default: the built-in cycles other than the ones solved)")
+    s.add_argument("--save-policy", metavar="FILE.npz", help="SDP: write the trained policy (and its Markov chain) here")
     s.add_argument("--cap-power", action="store_true", help="cap infeasible power requests, report unmet energy")
     _set_flag(s)
     s.add_argument("--json", action="store_true", help="print one JSON object of the results")
@@ -186,6 +189,11 @@ def _method_options(args) -> dict:
     opts = _given(args, options_for("series", args.method), "series")
     if args.method == "dp":
         opts["quiet"] = True if args.quiet else None  # bars go to stderr: --json's stdout stays clean
+    for flag, value in (("--train-cycle", args.train_cycle), ("--save-policy", args.save_policy)):
+        if value and args.method != "sdp":
+            raise ParameterError(f"{flag} is an option of method sdp, not of '{args.method}'")
+    if args.train_cycle:
+        opts["train_cycles"] = tuple(args.train_cycle)
     return opts
 
 
@@ -376,11 +384,16 @@ def _print_series(s: dict, wall: float) -> None:
     print(f"  cost            {s['cost_g']:12.3f} g-equivalent"
           + (f"  ({s['cost_usd']:.3f} USD)" if s.get("cost_usd") is not None else ""))
     print(f"  SOE             {s['zeta_initial']:.4f} -> {s['zeta_final']:.4f}")
-    print(f"  co-state        lambda0 {s['lambda0_g']:.2f} g, lambda(tf) {s['lambda_final_g']:.2f} g")
+    lam0, lamf = (f"{v:.2f} g" if v is not None else "none" for v in (s["lambda0_g"], s["lambda_final_g"]))
+    print(f"  co-state        lambda0 {lam0}, lambda(tf) {lamf}")
     if (s.get("brake_energy_J") or 0) > 1.0:
         print(f"  friction brakes {s['brake_energy_J'] / 3.6e6:12.4f} kWh")
     if s.get("unmet_energy_J"):
         print(f"  UNMET request   {s['unmet_energy_J'] / 3.6e6:12.4f} kWh (capped)")
+    if d.get("solve_time"):
+        t = d["solve_time"]
+        print(f"  horizon solves  {d['solves']} ({d['failed_solves']} failed), {t['median_ms']:.1f} / {t['p95_ms']:.1f} / "
+              f"{t['max_ms']:.1f} ms median / p95 / max")
     if s["method"] == "dp":
         print(f"  grid            {d['grid_soe']} SOE x {d['grid_control']} controls, "
               f"{d['arc_evaluations'] / 1e6:.2f} M arcs, cost-to-go {d['memory_value_function_MB']:.1f} MB, "
@@ -399,6 +412,8 @@ def _solve(args) -> int:
                            params=_params_of(args))
     several = isinstance(problem, OCP)
     opts = _ocp_options(args, problem) if several else _method_options(args)
+    if getattr(args, "save_policy", None) and not several:
+        opts = _trained_policy(args, problem, opts)
     sol = solve(problem, method=args.method, **opts)
     wall = time.perf_counter() - t0
     sol.scalars["wall_s"] = wall
@@ -419,6 +434,23 @@ def _solve(args) -> int:
                 print(f"  {what:15s} {path}")
     # a general model's Solution re-checks itself: an invalid one exits as a failed solve
     return 3 if several and not summary["success"] else 0
+
+
+def _trained_policy(args, problem, opts) -> dict:
+    """``--save-policy``: train the SDP policy, write it, and run it (the options without the training ones)."""
+    from .options import SDPOptions
+    from .sdp import train_policy
+
+    if opts.get("policy") is not None:
+        raise ParameterError("--save-policy writes a policy it trains; with --policy nothing is trained")
+    _atomic.check_writable_file(args.save_policy, "--save-policy", inputs=_input_files(args), suffixes=[".npz"])
+    train = SDPOptions.from_kwargs(opts).kwargs()
+    train.pop("policy")
+    cycles = train.pop("train_cycles")
+    policy = train_policy(problem, cycles, **train)
+    with _writing("--save-policy", args.save_policy):
+        policy.save(args.save_policy)
+    return {"policy": policy}
 
 
 def _write_figure(sol, path) -> None:

@@ -94,6 +94,7 @@ def solve_sdp(problem, *, train_cycles=None, policy=None, bins: int = 24, grid_s
         g = policy.genset_W_at(zeta[k], p.P_req_W[k])
         lam[k] = policy.costate_at(zeta[k], p.P_req_W[k]) * grams
         P[k], zeta[k + 1], _ = plant.step(k, zeta[k], p.P_bus_W[k] - g)
+    lam[N] = policy.costate_at(zeta[N], p.P_req_W[N - 1]) * grams
     m = policy.meta
     extra = {"policy_source": source, "train_cycles": list(m.get("train_cycles", [])),
              "trained_on_test_cycle": bool(seen), "bins": m.get("bins"), "grid_soe": int(policy.zeta_grid.size),
