@@ -224,11 +224,11 @@ class HorizonNLP:
             out = np.concatenate([v[s:], np.repeat(v[-1:], min(s, v.shape[0]), axis=0)])[: v.shape[0]]
             return out.ravel()
 
-        x, lx, lg = plan.w, plan.lam_x, plan.lam_g
-        X, U, B = x[:n + 1], x[n + 1:2 * n + 1], x[2 * n + 1:]
-        LX = lx
-        x0 = np.concatenate([move(X), move(U), move(B)])
-        lam_x0 = np.concatenate([move(LX[:n + 1]), move(LX[n + 1:2 * n + 1]), move(LX[2 * n + 1:])])
+        def blocks(v):  # the states, storage powers and brakes of a vector over the variables, each moved
+            return np.concatenate([move(v[:n + 1]), move(v[n + 1:2 * n + 1]), move(v[2 * n + 1:])])
+
+        lg = plan.lam_g
+        x0, lam_x0 = blocks(plan.w), blocks(plan.lam_x)
         lam_g0 = np.concatenate([move(lg[:n]), move(lg[n:2 * n]), move(lg[2 * n:], m) if m else np.zeros(0)])
         return x0, lam_x0, lam_g0
 

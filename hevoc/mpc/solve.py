@@ -154,8 +154,10 @@ def solve_mpc(problem, *, horizon_s: float = 30.0, every_s: float = 1.0, predict
     nlp = HorizonNLP(p, n, transcription, tol, max_iter, ipopt_options)
     pred = make_predictor(p, predictor, decay_s)
     plant = Plant(p)
+    from ..ecms import REF_MARGIN, REGEN_FRACTION
+
     mass = p.model.vehicle.mass_kg
-    room = 0.02 * window
+    room = REF_MARGIN * window
 
     N = p.n_steps
     zeta = np.empty(N + 1)
@@ -169,7 +171,7 @@ def solve_mpc(problem, *, horizon_s: float = 30.0, every_s: float = 1.0, predict
         data = pred.horizon(k, n)
         lam = lam_ref + k_i * integral
         m_k = mass if p.cycle.mass_kg is None else float(p.cycle.mass_kg[min(k + 1, N)])
-        z_ref = float(np.clip(ref - 0.8 * 0.5 * m_k * data.speed_end_mps ** 2 / p.model.energy_J,
+        z_ref = float(np.clip(ref - REGEN_FRACTION * 0.5 * m_k * data.speed_end_mps ** 2 / p.model.energy_J,
                               p.zeta_min + room, p.zeta_max - room))
         new = nlp.solve(zeta[k], data, lam, z_ref, k_q, None if plan is None else nlp.shifted(plan, k - plan_k))
         walls.append(new.wall_s)
