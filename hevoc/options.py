@@ -327,8 +327,8 @@ class SDPOptions(Options):
     method: ClassVar[str] = "sdp"
     train_cycles: tuple | None = _field(None, _cycles_or_none, "SDP: training cycles (default: the built-in ones "
                                         "other than the problem's own)", cli=False)
-    policy: object = _field(None, _policy, "SDP: a trained policy (.npz) to run instead of training one",
-                            metavar="FILE.npz")
+    policy: str | SDPPolicy | None = _field(None, _policy, "SDP: a trained policy (.npz) to run instead of "
+                                            "training one", metavar="FILE.npz")
     bins: int = _field(24, _int_at_least(1), "SDP: power-request bins of the Markov chain")
     grid_soe: int = _field(121, _int_at_least(3), "DP: SOE grid points")
     grid_control: int = _field(201, _int_at_least(2), "candidate controls per step (DP, PMP, ECMS family)")

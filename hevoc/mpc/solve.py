@@ -168,6 +168,9 @@ def solve_mpc(problem, *, horizon_s: float = 30.0, every_s: float = 1.0, predict
     failed, integral = 0, 0.0
     plan, plan_k, k = None, 0, 0
     while k < N:
+        if not np.isfinite(zeta[k]):  # the storage left its model's domain (a forced discharge emptied it)
+            zeta[k:], P[k:] = np.nan, np.nan
+            break
         data = pred.horizon(k, n)
         lam = lam_ref + k_i * integral
         m_k = mass if p.cycle.mass_kg is None else float(p.cycle.mass_kg[min(k + 1, N)])
