@@ -38,7 +38,7 @@ from ._checks import reject_unknown
 from .errors import ParameterError
 
 __all__ = ["Options", "CollocationOptions", "DPOptions", "PMPOptions", "ECMSOptions", "IECMSOptions",
-           "AECMSOptions", "OcpCollocationOptions", "OcpDPOptions", "OcpPMPOptions", "OcpECMSOptions", "OcpIECMSOptions",
+           "AECMSOptions", "RuleOptions", "MPCOptions", "SDPOptions", "OcpCollocationOptions", "OcpDPOptions", "OcpPMPOptions", "OcpECMSOptions", "OcpIECMSOptions",
            "options_for", "cli_fields", "takes", "OPTIONS"]
 
 
@@ -233,6 +233,122 @@ class AECMSOptions(Options):
     grid_control: int = _field(201, _int_at_least(2), "candidate controls per step (DP, PMP, ECMS family)")
 
 
+@dataclasses.dataclass(frozen=True)
+class RuleOptions(Options):
+    """Options of :func:`hevoc.rules.solve_rule` (the defaults that depend on the problem, the
+    thresholds and the genset's power, are derived by the method)."""
+
+    method: ClassVar[str] = "rule"
+    rule: str = _field("thermostat", _choice("thermostat", "follower"), "rule-based: thermostat or follower")
+    zeta_on: float | None = _field(None, _number(optional=True),
+                                   "thermostat: SOE at which the genset switches on (default: a quarter of the "
+                                   "window above zeta_min)")
+    zeta_off: float | None = _field(None, _number(optional=True),
+                                    "thermostat: SOE at which it switches off (default: a quarter of the window "
+                                    "below zeta_max)")
+    genset_on_W: float | None = _field(None, _number(0.0, strict=True, optional=True),
+                                       "thermostat: genset electric power while on, W (default: a quarter of its "
+                                       "range)")
+    zeta_ref: float | None = _field(None, _number(optional=True), "follower / MPC: the SOE it steers to "
+                                    "(default: the initial SOE)")
+    recharge_s: float | None = _field(None, _number(0.0, strict=True, optional=True),
+                                      "follower: time constant of the SOE correction, s (default: from the SOE "
+                                      "window and the genset's range)")
+
+    #: the options each rule uses (beside ``rule``)
+    USES: ClassVar[dict] = {"thermostat": ("zeta_on", "zeta_off", "genset_on_W"), "follower": ("zeta_ref", "recharge_s")}
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        other = "follower" if self.rule == "thermostat" else "thermostat"
+        given = [k for k in self.USES[other] if getattr(self, k) is not None]
+        if given:
+            raise ParameterError(f"{', '.join(f'{k}={getattr(self, k)!r}' for k in given)}: an option of rule "
+                                 f"'{other}', not of rule={self.rule!r}")
+        if self.zeta_on is not None and self.zeta_off is not None and not self.zeta_on < self.zeta_off:
+            raise ParameterError(f"zeta_on={self.zeta_on!r} must be below zeta_off={self.zeta_off!r} (the "
+                                 "thermostat's hysteresis band)")
+
+
+def _predictor(v, name):
+    if callable(v):
+        return
+    _choice("perfect", "constant", "decay")(v, name)
+
+
+@dataclasses.dataclass(frozen=True)
+class MPCOptions(Options):
+    """Options of :func:`hevoc.mpc.solve_mpc`."""
+
+    method: ClassVar[str] = "mpc"
+    horizon_s: float = _field(30.0, _number(0.0, strict=True), "MPC: length of each horizon, s")
+    every_s: float = _field(1.0, _number(0.0, strict=True), "MPC: re-solve every this many seconds")
+    predictor: object = _field("perfect", _predictor, "MPC: perfect, constant (speed) or decay (exponentially "
+                               "decaying speed); a callable from Python")
+    decay_s: float = _field(20.0, _number(0.0, strict=True), "MPC: time constant of the decay predictor, s")
+    costate_source: str = _field("cs", _choice("cs", "adaptive"), "MPC: terminal co-state from the "
+                                 "charge-sustaining optimum (cs) or adapted from the SOE (adaptive)")
+    lambda0_g: float | None = _field(None, _number(optional=True), "MPC: terminal co-state in g (overrides "
+                                     "costate_source)")
+    zeta_ref: float | None = _field(None, _number(optional=True), "follower / MPC: the SOE it steers to "
+                                    "(default: the initial SOE)")
+    soe_weight: float = _field(0.1, _number(0.0), "MPC: weight of the terminal steering to the SOE reference")
+    transcription: str = _field("auto", _choice("auto", "trapezoidal", "rk4"),
+                                "auto (trapezoidal, or rk4 when the rates depend on the SOE), trapezoidal, rk4 or radau")
+    tol: float = _field(1e-8, _number(0.0, strict=True), "MPC: Ipopt's tolerance per horizon")
+    max_iter: int = _field(200, _int_at_least(1), "Ipopt's iteration limit")
+    ipopt_options: dict | None = _field(None, _dict_or_none, "further Ipopt options", cli=False)
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.every_s > self.horizon_s:
+            raise ParameterError(f"every_s={self.every_s!r} exceeds horizon_s={self.horizon_s!r}: a plan would be "
+                                 "applied beyond its horizon")
+
+
+def _policy(v, name):
+    if v is None or isinstance(v, str) or type(v).__name__ in ("SDPPolicy", "PosixPath", "WindowsPath"):
+        return
+    raise ParameterError(f"{name} must be an SDPPolicy or the path of a saved one (.npz), got {v!r:.80}")
+
+
+def _cycles_or_none(v, name):
+    if v is None:
+        return
+    if isinstance(v, (str, bytes)) or not hasattr(v, "__iter__") or not len(v):
+        raise ParameterError(f"{name} must be a non-empty list of cycles (built-in names, CSV paths or Cycles), "
+                             f"got {v!r:.80}")
+
+
+@dataclasses.dataclass(frozen=True)
+class SDPOptions(Options):
+    """Options of :func:`hevoc.sdp.solve_sdp`."""
+
+    method: ClassVar[str] = "sdp"
+    train_cycles: tuple | None = _field(None, _cycles_or_none, "SDP: training cycles (default: the built-in ones "
+                                        "other than the problem's own)", cli=False)
+    policy: str | SDPPolicy | None = _field(None, _policy, "SDP: a trained policy (.npz) to run instead of "
+                                            "training one", metavar="FILE.npz")
+    bins: int = _field(24, _int_at_least(1), "SDP: power-request bins of the Markov chain")
+    grid_soe: int = _field(121, _int_at_least(3), "DP: SOE grid points")
+    grid_control: int = _field(201, _int_at_least(2), "candidate controls per step (DP, PMP, ECMS family)")
+    terminal_costate_g: float | None = _field(None, _number(optional=True), "SDP: price of the SOE at the trip's "
+                                              "end, g per unit (default: from the training cycles)")
+    band: float | None = _field(None, _number(0.0, optional=True), "SDP: half-width of the charge-sustaining "
+                                "terminal set (default 0.01; none for a free final SOE)")
+    band_penalty: float | None = _field(None, _number(0.0, optional=True), "SDP: price of the SOE outside the "
+                                        "terminal set, in multiples of the terminal co-state (default 10)")
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.policy is not None:
+            given = [f.name for f in dataclasses.fields(self) if f.name not in ("policy",)
+                     and getattr(self, f.name) != f.default]
+            if given:
+                raise ParameterError(f"{', '.join(given)}: training options, but a trained policy is given "
+                                     f"(policy={self.policy!r:.60}); give one or the other")
+
+
 # -- the general model ---------------------------------------------------------------------------
 def _state_map(kind):
     def check(v, name):
@@ -325,6 +441,9 @@ OPTIONS: dict = {
     ("series", "ecms"): ECMSOptions,
     ("series", "iecms"): IECMSOptions,
     ("series", "aecms"): AECMSOptions,
+    ("series", "rule"): RuleOptions,
+    ("series", "mpc"): MPCOptions,
+    ("series", "sdp"): SDPOptions,
     ("ocp", "collocation"): OcpCollocationOptions,
     ("ocp", "dp"): OcpDPOptions,
     ("ocp", "pmp"): OcpPMPOptions,

@@ -7,6 +7,9 @@ from .collocation import solve_collocation
 from .dp import solve_dp
 from .ecms import solve_aecms, solve_ecms, solve_iecms
 from .pmp import solve_pmp
+from .mpc import solve_mpc
+from .rules import solve_rule
+from .sdp import solve_sdp
 
 __all__ = ["solve", "METHODS", "OCP_METHODS", "ocp_methods"]
 
@@ -18,6 +21,9 @@ METHODS = {
     "ecms": solve_ecms,
     "iecms": solve_iecms,
     "aecms": solve_aecms,
+    "rule": solve_rule,
+    "mpc": solve_mpc,
+    "sdp": solve_sdp,
 }
 
 
