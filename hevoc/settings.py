@@ -54,6 +54,10 @@ class Settings:
     progress : bool or None
         Progress bars on long operations (:mod:`hevoc.progress`); None: on a terminal or in Jupyter
         unless ``HEVOC_PROGRESS=0`` (the CLI's ``--quiet`` sets False).
+    memory_limit_MB : float or None
+        The memory a method's estimated tables or mesh may take (:mod:`hevoc._memory`: DP grids,
+        collocation meshes, checked before allocating); None: what the machine has available when
+        the method starts (MemAvailable, a cgroup limit, ``ulimit -v``).
     """
 
     nlp_kernels: bool = True
@@ -62,6 +66,7 @@ class Settings:
     cache_dir: str | None = None
     dp_compile_above: float = 2e7
     progress: bool | None = None
+    memory_limit_MB: float | None = None
 
     @property
     def compiling(self) -> bool:
