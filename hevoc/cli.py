@@ -389,7 +389,7 @@ def _print_series(s: dict, wall: float) -> None:
     print(f"  cost            {s['cost_g']:12.3f} g-equivalent"
           + (f"  ({s['cost_usd']:.3f} USD)" if s.get("cost_usd") is not None else ""))
     print(f"  SOE             {s['zeta_initial']:.4f} -> {s['zeta_final']:.4f}")
-    lam0, lamf = (f"{v:.2f} g" if v is not None else "none" for v in (s["lambda0_g"], s["lambda_final_g"]))
+    lam0, lamf = (f"{v:.2f} g" if v is not None and v == v else "none" for v in (s["lambda0_g"], s["lambda_final_g"]))
     print(f"  co-state        lambda0 {lam0}, lambda(tf) {lamf}")
     if (s.get("brake_energy_J") or 0) > 1.0:
         print(f"  friction brakes {s['brake_energy_J'] / 3.6e6:12.4f} kWh")

@@ -133,14 +133,14 @@ class Plant:
 
 def soe_violation_status(problem, zeta) -> tuple[bool, str]:
     """``(success, status)`` of a closed-loop SOE trajectory: ``"completed"``, or a status naming how
-    far, how often and where the SOE left its window."""
+    far (beyond :data:`SOE_TOL`), how often and where the SOE left its window."""
     zeta = np.asarray(zeta, dtype=float)
     over = np.maximum(zeta - problem.zeta_max, problem.zeta_min - zeta)
     bad = np.flatnonzero(~(over <= SOE_TOL))
     if not bad.size:
         return True, "completed"
     worst = float(np.nanmax(np.where(np.isfinite(over), over, np.inf)))
-    return False, (f"soe_bounds_violated: the SOE left [{problem.zeta_min}, {problem.zeta_max}] at {bad.size} "
+    return False, (f"the SOE left [{problem.zeta_min}, {problem.zeta_max}] at {bad.size} "
                    f"node(s), first at t = {problem.t_s[bad[0]]:g} s, by up to {worst:.3g} (no admissible "
                    "storage power kept it inside)")
 
@@ -150,17 +150,21 @@ def closed_loop_solution(problem, method: str, zeta, P_W, lambda_g, t_start: flo
                          transcription_s: float = 0.0):
     """The Solution of a closed-loop run: the plant's SOE ``zeta`` (N+1), the storage powers applied
     ``P_W`` (N) with the least braking, a co-state-like figure ``lambda_g`` per node (NaN where the
-    strategy has none: ``lambda_resolved`` False there); ``success`` False and the status naming it
-    when the SOE left its window (else ``status``, default ``"completed"``)."""
-    ok, soe_status = soe_violation_status(problem, zeta)
-    if not ok:
-        status, success = soe_status, False
-    else:
-        status = "completed" if status is None else status
-        success = True if success is None else bool(success)
+    strategy has none: ``lambda_resolved`` False there).
+
+    :func:`~hevoc.solution.build_solution` re-checks the re-evaluated trajectory (bounds left by more
+    than its tolerance, figures not finite: ``success`` False, the status saying so); an SOE beyond
+    the window by more than :data:`SOE_TOL` that its tolerance lets pass is flagged here the same way
+    (the plant lands on the bounds to ~1e-12, so anything more is a step no admissible power kept in)."""
     P = np.asarray(P_W, dtype=float)
     lam = np.asarray(lambda_g, dtype=float)
-    return build_solution(problem, method, zeta, P, lam, P_brake_W=problem.brake_W(P),
-                          lambda_resolved=np.isfinite(lam), status=status, success=success, iterations=iterations,
-                          transcription_s=transcription_s, solve_s=time.perf_counter() - t_start - transcription_s,
-                          extra=extra)
+    sol = build_solution(problem, method, zeta, P, lam, P_brake_W=problem.brake_W(P),
+                         lambda_resolved=np.isfinite(lam), status="completed" if status is None else status,
+                         success=True if success is None else bool(success), iterations=iterations,
+                         transcription_s=transcription_s, solve_s=time.perf_counter() - t_start - transcription_s,
+                         extra=extra)
+    ok, soe_status = soe_violation_status(problem, zeta)
+    if not ok and sol.scalars["success"]:
+        sol.scalars["success"] = False
+        sol.scalars["status"] = f"{sol.scalars['status']}; {soe_status}"
+    return sol

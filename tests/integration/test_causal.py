@@ -81,7 +81,7 @@ def test_a_forced_violation_is_flagged():
                            params={"genset.power_max_W": 60e3}, zeta_initial=0.33)
     sol = hevoc.solve(p, method="rule", rule="thermostat")
     z = sol.table["zeta"].to_numpy()
-    assert not sol.success and sol.status.startswith("soe_bounds_violated")
+    assert not sol.success and "the SOE leaves its bounds [0.32, 0.38]" in sol.status
     assert sol.soe_bound_violation == pytest.approx(p.zeta_min - z.min(), abs=1e-12) and sol.soe_bound_violation > 1e-4
     # where it left the window the plant did what it could: the genset at its maximum
     left = np.flatnonzero(z[1:] < p.zeta_min - 1e-9)
