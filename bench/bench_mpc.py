@@ -73,7 +73,8 @@ def run(problem_name, cycles, mode, cases, out):
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--cycles", default="udds,hwfet,us06")
-    ap.add_argument("--truck", action="store_true", help="also the refuse truck's five cycles")
+    ap.add_argument("--truck", action="store_true", help="also the refuse truck's cycles")
+    ap.add_argument("--truck-cycles", default="approach,route1,route2,route3,return")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args(argv)
     out = sys.stderr if args.json else sys.stdout
@@ -98,9 +99,13 @@ def main(argv=None) -> int:
     cycles = [c.strip() for c in args.cycles.split(",") if c.strip()]
     info["ecocar_cs"] = run("ecocar_phev", cycles, "cs", targets + timing + report, out)
     if args.truck:
-        info["refuse_truck_free"] = run("refuse_truck", ["approach", "route1", "route2", "route3", "return"], "free",
-                                        targets + report, out)
+        truck = [c.strip() for c in args.truck_cycles.split(",") if c.strip()]
+        info["refuse_truck_free"] = run("refuse_truck", truck, "free", targets + report, out)
     res = info["ecocar_cs"]
+    if not cycles:  # the truck only: no target to check
+        if args.json:
+            print(json.dumps(info, default=float))
+        return 0
     met_fuel = all(res[c]["mpc perfect 60 s"]["relative_to_dp"] <= 1.01 for c in cycles)
     met_soe = all(res[c]["mpc perfect 60 s"]["soe_bound_violation"] <= 1e-9 for c in cycles)
     med = res[cycles[0]]["mpc perfect 30 s"]["solve_time"]["median_ms"]
