@@ -136,7 +136,7 @@ def _params_cmd(args) -> int:
 
     table = parameters(args.problem, _params_of(args))
     if args.json:
-        print(json.dumps(table.to_dict("records"), allow_nan=False))
+        print(_json.dumps(table.to_dict("records")))
         return 0
     width = max(len(k) for k in table["key"])
     for row in table.itertuples():
