@@ -174,7 +174,8 @@ class Comparison:
                                 manifest=manifest, extra=extra)
 
 
-def compare(problem, methods=DEFAULT_METHODS, *, ecms_factors=None, costate=True, sweep_grid=None) -> Comparison:
+def compare(problem, methods=DEFAULT_METHODS, *, ecms_factors=None, costate=True, sweep_grid=None,
+            options: dict | None = None) -> Comparison:
     """Run ``methods`` on ``problem`` and tabulate them against DP.
 
     Parameters
@@ -186,6 +187,10 @@ def compare(problem, methods=DEFAULT_METHODS, *, ecms_factors=None, costate=True
         (both factors; default :func:`sweep_grid_for`).
     costate : bool
         Build the co-state report (needs collocation, PMP and DP).
+    options : dict, optional
+        ``{method: {option: value}}`` passed to each method's solve (e.g. ``{"dp": {"grid":
+        {"zeta": 51, "T_K": 97}}}``); given options take precedence over the ones the comparison
+        chooses (the ECMS factors of its sweep, i-ECMS's PMP lambda0).
 
     On a general :class:`hevoc.ocp.OCP` this is :func:`hevoc.ocp.compare.compare_ocp` (methods
     ``dp``, ``collocation``, ``pmp``; every state's final value and co-state in the table).
@@ -200,12 +205,15 @@ def compare(problem, methods=DEFAULT_METHODS, *, ecms_factors=None, costate=True
 
             raise ParameterError("ecms_factors and sweep_grid belong to the one-state ECMS; a general model has none")
         chosen = OCP_DEFAULT_METHODS if tuple(methods) == DEFAULT_METHODS else methods
-        return compare_ocp(problem, chosen, costate=costate)
+        return compare_ocp(problem, chosen, costate=costate, options=options)
     from .costate import costate_report
     from .ecms import ecms_sweep
     from .solve import METHODS, solve
 
     methods = list(dict.fromkeys(["dp"] + [check_choice(m, list(METHODS), "method") for m in methods]))
+    options = dict(options or {})
+    for m in options:
+        check_choice(m, methods, "method of the options")
     t_all = time.perf_counter()
     sols: dict[str, Solution] = {}
     walls = {}
@@ -215,15 +223,17 @@ def compare(problem, methods=DEFAULT_METHODS, *, ecms_factors=None, costate=True
         bar.set_postfix_str(m)
         opts = {}
         if m == "ecms":
-            if ecms_factors is None:
+            if ecms_factors is None and not {"s_dis", "s_chg"} <= set(options.get("ecms", {})):
                 t = time.perf_counter()
                 grid = sweep_grid_for(problem) if sweep_grid is None else sweep_grid
                 sweep_table, best = ecms_sweep(problem, grid, grid)
                 sweep_s = time.perf_counter() - t
                 ecms_factors = (best["s_dis"], best["s_chg"])
-            opts = {"s_dis": float(ecms_factors[0]), "s_chg": float(ecms_factors[1])}
+            if ecms_factors is not None:
+                opts = {"s_dis": float(ecms_factors[0]), "s_chg": float(ecms_factors[1])}
         if m == "iecms" and "pmp" in sols:
             opts = {"lambda0_g": sols["pmp"].lambda0_g}
+        opts.update(options.get(m, {}))
         t = time.perf_counter()
         sols[m] = solve(problem, method=m, **opts)
         walls[m] = time.perf_counter() - t

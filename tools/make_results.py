@@ -49,6 +49,12 @@ THERMAL_CASES = [
     ("us06_cd", "us06", "cd", {}, "plug-in, R(T), loose 60 C bound: the pack reaches ~44 C"),
     ("us06_cd_35C", "us06", "cd", {"temperature_max_K": 308.15}, "plug-in, R(T), 35 C bound active (check c)"),
 ]
+#: DP options of a thermal case beyond the default grid (201 x 25). With the 35 C bound active the
+#: cost-to-go bends sharply in T_K near the bound, and linear interpolation across a 0.42 K cell is
+#: pessimistic (bench/study_dp_thermal_grid.py, DP cost / collocation - 1 on US06 cd 35 C: T_K 25
+#: points +0.83 %, 49 +0.38 %, 97 +0.044 %, 193 +0.025 %); the SOE with a constant V_oc moves
+#: the cost-to-go linearly (51 points give the same cost as 201 to 2e-5), so the nodes go to T_K.
+THERMAL_DP_OPTIONS = {"us06_cd_35C": {"grid": {"zeta": 51, "T_K": 97}}}
 SEED_TABLE_4_9 = {"approach": (1.005, 1.021), "route1": (1.003, 1.033), "route2": (1.005, 1.030),
                   "route3": (1.005, 1.035), "return": (1.008, 1.076)}
 #: columns of the committed tables (reproducible to solver tolerance; wall times are not)
@@ -125,10 +131,12 @@ def truck_summary(all_: pd.DataFrame) -> None:
 def run_thermal_case(folder_name: str, cycle: str, mode: str, overrides: dict, folder: pathlib.Path):
     """One case of the pack-temperature study: DP, collocation and PMP on the two-state model."""
     problem = hevoc.load_problem("ecocar_thermal", cycle=cycle, mode=mode, **overrides)
-    c = hevoc.compare(problem)
+    dp_options = THERMAL_DP_OPTIONS.get(folder_name)
+    c = hevoc.compare(problem, options={"dp": dp_options} if dp_options else None)
     folder.parent.mkdir(parents=True, exist_ok=True)
     with _atomic.replace_folder(folder, {"command": "tools/make_results.py", "problem": "ecocar_thermal",
-                                         "cycle": cycle, "mode": mode, "overrides": overrides}) as stage:
+                                         "cycle": cycle, "mode": mode, "overrides": overrides,
+                                         "dp_options": dp_options or {}}) as stage:
         c.save(stage)
         c.table[["method", "wall_s"]].to_csv(stage / "timing.csv", index=False, float_format="%.4f")
     return c.table.assign(case=folder_name)

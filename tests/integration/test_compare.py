@@ -64,3 +64,22 @@ def test_solve_cli_methods_share_the_json_keys(method, capsys):
     assert main(["solve", "problems/ecocar_phev.toml", "--cycle", "hwfet", "--mode", "cs", "--method", method, "--json"]) == 0
     data = json.loads(capsys.readouterr().out)
     assert all(k in data for k in JSON_KEYS) and data["method"] == method
+
+
+def test_compare_passes_options_to_each_method():
+    """``options={method: {...}}`` reaches that method's solve (a coarser DP grid moves DP's cost by
+    its grid gap, never below the collocation optimum less Ipopt's tolerance); given ECMS factors
+    replace the sweep; a method of the options that is not compared is refused by name."""
+    p = hevoc.load_problem("ecocar_phev", cycle="hwfet", mode="cs")
+    fine = compare(p, ["dp", "collocation"], costate=False)
+    coarse = compare(p, ["dp", "collocation", "ecms"], costate=False,
+                     options={"dp": {"grid_soe": 61, "grid_control": 21}, "ecms": {"s_dis": 2.5, "s_chg": 2.5}})
+    f, c = fine.table.set_index("method"), coarse.table.set_index("method")
+    assert c.loc["collocation", "fuel_corrected_g"] == pytest.approx(f.loc["collocation", "fuel_corrected_g"], rel=1e-9)
+    assert c.loc["dp", "fuel_corrected_g"] != f.loc["dp", "fuel_corrected_g"]
+    assert c.loc["dp", "fuel_corrected_g"] > c.loc["collocation", "fuel_corrected_g"] * (1 - 1e-6)
+    assert coarse.sweep is None
+    assert (coarse.solutions["ecms"].options.s_dis, coarse.solutions["ecms"].options.s_chg) == (2.5, 2.5)
+    assert coarse.solutions["dp"].options.grid_soe == 61
+    with pytest.raises(hevoc.HevocError, match="pmp"):
+        compare(p, ["dp", "collocation"], costate=False, options={"pmp": {}})

@@ -72,7 +72,8 @@ def test_refuse_truck_targets_and_a_fresh_iecms_run():
 def test_ecocar_thermal_results_meet_the_targets_and_reproduce(tmp_path):
     """results/ecocar_thermal (the general-model issue's pack-temperature study): collocation, DP
     and PMP within 0.1 % of each other where the temperature bound is loose; lambda_T negative and
-    zero at tf; the 35 C bound active in the plug-in mode; one case re-run here (the same table)."""
+    zero at tf; the 35 C bound active in the plug-in mode (collocation and DP within 0.1 % there too);
+    one case re-run here (the same table)."""
     tool = load_tool()
     for name, _cycle, _mode, overrides, _text in tool.THERMAL_CASES:
         t = pd.read_csv(ROOT / "results" / "ecocar_thermal" / name / "comparison.csv").set_index("method")
@@ -83,6 +84,9 @@ def test_ecocar_thermal_results_meet_the_targets_and_reproduce(tmp_path):
             assert t.loc["collocation", "lambda0_T_K"] < 0, name
         else:
             assert t.loc["collocation", "final_T_K"] <= overrides["temperature_max_K"] + 1e-6
+            # the active bound: DP on its finer temperature grid (tools/make_results.py
+            # THERMAL_DP_OPTIONS) within 0.1 % of collocation as well
+            assert abs(t.loc["collocation", "relative_to_dp"] - 1) < 1e-3, name
     name, cycle, mode, overrides, _ = tool.THERMAL_CASES[2]  # us06_cd: the quickest (~12 s)
     committed = pd.read_csv(ROOT / "results" / "ecocar_thermal" / name / "comparison.csv")
     tool.run_thermal_case(name, cycle, mode, overrides, tmp_path)

@@ -31,6 +31,16 @@ End states outside the bounds of the next node are infeasible (checked on the st
 grid). Nodes that are infeasible nonetheless carry a steep penalty from the nearest feasible
 node (:func:`hevoc.ocp.dp.kernels.soften`: pessimistic within the last cell, not optimistic).
 
+**Grid size where a second state's bound is active.** Where the optimum runs into a bound of a
+state (a pack heated to its limit at the end of the cycle) the cost-to-go bends sharply in that
+state next to the bound, right where the trajectory runs, and linear interpolation across a
+coarse cell is pessimistic: the EcoCAR with a 35 C pack bound on US06 (plug-in) is +0.83 % above
+collocation at the default 201 x 25, +0.38 % with 49 temperature points, +0.043 % with 97 and
++0.025 % with 193 (``bench/study_dp_thermal_grid.py``), while 51 SOE points cost the same as 201
+(a constant V_oc moves the cost-to-go linearly in the SOE). Give such a state the nodes:
+``grid={"zeta": 51, "T_K": 97}``. The temperature co-state over the last ~50 s before the bound
+is reached stays ~4 % below collocation's and PMP's on every grid tried (97 and 193 points).
+
 **Passive states.** A state on which neither the dynamics, the cost, the path constraints nor
 the control bounds and rules depend (the SOE with a constant V_oc) has increments and costs
 independent of its value: the arcs are evaluated on the grid of the other states only and
