@@ -38,8 +38,12 @@ coarse cell is pessimistic: the EcoCAR with a 35 C pack bound on US06 (plug-in) 
 collocation at the default 201 x 25, +0.38 % with 49 temperature points, +0.043 % with 97 and
 +0.025 % with 193 (``bench/study_dp_thermal_grid.py``), while 51 SOE points cost the same as 201
 (a constant V_oc moves the cost-to-go linearly in the SOE). Give such a state the nodes:
-``grid={"zeta": 51, "T_K": 97}``. The temperature co-state over the last ~50 s before the bound
-is reached stays ~4 % below collocation's and PMP's on every grid tried (97 and 193 points).
+``grid={"zeta": 51, "T_K": 97}``. Over the last ~50 s before that bound is reached the
+temperature co-state changes by a fifth to a quarter of its value within one 0.1 K cell (the
+slope of V_k rises from 18 to 23 g/K across the cell at 560 s): a trajectory 0.03 K from the
+optimum's reads a co-state 4 % off. Such nodes are not resolved (``lambda_resolved`` False where
+one cell changes the slope by more than 10 %) and the co-state there is interpolated between
+resolved ones.
 
 **Passive states.** A state on which neither the dynamics, the cost, the path constraints nor
 the control bounds and rules depend (the SOE with a constant V_oc) has increments and costs

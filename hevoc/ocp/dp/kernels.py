@@ -539,8 +539,12 @@ def _smooth_slopes(sl, m, kink, floor):
     """False where consecutive cell slopes ``sl[:m]`` show a kink: with three, the two slope
     changes differ by more than half the larger plus ``kink`` of the slope (a constant curvature
     changes the slope evenly; a kink in one cell does not); with two (at the grid's edge, where
-    curvature and kink look alike), they differ by more than ``5 kink`` of the slope. Slopes all
-    below ``floor`` are smooth (a co-state of zero)."""
+    curvature and kink look alike), they differ by more than ``5 kink`` of the slope. False too
+    where one cell changes the slope by more than ``5 kink`` of it (a curvature the grid does not
+    resolve: the slope then depends on where in the cell the trajectory runs, and a trajectory a
+    fraction of a cell from the optimum's reads a co-state that differs by more than ``kink``;
+    e.g. the pack temperature's over the approach to its bound). Slopes all below ``floor`` are
+    smooth (a co-state of zero)."""
     big = 0.0
     for i in range(m):
         big = max(big, abs(sl[i]))
@@ -550,6 +554,8 @@ def _smooth_slopes(sl, m, kink, floor):
         return abs(sl[1] - sl[0]) <= 5.0 * kink * big
     d1 = sl[1] - sl[0]
     d2 = sl[2] - sl[1]
+    if max(abs(d1), abs(d2)) > 5.0 * kink * big:
+        return False
     return abs(d1 - d2) <= kink * big + 0.5 * max(abs(d1), abs(d2))
 
 
