@@ -38,34 +38,6 @@ def ocp_methods() -> dict:
     return {"collocation": ocp_collocation, "dp": ocp_dp, "pmp": ocp_pmp, "ecms": ocp_ecms, "iecms": ocp_iecms}
 
 
-def _check_ocp_dp_memory(ocp, grid) -> None:
-    """The general DP's tables ((N + 1) x the product of the state grids: the cost-to-go, its
-    penalty mask) against the memory available (:func:`hevoc._memory.check_fits`), from the grid
-    option alone (a state it does not name counts with the fewest points a grid has, 3): a grid
-    that cannot fit is refused before the method allocates it."""
-    import numpy as np
-
-    from ._memory import check_fits
-
-    if not isinstance(grid, dict):
-        return  # the method names what is wrong with it
-    points = 1.0
-    for key in ocp.state_names:
-        spec = grid.get(key, 3)
-        try:
-            n = float(spec) if np.ndim(spec) == 0 else float(np.size(spec))
-        except (TypeError, ValueError):
-            return
-        if not n >= 1:
-            return
-        points *= n
-    nodes = ocp.n_steps + 1
-    parts = {"cost-to-go": 8.0 * nodes * points, "its penalty masks": 2.0 * nodes * points}
-    sizes = ", ".join(f"{k}={grid[k] if np.ndim(grid[k]) == 0 else np.size(grid[k])}" for k in grid)
-    check_fits(sum(parts.values()), f"dynamic programming on {ocp.name} ({ocp.n_steps} steps, grid {sizes})",
-               "the grid points of the states (grid={state: points}) or the cycle's length", parts)
-
-
 #: method names available on a general OCP
 OCP_METHODS = ("collocation", "dp", "pmp", "ecms", "iecms")
 
@@ -100,8 +72,6 @@ def solve(problem, method: str = "collocation", options=None, **kwargs):
                 f"SOE); on the general model '{problem.model.name}' use one of {', '.join(methods)}")
         check_choice(method, list(methods), "method")
         fn = methods[method]
-        if method == "dp":
-            _check_ocp_dp_memory(problem, options.grid if options is not None else kwargs.get("grid"))
     else:
         check_choice(method, list(METHODS), "method")
         fn = METHODS[method]

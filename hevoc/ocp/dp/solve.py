@@ -16,6 +16,7 @@ from .diagnostics import diagnostics
 from .forward import forward
 from .grid import Grid
 from .kernels import warm_up
+from .memory import check_memory
 from .options import parse_options
 from .terminal import check_terminal
 
@@ -84,6 +85,7 @@ def solve_dp(ocp, *, grid=None, control_points=101, refine: int = 8, backend: st
     """
     t0 = time.perf_counter()
     opts = parse_options(ocp, grid, control_points, refine, backend, threads)
+    check_memory(ocp, opts.grid)
     check_terminal(ocp)
     warm_up()
     arcs = Arcs(ocp, opts.control_points, opts.refine, opts.backend, opts.threads)
