@@ -177,7 +177,9 @@ def costate_report(problem, collocation=None, pmp=None, dp=None) -> CostateRepor
 
     # 1. constant co-state
     constant = p.structure.costate_constant
-    arcs = np.split(lam, jumps + 1)
+    # arcs between the bound contacts (a contact may move lambda by less than the 1 % that makes
+    # it a detected jump: it is still the end of an arc)
+    arcs = np.split(lam, np.union1d(jumps, np.flatnonzero(at_bound)).astype(int) + 1)
     spread = max(float(np.ptp(a) / max(1e-12, np.max(np.abs(a)))) for a in arcs if a.size)
     checks.append(_check("lambda constant when d eps/d zeta = 0", constant, spread, 1e-6,
                          f"{len(arcs)} arc(s) between bound contacts; relative spread within an arc"))

@@ -77,6 +77,16 @@ def test_compare_with_cap_power_reports_the_unmet_energy(genset40, capsys):
     assert data["methods"]["collocation"]["unmet_energy_J"] == pytest.approx(UNMET_J, rel=1e-6)
 
 
+def test_costate_report_passes_on_a_capped_problem(genset40):
+    # the capped US06 touches zeta_min at 334, 424-426 and 445 s; the first contacts move lambda by
+    # 0.4-0.9 %, less than a detected jump (1 %): the arcs of the constancy check still end there
+    p = hevoc.load_problem(genset40, cycle="us06", mode="cs", cap_power=True)
+    rep = hevoc.costate_report(p)
+    row = rep.checks.set_index("check").loc["lambda constant when d eps/d zeta = 0"]
+    assert row["applicable"] and row["passed"] and row["error"] < 1e-6, row
+    assert rep.passed, rep.to_markdown()
+
+
 def test_ecms_family_flags_a_trajectory_that_leaves_the_soe_bounds(genset40):
     # a window of +-0.005 around zeta0 with a 40 kW genset on US06: the capped steps' forced
     # discharges (29.7 kW each) empty it, whatever the strategy
