@@ -2,29 +2,51 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+from importlib import import_module
+
 from ._checks import check_choice
-from .collocation import solve_collocation
-from .dp import solve_dp
-from .ecms import solve_aecms, solve_ecms, solve_iecms
-from .pmp import solve_pmp
-from .mpc import solve_mpc
-from .rules import solve_rule
-from .sdp import solve_sdp
 
 __all__ = ["solve", "METHODS", "OCP_METHODS", "ocp_methods"]
 
-#: method name -> solver function
-METHODS = {
-    "collocation": solve_collocation,
-    "dp": solve_dp,
-    "pmp": solve_pmp,
-    "ecms": solve_ecms,
-    "iecms": solve_iecms,
-    "aecms": solve_aecms,
-    "rule": solve_rule,
-    "mpc": solve_mpc,
-    "sdp": solve_sdp,
-}
+
+class _LazyMethods(Mapping):
+    """``{method name: solver function}``, each imported when first looked up: ``import hevoc``
+    does not load what a method needs until it runs (numba and the compiled kernels of DP and the
+    rollouts, the MPC's NLP, the SDP's tables)."""
+
+    def __init__(self, where: dict):
+        self._where = where
+        self._loaded: dict = {}
+
+    def __getitem__(self, name: str):
+        if name not in self._loaded:
+            module, attr = self._where[name]
+            self._loaded[name] = getattr(import_module(module, __package__), attr)
+        return self._loaded[name]
+
+    def __iter__(self):
+        return iter(self._where)
+
+    def __len__(self) -> int:
+        return len(self._where)
+
+    def __repr__(self) -> str:
+        return f"METHODS({', '.join(self._where)})"
+
+
+#: method name -> solver function (imported on first use)
+METHODS = _LazyMethods({
+    "collocation": (".collocation", "solve_collocation"),
+    "dp": (".dp", "solve_dp"),
+    "pmp": (".pmp", "solve_pmp"),
+    "ecms": (".ecms", "solve_ecms"),
+    "iecms": (".ecms", "solve_iecms"),
+    "aecms": (".ecms", "solve_aecms"),
+    "rule": (".rules", "solve_rule"),
+    "mpc": (".mpc", "solve_mpc"),
+    "sdp": (".sdp", "solve_sdp"),
+})
 
 
 def ocp_methods() -> dict:
