@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import pathlib
+import re
 import time
 
 import numpy as np
@@ -20,7 +21,7 @@ from ._checks import check_choice
 from .progress import progress
 from .solution import Solution
 
-__all__ = ["compare", "Comparison", "DEFAULT_METHODS", "write_comparison"]
+__all__ = ["compare", "Comparison", "DEFAULT_METHODS", "write_comparison", "method_entries"]
 
 DEFAULT_METHODS = ("dp", "collocation", "pmp", "ecms", "iecms", "aecms")
 #: default ECMS sweep grids (the offline tuning of ECMS, seed 4.9.5): around the charge-sustaining
@@ -174,13 +175,55 @@ class Comparison:
                                 manifest=manifest, extra=extra)
 
 
+_LABEL = re.compile(r"[A-Za-z0-9_.-]+")
+
+
+def method_entries(methods, known) -> dict:
+    """``{label: (method, options or None)}`` of ``compare``'s ``methods`` (DP first, as "dp"):
+    a name is its own label with compare's default options (``None``); ``(label, method,
+    options)`` names its row. A label given twice, or one that is not a plain file-name word (it
+    names ``solution_<label>.csv``), is refused."""
+    from .errors import ParameterError
+
+    if isinstance(methods, str):
+        raise ParameterError(f"methods must be a sequence of method names, got the string {methods!r} "
+                             "(a list: ['dp', 'collocation'])")
+    out = {"dp": ("dp", None)}
+    for entry in methods:
+        if isinstance(entry, str):
+            name = check_choice(entry, list(known), "method")
+            label, given = name, None
+        elif isinstance(entry, (tuple, list)) and len(entry) == 3:
+            label, name, given = entry
+            name = check_choice(name, list(known), "method")
+            if not isinstance(label, str) or not _LABEL.fullmatch(label):
+                raise ParameterError(f"the label {label!r} of method '{name}' must be a word of letters, digits "
+                                     "and _.- (it names the row and the file solution_<label>.csv)")
+            if given is None:
+                given = {}
+            if not isinstance(given, dict) and not hasattr(given, "kwargs"):
+                raise ParameterError(f"the options of '{label}' must be a dict of keywords or an options object "
+                                     f"(hevoc.options), got {type(given).__name__}")
+        else:
+            raise ParameterError(f"a method entry is a name or (label, method, options), got {entry!r}")
+        if label in out and not (label == "dp" and given is None):
+            raise ParameterError(f"the method label {label!r} is given twice; give each entry its own label")
+        out[label] = (name, given)
+    return out
+
+
 def compare(problem, methods=DEFAULT_METHODS, *, ecms_factors=None, costate=True, sweep_grid=None) -> Comparison:
     """Run ``methods`` on ``problem`` and tabulate them against DP.
 
     Parameters
     ----------
-    methods : sequence of str
-        Any of ``dp, collocation, pmp, ecms, iecms, aecms`` (DP is always run: it is the reference).
+    methods : sequence of str or (label, method, options)
+        Any of ``dp, collocation, pmp, ecms, iecms, aecms`` and the closed-loop ``rule, mpc, sdp``
+        (DP is always run: it is the reference); an entry ``(label, method, options)`` runs
+        ``method`` with ``options`` (a dict of its keywords or its options object,
+        :mod:`hevoc.options`) under the row name ``label`` (letters, digits, ``_.-``), so one
+        method can appear with several settings, e.g.
+        ``("mpc_constant_60s", "mpc", {"horizon_s": 60, "predictor": "constant"})``.
     ecms_factors : (float, float), optional
         ``(s_dis, s_chg)`` for ECMS; by default the best pair of a sweep over ``sweep_grid``
         (both factors; default :func:`sweep_grid_for`).
@@ -205,14 +248,21 @@ def compare(problem, methods=DEFAULT_METHODS, *, ecms_factors=None, costate=True
     from .ecms import ecms_sweep
     from .solve import METHODS, solve
 
-    methods = list(dict.fromkeys(["dp"] + [check_choice(m, list(METHODS), "method") for m in methods]))
+    runs = method_entries(methods, METHODS)
     t_all = time.perf_counter()
     sols: dict[str, Solution] = {}
     walls = {}
     sweep_table, sweep_s = None, 0.0
-    bar = progress(len(methods), f"compare {problem.name}", unit="method")
-    for m in methods:
-        bar.set_postfix_str(m)
+    bar = progress(len(runs), f"compare {problem.name}", unit="method")
+    for label, (m, given) in runs.items():
+        bar.set_postfix_str(label)
+        if given is not None:
+            t = time.perf_counter()
+            sols[label] = solve(problem, method=m, options=given) if not isinstance(given, dict) else \
+                solve(problem, method=m, **given)
+            walls[label] = time.perf_counter() - t
+            bar.update()
+            continue
         opts = {}
         if m == "ecms":
             if ecms_factors is None:

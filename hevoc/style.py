@@ -42,6 +42,11 @@ METHOD_COLORS = {
     "ecms": "#009e73",
     "iecms": "#cc79a7",
     "aecms": "#e69f00",
+    # the closed-loop strategies (hevoc.rules, hevoc.mpc, hevoc.sdp): two rules or two predictors in
+    # one figure are shades of their method's colour
+    "rule": "#7f7f7f",
+    "mpc": "#56b4e9",
+    "sdp": "#8c564b",
 }
 #: colours for any other method name (chosen by the name, so always the same one)
 SPARE_COLORS = ("#56b4e9", "#8c564b", "#7f7f7f", "#bcbd22", "#17becf")

@@ -12,7 +12,14 @@ For each cycle (UDDS, HWFET, US06) and mode (cs, cd) it runs ``hevoc.compare`` a
 ``results/ecocar/environment.md`` with the software versions and the machine. The same for the
 refuse truck (issue 5) on its five cycles, mode free (SOE-corrected fuel), in
 ``results/refuse_truck/<cycle>_free/`` with ``results/refuse_truck/summary.md`` (the Table 4.9
-figures next to the seed's). About 1 min for the EcoCAR, 14 min for the truck (PMP's contact arcs).
+figures next to the seed's).
+
+Every table holds, beside the optimum (DP, collocation, PMP) and the ECMS family, the causal
+strategies of issue 17 in closed loop (:func:`causal_methods`): the thermostat and power-follower
+rules, MPC over a 60-s horizon with a perfect preview and with the constant-speed predictor, and
+stochastic DP trained on the built-in cycles other than the test cycle. ``strategies.csv`` in each
+folder says what each row knew of the test cycle (``knowledge``) and what it was trained or tuned
+on (``trained_on``); the summaries print it.
 """
 
 from __future__ import annotations
@@ -32,6 +39,7 @@ import pandas as pd  # noqa: E402
 
 import hevoc  # noqa: E402
 from hevoc import _atomic  # noqa: E402
+from hevoc.compare import DEFAULT_METHODS  # noqa: E402
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1] / "bench"))
 import _machine  # noqa: E402  (bench/_machine.py: the CPU model)
@@ -56,17 +64,111 @@ COLUMNS = ["method", "fuel_g", "fuel_corrected_g", "cost_g", "relative_to_dp", "
            "soe_bound_violation", "status"]
 
 
-def run_case(cycle: str, mode: str, folder: pathlib.Path, problem: str = "ecocar_phev") -> pd.DataFrame:
-    c = hevoc.compare(hevoc.load_problem(problem, cycle=cycle, mode=mode))
+#: the closed-loop rows of every table: label -> what the strategy knows of the test cycle
+CAUSAL_KNOWLEDGE = {
+    "thermostat": "nothing: SOE hysteresis with defaults from the problem's scales",
+    "follower": "nothing: the request corrected towards an SOE reference, defaults from the problem's scales",
+    "mpc_perfect_60s": "the next 60 s of the true request; terminal co-state {costate}",
+    "mpc_constant_60s": "the current speed, held for 60 s; terminal co-state {costate}",
+    "sdp": "a Markov chain of the power request from the training cycles; terminal co-state from their "
+           "charge-sustaining optima{sdp_price}",
+}
+#: what the non-causal rows and the ECMS family know
+OTHER_KNOWLEDGE = {
+    "dp": "the whole cycle (the reference)",
+    "collocation": "the whole cycle",
+    "pmp": "the whole cycle",
+    "ecms": "the equivalence factors best on the test cycle itself (ecms_sweep.csv)",
+    "iecms": "lambda0 of PMP on the test cycle",
+    "aecms": "a 60-s preview of the request for its reserve; SOE feedback with fixed gains",
+}
+
+
+def terminal_slope_g(problem) -> float:
+    """The slope of the problem's terminal cost, g per unit SOE (the plug-in price of the grid
+    electricity, ``-821.8`` on the EcoCAR): the co-state a plug-in controller knows."""
+    f = problem.formulation
+    return float((f.terminal_cost(problem.zeta_max, problem) - f.terminal_cost(problem.zeta_min, problem))
+                 / (problem.zeta_max - problem.zeta_min) * f.grams_per_unit(problem))
+
+
+def causal_methods(problem) -> list:
+    """The closed-loop entries ``(label, method, options)`` of ``hevoc.compare`` on ``problem``.
+
+    Charge-sustaining and free-SOE problems take every strategy's defaults: MPC's terminal
+    co-state is ``lambda0`` of the test cycle's charge-sustaining optimum (``costate_source="cs"``,
+    the knowledge i-ECMS has too), SDP is trained on the built-in cycles other than the test cycle.
+    In the plug-in mode ("cd") the horizon's and the policy's terminal price is the problem's own
+    terminal cost, the price of the grid electricity (:func:`terminal_slope_g`; MPC without the
+    steering to the initial SOE, which a plug-in trip does not return to), and the follower's
+    reference is the thermostat's switch-on SOE, a quarter of the window above the lower bound:
+    the rules deplete, then sustain.
+    """
+    from hevoc.rules import thermostat_settings
+
+    follower = {"rule": "follower"}
+    mpc = {"horizon_s": 60.0}
+    sdp = {}
+    if problem.mode == "cd":
+        slope = terminal_slope_g(problem)
+        follower["zeta_ref"] = thermostat_settings(problem)[0]
+        mpc.update(lambda0_g=slope, soe_weight=0.0)
+        sdp["terminal_costate_g"] = slope
+    return [("thermostat", "rule", {"rule": "thermostat"}), ("follower", "rule", follower),
+            ("mpc_perfect_60s", "mpc", mpc), ("mpc_constant_60s", "mpc", {**mpc, "predictor": "constant"}),
+            ("sdp", "sdp", sdp)]
+
+
+def strategies_table(c, problem) -> pd.DataFrame:
+    """What each row of comparison ``c`` knew of the test cycle and what it was trained or tuned on
+    (read from the solutions: SDP's training cycles from its diagnostics)."""
+    cd = problem.mode == "cd"
+    costate = ("the grid price (the plug-in terminal cost)" if cd
+               else "lambda0 of the test cycle's charge-sustaining optimum")
+    rows = []
+    for label, sol in c.solutions.items():
+        text = OTHER_KNOWLEDGE.get(label) or CAUSAL_KNOWLEDGE[label].format(
+            costate=costate, sdp_price=" (cd: the grid price instead)" if cd else "")
+        d = sol.diagnostics
+        if label == "sdp":
+            trained = "+".join(d["train_cycles"])
+        elif label in ("ecms", "iecms"):
+            trained = f"{problem.cycle.name} (the test cycle)"
+        elif label.startswith("mpc") and not cd:
+            trained = f"{problem.cycle.name} (its co-state only)"
+        else:
+            trained = ""
+        rows.append({"method": label, "solver": sol.scalars["method"], "knowledge": text, "trained_on": trained,
+                     "trained_on_test_cycle": bool(d.get("trained_on_test_cycle", False))})
+    return pd.DataFrame(rows)
+
+
+def run_case(cycle: str, mode: str, folder: pathlib.Path, problem: str = "ecocar_phev",
+             causal: bool = True) -> pd.DataFrame:
+    """One comparison into ``folder``: every default method and, with ``causal``, the closed-loop
+    strategies of :func:`causal_methods`; returns the table with ``cycle``, ``mode`` and the
+    training cycles (``trained_on``) of each row."""
+    prob = hevoc.load_problem(problem, cycle=cycle, mode=mode)
+    methods = list(DEFAULT_METHODS)
+    if causal:
+        methods += causal_methods(prob)
+    c = hevoc.compare(prob, methods)
+    strategies = strategies_table(c, prob)
     folder.parent.mkdir(parents=True, exist_ok=True)
     # every file built in a fresh folder, swapped in whole with its manifest (hevoc._atomic)
     with _atomic.replace_folder(folder, {"command": "tools/make_results.py", "problem": problem, "cycle": cycle,
-                                         "mode": mode}) as stage:
+                                         "mode": mode, "methods": [m if isinstance(m, str) else list(m)
+                                                                   for m in methods]}) as stage:
         c.save(stage)
         for f in stage.glob("solution_*.csv"):
             f.unlink()  # the per-method tables are large and regenerate on demand
         c.table[COLUMNS].to_csv(stage / "comparison.csv", index=False, float_format="%.6f")
-        c.table[["method", "wall_s"]].to_csv(stage / "timing.csv", index=False, float_format="%.4f")
+        strategies.to_csv(stage / "strategies.csv", index=False)
+        timing = c.table[["method", "wall_s"]].copy()
+        for col in ("median_ms", "p95_ms", "max_ms"):  # MPC's horizon solves (wall clock; vary run to run)
+            timing[f"solve_{col}"] = [c.solutions[m].diagnostics.get("solve_time", {}).get(col, np.nan)
+                                      for m in timing["method"]]
+        timing.to_csv(stage / "timing.csv", index=False, float_format="%.4f")
         key = c.table.attrs.get("figure", "fuel_corrected_g")
         title = "EcoCAR" if problem == "ecocar_phev" else problem.replace("_", " ")
         lines = [f"# {title}, {cycle.upper()}, mode {mode}", "",
@@ -77,8 +179,12 @@ def run_case(cycle: str, mode: str, folder: pathlib.Path, problem: str = "ecocar
             flag = "" if r["soe_bound_violation"] <= 1e-6 else " (leaves the SOE bounds: infeasible)"
             lines.append(f"| {r['method']}{flag} | {r[key]:.2f} | {r['relative_to_dp']:.4f} | {r['delta_zeta']:+.4f} | "
                          f"{r['lambda0_g']:.1f} |")
+        lines += ["", "What each row knew of this cycle (strategies.csv):", ""]
+        for _, r in strategies.iterrows():
+            trained = f"; trained or tuned on {r['trained_on']}" if r["trained_on"] else ""
+            lines.append(f"- {r['method']}: {r['knowledge']}{trained}")
         (stage / "comparison.md").write_text("\n".join(lines) + "\n")
-    return c.table.assign(cycle=cycle, mode=mode)
+    return c.table.assign(cycle=cycle, mode=mode).merge(strategies[["method", "trained_on"]], on="method")
 
 
 def environment(folder: pathlib.Path) -> None:
@@ -105,21 +211,52 @@ def truck_summary(all_: pd.DataFrame) -> None:
     """results/refuse_truck/summary.md from the comparison tables (a method whose trajectory leaves
     the SOE bounds, a causal strategy that empties the pack before a climb to highway speed, is
     marked infeasible rather than given a ratio)."""
-    all_ = all_.copy()
-    all_["shown"] = [f"{r:.4f}" if np.isfinite(r) and v <= 1e-6 else "infeasible"
-                     for r, v in zip(all_["relative_to_dp"], all_["soe_bound_violation"])]
+    all_ = shown(all_)
     piv = all_.pivot(index="cycle", columns="method", values="shown")
-    piv = piv.loc[[c for c, _ in TRUCK_CASES], [m for m in ("dp", "collocation", "pmp", "ecms", "iecms", "aecms")
-                                                if m in piv.columns]]
+    piv = piv.loc[[c for c, _ in TRUCK_CASES], [m for m in ORDER if m in piv.columns]]
     lines = ["# Refuse truck: every method against DP (cf. seed Table 4.9)", "",
              "SOE-corrected fuel (4.62)-(4.64) relative to DP, mode free, synthetic cycles "
-             "(hevoc/data/cycles/REFUSE.md); the seed's PMP and ECMS figures (its own measured cycles) on the right.",
+             "(hevoc/data/cycles/REFUSE.md); the seed's PMP and ECMS figures (its own measured cycles) on the right. "
+             "A strategy whose trajectory leaves the SOE bounds (a causal one that empties the ultracapacitor "
+             "before an on-ramp the genset alone cannot climb) is marked infeasible, its ratio in parentheses.",
              "", "| cycle | " + " | ".join(piv.columns) + " | seed PMP | seed ECMS |",
              "|---|" + "---|" * (len(piv.columns) + 2)]
     for cyc, r in piv.iterrows():
         pm, ec = SEED_TABLE_4_9[cyc]
         lines.append(f"| {cyc} | " + " | ".join(r.values) + f" | {pm:.3f} | {ec:.3f} |")
+    lines += training_notes(all_, [c for c, _ in TRUCK_CASES])
     (OUT_TRUCK / "summary.md").write_text("\n".join(lines) + "\n")
+
+
+#: the columns of the summaries, in this order
+ORDER = ("dp", "collocation", "pmp", "ecms", "iecms", "aecms", "thermostat", "follower", "mpc_perfect_60s",
+         "mpc_constant_60s", "sdp")
+
+
+def shown(all_: pd.DataFrame) -> pd.DataFrame:
+    """``all_`` with the printed ratio of each row: infeasible (the SOE left its bounds) in words."""
+    all_ = all_.copy()
+    all_["shown"] = [f"{r:.4f}" if np.isfinite(r) and v <= 1e-6 else
+                     (f"infeasible ({r:.4f})" if np.isfinite(r) else "infeasible")
+                     for r, v in zip(all_["relative_to_dp"], all_["soe_bound_violation"])]
+    return all_
+
+
+def training_notes(all_: pd.DataFrame, cycles) -> list:
+    """The summary's paragraph on what each strategy was trained or tuned on (SDP's training cycles
+    read from the runs)."""
+    sdp = all_[all_["method"] == "sdp"]
+    trained = {}
+    for _, r in sdp.iterrows():
+        trained.setdefault(r["cycle"], r["trained_on"])
+    per_cycle = "; ".join(f"{c}: {trained[c]}" for c in cycles if c in trained)
+    return ["", "What each strategy was trained or tuned on (each folder's strategies.csv): DP, collocation and "
+            "PMP know the whole cycle; ECMS's factors are the best pair of a sweep on the test cycle itself and "
+            "i-ECMS takes PMP's lambda0 of it; adaptive ECMS and the rules (thermostat, power follower) use "
+            "defaults from the problem's scales, tuned on no cycle; MPC (60-s horizon, re-solved every second, "
+            "a perfect preview or the current speed held) prices the SOE at the horizon's end at lambda0 of the "
+            "test cycle's charge-sustaining optimum (in the plug-in mode at the grid price); SDP is trained on "
+            f"the other cycles, never the test cycle ({per_cycle}).", ""]
 
 
 def run_thermal_case(folder_name: str, cycle: str, mode: str, overrides: dict, folder: pathlib.Path):
@@ -179,17 +316,24 @@ def main() -> int:
     for cycle, mode in CASES:
         print(f"comparing {cycle} {mode} ...", file=sys.stderr)
         tables.append(run_case(cycle, mode, OUT / f"{cycle}_{mode}"))
-    all_ = pd.concat(tables)
+    all_ = shown(pd.concat(tables))
     summary = ["# EcoCAR: every method against DP (cf. seed Table 4.8)", "",
-               "Relative figure of merit (SOE-corrected fuel for cs, plug-in cost for cd) by cycle and mode.", ""]
-    piv = all_.pivot_table(index=["cycle", "mode"], columns="method", values="relative_to_dp")
-    piv = piv[[m for m in ("dp", "collocation", "pmp", "ecms", "iecms", "aecms") if m in piv.columns]]
+               "Relative figure of merit (SOE-corrected fuel for cs, plug-in cost for cd) by cycle and mode; a "
+               "strategy whose SOE leaves its bounds is marked infeasible, its ratio in parentheses. The final "
+               "SOE of each row is in the case's comparison.md.", ""]
+    piv = all_.pivot(index=["cycle", "mode"], columns="method", values="shown")
+    piv = piv.loc[sorted(piv.index), [m for m in ORDER if m in piv.columns]]
     summary.append("| cycle | mode | " + " | ".join(piv.columns) + " |")
     summary.append("|---|---|" + "---|" * len(piv.columns))
     for (cyc, mode), r in piv.iterrows():
-        summary.append(f"| {cyc} | {mode} | " + " | ".join(f"{v:.4f}" for v in r.values) + " |")
+        summary.append(f"| {cyc} | {mode} | " + " | ".join(r.values) + " |")
     summary += ["", "Seed Table 4.8 (its own vehicle model): UDDS PMP 1.000, ECMS 1.017; US06 1.001 / 1.017; "
-                "FTP highway 1.000 / 1.009.", ""]
+                "FTP highway 1.000 / 1.009."]
+    summary += training_notes(all_, [c for c, m in CASES if m == "cs"])
+    summary += ["In the plug-in mode (cd) the power follower steers to the thermostat's switch-on SOE (a quarter "
+                "of the window above its lower bound: deplete, then sustain) and MPC and SDP price the SOE left at "
+                "the end at the grid price, the problem's own terminal cost (tools/make_results.py causal_methods).",
+                ""]
     (OUT / "summary.md").write_text("\n".join(summary) + "\n")
     environment(OUT)
     print(f"wrote {OUT}", file=sys.stderr)

@@ -249,3 +249,25 @@ def test_solve_and_compare_take_the_causal_methods(udds250):
     from hevoc.compare import DEFAULT_METHODS
 
     assert not {"rule", "mpc", "sdp"} & set(DEFAULT_METHODS)  # compare's default list is unchanged
+
+
+def test_compare_runs_one_method_under_several_labels():
+    """(label, method, options) entries: one row per label, each with its own options (the same
+    solution as solve with those options), and labels that cannot name a row or a file refused."""
+    p = hevoc.load_problem("ecocar_phev", cycle=hevoc.cycles.load("udds").head(120), mode="cs")
+    c = hevoc.compare(p, ["dp", ("thermostat", "rule", {"rule": "thermostat"}),
+                          ("follower", "rule", RuleOptions(rule="follower")),
+                          ("mpc_constant_15s", "mpc", {"horizon_s": 15.0, "predictor": "constant", "lambda0_g": -2385.6})],
+                      costate=False)
+    assert list(c.table["method"]) == ["dp", "thermostat", "follower", "mpc_constant_15s"]
+    t = c.table.set_index("method")
+    for label, kw in [("thermostat", {"rule": "thermostat"}), ("follower", {"rule": "follower"})]:
+        assert t.loc[label, "fuel_g"] == hevoc.solve(p, method="rule", **kw).fuel_g
+    assert c.solutions["mpc_constant_15s"].options.predictor == "constant"
+    assert t.loc["thermostat", "fuel_g"] != t.loc["follower", "fuel_g"]
+    with pytest.raises(ParameterError, match="given twice"):
+        hevoc.compare(p, [("a", "rule", {}), ("a", "rule", {"rule": "follower"})], costate=False)
+    with pytest.raises(ParameterError, match="must be a word"):
+        hevoc.compare(p, [("a b", "rule", {})], costate=False)
+    with pytest.raises(ParameterError, match="did you mean 'rule'"):
+        hevoc.compare(p, [("x", "rulez", {})], costate=False)

@@ -17,6 +17,8 @@ def load_tool():
 
 
 def test_committed_comparison_matches_a_fresh_run(tmp_path):
+    """US06 charge-sustaining re-run whole (~15 s of CPU): every row, the closed-loop strategies
+    (rules, both MPCs, SDP: deterministic, as the rest) included."""
     tool = load_tool()
     committed = pd.read_csv(ROOT / "results" / "ecocar" / "us06_cs" / "comparison.csv")
     tool.run_case("us06", "cs", tmp_path)
@@ -27,9 +29,41 @@ def test_committed_comparison_matches_a_fresh_run(tmp_path):
         np.testing.assert_allclose(fresh[col], committed[col], rtol=1e-6, atol=1e-4, err_msg=col)
     np.testing.assert_allclose(fresh["relative_to_dp"], committed["relative_to_dp"], atol=1e-6)
     assert (tmp_path / "comparison.png").exists() and (tmp_path / "costate_report.md").exists()
+    assert {"thermostat", "follower", "mpc_perfect_60s", "mpc_constant_60s", "sdp"} <= set(fresh["method"])
+    strategies = pd.read_csv(tmp_path / "strategies.csv", keep_default_na=False).set_index("method")
+    assert strategies.loc["sdp", "trained_on"] == "udds+hwfet"
+    pd.testing.assert_frame_equal(strategies.reset_index(), pd.read_csv(
+        ROOT / "results" / "ecocar" / "us06_cs" / "strategies.csv", keep_default_na=False))
 
 
-FILES = ("comparison.csv", "comparison.md", "comparison.png", "costate_report.md", "ecms_sweep.csv")
+def test_causal_strategies_in_every_table_meet_the_targets():
+    """Issue 17's targets on the committed full cycles (the long runs are not repeated here): MPC
+    with a perfect 60-s preview within 1 % of DP on UDDS, HWFET and US06 charge-sustaining with the
+    SOE inside its bounds; SDP, trained on cycles other than the test cycle, within 3 % and
+    |delta SOE| <= 0.02; every causal row in every table of both studies, SDP never trained on the
+    cycle it is scored on."""
+    import hevoc
+
+    tool = load_tool()
+    causal = [label for label, _m, _o in tool.causal_methods(hevoc.load_problem("ecocar_phev", cycle="us06", mode="cs"))]
+    cases = [("ecocar", c) for c in tool.CASES] + [("refuse_truck", c) for c in tool.TRUCK_CASES]
+    for study, (cycle, mode) in cases:
+        folder = ROOT / "results" / study / f"{cycle}_{mode}"
+        t = pd.read_csv(folder / "comparison.csv").set_index("method")
+        assert set(causal) <= set(t.index), folder
+        strategies = pd.read_csv(folder / "strategies.csv", keep_default_na=False).set_index("method")
+        trained = strategies.loc["sdp", "trained_on"].split("+")
+        assert cycle not in trained and len(trained) >= 2, (folder, trained)
+        assert not strategies["trained_on_test_cycle"].any(), folder
+        if study == "ecocar" and mode == "cs":
+            assert t.loc["mpc_perfect_60s", "relative_to_dp"] - 1 < 1e-2, cycle
+            assert t.loc["mpc_perfect_60s", "soe_bound_violation"] == 0, cycle
+            assert t.loc["sdp", "relative_to_dp"] - 1 < 3e-2 and abs(t.loc["sdp", "delta_zeta"]) <= 0.02, cycle
+            assert t.loc["sdp", "soe_bound_violation"] == 0, cycle
+
+
+FILES = ("comparison.csv", "comparison.md", "comparison.png", "costate_report.md", "ecms_sweep.csv",
+         "strategies.csv")
 
 
 def test_every_case_is_committed():
