@@ -363,6 +363,147 @@ print(f"(c) plug-in cost {loose.cost_g:.2f} g (T max {loose.table.T_K.max():.2f}
 axes = loose.plot().axes
 tight.plot(axes=axes, label="T <= 35 C");"""),
     ],
+    "08_causal_strategies": [
+        ("md", """# Causal strategies in closed loop against the optimum (seed chapter 3)
+
+A controller in a vehicle decides each step from what it has measured: the state of energy now
+and the power requested now, plus whatever it predicts of the future. hevoc runs three families
+of them in closed loop on the same continuous model as the optimal methods (`hevoc.closed_loop.Plant`:
+the step's admissible storage power, the friction brakes, the SOE moved by the problem's exact
+step), so their fuel is directly comparable with dynamic programming's:
+
+- rules (`method="rule"`): a **thermostat** (genset on/off with SOE hysteresis) and a **power
+  follower** (the genset follows the request, corrected towards an SOE reference);
+- **MPC** (`method="mpc"`): receding-horizon collocation over `horizon_s` seconds, re-solved every
+  second from the measured SOE, with a perfect, constant-speed or decaying-speed preview of the
+  request; the SOE left at the horizon's end is priced by a co-state estimate;
+- **stochastic DP** (`method="sdp"`): a Markov chain of the power request estimated from
+  *training cycles*, and the policy of a stochastic shortest path to the trip's end on
+  (SOE x driving state).
+
+EcoCAR, charge-sustaining (zeta in [0.32, 0.38], zeta0 = 0.35); the figure of merit is the
+SOE-corrected fuel (4.62)-(4.64) relative to DP. Under `HEVOC_QUICK=1` (the test suite) the cycle
+is the first 300 s of UDDS and the horizons and grids are small; the full study runs the whole
+cycle (`results/ecocar/*/comparison.md` has every strategy on every cycle)."""),
+        ("code", SETUP),
+        ("code", """udds = hevoc.cycles.load("udds")
+cycle = udds.head(300) if QUICK else udds
+problem = hevoc.load_problem("ecocar_phev", cycle=cycle, mode="cs")
+TRAIN = ["hwfet", "us06"]                       # SDP never sees the cycle it is scored on
+H = 20.0 if QUICK else 60.0                      # MPC horizon, s
+sdp_grids = dict(bins=12, grid_soe=41, grid_control=41) if QUICK else {}
+policy = hevoc.sdp.train_policy(problem, TRAIN, **sdp_grids)
+print(f"{problem.name}: {problem.n_steps} steps; SDP trained on {'+'.join(policy.meta['train_cycles'])}, "
+      f"{policy.meta['bins']} request bins x {policy.zeta_grid.size} SOE points, "
+      f"{policy.meta['policy_iterations']} policy iterations, terminal co-state "
+      f"{policy.meta['terminal_costate_g']:.1f} g per unit SOE (the training cycles' own)")"""),
+        ("md", """## Every strategy on one cycle
+
+`hevoc.compare` takes `(label, method, options)` entries, so one method can appear with several
+settings. The optimal methods (DP, collocation) know the whole cycle; adaptive ECMS and the rules
+know nothing of it; MPC's terminal co-state is lambda0 of this cycle's charge-sustaining optimum
+(`costate_source="cs"`, what i-ECMS knows too; `"adaptive"` needs none); SDP uses the policy
+trained on the other two cycles."""),
+        ("code", """methods = ["dp", "collocation", "aecms",
+           ("thermostat", "rule", {"rule": "thermostat"}),
+           ("follower", "rule", {"rule": "follower"}),
+           (f"mpc_perfect_{H:.0f}s", "mpc", {"horizon_s": H}),
+           (f"mpc_constant_{H:.0f}s", "mpc", {"horizon_s": H, "predictor": "constant"}),
+           ("sdp", "sdp", {"policy": policy})]
+comp = hevoc.compare(problem, methods, costate=False)
+comp.table.set_index("method")[["fuel_corrected_g", "relative_to_dp", "delta_zeta", "soe_bound_violation",
+                                 "wall_s", "success"]]"""),
+        ("code", """from hevoc import style
+
+fig, ax = plt.subplots(figsize=(11, 4), layout="constrained")
+shades = {}  # two rows of one method (two rules, two predictors): two shades of its colour
+for label, sol in comp.solutions.items():
+    m = sol.scalars["method"]
+    shades[m] = shades.get(m, -1) + 1
+    ax.plot(sol.table.t_s, sol.table.zeta, label=label, lw=2.5 if label == "dp" else 1.1,
+            color=style.method_color(m, shades[m]))
+for b in (problem.zeta_min, problem.zeta_max):
+    ax.axhline(b, color="0.4", ls="--", lw=0.8)
+ax.set_xlabel("time (s)"); ax.set_ylabel("SOE zeta (-)"); ax.legend(ncol=4, fontsize=8)
+ax.set_title("SOE of every strategy against DP's");"""),
+        ("md", """The rules steer the SOE with no idea of what comes: the thermostat swings between its
+switching SOEs (a quarter of the window inside each bound), the follower tracks its reference less
+the SOE a stop would return. MPC with a perfect preview follows DP's trajectory closely; the
+constant-speed predictor sees no stops coming and ends higher or lower (the SOE correction prices
+the difference)."""),
+        ("md", """## MPC: horizon and predictor
+
+The same closed loop for several horizons and the three built-in predictors. The solve times are
+those of the horizon NLPs (Ipopt calls, wall clock; built once, warm-started from the previous
+plan)."""),
+        ("code", """horizons = [10.0, 20.0] if QUICK else [10.0, 20.0, 30.0, 60.0, 120.0]
+predictors = ["perfect", "constant"] if QUICK else ["perfect", "constant", "decay"]
+dp = comp.solutions["dp"]
+lam = comp.solutions["collocation"].lambda0_g   # the charge-sustaining co-state, computed once
+rows = []
+for pred in predictors:
+    for h in horizons:
+        s = hevoc.solve(problem, method="mpc", horizon_s=h, predictor=pred, lambda0_g=lam)
+        rows.append({"predictor": pred, "horizon_s": h, "relative_to_dp": s.fuel_corrected_g / dp.fuel_corrected_g,
+                     "delta_zeta": s.delta_zeta, "median_solve_ms": s.diagnostics["solve_time"]["median_ms"],
+                     "p95_solve_ms": s.diagnostics["solve_time"]["p95_ms"], "ok": s.success})
+mpc = pd.DataFrame(rows)
+mpc"""),
+        ("code", """fig, axes = plt.subplots(1, 2, figsize=(11, 3.8), layout="constrained")
+for i, (pred, g) in enumerate(mpc.groupby("predictor", sort=False)):
+    c = style.method_color("mpc", i)
+    axes[0].plot(g.horizon_s, g.relative_to_dp, "o-", color=c, label=pred)
+    axes[1].plot(g.horizon_s, g.median_solve_ms, "o-", color=c, label=pred)
+axes[0].axhline(1.0, color="k", lw=0.8)
+axes[0].set_ylabel("corrected fuel / DP"); axes[1].set_ylabel("median horizon solve (ms)")
+for ax in axes:
+    ax.set_xlabel("horizon (s)"); ax.legend()"""),
+        ("md", """## Stochastic DP trained on other cycles
+
+The chain's states are power-request bins (quantiles of the training requests), each represented
+by a real training step; the policy gives the genset power on (SOE x bin) and is interpolated in
+closed loop. Trained on HWFET and US06 only, it is scored on UDDS; beside it the same training with
+UDDS included (an SDP that has seen the test cycle: not a fair score, shown for the gap)."""),
+        ("code", """fig, ax = plt.subplots(figsize=(7, 4), layout="constrained")
+pc = ax.pcolormesh(policy.P_req_W / 1e3, policy.zeta_grid, policy.genset_W / 1e3, shading="nearest")
+fig.colorbar(pc, ax=ax, label="genset power (kW)")
+ax.set_xlabel("power request of the driving state (kW)"); ax.set_ylabel("SOE zeta (-)")
+ax.set_title(f"SDP policy trained on {'+'.join(policy.meta['train_cycles'])}");"""),
+        ("code", """import pathlib, tempfile
+
+path = policy.save(pathlib.Path(tempfile.mkdtemp()) / "policy.npz")   # the chain and the policy, one npz
+again = hevoc.solve(problem, method="sdp", policy=hevoc.sdp.SDPPolicy.load(path))
+seen = hevoc.solve(problem, method="sdp", train_cycles=["udds", "hwfet", "us06"], **sdp_grids)
+pd.DataFrame({
+    "trained on hwfet+us06": [again.fuel_corrected_g / dp.fuel_corrected_g, again.delta_zeta,
+                              again.diagnostics["trained_on_test_cycle"]],
+    "trained on udds+hwfet+us06": [seen.fuel_corrected_g / dp.fuel_corrected_g, seen.delta_zeta,
+                                   seen.diagnostics["trained_on_test_cycle"]],
+}, index=["corrected fuel / DP", "delta SOE", "trained on the test cycle"])"""),
+        ("md", """## The rules and their parameters
+
+Both rules take their defaults from the problem's own scales (the SOE window, the genset's power
+range, the storage energy: `hevoc.rules`). How much the result depends on them: the thermostat's
+genset power while on, and the follower's time constant."""),
+        ("code", """g = problem.model.genset
+gmin, gmax = g.power_min_W, float(np.max(problem.P_gen_max_W))
+base = hevoc.solve(problem, method="rule", rule="follower").diagnostics["recharge_s"]
+rows = []
+for share in ([0.25, 0.5] if QUICK else [0.15, 0.25, 0.35, 0.5, 0.75]):
+    s = hevoc.solve(problem, method="rule", rule="thermostat", genset_on_W=gmin + share * (gmax - gmin))
+    rows.append({"rule": "thermostat", "setting": f"genset on at {share:.0%} of its range",
+                 "relative_to_dp": s.fuel_corrected_g / dp.fuel_corrected_g, "delta_zeta": s.delta_zeta, "ok": s.success})
+for k in ([0.5, 1.0, 2.0] if QUICK else [0.25, 0.5, 1.0, 2.0, 4.0]):
+    s = hevoc.solve(problem, method="rule", rule="follower", recharge_s=k * base)
+    rows.append({"rule": "follower", "setting": f"recharge_s = {k * base:.0f} s",
+                 "relative_to_dp": s.fuel_corrected_g / dp.fuel_corrected_g, "delta_zeta": s.delta_zeta, "ok": s.success})
+pd.DataFrame(rows)"""),
+        ("md", """`ok` is False where the SOE left its window (the thermostat's low genset power on a demanding
+stretch): the Solution's status names the violation, and `results/` marks such rows infeasible.
+Command line: `hevoc solve ecocar_phev --cycle udds --mode cs --method mpc --horizon-s 30
+--predictor constant`, `--method sdp --train-cycle hwfet --train-cycle us06`, `--method rule --rule
+thermostat`; `hevoc compare ... --methods dp,collocation,mpc,rule,sdp`."""),
+    ],
 }
 
 
