@@ -428,9 +428,11 @@ ax.set_xlabel("time (s)"); ax.set_ylabel("SOE zeta (-)"); ax.legend(ncol=4, font
 ax.set_title("SOE of every strategy against DP's");"""),
         ("md", """The rules steer the SOE with no idea of what comes: the thermostat swings between its
 switching SOEs (a quarter of the window inside each bound), the follower tracks its reference less
-the SOE a stop would return. MPC with a perfect preview follows DP's trajectory closely; the
-constant-speed predictor sees no stops coming and ends higher or lower (the SOE correction prices
-the difference)."""),
+the SOE a stop would return. MPC with a 60-s perfect preview stays within 0.15 % of DP on the
+full EPA cycles (results/ecocar/summary.md); a short horizon costs more (next section). The
+constant-speed predictor sees no stop coming and ends above or below the initial SOE, which the
+SOE correction prices (a corrected fuel slightly below DP's is that price, not a better
+strategy: the correction credits a unit of SOE at m1 E, above the optimum's co-state)."""),
         ("md", """## MPC: horizon and predictor
 
 The same closed loop for several horizons and the three built-in predictors. The solve times are
@@ -475,11 +477,10 @@ path = policy.save(pathlib.Path(tempfile.mkdtemp()) / "policy.npz")   # the chai
 again = hevoc.solve(problem, method="sdp", policy=hevoc.sdp.SDPPolicy.load(path))
 seen = hevoc.solve(problem, method="sdp", train_cycles=["udds", "hwfet", "us06"], **sdp_grids)
 pd.DataFrame({
-    "trained on hwfet+us06": [again.fuel_corrected_g / dp.fuel_corrected_g, again.delta_zeta,
-                              again.diagnostics["trained_on_test_cycle"]],
-    "trained on udds+hwfet+us06": [seen.fuel_corrected_g / dp.fuel_corrected_g, seen.delta_zeta,
-                                   seen.diagnostics["trained_on_test_cycle"]],
-}, index=["corrected fuel / DP", "delta SOE", "trained on the test cycle"])"""),
+    f"SDP on {cycle.name}, trained on " + "+".join(s.diagnostics["train_cycles"]):
+        [s.fuel_corrected_g / dp.fuel_corrected_g, s.delta_zeta, s.diagnostics["policy_iterations"]]
+    for s in (again, seen)
+}, index=["corrected fuel / DP", "delta SOE", "policy iterations"])"""),
         ("md", """## The rules and their parameters
 
 Both rules take their defaults from the problem's own scales (the SOE window, the genset's power
@@ -492,11 +493,13 @@ rows = []
 for share in ([0.25, 0.5] if QUICK else [0.15, 0.25, 0.35, 0.5, 0.75]):
     s = hevoc.solve(problem, method="rule", rule="thermostat", genset_on_W=gmin + share * (gmax - gmin))
     rows.append({"rule": "thermostat", "setting": f"genset on at {share:.0%} of its range",
-                 "relative_to_dp": s.fuel_corrected_g / dp.fuel_corrected_g, "delta_zeta": s.delta_zeta, "ok": s.success})
+                 "relative_to_dp": s.fuel_corrected_g / dp.fuel_corrected_g, "delta_zeta": s.delta_zeta,
+                 "ok": s.success})
 for k in ([0.5, 1.0, 2.0] if QUICK else [0.25, 0.5, 1.0, 2.0, 4.0]):
     s = hevoc.solve(problem, method="rule", rule="follower", recharge_s=k * base)
     rows.append({"rule": "follower", "setting": f"recharge_s = {k * base:.0f} s",
-                 "relative_to_dp": s.fuel_corrected_g / dp.fuel_corrected_g, "delta_zeta": s.delta_zeta, "ok": s.success})
+                 "relative_to_dp": s.fuel_corrected_g / dp.fuel_corrected_g, "delta_zeta": s.delta_zeta,
+                 "ok": s.success})
 pd.DataFrame(rows)"""),
         ("md", """`ok` is False where the SOE left its window (the thermostat's low genset power on a demanding
 stretch): the Solution's status names the violation, and `results/` marks such rows infeasible.

@@ -19,7 +19,8 @@ strategies of issue 17 in closed loop (:func:`causal_methods`): the thermostat a
 rules, MPC over a 60-s horizon with a perfect preview and with the constant-speed predictor, and
 stochastic DP trained on the built-in cycles other than the test cycle. ``strategies.csv`` in each
 folder says what each row knew of the test cycle (``knowledge``) and what it was trained or tuned
-on (``trained_on``); the summaries print it.
+on (``trained_on``); the summaries print it. On a shared 2-core machine ``--only ecocar`` takes
+about 5 min and ``--only refuse_truck`` about 31 min (wall; 2 and 13 min of CPU).
 """
 
 from __future__ import annotations

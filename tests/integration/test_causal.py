@@ -257,7 +257,8 @@ def test_compare_runs_one_method_under_several_labels():
     p = hevoc.load_problem("ecocar_phev", cycle=hevoc.cycles.load("udds").head(120), mode="cs")
     c = hevoc.compare(p, ["dp", ("thermostat", "rule", {"rule": "thermostat"}),
                           ("follower", "rule", RuleOptions(rule="follower")),
-                          ("mpc_constant_15s", "mpc", {"horizon_s": 15.0, "predictor": "constant", "lambda0_g": -2385.6})],
+                          ("mpc_constant_15s", "mpc",
+                           {"horizon_s": 15.0, "predictor": "constant", "lambda0_g": -2385.6})],
                       costate=False)
     assert list(c.table["method"]) == ["dp", "thermostat", "follower", "mpc_constant_15s"]
     t = c.table.set_index("method")

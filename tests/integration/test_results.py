@@ -45,7 +45,8 @@ def test_causal_strategies_in_every_table_meet_the_targets():
     import hevoc
 
     tool = load_tool()
-    causal = [label for label, _m, _o in tool.causal_methods(hevoc.load_problem("ecocar_phev", cycle="us06", mode="cs"))]
+    us06 = hevoc.load_problem("ecocar_phev", cycle="us06", mode="cs")
+    causal = [label for label, _m, _o in tool.causal_methods(us06)]
     cases = [("ecocar", c) for c in tool.CASES] + [("refuse_truck", c) for c in tool.TRUCK_CASES]
     for study, (cycle, mode) in cases:
         folder = ROOT / "results" / study / f"{cycle}_{mode}"
