@@ -303,14 +303,15 @@ def scalar_source(f: ca.Function, name: str = "_scalar", scalar_inputs=None) -> 
 _COMPILED: dict = {}
 
 
-def compiled_scalar(f: ca.Function):
-    """``f`` compiled with numba as a scalar function (see :func:`scalar_source`); cached in the
-    process by its generated source (the same model compiles once)."""
+def compiled_scalar(f: ca.Function, scalar_inputs=None):
+    """``f`` compiled with numba as a scalar function (see :func:`scalar_source`, whose
+    ``scalar_inputs`` this passes on); cached in the process by its generated source (the same
+    model compiles once)."""
     import math
 
     from numba import njit
 
-    src = scalar_source(f)
+    src = scalar_source(f, scalar_inputs=scalar_inputs)
     if src in _COMPILED:
         return _COMPILED[src]
     ns = {"math": math}

@@ -12,9 +12,14 @@ import numpy as np
 
 from ...numeric import numpy_function
 from ..candidates import PATH_TOL, unit_grid
+from ..tables import StateSplit
 from .backends import CompiledBackend, NumpyBackend
+from .split_backend import SplitBackend
 
-__all__ = ["Arcs"]
+__all__ = ["Arcs", "SPLIT_GAIN"]
+
+#: the least :attr:`~hevoc.ocp.tables.StateSplit.gain` at which ``backend="auto"`` takes the split
+SPLIT_GAIN = 4.0
 
 
 class Arcs:
@@ -34,9 +39,9 @@ class Arcs:
         Candidate points of each gridded control (both bounds included).
     refine : int
         The innermost gridded control's refinement (1: none; see :func:`~hevoc.ocp.dp.solve_dp`).
-    backend : {"auto", "compiled", "numpy"}
-        The evaluation; "auto": compiled unless the model uses an operation the compiler does not
-        translate.
+    backend : {"auto", "split", "compiled", "numpy"}
+        The evaluation; "auto": split where it pays (:meth:`_build`), else compiled unless the
+        model uses an operation the compiler does not translate.
     threads : int
         Threads of the compiled candidate evaluation.
 
@@ -124,24 +129,40 @@ class Arcs:
         return ca.Function("dp_arc", [z], outs)
 
     def _build(self, backend: str) -> str:
-        """Choose the evaluation of the fused Function: compiled unless ``backend`` is "numpy" or
-        the model uses an operation the compiler does not translate (then numpy, unless
-        ``backend`` is "compiled"); its name, as ``diagnostics["backend"]`` reports it."""
+        """Choose the evaluation of the fused Function: ``split`` (its state-free part once per
+        candidate, :class:`~hevoc.ocp.dp.split_backend.SplitBackend`) where ``backend`` is "split",
+        or "auto" and the split saves at least :data:`SPLIT_GAIN` of the work per state on one
+        thread; else compiled unless ``backend`` is "numpy" or the model uses an operation the
+        compiler does not translate (then numpy, unless ``backend`` is "compiled" or "split"); its
+        name, as ``diagnostics["backend"]`` reports it."""
         shape = (self.nx, self.nu, self.ng, self.nd, self.nw)
         self._eval = NumpyBackend(self.F, *shape, self.glo, self.ghi)
         if backend == "numpy":
             return "numpy"
+        name = "compiled"
         try:
-            self._eval = CompiledBackend(self.F, *shape, self.glo, self.ghi, self.threads)
+            if backend in ("split", "auto"):
+                split = StateSplit(self.F, self.nx)
+                if backend == "split" or (split.gain >= SPLIT_GAIN and self.threads == 1):
+                    try:
+                        self._eval = SplitBackend(self.F, *shape, self.glo, self.ghi, split=split)
+                        name = f"split (state-free part once per candidate; {split.gain:.0f}x less work per state)"
+                    except NotImplementedError:
+                        if backend == "split":
+                            raise
+            if name == "compiled":
+                self._eval = CompiledBackend(self.F, *shape, self.glo, self.ghi, self.threads)
         except NotImplementedError:
-            if backend == "compiled":
+            if backend in ("compiled", "split"):
                 raise
             return "numpy (the model uses an operation the compiler does not translate)"
         x0 = self.ocp.x0[None, :]
         self.grid(0, x0)  # compile now (numba compiles on the first call), so compile_s says what it costs
         self.rows(0, x0, self.S[:1], self.D[:1])
+        if self.refine > 1:
+            self.block(0, x0, self.segment(np.zeros((1, 1), dtype=np.int64)).reshape(1, -1))
         self.evaluations = 0
-        return "compiled"
+        return name
 
     # -- evaluation ---------------------------------------------------------------------------------
     def grid(self, k: int, X, fine: bool = False):
@@ -155,7 +176,21 @@ class Arcs:
         h = float(self.ocp.h_s[k])
         self.evaluations += P * C
         DX = np.zeros((P, C, 2))
+        if isinstance(self._eval, SplitBackend):  # its table of the step's candidates is cached per (step, grid)
+            return DX, self._eval.grid(X, S, D, w, h, DX, key=(k, bool(fine)))
         return DX, self._eval.grid(X, S, D, w, h, DX)
+
+    def block(self, k: int, X, idx):
+        """Arcs of the refined candidates ``idx`` ``(P, W)`` (indices into ``S_fine``, ``D_fine``)
+        at the states ``X`` ``(P, nx)``: ``DX`` ``(P, W, 2)``, ``COST`` ``(P, W)``."""
+        X = np.ascontiguousarray(X, dtype=float).reshape(-1, self.nx)
+        P, W = idx.shape
+        if isinstance(self._eval, SplitBackend):
+            self.evaluations += P * W
+            return self._eval.block(X, self.S_fine, self.D_fine, np.ascontiguousarray(self.ocp.W[:, k]),
+                                    float(self.ocp.h_s[k]), idx)
+        DX, COST, _f, _u = self.rows(k, np.repeat(X, W, axis=0), self.S_fine[idx.ravel()], self.D_fine[idx.ravel()])
+        return DX.reshape(P, W, 2), COST.reshape(P, W)
 
     def segment(self, c):
         """Indices into the refined grid of the positions between the line neighbours of the

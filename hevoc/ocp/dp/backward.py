@@ -91,9 +91,8 @@ def _refined_arcs(arcs: Arcs, grid: Grid, k: int, Xa, amap, arg):
     pairs, inverse = np.unique(key, return_inverse=True)
     a, c = pairs // arcs.C, pairs % arcs.C
     seg = arcs.segment(c)
-    U, W = seg.shape
-    DXr, COSTr, _f, _u = arcs.rows(k, np.repeat(Xa[a], W, axis=0), arcs.S_fine[seg.ravel()], arcs.D_fine[seg.ravel()])
-    DXr, COSTr = DXr.reshape(U, W, 2)[inverse], COSTr.reshape(U, W)[inverse]
+    DXr, COSTr = arcs.block(k, Xa[a], seg)
+    DXr, COSTr = DXr[inverse], COSTr[inverse]
     COSTr[arg < 0] = K.BIG
     return np.ascontiguousarray(DXr), np.ascontiguousarray(COSTr)
 

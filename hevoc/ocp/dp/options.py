@@ -17,7 +17,7 @@ __all__ = ["Options", "parse_options", "DEFAULT_GRID", "BACKENDS"]
 #: default grid points per state, by number of states
 DEFAULT_GRID = {1: (601,), 2: (201, 25)}
 #: the evaluations of the model's arcs :class:`~hevoc.ocp.dp.arcs.Arcs` offers
-BACKENDS = ("auto", "compiled", "numpy")
+BACKENDS = ("auto", "split", "compiled", "numpy")
 
 
 @dataclasses.dataclass(frozen=True)

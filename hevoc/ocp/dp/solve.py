@@ -45,9 +45,14 @@ def solve_dp(ocp, *, grid=None, control_points=101, refine: int = 8, backend: st
         where the optimum sits on a kink of the cost (the genset reaching its minimum as the
         brakes start, a bound of another control), so this pays: UDDS charge-sustaining, 101
         candidates, ``V_0`` 1.1 g above the optimum without it, 0.1 g with 8.
-    backend : {"auto", "compiled", "numpy"}
-        Evaluation of the model's arcs: compiled with numba (``auto``, unless the model uses an
-        operation the compiler does not translate) or numpy on whole arrays (slower, no compile).
+    backend : {"auto", "split", "compiled", "numpy"}
+        Evaluation of the model's arcs: ``split``, the state-free part of the model's step once per
+        candidate and step, the small state-dependent rest at every node
+        (:class:`~hevoc.ocp.dp.split_backend.SplitBackend`; ``auto`` takes it where it saves at
+        least :data:`~hevoc.ocp.dp.arcs.SPLIT_GAIN` of the work per state, single-threaded);
+        ``compiled``, the whole arc with numba at every node (``auto`` otherwise, unless the model
+        uses an operation the compiler does not translate); or numpy on whole arrays (slower, no
+        compile). The values are the same to round-off.
     threads : int
         Threads of the compiled candidate evaluation (1: single-threaded, which suits a busy
         machine; the recursion itself is single-threaded).

@@ -1,0 +1,111 @@
+"""Benchmark: DP and PMP on the P2 parallel hybrid (issue 16), UDDS (the data's trace), mode
+``window``, the data's grids (301 SOC points, 21 split values x 5 gears x engine on/off).
+
+Run from the repository root::
+
+    NUMBA_NUM_THREADS=1 .venv/bin/python bench/bench_p2.py [--repeat 3] [--methods dp,pmp]
+        [--arcs plain,split] [--json]
+
+Measured in one process, the problem built outside the timed region. Each case runs once
+untimed first (numba compiles the model's kernels on first use: that run's wall time is
+reported apart as ``first_s``), then ``--repeat`` timed runs: the median and min of the wall
+time (``time.perf_counter``) and of the process CPU time (``time.process_time``), and the fuel,
+final SOC and cost-to-go of the last run, so a speed change is shown not to change the answer.
+``--arcs``: the DP's evaluation of the model's arcs (``plain``: ``backend="compiled"``, the whole
+fused Function at every SOC node and candidate; ``split``: ``backend="split"``, the SOC-free part
+once per candidate, the SOC-dependent rest on the grid); the ratio of each to the first listed is printed (same process, same machine).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import sys
+import time
+
+sys.path.insert(0, __file__.rsplit("/", 1)[0])
+
+import numpy as np  # noqa: E402
+
+import hevoc  # noqa: E402
+from _machine import basic_info  # noqa: E402
+
+
+def make():
+    return hevoc.load_problem("p2_parallel", cycle="udds_p2", mode="window")
+
+
+def timed(solve, repeat):
+    """(first run's wall seconds, wall seconds, CPU seconds, last Solution)."""
+    ocp = make()
+    t = time.perf_counter()
+    sol = solve(ocp)
+    first = time.perf_counter() - t
+    wall, cpu = [], []
+    for _ in range(repeat):
+        ocp = make()
+        t, c = time.perf_counter(), time.process_time()
+        sol = solve(ocp)
+        wall.append(time.perf_counter() - t)
+        cpu.append(time.process_time() - c)
+    return first, wall, cpu, sol
+
+
+def row(first, wall, cpu, sol, extra):
+    out = {"first_s": first, "median_wall_s": statistics.median(wall), "min_wall_s": min(wall),
+           "median_cpu_s": statistics.median(cpu), "min_cpu_s": min(cpu), "fuel_g": sol.fuel_g,
+           "zeta_final": sol.final_state["zeta"], "status": sol.status}
+    out.update(extra(sol))
+    return out
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--methods", default="dp,pmp", help="comma-separated: dp, pmp")
+    ap.add_argument("--arcs", default="plain,split", help="DP arc evaluations to time, comma-separated")
+    ap.add_argument("--json", action="store_true")
+    args = ap.parse_args(argv)
+    log = sys.stderr if args.json else sys.stdout
+    out = {"machine": basic_info(), "repeat": args.repeat, "cases": {}}
+    methods = [m for m in args.methods.split(",") if m]
+    from hevoc.ocp import solve_dp
+    from hevoc.ocp.parallel import dp_settings
+    from hevoc.config import parse_toml, problem_path
+
+    # the data's grids, no refinement of the split (the published example's DP; refine=8, the
+    # general DP's default, finds no feasible trajectory on this problem: see the report of issue 16)
+    settings = {**dp_settings(parse_toml(problem_path("p2_parallel"))), "refine": 1}
+    if "dp" in methods:
+        base = None
+        for arcs in [a for a in args.arcs.split(",") if a]:
+            backend = {"plain": "compiled", "split": "split"}[arcs]
+            res = timed(lambda ocp: solve_dp(ocp, **settings, backend=backend), args.repeat)
+            r = row(*res, lambda s: {"cost_to_go": s.diagnostics["cost_to_go"],
+                                     "arc_evaluations": s.diagnostics["arc_evaluations"]})
+            base = base or r
+            r["ratio_median_wall"] = r["median_wall_s"] / base["median_wall_s"]
+            r["fuel_rel_diff"] = abs(r["fuel_g"] - base["fuel_g"]) / base["fuel_g"]
+            out["cases"][f"dp_{arcs}"] = r
+            print(f"DP ({arcs} arcs, {settings}): wall median {r['median_wall_s']:.3f} s (min {r['min_wall_s']:.3f}), "
+                  f"CPU median {r['median_cpu_s']:.3f} s, first run {r['first_s']:.2f} s; fuel {r['fuel_g']:.9f} g, "
+                  f"zeta_final {r['zeta_final']:.9f}, V0 {r['cost_to_go']:.9f}; ratio {r['ratio_median_wall']:.4f}, "
+                  f"fuel rel. diff {r['fuel_rel_diff']:.2e}", file=log, flush=True)
+    if "pmp" in methods:
+        from hevoc.ocp.pmp import solve_pmp
+
+        res = timed(lambda ocp: solve_pmp(ocp, control_points=settings.get("control_points", 21)), args.repeat)
+        r = row(*res, lambda s: {"lambda0": s.scalars.get("lambda0"), "rollouts": s.iterations,
+                                 "rollout": s.diagnostics.get("rollout")})
+        out["cases"]["pmp"] = r
+        print(f"PMP: wall median {r['median_wall_s']:.3f} s (min {r['min_wall_s']:.3f}), CPU median "
+              f"{r['median_cpu_s']:.3f} s, first run {r['first_s']:.2f} s; fuel {r['fuel_g']:.9f} g, zeta_final "
+              f"{r['zeta_final']:.9f}, {r['rollouts']} rollouts ({r['rollout']})", file=log, flush=True)
+    if args.json:
+        print(json.dumps(out, indent=2, default=float))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

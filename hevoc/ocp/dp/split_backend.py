@@ -1,0 +1,316 @@
+"""The arcs of the general dynamic programme with the state-free part shared: :class:`SplitBackend`.
+
+The fused arc Function of :class:`~hevoc.ocp.dp.arcs.Arcs` is cut by
+:class:`hevoc.ocp.tables.StateSplit` into what depends on the candidate and the stage only
+(``Q``), on the state only (``S``) and the small rest (``H``). At each step ``Q`` is evaluated
+once per candidate (cached per step: the grid's sweeps, the backward recursion and the forward
+pass share it), which also decides, once for every state, the candidates whose state-free
+outputs already fail (a control out of its bounds, an engine torque beyond its curve, a
+non-finite value): those never reach the grid. Candidates whose ``Q`` values (and the parameters
+``H`` reads) are equal have equal arcs at every state (the P2's engine-off positions of the
+split, every gear at standstill): ``H`` runs once for each distinct one and the result is copied
+to the others, so every candidate keeps its place (the lines of the split that landings and the
+refinement walk). The feasibility test is that of
+:class:`~hevoc.ocp.dp.backends.CompiledBackend`, output for output, so the costs and increments
+are those of the plain evaluation.
+"""
+
+from __future__ import annotations
+
+import math
+
+import casadi as ca
+import numpy as np
+
+from ..candidates import PATH_TOL
+from ..tables import StateSplit
+from . import kernels as K
+
+__all__ = ["SplitBackend"]
+
+
+class SplitBackend:
+    """The fused Function ``F`` evaluated through its :class:`~hevoc.ocp.tables.StateSplit`.
+
+    Parameters
+    ----------
+    F, nx, nu, ng, nd, nw, glo, ghi
+        As :class:`~hevoc.ocp.dp.backends.NumpyBackend`.
+    split : StateSplit, optional
+        The split of ``F`` (built here if not given).
+
+    Raises
+    ------
+    NotImplementedError
+        A control, or its bounds, depends on the state (the state-free test of the candidates
+        would not hold), or ``F`` uses an operation the compiler does not translate.
+    """
+
+    def __init__(self, F, nx: int, nu: int, ng: int, nd: int, nw: int, glo, ghi, split: StateSplit | None = None):
+        sp = split or StateSplit(F, nx)
+        self.split = sp
+        self.nx, self.nu, self.ng, self.nd, self.nw = nx, nu, ng, nd, nw
+        nout = nx + 2 + 3 * nu + glo.size
+        if sp.nout != nout:
+            raise ValueError(f"SplitBackend: the fused Function has {sp.nout} outputs, expected {nout}")
+        ctrl = set(range(nx + 2, nx + 2 + 3 * nu))
+        if ctrl & set(sp.dep):
+            raise NotImplementedError("a control or its bounds depend on the state: no state-free candidate test")
+        self.glo, self.ghi = np.asarray(glo, dtype=float), np.asarray(ghi, dtype=float)
+        self.nqe = sp.nqe
+        pos = {i: ("free", sp.nqe + j) for j, i in enumerate(sp.free)}
+        pos.update({i: ("dep", j) for j, i in enumerate(sp.dep)})
+        self._pos = pos
+        self._qcols = sp.nqe + len(sp.free)
+        # the parameters H reads (two candidates equal in Q and in these have equal arcs)
+        p = ca.SX.sym("p", sp.np_)
+        h_out = ca.vertcat(*sp.H.call([sp.H.sx_in(0), sp.H.sx_in(1), sp.H.sx_in(2), p]))
+        self._used = np.array([j for j in range(sp.np_) if ca.depends_on(h_out, p[j])], dtype=np.int64)
+        # per dep output: 0 nothing to check, 1 finite, 2 within [glo, ghi] of path q
+        kind = np.zeros(max(len(sp.dep), 1), dtype=np.int64)
+        dlo = np.full(kind.size, -np.inf)
+        dhi = np.full(kind.size, np.inf)
+        for j, i in enumerate(sp.dep):
+            if i < nx + 1:
+                kind[j] = 1
+            elif i >= nx + 2 + 3 * nu:
+                kind[j] = 2
+                dlo[j], dhi[j] = self.glo[i - nx - 2 - 3 * nu], self.ghi[i - nx - 2 - 3 * nu]
+        src = np.array([[0 if pos[i][0] == "free" else 1, pos[i][1]] for i in range(nout)], dtype=np.int64)
+        Qc, Sc, Hc = sp.compiled
+        self._k = _kernels(Qc, Sc, Hc, nx, nu, sp.np_, self._qcols, self.nqe, max(sp.ns, 1), len(sp.dep), nout,
+                           src, kind, dlo, dhi, self.glo, self.ghi)
+        self._tables: dict = {}
+
+    # -- the candidates' state-free table of a step ------------------------------------------------
+    def _params(self, S, D, w, h):
+        C = S.shape[0]
+        PM = np.empty((C, self.split.np_))
+        ng, nd = self.ng, self.nd
+        PM[:, :ng] = S
+        PM[:, ng:ng + nd] = D
+        PM[:, ng + nd:ng + nd + self.nw] = w
+        PM[:, -1] = h
+        return PM
+
+    def _free_ok(self, QT):
+        """The state-free test of every candidate (the tests of the free outputs)."""
+        nx, nu = self.nx, self.nu
+        ok = np.ones(QT.shape[0], dtype=bool)
+        pos = self._pos
+
+        def col(i):
+            return QT[:, pos[i][1]]
+
+        with np.errstate(invalid="ignore"):
+            for i in range(nx + 1):
+                if pos[i][0] == "free":
+                    ok &= np.isfinite(col(i))
+            for j in range(nu):
+                u, lo, hi = col(nx + 2 + j), col(nx + 2 + nu + j), col(nx + 2 + 2 * nu + j)
+                tl, th = PATH_TOL * np.maximum(1.0, np.abs(lo)), PATH_TOL * np.maximum(1.0, np.abs(hi))
+                ok &= (lo <= hi + th) & (u >= lo - tl) & (u <= hi + th) & np.isfinite(u)
+            for q in range(self.glo.size):
+                i = nx + 2 + 3 * nu + q
+                if pos[i][0] == "free":
+                    g = col(i)
+                    ok &= (g >= self.glo[q]) & (g <= self.ghi[q])
+        return ok
+
+    def table(self, key, S, D, w, h):
+        """``(PM, QT, cols, umap)`` of the candidates ``(S, D)`` under ``(w, h)``: parameters,
+        ``Q`` values, the first candidate of each distinct feasible arc and every candidate's
+        index among them (-1: infeasible whatever the state). Cached by ``key`` (None: not cached)."""
+        if key is not None and key in self._tables:
+            return self._tables[key]
+        PM = self._params(S, D, w, h)
+        QT = np.empty((PM.shape[0], self._qcols))
+        self._k["q_rows"](PM, QT)
+        ok = self._free_ok(QT)
+        idx = np.flatnonzero(ok)
+        umap = np.full(PM.shape[0], -1, dtype=np.int64)
+        if idx.size:
+            M = np.hstack([QT[idx], PM[idx][:, self._used]])
+            _u, first, inverse = np.unique(M, axis=0, return_index=True, return_inverse=True)
+            order = np.argsort(first)  # the distinct arcs in candidate order
+            rank = np.empty_like(order)
+            rank[order] = np.arange(order.size)
+            cols = idx[first[order]]
+            umap[idx] = rank[np.asarray(inverse).ravel()]
+        else:
+            cols = np.zeros(0, dtype=np.int64)
+        out = (PM, QT, np.ascontiguousarray(cols, dtype=np.int64), umap)
+        if key is not None:
+            self._tables[key] = out
+        return out
+
+    def _s(self, X):
+        SX = np.empty((X.shape[0], max(self.split.ns, 1)))
+        self._k["s_rows"](np.ascontiguousarray(X), SX)
+        return SX
+
+    # -- the backend interface -------------------------------------------------------------------
+    def grid(self, X, S, D, w, h: float, DX, key=None):
+        """As :meth:`~hevoc.ocp.dp.backends.NumpyBackend.grid`; ``key`` caches the step's table."""
+        PM, QT, cols, umap = self.table(key, S, D, w, h)
+        COST = np.empty((X.shape[0], S.shape[0]))
+        self._k["grid"](X, self._s(X), QT, PM, cols, umap, DX, COST)
+        return COST
+
+    def block(self, X, S, D, w, h: float, idx):
+        """Arcs of the candidates ``idx`` ``(P, W)`` (rows of ``S``, ``D``) at the states ``X``
+        ``(P, nx)``: ``DX`` ``(P, W, 2)``, ``COST`` ``(P, W)``."""
+        uniq, inv = np.unique(idx, return_inverse=True)
+        PM = self._params(S[uniq], D[uniq], w, h)
+        QT = np.empty((uniq.size, self._qcols))
+        self._k["q_rows"](PM, QT)
+        ok = self._free_ok(QT)
+        P, W = idx.shape
+        DX = np.zeros((P, W, 2))
+        COST = np.empty((P, W))
+        self._k["block"](X, self._s(X), QT, PM, ok, np.asarray(inv, dtype=np.int64).reshape(P, W), DX, COST)
+        return DX, COST
+
+    def rows(self, Z, DX):
+        """As :meth:`~hevoc.ocp.dp.backends.NumpyBackend.rows`."""
+        R = Z.shape[0]
+        COST, FUEL, U = np.empty(R), np.empty(R), np.empty((R, max(self.nu, 1)))
+        self._k["rows"](np.ascontiguousarray(Z), DX, COST, FUEL, U)
+        return COST, FUEL, U[:, :self.nu]
+
+
+_KERNELS: dict = {}
+
+
+def _kernels(Qc, Sc, Hc, nx, nu, npar, nqcols, nqe, nse, ndep, nout, src, kind, dlo, dhi, glo, ghi):
+    key = (Qc, Sc, Hc)
+    if key not in _KERNELS:
+        _KERNELS[key] = _make(Qc, Sc, Hc, nx, nu, npar, nqcols, nqe, nse, ndep, nout, src, kind, dlo, dhi, glo, ghi)
+    return _KERNELS[key]
+
+
+def _make(Qc, Sc, Hc, nx, nu, npar, nqcols, nqe, nse, ndep, nout, src, kind, dlo, dhi, glo, ghi):
+    """numba loops around the compiled ``Q``, ``S``, ``H`` (closures over the layout)."""
+    from numba import njit
+
+    BIG = K.BIG
+    TOL = PATH_TOL
+    npath = glo.size
+    nd_ = max(ndep, 1)
+    # where dx_i and the cost come from: (1, j) output j of H, (0, j) column j of the Q table
+    dsrc = np.ascontiguousarray(src[:nx + 1])
+
+    @njit
+    def q_rows(PM, QT):
+        for c in range(PM.shape[0]):
+            r = Qc(PM[c])
+            for j in range(nqcols):
+                QT[c, j] = r[j]
+
+    @njit
+    def s_rows(X, SX):
+        for p in range(X.shape[0]):
+            r = Sc(X[p])
+            for j in range(nse):
+                SX[p, j] = r[j]
+
+    @njit(inline="always")
+    def mixed(x, s, qt, pm, dx):
+        """The state-dependent test and (dx, cost) of one arc whose state-free test passed."""
+        r = Hc(x, s, qt[:nqe], pm)
+        for j in range(ndep):
+            v = r[j]
+            if kind[j] == 1:
+                if not math.isfinite(v):
+                    return False, 0.0
+            elif kind[j] == 2:
+                if not (v >= dlo[j] and v <= dhi[j]):
+                    return False, 0.0
+        for i in range(nx):
+            dx[i] = r[dsrc[i, 1]] if dsrc[i, 0] == 1 else qt[dsrc[i, 1]]
+        cost = r[dsrc[nx, 1]] if dsrc[nx, 0] == 1 else qt[dsrc[nx, 1]]
+        return True, cost
+
+    @njit
+    def grid(X, SX, QT, PM, cols, umap, DX, COST):
+        P = X.shape[0]
+        C = umap.size
+        U = cols.size
+        cu = np.empty(max(U, 1))
+        du = np.zeros((max(U, 1), nx))
+        dx = np.empty(nx)
+        for p in range(P):
+            for u in range(U):
+                c = cols[u]
+                ok, cost = mixed(X[p], SX[p], QT[c], PM[c], dx)
+                cu[u] = cost if ok else BIG
+                for i in range(nx):
+                    du[u, i] = dx[i] if ok else 0.0
+            for c in range(C):
+                m = umap[c]
+                if m < 0:
+                    COST[p, c] = BIG
+                    for i in range(nx):
+                        DX[p, c, i] = 0.0
+                else:
+                    COST[p, c] = cu[m]
+                    for i in range(nx):
+                        DX[p, c, i] = du[m, i]
+
+    @njit
+    def block(X, SX, QT, PM, okc, inv, DX, COST):
+        dx = np.empty(nx)
+        for p in range(inv.shape[0]):
+            for w in range(inv.shape[1]):
+                j = inv[p, w]
+                if not okc[j]:
+                    COST[p, w] = BIG
+                    continue
+                ok, cost = mixed(X[p], SX[p], QT[j], PM[j], dx)
+                COST[p, w] = cost if ok else BIG
+                for i in range(nx):
+                    DX[p, w, i] = dx[i] if ok else 0.0
+
+    @njit
+    def rows(Z, DX, COST, FUEL, U):
+        o = np.empty(nout)
+        for r in range(Z.shape[0]):
+            x = Z[r, :nx]
+            pm = Z[r, nx:]
+            q = Qc(pm)
+            qt = np.empty(nqcols)
+            for j in range(nqcols):
+                qt[j] = q[j]
+            s = Sc(x)
+            sv = np.empty(nse)
+            for j in range(nse):
+                sv[j] = s[j]
+            h = Hc(x, sv, qt[:nqe], pm)
+            for i in range(nout):
+                o[i] = h[src[i, 1]] if src[i, 0] == 1 else qt[src[i, 1]]
+            ok = True
+            for i in range(nx):
+                if not math.isfinite(o[i]):
+                    ok = False
+            cost = o[nx]
+            if not math.isfinite(cost):
+                ok = False
+            for j in range(nu):
+                uj = o[nx + 2 + j]
+                lo = o[nx + 2 + nu + j]
+                hi = o[nx + 2 + 2 * nu + j]
+                th = TOL * max(1.0, abs(hi))
+                if not (lo <= hi + th and uj >= lo - TOL * max(1.0, abs(lo)) and uj <= hi + th and math.isfinite(uj)):
+                    ok = False
+            for q2 in range(npath):
+                g = o[nx + 2 + 3 * nu + q2]
+                if not (g >= glo[q2] and g <= ghi[q2]):
+                    ok = False
+            COST[r] = cost if ok else BIG
+            FUEL[r] = o[nx + 1]
+            for i in range(nx):
+                DX[r, i] = o[i] if ok else 0.0
+            for j in range(U.shape[1]):
+                U[r, j] = o[nx + 2 + j] if nu else 0.0
+
+    return {"q_rows": q_rows, "s_rows": s_rows, "grid": grid, "block": block, "rows": rows}

@@ -1,0 +1,154 @@
+"""The state-free part of a model's step, evaluated once per candidate: shared by the grid methods.
+
+A grid method evaluates one step of the model under every candidate control at every state it
+visits (DP: every node of the state grid; PMP: the current state of every rollout). Where the
+state enters only a small part of the step (the P2 parallel hybrid: the SOC enters only the
+battery's open-circuit voltage, resistances and limits, while wheel torque, gearbox, engine fuel,
+machine power and the battery power request depend on the candidate and the stage alone), most
+of the arithmetic is the same at every state. :class:`StateSplit` cuts the model's own CasADi
+graph there, without restating any equation:
+
+- ``Q(p)``: every maximal subexpression of the outputs that depends on the parameters ``p`` (the
+  candidate and the stage: controls' positions, discrete values, signals, step) only, and the
+  outputs that do not depend on the state at all;
+- ``S(x)``: every maximal subexpression of the rest that depends on the state only;
+- ``H(x, s, q, p)``: what is left, the state-dependent outputs from those pieces (for the P2: the
+  battery current from ``V_oc(SOC)``, ``R(SOC)`` and the power, a few dozen operations).
+
+``H(x, S(x), Q(p), p)`` is the original outputs, operation for operation (the graph is cut, not
+rewritten: the values agree to the last bit but for what the compiler reorders). The cuts come
+from :func:`casadi.extract_parametric`. A model gains where ``H`` and ``S`` are small beside the
+whole (:attr:`StateSplit.gain`); the compiled scalar functions (:func:`hevoc.numeric.compiled_scalar`)
+are in :attr:`StateSplit.compiled`.
+
+Examples
+--------
+>>> import casadi as ca
+>>> z = ca.SX.sym("z", 3)  # x = z[0], p = z[1:]
+>>> out = [z[0] * ca.sin(z[1]) + z[2] ** 2, ca.cos(z[1]) * z[2]]
+>>> sp = StateSplit(ca.Function("f", [z], out), nx=1)
+>>> sp.free, sp.dep
+([1], [0])
+>>> import numpy as np
+>>> zz = np.array([0.5, 0.3, 2.0])
+>>> q = sp.q_values(zz[1:])
+>>> s = sp.s_values(zz[:1])
+>>> abs(sp.h_values(zz[:1], s, q, zz[1:])[0] - (0.5 * np.sin(0.3) + 4.0)) < 1e-15
+True
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+
+from ..numeric import compiled_scalar, numpy_function
+
+__all__ = ["StateSplit"]
+
+
+def _as_list(v) -> list:
+    if isinstance(v, (list, tuple)):
+        return list(v)
+    return [v[i] for i in range(v.numel())]
+
+
+class StateSplit:
+    """The outputs of an SX Function of one packed input ``z = [x, p]`` (``x`` the first ``nx``
+    entries), all scalar, cut into a state-free part ``Q``, a parameter-free part ``S`` and the
+    mixed rest ``H`` (module docstring).
+
+    Parameters
+    ----------
+    F : casadi.Function
+        One input of ``nx + np`` entries, scalar outputs.
+    nx : int
+        Number of state entries at the start of the input.
+
+    Attributes
+    ----------
+    free, dep : list of int
+        Output indices free of the state (their values are outputs of ``Q``, after the ``nq``
+        cut values) and depending on it (outputs of ``H``, in this order).
+    nq, ns : int
+        Cut values of ``Q`` and of ``S``.
+    nqe : int
+        ``max(nq, 1)``: the free outputs follow that many entries of ``Q``'s output.
+    Q, S, H : casadi.Function
+        ``Q(p) -> (q_0 .. q_{nqe-1}, out[free] ...)`` (one placeholder ``q_0`` when ``nq == 0``), ``S(x) -> (s ...)``, ``H(x, s, q, p) -> (out[dep] ...)``.
+    gain : float
+        Instructions of ``F`` over those of ``H`` and ``S`` (what one state's evaluation saves
+        once ``Q`` is shared).
+    """
+
+    def __init__(self, F: ca.Function, nx: int):
+        if not F.is_a("SXFunction"):
+            F = F.expand()
+        z = ca.SX.sym("z", F.nnz_in(0))
+        outs = [o for o in F.call([z])]
+        x, p = z[:nx], z[nx:]
+        self.nx, self.np_, self.nout = nx, z.numel() - nx, len(outs)
+        self.dep = [i for i, o in enumerate(outs) if ca.depends_on(o, x)]
+        self.free = [i for i in range(len(outs)) if i not in self.dep]
+        e_dep = ca.vertcat(*[outs[i] for i in self.dep]) if self.dep else ca.SX(0, 1)
+        e1, q_sym, q_expr = ca.extract_parametric(e_dep, p)
+        e2, s_sym, s_expr = ca.extract_parametric(e1, x)
+        q_sym, q_expr, s_sym, s_expr = (_as_list(v) for v in (q_sym, q_expr, s_sym, s_expr))
+        self.nq, self.ns = len(q_sym), len(s_sym)
+        q = ca.vertcat(*q_sym) if q_sym else ca.SX.sym("q_none", 1)
+        s = ca.vertcat(*s_sym) if s_sym else ca.SX.sym("s_none", 1)
+        #: entries of Q's output before the free outputs: the cut values, or one placeholder
+        self.nqe = max(self.nq, 1)
+        self.Q = ca.Function("state_free", [p], (q_expr or [ca.SX(0.0)]) + [outs[i] for i in self.free])
+        self.S = ca.Function("state_only", [x], s_expr or [ca.SX(0.0)])
+        self.H = ca.Function("state_mixed", [x, s, q, p], _as_list(e2) or [ca.SX(0.0)])
+        self.gain = F.n_instructions() / max(1, self.H.n_instructions() + self.S.n_instructions())
+        self._np = None
+        self._compiled = None
+
+    @property
+    def compiled(self):
+        """``(Q, S, H)`` compiled with numba (functions of arrays, even of one entry, returning tuples; ``Q``
+        of ``p``, ``S`` of ``x``, ``H`` of ``(x, s, q, p)``, where ``q`` is at least one entry)."""
+        if self._compiled is None:
+            self._compiled = tuple(compiled_scalar(f, scalar_inputs=()) for f in (self.Q, self.S, self.H))
+        return self._compiled
+
+    def _numpy(self):
+        if self._np is None:
+            self._np = tuple(numpy_function(f) for f in (self.Q, self.S, self.H))
+        return self._np
+
+    # -- plain evaluations (tests, small batches) -------------------------------------------------
+    def q_values(self, p) -> np.ndarray:
+        """``Q`` at the parameters ``p`` (``(np,)`` or ``(R, np)``): ``(..., nqe + len(free))``."""
+        P = np.atleast_2d(np.asarray(p, dtype=float))
+        out = self._numpy()[0](P.T)
+        v = np.stack([np.broadcast_to(np.asarray(o, dtype=float).reshape(-1), (P.shape[0],)) for o in out], axis=1)
+        return v[0] if np.ndim(p) == 1 else v
+
+    def s_values(self, x) -> np.ndarray:
+        """``S`` at the states ``x`` (``(nx,)`` or ``(R, nx)``): ``(..., max(ns, 1))``."""
+        X = np.atleast_2d(np.asarray(x, dtype=float))
+        out = self._numpy()[1](X.T)
+        v = np.stack([np.broadcast_to(np.asarray(o, dtype=float).reshape(-1), (X.shape[0],)) for o in out], axis=1)
+        return v[0] if np.ndim(x) == 1 else v
+
+    def h_values(self, x, s, q, p) -> np.ndarray:
+        """``H`` (the state-dependent outputs) from one state, its ``S`` values, the candidate's
+        ``Q`` values (the first ``nq`` are read) and its parameters."""
+        qq = np.asarray(q, dtype=float)[:self.nqe]
+        out = self._numpy()[2](np.asarray(x, float), np.asarray(s, float)[:max(self.ns, 1)], qq, np.asarray(p, float))
+        return np.array([float(np.asarray(o).reshape(-1)[0]) for o in out])
+
+    def outputs(self, z) -> np.ndarray:
+        """Every output of the original Function at one packed input ``z`` through the split
+        (for checks)."""
+        z = np.asarray(z, dtype=float)
+        x, p = z[:self.nx], z[self.nx:]
+        qv = self.q_values(p)
+        h = self.h_values(x, self.s_values(x), qv, p)
+        out = np.empty(self.nout)
+        out[self.free] = qv[self.nqe:self.nqe + len(self.free)]
+        out[self.dep] = h[:len(self.dep)]
+        return out
