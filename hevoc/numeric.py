@@ -303,18 +303,22 @@ def scalar_source(f: ca.Function, name: str = "_scalar", scalar_inputs=None) -> 
 _COMPILED: dict = {}
 
 
-def compiled_scalar(f: ca.Function, scalar_inputs=None):
+def compiled_scalar(f: ca.Function, scalar_inputs=None, inline: bool = False):
     """``f`` compiled with numba as a scalar function (see :func:`scalar_source`, whose
     ``scalar_inputs`` this passes on); cached in the process by its generated source (the same
-    model compiles once)."""
+    model compiles once). ``inline``: numba inlines it into its callers (no call, and no
+    reference counting of the array arguments: what a small function called in a tight loop
+    costs most)."""
     import math
 
     from numba import njit
 
     src = scalar_source(f, scalar_inputs=scalar_inputs)
-    if src in _COMPILED:
-        return _COMPILED[src]
+    key = (src, bool(inline))
+    if key in _COMPILED:
+        return _COMPILED[key]
     ns = {"math": math}
     exec(compile(src, f"<compiled {f.name()}>", "exec"), ns)  # noqa: S102 - generated from the SX graph
-    _COMPILED[src] = fn = njit(cache=False, fastmath=False)(ns["_scalar"])
+    opts = {"inline": "always"} if inline else {}
+    _COMPILED[key] = fn = njit(cache=False, fastmath=False, **opts)(ns["_scalar"])
     return fn

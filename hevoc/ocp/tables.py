@@ -109,9 +109,11 @@ class StateSplit:
     @property
     def compiled(self):
         """``(Q, S, H)`` compiled with numba (functions of arrays, even of one entry, returning tuples; ``Q``
-        of ``p``, ``S`` of ``x``, ``H`` of ``(x, s, q, p)``, where ``q`` is at least one entry)."""
+        of ``p``, ``S`` of ``x``, ``H`` of ``(x, s, q, p)``, where ``q`` is at least one entry;
+        ``H``, small and called per state, inlined into the loops that call it)."""
         if self._compiled is None:
-            self._compiled = tuple(compiled_scalar(f, scalar_inputs=()) for f in (self.Q, self.S, self.H))
+            self._compiled = (compiled_scalar(self.Q, scalar_inputs=()), compiled_scalar(self.S, scalar_inputs=()),
+                              compiled_scalar(self.H, scalar_inputs=(), inline=True))
         return self._compiled
 
     def _numpy(self):

@@ -84,6 +84,7 @@ class Arcs:
         self.line = int(points[-1]) if self.ng else 1
         self.strides = [int(np.prod(points[j + 1:])) for j in range(self.ng)]
         self.C = self.S.shape[0]
+        self._all = np.arange(self.C, dtype=np.int64)
         # the refinement: the innermost gridded control ``refine`` times finer (coarse positions kept)
         self.refine = int(refine) if self.line > 1 else 1
         if self.refine > 1:
@@ -146,6 +147,7 @@ class Arcs:
                 if backend == "split" or (split.gain >= SPLIT_GAIN and self.threads == 1):
                     try:
                         self._eval = SplitBackend(self.F, *shape, self.glo, self.ghi, split=split)
+                        self._eval.prepare(self.S, self.D, self.ocp.W, self.ocp.h_s)
                         name = f"split (state-free part once per candidate; {split.gain:.0f}x less work per state)"
                     except NotImplementedError:
                         if backend == "split":
@@ -161,6 +163,8 @@ class Arcs:
         self.rows(0, x0, self.S[:1], self.D[:1])
         if self.refine > 1:
             self.block(0, x0, self.segment(np.zeros((1, 1), dtype=np.int64)).reshape(1, -1))
+        if isinstance(self._eval, SplitBackend):
+            self.grid_distinct(0, x0)
         self.evaluations = 0
         return name
 
@@ -179,6 +183,20 @@ class Arcs:
         if isinstance(self._eval, SplitBackend):  # its table of the step's candidates is cached per (step, grid)
             return DX, self._eval.grid(X, S, D, w, h, DX, key=(k, bool(fine)))
         return DX, self._eval.grid(X, S, D, w, h, DX)
+
+    def grid_distinct(self, k: int, X):
+        """:meth:`grid` on the distinct candidates: ``(DX (P, U, 2), COST (P, U), cols (U,), umap
+        (C,))``, the arcs of the candidates ``cols`` (ascending) and every candidate's column among
+        them (-1: infeasible at every state). With the split evaluation the candidates left out
+        are infeasible whatever the state or equal at every state to an earlier one; otherwise
+        every candidate is kept."""
+        if not isinstance(self._eval, SplitBackend):
+            DX, COST = self.grid(k, X)
+            return DX, COST, self._all, self._all
+        X = np.ascontiguousarray(X, dtype=float).reshape(-1, self.nx)
+        w = np.ascontiguousarray(self.ocp.W[:, k])
+        self.evaluations += X.shape[0] * self.C
+        return self._eval.grid_distinct(X, self.S, self.D, w, float(self.ocp.h_s[k]), key=(k, False))
 
     def block(self, k: int, X, idx):
         """Arcs of the refined candidates ``idx`` ``(P, W)`` (indices into ``S_fine``, ``D_fine``)

@@ -65,13 +65,18 @@ def backward(ocp, arcs: Arcs, grid: Grid) -> Tables:
     _close(V, S, P, grid, N - 1, kappa)
     for k in range(N - 2, -1, -1):
         Xa = grid.active_nodes(k, arcs.passive)
-        DX, COST = arcs.grid(k, Xa)
         ts, tv = bound_targets(grid, nx, k + 1)
         nxt = (grid.A[0][k + 1], grid.A[1][k + 1], *grid.inv(k + 1), V[k + 1], grid.lo[:, k + 1],
                grid.hi[:, k + 1], grid.tol)
-        if act0:
+        if act0 and n1 == 1:  # one state: the arcs of the distinct feasible candidates only
+            DXu, COSTu, cols, umap = arcs.grid_distinct(k, Xa)
+            K.backward_step_1d(grid.A[0][k], cols, umap, DXu, COSTu, arcs.line, grid.A[0][k + 1], nxt[2], V[k + 1],
+                               *nxt[5:], ts, tv, V[k], Y, arg)
+        elif act0:
+            DX, COST = arcs.grid(k, Xa)
             K.backward_step(grid.A[0][k], grid.A[1][k], act0, act1, DX, COST, arcs.line, *nxt, ts, tv, V[k], Y, arg)
         else:  # the same, loops ordered for a passive first state
+            DX, COST = arcs.grid(k, Xa)
             K.backward_step_passive0(grid.A[0][k], grid.A[1][k], act1, DX, COST, arcs.line, *nxt, ts, tv, V[k], Y, arg)
         if arcs.refine > 1:
             DXr, COSTr = _refined_arcs(arcs, grid, k, Xa, amap, arg.ravel())

@@ -286,6 +286,70 @@ def backward_step(X0, X1, act0, act1, DX, COST, line, A0n, A1n, inv0, inv1, Vn, 
 
 
 @njit(cache=True)
+def backward_step_1d(X0, cols, umap, DX, COST, line, A0n, inv0, Vn, xlo, xhi, tol, target_state, target_value,
+                     out_V, out_Y, out_arg):
+    """:func:`backward_step` for one active state (``n1 = 1``) on the *distinct* candidates:
+    ``DX`` ``(n0, U, 2)`` and ``COST`` ``(n0, U)`` hold the arcs of the candidates ``cols``
+    (``U``, ascending); ``umap`` ``(C,)`` gives every candidate's column among them (-1: infeasible
+    at every state). A candidate left out is infeasible or equal at every state to an earlier one
+    of ``cols``, so the minimum and its first candidate are those over all ``C``; the landings read
+    the neighbours through ``umap``. The same arithmetic as :func:`backward_step` (the linear
+    interpolation of :func:`_bilinear` on one axis), so the same values."""
+    n0 = X0.size
+    C = umap.size
+    nt = target_state.size
+    box = _box(xlo, xhi, tol)
+    A1n = np.zeros(1)
+    for i0 in range(n0):
+        x0 = X0[i0]
+        best = BIG
+        arg = -1
+        argu = -1
+        for q in range(cols.size):
+            cc = COST[i0, q]
+            if cc >= HALF_BIG:
+                continue
+            y0 = x0 + DX[i0, q, 0]
+            if y0 < box[0] or y0 > box[1]:
+                continue
+            j0, w0, ok0 = _locate(A0n, inv0, y0)
+            if not ok0:
+                continue
+            a, b, u = _pair(j0, w0, n0)
+            va = Vn[a, 0]
+            vb = Vn[b, 0]
+            if va >= HALF_BIG or vb >= HALF_BIG:
+                continue
+            v = (1.0 - u) * va + u * vb
+            if cc + v < best:
+                best = cc + v
+                arg = cols[q]
+                argu = q
+        y0 = x0
+        if arg >= 0:
+            y0 = x0 + DX[i0, argu, 0]
+            for c in range(max(arg - 1, 0), min(arg + 1, C - 1)):
+                if (c + 1) % line == 0:
+                    continue
+                ma = umap[c]
+                mb = umap[c + 1]
+                da = DX[i0, ma, 0] if ma >= 0 else 0.0
+                ca = COST[i0, ma] if ma >= 0 else BIG
+                db = DX[i0, mb, 0] if mb >= 0 else 0.0
+                cb = COST[i0, mb] if mb >= 0 else BIG
+                for q in range(nt):
+                    tot, z0, _z1 = _landing(Vn, A0n, A1n, inv0, 0.0, box, x0, 0.0, da, 0.0, ca, db, 0.0, cb,
+                                            target_state[q], target_value[q])
+                    if tot < best:
+                        best = tot
+                        y0 = z0
+        out_V[i0, 0] = best
+        out_Y[i0, 0, 0] = y0
+        out_Y[i0, 0, 1] = 0.0
+        out_arg[i0, 0] = arg
+
+
+@njit(cache=True)
 def backward_step_passive0(X0, X1, act1, DX, COST, line, A0n, A1n, inv0, inv1, Vn, xlo, xhi, tol,
                            target_state, target_value, out_V, out_Y, out_arg):
     """:func:`backward_step` where the first state is passive (its increments and costs do not
@@ -631,6 +695,8 @@ def warm_up() -> None:
                   np.empty((4, 1), dtype=np.int64))
     backward_step_passive0(a, b, True, DX, COST, 2, a, b, 3.0, 0.0, V, lo, hi, tol, *targets, *out,
                            np.empty((4, 1), dtype=np.int64))
+    backward_step_1d(a, np.arange(2), np.arange(2), np.zeros((4, 2, 2)), np.zeros((4, 2)), 2, a, 3.0, V, lo, hi, tol,
+                     *targets, *out, np.empty((4, 1), dtype=np.int64))
     backward_rows(a, b, np.zeros((4, 2, 2)), np.zeros((4, 2)), a, b, 3.0, 0.0, V, lo, hi, tol, *targets, *out)
     edge_weights(out[1], V, a, b, 3.0, 0.0, S, S, S.copy(), S.copy())
     soften(V.copy(), S.copy(), a, b, np.ones(2))
