@@ -109,6 +109,8 @@ class Grid:
         an arc may leave the bounds while the same arc from inside does not). An estimate, exact
         for dynamics monotone in the state; the DP never leaves it, so it is the grid's range."""
         N, nx = ocp.n_steps, ocp.functions.nx
+        if nx == 1:
+            return self._reachable_1d(ocp, arcs)
         lo = np.empty((nx, N + 1))
         hi = np.empty((nx, N + 1))
         lo[:, 0] = hi[:, 0] = ocp.x0
@@ -129,6 +131,58 @@ class Grid:
                 hi[i, k + 1] = np.clip(_extreme(arcs, k, X, v, ok, i, np.nanargmax, X[:, i]), xlo[i], xhi[i])
         return lo, hi
 
+    def _reachable_1d(self, ocp, arcs: Arcs):
+        """:meth:`_reachable` for one state: the same arithmetic with fewer array operations."""
+        N = ocp.n_steps
+        lo = np.empty((1, N + 1))
+        hi = np.empty((1, N + 1))
+        lo[:, 0] = hi[:, 0] = ocp.x0
+        t = np.linspace(0.0, 1.0, _HULL_SAMPLE)
+        xlo, xhi = ocp.x_lo[0], ocp.x_hi[0]
+        for k in range(N):
+            X = (lo[0, k] + (hi[0, k] - lo[0, k]) * t)[:, None]
+            DX, COST = arcs.grid(k, X)
+            ok = COST < K.HALF_BIG
+            if not ok.any():
+                raise SolverError(f"dynamic programming: no feasible candidate at step {k} (t = {ocp.t_s[k]:g} s) from "
+                                  "the reachable set; the problem looks infeasible", status="infeasible_reachable_set")
+            v = np.where(ok, X + DX[:, :, 0], np.nan)
+            lo[0, k + 1] = min(max(_extreme(arcs, k, X, v, ok, 0, np.nanargmin, X[:, 0]), xlo[k + 1]), xhi[k + 1])
+            hi[0, k + 1] = min(max(_extreme(arcs, k, X, v, ok, 0, np.nanargmax, X[:, 0]), xlo[k + 1]), xhi[k + 1])
+        return lo, hi
+
+    def _feasible_1d(self, ocp, arcs: Arcs, lo, hi):
+        """:meth:`_feasible` for one state: the same fixed-point iteration with fewer array
+        operations (no other state to keep within its box)."""
+        N = ocp.n_steps
+        lo, hi = lo.copy(), hi.copy()
+        lo[0, N] = max(lo[0, N], ocp.x_final_lo[0])
+        hi[0, N] = min(hi[0, N], ocp.x_final_hi[0])
+        iterations = 1 if arcs.passive[0] else 2
+        for k in range(N - 1, -1, -1):
+            edge = (hi[0, k + 1], lo[0, k + 1])
+            x = [min(max(e, lo[0, k]), hi[0, k]) for e in edge]
+            found = [False, False]
+            for it in range(iterations):
+                todo = [q for q in (0, 1) if it == 0 or found[q]]
+                if not todo:
+                    break
+                X = np.array([[x[q]] for q in todo])
+                DX, COST = arcs.grid(k, X)
+                for row, q in enumerate(todo):
+                    ok = COST[row:row + 1] < K.HALF_BIG
+                    found[q] = bool(ok.any())
+                    if found[q]:
+                        v = np.where(ok, DX[row:row + 1, :, 0], np.nan)
+                        d = _extreme(arcs, k, X[row:row + 1], v, ok, 0, np.nanargmin if q == 0 else np.nanargmax, 0.0,
+                                     others=(lo[:, k + 1] - self.tol[:1], hi[:, k + 1] + self.tol[:1]))
+                        x[q] = min(max(edge[q] - d, lo[0, k]), hi[0, k])
+            new_hi = x[0] if found[0] else hi[0, k]
+            new_lo = x[1] if found[1] else lo[0, k]
+            if not new_lo > new_hi:
+                lo[0, k], hi[0, k] = new_lo, new_hi
+        return lo, hi
+
     def _feasible(self, ocp, arcs: Arcs, lo, hi):
         """The reachable boxes shrunk, backwards from the final condition, to the states from which
         the next box can be reached: the upper edge of state ``i`` at node ``k`` is the largest
@@ -144,6 +198,8 @@ class Grid:
         box is kept.
         """
         N, nx = ocp.n_steps, arcs.nx
+        if nx == 1:
+            return self._feasible_1d(ocp, arcs, lo, hi)
         lo, hi = lo.copy(), hi.copy()
         lo[:, N] = np.maximum(lo[:, N], ocp.x_final_lo)
         hi[:, N] = np.minimum(hi[:, N], ocp.x_final_hi)
@@ -229,6 +285,9 @@ def _extreme(arcs: Arcs, k: int, X, values, ok, i: int, arg, offset, others=None
     least heating is near zero current, between two candidates): ``offset`` is added to their
     increments (``X[p, i]`` for end states, 0 for increments); ``others``: (lo, hi) the other
     states' end states must keep to."""
+    if arcs.refine == 1:  # the extreme candidate alone (its value; NaN exactly where not ok)
+        feasible = values[ok]
+        return float(feasible.min() if arg is np.nanargmin else feasible.max())
     p, c = divmod(int(arg(values)), values.shape[1])
     best = values[p, c]
     if arcs.refine > 1:
