@@ -42,9 +42,10 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
+from .._numba_cache import njit
 from ..numeric import compiled_scalar, numpy_function
 
-__all__ = ["StateSplit"]
+__all__ = ["StateSplit", "distinct_rows", "distinct_steps", "projection_weights"]
 
 
 def _as_list(v) -> list:
@@ -154,3 +155,86 @@ class StateSplit:
         out[self.free] = qv[self.nqe:self.nqe + len(self.free)]
         out[self.dep] = h[:len(self.dep)]
         return out
+
+
+# -- the distinct candidates of a step: equal state-free values, equal arcs at every state ------------
+def distinct_rows(M):
+    """``(first, inverse)``: the first row of each distinct row of ``M`` (ascending) and every
+    row's index among them, rows equal only where every entry is (a NaN equals nothing)."""
+    h = M @ projection_weights(M.shape[1])
+    _v, first, inverse = np.unique(h, return_index=True, return_inverse=True)
+    order = np.argsort(first)
+    rank = np.empty_like(order)
+    rank[order] = np.arange(order.size)
+    first, inverse = first[order], rank[np.asarray(inverse).ravel()]
+    with np.errstate(invalid="ignore"):
+        same = np.all(M == M[first[inverse]], axis=1)
+    if same.all():
+        return first, inverse
+    seen: dict = {}  # a collision of the projections, or NaNs: exactly, by the rows' bytes
+    inv = np.empty(M.shape[0], dtype=np.int64)
+    firsts = []
+    for r in range(M.shape[0]):
+        key = M[r].tobytes() if np.all(np.isfinite(M[r])) else r
+        if key not in seen:
+            seen[key] = len(firsts)
+            firsts.append(r)
+        inv[r] = seen[key]
+    return np.array(firsts, dtype=np.int64), inv
+
+
+@njit(cache=True)
+def distinct_steps(H, OK, M, umap, cols, ncols, bad):
+    """The distinct candidates of every step, into ``umap``, ``cols``, ``ncols``, ``bad``.
+
+    Per step (row of ``H``, the projections of the rows of ``M``; ``OK`` the feasible
+    candidates): candidates of equal projection grouped (a stable sort: each group's first
+    is its smallest candidate), every member checked equal to its first entry by entry
+    (``bad[k]`` where one is not), the groups in the order of their first candidates
+    (``cols[k, :ncols[k]]``) and every candidate's group (``umap``, -1 infeasible). Where ``bad[k]``
+    two grouped rows differ (a collision of the projections, NaNs): group that step again with
+    :func:`distinct_rows`."""
+    N, C = H.shape
+    m = M.shape[1]
+    rep = np.empty(C, dtype=np.int64)
+    rank = np.empty(C, dtype=np.int64)
+    for k in range(N):
+        order = np.argsort(H[k], kind="mergesort")
+        g = -1
+        prev = 0.0
+        for t in range(C):
+            c = order[t]
+            rep[c] = -1
+            if not OK[k, c]:
+                continue
+            if g < 0 or not (H[k, c] == prev):
+                g = c
+                prev = H[k, c]
+            rep[c] = g
+        for c in range(C):
+            r = rep[c]
+            if r >= 0 and r != c:
+                for j in range(m):
+                    if not (M[k * C + c, j] == M[k * C + r, j]):
+                        bad[k] = True
+        n = 0
+        for c in range(C):
+            if rep[c] == c:
+                cols[k, n] = c
+                rank[c] = n
+                n += 1
+        ncols[k] = n
+        for c in range(C):
+            umap[k, c] = rank[rep[c]] if rep[c] >= 0 else -1
+    return 0
+
+
+_WEIGHTS: dict = {}
+
+
+def projection_weights(n: int):
+    """Fixed pseudo-random weights of a projection of ``n`` entries, whose equal values group
+    candidate rows (every grouping is checked entry by entry)."""
+    if n not in _WEIGHTS:
+        _WEIGHTS[n] = np.random.default_rng(20261220).uniform(0.5, 1.5, n)
+    return _WEIGHTS[n]

@@ -203,7 +203,7 @@ def test_dispatch_and_options():
     ({"control_points": 1}, "control_points must be an integer >= 2"),
     ({"control_points": (11, 11)}, r"one per gridded control \(1: P_ress_W\), got 2"),
     ({"refine": 0}, "refine must be an integer >= 1, got 0"),
-    ({"backend": "fast"}, "unknown backend 'fast'.*valid: auto, compiled, numpy"),
+    ({"backend": "fast"}, "unknown backend 'fast'.*valid: auto, split, compiled, numpy"),
     ({"threads": 0}, "threads must be an integer >= 1"),
 ])
 def test_bad_options_are_named(kwargs, message):

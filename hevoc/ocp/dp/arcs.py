@@ -132,8 +132,8 @@ class Arcs:
     def _build(self, backend: str) -> str:
         """Choose the evaluation of the fused Function: ``split`` (its state-free part once per
         candidate, :class:`~hevoc.ocp.dp.split_backend.SplitBackend`) where ``backend`` is "split",
-        or "auto" and the split saves at least :data:`SPLIT_GAIN` of the work per state on one
-        thread; else compiled unless ``backend`` is "numpy" or the model uses an operation the
+        or "auto", some output depends on a state and the split saves at least :data:`SPLIT_GAIN`
+        of the work per state on one thread; else compiled unless ``backend`` is "numpy" or the model uses an operation the
         compiler does not translate (then numpy, unless ``backend`` is "compiled" or "split"); its
         name, as ``diagnostics["backend"]`` reports it."""
         shape = (self.nx, self.nu, self.ng, self.nd, self.nw)
@@ -144,7 +144,8 @@ class Arcs:
         try:
             if backend in ("split", "auto"):
                 split = StateSplit(self.F, self.nx)
-                if backend == "split" or (split.gain >= SPLIT_GAIN and self.threads == 1):
+                pays = bool(split.dep) and split.gain >= SPLIT_GAIN  # passive states share their arcs already
+                if backend == "split" or (pays and self.threads == 1):
                     try:
                         self._eval = SplitBackend(self.F, *shape, self.glo, self.ghi, split=split)
                         self._eval.prepare(self.S, self.D, self.ocp.W, self.ocp.h_s)

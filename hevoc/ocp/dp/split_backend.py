@@ -23,7 +23,7 @@ import casadi as ca
 import numpy as np
 
 from ..candidates import PATH_TOL
-from ..tables import StateSplit
+from ..tables import StateSplit, distinct_rows, distinct_steps, projection_weights
 from . import kernels as K
 
 __all__ = ["SplitBackend"]
@@ -130,7 +130,7 @@ class SplitBackend:
         idx = np.flatnonzero(ok)
         umap = np.full(PM.shape[0], -1, dtype=np.int64)
         if idx.size:
-            first, inverse = _distinct_rows(np.hstack([QT[idx], PM[idx][:, self._used]]))
+            first, inverse = distinct_rows(np.hstack([QT[idx], PM[idx][:, self._used]]))
             cols = idx[first]
             umap[idx] = inverse
         else:
@@ -145,7 +145,7 @@ class SplitBackend:
         cached under the keys ``(k, False)`` (:meth:`table`): one call of ``Q`` over all steps'
         candidates, one state-free test, the distinct arcs of every step found by one compiled
         sort (each grouping checked entry by entry; a step where a check fails is grouped again
-        exactly by :func:`_distinct_rows`)."""
+        exactly by :func:`~hevoc.ocp.tables.distinct_rows`)."""
         N, C, npar = W.shape[1], S.shape[0], self.split.np_
         ng, nd = self.ng, self.nd
         PM = np.empty((N, C, npar))
@@ -159,18 +159,18 @@ class SplitBackend:
         ok = self._free_ok(QT).reshape(N, C)
         M = np.ascontiguousarray(np.hstack([QT, PMf[:, self._used]]))
         with np.errstate(invalid="ignore"):
-            hsh = np.where(ok, (M @ _weights(M.shape[1])).reshape(N, C), np.inf)
+            hsh = np.where(ok, (M @ projection_weights(M.shape[1])).reshape(N, C), np.inf)
         umap = np.full((N, C), -1, dtype=np.int64)
         cols = np.zeros((N, C), dtype=np.int64)
         ncols = np.zeros(N, dtype=np.int64)
         bad = np.zeros(N, dtype=np.bool_)
-        _distinct_steps(hsh, ok, M, umap, cols, ncols, bad)
+        distinct_steps(hsh, ok, M, umap, cols, ncols, bad)
         QT = QT.reshape(N, C, -1)
         M = M.reshape(N, C, -1)
         for k in range(N):
             if bad[k]:
                 idx = np.flatnonzero(ok[k])
-                first, inverse = _distinct_rows(M[k][idx])
+                first, inverse = distinct_rows(M[k][idx])
                 umap[k, idx] = inverse
                 c_k = idx[first]
             else:
@@ -219,96 +219,6 @@ class SplitBackend:
         COST, FUEL, U = np.empty(R), np.empty(R), np.empty((R, max(self.nu, 1)))
         self._k["rows"](np.ascontiguousarray(Z), DX, COST, FUEL, U)
         return COST, FUEL, U[:, :self.nu]
-
-
-def _distinct_rows(M):
-    """``(first, inverse)``: the first row of each distinct row of ``M`` (ascending) and every
-    row's index among them, rows equal only where every entry is (a NaN equals nothing)."""
-    h = M @ _weights(M.shape[1])
-    _v, first, inverse = np.unique(h, return_index=True, return_inverse=True)
-    order = np.argsort(first)
-    rank = np.empty_like(order)
-    rank[order] = np.arange(order.size)
-    first, inverse = first[order], rank[np.asarray(inverse).ravel()]
-    with np.errstate(invalid="ignore"):
-        same = np.all(M == M[first[inverse]], axis=1)
-    if same.all():
-        return first, inverse
-    seen: dict = {}  # a collision of the projections, or NaNs: exactly, by the rows' bytes
-    inv = np.empty(M.shape[0], dtype=np.int64)
-    firsts = []
-    for r in range(M.shape[0]):
-        key = M[r].tobytes() if np.all(np.isfinite(M[r])) else r
-        if key not in seen:
-            seen[key] = len(firsts)
-            firsts.append(r)
-        inv[r] = seen[key]
-    return np.array(firsts, dtype=np.int64), inv
-
-
-def _njit_distinct():
-    from numba import njit
-
-    @njit(cache=True)
-    def distinct_steps(H, OK, M, umap, cols, ncols, bad):
-        """Per step (row of ``H``, the projections of the rows of ``M``; ``OK`` the feasible
-        candidates): candidates of equal projection grouped (a stable sort: each group's first
-        is its smallest candidate), every member checked equal to its first entry by entry
-        (``bad[k]`` where one is not), the groups in the order of their first candidates
-        (``cols[k, :ncols[k]]``) and every candidate's group (``umap``, -1 infeasible)."""
-        N, C = H.shape
-        m = M.shape[1]
-        rep = np.empty(C, dtype=np.int64)
-        rank = np.empty(C, dtype=np.int64)
-        for k in range(N):
-            order = np.argsort(H[k], kind="mergesort")
-            g = -1
-            prev = 0.0
-            for t in range(C):
-                c = order[t]
-                rep[c] = -1
-                if not OK[k, c]:
-                    continue
-                if g < 0 or not (H[k, c] == prev):
-                    g = c
-                    prev = H[k, c]
-                rep[c] = g
-            for c in range(C):
-                r = rep[c]
-                if r >= 0 and r != c:
-                    for j in range(m):
-                        if not (M[k * C + c, j] == M[k * C + r, j]):
-                            bad[k] = True
-            n = 0
-            for c in range(C):
-                if rep[c] == c:
-                    cols[k, n] = c
-                    rank[c] = n
-                    n += 1
-            ncols[k] = n
-            for c in range(C):
-                umap[k, c] = rank[rep[c]] if rep[c] >= 0 else -1
-        return 0
-
-    return distinct_steps
-
-
-def _distinct_steps(*args):
-    global _DISTINCT
-    if _DISTINCT is None:
-        _DISTINCT = _njit_distinct()
-    return _DISTINCT(*args)
-
-
-_DISTINCT = None
-_WEIGHTS: dict = {}
-
-
-def _weights(n: int):
-    """Fixed pseudo-random weights of a projection of ``n`` entries (any collision is checked)."""
-    if n not in _WEIGHTS:
-        _WEIGHTS[n] = np.random.default_rng(20261220).uniform(0.5, 1.5, n)
-    return _WEIGHTS[n]
 
 
 _KERNELS: dict = {}
