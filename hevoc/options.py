@@ -410,7 +410,8 @@ class OcpPMPOptions(Options):
     tol: float = _field(1e-10, _anything, "PMP (general model): relative tolerance of the terminal conditions")
     costate_guess: dict | None = _field(None, _state_map("co-state at t0"), "PMP: initial co-states to start from",
                                         cli=False)
-    rollout: str = _field("auto", _choice("auto", "vectorised", "compiled"), "PMP: auto, vectorised or compiled")
+    rollout: str = _field("auto", _choice("auto", "vectorised", "compiled", "tabulated"),
+                          "PMP: auto, vectorised, compiled or tabulated")
     max_arcs: int = _field(50, _int_at_least(1), "PMP: most tangency arcs on the primary state's bounds")
     threads: int = _field(1, _int_at_least(1), "PMP: numba threads of the compiled rollouts")
 

@@ -106,16 +106,30 @@ class StateSplit:
         self.gain = F.n_instructions() / max(1, self.H.n_instructions() + self.S.n_instructions())
         self._np = None
         self._compiled = None
+        self._q_eval = None
 
     @property
     def compiled(self):
-        """``(Q, S, H)`` compiled with numba (functions of arrays, even of one entry, returning tuples; ``Q``
-        of ``p``, ``S`` of ``x``, ``H`` of ``(x, s, q, p)``, where ``q`` is at least one entry;
-        ``H``, small and called per state, inlined into the loops that call it)."""
+        """``(S, H)`` compiled with numba (functions of arrays, even of one entry, returning
+        tuples; ``S`` of ``x``, ``H`` of ``(x, s, q, p)``, where ``q`` is at least one entry;
+        ``H``, small and called per state, inlined into the loops that call it). ``Q``, large and
+        evaluated on whole tables, is :meth:`q_table`'s."""
         if self._compiled is None:
-            self._compiled = (compiled_scalar(self.Q, scalar_inputs=()), compiled_scalar(self.S, scalar_inputs=()),
+            self._compiled = (compiled_scalar(self.S, scalar_inputs=()),
                               compiled_scalar(self.H, scalar_inputs=(), inline=True))
         return self._compiled
+
+    def q_table(self, PM) -> np.ndarray:
+        """``Q`` at every row of ``PM`` ``(R, np)``: ``(R, nqe + len(free))``, compiled with numba
+        (its machine code kept on disk: :func:`hevoc.numeric.compiled_scalar` with ``cache``, so
+        a model's state-free part compiles once per machine)."""
+        PM = np.ascontiguousarray(PM, dtype=float)
+        width = self.nqe + len(self.free)
+        if self._q_eval is None:
+            self._q_eval = _numba_rows(compiled_scalar(self.Q, scalar_inputs=(), cache=True), width)
+        out = np.empty((PM.shape[0], width))
+        self._q_eval(PM, out)
+        return out
 
     def _numpy(self):
         if self._np is None:
@@ -155,6 +169,20 @@ class StateSplit:
         out[self.free] = qv[self.nqe:self.nqe + len(self.free)]
         out[self.dep] = h[:len(self.dep)]
         return out
+
+
+def _numba_rows(Qc, width: int):
+    """A numba loop of the compiled ``Q`` over the rows of a parameter table."""
+    from numba import njit
+
+    @njit
+    def rows(PM, QT):
+        for c in range(PM.shape[0]):
+            r = Qc(PM[c])
+            for j in range(width):
+                QT[c, j] = r[j]
+
+    return rows
 
 
 # -- the distinct candidates of a step: equal state-free values, equal arcs at every state ------------

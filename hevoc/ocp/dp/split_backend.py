@@ -77,8 +77,8 @@ class SplitBackend:
                 kind[j] = 2
                 dlo[j], dhi[j] = self.glo[i - nx - 2 - 3 * nu], self.ghi[i - nx - 2 - 3 * nu]
         src = np.array([[0 if pos[i][0] == "free" else 1, pos[i][1]] for i in range(nout)], dtype=np.int64)
-        Qc, Sc, Hc = sp.compiled
-        self._k = _kernels(Qc, Sc, Hc, nx, nu, sp.np_, self._qcols, self.nqe, max(sp.ns, 1), len(sp.dep), nout,
+        Sc, Hc = sp.compiled
+        self._k = _kernels(Sc, Hc, nx, nu, sp.np_, self._qcols, self.nqe, max(sp.ns, 1), len(sp.dep), nout,
                            src, kind, dlo, dhi, self.glo, self.ghi)
         self._tables: dict = {}
 
@@ -124,8 +124,7 @@ class SplitBackend:
         if key is not None and key in self._tables:
             return self._tables[key]
         PM = self._params(S, D, w, h)
-        QT = np.empty((PM.shape[0], self._qcols))
-        self._k["q_rows"](PM, QT)
+        QT = self.split.q_table(PM)
         ok = self._free_ok(QT)
         idx = np.flatnonzero(ok)
         umap = np.full(PM.shape[0], -1, dtype=np.int64)
@@ -154,8 +153,7 @@ class SplitBackend:
         PM[:, :, ng + nd:ng + nd + self.nw] = W.T[:, None, :]
         PM[:, :, -1] = np.asarray(h, dtype=float)[:, None]
         PMf = PM.reshape(N * C, npar)
-        QT = np.empty((N * C, self._qcols))
-        self._k["q_rows"](PMf, QT)
+        QT = self.split.q_table(PMf)
         ok = self._free_ok(QT).reshape(N, C)
         M = np.ascontiguousarray(np.hstack([QT, PMf[:, self._used]]))
         with np.errstate(invalid="ignore"):
@@ -204,8 +202,7 @@ class SplitBackend:
         ``(P, nx)``: ``DX`` ``(P, W, 2)``, ``COST`` ``(P, W)``."""
         uniq, inv = np.unique(idx, return_inverse=True)
         PM = self._params(S[uniq], D[uniq], w, h)
-        QT = np.empty((uniq.size, self._qcols))
-        self._k["q_rows"](PM, QT)
+        QT = self.split.q_table(PM)
         ok = self._free_ok(QT)
         P, W = idx.shape
         DX = np.zeros((P, W, 2))
@@ -217,22 +214,24 @@ class SplitBackend:
         """As :meth:`~hevoc.ocp.dp.backends.NumpyBackend.rows`."""
         R = Z.shape[0]
         COST, FUEL, U = np.empty(R), np.empty(R), np.empty((R, max(self.nu, 1)))
-        self._k["rows"](np.ascontiguousarray(Z), DX, COST, FUEL, U)
+        Z = np.ascontiguousarray(Z)
+        self._k["rows"](Z, self.split.q_table(Z[:, self.nx:]), DX, COST, FUEL, U)
         return COST, FUEL, U[:, :self.nu]
 
 
 _KERNELS: dict = {}
 
 
-def _kernels(Qc, Sc, Hc, nx, nu, npar, nqcols, nqe, nse, ndep, nout, src, kind, dlo, dhi, glo, ghi):
-    key = (Qc, Sc, Hc)
+def _kernels(Sc, Hc, nx, nu, npar, nqcols, nqe, nse, ndep, nout, src, kind, dlo, dhi, glo, ghi):
+    key = (Sc, Hc)
     if key not in _KERNELS:
-        _KERNELS[key] = _make(Qc, Sc, Hc, nx, nu, npar, nqcols, nqe, nse, ndep, nout, src, kind, dlo, dhi, glo, ghi)
+        _KERNELS[key] = _make(Sc, Hc, nx, nu, npar, nqcols, nqe, nse, ndep, nout, src, kind, dlo, dhi, glo, ghi)
     return _KERNELS[key]
 
 
-def _make(Qc, Sc, Hc, nx, nu, npar, nqcols, nqe, nse, ndep, nout, src, kind, dlo, dhi, glo, ghi):
-    """numba loops around the compiled ``Q``, ``S``, ``H`` (closures over the layout)."""
+def _make(Sc, Hc, nx, nu, npar, nqcols, nqe, nse, ndep, nout, src, kind, dlo, dhi, glo, ghi):
+    """numba loops around the compiled ``S`` and ``H`` (closures over the layout), on tables of
+    ``Q`` values (:meth:`hevoc.ocp.tables.StateSplit.q_table`)."""
     from numba import njit
 
     BIG = K.BIG
@@ -241,13 +240,6 @@ def _make(Qc, Sc, Hc, nx, nu, npar, nqcols, nqe, nse, ndep, nout, src, kind, dlo
     nd_ = max(ndep, 1)
     # where dx_i and the cost come from: (1, j) output j of H, (0, j) column j of the Q table
     dsrc = np.ascontiguousarray(src[:nx + 1])
-
-    @njit
-    def q_rows(PM, QT):
-        for c in range(PM.shape[0]):
-            r = Qc(PM[c])
-            for j in range(nqcols):
-                QT[c, j] = r[j]
 
     @njit
     def s_rows(X, SX):
@@ -325,15 +317,12 @@ def _make(Qc, Sc, Hc, nx, nu, npar, nqcols, nqe, nse, ndep, nout, src, kind, dlo
                     DX[p, w, i] = dx[i] if ok else 0.0
 
     @njit
-    def rows(Z, DX, COST, FUEL, U):
+    def rows(Z, QT, DX, COST, FUEL, U):
         o = np.empty(nout)
         for r in range(Z.shape[0]):
             x = Z[r, :nx]
             pm = Z[r, nx:]
-            q = Qc(pm)
-            qt = np.empty(nqcols)
-            for j in range(nqcols):
-                qt[j] = q[j]
+            qt = QT[r]
             s = Sc(x)
             sv = np.empty(nse)
             for j in range(nse):
@@ -366,5 +355,5 @@ def _make(Qc, Sc, Hc, nx, nu, npar, nqcols, nqe, nse, ndep, nout, src, kind, dlo
             for j in range(U.shape[1]):
                 U[r, j] = o[nx + 2 + j] if nu else 0.0
 
-    return {"q_rows": q_rows, "s_rows": s_rows, "grid": grid, "grid_distinct": grid_distinct, "block": block,
+    return {"s_rows": s_rows, "grid": grid, "grid_distinct": grid_distinct, "block": block,
             "rows": rows}

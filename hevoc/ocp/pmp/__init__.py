@@ -65,12 +65,13 @@ reason (an arc that crosses both bounds, a residual that jumps), never with a wr
 
 Modules: :mod:`~hevoc.ocp.pmp.solve` (:func:`solve_pmp`), :mod:`~hevoc.ocp.pmp.structure`
 (:func:`analyse`: sinks, unknowns, the primary state, separability), :mod:`~hevoc.ocp.pmp.rollouts`
-(the :class:`~hevoc.ocp.pmp.rollouts.Rollout` interface, its two strategies and their
+(the :class:`~hevoc.ocp.pmp.rollouts.Rollout` interface, its strategies and their
 :class:`~hevoc.ocp.pmp.rollouts.Batch`), :mod:`~hevoc.ocp.pmp.shooting` (:class:`ArcShooting`,
 :class:`NestedShooting`), :mod:`~hevoc.ocp.pmp.terminal` (the terminal residuals, the
 :class:`Trajectory`), :mod:`~hevoc.ocp.pmp.estimates` (the initial co-states),
 :mod:`~hevoc.ocp.pmp.status` (status, diagnostics, the last iterate of a failed shooting),
-:mod:`~hevoc.ocp.pmp.kernels` (the reduced CasADi Functions and the numba rollout kernel).
+:mod:`~hevoc.ocp.pmp.kernels` (the reduced CasADi Functions and the numba rollout kernel),
+:mod:`~hevoc.ocp.pmp.tabulated` (the grid's exact minimum with the state-free part tabulated).
 
 Examples
 --------

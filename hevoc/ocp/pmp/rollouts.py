@@ -244,13 +244,19 @@ class CompiledRollout:
 
 def make_rollout(ocp, pf, structure, opts: PMPOptions) -> Rollout:
     """The rollout strategy ``opts.rollout`` asks for: with ``"auto"``, vectorised when nothing the
-    minimisation reads depends on a state (``structure.separable``), else compiled.
+    minimisation reads depends on a state (``structure.separable``), else compiled;
+    ``"tabulated"``: :class:`~hevoc.ocp.pmp.tabulated.TabulatedRollout` (the grid's exact minimum,
+    the state-free part of every candidate evaluated once; ``refine_iterations=0``).
 
     Raises
     ------
     ParameterError
         ``"vectorised"`` on a state-dependent model.
     """
+    if opts.rollout == "tabulated":
+        from .tabulated import TabulatedRollout
+
+        return TabulatedRollout(ocp, pf, structure, opts)
     if opts.rollout == "vectorised" and not structure.separable:
         raise ParameterError(f"rollout='vectorised' needs a model whose minimisation reads no state; "
                              f"'{ocp.model.name}' is state-dependent: use 'auto' or 'compiled'")

@@ -38,8 +38,11 @@ def solve_pmp(ocp, *, control_points=101, refine_iterations: int = 30, tol: floa
     costate_guess : dict, optional
         ``{state name: co-state at t0}`` to start the shooting from (default: an estimate from
         the candidates for the primary state, 0 for the secondary).
-    rollout : {"auto", "vectorised", "compiled"}
-        ``"auto"``: vectorised when nothing the minimisation reads depends on a state.
+    rollout : {"auto", "vectorised", "compiled", "tabulated"}
+        ``"auto"``: vectorised when nothing the minimisation reads depends on a state, else
+        compiled. ``"tabulated"`` (:mod:`~hevoc.ocp.pmp.tabulated`): the exact minimum over the
+        candidate grid, the state-free part of every candidate's step evaluated once per solve
+        (needs ``refine_iterations=0``).
     max_arcs : int
         Most tangency arcs on the primary state's bounds.
     threads : int

@@ -1,0 +1,249 @@
+"""The tabulated rollout: PMP's minimisation over the candidate grid with the state-free part of
+every candidate's step evaluated once (:class:`TabulatedRollout`).
+
+One step of a rollout minimises the step Hamiltonian ``cost + lam^T dx`` (the one the compiled
+kernel of :mod:`hevoc.ocp.pmp.kernels` refines on) over the shared candidates of
+:mod:`hevoc.ocp.candidates` at the current state, then advances the co-state by
+``costate_step``. Both are the model's own CasADi Functions (:class:`~hevoc.ocp.pmp.kernels.PMPFunctions`),
+joined into one Function of ``z = [x, lam, ug, d, w, h, act_lo, act_hi]`` and cut by
+:class:`hevoc.ocp.tables.StateSplit` with ``(x, lam)`` as the state: the state-free part
+(``Q``: for the P2, wheel, gearbox, engine fuel, machine and the battery power request) of every
+candidate of every step is computed once per solve, and a rollout step evaluates only the small
+rest (the battery at the current SOC, a few dozen operations) for each *distinct* candidate
+(:func:`hevoc.ocp.tables.distinct_steps`: equal state-free values and parameters, equal arcs;
+the first in candidate order stands for them, as it wins a tie of the full scan).
+
+This is the exact minimum over the grid: no refinement between the grid points
+(``refine_iterations`` must be 0; the compiled rollout refines). It needs bounds of the gridded
+controls that do not depend on the state and no sink states.
+"""
+
+from __future__ import annotations
+
+import math
+
+import casadi as ca
+import numpy as np
+
+from ...errors import ParameterError
+from ...numeric import compiled_scalar
+from ..candidates import unit_grid
+from ..tables import StateSplit, distinct_rows, distinct_steps, projection_weights
+
+__all__ = ["TabulatedRollout", "tabulated_available"]
+
+
+def tabulated_available(ocp, pf, structure) -> str | None:
+    """Why the tabulated rollout cannot run on this problem (None: it can)."""
+    fn = ocp.functions
+    if structure.sinks.any():
+        return "the problem has sink states"
+    if pf.ng and ca.depends_on(ca.vertcat(*pf.bounds_g.call([fn.x, fn.d, fn.w])), fn.x):
+        return "the gridded controls' bounds depend on the state"
+    return None
+
+
+class TabulatedRollout:
+    """Rollouts over the candidate grid with the state-free part tabulated (module docstring).
+
+    Parameters
+    ----------
+    ocp, pf, structure, opts
+        As :class:`~hevoc.ocp.pmp.rollouts.CompiledRollout`.
+
+    Raises
+    ------
+    ParameterError
+        ``refine_iterations`` is not 0, or :func:`tabulated_available` says no.
+    """
+
+    name = "tabulated"
+    integrates_sinks = True
+
+    def __init__(self, ocp, pf, structure, opts) -> None:
+        if int(opts.refine_iterations) != 0:
+            raise ParameterError("rollout='tabulated' minimises over the candidate grid only: give refine_iterations=0 "
+                                 f"(got {opts.refine_iterations}), or rollout='compiled' to refine")
+        why = tabulated_available(ocp, pf, structure)
+        if why:
+            raise ParameterError(f"rollout='tabulated' is not available: {why}; use 'auto' or 'compiled'")
+        self.ocp, self.pf = ocp, pf
+        fn = ocp.functions
+        nx, ng, nd, nw, nu = fn.nx, pf.ng, fn.nd, fn.nw, fn.nu
+        self.nx, self.ng, self.nd, self.nu = nx, ng, nd, nu
+        x, lam = ca.SX.sym("x", nx), ca.SX.sym("lam", nx)
+        ug, d, w, h = ca.SX.sym("ug", ng), ca.SX.sym("d", nd), ca.SX.sym("w", nw), ca.SX.sym("h")
+        alo, ahi = ca.SX.sym("act_lo", ng), ca.SX.sym("act_hi", ng)
+        dx, cost, fuel, feas, u = pf.arc.call([x, ug, d, w, h])
+        lam1 = pf.costate_step.call([x, x + dx, ug, d, w, h, lam, alo, ahi])[0]
+        outs = ([dx[i] for i in range(nx)] + [cost, fuel, feas] + [u[j] for j in range(nu)]
+                + [lam1[i] for i in range(nx)])
+        z = ca.vertcat(x, lam, ug, d, w, h, alo, ahi)
+        self.split = sp = StateSplit(ca.Function("pmp_step", [z], outs), 2 * nx)
+        n_arc = nx + 3  # dx, cost, fuel, feasible: what the minimisation reads
+        h_in = sp.H.sx_in()
+        h_out = sp.H.call(h_in)
+        arc_dep = [j for j, i in enumerate(sp.dep) if i < n_arc]
+        H_arc = ca.Function("pmp_step_arc", h_in, [h_out[j] for j in arc_dep] or [ca.SX(0.0)])
+        pos = {i: (0, sp.nqe + j) for j, i in enumerate(sp.free)}
+        pos_all = {**pos, **{i: (1, j) for j, i in enumerate(sp.dep)}}
+        pos_arc = {**pos, **{sp.dep[j]: (1, q) for q, j in enumerate(arc_dep)}}
+        self._src_all = np.array([pos_all[i] for i in range(len(outs))], dtype=np.int64)
+        self._src_arc = np.array([pos_arc[i] for i in range(n_arc)], dtype=np.int64)
+        p = ca.SX.sym("p", sp.np_)
+        used_expr = ca.vertcat(*sp.H.call([h_in[0], h_in[1], h_in[2], p]))
+        self._used = np.array([j for j in range(sp.np_) if ca.depends_on(used_expr, p[j])], dtype=np.int64)
+        Sc, Hc = sp.compiled
+        Harc = compiled_scalar(H_arc, scalar_inputs=(), inline=True)
+        self._k = _kernels(Sc, Hc, Harc, nx, ng, nd, nu, max(sp.ns, 1), self._src_all,
+                           self._src_arc)
+        pts = [opts.control_points] * ng if np.isscalar(opts.control_points) else list(opts.control_points)
+        self._tables(unit_grid(ng, pts if ng else 1).T, ocp.model.discrete_combinations())
+
+    def _tables(self, grid, combos) -> None:
+        """The state-free values of every candidate of every step and the distinct ones."""
+        ocp, pf = self.ocp, self.pf
+        N, ng, nd = ocp.n_steps, self.ng, self.nd
+        G, nc = grid.shape[0], combos.shape[0]
+        C = G * nc
+        W = ocp.W
+        lo, hi = pf.numpy("bounds_g")(ocp.x0[:, None, None], combos.T[:, None, :], W[:, :, None])
+        lo = np.broadcast_to(np.asarray(lo, dtype=float), (ng, N, nc))
+        hi = np.broadcast_to(np.asarray(hi, dtype=float), (ng, N, nc))
+        gpos = np.tile(grid.T, (1, nc))  # (ng, C): the combination slowest, as the kernel scans
+        lo_c = np.repeat(lo, G, axis=2)  # (ng, N, C)
+        hi_c = np.repeat(hi, G, axis=2)
+        # the kernel's grid point: the upper end exactly on the bound, else lo + g (hi - lo)
+        ugc = np.where(gpos[:, None, :] == 1.0, hi_c, lo_c + gpos[:, None, :] * (hi_c - lo_c))
+        alo = ((ugc == lo_c) & (lo_c != hi_c)).astype(float)
+        ahi = ((ugc == hi_c) & (lo_c != hi_c)).astype(float)
+        npar = self.split.np_
+        PM = np.empty((N, C, npar))
+        PM[:, :, :ng] = np.moveaxis(ugc, 0, -1)
+        PM[:, :, ng:ng + nd] = np.repeat(combos, G, axis=0)[None]
+        PM[:, :, ng + nd:ng + nd + W.shape[0]] = W.T[:, None, :]
+        PM[:, :, -1 - 2 * ng] = ocp.h_s[:, None]
+        PM[:, :, npar - 2 * ng:npar - ng] = np.moveaxis(alo, 0, -1)
+        PM[:, :, npar - ng:] = np.moveaxis(ahi, 0, -1)
+        PMf = PM.reshape(N * C, npar)
+        QT = self.split.q_table(PMf)
+        ok = np.ones(N * C, dtype=bool)
+        with np.errstate(invalid="ignore"):
+            for i in range(self.nx + 1):  # dx, cost: finite
+                if self._src_arc[i, 0] == 0:
+                    ok &= np.isfinite(QT[:, self._src_arc[i, 1]])
+            if self._src_arc[self.nx + 2, 0] == 0:  # the feasibility flag, where no state enters it
+                ok &= QT[:, self._src_arc[self.nx + 2, 1]] > 0.5
+        ok = ok.reshape(N, C)
+        M = np.ascontiguousarray(np.hstack([QT, PMf[:, self._used]]))
+        with np.errstate(invalid="ignore"):
+            hsh = np.where(ok, (M @ projection_weights(M.shape[1])).reshape(N, C), np.inf)
+        umap = np.full((N, C), -1, dtype=np.int64)
+        cols = np.zeros((N, C), dtype=np.int64)
+        ncols = np.zeros(N, dtype=np.int64)
+        bad = np.zeros(N, dtype=np.bool_)
+        distinct_steps(hsh, ok, M, umap, cols, ncols, bad)
+        M = M.reshape(N, C, -1)
+        for k in np.flatnonzero(bad):
+            idx = np.flatnonzero(ok[k])
+            first, _inv = distinct_rows(M[k][idx])
+            cols[k, :first.size] = idx[first]
+            ncols[k] = first.size
+        self.PM, self.QT = PM, QT.reshape(N, C, -1)
+        self.cols, self.ncols = cols, ncols
+        self.distinct_per_step = float(np.mean(ncols))
+
+    def __call__(self, k0, x0, lam0):
+        from .rollouts import Batch
+
+        lam0 = np.ascontiguousarray(np.atleast_2d(np.asarray(lam0, dtype=float)))
+        B, n = lam0.shape[0], self.ocp.n_steps - k0
+        nx, nu, nd = self.nx, self.nu, self.nd
+        X, L = np.empty((B, n + 1, nx)), np.empty((B, n + 1, nx))
+        U, D = np.empty((B, n, nu)), np.empty((B, n, nd))
+        fail = np.empty(B, dtype=np.int64)
+        self._k["rollout"](lam0, np.array(x0, dtype=float), int(k0), self.QT, self.PM, self.cols, self.ncols,
+                           X, U, D, L, fail)
+        t = (0, 2, 1)
+        return Batch(X.transpose(t), U.transpose(t), D.transpose(t), L.transpose(t), fail)
+
+
+_KERNELS: dict = {}
+
+
+def _kernels(Sc, Hc, Harc, nx, ng, nd, nu, nse, src_all, src_arc):
+    key = (Sc, Hc, Harc)
+    if key not in _KERNELS:
+        _KERNELS[key] = _make(Sc, Hc, Harc, nx, ng, nd, nu, nse, src_all, src_arc)
+    return _KERNELS[key]
+
+
+def _make(Sc, Hc, Harc, nx, ng, nd, nu, nse, src_all, src_arc):
+    """The numba rollout around the compiled ``S`` and the inlined ``H`` (closures over the
+    layout: output ``i`` is column ``src[i, 1]`` of the ``Q`` table where ``src[i, 0] == 0``,
+    else entry ``src[i, 1]`` of ``H``'s outputs)."""
+    from numba import njit
+
+    inf = math.inf
+    i_cost, i_fuel, i_feas, i_u, i_lam = nx, nx + 1, nx + 2, nx + 3, nx + 3 + nu
+
+    @njit
+    def rollout(par, x0, k0, QT, PM, cols, ncols, out_x, out_u, out_d, out_l, out_fail):
+        B = par.shape[0]
+        n = QT.shape[0] - k0
+        xl = np.empty(2 * nx)
+        sv = np.empty(nse)
+        for b in range(B):
+            for i in range(nx):
+                xl[i] = x0[i]
+                xl[nx + i] = par[b, i]
+                out_x[b, 0, i] = x0[i]
+                out_l[b, 0, i] = par[b, i]
+            out_fail[b] = n
+            for j in range(n):
+                k = k0 + j
+                s = Sc(xl)
+                for q in range(nse):
+                    sv[q] = s[q]
+                best = inf
+                bc = -1
+                for q in range(ncols[k]):
+                    c = cols[k, q]
+                    qt = QT[k, c]
+                    r = Harc(xl, sv, qt, PM[k, c])
+                    f = r[src_arc[i_feas, 1]] if src_arc[i_feas, 0] == 1 else qt[src_arc[i_feas, 1]]
+                    if f < 0.5:
+                        continue
+                    H = r[src_arc[i_cost, 1]] if src_arc[i_cost, 0] == 1 else qt[src_arc[i_cost, 1]]
+                    for i in range(nx):
+                        H += xl[nx + i] * (r[src_arc[i, 1]] if src_arc[i, 0] == 1 else qt[src_arc[i, 1]])
+                    if math.isfinite(H) and H < best:
+                        best = H
+                        bc = c
+                if bc < 0:
+                    out_fail[b] = j
+                    for m in range(j, n):
+                        for i in range(nx):
+                            out_x[b, m + 1, i] = math.nan
+                            out_l[b, m + 1, i] = math.nan
+                        for i in range(nu):
+                            out_u[b, m, i] = math.nan
+                        for i in range(nd):
+                            out_d[b, m, i] = math.nan
+                    break
+                qt = QT[k, bc]
+                r = Hc(xl, sv, qt, PM[k, bc])
+                for i in range(nu):
+                    out_u[b, j, i] = r[src_all[i_u + i, 1]] if src_all[i_u + i, 0] == 1 else qt[src_all[i_u + i, 1]]
+                for i in range(nd):
+                    out_d[b, j, i] = PM[k, bc, ng + i]
+                for i in range(nx):
+                    dx = r[src_all[i, 1]] if src_all[i, 0] == 1 else qt[src_all[i, 1]]
+                    l1 = r[src_all[i_lam + i, 1]] if src_all[i_lam + i, 0] == 1 else qt[src_all[i_lam + i, 1]]
+                    xl[i] = xl[i] + dx
+                    xl[nx + i] = l1
+                    out_x[b, j + 1, i] = xl[i]
+                    out_l[b, j + 1, i] = l1
+        return 0
+
+    return {"rollout": rollout}
