@@ -4,7 +4,7 @@
 Run from the repository root::
 
     NUMBA_NUM_THREADS=1 .venv/bin/python bench/bench_p2.py [--repeat 3] [--methods dp,pmp]
-        [--arcs plain,split] [--json]
+        [--arcs plain,split] [--pmp-rollouts tabulated,compiled] [--json]
 
 Measured in one process, the problem built outside the timed region. Each case runs once
 untimed first (numba compiles the model's kernels on first use: that run's wall time is
@@ -14,6 +14,9 @@ final SOC and cost-to-go of the last run, so a speed change is shown not to chan
 ``--arcs``: the DP's evaluation of the model's arcs (``plain``: ``backend="compiled"``, the whole
 fused Function at every SOC node and candidate; ``split``: ``backend="split"``, the SOC-free part
 once per candidate, the SOC-dependent rest on the grid); the ratio of each to the first listed is printed (same process, same machine).
+``--pmp-rollouts``: ``tabulated`` (the Hamiltonian minimised exactly over the 210 candidates of
+every step, ``refine_iterations=0``, the state-free part tabulated once per solve) and/or
+``compiled`` (the numba kernel with its default golden-section refinement).
 """
 
 from __future__ import annotations
@@ -65,6 +68,8 @@ def main(argv=None) -> int:
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--methods", default="dp,pmp", help="comma-separated: dp, pmp")
     ap.add_argument("--arcs", default="plain,split", help="DP arc evaluations to time, comma-separated")
+    ap.add_argument("--pmp-rollouts", default="tabulated", help="PMP rollouts to time, comma-separated "
+                    "(tabulated, compiled)")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args(argv)
     log = sys.stderr if args.json else sys.stdout
@@ -95,13 +100,18 @@ def main(argv=None) -> int:
     if "pmp" in methods:
         from hevoc.ocp.pmp import solve_pmp
 
-        res = timed(lambda ocp: solve_pmp(ocp, control_points=settings.get("control_points", 21)), args.repeat)
-        r = row(*res, lambda s: {"lambda0": s.scalars.get("lambda0"), "rollouts": s.iterations,
-                                 "rollout": s.diagnostics.get("rollout")})
-        out["cases"]["pmp"] = r
-        print(f"PMP: wall median {r['median_wall_s']:.3f} s (min {r['min_wall_s']:.3f}), CPU median "
-              f"{r['median_cpu_s']:.3f} s, first run {r['first_s']:.2f} s; fuel {r['fuel_g']:.9f} g, zeta_final "
-              f"{r['zeta_final']:.9f}, {r['rollouts']} rollouts ({r['rollout']})", file=log, flush=True)
+        for rollout in [r for r in args.pmp_rollouts.split(",") if r]:
+            # tabulated: the grid's exact minimum (no refinement); compiled: the kernel's default refinement
+            kw = {"refine_iterations": 0} if rollout == "tabulated" else {}
+            res = timed(lambda ocp: solve_pmp(ocp, control_points=settings.get("control_points", 21), rollout=rollout,
+                                              **kw), args.repeat)
+            r = row(*res, lambda s: {"lambda0": s.scalars.get("lambda0"), "rollouts": s.iterations,
+                                     "rollout": s.diagnostics.get("rollout")})
+            out["cases"][f"pmp_{rollout}"] = r
+            print(f"PMP ({rollout} rollout{', refine_iterations=0' if kw else ''}): wall median {r['median_wall_s']:.3f} s "
+                  f"(min {r['min_wall_s']:.3f}), CPU median {r['median_cpu_s']:.3f} s, first run {r['first_s']:.2f} s; "
+                  f"fuel {r['fuel_g']:.9f} g, zeta_final {r['zeta_final']:.9f}, {r['rollouts']} rollouts, "
+                  f"status {r['status']}", file=log, flush=True)
     if args.json:
         print(json.dumps(out, indent=2, default=float))
     return 0

@@ -111,11 +111,12 @@ class StateSplit:
     @property
     def compiled(self):
         """``(S, H)`` compiled with numba (functions of arrays, even of one entry, returning
-        tuples; ``S`` of ``x``, ``H`` of ``(x, s, q, p)``, where ``q`` is at least one entry;
-        ``H``, small and called per state, inlined into the loops that call it). ``Q``, large and
+        tuples; ``S`` of ``x`` (its machine code kept on disk), ``H`` of ``(x, s, q, p)``, where
+        ``q`` is at least one entry; ``H``, small and called per state, inlined into the loops
+        that call it). ``Q``, large and
         evaluated on whole tables, is :meth:`q_table`'s."""
         if self._compiled is None:
-            self._compiled = (compiled_scalar(self.S, scalar_inputs=()),
+            self._compiled = (compiled_scalar(self.S, scalar_inputs=(), cache=True),
                               compiled_scalar(self.H, scalar_inputs=(), inline=True))
         return self._compiled
 

@@ -93,7 +93,10 @@ class TabulatedRollout:
         p = ca.SX.sym("p", sp.np_)
         used_expr = ca.vertcat(*sp.H.call([h_in[0], h_in[1], h_in[2], p]))
         self._used = np.array([j for j in range(sp.np_) if ca.depends_on(used_expr, p[j])], dtype=np.int64)
-        Sc, Hc = sp.compiled
+        # the minimisation's part inlined (it runs per candidate); S and the whole H (co-state step
+        # included: hundreds of operations, once per step) called, their machine code kept on disk
+        Sc = sp.compiled[0]
+        Hc = compiled_scalar(sp.H, scalar_inputs=(), cache=True)
         Harc = compiled_scalar(H_arc, scalar_inputs=(), inline=True)
         self._k = _kernels(Sc, Hc, Harc, nx, ng, nd, nu, max(sp.ns, 1), self._src_all,
                            self._src_arc)

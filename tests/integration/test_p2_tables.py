@@ -1,0 +1,142 @@
+"""The P2's fast paths (issue 16): the state-free split of the model's step (hevoc/ocp/tables.py)
+against the whole CasADi model, DP's split backend against the numpy one, PMP's tabulated
+rollout against a plain scan of the same candidates.
+
+Tolerances: the split cuts the model's own graph, so every output is the same arithmetic: equal
+to round-off (1e-12 relative). DP's split backend and the numpy backend take the same decisions
+on the same values: the same trajectory and fuel to 1e-12.
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from hevoc.components import p2_data
+from hevoc.ocp import solve_dp
+from hevoc.ocp.dp.arcs import Arcs
+from hevoc.ocp.parallel import ParallelHybrid, parallel_ocp
+from hevoc.ocp.tables import StateSplit, distinct_rows
+
+HY = ParallelHybrid.from_data()
+_T, _W = HY.cycle_signals(p2_data.cycle())
+V_UDDS = _W["speed_mps"]
+#: UDDS stages 180-219: standstill, the launch and a climb through the gears
+K0, K1 = 180, 220
+
+
+@pytest.fixture(scope="module")
+def short():
+    ocp = parallel_ocp(speed_mps=V_UDDS[K0:K1], mode="window", window=(0.598, 0.601))
+    return ocp, Arcs(ocp, (21,), 8, "numpy", 1)
+
+
+def test_split_is_the_model_per_candidate(short):
+    """Every output of the fused arc (SOC increment, fuel, controls, bounds, every path value) of
+    all 210 candidates at three SOCs on five steps: through Q, S, H as by CasADi on the whole
+    model."""
+    ocp, arcs = short
+    sp = StateSplit(arcs.F, 1)
+    assert sp.dep == [0, 12, 13]  # the SOC increment, the charge-current and discharge-power margins
+    assert sp.H.n_instructions() < arcs.F.n_instructions() / 10
+    F = arcs.F
+    worst = 0.0
+    for k in (0, 9, 21, 30, 39):
+        for zeta in (0.45, 0.6, 0.69):
+            Z = np.empty((arcs.C, arcs.nin))
+            Z[:, 0] = zeta
+            Z[:, 1] = arcs.S[:, 0]
+            Z[:, 2:4] = arcs.D
+            Z[:, 4:-1] = ocp.W[:, k]
+            Z[:, -1] = ocp.h_s[k]
+            full = np.vstack([np.array(o).ravel() for o in F.map(arcs.C)(Z.T)]).T  # CasADi, the whole model
+            q = sp.q_values(Z[:, 1:])
+            s = sp.s_values(Z[0, :1])
+            for c in range(arcs.C):
+                out = np.empty(sp.nout)
+                out[sp.free] = q[c, sp.nqe:]
+                out[sp.dep] = sp.h_values(Z[c, :1], s, q[c], Z[c, 1:])[:len(sp.dep)]
+                np.testing.assert_allclose(out, full[c], rtol=1e-12, atol=1e-12)
+                fin = np.isfinite(full[c]) & (full[c] != 0)
+                worst = max(worst, float(np.max(np.abs(out[fin] / full[c][fin] - 1), initial=0.0)))
+    assert worst < 1e-12
+
+
+def test_distinct_rows_groups_only_equal_rows():
+    M = np.array([[1.0, 2.0], [1.0, 2.0], [2.0, 1.0], [np.nan, 0.0], [np.nan, 0.0], [1.0, 2.0]])
+    first, inv = distinct_rows(M)
+    assert first.tolist() == [0, 2, 3, 4]  # a NaN equals nothing
+    assert inv.tolist() == [0, 0, 1, 2, 3, 0]
+
+
+def test_split_backend_arcs_equal_numpy_ones(short):
+    """The split backend's arcs (every candidate, the distinct ones, refined blocks, rows) equal the
+    numpy backend's at 31 SOCs on every third step of the stretch."""
+    pytest.importorskip("numba")
+    ocp, a_np = short
+    a_sp = Arcs(ocp, (21,), 8, "split", 1)
+    assert a_sp.backend.startswith("split")
+    X = np.linspace(0.4, 0.7, 31)[:, None]
+    seg = a_sp.segment(np.arange(0, 210, 7)[:, None]).reshape(30, -1)
+    distinct = []
+    for k in range(0, ocp.n_steps, 3):
+        DX1, C1 = a_np.grid(k, X)
+        DX2, C2 = a_sp.grid(k, X)
+        np.testing.assert_array_equal(C1, C2)
+        np.testing.assert_array_equal(DX1, DX2)
+        DXu, Cu, cols, umap = a_sp.grid_distinct(k, X)
+        distinct.append(cols.size)
+        ok = umap >= 0
+        np.testing.assert_array_equal(C2[:, ok], Cu[:, umap[ok]])
+        assert np.all(C2[:, ~ok] >= 1e29)
+        B1, B2 = a_np.block(k, X[:30], seg), a_sp.block(k, X[:30], seg)
+        np.testing.assert_array_equal(B1[1], B2[1])
+        np.testing.assert_array_equal(B1[0], B2[0])
+        R1 = a_np.rows(k, X[:20], a_np.S[5:25], a_np.D[5:25])
+        R2 = a_sp.rows(k, X[:20], a_np.S[5:25], a_np.D[5:25])
+        for r1, r2 in zip(R1, R2):
+            np.testing.assert_array_equal(r1, r2)
+    # equal arcs merged: per gear the 21 engine-off positions are one arc, and so is the engine-on split 1
+    # (the published model drops the engine's inertia there): at most 5 x (20 + 1) of the 210 remain
+    assert max(distinct) <= 105
+
+
+def test_dp_split_backend_equals_numpy_backend(short):
+    """The whole DP on the stretch: the same trajectory, fuel and cost-to-go with the split backend
+    (one-state backward step on the distinct candidates, one-state sweeps) as with numpy."""
+    pytest.importorskip("numba")
+    ocp, _ = short
+    a = solve_dp(ocp, grid={"zeta": 61}, control_points=21, refine=1, backend="numpy")
+    b = solve_dp(ocp, grid={"zeta": 61}, control_points=21, refine=1, backend="split")
+    assert b.diagnostics["backend"].startswith("split")
+    assert b.fuel_g == pytest.approx(a.fuel_g, rel=1e-12)
+    assert b.diagnostics["cost_to_go"] == pytest.approx(a.diagnostics["cost_to_go"], rel=1e-12)
+    for col in ("zeta", "split", "gear", "engine_on"):
+        np.testing.assert_allclose(b.table[col].to_numpy(), a.table[col].to_numpy(), rtol=0, atol=1e-12)
+
+
+def test_pmp_tabulated_rollout_is_the_grid_minimum(short):
+    """One tabulated rollout at a fixed co-state: at every step its choice minimises the step
+    Hamiltonian cost + lambda dx over the feasible candidates, as the numpy arcs give them at the
+    rollout's own SOC, and its SOC follows the model's step."""
+    pytest.importorskip("numba")
+    from hevoc.ocp.pmp.kernels import pmp_functions
+    from hevoc.ocp.pmp.rollouts import make_rollout
+    from hevoc.ocp.pmp.structure import analyse
+    from hevoc.options import OcpPMPOptions
+
+    ocp, arcs = short
+    st = analyse(ocp)
+    pf = pmp_functions(ocp.functions, st.sinks)
+    roll = make_rollout(ocp, pf, st, OcpPMPOptions(control_points=21, refine_iterations=0, rollout="tabulated"))
+    batch = roll(0, ocp.x0, np.array([[-2000.0]]))
+    assert batch.fail[0] == ocp.n_steps
+    z, lam = batch.X[0, 0], batch.Lam[0, 0]
+    for k in range(ocp.n_steps):
+        DX, COST = arcs.grid(k, z[k:k + 1, None])
+        H = np.where(COST[0] < 1e29, COST[0] + lam[k] * DX[0, :, 0], np.inf)
+        step = z[k + 1] - z[k]
+        chosen = (np.abs(DX[0, :, 0] - step) <= 1e-15) & np.all(arcs.D == batch.D[0, :, k], axis=1)
+        assert chosen.any()
+        assert H[chosen].min() <= H.min() + 1e-12 * abs(H.min())  # the grid's minimum, to rounding
