@@ -6,7 +6,9 @@ Run from the repository root::
     NUMBA_NUM_THREADS=1 .venv/bin/python bench/bench_p2.py [--repeat 3] [--methods dp,pmp]
         [--arcs plain,split] [--pmp-rollouts tabulated,compiled] [--json]
 
-Measured in one process, the problem built outside the timed region. Each case runs once
+``--methods dynaprog``: DynaProg's own recursion on the data's SOC nodes
+(:func:`hevoc.ocp.dp.solve_dynaprog`). Measured in one process, the problem built outside the
+timed region. Each case runs once
 untimed first (numba compiles the model's kernels on first use: that run's wall time is
 reported apart as ``first_s``), then ``--repeat`` timed runs: the median and min of the wall
 time (``time.perf_counter``) and of the process CPU time (``time.process_time``), and the fuel,
@@ -66,7 +68,7 @@ def row(first, wall, cpu, sol, extra):
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--repeat", type=int, default=3)
-    ap.add_argument("--methods", default="dp,pmp", help="comma-separated: dp, pmp")
+    ap.add_argument("--methods", default="dp,pmp", help="comma-separated: dp, dynaprog, pmp")
     ap.add_argument("--arcs", default="plain,split", help="DP arc evaluations to time, comma-separated")
     ap.add_argument("--pmp-rollouts", default="tabulated", help="PMP rollouts to time, comma-separated "
                     "(tabulated, compiled)")
@@ -97,6 +99,18 @@ def main(argv=None) -> int:
                   f"CPU median {r['median_cpu_s']:.3f} s, first run {r['first_s']:.2f} s; fuel {r['fuel_g']:.9f} g, "
                   f"zeta_final {r['zeta_final']:.9f}, V0 {r['cost_to_go']:.9f}; ratio {r['ratio_median_wall']:.4f}, "
                   f"fuel rel. diff {r['fuel_rel_diff']:.2e}", file=log, flush=True)
+    if "dynaprog" in methods:
+        from hevoc.components import p2_data
+        from hevoc.ocp.dp import solve_dynaprog
+
+        nodes = p2_data.load()["optimal_control_problem"]["soc_grid"]["values"]
+        res = timed(lambda ocp: solve_dynaprog(ocp, nodes, control_points=settings.get("control_points", 21)),
+                    args.repeat)
+        r = row(*res, lambda s: {"cost_to_go": s.diagnostics["cost_to_go"]})
+        out["cases"]["dynaprog"] = r
+        print(f"DynaProg's recursion (data's SOC nodes): wall median {r['median_wall_s']:.3f} s (min "
+              f"{r['min_wall_s']:.3f}), CPU median {r['median_cpu_s']:.3f} s, first run {r['first_s']:.2f} s; fuel "
+              f"{r['fuel_g']:.9f} g, zeta_final {r['zeta_final']:.9f}, V0 {r['cost_to_go']:.9f}", file=log, flush=True)
     if "pmp" in methods:
         from hevoc.ocp.pmp import solve_pmp
 

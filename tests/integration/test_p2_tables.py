@@ -140,3 +140,28 @@ def test_pmp_tabulated_rollout_is_the_grid_minimum(short):
         chosen = (np.abs(DX[0, :, 0] - step) <= 1e-15) & np.all(arcs.D == batch.D[0, :, k], axis=1)
         assert chosen.any()
         assert H[chosen].min() <= H.min() + 1e-12 * abs(H.min())  # the grid's minimum, to rounding
+
+
+def test_dynaprog_recursion_is_the_reference_one():
+    """DynaProg's own recursion as one setting (hevoc.ocp.dp.dynaprog) on the data's SOC grid, against
+    tools/p2_reference.py's plain-numpy restatement of it on a 40-s stretch: the same trajectory and
+    fuel (the same arithmetic on the same model, to rounding)."""
+    pytest.importorskip("numba")
+    import pathlib
+    import sys
+
+    from hevoc.ocp.dp.dynaprog import solve_dynaprog
+
+    sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[2] / "tools"))
+    import p2_reference as R
+
+    d = p2_data.load()
+    grid = np.array(d["optimal_control_problem"]["soc_grid"]["values"])
+    v = V_UDDS[200:240]
+    ref = R.dynaprog(R.P2(d), v, np.append(np.diff(v), 0.0), grid, 0.6, (0.598, 0.601))
+    sol = solve_dynaprog(parallel_ocp(speed_mps=v, mode="window", window=(0.598, 0.601)), grid, backend="split")
+    assert sol.fuel_g == pytest.approx(ref["fuel_g"], rel=1e-12)
+    assert sol.diagnostics["cost_to_go"] == pytest.approx(ref["V0"], rel=1e-12)
+    np.testing.assert_array_equal(sol.table["gear"].to_numpy()[:-1].astype(int), ref["gear"])
+    np.testing.assert_allclose(sol.table["split"].to_numpy()[:-1], ref["split"], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(sol.table["zeta"].to_numpy(), ref["soc"], rtol=0, atol=1e-13)

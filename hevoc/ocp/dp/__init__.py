@@ -66,11 +66,14 @@ evaluation, compiled or numpy),
 :mod:`~hevoc.ocp.dp.terminal` (the exact last step, the landings on a value),
 :mod:`~hevoc.ocp.dp.backward` (the cost-to-go tables), :mod:`~hevoc.ocp.dp.forward` (the
 trajectory), :mod:`~hevoc.ocp.dp.costate`, :mod:`~hevoc.ocp.dp.diagnostics`,
-:mod:`~hevoc.ocp.dp.kernels` (the numba loops, cached on disk).
+:mod:`~hevoc.ocp.dp.kernels` (the numba loops, cached on disk), :mod:`~hevoc.ocp.dp.split_backend`
+(the arcs with the state-free part once per candidate), :mod:`~hevoc.ocp.dp.dynaprog`
+(:func:`solve_dynaprog`: DynaProg's own recursion on a fixed grid, the P2 example's setting).
 """
 
 from .arcs import Arcs
+from .dynaprog import solve_dynaprog
 from .options import DEFAULT_GRID
 from .solve import solve_dp
 
-__all__ = ["solve_dp", "DEFAULT_GRID", "Arcs"]
+__all__ = ["solve_dp", "solve_dynaprog", "DEFAULT_GRID", "Arcs"]
