@@ -172,8 +172,14 @@ class StateSplit:
         return out
 
 
+_ROWS: dict = {}
+
+
 def _numba_rows(Qc, width: int):
-    """A numba loop of the compiled ``Q`` over the rows of a parameter table."""
+    """A numba loop of the compiled ``Q`` over the rows of a parameter table (one per compiled
+    ``Q`` in the process)."""
+    if (Qc, width) in _ROWS:
+        return _ROWS[(Qc, width)]
     from numba import njit
 
     @njit
@@ -183,6 +189,7 @@ def _numba_rows(Qc, width: int):
             for j in range(width):
                 QT[c, j] = r[j]
 
+    _ROWS[(Qc, width)] = rows
     return rows
 
 

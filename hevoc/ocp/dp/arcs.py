@@ -137,8 +137,8 @@ class Arcs:
         compiler does not translate (then numpy, unless ``backend`` is "compiled" or "split"); its
         name, as ``diagnostics["backend"]`` reports it."""
         shape = (self.nx, self.nu, self.ng, self.nd, self.nw)
-        self._eval = NumpyBackend(self.F, *shape, self.glo, self.ghi)
         if backend == "numpy":
+            self._eval = NumpyBackend(self.F, *shape, self.glo, self.ghi)
             return "numpy"
         name = "compiled"
         try:
@@ -158,6 +158,7 @@ class Arcs:
         except NotImplementedError:
             if backend in ("compiled", "split"):
                 raise
+            self._eval = NumpyBackend(self.F, *shape, self.glo, self.ghi)
             return "numpy (the model uses an operation the compiler does not translate)"
         x0 = self.ocp.x0[None, :]
         self.grid(0, x0)  # compile now (numba compiles on the first call), so compile_s says what it costs
