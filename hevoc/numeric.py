@@ -315,19 +315,27 @@ def compiled_scalar(f: ca.Function, scalar_inputs=None, inline: bool = False, ca
 
     from numba import njit
 
+    # a model rebuilt (another load_problem) gives equal Functions: found by their serialisation
+    # before the translation (~0.1 s for a model's state-free part) is redone
+    if not f.is_a("SXFunction"):
+        f = f.expand()
+    fkey = (f.serialize(), None if scalar_inputs is None else tuple(scalar_inputs), bool(inline), bool(cache))
+    if fkey in _COMPILED:
+        return _COMPILED[fkey]
     src = scalar_source(f, scalar_inputs=scalar_inputs)
     key = (src, bool(inline), bool(cache))
     if key in _COMPILED:
+        _COMPILED[fkey] = _COMPILED[key]
         return _COMPILED[key]
     if cache and not inline:
         fn = _disk_module(src)
         if fn is not None:
-            _COMPILED[key] = fn
+            _COMPILED[key] = _COMPILED[fkey] = fn
             return fn
     ns = {"math": math}
     exec(compile(src, f"<compiled {f.name()}>", "exec"), ns)  # noqa: S102 - generated from the SX graph
     opts = {"inline": "always"} if inline else {}
-    _COMPILED[key] = fn = njit(cache=False, fastmath=False, **opts)(ns["_scalar"])
+    _COMPILED[key] = _COMPILED[fkey] = fn = njit(cache=False, fastmath=False, **opts)(ns["_scalar"])
     return fn
 
 
