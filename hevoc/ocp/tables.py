@@ -33,7 +33,9 @@ Examples
 >>> zz = np.array([0.5, 0.3, 2.0])
 >>> q = sp.q_values(zz[1:])
 >>> s = sp.s_values(zz[:1])
->>> abs(sp.h_values(zz[:1], s, q, zz[1:])[0] - (0.5 * np.sin(0.3) + 4.0)) < 1e-15
+>>> bool(abs(sp.h_values(zz[:1], s, q, zz[1:])[0] - (0.5 * np.sin(0.3) + 4.0)) < 1e-15)
+True
+>>> sp.outputs(zz).tolist() == [0.5 * np.sin(0.3) + 4.0, np.cos(0.3) * 2.0]
 True
 """
 
