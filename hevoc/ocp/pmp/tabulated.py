@@ -27,8 +27,9 @@ import numpy as np
 
 from ...errors import ParameterError
 from ...numeric import compiled_scalar
-from ..candidates import unit_grid
+from ..candidates import PATH_TOL, unit_grid
 from ..tables import StateSplit, distinct_rows, distinct_steps, projection_weights
+from .kernels import reduced
 
 __all__ = ["TabulatedRollout", "tabulated_available"]
 
@@ -76,8 +77,13 @@ class TabulatedRollout:
         alo, ahi = ca.SX.sym("act_lo", ng), ca.SX.sym("act_hi", ng)
         dx, cost, fuel, feas, u = pf.arc.call([x, ug, d, w, h])
         lam1 = pf.costate_step.call([x, x + dx, ug, d, w, h, lam, alo, ahi])[0]
+        # the bounds of every control and the path values, each on its own (feasible is their AND):
+        # the candidates that fail one no state enters are dropped once, not tested at every state
+        r = reduced(fn)
+        checks = ca.substitute(ca.vertcat(r.lo, r.hi, r.g), ca.vertcat(fn.x, r.ug, fn.d, fn.w), ca.vertcat(x, ug, d, w))
         outs = ([dx[i] for i in range(nx)] + [cost, fuel, feas] + [u[j] for j in range(nu)]
-                + [lam1[i] for i in range(nx)])
+                + [lam1[i] for i in range(nx)] + [checks[i] for i in range(checks.numel())])
+        self._n_paths = r.g.numel()
         z = ca.vertcat(x, lam, ug, d, w, h, alo, ahi)
         self.split = sp = StateSplit(ca.Function("pmp_step", [z], outs), 2 * nx)
         n_arc = nx + 3  # dx, cost, fuel, feasible: what the minimisation reads
@@ -137,6 +143,7 @@ class TabulatedRollout:
                     ok &= np.isfinite(QT[:, self._src_arc[i, 1]])
             if self._src_arc[self.nx + 2, 0] == 0:  # the feasibility flag, where no state enters it
                 ok &= QT[:, self._src_arc[self.nx + 2, 1]] > 0.5
+            ok &= self._free_checks(QT)
         ok = ok.reshape(N, C)
         M = np.ascontiguousarray(np.hstack([QT, PMf[:, self._used]]))
         with np.errstate(invalid="ignore"):
@@ -155,6 +162,36 @@ class TabulatedRollout:
         self.PM, self.QT = PM, QT.reshape(N, C, -1)
         self.cols, self.ncols = cols, ncols
         self.distinct_per_step = float(np.mean(ncols))
+
+    def _free_checks(self, QT):
+        """False where a test of the candidate feasibility (:func:`~hevoc.ocp.pmp.kernels._feasibility`'s,
+        to ``PATH_TOL``) fails on outputs no state enters: a control outside its bounds, a path value
+        outside its own."""
+        fn = self.ocp.functions
+        nx, nu = self.nx, self.nu
+        src = self._src_all
+        base = nx + 3 + nu + nx  # dx, cost, fuel, feasible, u, lam1; then lo, hi, paths
+        ok = np.ones(QT.shape[0], dtype=bool)
+
+        def col(i):
+            return QT[:, src[i, 1]] if src[i, 0] == 0 else None
+
+        for j in range(nu):
+            u, lo, hi = col(nx + 3 + j), col(base + j), col(base + nu + j)
+            if u is None or lo is None or hi is None:
+                continue
+            tl, th = PATH_TOL * np.maximum(1.0, np.abs(lo)), PATH_TOL * np.maximum(1.0, np.abs(hi))
+            ok &= (lo <= hi + th) & (u >= lo - tl) & (u <= hi + th)
+        for q in range(self._n_paths):
+            g = col(base + 2 * nu + q)
+            if g is None:
+                continue
+            glo, ghi = float(fn.path_lower[q]), float(fn.path_upper[q])
+            if np.isfinite(glo):
+                ok &= g >= glo - PATH_TOL * max(1.0, abs(glo))
+            if np.isfinite(ghi):
+                ok &= g <= ghi + PATH_TOL * max(1.0, abs(ghi))
+        return ok
 
     def __call__(self, k0, x0, lam0):
         from .rollouts import Batch
