@@ -1,5 +1,13 @@
 """Threads: one BLAS thread for Ipopt's linear solver; numba's thread count around a parallel kernel.
 
+numba's parallel kernels (the one-state DP's backward steps, the compiled rollouts of PMP and the
+ECMS family; the general model's DP and PMP with ``threads`` > 1) run on :func:`kernel_threads`
+threads: ``hevoc.settings.threads`` if set, else ``HEVOC_THREADS``, else the CPUs this process may
+actually run on (:func:`available_cpus`: its affinity mask, ``os.sched_getaffinity``, within a
+cgroup CPU quota), never more than numba's pool (``NUMBA_NUM_THREADS``). A container limited to one
+CPU of a large machine, or a process pinned with ``taskset``, thus starts no thread that could only
+wait for a core.
+
 CasADi's wheel links MUMPS against its own OpenBLAS (``libcasadi-tp-openblas``), which starts
 one thread per core. On the banded KKT systems of hevoc's transcriptions MUMPS's dense fronts
 are small, and the extra threads spin while waiting: on the refuse truck's 31,200-step shift
@@ -11,11 +19,84 @@ and is not touched.
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
+import math
 import os
 import pathlib
 
+from .errors import ParameterError
+
 _DONE = False
+
+#: cgroup v2's CPU quota of this process ("max" or "<quota> <period>" in microseconds)
+_CPU_MAX = pathlib.Path("/sys/fs/cgroup/cpu.max")
+
+
+def available_cpus() -> int:
+    """The CPUs this process may run on: its affinity mask (``os.sched_getaffinity``; the machine's
+    count where the platform has none), bounded by a cgroup v2 CPU quota rounded up (a container
+    given 1.5 CPUs counts 2).
+
+    Examples
+    --------
+    >>> from hevoc._threads import available_cpus
+    >>> 1 <= available_cpus() <= (os.cpu_count() or 1)
+    True
+    """
+    try:
+        n = len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        n = os.cpu_count() or 1
+    try:
+        quota, period = _CPU_MAX.read_text().split()[:2]
+        if quota != "max":
+            n = min(n, max(1, math.ceil(int(quota) / int(period))))
+    except (OSError, ValueError):
+        pass
+    return max(1, n)
+
+
+def kernel_threads() -> int:
+    """The threads of numba's parallel kernels now (see the module notes): ``hevoc.settings.threads``,
+    else ``HEVOC_THREADS``, else :func:`available_cpus`; at most numba's pool.
+
+    Raises
+    ------
+    ParameterError
+        A setting or ``HEVOC_THREADS`` that is not an integer >= 1.
+    """
+    from .settings import settings
+
+    value, where = settings.threads, "hevoc.settings.threads"
+    if value is None and os.environ.get("HEVOC_THREADS", "").strip():
+        value, where = os.environ["HEVOC_THREADS"].strip(), "HEVOC_THREADS"
+    if value is None:
+        n = available_cpus()
+    else:
+        try:
+            n = int(value)
+        except (TypeError, ValueError):
+            n = 0
+        if isinstance(value, bool) or n < 1 or (isinstance(value, float) and not value.is_integer()):
+            raise ParameterError(f"{where} must be an integer >= 1 (threads of the parallel kernels), got {value!r}")
+    import numba
+
+    return max(1, min(n, numba.config.NUMBA_NUM_THREADS))
+
+
+@contextlib.contextmanager
+def kernel_threads_block():
+    """Context: numba's thread count set to :func:`kernel_threads` for a block of parallel kernel
+    calls (restored after)."""
+    import numba
+
+    saved = numba.get_num_threads()
+    numba.set_num_threads(kernel_threads())
+    try:
+        yield
+    finally:
+        numba.set_num_threads(saved)
 
 
 def single_threaded_blas() -> str:
@@ -42,8 +123,9 @@ def single_threaded_blas() -> str:
 
 
 class numba_threads:
-    """Context: numba's thread count while a parallel kernel runs (restored after); ``threads``
-    <= 1 leaves numba alone (the kernels then run serially)."""
+    """Context: numba's thread count while a parallel kernel runs (restored after), at most
+    :func:`kernel_threads` (the CPUs available, or the setting); ``threads`` <= 1 leaves numba alone
+    (the kernels then run serially)."""
 
     def __init__(self, threads: int):
         self.threads = threads
@@ -53,7 +135,7 @@ class numba_threads:
             import numba
 
             self.saved = numba.get_num_threads()
-            numba.set_num_threads(min(self.threads, numba.config.NUMBA_NUM_THREADS))
+            numba.set_num_threads(min(self.threads, kernel_threads()))
 
     def __exit__(self, *exc):
         if self.threads > 1:

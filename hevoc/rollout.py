@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ._threads import kernel_threads_block
 from .candidates import candidate_spacing, control_candidates
 from .errors import ParameterError, SolverError
 from .numeric import golden_section
@@ -161,11 +162,12 @@ class ArcModel:
                                  f"shape ({p.n_steps + 1},)")
         zlo = np.full(n + 1, float(p.zeta_min)) if zeta_floor is None else \
             np.ascontiguousarray(np.maximum(p.zeta_min, zeta_floor[k0:k1 + 1]), dtype=float)
-        roll(int(kind), par, float(z0), np.ascontiguousarray(self.U[sl]), p.P_req_W[sl], p.P_regen_W[sl], p.t_s[sl],
-             p.h_s[sl], np.ascontiguousarray(self.exo[:, sl].T), float(p.zeta_min), float(p.zeta_max),
-             np.ascontiguousarray(self.spacing[sl]), np.ascontiguousarray(self.lo[sl]),
-             np.ascontiguousarray(self.hi[sl]), int(iterations), ref, zlo, bool(clamp), out_z, out_u, out_l, out_c,
-             self.last_cost, int(stop_after), self.last_first, self.last_side, self.last_stop)
+        with kernel_threads_block():
+            roll(int(kind), par, float(z0), np.ascontiguousarray(self.U[sl]), p.P_req_W[sl], p.P_regen_W[sl], p.t_s[sl],
+                 p.h_s[sl], np.ascontiguousarray(self.exo[:, sl].T), float(p.zeta_min), float(p.zeta_max),
+                 np.ascontiguousarray(self.spacing[sl]), np.ascontiguousarray(self.lo[sl]),
+                 np.ascontiguousarray(self.hi[sl]), int(iterations), ref, zlo, bool(clamp), out_z, out_u, out_l,
+                 out_c, self.last_cost, int(stop_after), self.last_first, self.last_side, self.last_stop)
         return out_z, out_u, out_l, out_c
 
     def arcs(self, z, u, steps):

@@ -54,6 +54,12 @@ class Settings:
     progress : bool or None
         Progress bars on long operations (:mod:`hevoc.progress`); None: on a terminal or in Jupyter
         unless ``HEVOC_PROGRESS=0`` (the CLI's ``--quiet`` sets False).
+    threads : int or None
+        Threads of numba's parallel kernels (the one-state DP, the compiled rollouts of PMP and the
+        ECMS family; a cap on the general model's ``threads`` option); None: ``HEVOC_THREADS`` if
+        set, else the CPUs this process may run on (``os.sched_getaffinity``, within a cgroup CPU
+        quota: :func:`hevoc._threads.kernel_threads`). On a machine other processes keep busy, 1
+        avoids waiting at every step for a thread that has no core (``bench/bench_threads.py``).
     memory_limit_MB : float or None
         The memory a method's estimated tables or mesh may take (:mod:`hevoc._memory`: DP grids,
         collocation meshes, checked before allocating); None: what the machine has available when
@@ -66,6 +72,7 @@ class Settings:
     cache_dir: str | None = None
     dp_compile_above: float = 2e7
     progress: bool | None = None
+    threads: int | None = None
     memory_limit_MB: float | None = None
 
     @property

@@ -8,6 +8,7 @@ import time
 
 import numpy as np
 
+from .._threads import kernel_threads, kernel_threads_block
 from ..candidates import BRAKE_POINTS, control_candidates
 from ..errors import SolverError
 from ..options import DPOptions, takes
@@ -53,6 +54,12 @@ def solve_dp(problem, *, grid_soe: int = 601, grid_control: int = 201, quiet: bo
     >>> round(sol.fuel_g, 0), round(sol.zeta_final, 6)
     (845.0, 0.35)
     """
+    with kernel_threads_block():  # numba's threads: the CPUs available, or hevoc.settings.threads
+        return _solve(problem, int(grid_soe), int(grid_control), quiet)
+
+
+def _solve(problem, grid_soe: int, grid_control: int, quiet):
+    """The body of :func:`solve_dp`, with numba's thread count set."""
     t0 = time.perf_counter()
     M, N = int(grid_control), problem.n_steps  # validated by DPOptions
     check_memory(problem, int(grid_soe), M)
@@ -91,6 +98,7 @@ def solve_dp(problem, *, grid_soe: int = 601, grid_control: int = 201, quiet: bo
     lam, resolved = costate(problem, V, soft, grid, zeta, P)
     grams = problem.formulation.grams_per_unit(problem)
     extra = _diagnostics(arcs, grid, M, k_end, V, soft, float(v0) * grams, (t0, t_back, t_fwd))
+    extra["threads"] = kernel_threads()
     return build_solution(problem, "dp", zeta, P, lam * grams, P_brake_W=problem.brake_W(P), lambda_resolved=resolved,
                           status="optimal_on_grid", success=True, iterations=0, transcription_s=0.0,
                           solve_s=t_fwd - t0, extra=extra)
