@@ -397,6 +397,8 @@ class OcpDPOptions(Options):
     refine: int = _field(8, _int_at_least(1), "DP (general model): refinement of the innermost gridded control")
     backend: str = _field("auto", _choice("auto", "compiled", "numpy"), "DP (general model): auto, compiled or numpy")
     threads: int = _field(1, _int_at_least(1), "DP (general model): numba threads of the candidate evaluation")
+    quiet: bool | None = _field(None, _bool(optional=True), "True: no progress bar; False: always one; None: "
+                                "where someone watches (hevoc.progress)", cli=False)
 
 
 @dataclasses.dataclass(frozen=True)

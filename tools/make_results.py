@@ -2,7 +2,11 @@
 
 Run from the repository root::
 
-    .venv/bin/python tools/make_results.py [--only ecocar|refuse_truck]
+    .venv/bin/python tools/make_results.py [--only ecocar|refuse_truck|ecocar_thermal] [--quiet]
+
+A progress bar over the cases (and each comparison's over its methods, DP's over its steps) is
+drawn on a terminal; ``--quiet`` (or ``HEVOC_PROGRESS=0``) hides it, and where nobody watches (a
+pipe, a log) each case is announced on one line of standard error instead.
 
 For each cycle (UDDS, HWFET, US06) and mode (cs, cd) it runs ``hevoc.compare`` and writes
 ``results/ecocar/<cycle>_<mode>/``: ``comparison.csv`` and ``comparison.md`` (the Table
@@ -32,6 +36,7 @@ import pandas as pd  # noqa: E402
 
 import hevoc  # noqa: E402
 from hevoc import _atomic  # noqa: E402
+from hevoc.progress import progress, progress_enabled  # noqa: E402
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1] / "bench"))
 import _machine  # noqa: E402  (bench/_machine.py: the CPU model)
@@ -54,6 +59,27 @@ SEED_TABLE_4_9 = {"approach": (1.005, 1.021), "route1": (1.003, 1.033), "route2"
 #: columns of the committed tables (reproducible to solver tolerance; wall times are not)
 COLUMNS = ["method", "fuel_g", "fuel_corrected_g", "cost_g", "relative_to_dp", "delta_zeta", "lambda0_g",
            "soe_bound_violation", "status"]
+
+
+class Cases:
+    """The run's progress over its cases: a bar where someone watches, else one line per case."""
+
+    def __init__(self, total: int, quiet: bool = False):
+        self.bar = progress(total, "make_results", unit="case", leave=True)
+        self.quiet, self.lines = quiet, not quiet and not progress_enabled()
+
+    def start(self, text: str) -> None:
+        self.bar.set_postfix_str(text)
+        if self.lines:
+            print(f"comparing {text} ...", file=sys.stderr, flush=True)
+
+    def note(self, text: str) -> None:
+        """A line on standard error above the bar (none with ``--quiet``)."""
+        if not self.quiet:
+            (self.bar.write if hasattr(self.bar, "write") else print)(text, file=sys.stderr)
+
+    def done(self) -> None:
+        self.bar.update()
 
 
 def run_case(cycle: str, mode: str, folder: pathlib.Path, problem: str = "ecocar_phev") -> pd.DataFrame:
@@ -91,14 +117,15 @@ def environment(folder: pathlib.Path) -> None:
     (folder / "environment.md").write_text("\n".join(env))
 
 
-def truck() -> None:
+def truck(cases: Cases) -> None:
     tables = []
     for cycle, mode in TRUCK_CASES:
-        print(f"comparing refuse_truck {cycle} {mode} ...", file=sys.stderr)
+        cases.start(f"refuse_truck {cycle} {mode}")
         tables.append(run_case(cycle, mode, OUT_TRUCK / f"{cycle}_{mode}", problem="refuse_truck"))
+        cases.done()
     truck_summary(pd.concat(tables))
     environment(OUT_TRUCK)
-    print(f"wrote {OUT_TRUCK}", file=sys.stderr)
+    cases.note(f"wrote {OUT_TRUCK}")
 
 
 def truck_summary(all_: pd.DataFrame) -> None:
@@ -134,7 +161,7 @@ def run_thermal_case(folder_name: str, cycle: str, mode: str, overrides: dict, f
     return c.table.assign(case=folder_name)
 
 
-def thermal() -> None:
+def thermal(cases: Cases) -> None:
     """results/ecocar_thermal: the general-model issue's pack-temperature checks, every method."""
     tables, lines = [], ["# EcoCAR with a pack temperature: every method against DP", "",
                          "States zeta and T_K (problems/ecocar_thermal.toml: R(T) = 1.1 ohm exp(3500 K (1/T - "
@@ -144,8 +171,9 @@ def thermal() -> None:
                          "| case | description | collocation / DP | PMP / DP | T max (K) | lambda0_T collocation "
                          "(g/K) | lambda0_T PMP | lambda0_T DP | co-state checks |", "|---|---|---|---|---|---|---|---|---|"]
     for name, cycle, mode, overrides, text in THERMAL_CASES:
-        print(f"comparing ecocar_thermal {name} ...", file=sys.stderr)
+        cases.start(f"ecocar_thermal {name}")
         t = run_thermal_case(name, cycle, mode, overrides, OUT_THERMAL / name)
+        cases.done()
         tables.append(t)
         r = t.set_index("method")
         report = (OUT_THERMAL / name / "costate_checks.csv")
@@ -159,7 +187,7 @@ def thermal() -> None:
                      f"{r.loc['dp', 'lambda0_T_K']:.4f} | {verdict} |")
     (OUT_THERMAL / "summary.md").write_text("\n".join(lines) + "\n")
     environment(OUT_THERMAL)
-    print(f"wrote {OUT_THERMAL}", file=sys.stderr)
+    cases.note(f"wrote {OUT_THERMAL}")
 
 
 def main() -> int:
@@ -167,18 +195,24 @@ def main() -> int:
     if only not in (None, "ecocar", "refuse_truck", "ecocar_thermal"):
         print(f"--only takes ecocar, refuse_truck or ecocar_thermal, got {only!r}", file=sys.stderr)
         return 2
+    quiet = "--quiet" in sys.argv
+    if quiet:
+        hevoc.settings.progress = False
+    counts = {"ecocar_thermal": len(THERMAL_CASES), "refuse_truck": len(TRUCK_CASES), "ecocar": len(CASES)}
+    cases = Cases(counts[only] if only else sum(counts.values()), quiet)
     if only in (None, "ecocar_thermal"):
-        thermal()
+        thermal(cases)
     if only == "ecocar_thermal":
         return 0
     if only != "ecocar":
-        truck()
+        truck(cases)
     if only == "refuse_truck":
         return 0
     tables = []
     for cycle, mode in CASES:
-        print(f"comparing {cycle} {mode} ...", file=sys.stderr)
+        cases.start(f"ecocar {cycle} {mode}")
         tables.append(run_case(cycle, mode, OUT / f"{cycle}_{mode}"))
+        cases.done()
     all_ = pd.concat(tables)
     summary = ["# EcoCAR: every method against DP (cf. seed Table 4.8)", "",
                "Relative figure of merit (SOE-corrected fuel for cs, plug-in cost for cd) by cycle and mode.", ""]
@@ -192,7 +226,7 @@ def main() -> int:
                 "FTP highway 1.000 / 1.009.", ""]
     (OUT / "summary.md").write_text("\n".join(summary) + "\n")
     environment(OUT)
-    print(f"wrote {OUT}", file=sys.stderr)
+    cases.note(f"wrote {OUT}")
     return 0
 
 

@@ -45,3 +45,16 @@ def test_cli_quiet_silences_bars(capsys, monkeypatch):
                  "--grid-control", "21", "--json"]) == 0
     captured = capsys.readouterr()
     assert "DP backward" in captured.err and captured.out.startswith("{")  # stdout stays one JSON object
+
+
+def test_general_dp_draws_both_passes_only_when_asked(capsys, monkeypatch):
+    from hevoc.ocp import from_problem
+
+    ocp = from_problem(hevoc.load_problem("ecocar_phev", cycle=hevoc.cycles.load("udds").head(60), mode="cs"))
+    monkeypatch.setenv("HEVOC_PROGRESS", "1")
+    monkeypatch.setattr("hevoc.progress._DELAY_S", 0.0)
+    hevoc.solve(ocp, method="dp", grid={"zeta": 41}, backend="numpy")
+    err = capsys.readouterr().err
+    assert "DP backward" in err and "DP forward" in err and "/60 " in err  # a bar over the 60 steps, each pass
+    hevoc.solve(ocp, method="dp", grid={"zeta": 41}, backend="numpy", quiet=True)
+    assert capsys.readouterr().err == ""

@@ -31,7 +31,7 @@ class Tables:
         return int(self.V.nbytes + self.S.nbytes)
 
 
-def backward(ocp, arcs: Arcs, grid: Grid) -> Tables:
+def backward(ocp, arcs: Arcs, grid: Grid, bar=None) -> Tables:
     """The cost-to-go of every time node on ``grid``, backwards from the terminal cost.
 
     ``V_N`` is the terminal cost at the nodes (infeasible outside the final bounds), ``V_{N-1}``
@@ -39,7 +39,8 @@ def backward(ocp, arcs: Arcs, grid: Grid) -> Tables:
     best candidate of every node against the interpolated ``V_{k+1}``, the arcs that land on the
     bounds and feasible-set edges of ``k + 1`` between two candidates, and (``arcs.refine > 1``)
     the refined positions around the best; then the infeasible nodes are penalised
-    (:func:`~hevoc.ocp.dp.kernels.soften`).
+    (:func:`~hevoc.ocp.dp.kernels.soften`). ``bar`` (a :func:`hevoc.progress.progress` bar) is
+    advanced by one per step.
 
     Returns
     -------
@@ -63,6 +64,8 @@ def backward(ocp, arcs: Arcs, grid: Grid) -> Tables:
     V[N - 1] = final_step(ocp, arcs, grid, grid.nodes(N - 1)[:, :nx], DX[amap], COST[amap]).total.reshape(n0, n1)
     P = np.zeros((n0, n1), dtype=np.bool_)  # penalised or penalty-derived nodes of the step after
     _close(V, S, P, grid, N - 1, kappa)
+    if bar is not None:
+        bar.update()
     for k in range(N - 2, -1, -1):
         Xa = grid.active_nodes(k, arcs.passive)
         DX, COST = arcs.grid(k, Xa)
@@ -80,6 +83,8 @@ def backward(ocp, arcs: Arcs, grid: Grid) -> Tables:
         K.edge_weights(Y, V[k], grid.A[0][k + 1], grid.A[1][k + 1], *grid.inv(k + 1), P, S[k + 1], P_k, S[k])
         P = P_k
         _close(V, S, P, grid, k, kappa)
+        if bar is not None:
+            bar.update()
     return Tables(V, S)
 
 

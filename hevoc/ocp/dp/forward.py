@@ -72,9 +72,10 @@ def _forward_step(ocp, arcs: Arcs, grid: Grid, tables: Tables, k: int, x):
     return s_best, d_best
 
 
-def forward(ocp, arcs: Arcs, grid: Grid, tables: Tables) -> Path:
+def forward(ocp, arcs: Arcs, grid: Grid, tables: Tables, bar=None) -> Path:
     """The trajectory from ``x0`` on the model, each step chosen against the stored cost-to-go
-    (the last one landing exactly, :func:`~hevoc.ocp.dp.terminal.final_step`).
+    (the last one landing exactly, :func:`~hevoc.ocp.dp.terminal.final_step`); ``bar`` (a
+    :func:`hevoc.progress.progress` bar) is advanced by one per step.
 
     Raises
     ------
@@ -105,4 +106,6 @@ def forward(ocp, arcs: Arcs, grid: Grid, tables: Tables) -> Path:
         DXr, COSTr, FUELr, Ur = arcs.rows(k, x[None, :], s[None, :], d[None, :])
         X[:, k + 1] = x + DXr[0, :nx]
         U[:, k], D[:, k], S[:, k], fuel[k] = Ur[0], d, s, FUELr[0]
+        if bar is not None:
+            bar.update()
     return Path(X, U, D, S, fuel)

@@ -8,6 +8,7 @@ import time
 import numpy as np
 
 from ...options import OcpDPOptions, takes
+from ...progress import progress
 from ..solution import build_ocp_solution
 from .arcs import Arcs
 from .backward import backward, start_value
@@ -23,7 +24,8 @@ __all__ = ["solve_dp"]
 
 
 @takes(OcpDPOptions)
-def solve_dp(ocp, *, grid=None, control_points=101, refine: int = 8, backend: str = "auto", threads: int = 1):
+def solve_dp(ocp, *, grid=None, control_points=101, refine: int = 8, backend: str = "auto", threads: int = 1,
+             quiet: bool | None = None):
     """Solve the general ``ocp`` (one or two states) by dynamic programming.
 
     Parameters
@@ -50,7 +52,11 @@ def solve_dp(ocp, *, grid=None, control_points=101, refine: int = 8, backend: st
         operation the compiler does not translate) or numpy on whole arrays (slower, no compile).
     threads : int
         Threads of the compiled candidate evaluation (1: single-threaded, which suits a busy
-        machine; the recursion itself is single-threaded).
+        machine; the recursion itself is single-threaded), at most the CPUs available
+        (:func:`hevoc._threads.kernel_threads`).
+    quiet : bool or None
+        True: no progress bar; False: always one; None (default): where someone watches, a
+        terminal or Jupyter (:mod:`hevoc.progress`; a bar appears only after half a second).
 
     Returns
     -------
@@ -90,10 +96,13 @@ def solve_dp(ocp, *, grid=None, control_points=101, refine: int = 8, backend: st
     t_compile = time.perf_counter()
     state_grid = Grid(ocp, arcs, opts.grid)
     t_grid = time.perf_counter()
-    tables = backward(ocp, arcs, state_grid)
+    shown = None if quiet is None else not quiet
+    with progress(ocp.n_steps, "DP backward", enabled=shown) as bar:
+        tables = backward(ocp, arcs, state_grid, bar)
     t_back = time.perf_counter()
     v0 = start_value(ocp, state_grid, tables)
-    path = forward(ocp, arcs, state_grid, tables)
+    with progress(ocp.n_steps, "DP forward", enabled=shown) as bar:
+        path = forward(ocp, arcs, state_grid, tables, bar)
     lam, resolved = costates(ocp, state_grid, tables, path)
     t_fwd = time.perf_counter()
     figures = diagnostics(ocp, opts, arcs, state_grid, tables, v0, (t0, t_compile, t_grid, t_back, t_fwd))
