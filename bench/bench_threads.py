@@ -20,9 +20,12 @@ printed with the ratio of the median wall time to the default case (available CP
 same operation. The load average is printed at the start and the end: other processes of the
 machine count as load the script does not control.
 
-numba's thread pool and OpenMP's wait policy are fixed when the process starts: run the script
-again with ``OMP_WAIT_POLICY=PASSIVE`` (waiting threads sleep instead of spinning) or
-``NUMBA_THREADING_LAYER=workqueue`` to compare those.
+OpenMP's wait policy is fixed when its library loads, so the script runs the measurements twice,
+each in a fresh child process: with hevoc's default (``OMP_WAIT_POLICY=PASSIVE``, set by ``import
+hevoc``: a waiting thread sleeps) and with libgomp's own (``GOMP_SPINCOUNT=300000``: a waiting
+thread spins that long first, what numba did before). The ratios are within each child (to its own
+case with the CPUs available, idle); the last column compares every case with the same operation
+on libgomp's default, idle.
 """
 
 from __future__ import annotations
@@ -71,11 +74,53 @@ def _measure(fn, repeat: int) -> dict:
     return {"wall_s": statistics.median(walls), "wall_min_s": min(walls), "cpu_s": statistics.median(cpus)}
 
 
+#: the wait policies compared, each in its own child process: (label, environment changes)
+POLICIES = [("libgomp default (spin, then sleep)", {"GOMP_SPINCOUNT": "300000"}),
+            ("hevoc default (OMP_WAIT_POLICY=PASSIVE)", {})]
+
+
+def parent(args) -> int:
+    rows, infos = [], []
+    for label, env in POLICIES:
+        child_env = {k: v for k, v in os.environ.items() if k not in ("OMP_WAIT_POLICY", "GOMP_SPINCOUNT")}
+        child_env.update(env)
+        print(f"== {label}", file=sys.stderr, flush=True)
+        out = subprocess.run([sys.executable, os.path.abspath(__file__), "--child", "--repeat", str(args.repeat)],
+                             env=child_env, check=True, stdout=subprocess.PIPE, text=True).stdout
+        got = json.loads(out)
+        infos.append({"policy": label, **got["machine"]})
+        rows += [{"policy": label, **r} for r in got["rows"]]
+    spin = {r["operation"]: r["wall_s"] for r in rows
+            if r["policy"] == POLICIES[0][0] and r["threads"] == infos[0]["available_cpus"] and not r["competing"]}
+    for r in rows:
+        r["ratio_to_spin_idle"] = r["wall_s"] / spin[r["operation"]]
+    if args.json:
+        print(json.dumps({"children": infos, "rows": rows}, indent=1))
+        return 0
+    for i in infos:
+        print(f"{i['policy']}: available CPUs {i['available_cpus']}, numba pool {i['numba_pool']}, threading layer "
+              f"{i['threading_layer']}, OMP_WAIT_POLICY {i['omp_wait_policy']}; load average at start "
+              f"{' '.join(f'{x:.2f}' for x in i['load_start'])}, at end {' '.join(f'{x:.2f}' for x in i['load_end'])}")
+    print(f"median of {args.repeat} runs after one warm-up; ratio: median wall time / the same operation's with the "
+          "CPUs available on the idle machine, same process; last column: / libgomp's default, idle")
+    print("| wait policy | operation | threads | competing process | wall (s) | fastest (s) | CPU (s) | ratio | "
+          "vs spin idle |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    for r in rows:
+        print(f"| {r['policy']} | {r['operation']} | {r['threads']} | {'yes' if r['competing'] else 'no'} | "
+              f"{r['wall_s']:.3f} | {r['wall_min_s']:.3f} | {r['cpu_s']:.3f} | {r['ratio_to_default_idle']:.2f} | "
+              f"{r['ratio_to_spin_idle']:.2f} |")
+    return 0
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeat", type=int, default=5, help="timed runs per case, after one warm-up (default 5)")
     ap.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
+    ap.add_argument("--child", action="store_true", help="(internal) measure in this process, print JSON")
     args = ap.parse_args()
+    if not args.child:
+        return parent(args)
     cpus = available_cpus()
     info = {"available_cpus": cpus, "numba_pool": numba.config.NUMBA_NUM_THREADS,
             "threading_layer_env": os.environ.get("NUMBA_THREADING_LAYER", "default"),
@@ -99,26 +144,12 @@ def main() -> int:
             if hog is not None:
                 hog.kill()
                 hog.wait()
-    if rows:
-        numba_threading = numba.threading_layer()
-        info["threading_layer"] = numba_threading
+    info["threading_layer"] = numba.threading_layer()
     base = {r["operation"]: r["wall_s"] for r in rows if r["threads"] == cpus and not r["competing"]}
     for r in rows:
         r["ratio_to_default_idle"] = r["wall_s"] / base[r["operation"]]
     info["load_end"] = os.getloadavg()
-    if args.json:
-        print(json.dumps({"machine": info, "rows": rows}, indent=1))
-        return 0
-    print(f"available CPUs {cpus}, numba pool {info['numba_pool']}, threading layer {info['threading_layer']}, "
-          f"OMP_WAIT_POLICY {info['omp_wait_policy']}; load average at start "
-          f"{' '.join(f'{x:.2f}' for x in info['load_start'])}, at end {' '.join(f'{x:.2f}' for x in info['load_end'])}")
-    print(f"median of {args.repeat} runs after one warm-up; ratio: median wall time / the same operation's with "
-          f"threads = {cpus} on the idle machine")
-    print("| operation | threads | competing process | wall (s) | fastest (s) | CPU (s) | ratio |")
-    print("|---|---|---|---|---|---|---|")
-    for r in rows:
-        print(f"| {r['operation']} | {r['threads']} | {'yes' if r['competing'] else 'no'} | {r['wall_s']:.3f} | "
-              f"{r['wall_min_s']:.3f} | {r['cpu_s']:.3f} | {r['ratio_to_default_idle']:.2f} |")
+    print(json.dumps({"machine": info, "rows": rows}))
     return 0
 
 

@@ -13,7 +13,11 @@ Examples
 'Solve_Succeeded'
 """
 
-from . import cycles, formulations, options
+from . import _threads
+
+_threads.passive_openmp()  # before numba's OpenMP threads start (hevoc/_threads.py)
+
+from . import cycles, formulations, options  # noqa: E402
 from .settings import settings
 from .collocation import solve_collocation
 from .components import AffineGenset, Battery, Traction, Vehicle

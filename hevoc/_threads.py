@@ -8,6 +8,15 @@ cgroup CPU quota), never more than numba's pool (``NUMBA_NUM_THREADS``). A conta
 CPU of a large machine, or a process pinned with ``taskset``, thus starts no thread that could only
 wait for a core.
 
+numba's OpenMP layer (GNU libgomp) makes a thread that waits at the end of a parallel region spin
+for a while (``GOMP_SPINCOUNT``, 300,000 turns by default) before it sleeps. The DP's backward pass
+opens one region per step, so beside another busy process the spinning thread holds the core the
+late one needs: UDDS at the default grid took 14.2 s of wall time (5.6 s of CPU) on two threads at
+a load average of 7, 1.4 s on one. hevoc therefore sets ``OMP_WAIT_POLICY=PASSIVE`` when it is
+imported (waiting threads sleep at once: 1.5 s on two threads under the same load), unless the
+user set ``OMP_WAIT_POLICY`` or ``GOMP_SPINCOUNT``; it holds if libgomp was not loaded before
+hevoc (by numba code of the user's run first): ``bench/bench_threads.py``.
+
 CasADi's wheel links MUMPS against its own OpenBLAS (``libcasadi-tp-openblas``), which starts
 one thread per core. On the banded KKT systems of hevoc's transcriptions MUMPS's dense fronts
 are small, and the extra threads spin while waiting: on the refuse truck's 31,200-step shift
@@ -31,6 +40,15 @@ _DONE = False
 
 #: cgroup v2's CPU quota of this process ("max" or "<quota> <period>" in microseconds)
 _CPU_MAX = pathlib.Path("/sys/fs/cgroup/cpu.max")
+
+
+def passive_openmp() -> bool:
+    """Set ``OMP_WAIT_POLICY=PASSIVE`` unless ``OMP_WAIT_POLICY`` or ``GOMP_SPINCOUNT`` is set
+    (see the module notes); returns whether it was set. Called once, by ``import hevoc``."""
+    if "OMP_WAIT_POLICY" in os.environ or "GOMP_SPINCOUNT" in os.environ:
+        return False
+    os.environ["OMP_WAIT_POLICY"] = "PASSIVE"
+    return True
 
 
 def available_cpus() -> int:

@@ -127,9 +127,11 @@ def test_thermal_fuel_and_negative_temperature_costate(thermal_loose):
     assert np.max(np.abs(lam - ref)[ok]) < 0.05 * np.max(np.abs(ref))
 
 
+@pytest.mark.slow
 def test_full_us06_within_target_of_collocation():
     """The issue's case: US06 charge-sustaining with R(T), 600 steps, 101 x 13 nodes (measured
-    0.035 % above collocation, about 9 s on a shared 2-core machine)."""
+    0.035 % above collocation, about 9 s on a shared 2-core machine; ~16 s of CPU with the
+    collocation: a slow study, the thermal fixtures' shorter horizons check the same DP every run)."""
     ocp = hevoc.load_problem("ecocar_thermal", cycle="us06", mode="cs")
     dp = solve_dp(ocp, grid=THERMAL_GRID)
     col = solve_collocation(ocp, transcription="trapezoidal")

@@ -9,7 +9,6 @@ another order); DP and PMP agree to what the SOC grid and the split grid leave (
 
 from __future__ import annotations
 
-import os
 import pathlib
 import sys
 
@@ -209,8 +208,7 @@ def test_dp_never_chooses_an_infeasible_gear(short_dp):
     assert infeasible_gears > 0  # the stretch does make some gears infeasible
 
 
-@pytest.mark.skipif(not os.environ.get("HEVOC_RUN_SLOW"), reason="PMP's compiled rollout of this model takes "
-                    "~80 s of numba compilation (288 s wall on the shared machine); set HEVOC_RUN_SLOW=1")
+@pytest.mark.slow  # PMP's compiled rollout of this model takes ~80 s of numba compilation (288 s wall shared)
 def test_dp_and_pmp_agree(short_dp):
     """PMP (Hamiltonian minimised over gear x engine x split, shooting on lambda0) against DP on the
     same short horizon. The tolerance: DP's SOC grid of 61 nodes over its reachable band and its

@@ -29,8 +29,14 @@ def approach():
     return p, {m: hevoc.solve(p, method=m) for m in ("collocation", "dp", "pmp")}
 
 
-@pytest.mark.parametrize("name, steps, mode", [("approach", 240, "free"), ("route3", 600, "free"),
-                                              ("route3", 600, "cs")])
+# Route 3 (600 steps, both SOE bounds touched) takes PMP's contact search ~25 s of CPU per mode: slow
+# studies; the Approach (240 steps, a full pack and the current limit) covers the same arcs every run.
+_ROUTE3 = pytest.mark.slow
+
+
+@pytest.mark.parametrize("name, steps, mode", [("approach", 240, "free"),
+                                              pytest.param("route3", 600, "free", marks=_ROUTE3),
+                                              pytest.param("route3", 600, "cs", marks=_ROUTE3)])
 def test_pmp_with_contacts_meets_collocation(name, steps, mode, approach):
     """Contacts with both SOE bounds (the pack emptied before a braking that fills it): PMP's
     contact arcs give the constrained optimum. Tolerance 1e-4: PMP's arcs are the 4-substep RK4

@@ -5,6 +5,7 @@ import pathlib
 
 import numpy as np
 import pandas as pd
+import pytest
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 
@@ -69,6 +70,7 @@ def test_refuse_truck_targets_and_a_fresh_iecms_run():
         assert ie.soe_bound_violation == 0, cycle
 
 
+@pytest.mark.slow  # ~13 s of CPU (a full US06 comparison on two states); the EcoCAR case above reproduces every run
 def test_ecocar_thermal_results_meet_the_targets_and_reproduce(tmp_path):
     """results/ecocar_thermal (the general-model issue's pack-temperature study): collocation, DP
     and PMP within 0.1 % of each other where the temperature bound is loose; lambda_T negative and
