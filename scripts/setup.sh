@@ -1,6 +1,9 @@
 #!/usr/bin/env bash
 # Create (or reuse) the project's virtual environment .venv and install hevoc with pinned dependencies.
-# Usage: bash scripts/setup.sh [--bench]     (--bench also installs the benchmark extras, e.g. GEKKO)
+# Usage: bash scripts/setup.sh [--bench] [--notebooks]
+#   --bench      also installs the benchmark extras (GEKKO: requirements/bench.txt)
+#   --notebooks  also installs JupyterLab, nbconvert and ipywidgets (requirements/notebooks.txt; not needed
+#                by the tests, which execute the notebooks with the ipykernel of the lock file)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 PY=${PYTHON:-python3}
@@ -15,6 +18,10 @@ fi
 .venv/bin/python -m pip install -q --disable-pip-version-check -r requirements/lock.txt
 # (setuptools prints an informational "editable installation" warning; silence only that install)
 PYTHONWARNINGS=ignore .venv/bin/python -m pip install -q --disable-pip-version-check --no-deps --no-build-isolation -e .
-if [ "${1:-}" = "--bench" ]; then
-    .venv/bin/python -m pip install -q --disable-pip-version-check -r requirements/bench.txt
-fi
+for arg in "$@"; do
+    case "$arg" in
+        --bench) .venv/bin/python -m pip install -q --disable-pip-version-check -r requirements/bench.txt ;;
+        --notebooks) .venv/bin/python -m pip install -q --disable-pip-version-check -r requirements/notebooks.txt ;;
+        *) echo "setup.sh: unknown option '$arg' (valid: --bench, --notebooks)" >&2; exit 2 ;;
+    esac
+done

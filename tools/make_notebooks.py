@@ -1,17 +1,50 @@
-"""Write the research notebooks of notebooks/ from the cell sources below (no outputs).
+"""Write the research notebooks of notebooks/ from the cell sources below, and execute them.
 
-Run from the repository root: ``.venv/bin/python tools/make_notebooks.py``. The notebooks are
-committed without outputs; the test suite executes them (tests/integration/test_notebooks.py)
-with ``HEVOC_QUICK=1``, which the notebooks read to keep sweeps small.
+Run from the repository root::
+
+    .venv/bin/python tools/make_notebooks.py --execute             # write and execute every notebook
+    .venv/bin/python tools/make_notebooks.py --execute 05_refuse_truck   # only these (names or prefixes)
+    .venv/bin/python tools/make_notebooks.py --check               # are the committed ones current?
+    .venv/bin/python tools/make_notebooks.py                       # write the changed ones, no outputs
+
+The notebooks are committed *with* their outputs, executed by ``--execute`` in the full mode (not
+``HEVOC_QUICK``), so what a reader sees on the repository page is what the code gives. The
+execution is deterministic: progress bars off (``HEVOC_PROGRESS=0``: the kernel's standard error
+stays empty), no execution timestamps in the cell metadata, figures as PNG (matplotlib's inline
+backend, whose PNG metadata is only the matplotlib version), numbers printed to fixed precision
+by the cells themselves (no wall times); an output with an error, text on standard error or a
+memory address (``0x7f...``) is refused. Each notebook records the SHA-256 of its cell sources
+(``metadata.hevoc.sources_sha256``) and the mode it was executed in; the test suite
+(tests/integration/test_notebooks.py) checks that the committed notebooks match the sources
+here and carry outputs, and re-executes them with ``HEVOC_QUICK=1`` (smaller sweeps).
+
+A notebook is an entry of ``NOTEBOOKS``: its name, then a list of ``(kind, source)`` cells,
+``kind`` ``"md"`` or ``"code"``. The notebooks name the Jupyter kernel ``hevoc``
+(``.venv/bin/python -m ipykernel install --user --name hevoc``, notebooks/README.md); this tool
+executes them with the kernel of the Python that runs it (ipykernel's ``python3``), whatever is
+registered.
 """
 
 from __future__ import annotations
 
+import argparse
+import hashlib
+import json
+import os
 import pathlib
+import re
+import sys
+import time
 
 import nbformat as nbf
 
 OUT = pathlib.Path(__file__).resolve().parents[1] / "notebooks"
+#: the kernel the notebooks name (notebooks/README.md says how to register it)
+KERNELSPEC = {"name": "hevoc", "display_name": "Python (hevoc)", "language": "python"}
+#: one cell may run this long when executed (the refuse truck's five comparisons take minutes)
+CELL_TIMEOUT_S = 3600
+#: what an output must not hold: a memory address (an object's default repr)
+ADDRESS = re.compile(r"\b0x[0-9a-fA-F]{6,}\b")
 
 SETUP = """import os
 import numpy as np
@@ -32,13 +65,13 @@ collocation (trapezoidal rule, Ipopt). Every parameter lives in `problems/ecocar
         ("code", SETUP),
         ("code", """problem = hevoc.load_problem("ecocar_phev", cycle="udds", mode="cs")
 sol = hevoc.solve(problem)
-sol"""),
+print(sol)   # in Jupyter, `sol` alone shows a table of the main figures (with the wall time)"""),
         ("md", """The table holds one row per time node; the co-state `lambda_g` comes from the multipliers of
 the collocation equations, with the sign and scale of H = L + lambda f (grams per unit SOE).
 With a constant open-circuit voltage nothing in H depends on zeta, so lambda is constant."""),
         ("code", """sol.table.head()"""),
         ("code", """print(f"fuel {sol.fuel_g:.2f} g, lambda {sol.lambda0_g:.2f} g, "
-      f"spread of lambda {np.ptp(sol.table.lambda_g):.1e} g, solved in {sol.wall_s:.3f} s")
+      f"spread of lambda {np.ptp(sol.table.lambda_g):.0e} g")
 fig = sol.plot()"""),
         ("md", """## Change a parameter and solve again
 
@@ -51,7 +84,7 @@ lists them with their units and sources, `problem.with_params` changes some (the
         ("code", """heavy = problem.with_params({"vehicle.mass_kg": 2200.0})
 sol_heavy = hevoc.solve(heavy, warm_start=sol)
 pd.DataFrame([sol.summary(), sol_heavy.summary()], index=["1900 kg", "2200 kg"])[
-    ["fuel_g", "lambda0_g", "iterations", "wall_s"]]"""),
+    ["fuel_g", "lambda0_g", "zeta_final", "iterations"]]"""),
         ("code", """axes = sol.plot().axes
 sol_heavy.plot(axes=axes, label="2200 kg");"""),
     ],
@@ -72,7 +105,7 @@ prices = base.formulation.prices
 E, rho, lhv = base.model.energy_J, base.model.fuel_density_kgpL, base.model.fuel_lhv_Jpkg
 usd_per_g = prices.fuel_usd_per_g(rho)
 ref = hevoc.solve(base)   # grams-equivalent plug-in cost (4.52)-(4.53)
-ref"""),
+print(ref)"""),
         ("md", """**Time-of-use price.** The price of the electricity the battery spends depends on when it is
 spent (a toy tariff: 0.13 $/kWh for the first 600 s, 0.30 $/kWh after), charged as a running
 cost on the internal battery power; the cost is in dollars (`grams_per_unit` converts)."""),
@@ -243,20 +276,26 @@ for col, name in enumerate(("approach", "route1")):
     axes[2, col].plot(c.time_s, c.mass_kg / 1e3); axes[2, col].set_ylabel("t"); axes[2, col].set_xlabel("t (s)")"""),
         ("md", """## Every method on the five cycles (Table 4.9)
 
-Corrected fuel normalised to DP. In the test suite (`QUICK`) each cycle is cut to its first 300
+Corrected fuel normalised to DP. In the test suite (`QUICK`) two cycles are cut to their first 300
 steps and the ECMS sweep is small; `results/refuse_truck/` holds the full cycles
 (`tools/make_results.py`). The seed's figures (its Table 4.9) are printed next to them."""),
         ("code", """SEED = {"approach": (1.005, 1.021), "route1": (1.003, 1.033), "route2": (1.005, 1.030),
         "route3": (1.005, 1.035), "return": (1.008, 1.076)}
+from hevoc.progress import progress
+
 grid = [2.0, 2.3, 2.6] if QUICK else None
+names = ["approach", "route1"] if QUICK else list(SEED)
 rows, comparisons = [], {}
-for name in SEED:
-    cyc = cycles.load(name).head(300) if QUICK else cycles.load(name)
-    p = hevoc.load_problem("refuse_truck", cycle=cyc, mode="free")
-    c = hevoc.compare(p, costate=(name == "route1"), sweep_grid=grid)
-    comparisons[name] = c
-    r = c.table.set_index("method")["relative_to_dp"]
-    rows.append({"cycle": name, **{m: r[m] for m in r.index}, "seed PMP": SEED[name][0], "seed ECMS": SEED[name][1]})
+with progress(len(names), "Table 4.9", unit="cycle", leave=True) as bar:   # minutes: a bar over the cycles
+    for name in names:
+        bar.set_postfix_str(name)
+        cyc = cycles.load(name).head(300) if QUICK else cycles.load(name)
+        p = hevoc.load_problem("refuse_truck", cycle=cyc, mode="free")
+        c = hevoc.compare(p, costate=(name == "route1"), sweep_grid=grid)   # its own bar over the methods
+        comparisons[name] = c
+        r = c.table.set_index("method")["relative_to_dp"]
+        rows.append({"cycle": name, **{m: r[m] for m in r.index}, "seed PMP": SEED[name][0], "seed ECMS": SEED[name][1]})
+        bar.update()
 pd.DataFrame(rows).set_index("cycle")"""),
         ("md", """## The co-state moves in time
 
@@ -328,7 +367,7 @@ re-evaluated on the continuous model for every method."""),
 pmp = hevoc.solve(ocp, method="pmp")
 pd.DataFrame([{"method": s.method, "fuel_g": s.fuel_g, "zeta_final": s.final_state["zeta"],
                "T_final_K": s.final_state["T_K"], "lambda0_zeta_g": s.lambda0["zeta"],
-               "lambda0_T_gpK": s.lambda0["T_K"], "wall_s": s.wall_s, "status": s.status}
+               "lambda0_T_gpK": s.lambda0["T_K"], "status": s.status}
               for s in (col, dp, pmp)]).set_index("method")"""),
         ("code", """axes = col.plot().axes
 for s in (dp, pmp):
@@ -366,18 +405,165 @@ tight.plot(axes=axes, label="T <= 35 C");"""),
 }
 
 
-def main() -> None:
+def sources_sha256(cells) -> str:
+    """SHA-256 of a notebook's cells ``[(kind, source), ...]`` (recorded in the notebook's metadata)."""
+    return hashlib.sha256(json.dumps([[k, src] for k, src in cells]).encode("utf-8")).hexdigest()
+
+
+def build(name: str, cells) -> nbf.NotebookNode:
+    """The notebook ``name`` from its cells, without outputs (deterministic cell ids)."""
+    nb = nbf.v4.new_notebook()
+    nb.metadata["kernelspec"] = dict(KERNELSPEC)
+    nb.metadata["hevoc"] = {"sources_sha256": sources_sha256(cells), "executed": None}
+    nb.cells = [nbf.v4.new_markdown_cell(src) if kind == "md" else nbf.v4.new_code_cell(src) for kind, src in cells]
+    for i, cell in enumerate(nb.cells):  # deterministic ids: the same command writes the same files
+        cell["id"] = f"{name[:2]}-{i:02d}"
+    return nb
+
+
+def output_problems(nb) -> list[str]:
+    """What makes an executed notebook's outputs unfit to commit (empty: none): a code cell not
+    executed, an error, text on standard error (a progress bar or warning), a memory address."""
+    problems = []
+    for i, cell in enumerate(nb.cells):
+        if cell.cell_type != "code":
+            continue
+        if cell.get("execution_count") is None:
+            problems.append(f"cell {i} was not executed")
+        for out in cell.get("outputs", []):
+            if out.output_type == "error":
+                problems.append(f"cell {i} raised {out.get('ename')}: {out.get('evalue')}")
+            elif out.output_type == "stream" and out.get("name") == "stderr":
+                problems.append(f"cell {i} wrote to standard error: {out.get('text', '')[:200]!r}")
+            texts = [out.get("text", "")] + [v for k, v in out.get("data", {}).items() if k.startswith("text/")]
+            for text in texts:
+                text = "".join(text) if isinstance(text, list) else str(text)
+                if ADDRESS.search(text):
+                    problems.append(f"cell {i} shows a memory address ({ADDRESS.search(text).group(0)}): "
+                                    "end the line with ';' or print what it shows")
+    return problems
+
+
+def execute(nb, kernel_name: str = "python3", quick: bool = False) -> list[tuple[int, float]]:
+    """Run every cell of ``nb`` in place (in notebooks/, a fresh kernel of this Python) and return
+    ``(cell index, wall time in s)`` of each code cell; the environment is the deterministic one of the module
+    notes (``quick``: ``HEVOC_QUICK=1``, the test suite's smaller sweeps)."""
+    from nbclient import NotebookClient
+
+    env = {"HEVOC_PROGRESS": "0", "PYTHONHASHSEED": "0"}
+    saved = {k: os.environ.get(k) for k in ("HEVOC_QUICK", "MPLBACKEND", *env)}
+    os.environ.update(env)
+    os.environ.pop("MPLBACKEND", None)  # the kernel's inline backend draws the figures as PNG
+    if quick:
+        os.environ["HEVOC_QUICK"] = "1"
+    else:
+        os.environ.pop("HEVOC_QUICK", None)
+    times = []
+    try:
+        client = NotebookClient(nb, timeout=CELL_TIMEOUT_S, kernel_name=kernel_name, record_timing=False,
+                                resources={"metadata": {"path": str(OUT)}})
+        with client.setup_kernel():
+            for i, cell in enumerate(nb.cells):
+                if cell.cell_type != "code":
+                    continue
+                t = time.perf_counter()
+                client.execute_cell(cell, i)
+                times.append((i, time.perf_counter() - t))
+        client.set_widgets_metadata()
+    finally:
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+    nb.metadata["kernelspec"] = dict(KERNELSPEC)
+    return times
+
+
+def committed_problems(name: str, cells) -> list[str]:
+    """Why ``notebooks/<name>.ipynb`` is not current (empty: it is): missing, its cells or hash not
+    those of ``cells``, not executed in the full mode, or outputs unfit (:func:`output_problems`)."""
+    path = OUT / f"{name}.ipynb"
+    if not path.exists():
+        return [f"{path.name} is missing"]
+    nb = nbf.read(path, as_version=4)
+    problems = []
+    if [(c.cell_type, c.source) for c in nb.cells] != [("markdown" if k == "md" else "code", src) for k, src in cells]:
+        problems.append(f"{path.name}: its cells differ from the sources in tools/make_notebooks.py")
+    meta = nb.metadata.get("hevoc", {})
+    if meta.get("sources_sha256") != sources_sha256(cells):
+        problems.append(f"{path.name}: metadata.hevoc.sources_sha256 is not the hash of the current sources")
+    if meta.get("executed") != "full":
+        problems.append(f"{path.name}: not executed in the full mode (metadata.hevoc.executed = {meta.get('executed')!r})")
+    if nb.metadata.get("kernelspec", {}).get("name") != KERNELSPEC["name"]:
+        problems.append(f"{path.name}: names kernel {nb.metadata.get('kernelspec', {}).get('name')!r}, "
+                        f"not {KERNELSPEC['name']!r}")
+    problems += [f"{path.name}: {p}" for p in output_problems(nb)]
+    return problems
+
+
+def _selected(names) -> dict:
+    if not names:
+        return dict(NOTEBOOKS)
+    chosen = {}
+    for want in names:
+        hits = [n for n in NOTEBOOKS if n == want or n.startswith(want)]
+        if len(hits) != 1:
+            raise SystemExit(f"make_notebooks: {want!r} names {len(hits)} notebooks; valid: {', '.join(NOTEBOOKS)}")
+        chosen[hits[0]] = NOTEBOOKS[hits[0]]
+    return chosen
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description="Write (and execute) the notebooks of notebooks/ from their sources.")
+    ap.add_argument("names", nargs="*", help="notebooks to write (a name or its prefix, e.g. 05); default: all")
+    ap.add_argument("--execute", action="store_true",
+                    help="execute each notebook in the full mode and write it with its outputs")
+    ap.add_argument("--check", action="store_true",
+                    help="write nothing; exit 1 if a committed notebook is not current (sources, outputs)")
+    ap.add_argument("--kernel", default="python3",
+                    help="the Jupyter kernel to execute with (default python3: ipykernel of this Python)")
+    args = ap.parse_args(argv)
+    chosen = _selected(args.names)
+    if args.check:
+        problems = [p for name, cells in chosen.items() for p in committed_problems(name, cells)]
+        known = set(NOTEBOOKS)
+        problems += [f"{p.name} has no sources in tools/make_notebooks.py" for p in sorted(OUT.glob("*.ipynb"))
+                     if p.stem not in known]
+        for p in problems:
+            print(f"make_notebooks: {p}", file=sys.stderr)
+        print(f"make_notebooks: {len(chosen)} notebooks, {len(problems)} problems", file=sys.stderr)
+        return 1 if problems else 0
     OUT.mkdir(exist_ok=True)
-    for name, cells in NOTEBOOKS.items():
-        nb = nbf.v4.new_notebook()
-        nb.metadata["kernelspec"] = {"name": "python3", "display_name": "Python 3", "language": "python"}
-        nb.cells = [nbf.v4.new_markdown_cell(src) if kind == "md" else nbf.v4.new_code_cell(src)
-                    for kind, src in cells]
-        for i, cell in enumerate(nb.cells):  # deterministic ids: the same command writes the same files
-            cell["id"] = f"{name[:2]}-{i:02d}"
-        nbf.write(nb, OUT / f"{name}.ipynb")
-        print(f"wrote notebooks/{name}.ipynb")
+    status = 0
+    for name, cells in chosen.items():
+        path = OUT / f"{name}.ipynb"
+        if not args.execute:
+            if path.exists() and nbf.read(path, as_version=4).metadata.get("hevoc", {}).get("sources_sha256") == \
+                    sources_sha256(cells):
+                print(f"notebooks/{name}.ipynb is current (sources unchanged)", file=sys.stderr)
+                continue
+            nbf.write(build(name, cells), path)
+            print(f"wrote notebooks/{name}.ipynb without outputs: run with --execute {name} before committing",
+                  file=sys.stderr)
+            continue
+        nb = build(name, cells)
+        print(f"executing notebooks/{name}.ipynb ...", file=sys.stderr, flush=True)
+        t = time.perf_counter()
+        times = execute(nb, args.kernel)
+        problems = output_problems(nb)
+        slow = ", ".join(f"cell {i}: {s:.0f} s" for i, s in times if s > 5)
+        print(f"  {time.perf_counter() - t:.0f} s" + (f" (code cells over 5 s: {slow})" if slow else ""), file=sys.stderr)
+        if problems:
+            for p in problems:
+                print(f"  not written: {p}", file=sys.stderr)
+            status = 1
+            continue
+        nb.metadata["hevoc"]["executed"] = "full"
+        nbf.write(nb, path)
+        print(f"wrote notebooks/{name}.ipynb with its outputs", file=sys.stderr)
+    return status
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

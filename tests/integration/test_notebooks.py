@@ -1,25 +1,71 @@
-"""Every notebook runs top to bottom (small sweeps: HEVOC_QUICK=1); a cell that raises fails the suite."""
+"""The notebooks: each runs top to bottom (small sweeps: HEVOC_QUICK=1) with clean outputs; the
+committed ones are current (their cells are the sources of tools/make_notebooks.py, executed in the
+full mode, with outputs and no errors); notebooks/README.md's commands and claims hold."""
 
+import importlib.util
 import pathlib
+import re
+import subprocess
+import sys
+import tomllib
 
 import nbformat
 import pytest
-from nbclient import NotebookClient
 
-NOTEBOOKS = sorted((pathlib.Path(__file__).resolve().parents[2] / "notebooks").glob("*.ipynb"))
-
-
-@pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.stem for p in NOTEBOOKS])
-def test_notebook_runs(path, monkeypatch, tmp_path):
-    monkeypatch.setenv("HEVOC_QUICK", "1")
-    monkeypatch.setenv("MPLBACKEND", "Agg")
-    nb = nbformat.read(path, as_version=4)
-    NotebookClient(nb, timeout=600, kernel_name="python3", resources={"metadata": {"path": str(path.parent)}}).execute()
-    errors = [o for c in nb.cells if c.cell_type == "code" for o in c.get("outputs", []) if o.output_type == "error"]
-    assert not errors
+ROOT = pathlib.Path(__file__).resolve().parents[2]
+_spec = importlib.util.spec_from_file_location("make_notebooks", ROOT / "tools" / "make_notebooks.py")
+make_notebooks = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(make_notebooks)
+NOTEBOOKS = make_notebooks.NOTEBOOKS
+README = (ROOT / "notebooks" / "README.md").read_text(encoding="utf-8")
 
 
-def test_notebooks_are_committed_without_outputs():
-    for path in NOTEBOOKS:
-        nb = nbformat.read(path, as_version=4)
-        assert all(not c.get("outputs") for c in nb.cells if c.cell_type == "code"), path.name
+@pytest.mark.parametrize("name", list(NOTEBOOKS))
+def test_notebook_runs_with_clean_outputs(name, monkeypatch):
+    monkeypatch.delenv("HEVOC_PROGRESS", raising=False)
+    nb = make_notebooks.build(name, NOTEBOOKS[name])
+    make_notebooks.execute(nb, kernel_name="python3", quick=True)  # the kernel of this Python, whatever is registered
+    assert make_notebooks.output_problems(nb) == []  # no error, nothing on stderr (bars off), no memory address
+    assert any(c.get("outputs") for c in nb.cells if c.cell_type == "code")
+
+
+@pytest.mark.parametrize("name", list(NOTEBOOKS))
+def test_committed_notebook_is_current_and_executed(name):
+    cells = NOTEBOOKS[name]
+    nb = nbformat.read(ROOT / "notebooks" / f"{name}.ipynb", as_version=4)
+    expected = [("markdown" if kind == "md" else "code", src) for kind, src in cells]
+    assert [(c.cell_type, c.source) for c in nb.cells] == expected, \
+        f"{name}: the sources changed; run .venv/bin/python tools/make_notebooks.py --execute {name}"
+    assert nb.metadata["hevoc"]["sources_sha256"] == make_notebooks.sources_sha256(cells)
+    assert nb.metadata["hevoc"]["executed"] == "full"
+    assert nb.metadata["kernelspec"]["name"] == "hevoc"
+    code = [c for c in nb.cells if c.cell_type == "code"]
+    assert all(isinstance(c.execution_count, int) for c in code)
+    assert not [o for c in code for o in c.outputs if o.output_type == "error"]
+    assert any(c.outputs for c in code)  # a reader sees results
+    assert make_notebooks.committed_problems(name, cells) == []
+
+
+def test_no_committed_notebook_without_sources():
+    assert sorted(p.stem for p in (ROOT / "notebooks").glob("*.ipynb")) == sorted(NOTEBOOKS)
+    assert make_notebooks.main(["--check"]) == 0
+
+
+def test_readme_commands_and_claims(tmp_path):
+    for name in NOTEBOOKS:  # every notebook is described
+        assert f"`{name}`" in README, name
+    for flag in re.findall(r"make_notebooks\.py (--\w+)", README):  # the tool's options it names exist
+        assert flag in ("--execute", "--check"), flag
+    kernel = re.search(r"ipykernel install --user --name (\w+)", README).group(1)
+    assert kernel == make_notebooks.KERNELSPEC["name"]
+    # the registration command works (into a scratch prefix rather than the user's home)
+    subprocess.run([sys.executable, "-m", "ipykernel", "install", "--prefix", str(tmp_path), "--name", kernel],
+                   check=True, capture_output=True)
+    assert (tmp_path / "share" / "jupyter" / "kernels" / kernel / "kernel.json").exists()
+    # the extra it installs: JupyterLab and nbconvert, pinned, installed by scripts/setup.sh --notebooks
+    assert "pip install -e '.[notebooks]'" in README or "setup.sh --notebooks" in README
+    extra = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["optional-dependencies"]["notebooks"]
+    assert {re.split(r"[<>=!~\[]", r)[0] for r in extra} >= {"jupyterlab", "nbconvert"}
+    pins = (ROOT / "requirements" / "notebooks.txt").read_text()
+    assert re.search(r"^jupyterlab==[\d.]+$", pins, re.M) and re.search(r"^nbconvert==[\d.]+$", pins, re.M)
+    assert "--notebooks" in (ROOT / "scripts" / "setup.sh").read_text()
