@@ -10,12 +10,13 @@ wait for a core.
 
 numba's OpenMP layer (GNU libgomp) makes a thread that waits at the end of a parallel region spin
 for a while (``GOMP_SPINCOUNT``, 300,000 turns by default) before it sleeps. The DP's backward pass
-opens one region per step, so beside another busy process the spinning thread holds the core the
-late one needs: UDDS at the default grid took 14.2 s of wall time (5.6 s of CPU) on two threads at
-a load average of 7, 1.4 s on one. hevoc therefore sets ``OMP_WAIT_POLICY=PASSIVE`` when it is
-imported (waiting threads sleep at once: 1.5 s on two threads under the same load), unless the
-user set ``OMP_WAIT_POLICY`` or ``GOMP_SPINCOUNT``; it holds if libgomp was not loaded before
-hevoc (by numba code of the user's run first): ``bench/bench_threads.py``.
+opens one region per step, so beside other busy processes the spinning thread holds the core the
+late one needs: UDDS at the default grid took 24.6 s of wall time (8.0 s of CPU) on two threads at
+a load average of 7, 2.6 s on one (``bench/bench_threads.py``). hevoc therefore sets
+``OMP_WAIT_POLICY=PASSIVE`` when it is imported (a waiting thread sleeps at once: 1.5 s on two
+threads under the same load, 2.7 s beside one more busy process), unless the user set
+``OMP_WAIT_POLICY`` or ``GOMP_SPINCOUNT``; it holds where libgomp was not loaded before hevoc (by
+numba code the user ran first).
 
 CasADi's wheel links MUMPS against its own OpenBLAS (``libcasadi-tp-openblas``), which starts
 one thread per core. On the banded KKT systems of hevoc's transcriptions MUMPS's dense fronts

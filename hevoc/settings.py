@@ -58,8 +58,9 @@ class Settings:
         Threads of numba's parallel kernels (the one-state DP, the compiled rollouts of PMP and the
         ECMS family; a cap on the general model's ``threads`` option); None: ``HEVOC_THREADS`` if
         set, else the CPUs this process may run on (``os.sched_getaffinity``, within a cgroup CPU
-        quota: :func:`hevoc._threads.kernel_threads`). On a machine other processes keep busy, 1
-        avoids waiting at every step for a thread that has no core (``bench/bench_threads.py``).
+        quota: :func:`hevoc._threads.kernel_threads`). Waiting threads sleep rather than spin
+        (``OMP_WAIT_POLICY=PASSIVE``, set by ``import hevoc``), so a busy machine costs the DP
+        little on either count (``bench/bench_threads.py``).
     memory_limit_MB : float or None
         The memory a method's estimated tables or mesh may take (:mod:`hevoc._memory`: DP grids,
         collocation meshes, checked before allocating); None: what the machine has available when

@@ -47,3 +47,20 @@ def test_kernel_threads_block_sets_and_restores_numba(monkeypatch):
     with hevoc.settings.override(threads=1), _threads.kernel_threads_block():
         assert numba.get_num_threads() == 1
     assert numba.get_num_threads() == before
+
+
+def test_import_sets_a_passive_openmp_wait_unless_the_user_chose(monkeypatch):
+    import subprocess
+    import sys
+
+    code = "import os, hevoc; print(os.environ.get('OMP_WAIT_POLICY'))"
+    base = {k: v for k, v in os.environ.items() if k not in ("OMP_WAIT_POLICY", "GOMP_SPINCOUNT")}
+    base["PYTHONPATH"] = os.pathsep.join(sys.path)
+
+    def run(**extra):
+        return subprocess.run([sys.executable, "-c", code], env={**base, **extra}, check=True,
+                              capture_output=True, text=True).stdout.strip()
+
+    assert run() == "PASSIVE"
+    assert run(OMP_WAIT_POLICY="ACTIVE") == "ACTIVE"
+    assert run(GOMP_SPINCOUNT="300000") == "None"  # the user's spin count: libgomp's own policy
