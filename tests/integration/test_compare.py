@@ -20,6 +20,7 @@ def test_costate_report_checks_pass(cycle, mode):
     assert set(rep.table.columns) >= {"lambda_collocation_g", "lambda_pmp_g", "lambda_dp_g", "s_iecms"}
 
 
+@pytest.mark.slow  # PMP and DP on the 5468-step composite (~20 s); the US06 and HWFET reports above run every time
 def test_costate_report_plugin_composite(composite_cd):
     from conftest import COMPOSITE
 

@@ -20,7 +20,13 @@ NOTEBOOKS = make_notebooks.NOTEBOOKS
 README = (ROOT / "notebooks" / "README.md").read_text(encoding="utf-8")
 
 
-@pytest.mark.parametrize("name", list(NOTEBOOKS))
+#: notebooks whose quick run is a slow study (HEVOC_RUN_SLOW=1, CI): their kernel compiles a model's
+#: numba kernels afresh (the truck's ultracapacitor; the two-state thermal DP and PMP), ~1-2 min each
+#: on a shared machine; their committed outputs are checked every run (below)
+SLOW_RUNS = {"05_refuse_truck", "06_custom_model"}
+
+
+@pytest.mark.parametrize("name", [pytest.param(n, marks=pytest.mark.slow) if n in SLOW_RUNS else n for n in NOTEBOOKS])
 def test_notebook_runs_with_clean_outputs(name, monkeypatch):
     monkeypatch.delenv("HEVOC_PROGRESS", raising=False)
     nb = make_notebooks.build(name, NOTEBOOKS[name])
