@@ -65,7 +65,7 @@ class Cases:
     """The run's progress over its cases: a bar where someone watches, else one line per case."""
 
     def __init__(self, total: int, quiet: bool = False):
-        self.bar = progress(total, "make_results", unit="case", leave=True)
+        self.bar = progress(total, "make_results", unit="case", leave=True, enabled=False if quiet else None)
         self.quiet, self.lines = quiet, not quiet and not progress_enabled()
 
     def start(self, text: str) -> None:
