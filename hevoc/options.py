@@ -398,6 +398,8 @@ class OcpDPOptions(Options):
     backend: str = _field("auto", _choice("auto", "split", "compiled", "numpy"),
                           "DP (general model): auto, split, compiled or numpy")
     threads: int = _field(1, _int_at_least(1), "DP (general model): numba threads of the candidate evaluation")
+    quiet: bool | None = _field(None, _bool(optional=True), "True: no progress bar; False: always one; None: "
+                                "where someone watches (hevoc.progress)", cli=False)
 
 
 @dataclasses.dataclass(frozen=True)
