@@ -335,7 +335,14 @@ def _ocp_options(args, problem) -> dict:
     if args.method not in OCP_METHODS:
         return {}  # hevoc.solve says which methods the model has (and why a one-state one is not)
     opts = _given(args, options_for("ocp", args.method), "ocp")
+    # the problem's own settings of the method (the P2 file's [dp] grids) where the command line is silent
+    defaults = dict(getattr(problem, "method_defaults", {}).get(args.method, {}))
     if args.method == "dp":
+        opts.pop("grid", None)  # --grid STATE=N items, parsed below
+        if "control_points" in defaults:
+            opts.setdefault("control_points", defaults["control_points"])
+        if "grid" in defaults and not args.grid:
+            opts["grid"] = dict(defaults["grid"])
         grid = {}
         for item in args.grid:
             name, _, value = item.partition("=")
@@ -347,6 +354,8 @@ def _ocp_options(args, problem) -> dict:
         if grid:
             opts["grid"] = grid
         return opts
+    for key, value in defaults.items():
+        opts.setdefault(key, value)
     if args.method in ("ecms", "iecms"):
         costate = {}
         for item in args.costate:

@@ -370,8 +370,14 @@ def problem_from_file(data: dict, where: str, *, cycle="udds", mode: str = "cs",
     else:
         cyc = one(cycle)
     name = f"{data.get('name', 'p2_parallel')}:{cyc.name}:{mode}"
-    return parallel_ocp(cycle=cyc, mode=mode, zeta_initial=problem["zeta_initial"],
+    ocp = parallel_ocp(cycle=cyc, mode=mode, zeta_initial=problem["zeta_initial"],
                         zeta_bounds=(problem["zeta_min"], problem["zeta_max"]),
                         window=window if mode == "window" else (0.0, 1.0),
                         variant=problem.get("variant", "published"), smoothing=problem.get("smoothing", 0.1),
                         name=name)
+    #: the file's settings of each method (the CLI applies them where its flags are silent): DP at the
+    #: data's grids; PMP and ECMS from the data's split grid (then refined)
+    dp = dp_settings(data)
+    split = {"control_points": dp["control_points"]} if "control_points" in dp else {}
+    ocp.method_defaults = {"dp": dp, "pmp": dict(split), "ecms": dict(split), "iecms": dict(split)}
+    return ocp

@@ -52,7 +52,7 @@ def backward(ocp, arcs: Arcs, grid: Grid) -> Tables:
     S = np.zeros((N + 1, n0, n1), dtype=np.bool_)
     arg = np.empty((n0, n1), dtype=np.int64)
     Y = np.zeros((n0, n1, 2))  # the best arcs' end states
-    kappa = np.zeros(2)
+    kappa = penalty_floor(ocp, arcs)
     XN = grid.nodes(N)[:, :nx]
     V[N] = arcs.phi(XN).reshape(n0, n1)
     S[N] = grid.outside(N)
@@ -96,6 +96,37 @@ def _refined_arcs(arcs: Arcs, grid: Grid, k: int, Xa, amap, arg):
     DXr, COSTr = DXr.reshape(U, W, 2)[inverse], COSTr.reshape(U, W)[inverse]
     COSTr[arg < 0] = K.BIG
     return np.ascontiguousarray(DXr), np.ascontiguousarray(COSTr)
+
+
+#: steps sampled for :func:`penalty_floor`
+_FLOOR_STEPS = 60
+
+
+def penalty_floor(ocp, arcs: Arcs) -> np.ndarray:
+    """The least slope of the infeasible nodes' penalty per state axis: ten times the steepest
+    exchange rate of cost for state among the candidates at ``x0`` (per sampled step, the
+    least-squares slope of the feasible candidates' cost against their increment of the state).
+
+    :func:`~hevoc.ocp.dp.kernels.soften` makes the penalty ten times the cost-to-go's steepest slope
+    and spread; where the cost-to-go is flat (an end of the horizon that costs nothing, a car
+    driving electrically and braking to rest) that is zero, a penalised node then costs no more
+    than a feasible one, the best arcs read them and every node ends flagged as an edge. The
+    exchange rate is the slope the cost-to-go takes as soon as it costs anything (a co-state's
+    magnitude), so the floor keeps the penalty steep from the first step."""
+    n = ocp.n_steps
+    out = np.zeros(2)
+    for k in np.unique(np.linspace(0, n - 1, min(n, _FLOOR_STEPS)).astype(int)):
+        DX, COST = arcs.grid(int(k), ocp.x0[None, :])
+        ok = COST[0] < K.HALF_BIG
+        if ok.sum() < 3:
+            continue
+        c = COST[0, ok] - COST[0, ok].mean()
+        for i in range(arcs.nx):
+            d = DX[0, ok, i] - DX[0, ok, i].mean()
+            den = float(np.dot(d, d))
+            if den > 0:
+                out[i] = max(out[i], 10.0 * abs(float(np.dot(d, c))) / den)
+    return out
 
 
 def _close(V, S, P, grid: Grid, k: int, kappa) -> None:

@@ -17,6 +17,7 @@ from .forward import forward
 from .grid import Grid
 from .kernels import warm_up
 from .options import parse_options
+from .tail import extend, split_tail, uncontrolled_tail
 from .terminal import check_terminal
 
 __all__ = ["solve_dp"]
@@ -85,6 +86,10 @@ def solve_dp(ocp, *, grid=None, control_points=101, refine: int = 8, backend: st
     t0 = time.perf_counter()
     opts = parse_options(ocp, grid, control_points, refine, backend, threads)
     check_terminal(ocp)
+    n_tail = uncontrolled_tail(ocp)
+    if n_tail:  # land at the last step that moves the state (hevoc.ocp.dp.tail)
+        full, tail = ocp, split_tail(ocp, n_tail)
+        ocp = tail.short
     warm_up()
     arcs = Arcs(ocp, opts.control_points, opts.refine, opts.backend, opts.threads)
     t_compile = time.perf_counter()
@@ -97,6 +102,13 @@ def solve_dp(ocp, *, grid=None, control_points=101, refine: int = 8, backend: st
     lam, resolved = costates(ocp, state_grid, tables, path)
     t_fwd = time.perf_counter()
     figures = diagnostics(ocp, opts, arcs, state_grid, tables, v0, (t0, t_compile, t_grid, t_back, t_fwd))
-    return build_ocp_solution(ocp, "dp", path.X, path.U, path.D, lam, status="optimal_on_grid", success=True,
-                              iterations=0, solve_s=t_fwd - t0, lambda_resolved=np.all(resolved, axis=0),
+    figures["uncontrolled_tail_steps"] = n_tail
+    X, U, D = path.X, path.U, path.D
+    resolved = np.all(resolved, axis=0)
+    if n_tail:
+        X, U, D, lam = extend(full, tail, X, U, D, lam)
+        resolved = np.concatenate([resolved, np.zeros(n_tail, dtype=bool)])
+        ocp = full
+    return build_ocp_solution(ocp, "dp", X, U, D, lam, status="optimal_on_grid", success=True,
+                              iterations=0, solve_s=t_fwd - t0, lambda_resolved=resolved,
                               diagnostics=figures)

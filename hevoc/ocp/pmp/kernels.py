@@ -403,27 +403,36 @@ def _make_rollout(bounds_g, ham, arc, costate_step, nx, ng, nu, nd, parallel):
                         if Hr < Hc:
                             Hc = Hr
                             ui = ug[i]
-                            if abs(ui - lo[i]) <= SNAP * sp:
-                                ui = lo[i]
-                            elif abs(ui - hi[i]) <= SNAP * sp:
-                                ui = hi[i]
+                            near = abs(ui - lo[i]) <= SNAP * sp or abs(ui - hi[i]) <= SNAP * sp
+                            if near:
+                                # on the bound only where H is no worse there: a model may jump at
+                                # its bound (the P2's engine inertia, dropped at split == 1 exactly)
+                                ug[i] = lo[i] if abs(ui - lo[i]) <= SNAP * sp else hi[i]
+                                Hb = step_h(x, ug, dv, w, h[j], lam)
+                                if Hb <= Hr + ROUNDING * (abs(Hr) + 1e-300):
+                                    ui = ug[i]
+                                    Hc = Hb
+                                else:
+                                    ug[i] = ui
                             else:
                                 Hc = polish(x, ug, i, a, c_, sp, dv, w, h[j], lam, Hc)
                                 ui = ug[i]
                             cu[i] = ui
                     # every control within SNAP spacings of a bound on it, whichever point was kept
                     # (the active-bound flags below compare exactly)
-                    moved = False
                     for i in range(ng):
                         sp = (hi[i] - lo[i]) / max(points[i] - 1, 1)
+                        ui = cu[i]
                         if cu[i] != lo[i] and abs(cu[i] - lo[i]) <= SNAP * sp:
                             cu[i] = lo[i]
-                            moved = True
                         elif cu[i] != hi[i] and abs(cu[i] - hi[i]) <= SNAP * sp:
                             cu[i] = hi[i]
-                            moved = True
-                    if moved:
-                        Hc = step_h(x, cu, dv, w, h[j], lam)
+                        if cu[i] != ui:  # kept on the bound only where H is no worse there
+                            Hb = step_h(x, cu, dv, w, h[j], lam)
+                            if Hb <= Hc + ROUNDING * (abs(Hc) + 1e-300):
+                                Hc = Hb
+                            else:
+                                cu[i] = ui
                     if Hc < best_H:
                         best_H = Hc
                         best_c = c

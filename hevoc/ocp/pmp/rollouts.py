@@ -184,7 +184,11 @@ class SeparableRollout:
             a, b = np.maximum(lo[i], ug[i] - sp[i]), np.minimum(hi[i], ug[i] + sp[i])
             v = golden_section(H_at, a, b, self.opts.refine_iterations)
             snap_lo, snap_hi = np.abs(v - lo[i]) <= SNAP * sp[i], np.abs(v - hi[i]) <= SNAP * sp[i]
-            v = np.where(snap_lo, lo[i], np.where(snap_hi, hi[i], self._polish(k0, lam, ug, D, i, v, a, b, sp[i])))
+            near = snap_lo | snap_hi
+            vb = np.where(snap_lo, lo[i], np.where(snap_hi, hi[i], v))
+            Hg = H_at(v)
+            on_bound = near & (H_at(vb) <= Hg + ROUNDING * np.abs(Hg))  # no worse there (a model may jump at it)
+            v = np.where(on_bound, vb, np.where(near, v, self._polish(k0, lam, ug, D, i, v, a, b, sp[i])))
             Hv = H_at(v)
             better = Hv < H0
             ug[i] = np.where(better, v, ug[i])

@@ -12,6 +12,7 @@ from ...options import OcpPMPOptions as PMPOptions
 from ...roots import OFFSETS, find_root
 from .estimates import initial_costates
 from .terminal import Terminal, Trajectory
+from .ties import break_ties
 
 __all__ = ["ArcShooting", "NestedShooting", "shoot"]
 
@@ -33,12 +34,28 @@ def _root(fun, guess, scale, tol, what, offsets=None, accept=None):
                      require_finite=True, accept=accept, advice=_JUMP_ADVICE)
 
 
+class _Tried:
+    """An ``accept`` for :func:`hevoc.roots.find_root` that takes none of the co-states it is shown
+    and keeps them (the bracket of a jump, for :meth:`ArcShooting._ties`)."""
+
+    jump = None
+
+    def __init__(self) -> None:
+        self.values = np.array([])
+
+    def __call__(self, cs):
+        self.values = np.asarray(cs, dtype=float)
+        return np.zeros(self.values.shape, dtype=bool)
+
+
 class ArcShooting:
     """1-D shooting on the primary co-state with tangency arcs at the primary state's bounds (the
     other co-states start from given values and are continuous)."""
 
-    def __init__(self, ocp, rollout, structure, terminal: Terminal, opts: PMPOptions) -> None:
+    def __init__(self, ocp, rollout, structure, terminal: Terminal, opts: PMPOptions, pf=None) -> None:
         self.ocp, self.roll, self.st, self.term, self.opts = ocp, rollout, structure, terminal, opts
+        #: the reduced Functions (:class:`~hevoc.ocp.pmp.kernels.PMPFunctions`): breaking ties needs them
+        self.roll_pf = pf
         self.p = structure.primary
         self._partial, self._last = None, None
 
@@ -119,8 +136,15 @@ class ArcShooting:
             hint = hints[len(used)] if warm else (lam[p], lam[p])
             offsets = _WARM_OFFSETS if warm else None
             inside = self._inside(k0, x, lam)
-            l_a, n = _root(self._terminal(k0, x, lam), hint[0], guess_scale, tol_x, f"lambda0 of {self._name}",
-                           offsets=offsets, accept=inside if np.all(ocp.x_final_hi > ocp.x_final_lo) else None)
+            fixed = not np.all(ocp.x_final_hi > ocp.x_final_lo)
+            tried = _Tried()
+            try:
+                l_a, n = _root(self._terminal(k0, x, lam), hint[0], guess_scale, tol_x, f"lambda0 of {self._name}",
+                               offsets=offsets, accept=tried if fixed else inside)
+            except SolverError as exc:
+                if not (fixed and k0 == 0 and exc.status == "no_root" and tried.values.size and self.roll_pf):
+                    raise
+                return self._ties(x, lam, tried.values, evals + exc.iterations)
             evals += n
             b = self._batch(k0, x, lam, [l_a])
             xs = b.X[0, p]
@@ -157,6 +181,30 @@ class ArcShooting:
                               f"condition (residual {r:.3g}); use collocation or DP", status="terminal_condition_not_met",
                               iterations=evals)
         return Trajectory(X, U, D, Lam, touches, evals, used)
+
+    def _ties(self, x, lam, tried, evals) -> Trajectory:
+        """The whole horizon landed on the fixed final state across the jump of the terminal
+        residual (:func:`hevoc.ocp.pmp.ties.break_ties`), from the end of the narrowest bracket of
+        the co-states ``tried`` nearer the target."""
+        ocp, p = self.ocp, self.p
+        cs = np.unique(tried)
+        b = self._batch(0, x, lam, cs)
+        res = self.term(p, b.X[:, :, -1].T, b.Lam[:, :, -1].T)
+        full = b.fail == b.X.shape[2] - 1
+        change = np.flatnonzero(full[:-1] & full[1:] & (np.sign(res[:-1]) != np.sign(res[1:])))
+        if not change.size:
+            raise SolverError(f"PMP: lambda0 of {self._name}: no bracket of the jump to break its ties in",
+                              status="no_root", iterations=evals)
+        i = change[np.argmin(cs[change + 1] - cs[change])]
+        gap = np.abs(b.X[[i, i + 1], p, -1] - ocp.x_final_lo[p])
+        e = i + int(np.argmin(gap))
+        X, U, D, Lam = b.X[e], b.U[e], b.D[e], b.Lam[e]
+        Xn, Un, Dn, switched = break_ties(ocp, self.roll_pf, self.st, X, U, D, Lam,
+                                          control_points=self.opts.control_points, tol_x=self.term.tol_x[p])
+        traj = Trajectory(Xn, Un, Dn, Lam, [], evals + cs.size, [(cs[e], cs[e])])
+        traj.ties = {"lambda0_bracket": [float(cs[i]), float(cs[i + 1])], "switched_steps": switched,
+                     "final_gap_closed": float(ocp.x_final_lo[p] - X[p, -1])}
+        return traj
 
     @property
     def _name(self):
@@ -275,7 +323,7 @@ def shoot(ocp, pf, st, opts, roll) -> Trajectory:
     lam0 = initial_costates(ocp, pf, st, opts)
     scale = np.where(np.abs(lam0) > 0, np.abs(lam0), 1.0)
     term = Terminal(ocp, opts.tol, scale)
-    inner = ArcShooting(ocp, roll, st, term, opts)
+    inner = ArcShooting(ocp, roll, st, term, opts, pf=pf)
     try:
         if st.secondary is None:
             return inner.solve(lam0, scale[st.primary])

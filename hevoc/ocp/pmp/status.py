@@ -68,6 +68,7 @@ def diagnostics(ocp, st, opts, traj, roll) -> dict:
         "touch_steps": list(traj.touches),
         "shooting_evaluations": traj.evals,
         "terminal_jump": traj.terminal_jump,
+        "terminal_ties": traj.ties,
         "control_points": opts.control_points,
         "refine_iterations": opts.refine_iterations,
         "threads": opts.threads,

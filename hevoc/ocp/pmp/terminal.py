@@ -56,3 +56,7 @@ class Trajectory:
     #: the terminal residual where the final root was taken at a jump of the residual inside the
     #: final window (:func:`hevoc.roots.find_root`'s ``accept``), else None
     terminal_jump: float | None = None
+    #: where a fixed final state was landed on across a jump by breaking the Hamiltonian's ties
+    #: (:func:`hevoc.ocp.pmp.ties.break_ties`): the co-state bracket, the switched steps, the gap
+    #: closed; else None
+    ties: dict | None = None
