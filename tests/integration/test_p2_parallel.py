@@ -223,3 +223,99 @@ def test_dp_and_pmp_agree(short_dp):
     assert pmp.success
     assert pmp.fuel_g == pytest.approx(dp.fuel_g, rel=1e-2)
     assert 0.598 - 1e-9 <= pmp.final_state["zeta"] <= 0.601 + 1e-9
+
+
+# -- the end of the horizon, the jump of lambda0, a model's jump at a control bound -------------------
+#: UDDS stages 270-339: cruising at ~23 m/s, braking to rest at 333, at rest for the last 7 stages
+T0, T1 = 270, 340
+
+
+@pytest.fixture(scope="module")
+def tail_ocps():
+    v = V_ALL[T0:T1]
+    return {mode: parallel_ocp(speed_mps=v, mode=mode) for mode in ("cs", "window")}
+
+
+@pytest.fixture(scope="module")
+def tail_dp(tail_ocps):
+    return {mode: solve_dp(ocp, grid={"zeta": 61}, control_points=21, refine=1, backend="numpy")
+            for mode, ocp in tail_ocps.items()}
+
+
+def test_dp_lands_before_the_final_standstill(tail_ocps, tail_dp):
+    """At rest every control drains the pack alike (the accessories): DP lands on the final SOC at
+    the last step that moves it, and the re-evaluation by numpy ends on 0.6 to the landing's
+    tolerance (1e-9 of the SOC bounds' span, 3e-10) in cs mode, inside the window otherwise."""
+    from hevoc.ocp.dp.tail import uncontrolled_tail
+
+    assert uncontrolled_tail(tail_ocps["cs"]) == 7
+    v = V_ALL[T0:T1]
+    for mode, sol in tail_dp.items():
+        assert sol.diagnostics["uncontrolled_tail_steps"] == 7
+        tab = sol.table
+        gear, split = tab["gear"].to_numpy()[:-1].astype(int), tab["split"].to_numpy()[:-1]
+        fuel, soc, bad = R.rollout(REF, 0.6, gear, split, v, np.append(np.diff(v), 0.0))
+        assert not bad.any()
+        assert sol.fuel_g == pytest.approx(fuel.sum(), rel=1e-12)
+        if mode == "cs":
+            assert soc[-1] == pytest.approx(0.6, abs=3e-10)
+        else:
+            assert 0.599 - 3e-10 <= soc[-1] <= 0.601 + 3e-10
+    # the window holds the cs trajectory: its optimum is no worse, to the grid's error (61 nodes over
+    # a reachable band of ~0.01: the cost-to-go's interpolation, ~2 g per 0.01 of SOC per node)
+    assert tail_dp["window"].fuel_g <= tail_dp["cs"].fuel_g + 0.05
+
+
+def test_dp_penalty_floor_is_the_exchange_rate(tail_ocps):
+    """The penalty slope's floor is ten times the fuel-for-SOC exchange rate of the candidates at
+    x0: on this stretch between 1000 and 1e5 g per unit SOC (the co-state is ~-2000 g)."""
+    from hevoc.ocp.dp.arcs import Arcs
+    from hevoc.ocp.dp.backward import penalty_floor
+
+    ocp = tail_ocps["cs"]
+    kappa = penalty_floor(ocp, Arcs(ocp, (21,), 1, "numpy", 1))
+    assert 1e4 < kappa[0] < 1e6 and kappa[1] == 0.0
+
+
+def test_ties_land_a_causal_trajectory_on_the_target(tail_ocps, tail_dp):
+    """:func:`break_ties` from a constant-co-state rollout that ends 0.005 above the target lands on
+    it (to the shooting's tolerance) and burns no more than DP's optimum on the grid plus the grid's
+    error (the ties are priced at the Hamiltonian's own exchange rate)."""
+    from hevoc.ocp import solve_ecms
+    from hevoc.ocp.pmp.kernels import pmp_functions
+    from hevoc.ocp.pmp.structure import analyse
+    from hevoc.ocp.pmp.ties import break_ties
+
+    ocp = tail_ocps["cs"]
+    lam = -1800.0
+    tab = solve_ecms(ocp, costate_g={"zeta": lam}, control_points=21).table
+    X = tab["zeta"].to_numpy()[None]
+    U, D = tab["split"].to_numpy()[None, :-1], tab[["gear", "engine_on"]].to_numpy()[:-1].T
+    assert X[0, -1] > 0.604
+    st = analyse(ocp)
+    Xn, Un, Dn, switched = break_ties(ocp, pmp_functions(ocp.functions, st.sinks), st, X, U, D,
+                                      np.full_like(X, lam), control_points=21, tol_x=1e-12)
+    assert Xn[0, -1] == pytest.approx(0.6, abs=1e-9)
+    assert 0 < len(switched) < ocp.n_steps
+    fuel = float(ocp.simulate(Un, Dn).fuel_g.sum())
+    assert fuel <= tail_dp["cs"].fuel_g * 1.01
+
+
+def test_pmp_keeps_a_control_off_its_bound_where_the_model_jumps_there():
+    """A refined control within SNAP of its bound is put on it only where H is no worse there: a
+    cost with a jump at ``u == 1`` (as the P2's engine inertia at split 1) keeps ``u`` just below 1,
+    in both rollouts."""
+    from hevoc.ocp import Model, OCP, solve_pmp
+
+    for rollout, state_dependent in (("vectorised", False), ("compiled", True)):
+        m = Model("jump", step="euler")
+        z = m.state("zeta", unit="-", lower=0.0, upper=1.0)
+        u = m.control("u", unit="-", lower=0.0, upper=1.0)
+        m.dynamics(zeta=0.001 * (u - 0.5) * ((1 + 0.1 * z) if state_dependent else 1.0))
+        m.cost("fuel_rate_gps", (1 - u) ** 2 + ca.if_else(u == 1, 1.0, 0.0), fuel=True)
+        sol = solve_pmp(OCP(m, time_s=np.arange(6.0), initial={"zeta": 0.5}), control_points=11, rollout=rollout)
+        assert sol.diagnostics["rollout"] == rollout
+        u_k = sol.table["u"].to_numpy()[:-1]
+        # golden section from two spacings (0.2) by 30 iterations: within ~2e-7 of the bound
+        assert np.all(u_k < 1.0) and np.all(u_k > 1.0 - 1e-6)
+        assert sol.fuel_g < 5 * 1e-12  # (1 - u)^2 over 5 steps, not the jump's 1 g per step
