@@ -92,11 +92,19 @@ class MapMachine:
         m = self._eff(w_radps, T_Nm) if smooth is None else self._eff.smooth(w_radps, T_Nm, smooth)
         return ca.if_else(w_radps == 0, 1.0, m)
 
-    def electric_power_W(self, w_radps, T_Nm, smooth: float | None = None):
-        """Electrical power, W (> 0 motoring): ``w T eta`` generating, ``w T / eta`` motoring (SX)."""
+    def electric_power_W(self, w_radps, T_Nm, smooth: float | None = None, smooth_Nm: float | None = None):
+        """Electrical power, W (> 0 motoring): ``w T eta`` generating, ``w T / eta`` motoring (SX).
+
+        ``smooth``: the efficiency map's kinks rounded (:meth:`efficiency`); ``smooth_Nm``: for an
+        NLP, the switch between generating and motoring blended over about this torque,
+        ``s = (1 + T / sqrt(T^2 + d^2)) / 2`` the motoring weight (both branches are 0 at ``T = 0``)."""
         eta = self.efficiency(w_radps, T_Nm, smooth)
         mech = w_radps * T_Nm
-        return ca.if_else(T_Nm < 0, mech * eta, mech / eta)
+        if smooth_Nm is None:
+            return ca.if_else(T_Nm < 0, mech * eta, mech / eta)
+        d = float(smooth_Nm)
+        s = 0.5 * (1.0 + T_Nm / ca.sqrt(T_Nm * T_Nm + d * d))
+        return mech * (s / eta + (1 - s) * eta)
 
     def torque_max_Nm(self, w_radps):
         """Upper torque limit, N m (linear, linear extrapolation; SX)."""
@@ -133,7 +141,14 @@ class PowerElectronics:
         e = (data or p2_data.load())["power_electronics"]
         return cls(float(e["inverter_efficiency"]), float(e["accessory_load_W"]))
 
-    def battery_power_W(self, P_em_W):
-        """Battery power, W: ``P_dc / eta`` when ``P_dc = P_em + P_acc > 0``, else ``P_dc eta`` (SX)."""
+    def battery_power_W(self, P_em_W, smooth_W: float | None = None):
+        """Battery power, W: ``P_dc / eta`` when ``P_dc = P_em + P_acc > 0``, else ``P_dc eta`` (SX).
+
+        ``smooth_W``: for an NLP, the kink at ``P_dc = 0`` rounded,
+        ``P_dc (1/eta + eta)/2 + (1/eta - eta)/2 (sqrt(P_dc^2 + d^2) - d)``: at most
+        ``(1/eta - eta) d / 2`` from the exact value (5 W for 50 W at 0.95)."""
         P_dc = P_em_W + self.accessory_W
-        return ca.if_else(P_dc > 0, P_dc / self.efficiency, P_dc * self.efficiency)
+        if smooth_W is None:
+            return ca.if_else(P_dc > 0, P_dc / self.efficiency, P_dc * self.efficiency)
+        e, d = self.efficiency, float(smooth_W)
+        return P_dc * (1 / e + e) / 2 + (1 / e - e) / 2 * (ca.sqrt(P_dc * P_dc + d * d) - d)

@@ -106,15 +106,27 @@ class TabulatedBattery:
         """``R_dis(SOC)`` when ``P > 0``, else ``R_chg(SOC)`` (SX)."""
         return ca.if_else(P_W > 0, self._t["R_discharge_ohm"](soc), self._t["R_charge_ohm"](soc))
 
-    def current_A(self, soc, P_W, coulombic: bool = True):
+    def current_A(self, soc, P_W, coulombic: bool = True, smooth_W: float | None = None):
         """Current, A (> 0 discharging), the real part of the circuit's root, with the coulombic
-        factor on charge (``coulombic=False``: without it) (SX)."""
+        factor on charge (``coulombic=False``: without it) (SX).
+
+        ``smooth_W``: for an NLP, the switch between charge and discharge (resistance, coulombic
+        factor) blended over about this power, ``s = (1 + P / sqrt(P^2 + d^2)) / 2`` the weight of
+        the discharge branch (both branches are 0 at ``P = 0``; they differ there in slope only,
+        by the coulombic factor and the resistances)."""
         V = self.voc_V(soc)
-        R = self.resistance_ohm(soc, P_W)
-        I = (V - ca.sqrt(ca.fmax(V * V - 4 * R * P_W, 0.0))) / (2 * R)
-        if not coulombic:
-            return I
-        return ca.if_else(P_W > 0, 1.0, self.coulombic_efficiency) * I
+        if smooth_W is None:
+            R = self.resistance_ohm(soc, P_W)
+            I = (V - ca.sqrt(ca.fmax(V * V - 4 * R * P_W, 0.0))) / (2 * R)
+            if not coulombic:
+                return I
+            return ca.if_else(P_W > 0, 1.0, self.coulombic_efficiency) * I
+        d = float(smooth_W)
+        s = 0.5 * (1.0 + P_W / ca.sqrt(P_W * P_W + d * d))
+        R_d, R_c = self._t["R_discharge_ohm"](soc), self._t["R_charge_ohm"](soc)
+        I_d = (V - ca.sqrt(ca.fmax(V * V - 4 * R_d * P_W, 0.0))) / (2 * R_d)
+        I_c = (V - ca.sqrt(ca.fmax(V * V - 4 * R_c * P_W, 0.0))) / (2 * R_c)
+        return s * I_d + (1 - s) * (self.coulombic_efficiency if coulombic else 1.0) * I_c
 
     def soc_rate_ps(self, soc, P_W):
         """``dSOC/dt = -I / (3600 Q)``, 1/s (SX)."""

@@ -79,6 +79,12 @@ VARIANTS = ("published", "smooth")
 MODES = ("cs", "window")
 #: the data's split grid, -1:0.1:1 (21 values), as the DP candidates place it between the bounds
 SPLIT_VALUES = 21
+#: variant "smooth": the machine's motoring/generating switch blended over this torque (N m) and the
+#: inverter's and battery's charge/discharge switches over this power (W), so that Ipopt sees
+#: derivatives there (assumed widths: 0.5 N m is 0.2 % of the machine's peak torque, 50 W is
+#: 0.07 % of its peak power; :func:`smooth_deviation` reports what they change)
+SMOOTH_TORQUE_NM = 0.5
+SMOOTH_POWER_W = 50.0
 
 
 @dataclasses.dataclass(frozen=True)
@@ -186,24 +192,45 @@ class ParallelHybrid:
         if smooth:
             fuelled = ca.logic_and(on == 1, drive)
             fuel = ca.if_else(fuelled, eng.fuel_table.smooth(w_s, T_eng, smoothing), 0.0)
-            P_em = em.electric_power_W(w_em, T_em, smooth=smoothing)
+            P_em = em.electric_power_W(w_em, T_em, smooth=smoothing, smooth_Nm=SMOOTH_TORQUE_NM)
+            P_b = self.electronics.battery_power_W(P_em, smooth_W=SMOOTH_POWER_W)
+            I = bat.current_A(z, P_b, smooth_W=SMOOTH_POWER_W)
         else:
             fuelled = T_eng > 0
             fuel = eng.fuel_rate_gps(w_s, T_eng)
             P_em = em.electric_power_W(w_em, T_em)
-        P_b = self.electronics.battery_power_W(P_em)
-        I = bat.current_A(z, P_b)
+            P_b = self.electronics.battery_power_W(P_em)
+            I = bat.current_A(z, P_b)
         m.dynamics(zeta=-I / (3600.0 * bat.capacity_Ah))
         m.cost("fuel_rate_gps", fuel, fuel=True)
-        m.path("motoring_while_braking_Nm", ca.if_else(T_req < 0, T_em_s, 0.0), upper=0.0)
+        if smooth:
+            # for an NLP no constraint may sit exactly on its bound where it is inactive (a gate's
+            # 0 would: a zero Jacobian row on an active bound, the barrier's log(0)). The limits
+            # of one direction hold by themselves in the other (a charging current is above the
+            # charge limit's negative current, a discharging one's power below P_max, a positive
+            # machine torque above the negative lower limit, a negative one below the positive
+            # upper limit: so wherever the speed keeps T_min <= 0 <= T_max), so they are imposed
+            # ungated; the gates on the schedule (fuelled, braking) give a strictly feasible value
+            # where off.
+            def gate(cond, expr, off):
+                return ca.if_else(cond, expr, off)
+            em_min, em_max = T_em - em.torque_min_Nm(w_em), em.torque_max_Nm(w_em) - T_em
+            chg, dis = I - bat.current_min_A(z), bat.power_max_W(z) - P_b
+        else:
+            def gate(cond, expr, off):
+                return ca.if_else(cond, expr, 0.0)
+            em_min = ca.if_else(T_em < 0, T_em - em.torque_min_Nm(w_em), 0.0)
+            em_max = ca.if_else(T_em >= 0, em.torque_max_Nm(w_em) - T_em, 0.0)
+            chg = ca.if_else(P_b <= 0, I - bat.current_min_A(z), 0.0)
+            dis = ca.if_else(P_b > 0, bat.power_max_W(z) - P_b, 0.0)
+        m.path("motoring_while_braking_Nm", gate(T_req < 0, T_em_s, -1.0), upper=0.0)
         m.path("engine_torque_margin_Nm", eng.torque_max_Nm(w_s) - T_eng, lower=0.0)
-        m.path("engine_speed_low_margin_radps", ca.if_else(fuelled, w_s - eng.speed_min_fuelled_radps, 0.0), lower=0.0)
-        m.path("engine_speed_high_margin_radps", ca.if_else(fuelled, eng.speed_max_fuelled_radps - w_s, 0.0),
-               lower=0.0)
-        m.path("em_torque_min_margin_Nm", ca.if_else(T_em < 0, T_em - em.torque_min_Nm(w_em), 0.0), lower=0.0)
-        m.path("em_torque_max_margin_Nm", ca.if_else(T_em >= 0, em.torque_max_Nm(w_em) - T_em, 0.0), lower=0.0)
-        m.path("charge_current_margin_A", ca.if_else(P_b <= 0, I - bat.current_min_A(z), 0.0), lower=0.0)
-        m.path("discharge_power_margin_W", ca.if_else(P_b > 0, bat.power_max_W(z) - P_b, 0.0), lower=0.0)
+        m.path("engine_speed_low_margin_radps", gate(fuelled, w_s - eng.speed_min_fuelled_radps, 1.0), lower=0.0)
+        m.path("engine_speed_high_margin_radps", gate(fuelled, eng.speed_max_fuelled_radps - w_s, 1.0), lower=0.0)
+        m.path("em_torque_min_margin_Nm", em_min, lower=0.0)
+        m.path("em_torque_max_margin_Nm", em_max, lower=0.0)
+        m.path("charge_current_margin_A", chg, lower=0.0)
+        m.path("discharge_power_margin_W", dis, lower=0.0)
         m.output("T_req_Nm", T_req)
         m.output("T_eng_Nm", T_eng)
         m.output("w_eng_radps", w_s)
