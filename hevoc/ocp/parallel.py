@@ -72,6 +72,7 @@ from .model import Model
 from .problem import OCP
 
 __all__ = ["ParallelHybrid", "VARIANTS", "MODES", "parallel_ocp", "fixed_schedule", "smooth_deviation",
+           "schedule_collocation",
            "SPLIT_VALUES", "problem_from_file", "dp_settings", "DATA_CYCLE"]
 
 VARIANTS = ("published", "smooth")
@@ -299,9 +300,74 @@ def parallel_ocp(hybrid: ParallelHybrid | None = None, speed_mps=None, *, cycle=
         label = "speed"
     z0 = float(zeta_initial)
     final = _final(mode, z0, window)
-    return OCP(model, time_s=t, signals=w, initial={"zeta": z0}, final={"zeta": final},
-               bounds={"zeta": tuple(float(b) for b in zeta_bounds)}, mode=mode,
-               name=name or f"{model.name}:{label}:{mode}")
+    ocp = OCP(model, time_s=t, signals=w, initial={"zeta": z0}, final={"zeta": final},
+              bounds={"zeta": tuple(float(b) for b in zeta_bounds)}, mode=mode,
+              name=name or f"{model.name}:{label}:{mode}")
+    #: how this problem was made (:func:`schedule_collocation` builds its smooth twin from it)
+    ocp.parallel_args = dict(hybrid=hy, speed_mps=speed_mps, cycle=cycle if speed_mps is None else None, dt_s=dt_s,
+                             mode=mode, zeta_initial=zeta_initial, zeta_bounds=zeta_bounds, window=window,
+                             variant=variant, smoothing=smoothing, name=name)
+    return ocp
+
+
+def schedule_collocation(ocp, *, schedule="dp", schedule_options: dict | None = None, **options):
+    """Collocation on a fixed discrete schedule (issue 16, method 3a): the gears and engine states of
+    a DP or PMP solution of ``ocp`` held, the continuous split and the SOC trajectory solved by
+    Ipopt on the ``smooth`` variant of the same problem (its maps' kinks rounded: the NLP needs
+    derivatives), warm-started from that solution.
+
+    Parameters
+    ----------
+    ocp : OCP
+        A problem of :func:`parallel_ocp` (any variant: the NLP is solved on its smooth twin).
+    schedule : {"dp", "pmp"} or Solution
+        Where the schedule comes from: a solve of ``ocp`` by that method (with ``schedule_options``,
+        default the problem file's settings or the data's grids), or a Solution of it.
+    **options
+        Of :func:`hevoc.ocp.solve_collocation`.
+
+    Returns
+    -------
+    Solution
+        ``method="collocation"`` on the smooth twin; ``diagnostics`` add ``schedule_from``,
+        ``schedule_fuel_g`` (the source's fuel, published model), ``smooth_deviation``
+        (:func:`smooth_deviation`), and ``published_fuel_g`` / ``published_zeta_final``: the
+        collocation's controls re-evaluated on ``ocp``'s own model.
+    """
+    from ..solution import Solution
+    from .collocation import solve_collocation
+
+    args = getattr(ocp, "parallel_args", None)
+    if args is None:
+        raise ParameterError("schedule_collocation needs a problem made by hevoc.ocp.parallel.parallel_ocp")
+    if isinstance(schedule, Solution):
+        src, where = schedule, schedule.method
+    elif schedule in ("dp", "pmp"):
+        defaults = dict(getattr(ocp, "method_defaults", {}).get(schedule, {}))
+        if schedule == "dp":
+            from .dp import solve_dp
+
+            defaults.setdefault("grid", {"zeta": 301})
+            defaults.setdefault("control_points", SPLIT_VALUES)
+            src = solve_dp(ocp, **dict(defaults, **(schedule_options or {})))
+        else:
+            from .pmp import solve_pmp
+
+            defaults.setdefault("control_points", SPLIT_VALUES)
+            src = solve_pmp(ocp, **dict(defaults, **(schedule_options or {})))
+        where = schedule
+    else:
+        raise ParameterError(f"schedule must be 'dp', 'pmp' or a Solution, got {schedule!r}")
+    smooth = parallel_ocp(**dict(args, variant="smooth"))
+    sol = solve_collocation(smooth, schedule=fixed_schedule(src), warm_start=src, **options)
+    tab = sol.table
+    U = tab["split"].to_numpy()[None, :-1]
+    D = np.vstack([tab["gear"].to_numpy()[:-1], tab["engine_on"].to_numpy()[:-1]])
+    pub = ocp.simulate(U, D)
+    sol.diagnostics.update(schedule_from=where, schedule_fuel_g=float(src.fuel_g),
+                           smooth_deviation=smooth_deviation(args["hybrid"], args["smoothing"]),
+                           published_fuel_g=float(np.sum(pub.fuel_g)), published_zeta_final=float(pub.x[0, -1]))
+    return sol
 
 
 def fixed_schedule(solution) -> dict:

@@ -319,3 +319,19 @@ def test_pmp_keeps_a_control_off_its_bound_where_the_model_jumps_there():
         # golden section from two spacings (0.2) by 30 iterations: within ~2e-7 of the bound
         assert np.all(u_k < 1.0) and np.all(u_k > 1.0 - 1e-6)
         assert sol.fuel_g < 5 * 1e-12  # (1 - u)^2 over 5 steps, not the jump's 1 g per step
+
+
+def test_collocation_on_the_dp_schedule(tail_ocps, tail_dp):
+    """Collocation (a): DP's gears and engine states held, the split by Ipopt on the smooth twin.
+    It converges, lands on 0.6 to Ipopt's tolerance (1e-10 on the scaled defects: 1e-8 of SOC), and
+    burns no more than the DP it started from plus what the smoothing can explain (the engine map's
+    largest deviation on every stage: 0.031 g/s x 70 s = 2.1 g)."""
+    from hevoc.ocp.parallel import schedule_collocation
+
+    ocp, dp = tail_ocps["cs"], tail_dp["cs"]
+    sol = schedule_collocation(ocp, schedule=dp)
+    assert sol.success and sol.diagnostics["schedule_from"] == "dp"
+    assert sol.final_state["zeta"] == pytest.approx(0.6, abs=1e-8)
+    dev = sol.diagnostics["smooth_deviation"]["engine_fuel_gps"] * ocp.n_steps
+    assert sol.fuel_g <= dp.fuel_g + dev
+    assert np.all(sol.table["gear"].to_numpy()[:-1] == dp.table["gear"].to_numpy()[:-1])
