@@ -127,8 +127,10 @@ def solve_ecms(ocp, *, costate_g: dict | None = None, control_points: int = 101)
     ocp : OCP
     costate_g : dict
         ``{state: co-state}`` in cost units per unit of the state (negative for a storage whose
-        energy is worth fuel); unnamed states are priced at zero. Required (the default None is
-        an error that says so).
+        energy is worth fuel); unnamed states are priced at zero. None: on a one-state problem
+        with a final target (fixed or a window), the constant that lands on it, shot as PMP's
+        ``lambda0`` in PMP's compiled rollout with the co-state held
+        (:func:`hevoc.ocp.pmp.constant.solve_ecms_shot`); otherwise an error that says so.
     control_points : int
         Grid values per gridded control before the refinement (>= 2).
 
@@ -138,8 +140,18 @@ def solve_ecms(ocp, *, costate_g: dict | None = None, control_points: int = 101)
         ``method="ecms"``; the co-state columns hold the constant co-states used.
     """
     t0 = time.perf_counter()
+    if costate_g is None and _has_target(ocp):
+        from .pmp.constant import solve_ecms_shot
+
+        return solve_ecms_shot(ocp, control_points=control_points)
     lam = _costates(ocp, costate_g)
     return _rollout(ocp, lam, int(control_points), "ecms", t0, {"costate_g": dict(costate_g)})
+
+
+def _has_target(ocp) -> bool:
+    """One storage state with a final target (a fixed value or a window) and a co-state to tune:
+    ECMS then shoots its constant co-state onto it (:mod:`hevoc.ocp.pmp.constant`)."""
+    return ocp.functions.nx == 1 and ocp.final_kind[ocp.state_names[0]] in ("fixed", "window")
 
 
 @takes(OcpIECMSOptions)

@@ -335,3 +335,18 @@ def test_collocation_on_the_dp_schedule(tail_ocps, tail_dp):
     dev = sol.diagnostics["smooth_deviation"]["engine_fuel_gps"] * ocp.n_steps
     assert sol.fuel_g <= dp.fuel_g + dev
     assert np.all(sol.table["gear"].to_numpy()[:-1] == dp.table["gear"].to_numpy()[:-1])
+
+
+@pytest.mark.skipif(not os.environ.get("HEVOC_RUN_SLOW"), reason="two numba kernels of the P2 model (PMP's and the "
+                    "constant-co-state one), ~80 s of compilation each; set HEVOC_RUN_SLOW=1")
+def test_pmp_and_ecms_land_on_the_cs_target(tail_ocps, tail_dp):
+    """cs mode: PMP and the shot ECMS land on 0.6 across the jump of lambda0 (ties broken) and burn
+    no more than DP at 61 nodes plus its grid error (PMP refines the split continuously: it is the
+    lower one; on UDDS's first 340 s at the data's grids DP 129.24 g, PMP 128.17 g)."""
+    pytest.importorskip("numba")
+    from hevoc.ocp import solve_ecms, solve_pmp
+
+    ocp, dp = tail_ocps["cs"], tail_dp["cs"]
+    for sol in (solve_pmp(ocp, control_points=21), solve_ecms(ocp, control_points=21)):
+        assert sol.final_state["zeta"] == pytest.approx(0.6, abs=1e-9)
+        assert sol.fuel_g <= dp.fuel_g * 1.01
