@@ -62,7 +62,10 @@ def solve_dp(ocp, *, grid=None, control_points=101, refine: int = 8, backend: st
         ``passive_states``, ``arc_grid`` (the states the arcs are evaluated on), ``landing``
         (the fixed final state landed on), ``arc_evaluations``, ``cost_to_go_bytes``,
         ``cost_to_go_shape``, ``edge_node_fraction``, ``cost_to_go`` (``V_0(x0)``, cost units),
-        ``compile_s``, ``grid_s``, ``backward_s``, ``forward_s``.
+        ``compile_s``, ``grid_s``, ``backward_s``, ``forward_s``, ``uncontrolled_tail_steps``
+        (trailing steps without authority over the state, e.g. a car at rest at the end of the
+        cycle: the recursion lands at the last step that moves the state and the tail is run
+        forward, :mod:`hevoc.ocp.dp.tail`).
 
     Raises
     ------

@@ -51,7 +51,10 @@ the primary (``zeta`` if present) with its state constraints; chosen over a 2-D 
 solution's arcs change the residual by small jumps a Jacobian would not see, while bracketing
 needs only monotonicity. With discrete controls (or a constraint that switches with the
 co-state, such as the brakes) the final state moves by jumps with the co-state, and a fixed final
-state may have no root: the SolverError says so (give the state a window or a terminal cost).
+state may have no root: on a single arc the jump is bracketed to a few ulps and the ties of the
+Hamiltonian there are broken step by step, nearest first, until the final state lands
+(:mod:`~hevoc.ocp.pmp.ties`; diagnostics ``terminal_ties``); otherwise the SolverError says so
+(give the state a window or a terminal cost).
 
 **State constraints.** The primary state's bounds by tangency arcs, as the one-state PMP does on
 a model whose co-state is constant: when the unconstrained arc leaves the bounds, the co-state

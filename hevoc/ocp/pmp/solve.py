@@ -52,7 +52,7 @@ def solve_pmp(ocp, *, control_points=101, refine_iterations: int = 30, tol: floa
         ``method="pmp"``; the co-state columns per state (``lambda_g`` for ``zeta``);
         ``iterations`` the rollouts the shooting took; ``diagnostics``: ``rollout``,
         ``unknowns``, ``sink_states``, ``primary``, ``arcs``, ``touch_steps``,
-        ``shooting_evaluations``, ``terminal_jump``, ``control_points``, ``refine_iterations``,
+        ``shooting_evaluations``, ``terminal_jump``, ``terminal_ties``, ``control_points``, ``refine_iterations``,
         ``threads``, ``costate_integration``, ``shooting``.
 
     Raises
