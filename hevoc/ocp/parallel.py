@@ -39,10 +39,14 @@ and the SOC within ``[0.4, 0.7]`` at every node (the OCP's state bounds: DynaPro
 ``EnforceStateGrid``).
 
 ``variant="smooth"`` is the same model for an NLP with a fixed discrete schedule: the engine and
-machine maps with rounded kinks (:meth:`~hevoc.components.lookup.Table2D.smooth`), and the engine
-on means *fuelled and turning its inertia* wherever the request is positive, at any split (no
-isolated jump at ``split == 1``: that point is ``engine_on = 0``). :func:`smooth_deviation`
-reports how far its maps lie from the linear ones.
+machine maps with rounded kinks (:meth:`~hevoc.components.lookup.Table2D.smooth`), the machine's
+motoring/generating switch and the inverter's and battery's charge/discharge switches blended over
+:data:`SMOOTH_TORQUE_NM` and :data:`SMOOTH_POWER_W`, the engine on means *fuelled and turning its
+inertia* wherever the request is positive, at any split (no isolated jump at ``split == 1``: that
+point is ``engine_on = 0``), and no path constraint sits exactly on its bound where it is inactive
+(the limits of one direction hold by themselves in the other, so they are imposed ungated).
+:func:`smooth_deviation` reports how far its maps lie from the linear ones;
+:func:`schedule_collocation` solves it on a DP or PMP schedule (collocation, issue 16 method 3a).
 
 Examples
 --------
