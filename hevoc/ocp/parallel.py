@@ -39,10 +39,14 @@ and the SOC within ``[0.4, 0.7]`` at every node (the OCP's state bounds: DynaPro
 ``EnforceStateGrid``).
 
 ``variant="smooth"`` is the same model for an NLP with a fixed discrete schedule: the engine and
-machine maps with rounded kinks (:meth:`~hevoc.components.lookup.Table2D.smooth`), and the engine
-on means *fuelled and turning its inertia* wherever the request is positive, at any split (no
-isolated jump at ``split == 1``: that point is ``engine_on = 0``). :func:`smooth_deviation`
-reports how far its maps lie from the linear ones.
+machine maps with rounded kinks (:meth:`~hevoc.components.lookup.Table2D.smooth`), the machine's
+motoring/generating switch and the inverter's and battery's charge/discharge switches blended over
+:data:`SMOOTH_TORQUE_NM` and :data:`SMOOTH_POWER_W`, the engine on means *fuelled and turning its
+inertia* wherever the request is positive, at any split (no isolated jump at ``split == 1``: that
+point is ``engine_on = 0``), and no path constraint sits exactly on its bound where it is inactive
+(the limits of one direction hold by themselves in the other, so they are imposed ungated).
+:func:`smooth_deviation` reports how far its maps lie from the linear ones;
+:func:`schedule_collocation` solves it on a DP or PMP schedule (collocation, issue 16 method 3a).
 
 Examples
 --------
@@ -72,6 +76,7 @@ from .model import Model
 from .problem import OCP
 
 __all__ = ["ParallelHybrid", "VARIANTS", "MODES", "parallel_ocp", "fixed_schedule", "smooth_deviation",
+           "schedule_collocation",
            "SPLIT_VALUES", "problem_from_file", "dp_settings", "DATA_CYCLE"]
 
 VARIANTS = ("published", "smooth")
@@ -79,6 +84,12 @@ VARIANTS = ("published", "smooth")
 MODES = ("cs", "window")
 #: the data's split grid, -1:0.1:1 (21 values), as the DP candidates place it between the bounds
 SPLIT_VALUES = 21
+#: variant "smooth": the machine's motoring/generating switch blended over this torque (N m) and the
+#: inverter's and battery's charge/discharge switches over this power (W), so that Ipopt sees
+#: derivatives there (assumed widths: 0.5 N m is 0.2 % of the machine's peak torque, 50 W is
+#: 0.07 % of its peak power; :func:`smooth_deviation` reports what they change)
+SMOOTH_TORQUE_NM = 0.5
+SMOOTH_POWER_W = 50.0
 
 
 @dataclasses.dataclass(frozen=True)
@@ -186,24 +197,45 @@ class ParallelHybrid:
         if smooth:
             fuelled = ca.logic_and(on == 1, drive)
             fuel = ca.if_else(fuelled, eng.fuel_table.smooth(w_s, T_eng, smoothing), 0.0)
-            P_em = em.electric_power_W(w_em, T_em, smooth=smoothing)
+            P_em = em.electric_power_W(w_em, T_em, smooth=smoothing, smooth_Nm=SMOOTH_TORQUE_NM)
+            P_b = self.electronics.battery_power_W(P_em, smooth_W=SMOOTH_POWER_W)
+            I = bat.current_A(z, P_b, smooth_W=SMOOTH_POWER_W)
         else:
             fuelled = T_eng > 0
             fuel = eng.fuel_rate_gps(w_s, T_eng)
             P_em = em.electric_power_W(w_em, T_em)
-        P_b = self.electronics.battery_power_W(P_em)
-        I = bat.current_A(z, P_b)
+            P_b = self.electronics.battery_power_W(P_em)
+            I = bat.current_A(z, P_b)
         m.dynamics(zeta=-I / (3600.0 * bat.capacity_Ah))
         m.cost("fuel_rate_gps", fuel, fuel=True)
-        m.path("motoring_while_braking_Nm", ca.if_else(T_req < 0, T_em_s, 0.0), upper=0.0)
+        if smooth:
+            # for an NLP no constraint may sit exactly on its bound where it is inactive (a gate's
+            # 0 would: a zero Jacobian row on an active bound, the barrier's log(0)). The limits
+            # of one direction hold by themselves in the other (a charging current is above the
+            # charge limit's negative current, a discharging one's power below P_max, a positive
+            # machine torque above the negative lower limit, a negative one below the positive
+            # upper limit: so wherever the speed keeps T_min <= 0 <= T_max), so they are imposed
+            # ungated; the gates on the schedule (fuelled, braking) give a strictly feasible value
+            # where off.
+            def gate(cond, expr, off):
+                return ca.if_else(cond, expr, off)
+            em_min, em_max = T_em - em.torque_min_Nm(w_em), em.torque_max_Nm(w_em) - T_em
+            chg, dis = I - bat.current_min_A(z), bat.power_max_W(z) - P_b
+        else:
+            def gate(cond, expr, off):
+                return ca.if_else(cond, expr, 0.0)
+            em_min = ca.if_else(T_em < 0, T_em - em.torque_min_Nm(w_em), 0.0)
+            em_max = ca.if_else(T_em >= 0, em.torque_max_Nm(w_em) - T_em, 0.0)
+            chg = ca.if_else(P_b <= 0, I - bat.current_min_A(z), 0.0)
+            dis = ca.if_else(P_b > 0, bat.power_max_W(z) - P_b, 0.0)
+        m.path("motoring_while_braking_Nm", gate(T_req < 0, T_em_s, -1.0), upper=0.0)
         m.path("engine_torque_margin_Nm", eng.torque_max_Nm(w_s) - T_eng, lower=0.0)
-        m.path("engine_speed_low_margin_radps", ca.if_else(fuelled, w_s - eng.speed_min_fuelled_radps, 0.0), lower=0.0)
-        m.path("engine_speed_high_margin_radps", ca.if_else(fuelled, eng.speed_max_fuelled_radps - w_s, 0.0),
-               lower=0.0)
-        m.path("em_torque_min_margin_Nm", ca.if_else(T_em < 0, T_em - em.torque_min_Nm(w_em), 0.0), lower=0.0)
-        m.path("em_torque_max_margin_Nm", ca.if_else(T_em >= 0, em.torque_max_Nm(w_em) - T_em, 0.0), lower=0.0)
-        m.path("charge_current_margin_A", ca.if_else(P_b <= 0, I - bat.current_min_A(z), 0.0), lower=0.0)
-        m.path("discharge_power_margin_W", ca.if_else(P_b > 0, bat.power_max_W(z) - P_b, 0.0), lower=0.0)
+        m.path("engine_speed_low_margin_radps", gate(fuelled, w_s - eng.speed_min_fuelled_radps, 1.0), lower=0.0)
+        m.path("engine_speed_high_margin_radps", gate(fuelled, eng.speed_max_fuelled_radps - w_s, 1.0), lower=0.0)
+        m.path("em_torque_min_margin_Nm", em_min, lower=0.0)
+        m.path("em_torque_max_margin_Nm", em_max, lower=0.0)
+        m.path("charge_current_margin_A", chg, lower=0.0)
+        m.path("discharge_power_margin_W", dis, lower=0.0)
         m.output("T_req_Nm", T_req)
         m.output("T_eng_Nm", T_eng)
         m.output("w_eng_radps", w_s)
@@ -272,9 +304,74 @@ def parallel_ocp(hybrid: ParallelHybrid | None = None, speed_mps=None, *, cycle=
         label = "speed"
     z0 = float(zeta_initial)
     final = _final(mode, z0, window)
-    return OCP(model, time_s=t, signals=w, initial={"zeta": z0}, final={"zeta": final},
-               bounds={"zeta": tuple(float(b) for b in zeta_bounds)}, mode=mode,
-               name=name or f"{model.name}:{label}:{mode}")
+    ocp = OCP(model, time_s=t, signals=w, initial={"zeta": z0}, final={"zeta": final},
+              bounds={"zeta": tuple(float(b) for b in zeta_bounds)}, mode=mode,
+              name=name or f"{model.name}:{label}:{mode}")
+    #: how this problem was made (:func:`schedule_collocation` builds its smooth twin from it)
+    ocp.parallel_args = dict(hybrid=hy, speed_mps=speed_mps, cycle=cycle if speed_mps is None else None, dt_s=dt_s,
+                             mode=mode, zeta_initial=zeta_initial, zeta_bounds=zeta_bounds, window=window,
+                             variant=variant, smoothing=smoothing, name=name)
+    return ocp
+
+
+def schedule_collocation(ocp, *, schedule="dp", schedule_options: dict | None = None, **options):
+    """Collocation on a fixed discrete schedule (issue 16, method 3a): the gears and engine states of
+    a DP or PMP solution of ``ocp`` held, the continuous split and the SOC trajectory solved by
+    Ipopt on the ``smooth`` variant of the same problem (its maps' kinks rounded: the NLP needs
+    derivatives), warm-started from that solution.
+
+    Parameters
+    ----------
+    ocp : OCP
+        A problem of :func:`parallel_ocp` (any variant: the NLP is solved on its smooth twin).
+    schedule : {"dp", "pmp"} or Solution
+        Where the schedule comes from: a solve of ``ocp`` by that method (with ``schedule_options``,
+        default the problem file's settings or the data's grids), or a Solution of it.
+    **options
+        Of :func:`hevoc.ocp.solve_collocation`.
+
+    Returns
+    -------
+    Solution
+        ``method="collocation"`` on the smooth twin; ``diagnostics`` add ``schedule_from``,
+        ``schedule_fuel_g`` (the source's fuel, published model), ``smooth_deviation``
+        (:func:`smooth_deviation`), and ``published_fuel_g`` / ``published_zeta_final``: the
+        collocation's controls re-evaluated on ``ocp``'s own model.
+    """
+    from ..solution import Solution
+    from .collocation import solve_collocation
+
+    args = getattr(ocp, "parallel_args", None)
+    if args is None:
+        raise ParameterError("schedule_collocation needs a problem made by hevoc.ocp.parallel.parallel_ocp")
+    if isinstance(schedule, Solution):
+        src, where = schedule, schedule.method
+    elif schedule in ("dp", "pmp"):
+        defaults = dict(getattr(ocp, "method_defaults", {}).get(schedule, {}))
+        if schedule == "dp":
+            from .dp import solve_dp
+
+            defaults.setdefault("grid", {"zeta": 301})
+            defaults.setdefault("control_points", SPLIT_VALUES)
+            src = solve_dp(ocp, **dict(defaults, **(schedule_options or {})))
+        else:
+            from .pmp import solve_pmp
+
+            defaults.setdefault("control_points", SPLIT_VALUES)
+            src = solve_pmp(ocp, **dict(defaults, **(schedule_options or {})))
+        where = schedule
+    else:
+        raise ParameterError(f"schedule must be 'dp', 'pmp' or a Solution, got {schedule!r}")
+    smooth = parallel_ocp(**dict(args, variant="smooth"))
+    sol = solve_collocation(smooth, schedule=fixed_schedule(src), warm_start=src, **options)
+    tab = sol.table
+    U = tab["split"].to_numpy()[None, :-1]
+    D = np.vstack([tab["gear"].to_numpy()[:-1], tab["engine_on"].to_numpy()[:-1]])
+    pub = ocp.simulate(U, D)
+    sol.diagnostics.update(schedule_from=where, schedule_fuel_g=float(src.fuel_g),
+                           smooth_deviation=smooth_deviation(args["hybrid"], args["smoothing"]),
+                           published_fuel_g=float(np.sum(pub.fuel_g)), published_zeta_final=float(pub.x[0, -1]))
+    return sol
 
 
 def fixed_schedule(solution) -> dict:
@@ -370,8 +467,14 @@ def problem_from_file(data: dict, where: str, *, cycle="udds", mode: str = "cs",
     else:
         cyc = one(cycle)
     name = f"{data.get('name', 'p2_parallel')}:{cyc.name}:{mode}"
-    return parallel_ocp(cycle=cyc, mode=mode, zeta_initial=problem["zeta_initial"],
+    ocp = parallel_ocp(cycle=cyc, mode=mode, zeta_initial=problem["zeta_initial"],
                         zeta_bounds=(problem["zeta_min"], problem["zeta_max"]),
                         window=window if mode == "window" else (0.0, 1.0),
                         variant=problem.get("variant", "published"), smoothing=problem.get("smoothing", 0.1),
                         name=name)
+    #: the file's settings of each method (the CLI applies them where its flags are silent): DP at the
+    #: data's grids; PMP and ECMS from the data's split grid (then refined)
+    dp = dp_settings(data)
+    split = {"control_points": dp["control_points"]} if "control_points" in dp else {}
+    ocp.method_defaults = {"dp": dp, "pmp": dict(split), "ecms": dict(split), "iecms": dict(split)}
+    return ocp
