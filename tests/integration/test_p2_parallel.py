@@ -335,8 +335,7 @@ def test_collocation_on_the_dp_schedule(tail_ocps, tail_dp):
     assert np.all(sol.table["gear"].to_numpy()[:-1] == dp.table["gear"].to_numpy()[:-1])
 
 
-@pytest.mark.skipif(not os.environ.get("HEVOC_RUN_SLOW"), reason="two numba kernels of the P2 model (PMP's and the "
-                    "constant-co-state one), ~80 s of compilation each; set HEVOC_RUN_SLOW=1")
+@pytest.mark.slow  # two numba kernels of the P2 model (PMP's and the constant-co-state one), ~80 s of compilation each
 def test_pmp_and_ecms_land_on_the_cs_target(tail_ocps, tail_dp):
     """cs mode: PMP and the shot ECMS land on 0.6 across the jump of lambda0 (ties broken) and burn
     no more than DP at 61 nodes plus its grid error (PMP refines the split continuously: it is the
