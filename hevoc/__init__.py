@@ -83,3 +83,15 @@ __all__ = [
     "SolverError",
     "OutputError",
 ]
+
+#: the method packages ``hevoc.<name>`` reaches without an import of its own, loaded on first
+#: use (``import hevoc`` stays light: numba and the compiled kernels load with DP and the rollouts)
+_LAZY_SUBMODULES = ("dp", "pmp", "mpc", "sdp", "rules", "closed_loop", "ocp", "plotting", "rollout", "style")
+
+
+def __getattr__(name: str):
+    if name in _LAZY_SUBMODULES:
+        import importlib
+
+        return importlib.import_module(f"{__name__}.{name}")
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
