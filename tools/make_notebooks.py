@@ -451,8 +451,9 @@ trained on the other two cycles."""),
            ("sdp", "sdp", {"policy": policy})]
 comp = hevoc.compare(problem, methods, costate=False)
 comp.table.set_index("method")[["fuel_corrected_g", "relative_to_dp", "delta_zeta", "soe_bound_violation",
-                                 "wall_s", "success"]]"""),
+                                 "success"]]"""),
         ("code", """from hevoc import style
+from hevoc.progress import progress
 
 fig, ax = plt.subplots(figsize=(11, 4), layout="constrained")
 shades = {}  # two rows of one method (two rules, two predictors): two shades of its colour
@@ -474,31 +475,30 @@ SOE correction prices (a corrected fuel slightly below DP's is that price, not a
 strategy: the correction credits a unit of SOE at m1 E, above the optimum's co-state)."""),
         ("md", """## MPC: horizon and predictor
 
-The same closed loop for several horizons and the three built-in predictors. The solve times are
-those of the horizon NLPs (Ipopt calls, wall clock; built once, warm-started from the previous
-plan)."""),
+The same closed loop for several horizons and the three built-in predictors. Each horizon NLP is
+built once and warm-started from the previous plan; its solve times change from run to run and
+machine to machine, so they are not printed here: `bench/bench_mpc.py` measures them (median
+horizon solve, 95th percentile and maximum; 6.5 ms median for a 30-s horizon on UDDS)."""),
         ("code", """horizons = [10.0, 20.0] if QUICK else [10.0, 20.0, 30.0, 60.0, 120.0]
 predictors = ["perfect", "constant"] if QUICK else ["perfect", "constant", "decay"]
 dp = comp.solutions["dp"]
 lam = comp.solutions["collocation"].lambda0_g   # the charge-sustaining co-state, computed once
 rows = []
-for pred in predictors:
-    for h in horizons:
-        s = hevoc.solve(problem, method="mpc", horizon_s=h, predictor=pred, lambda0_g=lam)
-        rows.append({"predictor": pred, "horizon_s": h, "relative_to_dp": s.fuel_corrected_g / dp.fuel_corrected_g,
-                     "delta_zeta": s.delta_zeta, "median_solve_ms": s.diagnostics["solve_time"]["median_ms"],
-                     "p95_solve_ms": s.diagnostics["solve_time"]["p95_ms"], "ok": s.success})
+with progress(len(predictors) * len(horizons), "MPC sweep", unit="closed loop", leave=True) as bar:
+    for pred in predictors:
+        for h in horizons:
+            s = hevoc.solve(problem, method="mpc", horizon_s=h, predictor=pred, lambda0_g=lam)
+            rows.append({"predictor": pred, "horizon_s": h,
+                         "relative_to_dp": s.fuel_corrected_g / dp.fuel_corrected_g,
+                         "delta_zeta": s.delta_zeta, "ok": s.success})
+            bar.update()
 mpc = pd.DataFrame(rows)
 mpc"""),
-        ("code", """fig, axes = plt.subplots(1, 2, figsize=(11, 3.8), layout="constrained")
+        ("code", """fig, ax = plt.subplots(figsize=(6.5, 3.8), layout="constrained")
 for i, (pred, g) in enumerate(mpc.groupby("predictor", sort=False)):
-    c = style.method_color("mpc", i)
-    axes[0].plot(g.horizon_s, g.relative_to_dp, "o-", color=c, label=pred)
-    axes[1].plot(g.horizon_s, g.median_solve_ms, "o-", color=c, label=pred)
-axes[0].axhline(1.0, color="k", lw=0.8)
-axes[0].set_ylabel("corrected fuel / DP"); axes[1].set_ylabel("median horizon solve (ms)")
-for ax in axes:
-    ax.set_xlabel("horizon (s)"); ax.legend()"""),
+    ax.plot(g.horizon_s, g.relative_to_dp, "o-", color=style.method_color("mpc", i), label=pred)
+ax.axhline(1.0, color="k", lw=0.8, label="DP")
+ax.set_xlabel("horizon (s)"); ax.set_ylabel("corrected fuel / DP"); ax.legend(title="predictor");"""),
         ("md", """## Stochastic DP trained on other cycles
 
 The chain's states are power-request bins (quantiles of the training requests), each represented
