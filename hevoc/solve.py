@@ -94,16 +94,8 @@ def solve(problem, method: str = "collocation", options=None, **kwargs):
                 f"SOE); on the general model '{problem.model.name}' use one of {', '.join(methods)}")
         check_choice(method, list(methods), "method")
         fn = methods[method]
-        if method == "collocation" and getattr(problem, "parallel_args", None) is not None and \
-                "schedule" not in kwargs and (options is None or options.schedule is None):
-            # the P2 hybrid: collocation on the DP schedule, on the smooth twin (hevoc.ocp.parallel)
-            from .ocp.parallel import schedule_collocation
-
-            def fn(p, **kw):
-                if kw.get("schedule", "") is None:
-                    kw.pop("schedule")
-                return schedule_collocation(p, **kw)
-            fn.options_class = methods[method].options_class
+        # a problem may bring its own version of a method (the P2's collocation on a DP schedule)
+        fn = getattr(problem, "method_solvers", {}).get(method, fn)
     else:
         check_choice(method, list(METHODS), "method")
         fn = METHODS[method]

@@ -72,6 +72,7 @@ from ..components.electric_machine import MapMachine, PowerElectronics
 from ..components.map_engine import TorqueMapEngine
 from ..components.tabulated_battery import TabulatedBattery
 from ..errors import CycleError, ParameterError
+from ..options import OcpCollocationOptions
 from .model import Model
 from .problem import OCP
 
@@ -311,7 +312,27 @@ def parallel_ocp(hybrid: ParallelHybrid | None = None, speed_mps=None, *, cycle=
     ocp.parallel_args = dict(hybrid=hy, speed_mps=speed_mps, cycle=cycle if speed_mps is None else None, dt_s=dt_s,
                              mode=mode, zeta_initial=zeta_initial, zeta_bounds=zeta_bounds, window=window,
                              variant=variant, smoothing=smoothing, name=name)
+    #: the methods of hevoc.solve this problem does its own way
+    ocp.method_solvers = {"collocation": p2_collocation}
     return ocp
+
+
+def p2_collocation(ocp, *, schedule=None, **options):
+    """``hevoc.solve(p2, method="collocation")``: the NLP needs a discrete schedule, so without one
+    it is :func:`schedule_collocation` (on DP's schedule, with ``options`` of the collocation);
+    with a ``schedule`` (a dict of the discrete controls per step, or a Solution) it is
+    :func:`hevoc.ocp.solve_collocation` on ``ocp`` itself."""
+    from .collocation import solve_collocation
+
+    if schedule is None:
+        if options.get("warm_start") is None:
+            options.pop("warm_start", None)  # the schedule's solution warm-starts it
+        return schedule_collocation(ocp, **options)
+    return solve_collocation(ocp, schedule=schedule, **options)
+
+
+#: hevoc.solve validates an options object against it (p2_collocation takes the collocation's options)
+p2_collocation.options_class = OcpCollocationOptions
 
 
 def schedule_collocation(ocp, *, schedule="dp", schedule_options: dict | None = None, **options):
