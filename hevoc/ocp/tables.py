@@ -267,6 +267,32 @@ def distinct_steps(H, OK, M, umap, cols, ncols, bad):
     return 0
 
 
+def group_candidates(M, ok):
+    """The distinct feasible candidates of every step: ``(umap, cols, ncols)`` as
+    :func:`distinct_steps` gives them (``M`` ``(N * C, width)``: the rows candidates are equal by,
+    ``ok`` ``(N, C)`` the feasible ones), the steps whose projections collided grouped again
+    exactly by :func:`distinct_rows`. Shared by the DP's split backend and PMP's tabulated rollout."""
+    N, C = ok.shape
+    M = np.ascontiguousarray(M)
+    with np.errstate(invalid="ignore"):
+        hsh = np.where(ok, (M @ projection_weights(M.shape[1])).reshape(N, C), np.inf)
+    umap = np.full((N, C), -1, dtype=np.int64)
+    cols = np.zeros((N, C), dtype=np.int64)
+    ncols = np.zeros(N, dtype=np.int64)
+    bad = np.zeros(N, dtype=np.bool_)
+    distinct_steps(hsh, ok, M, umap, cols, ncols, bad)
+    M = M.reshape(N, C, -1)
+    for k in np.flatnonzero(bad):
+        idx = np.flatnonzero(ok[k])
+        first, inverse = distinct_rows(M[k][idx])
+        umap[k] = -1
+        umap[k, idx] = inverse
+        cols[k] = 0
+        cols[k, :first.size] = idx[first]
+        ncols[k] = first.size
+    return umap, cols, ncols
+
+
 _WEIGHTS: dict = {}
 
 

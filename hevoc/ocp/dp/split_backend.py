@@ -23,7 +23,7 @@ import casadi as ca
 import numpy as np
 
 from ..candidates import PATH_TOL
-from ..tables import StateSplit, distinct_rows, distinct_steps, projection_weights
+from ..tables import StateSplit, distinct_rows, group_candidates
 from . import kernels as K
 
 __all__ = ["SplitBackend"]
@@ -155,24 +155,10 @@ class SplitBackend:
         PMf = PM.reshape(N * C, npar)
         QT = self.split.q_table(PMf)
         ok = self._free_ok(QT).reshape(N, C)
-        M = np.ascontiguousarray(np.hstack([QT, PMf[:, self._used]]))
-        with np.errstate(invalid="ignore"):
-            hsh = np.where(ok, (M @ projection_weights(M.shape[1])).reshape(N, C), np.inf)
-        umap = np.full((N, C), -1, dtype=np.int64)
-        cols = np.zeros((N, C), dtype=np.int64)
-        ncols = np.zeros(N, dtype=np.int64)
-        bad = np.zeros(N, dtype=np.bool_)
-        distinct_steps(hsh, ok, M, umap, cols, ncols, bad)
+        umap, cols, ncols = group_candidates(np.hstack([QT, PMf[:, self._used]]), ok)
         QT = QT.reshape(N, C, -1)
-        M = M.reshape(N, C, -1)
         for k in range(N):
-            if bad[k]:
-                idx = np.flatnonzero(ok[k])
-                first, inverse = distinct_rows(M[k][idx])
-                umap[k, idx] = inverse
-                c_k = idx[first]
-            else:
-                c_k = cols[k, :ncols[k]]
+            c_k = cols[k, :ncols[k]]
             self._tables[(k, False)] = (PM[k], QT[k], np.ascontiguousarray(c_k), umap[k])
 
     def _s(self, X):

@@ -28,7 +28,7 @@ import numpy as np
 from ...errors import ParameterError
 from ...numeric import compiled_scalar
 from ..candidates import PATH_TOL, unit_grid
-from ..tables import StateSplit, distinct_rows, distinct_steps, projection_weights
+from ..tables import StateSplit, group_candidates
 from .kernels import reduced
 
 __all__ = ["TabulatedRollout", "tabulated_available"]
@@ -145,20 +145,7 @@ class TabulatedRollout:
                 ok &= QT[:, self._src_arc[self.nx + 2, 1]] > 0.5
             ok &= self._free_checks(QT)
         ok = ok.reshape(N, C)
-        M = np.ascontiguousarray(np.hstack([QT, PMf[:, self._used]]))
-        with np.errstate(invalid="ignore"):
-            hsh = np.where(ok, (M @ projection_weights(M.shape[1])).reshape(N, C), np.inf)
-        umap = np.full((N, C), -1, dtype=np.int64)
-        cols = np.zeros((N, C), dtype=np.int64)
-        ncols = np.zeros(N, dtype=np.int64)
-        bad = np.zeros(N, dtype=np.bool_)
-        distinct_steps(hsh, ok, M, umap, cols, ncols, bad)
-        M = M.reshape(N, C, -1)
-        for k in np.flatnonzero(bad):
-            idx = np.flatnonzero(ok[k])
-            first, _inv = distinct_rows(M[k][idx])
-            cols[k, :first.size] = idx[first]
-            ncols[k] = first.size
+        _umap, cols, ncols = group_candidates(np.hstack([QT, PMf[:, self._used]]), ok)
         self.PM, self.QT = PM, QT.reshape(N, C, -1)
         self.cols, self.ncols = cols, ncols
         self.distinct_per_step = float(np.mean(ncols))
