@@ -11,7 +11,6 @@ every output finite. An infeasible candidate has the cost ``BIG`` and a zero inc
 
 from __future__ import annotations
 
-import math
 
 import numpy as np
 
@@ -145,7 +144,6 @@ def _make_kernels(arc, nx, nu, ng, nd, nw, glo, ghi, parallel):
     from numba import njit, prange
 
     nin = nx + ng + nd + nw + 1
-    npath = glo.size
     nub = max(nu, 1)
     TOL = PATH_TOL
     BIG = K.BIG
@@ -153,27 +151,13 @@ def _make_kernels(arc, nx, nu, ng, nd, nw, glo, ghi, parallel):
     @njit(inline="always")
     def evaluate(z, dx, u):
         r = arc(z)
-        ok = True
         for i in range(nx):
             dx[i] = r[i]
-            if not math.isfinite(r[i]):
-                ok = False
+        for j in range(nu):
+            u[j] = r[nx + 2 + j]
+        ok = K.arc_within_bounds(r, nx, nu, glo, ghi, TOL)
         cost = r[nx]
         fuel = r[nx + 1]
-        if not math.isfinite(cost):
-            ok = False
-        for j in range(nu):
-            uj = r[nx + 2 + j]
-            lo = r[nx + 2 + nu + j]
-            hi = r[nx + 2 + 2 * nu + j]
-            u[j] = uj
-            th = TOL * max(1.0, abs(hi))
-            if not (lo <= hi + th and uj >= lo - TOL * max(1.0, abs(lo)) and uj <= hi + th and math.isfinite(uj)):
-                ok = False
-        for q in range(npath):
-            g = r[nx + 2 + 3 * nu + q]
-            if not (g >= glo[q] and g <= ghi[q]):
-                ok = False
         return ok, cost, fuel
 
     @njit(parallel=parallel)

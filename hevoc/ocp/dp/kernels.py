@@ -36,6 +36,32 @@ _W_EPS = 1e-12
 
 
 @njit(cache=True)
+def arc_within_bounds(o, nx, nu, glo, ghi, tol):
+    """Whether the fused arc's outputs ``o`` (``dx`` (nx), cost, fuel, ``u`` (nu), their lower and
+    upper bounds (nu each), the path values) make a feasible arc: ``dx`` and the cost finite, every
+    control finite and within its bounds (to ``tol`` relative, bounds ordered to the same), every
+    path value within ``[glo, ghi]``. The one test of the numpy-free arc evaluations (the compiled
+    and the split backends)."""
+    for i in range(nx):
+        if not math.isfinite(o[i]):
+            return False
+    if not math.isfinite(o[nx]):
+        return False
+    for j in range(nu):
+        uj = o[nx + 2 + j]
+        lo = o[nx + 2 + nu + j]
+        hi = o[nx + 2 + 2 * nu + j]
+        th = tol * max(1.0, abs(hi))
+        if not (lo <= hi + th and uj >= lo - tol * max(1.0, abs(lo)) and uj <= hi + th and math.isfinite(uj)):
+            return False
+    for q in range(glo.size):
+        g = o[nx + 2 + 3 * nu + q]
+        if not (g >= glo[q] and g <= ghi[q]):
+            return False
+    return True
+
+
+@njit(cache=True)
 def _locate(a, inv, x):
     """Cell ``j`` and weight ``w`` of ``x`` on the axis ``a`` (``ok`` False outside it); ``inv``:
     the inverse spacing of a uniform axis, 0 for a non-uniform one (binary search). An axis of

@@ -222,7 +222,6 @@ def _make(Sc, Hc, nx, nu, npar, nqcols, nqe, nse, ndep, nout, src, kind, dlo, dh
 
     BIG = K.BIG
     TOL = PATH_TOL
-    npath = glo.size
     nd_ = max(ndep, 1)
     # where dx_i and the cost come from: (1, j) output j of H, (0, j) column j of the Q table
     dsrc = np.ascontiguousarray(src[:nx + 1])
@@ -316,24 +315,8 @@ def _make(Sc, Hc, nx, nu, npar, nqcols, nqe, nse, ndep, nout, src, kind, dlo, dh
             h = Hc(x, sv, qt[:nqe], pm)
             for i in range(nout):
                 o[i] = h[src[i, 1]] if src[i, 0] == 1 else qt[src[i, 1]]
-            ok = True
-            for i in range(nx):
-                if not math.isfinite(o[i]):
-                    ok = False
+            ok = K.arc_within_bounds(o, nx, nu, glo, ghi, TOL)
             cost = o[nx]
-            if not math.isfinite(cost):
-                ok = False
-            for j in range(nu):
-                uj = o[nx + 2 + j]
-                lo = o[nx + 2 + nu + j]
-                hi = o[nx + 2 + 2 * nu + j]
-                th = TOL * max(1.0, abs(hi))
-                if not (lo <= hi + th and uj >= lo - TOL * max(1.0, abs(lo)) and uj <= hi + th and math.isfinite(uj)):
-                    ok = False
-            for q2 in range(npath):
-                g = o[nx + 2 + 3 * nu + q2]
-                if not (g >= glo[q2] and g <= ghi[q2]):
-                    ok = False
             COST[r] = cost if ok else BIG
             FUEL[r] = o[nx + 1]
             for i in range(nx):
