@@ -13,7 +13,11 @@ Examples
 'Solve_Succeeded'
 """
 
-from . import _threads
+from . import _interrupt
+
+_interrupt.guard_import()  # the command line: Ctrl-C while loading is one line and exit 130
+
+from . import _threads  # noqa: E402
 
 _threads.passive_openmp()  # before numba's OpenMP threads start (hevoc/_threads.py)
 

@@ -383,6 +383,8 @@ def _print_ocp(s: dict, wall: float) -> None:
     for k in s["states"]:
         print(f"  {k:15s} {s['initial_state'][k]:.4f} -> {s['final_state'][k]:.4f}   "
               f"co-state lambda0 {s['lambda0'][k]:.6g} {s['cost_unit']}/unit, lambda(tf) {s['lambda_final'][k]:.6g}")
+    if s.get("unmet_energy_J"):
+        print(f"  UNMET request   {s['unmet_energy_J'] / 3.6e6:12.4f} kWh (capped at {s['capped_steps']} step(s))")
     print(f"  solver          {s['status']}, {s['iterations']} iterations, {wall:.3f} s wall")
     if not s["success"]:
         print("  NOT A VALID SOLUTION (see the status)")
@@ -585,6 +587,9 @@ def main(argv=None) -> int:
     """Run the command line (``argv`` without the program name; ``sys.argv[1:]`` if None) and
     return the exit status: 0 success, 2 a user mistake, 3 a failed solve, 130 interrupted
     (Ctrl-C), 141 standard output closed by its reader."""
+    from . import _interrupt
+
+    _interrupt.release_import()  # the modules have loaded: from here on _Interrupts handles Ctrl-C
     rc = None
     with _Interrupts() as interrupts:
         try:

@@ -4,6 +4,7 @@ manifest (no file of an earlier run left, an interrupted run leaves the previous
 
 import json
 import os
+import pathlib
 import shutil
 import signal
 import subprocess
@@ -99,8 +100,7 @@ def test_solve_out_and_plot_are_written_whole(tmp_path, short_cycles, monkeypatc
 def test_ctrl_c_from_outside_is_one_line_and_exit_130():
     """A real SIGINT to ``python -m hevoc`` during a long solve: one line on stderr, exit 130, no
     traceback. The solve (eight cycles, Radau) takes well over ten seconds; the signal is sent
-    once the modules have loaded (a signal while the package itself is still importing, before
-    ``hevoc.__main__`` runs, is the known gap of the README), retried later on a slow machine."""
+    during the solve (retried later on a slow machine; the import is the next test's case)."""
     env = dict(os.environ, PYTHONPATH=os.pathsep.join(sys.path), MPLBACKEND="Agg")
     cycles = ["udds", "hwfet", "us06", "udds"] * 2
     for delay in (2.5, 6.0, 12.0, 25.0):
@@ -115,6 +115,28 @@ def test_ctrl_c_from_outside_is_one_line_and_exit_130():
         # hevoc.__main__ runs; on a loaded machine that takes more than twelve seconds)
         if "importlib._bootstrap" not in err and "<frozen runpy>" not in err:
             break
+    assert proc.returncode == 130, err
+    assert err == "hevoc: interrupted\n" and out == ""
+
+
+@pytest.mark.skipif(not pathlib.Path("/proc/self/maps").exists(), reason="needs /proc to see the import's progress")
+def test_ctrl_c_while_the_package_imports_is_one_line_and_exit_130():
+    """SIGINT as soon as CasADi's library is mapped: hevoc's own modules are still importing (or
+    the command has just started): one line, exit 130, no traceback of the import."""
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(sys.path), MPLBACKEND="Agg")
+    proc = subprocess.Popen([sys.executable, "-m", "hevoc", "solve", PROBLEM, "--cycle", "udds", "--mode", "cs", "--quiet"],
+                            env=env, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    maps = pathlib.Path(f"/proc/{proc.pid}/maps")
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and proc.poll() is None:
+        try:
+            if "casadi" in maps.read_text():
+                break
+        except OSError:
+            pass
+        time.sleep(0.002)
+    proc.send_signal(signal.SIGINT)
+    out, err = proc.communicate(timeout=120)
     assert proc.returncode == 130, err
     assert err == "hevoc: interrupted\n" and out == ""
 
