@@ -580,7 +580,7 @@ def _thermal_problem(data, powertrain, cycle, mode, formulation, soe, problem_op
     """The EcoCAR-like series hybrid with a pack temperature as an :class:`hevoc.ocp.OCP`."""
     from .components.thermal import PackThermal
     from .formulations import ChargeSustaining, CustomCost, PlugIn, PlugInDollars, SoeCorrected
-    from .ocp import OCP, series_hybrid_model
+    from .ocp import OCP, series_hybrid_model, storage_power_limits_W
 
     where = data["_path"]
     thermal = _build(PackThermal, data["thermal"], f"{where} [thermal]")
@@ -603,8 +603,12 @@ def _thermal_problem(data, powertrain, cycle, mode, formulation, soe, problem_op
         raise ParameterError(
             f"{where}: a model with a pack temperature takes the formulations ChargeSustaining, PlugIn, PlugInDollars, "
             f"SoeCorrected or CustomCost, got {type(formulation).__name__}")
+    # the pack only gains heat (R I^2 >= 0): it never cools below the lower of its start and the ambient
+    T_floor = max(T_lo, min(T0, thermal.ambient_K))
+    limits = storage_power_limits_W(powertrain, thermal, zeta_range=(zmin, zmax), temperature_range_K=(T_floor, T_hi))
     model = series_hybrid_model(powertrain, thermal, running_cost=lambda s: formulation.running_cost(s, view),
-                                name=data.get("name", "thermal"), cost_unit=formulation.cost_unit, cap_power=cap_power)
+                                name=data.get("name", "thermal"), cost_unit=formulation.cost_unit, cap_power=cap_power,
+                                power_limits_W=limits)
     terminal = (lambda xf: formulation.terminal_cost(xf.zeta, view))
     final = "fixed" if formulation.final_soe == "fixed" else "free"
     corr = float(view.soe_correction_g(0.0) - view.soe_correction_g(1.0))

@@ -291,6 +291,57 @@ def check_reachable(spec: ProblemSpec, steps: StepData) -> None:
         )
 
 
+def check_servable(spec: ProblemSpec, steps: StepData) -> None:
+    """Raise where no energy management can serve the request: the highest SOE any strategy can
+    have at each step (the genset at its maximum from the start, the storage taking every watt
+    it can) leaves the storage short of the request, or falls below ``zeta_min``.
+
+    Any other strategy has a lower SOE at every step, and the storage gives less power at a
+    lower SOE, so a step this envelope cannot serve no strategy can. (A request beyond the
+    storage's limit at its best SOE is caught per step by :func:`discretise`; this is the
+    sustained deficit, with an SOE-dependent limit or an SOE that runs out.) Explicit Euler
+    with a margin of 0.1 % of the storage's power and 1e-6 of SOE: a case within those
+    margins is left to the methods.
+    """
+    if np.all(steps.P_bus_W <= steps.P_gen_max_W):
+        return  # the genset alone can serve every step: the envelope never discharges
+    f = spec.model.functions()
+    z = ca.SX.sym("z")
+    bus, gmax, h = ca.SX.sym("bus"), ca.SX.sym("gmax"), ca.SX.sym("h")
+    p_lo, p_hi = f["power_bounds"](z)
+    need = bus - gmax  # what the storage must give with the genset at its maximum
+    p = ca.fmax(p_lo, ca.fmin(need, p_hi))
+    nxt = ca.fmin(spec.zeta_max, z + h * f["soe_rate"](z, p))
+    step = ca.Function("envelope", [z, bus, h, gmax], [nxt, need - p_hi, p_hi])
+    run = step.mapaccum("envelope", steps.n_steps, [0], [0])
+    z_next, short, avail = (np.asarray(a).ravel() for a in
+                            run(spec.zeta_initial, row(steps.P_bus_W), row(steps.h_s), row(steps.P_gen_max_W)))
+    z_start = np.concatenate([[spec.zeta_initial], z_next[:-1]])
+    if not np.all(np.isfinite(z_next)):
+        return  # the model is undefined on the envelope (e.g. a V_oc table left): the methods say where
+    margin = 1e-3 * np.maximum(np.abs(avail), 1.0)
+    bad = np.flatnonzero(short > margin)
+    low = np.flatnonzero(z_next < spec.zeta_min - 1e-6)
+    if not bad.size and not low.size:
+        return
+    t = np.asarray(spec.cycle.time_s, dtype=float)
+    limits = "their limits: hevoc params PROBLEM"
+    if bad.size and (not low.size or bad[0] <= low[0]):
+        k = int(bad[0])
+        raise InfeasibleProblemError(
+            f"cycle '{spec.cycle.name}': no energy management can serve the request at t = {t[k]:g} s "
+            f"(step {k}; {bad.size} step(s) in all): with the genset at its maximum from the start, the "
+            f"storage is at most at SOE {z_start[k]:.4f} there and gives at most {avail[k] / 1e3:.2f} kW, "
+            f"the request needs {(short[k] + avail[k]) / 1e3:.2f} kW from it; a larger genset or storage "
+            f"({limits}); cap_power (--cap-power) caps only the request beyond the storage's limit at its "
+            "best SOE, not a sustained deficit")
+    k = int(low[0])
+    raise InfeasibleProblemError(
+        f"cycle '{spec.cycle.name}': the SOE falls below zeta_min = {spec.zeta_min:g} at t = {t[k + 1]:g} s "
+        f"(step {k}) whatever the energy management: even with the genset at its maximum from the start it "
+        f"reaches {z_next[k]:.4f}; a lower zeta_min, a higher zeta_initial, a larger genset or storage ({limits})")
+
+
 class ProblemFunctions:
     """The CasADi Functions of one problem, their numeric backends (mapped CasADi, numpy, numba
     scalar code; the collocation compiles its NLP kernels to C from them) and the structure checks (:class:`ProblemStructure`), each built once on first use."""
@@ -615,6 +666,7 @@ class Problem:
                                 cap_power, soe_correction_eps, name)
         self.steps = discretise(self.spec)
         check_reachable(self.spec, self.steps)
+        check_servable(self.spec, self.steps)
         self.model_functions = ProblemFunctions(self)
         self.build_s = time.perf_counter() - t_start
 

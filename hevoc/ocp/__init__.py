@@ -10,12 +10,12 @@ decisions) through every method.
 
 from .model import Model
 from .problem import OCP
-from .series import from_problem, series_hybrid_model, series_signals
+from .series import from_problem, series_hybrid_model, series_signals, storage_power_limits_W
 from .solution import build_ocp_solution, costate_column
 from .collocation import solve_collocation
 from .dp import solve_dp
 from .ecms import solve_ecms, solve_iecms
 from .pmp import solve_pmp
 
-__all__ = ["Model", "OCP", "series_hybrid_model", "from_problem", "series_signals", "build_ocp_solution",
+__all__ = ["Model", "OCP", "series_hybrid_model", "from_problem", "series_signals", "storage_power_limits_W", "build_ocp_solution",
            "costate_column", "solve_collocation", "solve_dp", "solve_pmp", "solve_ecms", "solve_iecms"]

@@ -40,6 +40,9 @@ class OcpComparison:
             vals = [f"{r[f'final_{s}']:.5g}" for s in self.states] + [f"{r[f'lambda0_{s}']:.5g}" for s in self.states]
             lines.append(f"| {r['method']} | {r[key]:.3f} | {r['relative_to_dp']:.5f} | " + " | ".join(vals)
                          + f" | {r['status']} |")
+        if "unmet_energy_J" in self.table and self.table["unmet_energy_J"].max() > 0:
+            lines += ["", f"UNMET request: {self.table['unmet_energy_J'].max() / 3.6e6:.4f} kWh (cap_power: every method "
+                      "serves the same capped request; P_unmet_W in the tables)."]
         return "\n".join(lines) + "\n"
 
     def plot(self):
@@ -119,6 +122,8 @@ def compare_ocp(problem, methods=OCP_DEFAULT_METHODS, *, options: dict | None = 
                "cost_g": s["cost_g"], "relative_to_dp": s[key] / ref}
         row.update({f"final_{k}": s["final_state"][k] for k in names})
         row.update({f"lambda0_{k}": s["lambda0"][k] for k in names})
+        if "unmet_energy_J" in s:
+            row["unmet_energy_J"] = s["unmet_energy_J"]
         row.update({"bound_violation": max(s["bound_violation"].values()), "success": s["success"],
                     "status": s["status"], "wall_s": walls[m]})
         rows.append(row)

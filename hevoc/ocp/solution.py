@@ -48,9 +48,13 @@ def _control_violations(problem, X, U, D) -> dict:
         lo = np.broadcast_to(lo, (fn.nu, n))
         hi = np.broadcast_to(hi, (fn.nu, n))
         for i, name in enumerate(problem.model.control_names):
-            tol_lo = CONTROL_TOLERANCE * np.maximum(1.0, np.abs(lo[i]))
-            tol_hi = CONTROL_TOLERANCE * np.maximum(1.0, np.abs(hi[i]))
-            bad = ~((U[i] >= lo[i] - tol_lo) & (U[i] <= hi[i] + tol_hi))
+            # relative to the control's magnitude over the horizon, as the path constraints below
+            # (the collocation scales its bound rows by the control's scale: a bound near zero at
+            # one step is met to that scale's tolerance, not to the step's own)
+            finite_b = np.abs(np.concatenate([lo[i], hi[i]]))
+            finite_b = finite_b[np.isfinite(finite_b)]
+            tol = CONTROL_TOLERANCE * max(1.0, float(finite_b.max()) if finite_b.size else 1.0)
+            bad = ~((U[i] >= lo[i] - tol) & (U[i] <= hi[i] + tol))
             if bad.any():
                 out[name] = int(bad.sum())
     if problem.model.paths:
@@ -195,6 +199,10 @@ def build_ocp_solution(problem, method: str, X, U, D, Lam, *, status: str, succe
         "solve_s": float(solve_s),
         "wall_s": problem.build_s + float(solve_s),
     }
+    if "P_unmet_W" in model.signal_names:  # a model that caps its demand (cap_power): what it could not serve
+        unmet = problem.W[model.signal_names.index("P_unmet_W")]
+        scalars["unmet_energy_J"] = float(np.sum(unmet * problem.h_s))
+        scalars["capped_steps"] = int(np.count_nonzero(unmet > 0))
     if "zeta" in names:
         i = names.index("zeta")
         scalars.update({

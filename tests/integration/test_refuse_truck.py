@@ -173,16 +173,23 @@ def test_iecms_reference_per_step():
         hevoc.solve(p, method="iecms", lambda0_g=-115.0, zeta_ref=np.full(p.n_steps, 0.1))
 
 
-def test_iecms_with_a_reserve_beyond_the_pack():
+def test_iecms_with_a_reserve_beyond_the_pack(monkeypatch):
     """A 15 % heavier truck with 40 kW more PTO on Return's on-ramp: the forced discharges of the
-    preview take more than the pack holds (reserve above zeta_max). i-ECMS keeps the pack full
-    there, stays within the SOE bounds, and counts the nodes."""
+    preview take more than the pack holds (reserve above zeta_max). No strategy can keep the SOE
+    bounds there, and loading the problem says so; with that check off, i-ECMS keeps the pack full,
+    stays within zeta_max, counts the nodes and flags the trajectory that falls below zeta_min."""
+    import hevoc.problem
+
     c = cycles.load("return").head(260)
-    q = hevoc.load_problem("refuse_truck", mode="free", cycle=cycles.Cycle(
-        "heavy", c.time_s, c.speed_mps, c.grade_rad, c.P_pto_W + 40e3, c.P_acc_W, c.mass_kg * 1.15))
+    heavy = cycles.Cycle("heavy", c.time_s, c.speed_mps, c.grade_rad, c.P_pto_W + 40e3, c.P_acc_W, c.mass_kg * 1.15)
+    with pytest.raises(hevoc.InfeasibleProblemError, match=r"the SOE falls below zeta_min = 0.25 at t = 180 s"):
+        hevoc.load_problem("refuse_truck", mode="free", cycle=heavy)
+    monkeypatch.setattr(hevoc.problem, "check_servable", lambda spec, steps: None)
+    q = hevoc.load_problem("refuse_truck", mode="free", cycle=heavy)
     s = hevoc.solve(q, method="iecms", lambda0_g=-114.5)
     assert s.diagnostics["reserve_max"] > q.zeta_max and s.diagnostics["reserve_above_zeta_max_nodes"] > 0
     assert s.table["zeta"].max() <= q.zeta_max + 1e-9
+    assert not s.success and "the SOE leaves its bounds [0.25, 1]" in s.status
 
 
 def test_iecms_options_are_checked():

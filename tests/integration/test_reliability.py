@@ -87,16 +87,22 @@ def test_costate_report_passes_on_a_capped_problem(genset40):
     assert rep.passed, rep.to_markdown()
 
 
-def test_ecms_family_flags_a_trajectory_that_leaves_the_soe_bounds(genset40):
+def test_a_window_no_strategy_can_keep_is_refused_at_load(genset40):
     # a window of +-0.005 around zeta0 with a 40 kW genset on US06: the capped steps' forced
-    # discharges (29.7 kW each) empty it, whatever the strategy
-    p = hevoc.load_problem(genset40, cycle="us06", mode="free", cap_power=True, zeta_min=0.345, zeta_max=0.355)
-    for method in ("ecms", "iecms", "aecms"):
-        kw = {"lambda0_g": -2500.0} if method == "iecms" else {}
-        sol = hevoc.solve(p, method=method, **kw)
-        assert not sol.success, method
-        assert sol.soe_bound_violation > 5e-3, method
-        assert "the SOE leaves its bounds [0.345, 0.355] by up to" in sol.status, method
+    # discharges (29.7 kW each) empty it, whatever the strategy: the highest-SOE envelope (the
+    # genset at its maximum throughout) proves it before any method runs
+    with pytest.raises(hevoc.InfeasibleProblemError, match=r"the SOE falls below zeta_min = 0.345 at t = \d+ s .*"
+                       r"whatever the energy management"):
+        hevoc.load_problem(genset40, cycle="us06", mode="free", cap_power=True, zeta_min=0.345, zeta_max=0.355)
+
+
+def test_ecms_flags_a_trajectory_that_leaves_the_soe_bounds():
+    # a window of +-0.001 the plain ECMS (no SOE feedback) leaves on US06 though strategies that keep it exist
+    p = hevoc.load_problem("ecocar_phev", cycle="us06", mode="free", zeta_min=0.349, zeta_max=0.351)
+    sol = hevoc.solve(p, method="ecms")
+    assert not sol.success
+    assert sol.soe_bound_violation > 5e-4
+    assert "the SOE leaves its bounds [0.349, 0.351] by up to" in sol.status
     # the EcoCAR's own window is kept (US06, the causal strategies' defaults)
     p = hevoc.load_problem("ecocar_phev", cycle="us06", mode="free")
     for method in ("ecms", "iecms", "aecms"):
@@ -206,3 +212,38 @@ def test_check_fits_without_a_known_limit(monkeypatch):
 
     monkeypatch.setattr(_memory, "available_bytes", lambda: (None, "unknown"))
     _memory.check_fits(math.inf, "anything", "nothing")  # nothing can be told: nothing is refused
+
+
+def test_cap_power_on_the_thermal_model():
+    """A 40 kW genset on US06 with the pack temperature: without cap_power the request the storage cannot
+    serve at its best SOE and temperature is refused at load; with it the request is capped at what the
+    pack gives in every state it can reach (its current limit at the coldest temperature it can have:
+    it only gains heat, from 25 C), the excess reported, and collocation solves the capped problem."""
+    from hevoc.ocp import storage_power_limits_W
+
+    params = {"genset.power_max_W": 40e3}
+    cycle = hevoc.cycles.load("us06").head(420)
+    with pytest.raises(hevoc.InfeasibleProblemError, match=r"cannot deliver the power request at 3 step\(s\) .*best SOE "
+                       r"and temperature\); pass cap_power=True"):
+        hevoc.load_problem("ecocar_thermal", cycle=cycle, mode="cs", params=params)
+    p = hevoc.load_problem("ecocar_thermal", cycle=cycle, mode="cs", params=params, cap_power=True)
+    # V_oc = 363 V, I_max = 150 A: P_max = V I - R(T) I^2, R(T) = 1.1 ohm exp(3500 K (1/T - 1/298.15 K))
+    from hevoc.components.thermal import PackThermal
+
+    powertrain = hevoc.load_problem("ecocar_phev", cycle="us06", mode="cs").model
+    pack = PackThermal(heat_capacity_JpK=2e5, conductance_WpK=20.0, ambient_K=298.15, activation_K=3500.0)
+    best, guaranteed = storage_power_limits_W(powertrain, pack, zeta_range=(0.32, 0.38),
+                                              temperature_range_K=(298.15, 333.15))
+    assert guaranteed == pytest.approx(363 * 150 - 1.1 * 150**2, rel=1e-12)
+    R_hot = 1.1 * math.exp(3500 * (1 / 333.15 - 1 / 298.15))
+    assert best == pytest.approx(363 * 150 - R_hot * 150**2, rel=1e-12)
+    names = p.model.signal_names
+    W = dict(zip(names, p.W))
+    assert np.all(W["P_req_W"] <= 29.7e3 + W["P_gen_max_W"] + 1e-6)
+    capped = W["P_unmet_W"] > 0
+    assert capped.sum() >= 3
+    sol = hevoc.solve(p, method="collocation")
+    assert sol.success, sol.status
+    assert sol.scalars["capped_steps"] == capped.sum()
+    assert sol.scalars["unmet_energy_J"] == pytest.approx(float(np.sum(W["P_unmet_W"] * p.h_s)), rel=1e-12)
+    assert sol.final_state["zeta"] == pytest.approx(0.35, abs=1e-6)
