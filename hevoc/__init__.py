@@ -31,6 +31,7 @@ from .errors import (
     InsufficientMemoryError,
     OutputError,
     ParameterError,
+    SensitivityError,
     SolverError,
     UnknownKeyError,
     UnknownSymbolError,
@@ -43,6 +44,7 @@ from .solve import METHODS, solve
 from .compare import compare
 from .costate import costate_report
 from .ecms import ecms_sweep
+from .sensitivities import sensitivity
 
 __version__ = "0.1.0"
 
@@ -56,6 +58,7 @@ __all__ = [
     "compare",
     "costate_report",
     "ecms_sweep",
+    "sensitivity",
     "METHODS",
     "load_problem",
     "parameters",
@@ -81,6 +84,7 @@ __all__ = [
     "CycleError",
     "InfeasibleProblemError",
     "SolverError",
+    "SensitivityError",
     "OutputError",
 ]
 

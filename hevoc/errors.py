@@ -87,6 +87,11 @@ class SolverError(HevocError, RuntimeError):
         self.last_iterate = last_iterate
 
 
+class SensitivityError(SolverError):
+    """The derivatives of an optimum cannot be computed: the NLP's structure changes within the
+    step of a parameter, or the solution is not a KKT point (:func:`hevoc.sensitivity`)."""
+
+
 class OutputError(HevocError, OSError):
     """An output file or folder could not be written (a full disk, a folder that became
     unwritable during the run). Outputs are written atomically: what was there before is left as

@@ -38,7 +38,7 @@ from collections.abc import Mapping
 from ._checks import nearest
 from .errors import ParameterError, UnknownKeyError
 
-__all__ = ["Provenance", "apply_params", "parameters", "parse_assignment", "table_keys", "with_params"]
+__all__ = ["Provenance", "apply_params", "check_name", "parameters", "parse_assignment", "table_keys", "with_params"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -97,6 +97,26 @@ def _split(name, keys: dict, where: str) -> tuple[str, str]:
         raise UnknownKeyError(f"unknown parameter '{name}' in {where}{nearest(name, valid)}; valid parameters: "
                               f"{', '.join(valid)}")
     return table, key
+
+
+def check_name(name, keys: dict, where: str = "params") -> tuple[str, str]:
+    """``(table, key)`` of the dotted parameter ``name`` among the tables ``keys``
+    (:func:`table_keys`); an unknown name raises :class:`~hevoc.errors.UnknownKeyError` with the
+    nearest valid one.
+
+    Examples
+    --------
+    >>> from hevoc.config import read_problem_file
+    >>> keys = table_keys(read_problem_file("ecocar_phev"))
+    >>> check_name("vehicle.mass_kg", keys)
+    ('vehicle', 'mass_kg')
+    >>> try:
+    ...     check_name("vehicle.mas_kg", keys)
+    ... except KeyError as exc:
+    ...     print(str(exc.args[0]).split(";")[0])
+    unknown parameter 'vehicle.mas_kg' in params (did you mean 'vehicle.mass_kg'?)
+    """
+    return _split(name, keys, where)
 
 
 def apply_params(data: dict, params: Mapping | None, where: str = "params") -> dict:

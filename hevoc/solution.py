@@ -96,6 +96,23 @@ class Solution:
     options: object = dataclasses.field(default=None, repr=False, compare=False)
     #: where a collocation solve ended (:class:`WarmStart`)
     warm_start: WarmStart | None = dataclasses.field(default=None, repr=False, compare=False)
+    #: the problem it solves (not pickled: its CasADi Functions stay in the process)
+    source: object = dataclasses.field(default=None, repr=False, compare=False)
+
+    def __getstate__(self):
+        state = dict(self.__dict__)
+        state["source"] = None
+        return state
+
+    def __setstate__(self, state):
+        self.__dict__.update(state)
+
+    def sensitivity(self, names, **options) -> dict:
+        """Derivatives of this optimum with respect to the named parameters of its problem, from the
+        NLP's KKT system (:func:`hevoc.sensitivities.sensitivity`; collocation solutions)."""
+        from .sensitivities import sensitivity
+
+        return sensitivity(self, names, **options)
 
     @property
     def diagnostics(self) -> dict:
@@ -277,7 +294,7 @@ def build_solution(
     extra = dict(extra or {})
     warm = extra.pop("warm_start", None)
     scalars["diagnostics"] = extra
-    return Solution(table=table, scalars=scalars, warm_start=warm)
+    return Solution(table=table, scalars=scalars, warm_start=warm, source=problem)
 
 
 def _invalid(problem, zeta, scalars) -> list[str]:
