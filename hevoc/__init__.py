@@ -45,6 +45,7 @@ from .compare import compare
 from .costate import costate_report
 from .ecms import ecms_sweep
 from .sensitivities import sensitivity
+from .sizing import size
 
 __version__ = "0.1.0"
 
@@ -59,6 +60,7 @@ __all__ = [
     "costate_report",
     "ecms_sweep",
     "sensitivity",
+    "size",
     "METHODS",
     "load_problem",
     "parameters",
