@@ -85,53 +85,106 @@ def _parameter_values(problem, names) -> dict:
     return values
 
 
-class _NlpData:
-    """The solution's transcription of one problem: its NLP (CasADi graph) and bounds, with the
-    scalings of the reference transcription, evaluated at a point."""
+class _Family:
+    """The NLP of one kind of problem, built for the reference problem or (``like`` the
+    reference) for a problem with a parameter moved, with the reference's scalings. Gives the NLP
+    (``nlp``, ``bounds``), the objective's divisor ``J_scale``, where the final states are
+    (``final``: name -> (index in x, scale, offset)), the terminal cost as a Function of ``x`` and what the
+    structure of two builds must share (``signature``)."""
 
-    def __init__(self, problem, options, scale, D=None) -> None:
-        from .collocation.transcriptions import make_transcription
-
-        self.problem = problem
-        self.tr = make_transcription(problem, options["transcription"], options["degree"],
-                                     options["intervals_per_step"], options["steps_per_interval"])
-        if D is not None:
-            self.tr.D = D
-        self.nlp, *bounds = self.tr.graph_nlp(scale)
-        self.bounds = tuple(np.asarray(b, dtype=float) for b in bounds)
+    def _finish(self, terminal_of_x) -> None:
         x, f, g = self.nlp["x"], self.nlp["f"], self.nlp["g"]
         lam = ca.MX.sym("lam", g.numel())
         self.fun = ca.Function("nlp_data", [x, lam], [f, g, ca.gradient(f + ca.dot(lam, g), x)])
-        self.terminal = problem.functions()["terminal"]
+        self.terminal = ca.Function("terminal_of_x", [x], [terminal_of_x, ca.gradient(terminal_of_x, x)])
 
     def at(self, w, lam_g):
         f, g, grad = self.fun(w, lam_g)
         return float(f), np.asarray(g).ravel(), np.asarray(grad).ravel()
 
+    def terminal_at(self, w):
+        value, grad = self.terminal(w)
+        return float(value), np.asarray(grad).ravel()
 
-def _options_of(sol) -> dict:
-    if sol.scalars.get("method") != "collocation" or sol.warm_start is None:
-        raise ParameterError(f"sensitivity needs a collocation solution of a one-state problem (it differentiates "
-                             f"the NLP at its optimum), got method {sol.scalars.get('method')!r}")
-    d = sol.diagnostics
-    return {k: d[k] for k in ("transcription", "degree", "intervals_per_step", "steps_per_interval")}
+    def same_structure(self, other) -> bool:
+        return self.signature == other.signature and all(
+            a.shape == b.shape for a, b in zip(self.bounds, other.bounds))
 
 
-def _resolve(ref: _NlpData, sol):
+class _OneState(_Family):
+    """The one-state collocation's NLP (:mod:`hevoc.collocation`) as a CasADi graph."""
+
+    def __init__(self, problem, sol, like=None) -> None:
+        from .collocation.transcriptions import make_transcription
+
+        d = sol.diagnostics
+        self.tr = make_transcription(problem, d["transcription"], d["degree"], d["intervals_per_step"],
+                                     d["steps_per_interval"])
+        self.J_scale = float(d["objective_scale"]) if like is None else like.J_scale
+        if like is not None:
+            self.tr.D = like.tr.D  # the defect rows' scale of the reference
+        self.nlp, *bounds = self.tr.graph_nlp(self.J_scale)
+        self.bounds = tuple(np.asarray(b, dtype=float) for b in bounds)
+        self.signature = self.tr.signature
+        ns = self.tr.ns
+        self.final = {"zeta": (ns - 1, 1.0, 0.0)}
+        self.x0 = sol.warm_start.x
+        self.cost_unit = problem.formulation.cost_unit
+        self.grams = problem.formulation.grams_per_unit(problem)
+        self.fuel_running = isinstance(problem.formulation, _FUEL_RUNNING)
+        self._finish(problem.functions()["terminal"](self.nlp["x"][ns - 1]))
+
+    def resolve(self, sol):
+        from .collocation.ipopt import IPOPT_DEFAULTS
+        from .collocation.start import WARM_START_OPTIONS
+
+        ws = sol.warm_start
+        lbx, _, lbg, _ = self.bounds
+        args, opts = {"x0": ws.x}, dict(IPOPT_DEFAULTS)
+        if ws.lam_g.size == lbg.size and ws.x.size == lbx.size:
+            args.update(lam_x0=ws.lam_x, lam_g0=ws.lam_g)
+            opts.update(WARM_START_OPTIONS)
+        return _solve(self, args, opts)
+
+
+class _General(_Family):
+    """The general model's collocation NLP (:class:`hevoc.ocp.collocation.CollocationNLP`)."""
+
+    def __init__(self, problem, sol, like=None) -> None:
+        from .ocp.collocation import CollocationNLP, solution_guess
+
+        d = sol.diagnostics
+        schedule = sol if problem.model.discrete_names else None
+        self.built = CollocationNLP(problem, d["transcription"], d["degree"], schedule,
+                                    guess=solution_guess(problem, sol), like=None if like is None else like.built)
+        b = self.built
+        self.nlp = b.nlp
+        self.bounds = (b.lbx, b.ubx, b.lbg, b.ubg)
+        self.J_scale = b.J_scale
+        self.signature = (b.transcription, b.tr.d, problem.n_steps)
+        self.final = {name: (int(b.final_index[i]), float(b.final_scale[i]), float(b.final_offset[i]))
+                      for i, name in enumerate(problem.state_names)}
+        self.x0 = b.x0
+        self.cost_unit = problem.model.cost_unit
+        self.grams = problem.grams_per_unit
+        run = problem.functions.running
+        args = [ca.SX.sym(f"a{i}", run.size_in(i)) for i in range(run.n_in())]
+        L, fuel = run(*args)[:2]
+        self.fuel_running = bool((L - fuel).is_zero())  # the running cost is the fuel rate, structurally
+        xf = ca.DM(b.final_offset) + b.nlp["x"][b.final_index.tolist()] * ca.DM(b.final_scale)
+        self._finish(problem.terminal(xf)[0])
+
+    def resolve(self, sol):
+        return _solve(self, {"x0": self.x0}, dict(self.built.ipopt))
+
+
+def _solve(family, args, opts):
     """The reference NLP solved from the solution's point: the multipliers of exactly this NLP
-    (the solve may have used the kernel form of it, which drops redundant path rows)."""
-    from .collocation.ipopt import IPOPT_DEFAULTS, ipopt_settings
-    from .collocation.start import WARM_START_OPTIONS
-
-    ws = sol.warm_start
-    lbx, ubx, lbg, ubg = ref.bounds
-    args = {"x0": ws.x}
-    opts = ipopt_settings(IPOPT_DEFAULTS, 1e-10, 200, False, None)
-    if ws.lam_g.size == lbg.size and ws.x.size == lbx.size:
-        args.update(lam_x0=ws.lam_x, lam_g0=ws.lam_g)
-        opts.update(WARM_START_OPTIONS)
-    solver = ca.nlpsol("hevoc_sensitivity", "ipopt", ref.nlp, {"ipopt": opts, "print_time": False,
-                                                             "error_on_fail": False})
+    (the solve may have used another form of it, e.g. the kernels that drop redundant path rows)."""
+    lbx, ubx, lbg, ubg = family.bounds
+    opts.update(tol=1e-10, max_iter=200, print_level=0, sb="yes")
+    solver = ca.nlpsol("hevoc_sensitivity", "ipopt", family.nlp, {"ipopt": opts, "print_time": False,
+                                                                 "error_on_fail": False})
     res = solver(lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg, **args)
     if not solver.stats().get("success", False):
         raise SensitivityError(f"the solution's NLP did not converge again from its own point "
@@ -139,31 +192,62 @@ def _resolve(ref: _NlpData, sol):
     return (np.asarray(res[k]).ravel() for k in ("x", "lam_x", "lam_g"))
 
 
+def _source(source, solve_options):
+    """``(solution, problem, family)`` of what :func:`sensitivity` was given."""
+    from .ocp.problem import OCP
+    from .problem import Problem
+    from .solution import Solution
+
+    if isinstance(source, (Problem, OCP)):
+        from .solve import solve
+
+        sol, problem = solve(source, method="collocation", **solve_options), source
+    elif isinstance(source, Solution):
+        if solve_options:
+            raise ParameterError(f"solve options {sorted(solve_options)} apply to a problem, not to a solution")
+        sol, problem = source, source.source
+        if problem is None:
+            raise ParameterError("this Solution does not hold its problem: pass the problem, "
+                                 "hevoc.sensitivity(problem, names)")
+    else:
+        raise ParameterError(f"sensitivity takes a collocation Solution or a problem, got {type(source).__name__}")
+    if sol.scalars.get("method") != "collocation":
+        raise ParameterError(f"sensitivity needs a collocation solution (it differentiates the NLP at its optimum), "
+                             f"got method {sol.scalars.get('method')!r}")
+    if isinstance(problem, OCP):
+        return sol, problem, _General
+    if sol.warm_start is None:
+        raise ParameterError("this collocation Solution holds no NLP point (warm_start): solve it again")
+    return sol, problem, _OneState
+
+
 def sensitivity(source, names, *, step: float = RELATIVE_STEP, **solve_options) -> dict:
     """Derivatives of the optimum with respect to named parameters, from the NLP's KKT system.
 
     Parameters
     ----------
-    source : hevoc.Solution or hevoc.Problem
-        A collocation solution of a one-state problem loaded from a file (``hevoc.load_problem``),
-        or such a problem (solved first by collocation with ``solve_options``).
+    source : hevoc.Solution, hevoc.Problem or hevoc.ocp.OCP
+        A collocation solution of a problem loaded from a file (``hevoc.load_problem``: the
+        one-state series hybrid or a general model such as ``ecocar_thermal``), or such a problem
+        (solved first by collocation with ``solve_options``).
     names : list of str
         Dotted parameter names of the problem's file (``hevoc params NAME`` lists them), e.g.
         ``["vehicle.mass_kg", "battery.energy_J", "genset.m1_gpJ"]``; continuous numbers only.
     step : float
         Relative step of the central differences of the NLP's data (:data:`RELATIVE_STEP`).
     **solve_options
-        Options of :func:`hevoc.solve_collocation` when ``source`` is a problem.
+        Collocation options when ``source`` is a problem.
 
     Returns
     -------
     dict
-        ``cost_g`` (or ``cost_<unit>``), ``zeta_final``, ``fuel_g`` (the NLP's, when the running cost
-        is the fuel rate), ``parameters`` (name -> value), and per parameter ``dcost_g/d<name>``,
-        ``dzeta_final/d<name>``, ``dfuel_g/d<name>``; ``stationarity`` (the KKT residual of the point)
-        and ``envelope_gap`` (the largest difference between the envelope's dJ and the objective's
-        derivative along the KKT system's dw, relative to the envelope's terms: ~1e-8 when the
-        active set is consistent).
+        ``cost_g`` (``cost_<unit>`` for a cost in another unit), the final value of every state
+        (``zeta_final``, ``T_K_final``, ...), ``fuel_g`` (the NLP's, when the running cost is the fuel
+        rate), ``parameters`` (name -> value), and per parameter ``dcost_g/d<name>``,
+        ``d<state>_final/d<name>``, ``dfuel_g/d<name>``; ``stationarity`` (the KKT residual of the
+        point) and ``envelope_gap`` (the largest difference between the envelope's dJ and the
+        objective's derivative along the KKT system's dw, relative to the envelope's terms: ~1e-8
+        when the active set is consistent).
 
     Raises
     ------
@@ -176,34 +260,15 @@ def sensitivity(source, names, *, step: float = RELATIVE_STEP, **solve_options) 
         The NLP's structure (its variables or rows) changes within the step, or the solution is no
         KKT point.
     """
-    from .problem import Problem
-    from .solution import Solution
-
-    if isinstance(source, Problem):
-        from .collocation import solve_collocation
-
-        sol, problem = solve_collocation(source, **solve_options), source
-    elif isinstance(source, Solution):
-        if solve_options:
-            raise ParameterError(f"solve options {sorted(solve_options)} apply to a problem, not to a solution")
-        sol, problem = source, source.source
-        if problem is None:
-            raise ParameterError("this Solution does not hold its problem (made before hevoc kept it): "
-                                 "pass the problem, hevoc.sensitivity(problem, names)")
-    else:
-        raise ParameterError(f"sensitivity takes a collocation Solution or a Problem, got {type(source).__name__}")
+    sol, problem, family = _source(source, solve_options)
     if not (isinstance(step, numbers.Real) and 0 < step < 0.1):
         raise ParameterError(f"step must be a relative step in (0, 0.1), got {step!r}")
     values = _parameter_values(problem, names)
-    options = _options_of(sol)
-    scale = float(sol.diagnostics["objective_scale"])
-    ref = _NlpData(problem, options, scale)
-    w, lam_x, lam_g = _resolve(ref, sol)
+    ref = family(problem, sol)
+    w, lam_x, lam_g = ref.resolve(sol)
     from .collocation.kkt import KKTPoint
 
     point = KKTPoint(ref.nlp, w, lam_x, lam_g, ref.bounds)
-    n = len(values)
-    ns = ref.tr.ns
     cols = {k: [] for k in ("df", "dgrad", "dg", "dlbx", "dubx", "dlbg", "dubg", "dterm")}
     for name, theta in values.items():
         delta = step * (abs(theta) if theta != 0 else 1.0)
@@ -213,14 +278,13 @@ def sensitivity(source, names, *, step: float = RELATIVE_STEP, **solve_options) 
                 other = problem.with_params({name: theta + sign * delta})
             except ParameterError as exc:
                 raise SensitivityError(f"'{name}' = {theta!r} cannot move by {sign * delta:+.3g}: {exc}") from None
-            data = _NlpData(other, options, scale, D=ref.tr.D)
-            if (data.tr.signature != ref.tr.signature or
-                    any(a.shape != b.shape for a, b in zip(data.bounds, ref.bounds))):
+            data = family(other, sol, like=ref)
+            if not data.same_structure(ref):
                 raise SensitivityError(
                     f"the NLP's structure changes when '{name}' moves by {sign * delta:+.3g} from {theta!r} "
                     f"(variables or rows: e.g. a step starts or stops braking): the optimum is not "
                     "differentiable there")
-            sides.append((data.at(w, lam_g), data.bounds, float(data.terminal(w[ns - 1]))))
+            sides.append((data.at(w, lam_g), data.bounds, data.terminal_at(w)[0]))
         (fp, gp, dp), bp, tp = sides[0]
         (fm, gm, dm), bm, tm = sides[1]
         h = 2 * delta
@@ -235,29 +299,23 @@ def sensitivity(source, names, *, step: float = RELATIVE_STEP, **solve_options) 
     stack = {k: (np.column_stack(v) if np.ndim(v[0]) else np.asarray(v)) for k, v in cols.items()}
     d = point.derivatives(stack["df"], stack["dgrad"], stack["dg"], stack["dlbx"], stack["dubx"],
                           stack["dlbg"], stack["dubg"])
-    f, grams = problem.formulation, problem.formulation.grams_per_unit(problem)
-    unit = "g" if f.cost_unit == "g" else f.cost_unit
-    J = float(ref.fun(w, lam_g)[0]) * scale
-    to_cost = scale * (grams if unit == "g" else 1.0)
-    zf = float(w[ns - 1])
-    out = {f"cost_{unit}": J * (grams if unit == "g" else 1.0), "zeta_final": zf, "parameters": dict(values)}
-    dzf = d.dw[ns - 1]
-    fuel = isinstance(f, _FUEL_RUNNING)
-    if fuel:
-        term = float(ref.terminal(zf))
-        dterm_dz = _terminal_slope(ref.terminal, zf)
-        out["fuel_g"] = J - term
-    for i, name in enumerate(values):
-        out[f"dcost_{unit}/d{name}"] = float(d.dJ[i] * to_cost)
-        out[f"dzeta_final/d{name}"] = float(dzf[i])
-        if fuel:
-            out[f"dfuel_g/d{name}"] = float(d.dJ[i] * scale - stack["dterm"][i] - dterm_dz * dzf[i])
+    unit = ref.cost_unit
+    to_g = ref.grams if unit == "g" else 1.0  # a cost in grams reported as is, another in its unit
+    J = float(ref.fun(w, lam_g)[0]) * ref.J_scale
+    out = {f"cost_{unit}": J * to_g}
+    for state, (i, sc, offset) in ref.final.items():
+        out[f"{state}_final"] = offset + sc * float(w[i])
+    out["parameters"] = dict(values)
+    term, term_grad = ref.terminal_at(w)
+    if ref.fuel_running:
+        out["fuel_g"] = (J - term) * ref.grams
+    for k, name in enumerate(values):
+        out[f"dcost_{unit}/d{name}"] = float(d.dJ[k] * ref.J_scale * to_g)
+        for state, (i, sc, _) in ref.final.items():
+            out[f"d{state}_final/d{name}"] = float(d.dw[i, k] * sc)
+        if ref.fuel_running:
+            dterm = stack["dterm"][k] + term_grad @ d.dw[:, k]
+            out[f"dfuel_g/d{name}"] = float((d.dJ[k] * ref.J_scale - dterm) * ref.grams)
     out["stationarity"] = point.stationarity
     out["envelope_gap"] = float(np.max(d.gap))
     return out
-
-
-def _terminal_slope(terminal: ca.Function, zeta_final: float) -> float:
-    """d terminal cost / d zeta_final at ``zeta_final``."""
-    z = ca.SX.sym("z")
-    return float(ca.Function("terminal_slope", [z], [ca.gradient(terminal(z), z)])(zeta_final))

@@ -63,6 +63,47 @@ def _active(lam, value, lower, upper) -> np.ndarray:
 STATIONARITY_TOL = 1e-5
 
 
+#: the regularisation of a rank-deficient KKT matrix, relative to its largest entry: ``+delta`` on the
+#: Hessian block, ``-delta`` on the multipliers' (a variable that enters nothing, e.g. a brake that
+#: must be zero, or active rows that repeat each other make the plain system singular; the primal
+#: derivative is still unique, and the regularised system's residual on the plain one is checked)
+REGULARISATION = 1e-12
+
+#: iterative refinements of the regularised solve
+REFINEMENTS = 5
+
+#: the relative residual of the regularised solve on the plain KKT system above which the
+#: derivatives are refused
+RESIDUAL_TOL = 1e-6
+
+
+def _solve_kkt(K, rhs, nx, m) -> np.ndarray:
+    """``K^-1 rhs``; a singular ``K`` regularised (:data:`REGULARISATION`) and the result checked."""
+    try:
+        sol = np.asarray(ca.solve(K, ca.DM(rhs), "csparse")).reshape(rhs.shape)
+        if np.all(np.isfinite(sol)):
+            return sol
+    except RuntimeError:
+        pass
+    delta = REGULARISATION * max(1.0, float(np.max(np.abs(np.asarray(K.nonzeros())))))
+    reg = ca.diag(ca.DM(np.concatenate([np.full(nx, delta), np.full(m, -delta)])))
+    lin = ca.Linsol("kkt", "csparse", (K + reg).sparsity())
+    Kr = K + reg
+    lin.sfact(Kr)
+    lin.nfact(Kr)
+    sol = np.zeros(rhs.shape)
+    for _ in range(REFINEMENTS):  # iterative refinement: the regularised system's error on the plain one
+        res = rhs - np.asarray(ca.mtimes(K, ca.DM(sol)))
+        sol = sol + np.asarray(lin.solve(Kr, ca.DM(res))).reshape(rhs.shape)
+    res = np.asarray(ca.mtimes(K, ca.DM(sol))) - rhs
+    size = np.max(np.abs(rhs), axis=0) + 1e-300
+    if not (np.all(np.isfinite(sol)) and np.all(np.max(np.abs(res), axis=0) <= RESIDUAL_TOL * size)):
+        raise SensitivityError("the KKT system of the solution is singular and inconsistent (an active set "
+                               "that is not independent, or a reduced Hessian that is not positive definite): "
+                               f"relative residual {float(np.max(np.max(np.abs(res), axis=0) / size)):.3g}")
+    return sol
+
+
 @dataclasses.dataclass(frozen=True)
 class ParametricDerivatives:
     """Derivatives of an NLP's optimum with respect to ``n`` parameters.
@@ -142,10 +183,7 @@ class KKTPoint:
         K = ca.blockcat([[self.H, A.T], [A, ca.DM(m, m)]])
         rhs = np.vstack([-np.asarray(dgrad, dtype=float).reshape(nx, n),
                          (bg - dg)[ag].reshape(ag.size, n), bx[ax].reshape(ax.size, n)])
-        sol = np.asarray(ca.solve(K, ca.DM(rhs), "csparse")).reshape(nx + m, n)
-        if not np.all(np.isfinite(sol)):
-            raise SensitivityError("the KKT system of the solution is singular (an active set that is not "
-                              "independent, or a reduced Hessian that is not positive definite)")
+        sol = _solve_kkt(K, rhs, nx, m)
         dw = sol[:nx]
         primal = df + self.grad_f @ dw
         gap = np.abs(dJ - primal) / np.maximum(size, 1e-300)

@@ -56,7 +56,7 @@ from ..solution import Solution
 from .solution import build_ocp_solution
 from ..options import OcpCollocationOptions, takes
 
-__all__ = ["solve_collocation", "TRANSCRIPTIONS"]
+__all__ = ["solve_collocation", "TRANSCRIPTIONS", "CollocationNLP", "solution_guess"]
 
 TRANSCRIPTIONS = ("auto", "trapezoidal", "rk4", "radau")
 
@@ -335,6 +335,86 @@ def _initial_guess(problem, D):
     return X, U, sim.cost
 
 
+def solution_guess(problem, solution: Solution):
+    """The node states ``(nx, n + 1)`` and step controls ``(nu, n)`` of ``solution``'s table, for a
+    problem on the same model and horizon."""
+    tab = solution.table
+    names = problem.state_names + problem.model.control_names
+    missing = [k for k in names if k not in tab.columns]
+    if missing or len(tab) != problem.n_steps + 1:
+        raise ParameterError(f"warm_start does not match this problem (missing {missing} or "
+                             f"{len(tab) - 1} steps for {problem.n_steps})")
+    X = tab[problem.state_names].to_numpy().T.copy()
+    U = tab[problem.model.control_names].to_numpy()[:-1].T.copy()
+    return X, U
+
+
+class CollocationNLP:
+    """The NLP :func:`solve_collocation` builds for ``problem``: its transcription, scalings,
+    variables, rows and bounds, and the starting point.
+
+    Parameters
+    ----------
+    problem : OCP
+    transcription, degree, schedule
+        As :func:`solve_collocation` takes them.
+    guess : (X, U), optional
+        Node states and step controls to start from (and to scale by); the initial guess otherwise.
+    like : CollocationNLP, optional
+        Take this NLP's scalings (states, controls, objective, path rows) instead of computing them:
+        the NLP of a problem with changed parameters then differs from ``like``'s only where the
+        problem does (:func:`hevoc.sensitivity`).
+
+    Attributes
+    ----------
+    nlp : dict
+        ``x``, ``f``, ``g`` (MX).
+    lbx, ubx, lbg, ubg : ndarray
+    x0 : ndarray
+        The starting point packed and clipped to the bounds.
+    J_scale : float
+        The objective's divisor (cost units).
+    final_index : ndarray (nx,)
+        Where each state's final value is in ``x``; its scale in ``final_scale`` and offset in
+        ``final_offset`` (``x_f = offset + scale * x[index]``).
+    """
+
+    def __init__(self, problem, transcription: str = "auto", degree: int = 3, schedule=None, *, guess=None,
+                 like: "CollocationNLP | None" = None) -> None:
+        fn = problem.functions
+        if transcription == "auto":
+            transcription = "rk4" if any(fn.rates_depend_on_state) else "trapezoidal"
+        self.transcription = transcription
+        self.D = D = _schedule(problem, schedule)
+        X, U, cost = _initial_guess(problem, D)
+        if guess is not None:
+            X, U = guess
+        self.X, self.U = X, U
+        sc = _Scaling(problem, X, U, D, cost) if like is None else like.sc
+        tr = _Transcription(problem, transcription, degree, sc)
+        if like is not None:
+            tr.g_scale = like.tr.g_scale
+        elif problem.model.paths:
+            g0 = fn.numpy("path")(X[:, :-1], U, D, problem.W)[0]
+            bnd = np.abs(np.concatenate([fn.path_lower[:, None], fn.path_upper[:, None]], axis=1))
+            bnd = np.where(np.isfinite(bnd), bnd, 0.0).max(axis=1)
+            tr.g_scale = np.maximum(np.maximum(np.max(np.abs(g0), axis=1), bnd), 1e-9)
+        else:
+            tr.g_scale = np.ones(0)
+        self.sc, self.tr = sc, tr
+        self.nlp, self.lbx, self.ubx, self.lbg, self.ubg = tr.build(D)
+        self.x0 = np.clip(tr.pack(X, U), self.lbx, self.ubx)
+        self.J_scale = float(sc.J)
+        nx = fn.nx
+        nX = nx * (1 + problem.n_steps * tr.n_pts)
+        self.final_index = np.arange(nX - nx, nX)
+        self.final_scale = np.asarray(sc.x, dtype=float)
+        self.final_offset = np.asarray(sc.x_ref, dtype=float)
+
+    #: Ipopt's options of the solve (the one-state defaults, fixed variables kept in the KKT system)
+    ipopt = _IPOPT
+
+
 @takes(OcpCollocationOptions)
 def solve_collocation(problem, *, transcription: str = "auto", degree: int = 3, schedule=None,
                       warm_start: Solution | None = None, tol: float = 1e-10, max_iter: int = 1000,
@@ -370,40 +450,21 @@ def solve_collocation(problem, *, transcription: str = "auto", degree: int = 3, 
         If Ipopt does not converge (``status``, ``iterations``, ``last_iterate``).
     """
     t0 = time.perf_counter()
-    fn = problem.functions  # the options are validated by OcpCollocationOptions (hevoc.options)
-    if transcription == "auto":
-        transcription = "rk4" if any(fn.rates_depend_on_state) else "trapezoidal"
-    D = _schedule(problem, schedule)
-    X, U, cost = _initial_guess(problem, D)
+    guess = None  # the options are validated by OcpCollocationOptions (hevoc.options)
     if warm_start is not None:
         if not isinstance(warm_start, Solution):
             raise ParameterError(f"warm_start must be a hevoc Solution, got {type(warm_start).__name__}")
-        tab = warm_start.table
-        names = problem.state_names + problem.model.control_names
-        missing = [k for k in names if k not in tab.columns]
-        if missing or len(tab) != problem.n_steps + 1:
-            raise ParameterError(f"warm_start does not match this problem (missing {missing} or "
-                                 f"{len(tab) - 1} steps for {problem.n_steps})")
-        X = tab[problem.state_names].to_numpy().T.copy()
-        U = tab[problem.model.control_names].to_numpy()[:-1].T.copy()
-    sc = _Scaling(problem, X, U, D, cost)
-    tr = _Transcription(problem, transcription, degree, sc)
-    if problem.model.paths:
-        g0 = fn.numpy("path")(X[:, :-1], U, D, problem.W)[0]
-        bnd = np.abs(np.concatenate([fn.path_lower[:, None], fn.path_upper[:, None]], axis=1))
-        bnd = np.where(np.isfinite(bnd), bnd, 0.0).max(axis=1)
-        tr.g_scale = np.maximum(np.maximum(np.max(np.abs(g0), axis=1), bnd), 1e-9)
-    else:
-        tr.g_scale = np.ones(0)
-    nlp, lbx, ubx, lbg, ubg = tr.build(D)
+        guess = solution_guess(problem, warm_start)
+    built = CollocationNLP(problem, transcription, degree, schedule, guess=guess)
+    transcription, tr, D = built.transcription, built.tr, built.D
+    nlp, lbx, ubx, lbg, ubg = built.nlp, built.lbx, built.ubx, built.lbg, built.ubg
     opts = ipopt_settings(_IPOPT, tol, max_iter, verbose, ipopt_options)
     try:
         solver = ca.nlpsol("collocation", "ipopt", nlp, {"ipopt": opts, "print_time": False})
     except RuntimeError as exc:  # e.g. an unknown Ipopt option
         raise ParameterError(f"Ipopt would not start with these options: {str(exc).splitlines()[-1]}") from None
-    x0 = np.clip(tr.pack(X, U), lbx, ubx)
     t1 = time.perf_counter()
-    res = solver(x0=x0, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
+    res = solver(x0=built.x0, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
     t2 = time.perf_counter()
     stats = solver.stats()
     status = stats.get("return_status", "unknown")

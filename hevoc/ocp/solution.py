@@ -212,4 +212,4 @@ def build_ocp_solution(problem, method: str, X, U, D, Lam, *, status: str, succe
         if problem.soe_correction_gpu is not None:
             scalars["fuel_corrected_g"] = fuel + (problem.x0[i] - xf[i]) * problem.soe_correction_gpu
     scalars["diagnostics"] = dict(diagnostics or {})
-    return Solution(table=table, scalars=scalars)
+    return Solution(table=table, scalars=scalars, source=problem)

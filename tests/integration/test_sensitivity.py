@@ -83,3 +83,39 @@ def test_bad_names_refused():
     dp = hevoc.solve(hevoc.load_problem("ecocar_phev", cycle=CYCLE.head(60), mode="cs"), method="dp", grid_soe=41)
     with pytest.raises(hevoc.ParameterError, match="collocation solution"):
         dp.sensitivity(["vehicle.mass_kg"])
+
+
+def test_general_model_with_an_active_temperature_bound():
+    # ecocar_thermal (states zeta and T_K) on US06's first 300 s with T_max = 298.8 K, which the
+    # pack reaches: the temperature bound is active, its multiplier prices the bound
+    ocp = hevoc.load_problem("problems/ecocar_thermal.toml", cycle=hevoc.cycles.load("us06").head(300), mode="cs",
+                             params={"modes.cs.temperature_max_K": 298.8})
+    sol = hevoc.solve(ocp)
+    names = ["vehicle.mass_kg", "modes.cs.temperature_max_K", "battery.cell_resistance_ohm"]
+    s = sol.sensitivity(names)
+    assert s["T_K_final"] == pytest.approx(298.8, abs=1e-6) and s["envelope_gap"] < 1e-4
+    for name in names:
+        theta = s["parameters"][name]
+        h = FD_STEP * abs(theta)
+        hi, lo = (hevoc.solve(ocp.with_params({name: theta + k * h})) for k in (1, -1))
+        fd = {"cost_g": (hi.cost_g - lo.cost_g) / (2 * h), "fuel_g": (hi.fuel_g - lo.fuel_g) / (2 * h),
+              "T_K_final": (hi.final_state["T_K"] - lo.final_state["T_K"]) / (2 * h)}
+        floor = {"cost_g": 1e-9 * s["cost_g"] / h, "fuel_g": 1e-9 * s["cost_g"] / h, "T_K_final": 1e-7 / h}
+        for key, col in (("cost_g", f"dcost_g/d{name}"), ("fuel_g", f"dfuel_g/d{name}"),
+                         ("T_K_final", f"dT_K_final/d{name}")):
+            assert _close(s[col], fd[key], floor[key]), (name, key, s[col], fd[key])
+    # the bound's price: relaxing T_max by 1 K saves fuel; the final temperature follows the bound
+    assert s["dcost_g/dmodes.cs.temperature_max_K"] < -10
+    assert s["dT_K_final/dmodes.cs.temperature_max_K"] == pytest.approx(1.0, rel=1e-6)
+
+
+def test_solution_keeps_its_problem_but_pickles_without_it():
+    import pickle
+
+    problem = hevoc.load_problem("ecocar_phev", cycle=CYCLE.head(60), mode="cs")
+    sol = hevoc.solve(problem)
+    assert sol.source is problem
+    back = pickle.loads(pickle.dumps(sol))  # a sweep's worker sends Solutions back: no CasADi Functions
+    assert back.source is None and back.fuel_g == sol.fuel_g
+    with pytest.raises(hevoc.ParameterError, match="does not hold its problem"):
+        back.sensitivity(["vehicle.mass_kg"])
