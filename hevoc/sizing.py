@@ -1,5 +1,5 @@
-"""Component sizing in one NLP: the battery's size as a decision variable beside the energy
-management of several cycles at once, with an amortised component cost.
+"""Component sizing in one NLP: the battery's size (or the genset's rating) as a decision
+variable beside the energy management of several cycles at once, with an amortised component cost.
 
 The size is a scale factor ``s`` of the number of cells in series (a pack of ``s`` times the
 nominal string): open-circuit voltage, resistance and energy all scale with ``s``
@@ -20,7 +20,10 @@ cycle steps (exact for a piecewise-constant control when the rates do not depend
 with EcoCAR's constant V_oc), the friction brakes a decision at every regenerating step
 (``0 <= b <= P_regen``: how much braking the storage cannot absorb depends on its size), the
 genset's limits rows ``P_gen_min <= P_req + b - s v <= P_gen_max``; the NLPs of the cycles are
-stacked and share ``s``. The objective is ``sum_c w_c (J_c + C(s) d_c)``: each cycle's optimal
+stacked and share ``s``. With ``size="genset"`` the pack stays and the decision is the scale of
+an affine genset's rating ``genset.power_max_W`` (its fuel line ``m0 + m1 P_gen`` kept: a family of
+gensets on the same operating line, assumed), a row ``P_gen <= s P_gen_max0`` per step, priced by
+:class:`GensetCost`. The objective is ``sum_c w_c (J_c + C(s) d_c)``: each cycle's optimal
 cost plus the amortised cost of the pack over the cycle's distance ``d_c``.
 
 Cost data (:class:`BatteryCost`, every default an assumption with its source):
@@ -55,7 +58,7 @@ from ._checks import positive
 from .errors import InfeasibleProblemError, ParameterError, SolverError
 from .formulations import ChargeSustaining, PlugIn, SoeCorrected
 
-__all__ = ["BatteryCost", "SizingResult", "size", "scaled_battery_params"]
+__all__ = ["BatteryCost", "GensetCost", "SizingResult", "SIZES", "size", "scaled_battery_params"]
 
 KW = 1000.0
 #: formulations whose running cost is the fuel rate and whose terminal cost is linear in E
@@ -93,13 +96,45 @@ class BatteryCost:
 
 
 @dataclasses.dataclass(frozen=True)
+class GensetCost:
+    """The amortised cost of the genset (engine and generator) per kW of rating.
+
+    Parameters
+    ----------
+    price_usd_per_kW : float
+        Price per kW of electric rating, $ (assumed: 50 $/kW for engine and generator together, an
+        order of magnitude with no source in the seed or DESIGN.md; replace it with sourced data).
+    life_km : float
+        Distance over which the price is spread, km (assumed: 150,000 miles, as the battery's).
+    fuel_usd_per_L : float
+        Fuel price to express the cost in grams of fuel, $/L (E85, DESIGN.md 4).
+    """
+
+    price_usd_per_kW: float = 50.0
+    life_km: float = 241_402.0
+    fuel_usd_per_L: float = 0.85
+
+    def __post_init__(self) -> None:
+        positive(self.price_usd_per_kW, "cost.price_usd_per_kW")
+        positive(self.life_km, "cost.life_km")
+        positive(self.fuel_usd_per_L, "cost.fuel_usd_per_L")
+
+    def grams_per_km(self, problem) -> float:
+        """Amortised cost of the problem's genset rating (``s = 1``) per km, in grams of fuel."""
+        kw = problem.model.genset.power_max_W / 1e3
+        usd_per_g = self.fuel_usd_per_L / (problem.model.fuel_density_kgpL * 1000.0)
+        return kw * self.price_usd_per_kW / self.life_km / usd_per_g
+
+
+@dataclasses.dataclass(frozen=True)
 class SizingResult:
     """The sized battery and the energy management of every cycle with it.
 
     Attributes
     ----------
     scale : float
-        The optimal scale factor of the cells in series (1 = the problem's pack).
+        The optimal scale factor of the sized component: of the cells in series (``size="battery"``)
+        or of the genset's rating ``genset.power_max_W`` (``size="genset"``); 1 = the problem's own.
     cost_g : float
         The weighted objective ``sum_c w_c (J_c + C(s) d_c)``, g.
     component_cost_g : float
@@ -110,10 +145,11 @@ class SizingResult:
         Each cycle's optimal cost ``J_c`` in the sizing NLP, g.
     weights : list of float
     params : dict
-        The battery parameters of the sized pack (``battery.cell_voltage_V``,
-        ``battery.cell_resistance_ohm``, ``battery.energy_J``), for ``with_params``.
+        The parameters of the sized component, for ``with_params``: the pack's
+        ``battery.cell_voltage_V``, ``battery.cell_resistance_ohm``, ``battery.energy_J``, or the
+        genset's ``genset.power_max_W``.
     solutions : list of hevoc.Solution
-        Each cycle solved by collocation with the sized pack (the problem rebuilt with ``params``).
+        Each cycle solved by collocation with the sized component (the problem rebuilt with ``params``).
     status : str
         Ipopt's return status.
     iterations : int
@@ -145,6 +181,52 @@ def scaled_battery_params(problem, scale: float) -> dict:
             "battery.energy_J": problem.model.energy_J * scale}
 
 
+def _check_genset(problem) -> None:
+    from .components import AffineGenset
+
+    if not isinstance(problem.model.genset, AffineGenset):
+        raise ParameterError(f"{problem.name}: sizing the genset scales an affine genset's rating; this problem's genset "
+                             f"is a {type(problem.model.genset).__name__} (its limit also depends on the shaft loads)")
+
+
+class _Battery:
+    """``size="battery"``: the scale of the cells in series."""
+
+    name, cost = "battery", BatteryCost
+    what = "battery scale"
+
+    def nlp(self, problem, s):
+        return _CycleNLP(problem, s)
+
+    def feasible(self, part):
+        return part.s_feasible
+
+    def params(self, problem, scale):
+        return scaled_battery_params(problem, scale)
+
+
+class _Genset:
+    """``size="genset"``: the scale of the genset's rating (its fuel line unchanged: a family of gensets
+    on the same optimal operating line; the idle fuel ``m0`` not scaled, assumed)."""
+
+    name, cost = "genset", GensetCost
+    what = "genset rating scale"
+
+    def nlp(self, problem, s):
+        _check_genset(problem)
+        return _CycleNLP(problem, 1.0, rating_W=s * problem.model.genset.power_max_W)
+
+    def feasible(self, part):
+        return part.rating_feasible_W / part.p.model.genset.power_max_W
+
+    def params(self, problem, scale):
+        return {"genset.power_max_W": problem.model.genset.power_max_W * scale}
+
+
+#: what :func:`size` sizes
+SIZES = {"battery": _Battery(), "genset": _Genset()}
+
+
 def _check(problem) -> None:
     from .components import Battery
 
@@ -160,9 +242,10 @@ def _check(problem) -> None:
 
 
 class _CycleNLP:
-    """One cycle's trapezoidal NLP with the pack's scale ``s`` as a symbol."""
+    """One cycle's trapezoidal NLP with the pack's scale ``s`` (a symbol or 1) and, when given, the
+    genset's rating ``rating_W`` (a symbol) as its upper limit."""
 
-    def __init__(self, problem, s) -> None:
+    def __init__(self, problem, s, rating_W=None) -> None:
         from .guess import constant_power_guess
 
         p = self.p = problem
@@ -190,6 +273,11 @@ class _CycleNLP:
         self.g = ca.vertcat(defect.T, gen.T)
         self.lbg = np.concatenate([np.zeros(N), np.full(N, p.model.genset.power_min_W / KW)])
         self.ubg = np.concatenate([np.zeros(N), p.P_gen_max_W / KW])
+        if rating_W is not None:  # the rating is the genset's limit: a row of its own per step
+            self.g = ca.vertcat(self.g, (gen - rating_W / KW).T)
+            self.ubg[N:] = np.inf
+            self.lbg = np.concatenate([self.lbg, np.full(N, -np.inf)])
+            self.ubg = np.concatenate([self.ubg, np.zeros(N)])
         self.x = ca.vertcat(self.X, self.V, self.B)
         lbx = np.concatenate([np.full(N + 1, p.zeta_min), np.full(N, lo0 / KW), np.zeros(nb)])
         ubx = np.concatenate([np.full(N + 1, p.zeta_max), np.full(N, hi0 / KW), p.P_regen_W[self.regen] / KW])
@@ -200,8 +288,10 @@ class _CycleNLP:
         u, zeta = constant_power_guess(p)
         brake = np.maximum(0.0, p.P_brake_fixed_W)[self.regen] / KW
         self.x0 = np.concatenate([zeta, np.clip(u / KW, lo0 / KW, hi0 / KW), brake])
-        # the least scale that serves every traction step: P_req <= s P_max0 + P_gen_max
+        # the least pack scale and genset rating that serve every traction step:
+        # P_req <= s P_max0 + P_gen_max
         self.s_feasible = float(np.max((p.P_req_W - p.P_gen_max_W) / hi0, initial=0.0))
+        self.rating_feasible_W = float(max(np.max(p.P_req_W - hi0, initial=0.0), p.model.genset.power_min_W))
 
 
 def _cycle_problems(problem, cycles):
@@ -218,7 +308,7 @@ def _cycle_problems(problem, cycles):
     return [dataclasses.replace(record, cycle=c).rebuilt() for c in cycles]
 
 
-def size(problem, cycles=None, weights=None, *, size: str = "battery", cost: BatteryCost | None = None,
+def size(problem, cycles=None, weights=None, *, size: str = "battery", cost=None,
          bounds=(0.25, 4.0), tol: float = 1e-10, max_iter: int = 1000) -> SizingResult:
     """The battery's size and the energy management of several cycles in one NLP.
 
@@ -230,13 +320,15 @@ def size(problem, cycles=None, weights=None, *, size: str = "battery", cost: Bat
         The cycles (names, CSV paths or :class:`~hevoc.cycles.Cycle`); default: the problem's own.
     weights : list of float, optional
         Weight of each cycle (e.g. its share of the driving), > 0; default 1 each.
-    size : {"battery"}
-        What is sized: the scale factor of the battery's cells in series (see the module notes).
-    cost : BatteryCost, optional
-        The amortised pack cost (default :class:`BatteryCost`, sourced assumptions).
+    size : {"battery", "genset"}
+        What is sized: the scale factor of the battery's cells in series (see the module notes), or
+        of an affine genset's rating ``genset.power_max_W`` (its fuel line kept).
+    cost : BatteryCost or GensetCost, optional
+        The amortised component cost (default: :class:`BatteryCost` or :class:`GensetCost`, labelled
+        assumptions).
     bounds : (float, float)
         Range of the scale factor, ``0 < lower <= upper``; the lower end is raised to the least
-        scale that serves every cycle's power request with the genset at its maximum.
+        scale that serves every cycle's power request (with the other component at its maximum).
     tol, max_iter : Ipopt's tolerance and iteration limit.
 
     Returns
@@ -250,12 +342,12 @@ def size(problem, cycles=None, weights=None, *, size: str = "battery", cost: Bat
     SolverError
         Ipopt did not converge.
     """
-    if size != "battery":
-        raise ParameterError(f"size={size!r}: the sizing NLP sizes the battery ('battery'); a genset rating is not "
-                             "available")
-    cost = BatteryCost() if cost is None else cost
-    if not isinstance(cost, BatteryCost):
-        raise ParameterError(f"cost must be a hevoc.sizing.BatteryCost, got {cost!r}")
+    if size not in SIZES:
+        raise ParameterError(f"size={size!r}: the sizing NLP sizes one of {', '.join(map(repr, SIZES))}")
+    kind = SIZES[size]
+    cost = kind.cost() if cost is None else cost
+    if not isinstance(cost, kind.cost):
+        raise ParameterError(f"cost of size={size!r} must be a hevoc.sizing.{kind.cost.__name__}, got {cost!r}")
     problems = _cycle_problems(problem, cycles)
     for p in problems:
         _check(p)
@@ -275,11 +367,11 @@ def size(problem, cycles=None, weights=None, *, size: str = "battery", cost: Bat
     s = ca.MX.sym("s")
     parts = []
     for p in problems:
-        parts.append(_CycleNLP(p, s))
-    need = max(part.s_feasible for part in parts)
+        parts.append(kind.nlp(p, s))
+    need = max(kind.feasible(part) for part in parts)
     if need > hi:
-        raise InfeasibleProblemError(f"no battery scale within {bounds!r} serves every cycle: at least {need:.4g} "
-                                     "(the largest power request, with the genset at its maximum)")
+        raise InfeasibleProblemError(f"no {kind.what} within {bounds!r} serves every cycle: at least {need:.4g} "
+                                     "(the largest power request, with the other component at its maximum)")
     floor = "feasibility" if need >= lo else "lower"
     lo = max(lo, need)
     per_km = [cost.grams_per_km(p) * p.cycle.distance_m / 1e3 for p in problems]
@@ -305,7 +397,7 @@ def size(problem, cycles=None, weights=None, *, size: str = "battery", cost: Bat
     scale = float(w[0])
     evaluate = ca.Function("parts", [nlp["x"]], [ca.vertcat(*[ca.vertcat(part.J, part.running) for part in parts])])
     values = np.asarray(evaluate(w)).ravel().reshape(-1, 2)
-    params = scaled_battery_params(problems[0], scale)
+    params = kind.params(problems[0], scale)
     from .solve import solve
 
     solutions = [solve(p.with_params(params)) for p in problems]

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 import hevoc
-from hevoc.sizing import BatteryCost, scaled_battery_params
+from hevoc.sizing import BatteryCost, GensetCost, scaled_battery_params
 
 CYCLES = [hevoc.cycles.load("udds").head(300), hevoc.cycles.load("hwfet").head(300)]
 WEIGHTS = [0.6, 0.4]
@@ -53,8 +53,10 @@ def test_sizing_optimum_within_one_grid_step_of_the_loop(problem):
 def test_bad_input_refused(problem):
     with pytest.raises(hevoc.ParameterError, match="weights must be 2 positive"):
         hevoc.size(problem, cycles=CYCLES, weights=[1.0])
-    with pytest.raises(hevoc.ParameterError, match="genset rating is not"):
-        hevoc.size(problem, size="genset")
+    with pytest.raises(hevoc.ParameterError, match="sizes one of"):
+        hevoc.size(problem, size="motor")
+    with pytest.raises(hevoc.ParameterError, match="must be a hevoc.sizing.GensetCost"):
+        hevoc.size(problem, size="genset", cost=BatteryCost())
     with pytest.raises(hevoc.ParameterError, match="0 < lower <= upper"):
         hevoc.size(problem, bounds=(2.0, 1.0))
     with pytest.raises(hevoc.InfeasibleProblemError, match="no battery scale"):
@@ -68,3 +70,19 @@ def test_optimum_at_the_least_feasible_pack(problem):
     us06 = hevoc.cycles.load("us06")
     r = hevoc.size(problem, cycles=[us06], bounds=(0.2, 3.0), cost=BatteryCost(price_usd_per_kWh=1000.0))
     assert r.at_bound == "feasibility" and r.scale == pytest.approx(0.85013, abs=1e-4)
+
+
+def test_genset_rating_within_one_grid_step_of_the_loop(problem):
+    # UDDS's first 300 s: the genset must give at least the request beyond the pack's 29.7 kW
+    # (0.18 of 95 kW); above that a larger rating spares the pack's losses at the peaks, with
+    # diminishing returns, against 50 $/kW amortised
+    r = hevoc.size(problem, size="genset", bounds=(0.05, 2.0))
+    assert r.at_bound is None and set(r.params) == {"genset.power_max_W"}
+    grid = np.round(np.arange(0.2, 0.451, 0.025), 10)
+    per_km = GensetCost().grams_per_km(problem) * problem.cycle.distance_m / 1e3
+    totals = [hevoc.solve(problem.with_params({"genset.power_max_W": 95e3 * s})).cost_g + s * per_km for s in grid]
+    best = int(np.argmin(totals))
+    assert 0 < best < grid.size - 1
+    assert abs(r.scale - grid[best]) <= grid[1] - grid[0], (r.scale, grid[best])
+    assert r.cost_g <= totals[best] * (1 + 1e-6)
+    assert r.solutions[0].fuel_g == pytest.approx(r.fuel_g[0], rel=1e-8)
