@@ -12,7 +12,15 @@ point, a central difference of functions that are exact to rounding (no solver i
 the per-step request is linear in the mass, the storage and genset rates smooth in their
 parameters), so every place a parameter enters, the power request, the brake split, the control
 bounds, the SOE dynamics and the terminal price, is differentiated with the equations that are
-solved, not a copy of them. The NLP's row and objective scalings are held at the solution's.
+solved, not a copy of them. The NLP's row and objective scalings are held at the reference's. A
+piece of the data with a kink inside the step (a request crossing the motor's limit exactly there)
+gives the mean of its two one-sided slopes; a change of the NLP's structure within the step (a step
+that starts or stops braking) is refused (:class:`~hevoc.errors.SensitivityError`).
+
+The one-state series hybrid (:mod:`hevoc.collocation`) and the general models (:mod:`hevoc.ocp`,
+e.g. ``ecocar_thermal`` with the pack temperature: every state's final value is differentiated)
+are both covered; the solution is first re-converged on the CasADi-graph form of its NLP from its
+own point (a few iterations), so that the multipliers belong to exactly the NLP differentiated.
 
 The result is a dict of figures with units in their names: ``cost_g``, ``zeta_final``,
 ``fuel_g`` (the NLP's), and per parameter ``dcost_g/d<name>``, ``dzeta_final/d<name>`` and
@@ -38,7 +46,6 @@ import casadi as ca
 import numpy as np
 
 from .errors import ParameterError, SensitivityError
-from .formulations import ChargeSustaining, PlugIn, SoeCorrected
 
 __all__ = ["sensitivity", "RELATIVE_STEP"]
 
@@ -46,9 +53,6 @@ __all__ = ["sensitivity", "RELATIVE_STEP"]
 #: linear or smooth in the parameters and exact to rounding, so the truncation error (step^2) and
 #: the rounding error (1e-16 / step) are both below 1e-9 of the derivative at 1e-5
 RELATIVE_STEP = 1e-5
-
-#: formulations whose running cost is the fuel rate (then d fuel = d cost - d terminal cost)
-_FUEL_RUNNING = (ChargeSustaining, PlugIn, SoeCorrected)
 
 
 def _parameter_values(problem, names) -> dict:
@@ -131,7 +135,9 @@ class _OneState(_Family):
         self.x0 = sol.warm_start.x
         self.cost_unit = problem.formulation.cost_unit
         self.grams = problem.formulation.grams_per_unit(problem)
-        self.fuel_running = isinstance(problem.formulation, _FUEL_RUNNING)
+        ode = problem.functions()["ode"]
+        _, L, fuel = ode(*[ca.SX.sym(f"a{i}", ode.size_in(i)) for i in range(ode.n_in())])
+        self.fuel_running = bool((L - fuel).is_zero())  # the running cost is the fuel rate, structurally
         self._finish(problem.functions()["terminal"](self.nlp["x"][ns - 1]))
 
     def resolve(self, sol):
