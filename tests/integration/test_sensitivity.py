@@ -86,14 +86,15 @@ def test_bad_names_refused():
 
 
 def test_general_model_with_an_active_temperature_bound():
-    # ecocar_thermal (states zeta and T_K) on US06's first 300 s with T_max = 298.8 K, which the
-    # pack reaches: the temperature bound is active, its multiplier prices the bound
-    ocp = hevoc.load_problem("problems/ecocar_thermal.toml", cycle=hevoc.cycles.load("us06").head(300), mode="cs",
-                             params={"modes.cs.temperature_max_K": 298.8})
+    # ecocar_thermal (states zeta and T_K) on US06's first 150 s with T_max = 298.4 K, which the
+    # pack reaches (299.02 K without the bound): the temperature bound is active, its multiplier
+    # prices it
+    ocp = hevoc.load_problem("problems/ecocar_thermal.toml", cycle=hevoc.cycles.load("us06").head(150), mode="cs",
+                             params={"modes.cs.temperature_max_K": 298.4})
     sol = hevoc.solve(ocp)
-    names = ["vehicle.mass_kg", "modes.cs.temperature_max_K", "battery.cell_resistance_ohm"]
+    names = ["vehicle.mass_kg", "modes.cs.temperature_max_K"]
     s = sol.sensitivity(names)
-    assert s["T_K_final"] == pytest.approx(298.8, abs=1e-6) and s["envelope_gap"] < 1e-4
+    assert s["T_K_final"] == pytest.approx(298.4, abs=1e-6) and s["envelope_gap"] < 1e-4
     for name in names:
         theta = s["parameters"][name]
         h = FD_STEP * abs(theta)

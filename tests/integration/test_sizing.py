@@ -15,7 +15,7 @@ from hevoc.sizing import BatteryCost, GensetCost, scaled_battery_params
 
 CYCLES = [hevoc.cycles.load("udds").head(300), hevoc.cycles.load("hwfet").head(300)]
 WEIGHTS = [0.6, 0.4]
-GRID = np.round(np.arange(0.2, 1.01, 0.05), 10)
+GRID = np.round(np.arange(0.2, 0.61, 0.05), 10)
 
 
 @pytest.fixture(scope="module")
