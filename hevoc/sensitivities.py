@@ -250,7 +250,9 @@ def sensitivity(source, names, *, step: float = RELATIVE_STEP, **solve_options) 
         ``cost_g`` (``cost_<unit>`` for a cost in another unit), the final value of every state
         (``zeta_final``, ``T_K_final``, ...), ``fuel_g`` (the NLP's, when the running cost is the fuel
         rate), ``parameters`` (name -> value), and per parameter ``dcost_g/d<name>``,
-        ``d<state>_final/d<name>``, ``dfuel_g/d<name>``; ``stationarity`` (the KKT residual of the
+        ``d<state>_final/d<name>``, ``dfuel_g/d<name>``; ``one_sided``: the parameters at an edge of
+        their range (a minimum power of 0, an initial SOE at the window's top), differentiated into the
+        range only (the optimum's derivative on that side); ``stationarity`` (the KKT residual of the
         point) and ``envelope_gap`` (the largest difference between the envelope's dJ and the
         objective's derivative along the KKT system's dw, relative to the envelope's terms: ~1e-8
         when the active set is consistent).
@@ -276,24 +278,33 @@ def sensitivity(source, names, *, step: float = RELATIVE_STEP, **solve_options) 
 
     point = KKTPoint(ref.nlp, w, lam_x, lam_g, ref.bounds)
     cols = {k: [] for k in ("df", "dgrad", "dg", "dlbx", "dubx", "dlbg", "dubg", "dterm")}
+    nominal = (ref.at(w, lam_g), ref.bounds, ref.terminal_at(w)[0])
+    one_sided = []
     for name, theta in values.items():
         delta = step * (abs(theta) if theta != 0 else 1.0)
-        sides = []
+        sides, refused = {}, {}
         for sign in (+1, -1):
             try:
                 other = problem.with_params({name: theta + sign * delta})
-            except ParameterError as exc:
-                raise SensitivityError(f"'{name}' = {theta!r} cannot move by {sign * delta:+.3g}: {exc}") from None
+            except ParameterError as exc:  # the edge of the parameter's range (e.g. a minimum power of 0)
+                refused[sign] = exc
+                continue
             data = family(other, sol, like=ref)
             if not data.same_structure(ref):
                 raise SensitivityError(
                     f"the NLP's structure changes when '{name}' moves by {sign * delta:+.3g} from {theta!r} "
                     f"(variables or rows: e.g. a step starts or stops braking): the optimum is not "
                     "differentiable there")
-            sides.append((data.at(w, lam_g), data.bounds, data.terminal_at(w)[0]))
-        (fp, gp, dp), bp, tp = sides[0]
-        (fm, gm, dm), bm, tm = sides[1]
-        h = 2 * delta
+            sides[sign] = (data.at(w, lam_g), data.bounds, data.terminal_at(w)[0])
+        if not sides:
+            raise SensitivityError(f"'{name}' = {theta!r} cannot move by +-{delta:.3g}: {refused[1]}")
+        if len(sides) == 1:  # at the edge of its range: the one-sided difference into the range
+            one_sided.append(name)
+        hi_side = sides.get(+1, nominal)
+        lo_side = sides.get(-1, nominal)
+        (fp, gp, dp), bp, tp = hi_side
+        (fm, gm, dm), bm, tm = lo_side
+        h = delta * len(sides)
         cols["df"].append((fp - fm) / h)
         cols["dg"].append((gp - gm) / h)
         cols["dgrad"].append((dp - dm) / h)
@@ -322,6 +333,7 @@ def sensitivity(source, names, *, step: float = RELATIVE_STEP, **solve_options) 
         if ref.fuel_running:
             dterm = stack["dterm"][k] + term_grad @ d.dw[:, k]
             out[f"dfuel_g/d{name}"] = float((d.dJ[k] * ref.J_scale - dterm) * ref.grams)
+    out["one_sided"] = one_sided
     out["stationarity"] = point.stationarity
     out["envelope_gap"] = float(np.max(d.gap))
     return out

@@ -120,3 +120,14 @@ def test_solution_keeps_its_problem_but_pickles_without_it():
     assert back.source is None and back.fuel_g == sol.fuel_g
     with pytest.raises(hevoc.ParameterError, match="does not hold its problem"):
         back.sensitivity(["vehicle.mass_kg"])
+
+
+def test_parameter_at_the_edge_of_its_range_one_sided():
+    # genset.power_min_W = 0 cannot go below 0: its derivative is taken into the range, and checked
+    # against a forward difference of re-solves (truncation of order h: 0.3 % at h = 1 W, measured)
+    problem = hevoc.load_problem("ecocar_phev", cycle=CYCLE.head(200), mode="cs")
+    sol = hevoc.solve(problem)
+    s = sol.sensitivity(["genset.power_min_W"])
+    assert s["one_sided"] == ["genset.power_min_W"]
+    fd = (hevoc.solve(problem.with_params({"genset.power_min_W": 1.0})).cost_g - sol.cost_g) / 1.0
+    assert s["dcost_g/dgenset.power_min_W"] == pytest.approx(fd, rel=TOL)
