@@ -124,7 +124,7 @@ def test_solution_keeps_its_problem_but_pickles_without_it():
 
 def test_parameter_at_the_edge_of_its_range_one_sided():
     # genset.power_min_W = 0 cannot go below 0: its derivative is taken into the range, and checked
-    # against a forward difference of re-solves (truncation of order h: 0.3 % at h = 1 W, measured)
+    # against a forward difference of re-solves (truncation of order h: 0.03 % at h = 1 W, measured)
     problem = hevoc.load_problem("ecocar_phev", cycle=CYCLE.head(200), mode="cs")
     sol = hevoc.solve(problem)
     s = sol.sensitivity(["genset.power_min_W"])
