@@ -35,6 +35,7 @@ from .errors import (
     InsufficientMemoryError,
     OutputError,
     ParameterError,
+    SensitivityError,
     SolverError,
     UnknownKeyError,
     UnknownSymbolError,
@@ -47,6 +48,8 @@ from .solve import METHODS, solve
 from .compare import compare
 from .costate import costate_report
 from .ecms import ecms_sweep
+from .sensitivities import sensitivity
+from .sizing import size
 
 __version__ = "0.1.0"
 
@@ -60,6 +63,8 @@ __all__ = [
     "compare",
     "costate_report",
     "ecms_sweep",
+    "sensitivity",
+    "size",
     "METHODS",
     "load_problem",
     "parameters",
@@ -85,6 +90,7 @@ __all__ = [
     "CycleError",
     "InfeasibleProblemError",
     "SolverError",
+    "SensitivityError",
     "OutputError",
 ]
 
