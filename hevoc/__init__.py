@@ -43,6 +43,7 @@ from .solve import METHODS, solve
 from .compare import compare
 from .costate import costate_report
 from .ecms import ecms_sweep
+from .study import sweep
 
 __version__ = "0.1.0"
 
@@ -56,6 +57,7 @@ __all__ = [
     "compare",
     "costate_report",
     "ecms_sweep",
+    "sweep",
     "METHODS",
     "load_problem",
     "parameters",

@@ -76,9 +76,10 @@ def available_cpus() -> int:
     return max(1, n)
 
 
-def kernel_threads() -> int:
-    """The threads of numba's parallel kernels now (see the module notes): ``hevoc.settings.threads``,
-    else ``HEVOC_THREADS``, else :func:`available_cpus`; at most numba's pool.
+def usable_threads() -> int:
+    """The threads hevoc may run at once here: ``hevoc.settings.threads``, else ``HEVOC_THREADS``,
+    else :func:`available_cpus` (the parallel kernels' threads, capped by numba's pool in
+    :func:`kernel_threads`; a study's local worker processes, :mod:`hevoc.study.runners`).
 
     Raises
     ------
@@ -91,14 +92,27 @@ def kernel_threads() -> int:
     if value is None and os.environ.get("HEVOC_THREADS", "").strip():
         value, where = os.environ["HEVOC_THREADS"].strip(), "HEVOC_THREADS"
     if value is None:
-        n = available_cpus()
-    else:
-        try:
-            n = int(value)
-        except (TypeError, ValueError):
-            n = 0
-        if isinstance(value, bool) or n < 1 or (isinstance(value, float) and not value.is_integer()):
-            raise ParameterError(f"{where} must be an integer >= 1 (threads of the parallel kernels), got {value!r}")
+        return available_cpus()
+    try:
+        n = int(value)
+    except (TypeError, ValueError):
+        n = 0
+    if isinstance(value, bool) or n < 1 or (isinstance(value, float) and not value.is_integer()):
+        raise ParameterError(f"{where} must be an integer >= 1 (threads of the parallel kernels), got {value!r}")
+    return n
+
+
+def kernel_threads() -> int:
+    """The threads of numba's parallel kernels now (see the module notes): :func:`usable_threads`
+    (``hevoc.settings.threads``, else ``HEVOC_THREADS``, else :func:`available_cpus`), at most
+    numba's pool.
+
+    Raises
+    ------
+    ParameterError
+        A setting or ``HEVOC_THREADS`` that is not an integer >= 1.
+    """
+    n = usable_threads()
     import numba
 
     return max(1, min(n, numba.config.NUMBA_NUM_THREADS))

@@ -4,7 +4,9 @@
 [--transcription trapezoidal|radau] [--degree D] [--grid-soe N] [--grid-control N] [--json]
 [--out FILE.csv] [--plot FILE.png] [--quiet]``
 solves one problem; ``hevoc compare PROBLEM.toml --cycle ... --mode cs|cd|free [--methods ...] [--json]
-[--out DIR]`` runs every method and normalises to DP; ``hevoc cycles`` lists the built-in cycles.
+[--out DIR]`` runs every method and normalises to DP; ``hevoc sweep PROBLEM --set NAME=START:STOP:COUNT
+[--set ...] [--cycle ...] [--mode ...] [--method ...] --out STORE.parquet [--scheduler ADDRESS | --workers N]
+[--trajectories]`` runs a design study (:mod:`hevoc.study`); ``hevoc cycles`` lists the built-in cycles.
 
 A user mistake (bad file, unknown name, infeasible problem, an output path that cannot be
 written) exits with status 2 and a one-line message on stderr, before any solving; a solver that
@@ -103,6 +105,7 @@ def _parser() -> argparse.ArgumentParser:
     c = sub.add_parser("cycles", help="list the built-in cycles")
     c.add_argument("--problem", default="ecocar_phev", help="problem whose vehicle gives the peak power request")
     c.add_argument("--json", action="store_true", help="print a JSON list of the cycles")
+    _sweep_parser(sub)
     pa = sub.add_parser("params", help="list every parameter of a problem file: value, unit, source")
     pa.add_argument("problem", help="problem TOML file or its name")
     _set_flag(pa)
@@ -115,6 +118,73 @@ def _set_flag(parser) -> None:
                         help="change a parameter of the file, by dotted name (repeatable): "
                              "--set battery.energy_J=30e6 --set genset.power_max_W=50e3; `hevoc params PROBLEM` "
                              "lists them")
+
+
+def _sweep_parser(sub) -> None:
+    sw = sub.add_parser("sweep", help="a design study: the factorial of parameter values, cycles, modes and methods, "
+                        "one solve per case, into a Parquet store (resumes where it stopped)")
+    sw.add_argument("problem", help="problem TOML file (e.g. problems/ecocar_phev.toml) or its name")
+    sw.add_argument("--set", action="append", default=[], metavar="NAME=VALUES", dest="set_params",
+                    help="a parameter's values: START:STOP:COUNT (COUNT evenly spaced, ends included), a comma list "
+                         "a,b,c or one value; repeat for the factorial: --set battery.energy_J=10e6:40e6:7 "
+                         "--set genset.power_max_W=80e3,95e3")
+    sw.add_argument("--cycle", action="append", default=[], metavar="NAME_OR_CSV",
+                    help="a cycle of the study (repeat: one case per cycle; a composite as udds+hwfet); default udds")
+    sw.add_argument("--mode", action="append", default=[], help="a mode of the study (repeat); default cs")
+    sw.add_argument("--method", action="append", default=[], help=f"a method of the study (repeat; one of "
+                    f"{', '.join(METHODS)}); default collocation")
+    sw.add_argument("--out", required=True, metavar="STORE.parquet",
+                    help="the study's store: a folder of Parquet chunks (created; an existing store resumes)")
+    where = sw.add_mutually_exclusive_group()
+    where.add_argument("--scheduler", metavar="ADDRESS", help="run the cases on this Dask scheduler "
+                       "(tcp://host:8786) instead of local processes")
+    where.add_argument("--workers", type=int, metavar="N",
+                       help="local worker processes (default: every usable core; 1 runs them in this process)")
+    sw.add_argument("--retries", type=int, default=2, metavar="N", help="retries of a case whose worker died (default 2)")
+    sw.add_argument("--chunk-size", type=int, default=None, metavar="N", help="finished cases per chunk file")
+    sw.add_argument("--trajectories", action="store_true", help="also store each case's solution table")
+    sw.add_argument("--rerun-failed", action="store_true", help="run again the cases the store holds as failed")
+    sw.add_argument("--cap-power", action="store_true", help="cap infeasible power requests, report unmet energy")
+    sw.add_argument("--json", action="store_true", help="print one JSON object: counts, failures, store")
+    sw.add_argument("--quiet", action="store_true", help="print nothing but errors (and --json)")
+
+
+def _sweep_cmd(args) -> int:
+    from .study import run_sweep
+    from .study.cases import parse_values
+    from .study.sweep import CHUNK_SIZE
+
+    params = {}
+    for text in args.set_params:
+        name, sep, raw = text.partition("=")
+        name = name.strip()
+        if not sep or not name:
+            raise ParameterError(f"--set {text!r}: write NAME=VALUES, e.g. --set battery.energy_J=10e6:40e6:7")
+        if name in params:
+            raise ParameterError(f"--set {name} given twice; give its values once (a comma list a,b,c)")
+        params[name] = parse_values(raw, f"--set {text}")
+    result = run_sweep(args.problem, params, args.cycle or None, args.mode or None, args.method or None,
+                       store=args.out, scheduler=args.scheduler, workers=args.workers, retries=args.retries,
+                       trajectories=args.trajectories, cap_power=args.cap_power or None,
+                       rerun_failed=args.rerun_failed, chunk_size=args.chunk_size or CHUNK_SIZE)
+    summary = result.summary()
+    if args.json:
+        print(_json.dumps(summary))
+    elif not args.quiet:
+        print(f"sweep {args.problem}: {result.cases} cases ({result.ran} solved now on {result.runner}, "
+              f"{result.skipped} in the store already), {result.failed} failed, {len(result.lost)} lost; "
+              f"{result.wall_s:.1f} s")
+        print(f"  store           {args.out}  (hevoc.study.read_store)")
+        for row in summary["failures"][:10]:
+            print(f"  failed {row['key'][:12]}  {row['status']}: {_one_line(row['error'] or '')[:160]}")
+        if len(summary["failures"]) > 10:
+            print(f"  ... and {len(summary['failures']) - 10} more failed")
+    if result.failed or result.lost:
+        print(f"hevoc: solver failed: {result.failed} of {result.cases} cases failed, {len(result.lost)} lost"
+              + (" (run again to resume them)" if result.lost else "") + f"; the table is in {args.out}",
+              file=sys.stderr)
+        return EXIT_SOLVER_FAILED
+    return EXIT_OK
 
 
 def _params_of(args) -> dict:
@@ -614,6 +684,8 @@ def _main(argv, interrupts) -> int:
                 rc = _compare(args)
             elif args.command == "params":
                 rc = _params_cmd(args)
+            elif args.command == "sweep":
+                rc = _sweep_cmd(args)
             else:
                 rc = _cycles_cmd(args)
         sys.stdout.flush()
