@@ -83,10 +83,14 @@ def solve(problem, method: str = "collocation", options=None, **kwargs):
     >>> hevoc.solve(p, method="dp", options=hevoc.options.DPOptions(grid_soe=201)).options.grid_soe
     201
     """
-    from .errors import ParameterError
-    from .ocp import OCP
+    import sys
 
-    if isinstance(problem, OCP):
+    from .errors import ParameterError
+
+    # a general model's OCP exists only once hevoc.ocp is loaded: a one-state problem is solved without
+    # importing it (and numba with its DP: 1.4 s of a fresh process's first solve, a study's worker)
+    ocp = sys.modules.get(f"{__package__}.ocp")
+    if ocp is not None and isinstance(problem, ocp.OCP):
         methods = ocp_methods()
         if method in METHODS and method not in methods:
             raise ParameterError(
