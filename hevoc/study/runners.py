@@ -108,8 +108,8 @@ class ProcessRunner:
             breaks += 1
             if breaks > self.retries:
                 for case in pending:
-                    yield case, Lost(f"a worker process died {breaks} times ({broken}); run the study again to "
-                                     "retry the cases not finished")
+                    yield case, Lost(f"a worker process died and broke the pool {breaks} time(s), more than "
+                                     f"retries={self.retries} allow ({broken})")
                 return
 
     def close(self) -> None:

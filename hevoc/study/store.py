@@ -75,13 +75,19 @@ def _kind(value) -> str | None:
 
 
 def _text(value) -> str:
-    return value if isinstance(value, str) else json.dumps(value)
+    """A value of a mixed column as text; an integral float as the integer (a chunk may have turned
+    the integer 1 into 1.0 beside other numbers: the text is the same either way)."""
+    if isinstance(value, str):
+        return value
+    if isinstance(value, float) and value.is_integer() and abs(value) < 2.0**53:
+        return str(int(value))
+    return json.dumps(value)
 
 
 def coerce(values: list) -> tuple[list, str]:
     """``values`` of one column as one type, and its kind (``"null"``, ``"bool"``, ``"int"``,
     ``"float"``, ``"str"``): integers with floats become floats, any other mix text (a number as its
-    JSON text); missing values (None, NaN) stay None."""
+    JSON text, an integral float as its integer); missing values (None, NaN) stay None."""
     kinds = {_kind(v) for v in values} - {None}
     missing = [_kind(v) is None for v in values]
     if not kinds:
