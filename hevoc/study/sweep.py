@@ -107,7 +107,7 @@ def run_sweep(problem, params=None, cycles=None, modes=None, methods=None, *, ca
     if runner is None:
         runner = make_runner(client, scheduler, workers, retries) if todo else None
     params_of = sorted({name for case in study for name in case.params})
-    lost, buffer, ran = {}, [], 0
+    lost, buffer, ran, failures = {}, [], 0, 0
     flushed = time.monotonic()
     bar = progress(len(todo), "sweep", unit="case")
     results = runner.run(run_case, todo) if todo else iter(())
@@ -120,6 +120,9 @@ def run_sweep(problem, params=None, cycles=None, modes=None, methods=None, *, ca
                 result.row["trajectory"] = st.write_trajectory(case.key, result.trajectory)
             buffer.append(result.row)
             ran += 1
+            failures += not result.row.get("success")
+            if failures:
+                bar.set_postfix_str(f"{failures} failed", refresh=False)
             bar.update()
             if len(buffer) >= chunk_size or time.monotonic() - flushed >= flush_s:
                 st.write_chunk(buffer, params_of)

@@ -140,12 +140,24 @@ def test_killed_at_half_way_then_resumed_is_the_same_table(tmp_path, reference, 
 
 def _dies_once(case):
     """run_case, but the worker process dies (as if killed) on the first case it is given whose
-    genset is 20 kW while the marker file does not exist yet."""
+    genset is 20 kW while the marker file does not exist yet; the row also says how many threads
+    numba and hevoc's kernels have in the worker."""
     marker = pathlib.Path(os.environ["HEVOC_TEST_DIE_ONCE"])
     if case.params.get("genset.power_max_W") == 20e3 and not marker.exists():
         marker.write_text("died")
         os._exit(9)
-    return run_case(case)
+    result = run_case(case)
+    import numba
+
+    result.row["test.numba_threads"] = numba.config.NUMBA_NUM_THREADS
+    result.row["test.kernel_threads"] = hevoc._threads.kernel_threads()
+    return result
+
+
+def _threads_of(table):
+    """The worker threads _dies_once recorded, and the table without them."""
+    threads = set(table["test.numba_threads"]) | set(table["test.kernel_threads"])
+    return threads, table.drop(columns=["test.numba_threads", "test.kernel_threads"])
 
 
 class _DyingPool(ProcessRunner):
@@ -159,15 +171,19 @@ def test_the_local_pool_retries_a_worker_that_dies(tmp_path, monkeypatch, refere
     assert pool.workers == hevoc._threads.usable_threads()
     r = _study(str(short_udds_csv), store=tmp_path / "s", runner=pool)
     assert (tmp_path / "marker").exists() and not r.lost and r.ran == 9
-    pd.testing.assert_frame_equal(_stable(r.table), _stable(reference.table))
+    threads, table = _threads_of(r.table)
+    assert threads == {1}  # one numba thread per worker process: two workers do not oversubscribe two cores
+    pd.testing.assert_frame_equal(_stable(table), _stable(reference.table))
     # without retries, the cases the broken pool did not finish are lost: not stored, run by the next run
     (tmp_path / "marker").unlink()
     with pytest.warns(RuntimeWarning, match="could not be run"):
-        lost = _study(str(short_udds_csv), ENERGIES[:1], store=tmp_path / "lost", runner=_DyingPool(retries=0))
+        lost = _study(str(short_udds_csv), ENERGIES[:1], store=tmp_path / "lost",
+                      runner=_DyingPool(workers=1, retries=0))
     assert lost.lost and lost.ran + len(lost.lost) == 3 and len(read_store(tmp_path / "lost")) == lost.ran
     again = _study(str(short_udds_csv), ENERGIES[:1], store=tmp_path / "lost", workers=1)
     assert again.ran == len(lost.lost)
-    pd.testing.assert_frame_equal(_stable(again.table), _stable(_first(reference.table, 3)))
+    mine = again.table.drop(columns=["test.numba_threads", "test.kernel_threads"], errors="ignore")
+    pd.testing.assert_frame_equal(_stable(mine), _stable(_first(reference.table, 3)))
 
 
 def test_dask_local_cluster_gives_the_same_table(tmp_path, monkeypatch, reference, short_udds_csv):
@@ -175,18 +191,18 @@ def test_dask_local_cluster_gives_the_same_table(tmp_path, monkeypatch, referenc
     distributed = pytest.importorskip("distributed")
     local = reference
     monkeypatch.setenv("HEVOC_TEST_DIE_ONCE", str(tmp_path / "marker"))
-    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster, \
-            distributed.Client(cluster) as client:
+    cluster = distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None)
+    with cluster, distributed.Client(cluster) as client:
         on_dask = _study(str(short_udds_csv), store=tmp_path / "dask.parquet", client=client)
         # a worker that dies: the scheduler reruns its task on a fresh worker
         died = _study(str(short_udds_csv), ENERGIES[:1], store=tmp_path / "died.parquet",
                       runner=_DyingDask(client=client, retries=1))
-        threads = set(client.run(lambda: os.environ.get("NUMBA_NUM_THREADS")).values())
     assert on_dask.runner.startswith("Dask") and on_dask.ran == 9 and not on_dask.lost
     pd.testing.assert_frame_equal(_stable(on_dask.table), _stable(local.table))
     assert (tmp_path / "marker").exists() and not died.lost and died.ran == 3
-    pd.testing.assert_frame_equal(_stable(died.table), _stable(_first(local.table, 3)))
-    assert threads == {"1"}  # one numba thread per worker process
+    threads, table = _threads_of(died.table)
+    assert threads == {1}  # one numba thread per worker process
+    pd.testing.assert_frame_equal(_stable(table), _stable(_first(local.table, 3)))
 
 
 class _DyingDask(DaskRunner):
