@@ -145,6 +145,7 @@ def _sweep_parser(sub) -> None:
     sw.add_argument("--trajectories", action="store_true", help="also store each case's solution table")
     sw.add_argument("--rerun-failed", action="store_true", help="run again the cases the store holds as failed")
     sw.add_argument("--cap-power", action="store_true", help="cap infeasible power requests, report unmet energy")
+    _option_flags(sw)
     sw.add_argument("--json", action="store_true", help="print one JSON object: counts, failures, store")
     sw.add_argument("--quiet", action="store_true", help="print nothing but errors (and --json)")
 
@@ -164,7 +165,7 @@ def _sweep_cmd(args) -> int:
             raise ParameterError(f"--set {name} given twice; give its values once (a comma list a,b,c)")
         params[name] = parse_values(raw, f"--set {text}")
     result = run_sweep(args.problem, params, args.cycle or None, args.mode or None, args.method or None,
-                       store=args.out, scheduler=args.scheduler, workers=args.workers, retries=args.retries,
+                       options=_sweep_options(args), store=args.out, scheduler=args.scheduler, workers=args.workers, retries=args.retries,
                        trajectories=args.trajectories, cap_power=args.cap_power or None,
                        rerun_failed=args.rerun_failed, chunk_size=args.chunk_size or CHUNK_SIZE)
     summary = result.summary()
@@ -185,6 +186,26 @@ def _sweep_cmd(args) -> int:
               file=sys.stderr)
         return EXIT_SOLVER_FAILED
     return EXIT_OK
+
+
+def _sweep_options(args) -> dict:
+    """The method options given as flags, for each method of the study that takes them (a flag that
+    none of them takes is an error naming the methods it belongs to)."""
+    from .study.cases import StudySpec
+
+    given = {k: getattr(args, k) for k in cli_fields() if getattr(args, k, None) is not None}
+    if not given:
+        return {}
+    kind = StudySpec.of(args.problem).kind
+    methods = args.method or ["collocation"]
+    options = {m: {k: v for k, v in given.items() if k in OPTIONS[(kind, m)].names()}
+               for m in methods if (kind, m) in OPTIONS}
+    for k in given:
+        if not any(k in opts for opts in options.values()):
+            owners = sorted({m for (knd, m), c in OPTIONS.items() if knd == kind and k in c.names()})
+            raise ParameterError(f"--{k.replace('_', '-')} is an option of method {' / '.join(owners) or 'none'}, "
+                                 f"not of the study's {', '.join(methods)}")
+    return {m: opts for m, opts in options.items() if opts}
 
 
 def _params_of(args) -> dict:

@@ -243,3 +243,15 @@ def test_command_line(tmp_path, capsys, short_udds_csv):
     assert "1 of 1 cases failed" in err
     assert main(["sweep", "ecocar_phev", "--set", "genset.power_max=5e3", "--out", str(out)]) == 2
     assert "did you mean 'genset.power_max_W'" in capsys.readouterr().err
+    # method options as flags, each given to the methods of the study that take it
+    both = tmp_path / "both.parquet"
+    assert main(["sweep", "ecocar_phev", "--cycle", str(short_udds_csv), "--method", "dp", "--method", "collocation",
+                 "--grid-soe", "101", "--transcription", "radau", "--workers", "1", "--out", str(both), "--quiet"]) == 0
+    table = read_store(both).set_index("method")
+    assert table.loc["dp", "options.grid_soe"] == 101 and table.loc["collocation", "options.transcription"] == "radau"
+    # the NLP's optimum bounds any policy from below (both re-evaluated on the continuous model); DP on
+    # 101 SOE points is within 0.1 % of it (measured 0.014 %: 142.408 g against 142.388 g)
+    dp, nlp = table.loc["dp", "fuel_g"], table.loc["collocation", "fuel_g"]
+    assert nlp - 1e-6 <= dp <= 1.001 * nlp
+    assert main(["sweep", "ecocar_phev", "--grid-soe", "101", "--out", str(both)]) == 2
+    assert "--grid-soe is an option of method dp" in capsys.readouterr().err
