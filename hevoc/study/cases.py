@@ -16,8 +16,8 @@ Examples
 --------
 >>> parse_values("10e6:40e6:4")
 [10000000.0, 20000000.0, 30000000.0, 40000000.0]
->>> parse_values("0.85,1.0"), parse_values("110"), parse_values("100:120:3")
-([0.85, 1.0], [110], [100, 110, 120])
+>>> parse_values("0.85,1.0"), parse_values("110"), parse_values("100:120:3"), parse_values("[3.1, 3.5]")
+([0.85, 1.0], [110], [100, 110, 120], [[3.1, 3.5]])
 >>> parse_values("1:2")
 Traceback (most recent call last):
 ...
@@ -58,7 +58,8 @@ def _scalar(text: str, where: str):
 
 def parse_values(text: str, where: str | None = None) -> list:
     """The values of ``START:STOP:COUNT`` (COUNT evenly spaced, ends included; integers where both
-    ends are integers and every value is one), of a comma list ``a,b,c``, or of one value.
+    ends are integers and every value is one), of a comma list ``a,b,c``, or of one value (a TOML
+    value: a number, ``true``, ``"text"``; ``[a, b]`` is one list value, for a list-valued parameter).
 
     Parameters
     ----------
@@ -74,6 +75,11 @@ def parse_values(text: str, where: str | None = None) -> list:
     text = str(text).strip()
     if not text:
         raise ParameterError(f"{where}: no value; give START:STOP:COUNT, a comma list a,b,c or one value")
+    if text.startswith("["):  # one value of a list-valued parameter (a V_oc table): a TOML list
+        value = _scalar(text, where)
+        if not isinstance(value, list):
+            raise ParameterError(f"{where}: {text!r} is not a TOML list; write [a, b, c]")
+        return [value]
     if ":" in text:
         parts = [p.strip() for p in text.split(":")]
         numbers_ = [_scalar(p, where) for p in parts]
@@ -229,9 +235,10 @@ class Case:
         return cycle_label(self.cycle)
 
     def columns(self) -> dict:
-        """The input columns of the case's row: key, every changed parameter, cycle, mode, method."""
-        return {"key": self.key, **dict(self.params), "cycle": self.cycle_name, "mode": self.mode,
-                "method": self.method}
+        """The input columns of the case's row: key, every changed parameter (a list value as its JSON
+        text), cycle, mode, method."""
+        params = {k: json.dumps(v) if isinstance(v, list) else v for k, v in self.params.items()}
+        return {"key": self.key, **params, "cycle": self.cycle_name, "mode": self.mode, "method": self.method}
 
 
 def case_inputs(problem: ProblemSource, cycle, mode, method, params, options, formulation, cap_power,

@@ -39,14 +39,19 @@ class Lost:
 
 
 class SerialRunner:
-    """Each case in this process, one after the other."""
+    """Each case in this process, one after the other (a method's own progress bars off: the study's
+    bar is the one shown)."""
 
     workers = 1
     description = "this process"
 
     def run(self, fn, cases):
+        from ..settings import settings
+
         for case in cases:
-            yield case, fn(case)
+            with settings.override(progress=False):
+                result = fn(case)
+            yield case, result
 
     def close(self) -> None:
         pass
