@@ -58,8 +58,14 @@ class SerialRunner:
 
 
 def _start_worker(threads: int) -> None:
+    """A local pool's worker process: one thread, and Ctrl-C as Python's ``KeyboardInterrupt`` (the
+    case under way stops; the study, interrupted too, keeps what had finished), whatever handler
+    importing the package installed for the command line."""
+    import signal
+
     from .worker import configure_process
 
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     configure_process(threads)
 
 
