@@ -14,7 +14,11 @@ hevoc imported, the first solve); both are what a user waits for. Measured: wall
 process; the pool's workers are counted as reaped children, ``RUSAGE_CHILDREN``), the speed-up
 (one-process wall / pool wall), and that both give the same table (the columns that do not vary from
 run to run: :func:`hevoc.study.volatile_columns`). The load average before and after says how
-busy the machine was: on a shared machine another process's work takes the cores from the pool.
+busy the machine was: on a shared machine another process's work takes the cores from the pool
+(with the kernel's autogroup scheduling, a session's processes share one slot, so a pool gains
+nothing while other sessions keep the cores busy). Beside the measured speed-up the script prints
+the most the pool's CPU time allows on free cores (workers x one process's CPU / the pool's CPU):
+a bound, not a measurement.
 """
 
 from __future__ import annotations
@@ -79,11 +83,17 @@ def main(argv=None) -> int:
     stable = [c for c in t1.columns if c not in hevoc.study.volatile_columns(t1)]
     same = t1[stable].equals(t2[stable])
     speedup = serial["wall_s"] / pool["wall_s"]
+    workers = usable if args.workers is None else args.workers
+    # not a measurement: the speed-up the pool's CPU time allows on free cores (its workers' start-up and
+    # the chunks counted), to read beside the measured one on a busy machine
+    bound = workers * serial["cpu_s"] / pool["cpu_s"]
     print(f"speed-up {speedup:.2f}x on {pool['runner']} (target >= 1.7x on 2 cores); the same table: {same}",
           file=out)
+    print(f"CPU: the pool {pool['cpu_s']:.1f} s against one process's {serial['cpu_s']:.1f} s: on {workers} free "
+          f"cores at most {bound:.2f}x", file=out)
     if args.json:
         print(json.dumps({"machine": info, "usable_threads": usable, "one_process": serial, "local_default": pool,
-                          "speedup": speedup, "same_table": bool(same)}, indent=1))
+                          "speedup": speedup, "cpu_bound_speedup": bound, "same_table": bool(same)}, indent=1))
     return 0 if same else 1
 
 

@@ -262,19 +262,34 @@ class Store:
         table = pa.table(arrays).replace_schema_metadata({PARAMS_METADATA: json.dumps(sorted(set(params)))})
         self._seq += 1
         path = self.path / f"{PART_PREFIX}{time.time_ns():020d}-{os.getpid()}-{self._seq:06d}{PART_SUFFIX}"
-        with _atomic.write_file(path, "wb") as fh:
+        with self._writing("a chunk of results"), _atomic.write_file(path, "wb") as fh:
             pq.write_table(table, fh)
         return path
+
+    def _writing(self, what: str):
+        """An OSError while writing (a full disk, a folder gone) as a one-line OutputError."""
+        import contextlib
+
+        from ..errors import OutputError
+
+        @contextlib.contextmanager
+        def guard():
+            try:
+                yield
+            except OSError as exc:
+                raise OutputError(f"store '{self.path}': {what} could not be written ({exc.strerror or exc}); the "
+                                  "chunks written before are intact, and the study resumes from them") from None
+        return guard()
 
     def write_trajectory(self, key: str, table) -> str:
         """Write a case's Solution table; returns its path relative to the store."""
         from .. import _atomic
 
-        folder = self.path / TRAJECTORIES
-        folder.mkdir(exist_ok=True)
         relative = f"{TRAJECTORIES}/{key}{PART_SUFFIX}"
-        with _atomic.write_file(self.path / relative, "wb") as fh:
-            table.to_parquet(fh, index=False)
+        with self._writing(f"the trajectory of case {key}"):
+            (self.path / TRAJECTORIES).mkdir(exist_ok=True)
+            with _atomic.write_file(self.path / relative, "wb") as fh:
+                table.to_parquet(fh, index=False)
         return relative
 
     def read(self, order: list[str] | None = None):

@@ -188,3 +188,17 @@ def test_workers_follow_the_usable_cores(monkeypatch):
     assert isinstance(make_runner(workers=1), SerialRunner)
     with pytest.raises(ParameterError, match="not both"):
         make_runner(scheduler="tcp://127.0.0.1:1", workers=2)
+
+
+def test_a_chunk_that_cannot_be_written_is_one_line(tmp_path, monkeypatch):
+    store = Store(tmp_path / "s")
+    store.write_chunk([{"key": "a", "success": True}])
+
+    def full(*args, **kwargs):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr("pyarrow.parquet.write_table", full)
+    with pytest.raises(hevoc.OutputError, match="could not be written .No space left on device.; the chunks written"):
+        store.write_chunk([{"key": "b", "success": True}])
+    assert store.read()["key"].tolist() == ["a"] and sorted(p.name for p in (tmp_path / "s").iterdir()) == [
+        store.parts()[0].name]  # no temporary file left either
