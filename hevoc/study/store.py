@@ -230,11 +230,18 @@ class Store:
     def _read_parts(self, columns=None):
         import pyarrow.parquet as pq
 
+        import pyarrow as pa
+
         rows, params = [], set()
         for part in self.parts():
-            table = pq.read_table(part, columns=columns)
-            meta = pq.read_schema(part).metadata or {}
-            params.update(json.loads(meta.get(PARAMS_METADATA, b"[]")))
+            try:
+                table = pq.read_table(part, columns=columns)
+            except (OSError, pa.ArrowException) as exc:
+                reason = " ".join(str(exc).split())[:200]
+                raise ParameterError(f"store '{self.path}': the chunk {part.name} cannot be read ({reason}); hevoc "
+                                     "writes whole chunks only, so it was changed or copied in part since: move it out "
+                                     "of the store, and its cases run again") from None
+            params.update(json.loads((table.schema.metadata or {}).get(PARAMS_METADATA, b"[]")))
             rows.extend(table.to_pylist())
         return rows, params
 

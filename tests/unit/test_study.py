@@ -202,3 +202,11 @@ def test_a_chunk_that_cannot_be_written_is_one_line(tmp_path, monkeypatch):
         store.write_chunk([{"key": "b", "success": True}])
     assert store.read()["key"].tolist() == ["a"] and sorted(p.name for p in (tmp_path / "s").iterdir()) == [
         store.parts()[0].name]  # no temporary file left either
+
+
+def test_a_damaged_chunk_is_named(tmp_path):
+    store = Store(tmp_path / "s")
+    part = store.write_chunk([{"key": "a", "success": True}])
+    part.write_bytes(part.read_bytes()[:40])  # cut by a copy, not by hevoc
+    with pytest.raises(ParameterError, match=f"the chunk {part.name} cannot be read .*move it out of the store"):
+        store.finished()
