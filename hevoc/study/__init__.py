@@ -13,7 +13,7 @@ study resumes from. The modules:
   (:func:`read_store`, :func:`read_trajectory`, :func:`volatile_columns`).
 - :mod:`hevoc.study.sweep`: the loop (:func:`sweep`, :func:`run_sweep`).
 
-Nothing here loads pyarrow or dask until a study runs.
+dask is imported only by a study on a Dask cluster; the Parquet files are read and written with pyarrow.
 """
 
 from .cases import parse_values
