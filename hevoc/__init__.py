@@ -41,9 +41,9 @@ from .problem import Problem
 from .solution import Solution
 from .solve import METHODS, solve
 from .compare import compare
+from .study import sweep
 from .costate import costate_report
 from .ecms import ecms_sweep
-from .study import sweep
 
 __version__ = "0.1.0"
 
@@ -55,9 +55,9 @@ __all__ = [
     "solve",
     "solve_collocation",
     "compare",
+    "sweep",
     "costate_report",
     "ecms_sweep",
-    "sweep",
     "METHODS",
     "load_problem",
     "parameters",
