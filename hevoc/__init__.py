@@ -46,6 +46,7 @@ from .problem import Problem
 from .solution import Solution
 from .solve import METHODS, solve
 from .compare import compare
+from .study import sweep
 from .costate import costate_report
 from .ecms import ecms_sweep
 from .sensitivities import sensitivity
@@ -61,6 +62,7 @@ __all__ = [
     "solve",
     "solve_collocation",
     "compare",
+    "sweep",
     "costate_report",
     "ecms_sweep",
     "sensitivity",
