@@ -143,6 +143,9 @@ def _sweep_parser(sub) -> None:
     sw.add_argument("--retries", type=int, default=2, metavar="N", help="retries of a case whose worker died (default 2)")
     sw.add_argument("--chunk-size", type=int, default=None, metavar="N", help="finished cases per chunk file")
     sw.add_argument("--trajectories", action="store_true", help="also store each case's solution table")
+    sw.add_argument("--sensitivity", action="append", default=[], metavar="NAME", dest="sensitivities",
+                    help="a dotted parameter: the collocation cases' rows also hold the optimum's derivatives "
+                         "with respect to it (repeatable)")
     sw.add_argument("--rerun-failed", action="store_true", help="run again the cases the store holds as failed")
     sw.add_argument("--cap-power", action="store_true", help="cap infeasible power requests, report unmet energy")
     _option_flags(sw)
@@ -167,7 +170,8 @@ def _sweep_cmd(args) -> int:
     result = run_sweep(args.problem, params, args.cycle or None, args.mode or None, args.method or None,
                        options=_sweep_options(args), store=args.out, scheduler=args.scheduler, workers=args.workers, retries=args.retries,
                        trajectories=args.trajectories, cap_power=args.cap_power or None,
-                       rerun_failed=args.rerun_failed, chunk_size=args.chunk_size or CHUNK_SIZE)
+                       rerun_failed=args.rerun_failed, chunk_size=args.chunk_size or CHUNK_SIZE,
+                       sensitivities=args.sensitivities or None)
     summary = result.summary()
     if args.json:
         print(_json.dumps(summary))

@@ -216,6 +216,9 @@ class Case:
         :func:`hevoc.load_problem`'s keyword overrides.
     trajectories : bool
         Return the solution's table too (an output choice: not part of the key).
+    sensitivities : tuple of str
+        Dotted parameters whose derivatives of the optimum the row also holds
+        (:func:`hevoc.sensitivity`; collocation cases only; part of the key when given).
     """
 
     key: str
@@ -229,6 +232,7 @@ class Case:
     cap_power: bool = False
     overrides: Mapping = dataclasses.field(default_factory=dict)
     trajectories: bool = False
+    sensitivities: tuple = ()
 
     @property
     def cycle_name(self) -> str:
@@ -400,9 +404,30 @@ def _make_case(spec: StudySpec, params: dict, cycle, mode: str, method: str, opt
                 spec.cap_power, dict(spec.overrides), trajectories)
 
 
+def check_sensitivities(spec: StudySpec, names) -> tuple:
+    """The dotted parameter names of a study's sensitivities, checked against the problem's file."""
+    from ..params import check_name, table_keys
+
+    names = _as_list(names, "sensitivities")
+    keys = table_keys(spec.data)
+    for name in names:
+        if not isinstance(name, str):
+            raise ParameterError(f"sensitivities are dotted parameter names, got {name!r}")
+        check_name(name, keys, "sensitivities")
+    return tuple(dict.fromkeys(names))
+
+
+def _with_sensitivities(spec: StudySpec, case: Case, names) -> Case:
+    names = check_sensitivities(spec, names)
+    inputs = case_inputs(spec.problem, case.cycle, case.mode, case.method, case.params, case.options,
+                         spec.formulation, spec.cap_power, spec.overrides)
+    inputs["sensitivities"] = list(names)
+    return dataclasses.replace(case, key=case_key(inputs), sensitivities=names)
+
+
 def build_cases(problem, params: Mapping | None = None, cycles=None, modes=None, methods=None, *,
                 cases: Sequence[Mapping] | None = None, options: Mapping | None = None,
-                cap_power: bool | None = None, trajectories: bool = False) -> list[Case]:
+                cap_power: bool | None = None, trajectories: bool = False, sensitivities=None) -> list[Case]:
     """The cases of a study, checked before anything runs (names, values, modes, methods, options).
 
     Parameters
@@ -423,6 +448,9 @@ def build_cases(problem, params: Mapping | None = None, cycles=None, modes=None,
         ``{method: {name: value}}``: keywords of :func:`hevoc.solve` for a method of the study.
     cap_power : bool, optional
     trajectories : bool
+    sensitivities : list of str, optional
+        Dotted parameters whose derivatives of the optimum (:func:`hevoc.sensitivity`) the rows of the
+        collocation cases also hold (``dcost_g/d<name>``, ``dzeta_final/d<name>``, ...).
 
     Returns
     -------
@@ -467,6 +495,8 @@ def build_cases(problem, params: Mapping | None = None, cycles=None, modes=None,
             point = dict(zip(names, values))
             for cycle, mode, method in itertools.product(cycle_list, mode_list, default_methods):
                 out.append(_make_case(spec, point, cycle, mode, method, method_opts[method], trajectories))
+    if sensitivities:
+        out = [_with_sensitivities(spec, case, sensitivities) if case.method == "collocation" else case for case in out]
     seen, unique = set(), []
     for case in out:
         if case.key not in seen:

@@ -73,7 +73,7 @@ def run_sweep(problem, params=None, cycles=None, modes=None, methods=None, *, ca
               store=None, client=None, scheduler: str | None = None, workers: int | None = None,
               retries: int = 2, trajectories: bool = False, cap_power: bool | None = None,
               rerun_failed: bool = False, chunk_size: int = CHUNK_SIZE, flush_s: float = FLUSH_S,
-              runner=None) -> SweepResult:
+              runner=None, sensitivities=None) -> SweepResult:
     """:func:`sweep`, returning the :class:`SweepResult` (counts, lost cases) around the table.
 
     ``runner`` (an object with ``run(fn, cases)`` and ``close()``, :mod:`hevoc.study.runners`)
@@ -96,7 +96,7 @@ def run_sweep(problem, params=None, cycles=None, modes=None, methods=None, *, ca
 
         raise ParameterError(f"retries must be an integer >= 0, got {retries!r}")
     study = build_cases(problem, params, cycles, modes, methods, cases=cases, options=options,
-                        cap_power=cap_power, trajectories=trajectories)
+                        cap_power=cap_power, trajectories=trajectories, sensitivities=sensitivities)
     st = open_store(store)
     if trajectories and st.path is None:
         from ..errors import ParameterError
@@ -152,7 +152,7 @@ def run_sweep(problem, params=None, cycles=None, modes=None, methods=None, *, ca
 def sweep(problem, params=None, cycles=None, modes=None, methods=None, *, cases=None, options=None, store=None,
           client=None, scheduler: str | None = None, workers: int | None = None, retries: int = 2,
           trajectories: bool = False, cap_power: bool | None = None, rerun_failed: bool = False,
-          chunk_size: int = CHUNK_SIZE):
+          chunk_size: int = CHUNK_SIZE, sensitivities=None):
     """Solve a problem over the factorial of parameter values, cycles, modes and methods.
 
     Each case is one solve (:func:`hevoc.load_problem` with the case's parameters, then
@@ -205,6 +205,11 @@ def sweep(problem, params=None, cycles=None, modes=None, methods=None, *, cases=
         Run again the cases the store holds as failed (their new row replaces the old).
     chunk_size : int
         Finished cases per chunk file.
+    sensitivities : list of str, optional
+        Dotted parameters: each collocation case's row also holds the derivatives of its optimum
+        (:func:`hevoc.sensitivity`, from the NLP's KKT system at the solution: ``dcost_g/d<name>``,
+        ``dzeta_final/d<name>``, ``dfuel_g/d<name>``, ...), ``sensitivity_one_sided`` and
+        ``sensitivity_error`` (why a case has none; its other figures stay).
 
     Returns
     -------
@@ -232,4 +237,4 @@ def sweep(problem, params=None, cycles=None, modes=None, methods=None, *, cases=
     return run_sweep(problem, params, cycles, modes, methods, cases=cases, options=options, store=store,
                      client=client, scheduler=scheduler, workers=workers, retries=retries,
                      trajectories=trajectories, cap_power=cap_power, rerun_failed=rerun_failed,
-                     chunk_size=chunk_size).table
+                     chunk_size=chunk_size, sensitivities=sensitivities).table

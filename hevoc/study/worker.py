@@ -85,6 +85,24 @@ def _figures(solution) -> dict:
     return figures
 
 
+def _sensitivities(solution, names) -> dict:
+    """The derivatives of the optimum (:func:`hevoc.sensitivity`) as columns; where they cannot be had
+    (an unsuccessful solve, a structure change within the step) ``sensitivity_error`` says why and the
+    case keeps its figures."""
+    from ..errors import HevocError
+
+    if not solution.success:
+        return {"sensitivity_error": "the solve did not succeed"}
+    try:
+        sens = solution.sensitivity(list(names))
+    except HevocError as exc:
+        return {"sensitivity_error": _one_line(exc)}
+    out = {k: float(v) for k, v in sens.items() if k.startswith("d") and "/d" in k}
+    out["sensitivity_one_sided"] = json.dumps(sorted(sens.get("one_sided", [])))
+    out["sensitivity_error"] = None
+    return out
+
+
 def run_case(case) -> CaseResult:
     """Solve ``case`` (a :class:`hevoc.study.cases.Case`) and return its row (see the module notes)."""
     from .. import __version__
@@ -104,6 +122,8 @@ def run_case(case) -> CaseResult:
             raise KeyboardInterrupt
         figures = _figures(solution)
         figures.setdefault("error", None)
+        if case.sensitivities:
+            figures.update(_sensitivities(solution, case.sensitivities))
         if case.trajectories:
             trajectory = solution.table
     except SolverError as exc:

@@ -255,3 +255,25 @@ def test_command_line(tmp_path, capsys, short_udds_csv):
     assert nlp - 1e-6 <= dp <= 1.001 * nlp
     assert main(["sweep", "ecocar_phev", "--grid-soe", "101", "--out", str(both)]) == 2
     assert "--grid-soe is an option of method dp" in capsys.readouterr().err
+
+
+def test_sensitivities_per_case_match_the_sweeps_slope(short_udds):
+    """Each collocation row holds the optimum's derivatives (the KKT system at its solution); the
+    sweep's own central difference over the mass agrees (the cost is smooth in the mass: its
+    curvature over 10 kg is ~1e-5 of the slope, the solves converged to Ipopt's 1e-10), and a method
+    without them (DP) gets no values; a name that is no parameter is refused before anything runs."""
+    masses = [1890.0, 1900.0, 1910.0]
+    table = hevoc.sweep("ecocar_phev", params={"vehicle.mass_kg": masses}, cycles=[short_udds], modes=["cd"],
+                        methods=["collocation", "dp"], sensitivities=["vehicle.mass_kg", "genset.m1_gpJ"], workers=1)
+    col = table[table["method"] == "collocation"].set_index("vehicle.mass_kg")
+    assert col["success"].all() and col["sensitivity_error"].isna().all()
+    slope = (col.loc[1910.0, "cost_g"] - col.loc[1890.0, "cost_g"]) / 20.0
+    assert col.loc[1900.0, "dcost_g/dvehicle.mass_kg"] == pytest.approx(slope, rel=1e-3)
+    assert (col["dcost_g/dgenset.m1_gpJ"] > 0).all()  # a dearer kWh of fuel costs more
+    dp = table[table["method"] == "dp"]
+    assert dp["success"].all() and dp["dcost_g/dvehicle.mass_kg"].isna().all()
+    # the sensitivities are part of the key: the same study without them is other cases
+    plain = hevoc.sweep("ecocar_phev", params={"vehicle.mass_kg": masses}, cycles=[short_udds], modes=["cd"], workers=1)
+    assert set(plain["key"]).isdisjoint(set(col["key"]))
+    with pytest.raises(hevoc.UnknownKeyError, match=r"'vehicle.mas_kg' in sensitivities \(did you mean 'vehicle.mass_kg'"):
+        hevoc.sweep("ecocar_phev", params={"vehicle.mass_kg": masses}, sensitivities=["vehicle.mas_kg"], workers=1)
