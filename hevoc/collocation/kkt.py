@@ -69,6 +69,9 @@ STATIONARITY_TOL = 1e-5
 #: derivative is still unique, and the regularised system's residual on the plain one is checked)
 REGULARISATION = 1e-12
 
+#: CasADi's sparse linear solver of the KKT system (a symmetric indefinite LDL')
+LINEAR_SOLVER = "ldl"
+
 #: iterative refinements of the regularised solve
 REFINEMENTS = 5
 
@@ -78,17 +81,14 @@ RESIDUAL_TOL = 1e-6
 
 
 def _solve_kkt(K, rhs, nx, m) -> np.ndarray:
-    """``K^-1 rhs``; a singular ``K`` regularised (:data:`REGULARISATION`) and the result checked."""
-    try:
-        sol = np.asarray(ca.solve(K, ca.DM(rhs), "csparse")).reshape(rhs.shape)
-        if np.all(np.isfinite(sol)):
-            return sol
-    except RuntimeError:
-        pass
+    """``K^-1 rhs`` by a sparse LDL' factorisation of ``K`` regularised (:data:`REGULARISATION`: a
+    singular ``K`` is solvable, a regular one's solution is the same after the refinements), and
+    the result checked on the plain system. (CasADi's ``ldl``: 0.04 s on the 12,266-row KKT matrix
+    of two UDDS cycles, where ``csparse``'s LU took minutes.)"""
     delta = REGULARISATION * max(1.0, float(np.max(np.abs(np.asarray(K.nonzeros())))))
     reg = ca.diag(ca.DM(np.concatenate([np.full(nx, delta), np.full(m, -delta)])))
-    lin = ca.Linsol("kkt", "csparse", (K + reg).sparsity())
     Kr = K + reg
+    lin = ca.Linsol("kkt", LINEAR_SOLVER, Kr.sparsity())
     lin.sfact(Kr)
     lin.nfact(Kr)
     sol = np.zeros(rhs.shape)

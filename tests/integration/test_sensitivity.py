@@ -59,7 +59,9 @@ def test_sensitivities_match_resolves(mode, params):
     if mode == "cd":
         assert s["dzeta_final/dvehicle.mass_kg"] < -1e-5 and s["dzeta_final/dbattery.cell_resistance_ohm"] < -0.5
     else:
-        assert s["dzeta_final/dvehicle.mass_kg"] == 0.0 and s["dcost_g/dbattery.energy_J"] < -1e-9
+        # the final SOE is fixed: its derivative is zero to the linear solve's round-off (1e-16 x the
+        # KKT system's condition; the mass's derivative of the cost is 0.06 g/kg)
+        assert abs(s["dzeta_final/dvehicle.mass_kg"]) < 1e-12 and s["dcost_g/dbattery.energy_J"] < -1e-9
 
 
 def test_problem_entry_and_units():
