@@ -546,6 +546,105 @@ Command line: `hevoc solve ecocar_phev --cycle udds --mode cs --method mpc --hor
 --predictor constant`, `--method sdp --train-cycle hwfet --train-cycle us06`, `--method rule --rule
 thermostat`; `hevoc compare ... --methods dp,collocation,mpc,rule,sdp`."""),
     ],
+    "09_design_study": [
+        ("md", """# A design study: sweeps, sensitivities of the optimum, and sizing in one NLP
+
+A design question is rarely one solve: *how does the optimal cost change with the battery's size and
+the price of electricity?* `hevoc.sweep` solves the full factorial of parameter values, cycles, modes
+and methods, one case per task, on this machine's cores (a pool of processes) or on a Dask cluster
+(`client=`), into a resumable Parquet store. Each collocation case can also carry the derivatives of
+its optimum with respect to named parameters (`sensitivities=`: the NLP's KKT system at the
+solution, no re-solve), and `hevoc.size` puts the battery's size into the NLP itself.
+
+The case: the EcoCAR plug-in (`problems/ecocar_phev.toml`) on three UDDS cycles in a row, plug-in
+mode (cost = fuel + the grid electricity to recharge, priced by `prices.electricity_usd_per_kWh`, in
+grams of E85 of equal price). The pack's energy `battery.energy_J` is swept with its window of SOE
+fixed: a larger pack drives further on electricity."""),
+        ("code", SETUP),
+        ("code", """energies_J = [12e6, 18e6, 24e6, 30e6] if QUICK else [12e6, 15e6, 18e6, 21e6, 24e6, 27e6, 30e6]
+prices = [0.08, 0.25] if QUICK else [0.08, 0.13, 0.25]
+three_udds = ["udds", "udds", "udds"]   # a composite cycle: one entry of the list of cycles
+study = hevoc.sweep("ecocar_phev",
+                    params={"battery.energy_J": energies_J, "prices.electricity_usd_per_kWh": prices},
+                    cycles=[three_udds], modes=["cd"], methods=["collocation"],
+                    sensitivities=["battery.energy_J"], workers=2)   # two worker processes
+print(f"{len(study)} cases, {int(study.success.sum())} solved")
+study.pivot_table(index="battery.energy_J", columns="prices.electricity_usd_per_kWh", values="cost_g").round(2)"""),
+        ("md", """Every row is one solve with its inputs, status and every scalar of its Solution (a hundred
+columns: `fuel_g`, `zeta_final`, the solver's iterations, ...), and with `sensitivities=` the
+derivatives `dcost_g/dbattery.energy_J`. Cheap electricity makes a larger pack pay: the optimum
+drives more on the grid's energy; at 0.25 $/kWh electricity costs about what the fuel does and the
+pack's size matters much less.
+
+## The sensitivity against the sweep's slope
+
+The KKT derivative at each point is the tangent of the cost curve; the sweep's central difference
+between neighbours is the secant. They agree to the curvature of the curve over one step."""),
+        ("code", """fig, ax = plt.subplots(figsize=(7, 4))
+half = 1.5e6
+for price, rows in study.groupby("prices.electricity_usd_per_kWh"):
+    rows = rows.sort_values("battery.energy_J")
+    E, J, dJ = (rows[c].to_numpy() for c in ("battery.energy_J", "cost_g", "dcost_g/dbattery.energy_J"))
+    line, = ax.plot(E / 1e6, J, "o-", label=f"{price:.2f} $/kWh")
+    for e, j, d in zip(E, J, dJ):   # the tangent from the KKT system, over +-1.5 MJ
+        ax.plot([(e - half) / 1e6, (e + half) / 1e6], [j - d * half, j + d * half], color=line.get_color(),
+                lw=3, alpha=0.35)
+ax.set_xlabel("battery energy (MJ)")
+ax.set_ylabel("plug-in cost (g of E85)")
+ax.set_title("Optimal plug-in cost on 3 x UDDS: sweep points and KKT tangents")
+ax.legend(title="electricity");"""),
+        ("code", """rows = []
+for price, g in study.groupby("prices.electricity_usd_per_kWh"):
+    g = g.sort_values("battery.energy_J").reset_index(drop=True)
+    for i in range(1, len(g) - 1):
+        secant = (g.cost_g[i + 1] - g.cost_g[i - 1]) / (g["battery.energy_J"][i + 1] - g["battery.energy_J"][i - 1])
+        rows.append({"price_usd_per_kWh": price, "energy_MJ": g["battery.energy_J"][i] / 1e6,
+                     "KKT dJ/dE (g/MJ)": 1e6 * g["dcost_g/dbattery.energy_J"][i], "sweep secant (g/MJ)": 1e6 * secant})
+pd.DataFrame(rows).round(3)"""),
+        ("md", """## Sizing the pack in one NLP
+
+`hevoc.size` makes the pack's size a decision variable: a scale factor `s` of its cells in series
+(open-circuit voltage, resistance and energy times `s`), shared by the NLPs of several weighted
+cycles, with the pack's amortised price (`hevoc.sizing.BatteryCost`: 139 $/kWh over 150,000 miles,
+labelled assumptions) in the objective. Here charge-sustaining on UDDS and HWFET (weights 0.6 and
+0.4): the pack then only buffers, so its price must be paid by what it saves in fuel. Below, the
+same objective from a sweep over `s` (explicit cases: each scale's voltage, resistance and energy
+together, `hevoc.sizing.scaled_battery_params`, as the cell's parameters) and the NLP's answer."""),
+        ("code", """from hevoc.sizing import BatteryCost, scaled_battery_params
+
+cs = hevoc.load_problem("ecocar_phev", cycle="udds", mode="cs")
+weights = {"udds": 0.6, "hwfet": 0.4}
+sized = hevoc.size(cs, cycles=list(weights), weights=list(weights.values()))
+print(f"NLP: scale {sized.scale:.4f}, weighted cost {sized.cost_g:.3f} g "
+      f"(pack {sized.component_cost_g:.3f} g), {sized.status}")
+
+scales = np.round(np.arange(0.3, 0.71, 0.1 if QUICK else 0.05), 10)
+cases = [{**scaled_battery_params(cs, s), "cycle": c} for s in scales for c in weights]
+loop = hevoc.sweep(cs, cases=cases, workers=2)
+per_km = BatteryCost().grams_per_km(cs)
+distance_km = {c: hevoc.cycles.load(c).distance_m / 1e3 for c in weights}
+loop["scale"] = (loop["battery.energy_J"] / cs.model.energy_J).round(10)
+loop["weighted_g"] = [weights[c] * (j + s * per_km * distance_km[c]) for c, j, s in zip(loop.cycle, loop.cost_g, loop.scale)]
+total = loop.groupby("scale")["weighted_g"].sum()
+best = total.idxmin()
+print(f"sweep: best scale {best:.2f} of {len(scales)}, weighted cost {total[best]:.3f} g; "
+      f"NLP - sweep's best: {sized.cost_g - total[best]:+.4f} g")"""),
+        ("code", """fig, ax = plt.subplots(figsize=(7, 4))
+ax.plot(total.index, total.values, "o-", label="sweep: a solve per cycle and scale")
+ax.axvline(sized.scale, color="k", ls="--", label=f"NLP optimum s = {sized.scale:.3f}")
+ax.plot([sized.scale], [sized.cost_g], "k*", ms=12)
+ax.set_xlabel("pack scale s (of the 110 cells in series)")
+ax.set_ylabel("weighted fuel + amortised pack (g)")
+ax.set_title("Battery sizing, charge-sustaining UDDS (0.6) + HWFET (0.4)")
+ax.legend();"""),
+        ("md", """The NLP lands within one grid step of the sweep's best, at a lower cost than every grid point
+(it optimises the same objective continuously), from one solve instead of one per cycle and scale.
+
+The same studies scale out: `hevoc sweep ecocar_phev --set battery.energy_J=10e6:40e6:31 --cycle udds
+--cycle us06 --out study.parquet --scheduler tcp://head:8786` runs each case as a task on a Dask
+cluster, resumes an interrupted study from its store, and records a failed case without stopping
+(the README's *Design studies* section, with a `dask-jobqueue` example for Slurm)."""),
+    ],
 }
 
 
