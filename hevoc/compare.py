@@ -12,14 +12,17 @@ import dataclasses
 import pathlib
 import re
 import time
+from typing import TYPE_CHECKING
 
 import numpy as np
-import pandas as pd
 
 from . import _atomic
 from ._checks import check_choice
 from .progress import progress
 from .solution import Solution
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 __all__ = ["compare", "Comparison", "DEFAULT_METHODS", "write_comparison", "method_entries"]
 
@@ -238,6 +241,8 @@ def compare(problem, methods=DEFAULT_METHODS, *, ecms_factors=None, costate=True
     On a general :class:`hevoc.ocp.OCP` this is :func:`hevoc.ocp.compare.compare_ocp` (methods
     ``dp``, ``collocation``, ``pmp``; every state's final value and co-state in the table).
     """
+    import pandas as pd
+
     from .ocp import OCP
 
     if isinstance(problem, OCP):

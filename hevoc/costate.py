@@ -23,14 +23,17 @@ from __future__ import annotations
 
 import dataclasses
 import pathlib
+from typing import TYPE_CHECKING
 
 import casadi as ca
 import numpy as np
-import pandas as pd
 
 from . import _atomic
 from .problem import row
 from .rollout import CausalRollout
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 __all__ = ["costate_report", "CostateReport"]
 
@@ -126,6 +129,8 @@ def costate_report(problem, collocation=None, pmp=None, dp=None) -> CostateRepor
     general :class:`hevoc.ocp.OCP` this is :func:`hevoc.ocp.costate.ocp_costate_report` (every
     state's co-state; the solutions not given are computed by the methods the OCP has).
     """
+    import pandas as pd
+
     from .ocp import OCP
 
     if isinstance(problem, OCP):

@@ -20,12 +20,15 @@ from __future__ import annotations
 import dataclasses
 import pathlib
 from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
 import numpy as np
-import pandas as pd
 
 from ._checks import nearest
 from .errors import CycleError
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 __all__ = ["Cycle", "load", "from_csv", "concatenate", "builtin_names"]
 
@@ -207,6 +210,8 @@ class Cycle:
         for label in _OPTIONAL:
             if getattr(self, label) is not None:
                 cols[label] = getattr(self, label)
+        import pandas as pd
+
         return pd.DataFrame(cols)
 
     def __repr__(self) -> str:
@@ -257,6 +262,53 @@ def from_csv(path: str | pathlib.Path, name: str | None = None) -> Cycle:
     path = pathlib.Path(path)
     if not path.exists():
         raise CycleError(f"cycle file '{path}' does not exist")
+    cols = _plain_csv(path)
+    if cols is None:
+        cols = _pandas_csv(path)
+    return Cycle(
+        name=name or path.stem,
+        time_s=cols["time_s"],
+        speed_mps=cols["speed_mps"],
+        grade_rad=cols.get("grade_rad"),
+        **{k: cols.get(k) for k in _OPTIONAL},
+    )
+
+
+def _plain_csv(path: pathlib.Path) -> dict | None:
+    """The columns of a plain CSV (UTF-8, a header of known names with both required ones, then
+    rows of as many decimal numbers, no quotes, no empty cells) read without pandas (whose import
+    costs a command-line solve a third of a second); None for any other file, which
+    :func:`_pandas_csv` reads or explains. Both give the same floats (correctly rounded decimal
+    conversion; checked on every built-in cycle by the tests)."""
+    try:
+        text = path.read_bytes().decode("utf-8")
+    except (OSError, UnicodeDecodeError):
+        return None
+    lines = [ln for ln in text.splitlines() if ln]
+    if len(lines) < 2 or any(ch in ln for ln in lines for ch in "\"' \t") or any("_" in ln for ln in lines[1:]):
+        return None  # quotes, blanks, digit separators: pandas' rules
+    header = [c.strip() for c in lines[0].split(",")]
+    allowed = ["time_s", "speed_mps", "grade_rad", *_OPTIONAL]
+    if (len(set(header)) != len(header) or not {"time_s", "speed_mps"} <= set(header)
+            or any(c not in allowed for c in header)):
+        return None
+    cells = ",".join(lines[1:]).split(",")
+    if len(cells) != len(header) * (len(lines) - 1) or not all(cells):
+        return None
+    try:
+        values = np.array([float(c) for c in cells], dtype=float)
+    except ValueError:
+        return None
+    if not np.all(np.isfinite(values)):
+        return None  # "inf", "nan": pandas' own reading of them holds
+    table = values.reshape(len(lines) - 1, len(header))
+    return {c: np.ascontiguousarray(table[:, j]) for j, c in enumerate(header)}
+
+
+def _pandas_csv(path: pathlib.Path) -> dict:
+    """The columns of any CSV pandas reads, with the error that says what is wrong with the file."""
+    import pandas as pd
+
     try:
         df = pd.read_csv(path)
     except UnicodeDecodeError as exc:
@@ -301,13 +353,7 @@ def from_csv(path: str | pathlib.Path, name: str | None = None) -> Cycle:
                 f"({df[col].iloc[bad[0]]!r})"
             )
         cols[col] = values.to_numpy(dtype=float)
-    return Cycle(
-        name=name or path.stem,
-        time_s=cols["time_s"],
-        speed_mps=cols["speed_mps"],
-        grade_rad=cols.get("grade_rad"),
-        **{k: cols.get(k) for k in _OPTIONAL},
-    )
+    return cols
 
 
 def concatenate(parts: Sequence[Cycle], name: str | None = None) -> Cycle:

@@ -46,9 +46,9 @@ and returns the maps of the seed's Figs 4.44-4.49 and the best pair (Table 4.7).
 from __future__ import annotations
 
 import time
+from typing import TYPE_CHECKING
 
 import numpy as np
-import pandas as pd
 
 from ._checks import finite, nonnegative, positive_int
 from .errors import InfeasibleProblemError, ParameterError
@@ -56,6 +56,9 @@ from .rollout import ArcModel, CausalRollout
 from .solution import build_solution
 from .options import AECMSOptions, ECMSOptions, IECMSOptions, takes
 from .progress import progress
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 __all__ = ["solve_ecms", "solve_iecms", "solve_aecms", "ecms_sweep", "penalty", "discharge_reserve",
            "regen_reference", "kinetic_soe"]
@@ -175,6 +178,8 @@ def ecms_sweep(problem, s_dis_values, s_chg_values, *, penalty_on: bool | None =
         mode, whose criterion is the plug-in cost) -- seed Table 4.7; ``on_grid_edge`` says
         whether it lies on the border of the swept ranges.
     """
+    import pandas as pd
+
     zeta_ref, n_p1, n_p2, use = _ecms_settings(problem, zeta_ref, n_p1, n_p2, penalty_on)
     sd, sc = np.meshgrid(np.asarray(s_dis_values, float), np.asarray(s_chg_values, float), indexing="ij")
     sd, sc = sd.ravel(), sc.ravel()

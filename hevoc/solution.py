@@ -24,9 +24,12 @@ import dataclasses
 import json
 import math
 import pathlib
+from typing import TYPE_CHECKING
 
 import numpy as np
-import pandas as pd
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 __all__ = ["Solution", "WarmStart", "build_solution", "BOUND_TOLERANCE"]
 
@@ -70,7 +73,9 @@ class Solution:
     Attributes
     ----------
     table : pandas.DataFrame
-        One row per time node, columns ``t_s, zeta, P_ress_W, P_gen_W, P_req_W, P_unmet_W,
+        One row per time node (given as a DataFrame, or as a dict of equal-length columns that
+        becomes the DataFrame when first read: a solve whose table nobody reads, such as the
+        CLI's ``--json``, never imports pandas), columns ``t_s, zeta, P_ress_W, P_gen_W, P_req_W, P_unmet_W,
         P_brake_W, fuel_rate_gps, current_A, eps, lambda_g, lambda_resolved`` (``P_req_W`` the
         request as served, capped where ``cap_power`` allowed it; ``P_unmet_W`` what was
         capped). ``lambda_resolved`` is False where the method cannot resolve the co-state
@@ -97,12 +102,23 @@ class Solution:
     #: where a collocation solve ended (:class:`WarmStart`)
     warm_start: WarmStart | None = dataclasses.field(default=None, repr=False, compare=False)
 
+    def __post_init__(self):
+        if isinstance(self.table, dict):
+            self.__dict__["_columns"] = self.__dict__.pop("table")
+
     @property
     def diagnostics(self) -> dict:
         """The method's own figures (never a common one)."""
         return self.scalars.setdefault("diagnostics", {})
 
     def __getattr__(self, name):
+        if name == "table" and "_columns" in self.__dict__:
+            import pandas as pd
+
+            table = pd.DataFrame(self.__dict__["_columns"])
+            self.__dict__["table"] = table
+            del self.__dict__["_columns"]
+            return table
         scalars = self.__dict__.get("scalars", {})
         if name in scalars:
             return scalars[name]
@@ -208,24 +224,22 @@ def build_solution(
     def node(step_values):
         return np.concatenate([step_values, [np.nan]])
 
-    table = pd.DataFrame(
-        {
-            "t_s": problem.t_s,
-            "zeta": zeta_nodes,
-            "P_ress_W": node(P),
-            "P_gen_W": node(bus - P),
-            "P_req_W": node(problem.P_req_W),
-            "P_unmet_W": node(problem.P_unmet_W),
-            "P_brake_W": node(bus - problem.P_req_W),
-            "fuel_rate_gps": node(sim.fuel_g / problem.h_s),
-            "current_A": node(current),
-            "eps": node(eps),
-            "lambda_g": lam,
-            "lambda_resolved": np.ones(n + 1, dtype=bool) if lambda_resolved is None
-            else np.asarray(lambda_resolved, dtype=bool),
-        },
-        columns=COLUMNS,
-    )
+    # the columns (in COLUMNS' order): the Solution makes them a DataFrame when its table is read
+    table = {
+        "t_s": problem.t_s,
+        "zeta": zeta_nodes,
+        "P_ress_W": node(P),
+        "P_gen_W": node(bus - P),
+        "P_req_W": node(problem.P_req_W),
+        "P_unmet_W": node(problem.P_unmet_W),
+        "P_brake_W": node(bus - problem.P_req_W),
+        "fuel_rate_gps": node(sim.fuel_g / problem.h_s),
+        "current_A": node(current),
+        "eps": node(eps),
+        "lambda_g": lam,
+        "lambda_resolved": np.ones(n + 1, dtype=bool) if lambda_resolved is None
+        else np.asarray(lambda_resolved, dtype=bool),
+    }
     zeta_final = float(sim.zeta[-1])
     grams = problem.formulation.grams_per_unit(problem)
     terminal = float(f["terminal"](zeta_final))

@@ -28,13 +28,16 @@ Examples
 from __future__ import annotations
 
 import dataclasses
+from typing import TYPE_CHECKING
 
 import casadi as ca
 import numpy as np
-import pandas as pd
 
 from .._checks import positive
 from ..errors import ParameterError
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 __all__ = ["WillansEngine", "FuelMapEngine", "AffineFit", "affine_fit"]
 
@@ -192,6 +195,8 @@ def affine_fit(engine, power_min_W: float, power_max_W: float | None = None, n: 
     n : int
         Points along the line.
     """
+    import pandas as pd
+
     hi = engine.power_max_W if power_max_W is None else float(power_max_W)
     if not 0 <= power_min_W < hi <= engine.power_max_W + 1e-9:
         raise ParameterError(

@@ -11,11 +11,22 @@ decisions) through every method.
 from .model import Model
 from .problem import OCP
 from .series import from_problem, series_hybrid_model, series_signals
-from .solution import build_ocp_solution, costate_column
-from .collocation import solve_collocation
-from .dp import solve_dp
-from .ecms import solve_ecms, solve_iecms
-from .pmp import solve_pmp
+
+#: names loaded on first use (module __getattr__): a test ``isinstance(problem, OCP)`` (the CLI,
+#: ``hevoc.solve``) loads neither numba (DP, PMP) nor pandas (the Solution's table)
+_LAZY = {"build_ocp_solution": ".solution", "costate_column": ".solution", "solve_collocation": ".collocation",
+         "solve_dp": ".dp", "solve_ecms": ".ecms", "solve_iecms": ".ecms", "solve_pmp": ".pmp"}
+
+
+def __getattr__(name: str):
+    if name in _LAZY:
+        import importlib
+
+        value = getattr(importlib.import_module(_LAZY[name], __name__), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
 
 __all__ = ["Model", "OCP", "series_hybrid_model", "from_problem", "series_signals", "build_ocp_solution",
            "costate_column", "solve_collocation", "solve_dp", "solve_pmp", "solve_ecms", "solve_iecms"]

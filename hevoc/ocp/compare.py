@@ -8,11 +8,13 @@ from __future__ import annotations
 
 import dataclasses
 import time
-
-import pandas as pd
+from typing import TYPE_CHECKING
 
 from .._checks import check_choice
 from ..progress import progress
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 __all__ = ["compare_ocp", "OcpComparison", "OCP_DEFAULT_METHODS"]
 
@@ -89,6 +91,8 @@ def compare_ocp(problem, methods=OCP_DEFAULT_METHODS, *, options: dict | None = 
     costate : bool
         Build the co-state report of every state (needs collocation).
     """
+    import pandas as pd
+
     from .costate import ocp_costate_report
     from ..solve import OCP_METHODS, solve
 

@@ -27,12 +27,15 @@ checks for each state ``x_i``:
 from __future__ import annotations
 
 import dataclasses
+from typing import TYPE_CHECKING
 
 import numpy as np
-import pandas as pd
 
 from ..costate import CostateReport
 from .solution import costate_column
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 __all__ = ["ocp_costate_report", "OcpCostateReport"]
 
@@ -155,6 +158,8 @@ def ocp_costate_report(problem, collocation, pmp=None, dp=None) -> OcpCostateRep
     pmp, dp : Solution, optional
         PMP and DP solutions of the same problem.
     """
+    import pandas as pd
+
     fn = problem.functions
     unit = problem.model.cost_unit
     names = problem.state_names

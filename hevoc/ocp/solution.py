@@ -18,7 +18,6 @@ continuous model (RK4) from the method's controls.
 from __future__ import annotations
 
 import numpy as np
-import pandas as pd
 
 from ..solution import Solution
 
@@ -122,7 +121,7 @@ def build_ocp_solution(problem, method: str, X, U, D, Lam, *, status: str, succe
             cols[f"mu_{p.name}"] = node(mu[i])
     cols["lambda_resolved"] = (np.ones(n + 1, dtype=bool) if lambda_resolved is None
                                else np.asarray(lambda_resolved, dtype=bool).ravel())
-    table = pd.DataFrame(cols)
+    table = cols  # a DataFrame when the Solution's table is first read
 
     names = model.state_names
     xf = sim.x[:, -1]

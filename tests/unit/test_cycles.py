@@ -76,3 +76,33 @@ def test_non_uniform_step_is_reported_where_required():
 def test_missing_file():
     with pytest.raises(CycleError, match="does not exist"):
         cycles.load("/nonexistent/cycle.csv")
+
+
+@pytest.mark.parametrize("name", sorted(cycles._BUILTIN))
+def test_plain_reader_gives_pandas_floats_on_every_builtin_cycle(name):
+    # from_csv reads a plain CSV without pandas; the values must be pandas' to the bit
+    path = cycles._DATA / cycles._BUILTIN[name]
+    plain, ref = cycles._plain_csv(path), cycles._pandas_csv(path)
+    assert plain is not None and list(plain) == list(ref)
+    for k in ref:
+        assert plain[k].dtype == ref[k].dtype and np.array_equal(plain[k], ref[k]), k
+
+
+@pytest.mark.parametrize(
+    "text, plain",
+    [
+        ("time_s,speed_mps\r\n0,0\r\n1,1.25e1\r\n2,0.1\r\n", True),  # CRLF, exponents
+        ("time_s,speed_mps,grade_rad\n0,0,0\n\n1,3,-0.01\n2,0,0\n", True),  # a blank line
+        ("time_s,speed_mps\n0,0\n1, 2\n2,0\n", False),  # a blank in a cell
+        ('time_s,speed_mps\n0,0\n1,"2"\n2,0\n', False),  # quotes
+        ("time_s,speed_mps\n0,0\n1,1_0\n2,0\n", False),  # a digit separator (float() takes it)
+        ("time_s,speed_mps\n0,0\n1,\n2,0\n", False),  # an empty cell
+    ],
+)
+def test_plain_reader_takes_plain_files_only_and_agrees_with_pandas(tmp_path, text, plain):
+    path = write(tmp_path, text)
+    got = cycles._plain_csv(path)
+    assert (got is not None) == plain
+    if plain:
+        ref = cycles._pandas_csv(path)
+        assert list(got) == list(ref) and all(np.array_equal(got[k], ref[k]) for k in ref)

@@ -25,3 +25,21 @@ def test_method_packages_load_on_first_use():
 def test_unknown_attribute_is_an_attribute_error():
     out = _run("import hevoc\ntry:\n    hevoc.nothing_here\nexcept AttributeError as e:\n    print(e)")
     assert out == "module 'hevoc' has no attribute 'nothing_here'"
+
+
+def test_import_hevoc_and_a_json_solve_leave_pandas_unloaded():
+    out = _run("import sys, hevoc; print('pandas' in sys.modules)")
+    assert out == "False"
+    # the CLI's collocation solve with --json reads no table: neither pandas nor numba is loaded
+    out = _run("import sys, io, contextlib, json\nfrom hevoc.cli import main\nbuf = io.StringIO()\n"
+               "with contextlib.redirect_stdout(buf):\n    code = main(['solve', 'ecocar_phev', '--cycle', 'us06', "
+               "'--mode', 'cs', '--json'])\nd = json.loads(buf.getvalue())\n"
+               "print(code, d['status'], 'pandas' in sys.modules, 'numba' in sys.modules, 'hevoc.ocp.dp' in sys.modules)")
+    assert out == "0 Solve_Succeeded False False False"
+
+
+def test_hevoc_ocp_loads_its_methods_on_first_use():
+    out = _run("import sys, hevoc.ocp as o; a = 'hevoc.ocp.dp' in sys.modules; f = o.solve_dp; "
+               "from hevoc.ocp import solve_pmp, build_ocp_solution\n"
+               "print(a, f.__module__, solve_pmp.__module__, build_ocp_solution.__module__)")
+    assert out == "False hevoc.ocp.dp.solve hevoc.ocp.pmp.solve hevoc.ocp.solution"
