@@ -54,7 +54,7 @@ try:
 except ImportError:  # not POSIX: build folders are not locked (the age alone says they are stale)
     fcntl = None
 
-__all__ = ["compile_functions", "cache_dir", "library_path"]
+__all__ = ["compile_functions", "compile_c", "drop_library", "cache_dir", "library_path"]
 
 _FLAGS = ("-O2", "-shared", "-fPIC")
 #: build folders in the cache are named so; one older than STALE_BUILD_S s and not locked is removed
@@ -115,19 +115,9 @@ def compile_functions(functions, tag: str = "hevoc", with_jacobian=()):
         return _LOADED[key], "compiled"
     if key in _FAILED:
         return functions, _FAILED[key]
-    folder = cache_dir()
-    lib = library_path(key, tag)
-    if lib.exists() and not _owned(lib):
-        return functions, _fail(key, f"virtual machine: {lib} is not this user's (not loaded)")
-    if not _verified(lib):
-        try:
-            folder.mkdir(mode=0o700, parents=True, exist_ok=True)
-            _clean_stale_builds(folder)
-            reason = _build(code, cc, lib)
-        except (OSError, subprocess.SubprocessError) as exc:
-            return functions, _fail(key, f"virtual machine: compiling failed ({exc})")
-        if reason:
-            return functions, _fail(key, reason)
+    lib, reason = _library(code, cc, key, tag)
+    if lib is None:
+        return functions, reason
     try:
         loaded = [ca.external(f.name(), str(lib)) for f in functions]
     except RuntimeError as exc:
@@ -136,6 +126,49 @@ def compile_functions(functions, tag: str = "hevoc", with_jacobian=()):
         return functions, _fail(key, f"virtual machine: loading {lib.name} failed ({str(exc).strip()[:200]})")
     _LOADED[key] = loaded
     return loaded, "compiled"
+
+
+def compile_c(code: str, tag: str):
+    """``(path, how)``: the shared library of the plain C source ``code`` (compiled once per
+    machine into the cache, by the SHA-256 of the code, the compiler, the flags and the platform;
+    verified and healed as the libraries of :func:`compile_functions` are), or ``(None, reason)``
+    (compiling off, no C compiler, a failed build). The caller loads it (``ctypes.CDLL``)."""
+    from .settings import settings
+
+    if not settings.compiling:
+        return None, "HEVOC_COMPILE=0" if settings.compile_kernels is None else "hevoc.settings.compile_kernels is False"
+    cc = _compiler()
+    if cc is None:
+        return None, "no C compiler on the PATH"
+    stamp = "\0".join([code, cc, " ".join(_FLAGS), platform.machine(), platform.system()])
+    key = hashlib.sha256(stamp.encode()).hexdigest()[:24]
+    if key in _FAILED:
+        return None, _FAILED[key]
+    return _library(code, cc, key, tag)
+
+
+def _library(code: str, cc: str, key: str, tag: str):
+    """``(path, "compiled")`` of the verified library of cache key ``key`` (built if missing or
+    damaged), or ``(None, reason)``."""
+    folder = cache_dir()
+    lib = library_path(key, tag)
+    if lib.exists() and not _owned(lib):
+        return None, _fail(key, f"virtual machine: {lib} is not this user's (not loaded)")
+    if not _verified(lib):
+        try:
+            folder.mkdir(mode=0o700, parents=True, exist_ok=True)
+            _clean_stale_builds(folder)
+            reason = _build(code, cc, lib)
+        except (OSError, subprocess.SubprocessError) as exc:
+            return None, _fail(key, f"virtual machine: compiling failed ({exc})")
+        if reason:
+            return None, _fail(key, reason)
+    return lib, "compiled"
+
+
+def drop_library(lib) -> None:
+    """Remove the library ``lib`` and its record (one that fails to load: the next use rebuilds it)."""
+    _drop(Path(lib))
 
 
 def _build(code: str, cc: str, lib: Path) -> str | None:

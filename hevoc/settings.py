@@ -61,6 +61,11 @@ class Settings:
         quota: :func:`hevoc._threads.kernel_threads`). Waiting threads sleep rather than spin
         (``OMP_WAIT_POLICY=PASSIVE``, set by ``import hevoc``), so a busy machine costs the DP
         little on either count (``bench/bench_threads.py``).
+    dp_monotone : bool
+        The one-state DP's separable path takes each backward step's minima by the monotone search
+        of :mod:`hevoc.dp.loops` (exact where the cost-to-go is convex, the rows elsewhere searched
+        in full; 8-15x fewer operations on the EcoCAR cycles); False: every row searched in full
+        (the baseline of ``bench/bench_dp.py``).
     memory_limit_MB : float or None
         The memory a method's estimated tables or mesh may take (:mod:`hevoc._memory`: DP grids,
         collocation meshes, checked before allocating); None: what the machine has available when
@@ -74,6 +79,7 @@ class Settings:
     dp_compile_above: float = 2e7
     progress: bool | None = None
     threads: int | None = None
+    dp_monotone: bool = True
     memory_limit_MB: float | None = None
 
     @property

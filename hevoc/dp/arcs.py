@@ -29,8 +29,8 @@ from ..candidates import BRAKE_POINTS
 from ..numeric import compiled_scalar
 from ..problem import row
 from ..settings import settings
-from . import kernels as K
-from .kernels import BIG
+from . import loops
+from .loops import BIG
 from .model import arcs, mark, step
 
 __all__ = ["ArcEvaluator", "SeparableArcs", "TabulatedArcs", "CompiledArcs", "NumpyArcs", "arc_evaluator",
@@ -43,6 +43,14 @@ REFINE_POINTS = 17
 #: power points of the increment table of the tabulated path (linear interpolation in the power
 #: between them: an error below 1e-9 in SOE for a 2 MJ ultracapacitor at 100 W spacing)
 TABLE_POWER_POINTS = 4001
+
+
+def _kernels():
+    """The numba kernels of the state-dependent paths (imported when one runs: the separable path
+    needs only the C loops of :mod:`hevoc.dp.loops`, and a solve on it never imports numba)."""
+    from . import kernels
+
+    return kernels
 
 
 def arc_evaluator(problem, grid, n_controls: int) -> "ArcEvaluator":
@@ -130,6 +138,11 @@ class SeparableArcs(ArcEvaluator):
     name = "separable"
     state_independent = True
 
+    def __init__(self, problem, grid):
+        super().__init__(problem, grid)
+        #: backward rows computed, and those searched in full (not by the monotone search)
+        self.rows = self.full_rows = 0
+
     def _at(self, U, steps):
         p = self.problem
         return mark(*arcs(p, np.full(U.shape, p.zeta_initial), U, steps))
@@ -145,7 +158,9 @@ class SeparableArcs(ArcEvaluator):
 
     def backward_step(self, Vn, k, out):
         g = self.grid
-        K.backward_separable(Vn, g.lo, g.step, self.d[k - self.k0], self.c[k - self.k0], out)
+        self.full_rows += loops.backward_separable(Vn, g.lo, g.step, self.d[k - self.k0], self.c[k - self.k0], out,
+                                                   monotone=settings.dp_monotone)
+        self.rows += Vn.size
 
     def forward(self, V, k0, U, zeta0):
         # the arcs do not depend on the state: choose along the whole chunk in compiled code,
@@ -155,7 +170,7 @@ class SeparableArcs(ArcEvaluator):
         d, c = self._at(U, steps)
         m = np.empty(n, dtype=np.int64)
         zs = np.empty(n)
-        fail = K.forward_separable(V, k0, g.lo, g.step, zeta0, d, c, m, zs)
+        fail = loops.forward_separable(V, k0, g.lo, g.step, zeta0, d, c, m, zs)
         if fail < 0:
             rows = np.arange(n)
             a_ = U[rows, np.maximum(m - 1, 0)]
@@ -165,7 +180,7 @@ class SeparableArcs(ArcEvaluator):
             U = np.hstack([U, Ur])
             d, c = np.hstack([d, dr]), np.hstack([c, cr])
             self.arc_count += Ur.size
-            fail = K.forward_separable(V, k0, g.lo, g.step, zeta0, d, c, m, zs)
+            fail = loops.forward_separable(V, k0, g.lo, g.step, zeta0, d, c, m, zs)
         if fail >= 0:
             raise _no_control(self.problem, fail, g.n)
         self.arc_count += n
@@ -225,7 +240,7 @@ class _CompiledForward(_StateDependent):
         p, g, n = self.problem, self.grid, U.shape[0]
         if self._fwd is None:
             f = p.functions()
-            self._fwd = K.make_general_forward(compiled_scalar(f["arc_increment"]), compiled_scalar(f["power_bounds"]),
+            self._fwd = _kernels().make_general_forward(compiled_scalar(f["arc_increment"]), compiled_scalar(f["power_bounds"]),
                                                compiled_scalar(f["brake"]), self.check_bounds,
                                                self.forward_extras)
             self._exo = np.ascontiguousarray(p.exogenous().T)
@@ -256,14 +271,14 @@ class TabulatedArcs(_CompiledForward):
         P_table = np.linspace(float(problem.P_lo_W.min()), float(problem.P_hi_W.max()), TABLE_POWER_POINTS)
         self.P0, self.dP = P_table[0], P_table[1] - P_table[0]
         self.D = np.empty((nz, P_table.size))
-        K.make_table_builder(arc)(grid.nodes, P_table, float(problem.h_s[0]), np.zeros(problem.exogenous().shape[0]),
+        _kernels().make_table_builder(arc)(grid.nodes, P_table, float(problem.h_s[0]), np.zeros(problem.exogenous().shape[0]),
                                   self.D)
         self.arc_count += self.D.size
         if self.check_bounds:
             self.lo_t = np.ascontiguousarray(self.lo_z, dtype=float)
             self.hi_t = np.ascontiguousarray(self.hi_z, dtype=float)
             self.lo_s, self.hi_s = np.empty(nz), np.empty(nz)
-            K.safe_limits(self.D, grid.lo, grid.step, self.lo_t, self.hi_t, self.lo_s, self.hi_s)
+            _kernels().safe_limits(self.D, grid.lo, grid.step, self.lo_t, self.hi_t, self.lo_s, self.hi_s)
         else:
             self.lo_t = self.hi_t = self.lo_s = self.hi_s = np.zeros(nz)
 
@@ -275,7 +290,7 @@ class TabulatedArcs(_CompiledForward):
 
     def backward_step(self, Vn, k, out):
         g, j = self.grid, k - self.k0
-        K.backward_table(Vn, g.lo, g.step, np.ascontiguousarray(self.U[j]), np.ascontiguousarray(self.c[j]), self.D,
+        _kernels().backward_table(Vn, g.lo, g.step, np.ascontiguousarray(self.U[j]), np.ascontiguousarray(self.c[j]), self.D,
                          self.P0, self.dP, self.lo_t, self.hi_t, self.lo_s, self.hi_s, self.check_bounds, out)
         self.arc_count += g.n * self.U.shape[1]
 
@@ -289,7 +304,7 @@ class CompiledArcs(_CompiledForward):
     def __init__(self, problem, grid):
         super().__init__(problem, grid)
         f = problem.functions()
-        self.step_fn = K.make_general_backward(compiled_scalar(f["arc_increment"]), compiled_scalar(f["power_bounds"]),
+        self.step_fn = _kernels().make_general_backward(compiled_scalar(f["arc_increment"]), compiled_scalar(f["power_bounds"]),
                                                self.check_bounds)
         self.exo = np.ascontiguousarray(problem.exogenous().T)
 
@@ -311,7 +326,7 @@ class NumpyArcs(_StateDependent):
         g = self.grid
         d, c = self.grid_arcs(k, self.U[k - self.k0])
         self.arc_count += d.size
-        K.backward_general(Vn, g.lo, g.step, d, c, out)
+        _kernels().backward_general(Vn, g.lo, g.step, d, c, out)
 
     def _from(self, k, z, U):
         """The arcs of the controls ``U`` on step ``k`` from the state ``z``, the storage limits
@@ -323,13 +338,13 @@ class NumpyArcs(_StateDependent):
     def forward(self, V, k0, U, zeta0):
         p, g, k, U = self.problem, self.grid, k0, U[0]
         d, c = self._from(k, zeta0, U)
-        m, best = K.choose(V[k + 1], g.lo, g.step, zeta0, d, c)
+        m, best = _kernels().choose(V[k + 1], g.lo, g.step, zeta0, d, c)
         if m < 0:
             raise _no_control(p, k, g.n, f"from zeta = {zeta0:.6f}")
         a_, b_ = U[max(m - 1, 0)], U[min(m + 1, U.size - 1)]
         Ur = np.linspace(a_, b_, REFINE_POINTS)
         dr, cr = self._from(k, zeta0, Ur)
-        mr, best_r = K.choose(V[k + 1], g.lo, g.step, zeta0, dr, cr)
+        mr, best_r = _kernels().choose(V[k + 1], g.lo, g.step, zeta0, dr, cr)
         Pk = Ur[mr] if (mr >= 0 and best_r <= best) else U[m]
         self.arc_count += U.size + REFINE_POINTS
         return np.array([Pk]), np.array([step(p, k, zeta0, Pk)])

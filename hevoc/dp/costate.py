@@ -9,7 +9,7 @@ import casadi as ca
 import numpy as np
 
 from ..errors import SolverError
-from .kernels import BIG
+from .loops import BIG
 
 __all__ = ["costate", "KINK"]
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .kernels import BIG, value_at
+from .loops import BIG, value_at
 
 __all__ = ["Grid"]
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .kernels import BIG
+from .loops import BIG
 
 __all__ = ["arcs", "mark", "extra_brake", "step"]
 

@@ -13,7 +13,7 @@ from ..candidates import BRAKE_POINTS, control_candidates
 from ..errors import SolverError
 from ..options import DPOptions, takes
 from ..solution import build_solution
-from . import kernels as K
+from . import loops as K
 from .arcs import CHUNK_STEPS, arc_evaluator
 from .costate import costate
 from .grid import Grid
@@ -54,8 +54,16 @@ def solve_dp(problem, *, grid_soe: int = 601, grid_control: int = 201, quiet: bo
     >>> round(sol.fuel_g, 0), round(sol.zeta_final, 6)
     (845.0, 0.35)
     """
+    if _c_loops_only(problem):  # one thread of C (hevoc.dp.loops): numba is not even imported
+        return _solve(problem, int(grid_soe), int(grid_control), quiet)
     with kernel_threads_block():  # numba's threads: the CPUs available, or hevoc.settings.threads
         return _solve(problem, int(grid_soe), int(grid_control), quiet)
+
+
+def _c_loops_only(problem) -> bool:
+    """True where the separable path runs on the C loops of :mod:`hevoc.dp.loops` (no numba kernel)."""
+    return (problem.structure.arcs_separable and not problem.soe_dependent_bounds
+            and K.backend()[0] == "C")
 
 
 def _solve(problem, grid_soe: int, grid_control: int, quiet):
@@ -98,7 +106,7 @@ def _solve(problem, grid_soe: int, grid_control: int, quiet):
     lam, resolved = costate(problem, V, soft, grid, zeta, P)
     grams = problem.formulation.grams_per_unit(problem)
     extra = _diagnostics(arcs, grid, M, k_end, V, soft, float(v0) * grams, (t0, t_back, t_fwd))
-    extra["threads"] = kernel_threads()
+    extra["threads"] = 1 if _c_loops_only(problem) else kernel_threads()
     return build_solution(problem, "dp", zeta, P, lam * grams, P_brake_W=problem.brake_W(P), lambda_resolved=resolved,
                           status="optimal_on_grid", success=True, iterations=0, transcription_s=0.0,
                           solve_s=t_fwd - t0, extra=extra)
@@ -143,7 +151,20 @@ def _diagnostics(arcs, grid, M, k_end, V, soft, cost_to_go_g, times) -> dict:
         "memory_value_function_MB": V.nbytes / 2**20 + soft.nbytes / 2**20,
         "peak_rss_MB": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
         "cost_to_go_g": cost_to_go_g,
+        **_search(arcs),
     }
+
+
+def _search(arcs) -> dict:
+    """How the separable path's backward steps ran (:mod:`hevoc.dp.loops`): ``loops`` ("C" or
+    "numba"), ``backward_search`` ("monotone" where any row was found by the monotone search, else
+    "full") and ``full_rows``, the rows searched over every candidate, of ``backward_rows``."""
+    if not hasattr(arcs, "full_rows"):
+        return {}
+    from .loops import backend
+
+    return {"loops": backend()[0], "backward_search": "monotone" if arcs.full_rows < arcs.rows else "full",
+            "backward_rows": int(arcs.rows), "full_rows": int(arcs.full_rows)}
 
 
 def _start_value(problem, grid, V, soft) -> float:

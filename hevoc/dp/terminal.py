@@ -7,7 +7,7 @@ import numpy as np
 
 from ..errors import SolverError
 from ..problem import row
-from .kernels import BIG
+from .loops import BIG
 from .model import step
 
 __all__ = ["terminal_cost_to_go", "final_step", "LANDING_POINTS"]

@@ -19,7 +19,8 @@ def test_method_packages_load_on_first_use():
     out = _run("import sys, hevoc; f = hevoc.METHODS['dp']; print(f.__module__, 'numba' in sys.modules, "
                "hevoc.sdp.__name__, hevoc.mpc.__name__, hevoc.ocp.__name__, len(hevoc.METHODS), "
                "list(hevoc.METHODS) == ['collocation', 'dp', 'pmp', 'ecms', 'iecms', 'aecms', 'rule', 'mpc', 'sdp'])")
-    assert out == "hevoc.dp.solve True hevoc.sdp hevoc.mpc hevoc.ocp 9 True"
+    # the one-state DP's separable path runs on C loops (hevoc.dp.loops): loading it loads no numba
+    assert out == "hevoc.dp.solve False hevoc.sdp hevoc.mpc hevoc.ocp 9 True"
 
 
 def test_unknown_attribute_is_an_attribute_error():
