@@ -45,7 +45,7 @@ from numba.core.caching import FunctionCache, IndexDataCacheFile
 
 from . import _atomic
 
-__all__ = ["njit", "prange", "HealingCache", "CorruptCacheFile"]
+__all__ = ["njit", "prange", "HealingCache", "CorruptCacheFile", "fingerprint"]
 
 _LOG = logging.getLogger("hevoc.cache")
 #: the first bytes of every file a HealingCache writes (then 32 bytes of SHA-256, then the content)
@@ -122,6 +122,88 @@ class _CheckedCacheFile(IndexDataCacheFile):
         return pickle.loads(_unseal(raw, path))
 
 
+def fingerprint(obj) -> bytes:
+    """A digest of what numba compiles into a function that captures ``obj`` (a closure's cell
+    contents), the same in every process: a jitted function by its Python function, options and
+    generated source (``__hevoc_source__``, set by :func:`hevoc.numeric.compiled_scalar`); a Python
+    function by its module, name, bytecode and constants, its closure and the globals it reads
+    (numba freezes them as constants); numbers, strings, tuples and arrays by value. numba's own key
+    pickles the cells, and a jitted function pickles with a per-process id: its closures never hit
+    the disk cache. Anything else falls back to that pickle (a miss, never a wrong hit)."""
+    h = hashlib.sha256()
+    _feed(h, obj, set())
+    return h.digest()
+
+
+def _feed(h, obj, seen) -> None:
+    import types
+
+    import numpy as np
+    from numba.core.dispatcher import Dispatcher
+
+    if obj is None or isinstance(obj, (bool, int, float, complex, str, bytes)):
+        h.update(f"{type(obj).__name__}:{obj!r};".encode())
+    elif isinstance(obj, (tuple, list)):
+        h.update(f"{type(obj).__name__}[{len(obj)}](".encode())
+        for item in obj:
+            _feed(h, item, seen)
+        h.update(b")")
+    elif isinstance(obj, np.ndarray):
+        h.update(f"array:{obj.dtype.str}:{obj.shape};".encode())
+        h.update(np.ascontiguousarray(obj).tobytes())
+    elif isinstance(obj, np.generic):
+        h.update(f"{obj.dtype.str}:{obj.item()!r};".encode())
+    elif isinstance(obj, types.ModuleType):
+        h.update(f"module:{obj.__name__};".encode())
+    elif isinstance(obj, Dispatcher):
+        h.update(f"jit:{sorted(obj.targetoptions.items())!r}".encode())
+        _feed(h, obj.py_func, seen)
+    elif isinstance(obj, types.FunctionType):
+        if id(obj) in seen:  # recursion: named once
+            h.update(f"again:{obj.__module__}.{obj.__qualname__};".encode())
+            return
+        seen.add(id(obj))
+        h.update(f"function:{obj.__module__}.{obj.__qualname__};".encode())
+        source = getattr(obj, "__hevoc_source__", None)
+        if source is not None:
+            h.update(source.encode())
+        _feed_code(h, obj.__code__)
+        cells = tuple(c.cell_contents for c in obj.__closure__ or ())
+        _feed(h, cells, seen)
+        for name in sorted(_names(obj.__code__)):
+            if name in obj.__globals__:
+                h.update(f"global:{name}=".encode())
+                _feed(h, obj.__globals__[name], seen)
+    elif isinstance(obj, (types.BuiltinFunctionType, type)):
+        h.update(f"builtin:{getattr(obj, '__module__', '')}.{obj.__qualname__};".encode())
+    else:
+        from numba.core.serialize import dumps
+
+        h.update(dumps(obj))
+
+
+def _feed_code(h, code) -> None:
+    import types
+
+    h.update(code.co_code)
+    h.update(repr(code.co_names).encode())
+    for const in code.co_consts:
+        if isinstance(const, types.CodeType):
+            _feed_code(h, const)
+        else:
+            h.update(f"{type(const).__name__}:{const!r};".encode())
+
+
+def _names(code) -> set:
+    import types
+
+    out = set(code.co_names)
+    for const in code.co_consts:
+        if isinstance(const, types.CodeType):
+            out |= _names(const)
+    return out
+
+
 def _damaged(path) -> bool:
     try:
         with open(path, "rb") as f:
@@ -140,6 +222,16 @@ class HealingCache(FunctionCache):
         super().__init__(py_func)
         self._cache_file = _CheckedCacheFile(self._cache_path, self._impl.filename_base,
                                              self._impl.locator.get_source_stamp())
+
+    def _index_key(self, sig, codegen):
+        """numba's key (the signature, the machine, the bytecode), with the closure's cells by
+        :func:`fingerprint`: a kernel made by a factory (the model's functions captured) is found
+        again by the next process that makes it from the same model."""
+        if self._py_func.__closure__ is None:
+            return super()._index_key(sig, codegen)
+        cells = tuple(c.cell_contents for c in self._py_func.__closure__)
+        return (sig, codegen.magic_tuple(), (hashlib.sha256(self._py_func.__code__.co_code).hexdigest(),
+                                             fingerprint(cells).hex()))
 
     def load_overload(self, sig, target_context):
         """numba's load; on any failure the damaged files are removed and None returned (numba

@@ -87,7 +87,7 @@ def make_rollout(arc, bounds, brake, brake_du, hx, hu, hbus, dbounds, check_boun
             rate += Hu * (dlo if side < 0 else dhi)
         return rate
 
-    @njit(parallel=True)
+    @njit(parallel=True, cache=True)  # found again by the next process (closure cells by fingerprint)
     def rollout(kind, par, z0, U, P_req, P_regen, t, h, exo, zmin, zmax, spacing, lo, hi,
                 iters, ref_k, zlo, clamp, out_z, out_u, out_l, out_clamp, out_cost, stop_after, out_first, out_side, out_stop):
         B = par.shape[0]

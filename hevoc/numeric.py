@@ -334,6 +334,8 @@ def compiled_scalar(f: ca.Function, scalar_inputs=None, inline: bool = False, ca
             return fn
     ns = {"math": math}
     exec(compile(src, f"<compiled {f.name()}>", "exec"), ns)  # noqa: S102 - generated from the SX graph
+    # what a kernel's disk cache keys a captured function by (hevoc._numba_cache.fingerprint)
+    ns["_scalar"].__hevoc_source__ = src
     opts = {"inline": "always"} if inline else {}
     _COMPILED[key] = _COMPILED[fkey] = fn = njit(cache=False, fastmath=False, **opts)(ns["_scalar"])
     return fn

@@ -180,7 +180,7 @@ def make_general_backward(arc, bounds, check_bounds: bool):
     compiled by :func:`hevoc.numeric.compiled_scalar`; the arcs are evaluated inside the loop
     (no (grid x controls) arrays)."""
 
-    @njit(parallel=True)
+    @njit(parallel=True, cache=True)  # found again by the next process (closure cells by fingerprint)
     def step(Vn, z0, dz, U, BUS, t, h, exo, out):
         nz = Vn.size
         M = U.size
@@ -411,7 +411,7 @@ def _make_table_builder(arc):
     """``table(zg, Pt, h, exo, D)``: fill ``D[i, j]`` with the SOE increment of ``arc`` (the
     problem's compiled ``arc_increment``) from ``zg[i]`` under power ``Pt[j]``."""
 
-    @njit(parallel=True)
+    @njit(parallel=True, cache=True)
     def table(zg, Pt, h, exo, D):
         for i in prange(zg.size):
             for j in range(Pt.size):
@@ -465,7 +465,7 @@ def _make_general_forward(arc, bounds, brake, check_bounds: bool, extras: bool):
             return BIG, 3, lo_n, hi_n
         return c + v, 0, lo_n, hi_n
 
-    @njit
+    @njit(cache=True)
     def forward(V, k0, z0, dz, zeta_start, U, P_req, P_regen, t, h, exo, R, zmin, zmax, out_u, out_z):
         nz = V.shape[1]
         z = zeta_start

@@ -182,9 +182,7 @@ def _numba_rows(Qc, width: int):
     ``Q`` in the process)."""
     if (Qc, width) in _ROWS:
         return _ROWS[(Qc, width)]
-    from numba import njit
-
-    @njit
+    @njit(cache=True)  # found again by the next process (closure cells by fingerprint)
     def rows(PM, QT):
         for c in range(PM.shape[0]):
             r = Qc(PM[c])

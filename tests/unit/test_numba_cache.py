@@ -15,6 +15,7 @@ import sys
 import textwrap
 import time
 
+import numpy as np
 import pytest
 
 from hevoc import _numba_cache
@@ -159,3 +160,58 @@ def test_a_truncated_kernel_cache_does_not_break_the_next_dp_run(tmp_path):
     (second, hits), err = run()
     assert second == first and hits.strip() == "0"
     assert "numba cache of _locate could not be loaded" in err and len(err.strip().splitlines()) == 1
+
+
+FACTORY = textwrap.dedent("""
+    from hevoc._numba_cache import njit
+
+    def make(f, scale):
+        @njit(cache=True)
+        def total(n):
+            s = 0.0
+            for i in range(n):
+                s += f(i * 0.5)[0] * scale
+            return s
+        return total
+""")
+
+
+def _closure_run(folder, expr, scale):
+    """A fresh factory module of ``folder`` makes the closure over a scalar function compiled from
+    a CasADi expression (hevoc.numeric.compiled_scalar): (value, cache hits)."""
+    import casadi as ca
+
+    from hevoc.numeric import compiled_scalar
+
+    spec = importlib.util.spec_from_file_location(f"_hevoc_test_factory_{next(_count)}", folder / "fact.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    x = ca.SX.sym("x")
+    kern = mod.make(compiled_scalar(ca.Function("g", [x], [expr(x)])), scale)
+    return kern(50), sum(kern.stats.cache_hits.values())
+
+
+def test_a_factorys_closure_is_found_again_by_what_it_captures(tmp_path):
+    import casadi as ca
+
+    (tmp_path / "fact.py").write_text(FACTORY)
+    cube = lambda x: x**3 - ca.sin(x)  # noqa: E731
+    v1, hits1 = _closure_run(tmp_path, cube, 2.0)
+    v2, hits2 = _closure_run(tmp_path, cube, 2.0)  # the same model: loaded, not compiled
+    v3, hits3 = _closure_run(tmp_path, lambda x: x**2, 2.0)  # another captured function: its own entry
+    v4, hits4 = _closure_run(tmp_path, cube, 3.0)  # another captured constant: its own entry
+    ref = [sum(f(i * 0.5) for i in range(50)) for f in (lambda x: 2.0 * (x**3 - np.sin(x)), lambda x: 2.0 * x**2,
+                                                        lambda x: 3.0 * (x**3 - np.sin(x)))]
+    assert (hits1, hits2, hits3, hits4) == (0, 1, 0, 0)
+    assert v1 == v2 and v1 == pytest.approx(ref[0], rel=1e-12)
+    assert v3 == pytest.approx(ref[1], rel=1e-12) and v4 == pytest.approx(ref[2], rel=1e-12)
+    assert _closure_run(tmp_path, lambda x: x**2, 2.0) == (v3, 1)
+
+
+def test_fingerprint_is_by_value():
+    import numpy as np
+
+    fp = _numba_cache.fingerprint
+    assert fp((1, 2.5, "a", np.arange(3.0))) == fp((1, 2.5, "a", np.arange(3.0)))
+    assert fp((1, 2.5)) != fp((1, 2.25)) and fp(np.arange(3.0)) != fp(np.arange(3))
+    assert fp((True,)) != fp((1,))

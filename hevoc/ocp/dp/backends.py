@@ -139,9 +139,12 @@ def _compiled_kernels(arc, nx, nu, ng, nd, nw, glo, ghi, parallel: bool):
 
 
 def _make_kernels(arc, nx, nu, ng, nd, nw, glo, ghi, parallel):
-    """numba loops around the compiled scalar ``arc`` (closures over the model's sizes, so not
-    cached on disk): ``grid(X, S, DD, w, h, DX, COST)`` and ``rows(Z, DX, COST, FUEL, U)``."""
-    from numba import njit, prange
+    """numba loops around the compiled scalar ``arc`` (closures over the model's sizes, cached on
+    disk by the fingerprint of what they capture, :func:`hevoc._numba_cache.fingerprint`):
+    ``grid(X, S, DD, w, h, DX, COST)`` and ``rows(Z, DX, COST, FUEL, U)``."""
+    from numba import prange
+
+    from ..._numba_cache import njit
 
     nin = nx + ng + nd + nw + 1
     nub = max(nu, 1)
@@ -160,7 +163,7 @@ def _make_kernels(arc, nx, nu, ng, nd, nw, glo, ghi, parallel):
         fuel = r[nx + 1]
         return ok, cost, fuel
 
-    @njit(parallel=parallel)
+    @njit(parallel=parallel, cache=True)  # found again by the next process (closure cells by fingerprint)
     def grid(X, S, DD, w, h, DX, COST):
         P = X.shape[0]
         C = S.shape[0]
@@ -183,7 +186,7 @@ def _make_kernels(arc, nx, nu, ng, nd, nw, glo, ghi, parallel):
                 for i in range(nx):
                     DX[p, c, i] = dx[i] if ok else 0.0
 
-    @njit
+    @njit(cache=True)
     def rows(Z, DX, COST, FUEL, U):
         dx = np.empty(nx)
         u = np.empty(nub)

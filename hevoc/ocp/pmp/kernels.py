@@ -193,6 +193,7 @@ def _compile_source(src: str, name: str):
 
     ns = {"math": math}
     exec(compile(src, f"<pmp kernel {name}>", "exec"), ns)  # noqa: S102 - generated from the SX graph
+    ns["_kernel_fn"].__hevoc_source__ = src  # the key of the disk cache of the kernels that call it
     return njit(cache=False, fastmath=False)(ns["_kernel_fn"])
 
 
@@ -336,7 +337,7 @@ def _make_rollout(bounds_g, ham, arc, costate_step, nx, ng, nu, nd, parallel):
         ug[i] = v
         return H0
 
-    @njit(parallel=parallel)
+    @njit(parallel=parallel, cache=True)  # found again by the next process (closure cells by fingerprint)
     def rollout(par, x0, W, h, grid, combos, points, iters, out_x, out_u, out_d, out_l, out_fail, out_cost,
                 out_fuel):
         B = par.shape[0]
