@@ -170,13 +170,30 @@ class ArcModel:
                  out_c, self.last_cost, int(stop_after), self.last_first, self.last_side, self.last_stop)
         return out_z, out_u, out_l, out_c
 
+    def _step_data(self, steps):
+        """The step data gathered at ``steps`` (request, regenerative power, time, step, exogenous
+        signals), kept for the last ``steps`` array: a golden-section search gathers once, not once
+        per iteration."""
+        last = getattr(self, "_gathered", None)
+        if last is not None and last[0] is steps:
+            return last[1]
+        p, d = self.problem, self.problem.steps
+        data = (p.P_req_W[steps], d.P_req_W[steps], d.P_regen_W[steps], p.t_s[steps], p.h_s[steps],
+                self.exo[:, steps])
+        if isinstance(steps, np.ndarray) and not steps.flags.writeable:  # a read-only view cannot change
+            self._gathered = (steps, data)
+        return data
+
     def arcs(self, z, u, steps):
         """SOE increment ``d`` and running cost ``c`` of controls ``u`` at steps ``steps`` from
         states ``z`` (arrays of one shape). Non-finite arcs, and controls outside the
         SOE-dependent storage limits, cost ``inf`` (``d = 0`` where the arc is not finite)."""
         p = self.problem
-        bus = p.P_req_W[steps] + p.brake_W(u, steps)
-        d, c, _ = self.arc(z, u, bus, p.t_s[steps], p.h_s[steps], self.exo[:, steps])
+        req, breq, bregen, t, h, exo = self._step_data(steps)
+        # p.brake_W(u, steps), on the gathered data
+        (brake,) = p.numpy("brake")(u, breq, bregen)
+        bus = req + (brake[()] if brake.ndim == 0 else brake)
+        d, c, _ = self.arc(z, u, bus, t, h, exo)
         d = np.broadcast_to(d, np.shape(u))
         c = np.broadcast_to(c, np.shape(u))
         bad = ~(np.isfinite(d) & np.isfinite(c))
@@ -205,7 +222,10 @@ class ArcModel:
 
     def _minimise(self, k, z, lam):
         if self.separable:
-            d, c = self.d[k], self.c[k]
+            if k.ndim == 2 and k.shape[0] > 1 and k.strides[0] == 0:  # the same steps for every row
+                d, c = self.d[k[0]][None], self.c[k[0]][None]  # broadcast: no (B, n, C) copies
+            else:
+                d, c = self.d[k], self.c[k]
         else:
             Z = np.repeat(np.asarray(z)[..., None], self.U.shape[1], axis=-1)
             K = np.repeat(k[..., None], self.U.shape[1], axis=-1)
