@@ -176,36 +176,66 @@ FACTORY = textwrap.dedent("""
 """)
 
 
-def _closure_run(folder, expr, scale):
-    """A fresh factory module of ``folder`` makes the closure over a scalar function compiled from
-    a CasADi expression (hevoc.numeric.compiled_scalar): (value, cache hits)."""
+def _closure_run(folder, expr: str, scale: float):
+    """A fresh process makes the factory's closure over a scalar function compiled from the CasADi
+    expression ``expr`` of ``x`` (hevoc.numeric.compiled_scalar) and runs it: (value, cache hits,
+    what the hevoc.cache logger said)."""
+    code = textwrap.dedent(f"""
+        import logging, sys
+        sys.path.insert(0, {str(folder)!r})
+        logging.basicConfig(level=logging.WARNING, stream=sys.stdout, format="LOG %(message)s")
+        import casadi as ca
+        from hevoc.numeric import compiled_scalar
+        import fact
+        x = ca.SX.sym("x")
+        kern = fact.make(compiled_scalar(ca.Function("g", [x], [{expr}])), {scale!r})
+        print(repr(kern(50)), sum(kern.stats.cache_hits.values()))
+    """)
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.splitlines()
+    value, hits = out[-1].split()
+    return float(value), int(hits), [ln for ln in out if ln.startswith("LOG")]
+
+
+def test_a_factorys_closure_is_found_again_by_what_it_captures(tmp_path):
+    # in fresh processes, as a researcher's second run
+    (tmp_path / "fact.py").write_text(FACTORY)
+    cube = "x**3 - ca.sin(x)"
+    v1, hits1, log1 = _closure_run(tmp_path, cube, 2.0)
+    v2, hits2, log2 = _closure_run(tmp_path, cube, 2.0)  # the same model: loaded, not compiled
+    v3, hits3, _ = _closure_run(tmp_path, "x**2", 2.0)  # another captured function: its own entry
+    v4, hits4, _ = _closure_run(tmp_path, cube, 3.0)  # another captured constant: its own entry
+    ref = [sum(f(i * 0.5) for i in range(50)) for f in (lambda x: 2.0 * (x**3 - np.sin(x)), lambda x: 2.0 * x**2,
+                                                        lambda x: 3.0 * (x**3 - np.sin(x)))]
+    assert (hits1, hits2, hits3, hits4) == (0, 1, 0, 0) and log1 == log2 == []
+    assert v1 == v2 and v1 == pytest.approx(ref[0], rel=1e-12)
+    assert v3 == pytest.approx(ref[1], rel=1e-12) and v4 == pytest.approx(ref[2], rel=1e-12)
+    assert _closure_run(tmp_path, "x**2", 2.0)[:2] == (v3, 1)
+
+
+def test_a_closure_loads_in_the_process_that_made_it_after_a_collection(tmp_path, caplog):
+    # numba keeps the environments of compiled functions weakly: once collected, a kernel loaded
+    # from the cache rebuilds its own from its module (which must be importable, as hevoc's are)
+    import gc
+
     import casadi as ca
 
     from hevoc.numeric import compiled_scalar
 
-    spec = importlib.util.spec_from_file_location(f"_hevoc_test_factory_{next(_count)}", folder / "fact.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    x = ca.SX.sym("x")
-    kern = mod.make(compiled_scalar(ca.Function("g", [x], [expr(x)])), scale)
-    return kern(50), sum(kern.stats.cache_hits.values())
-
-
-def test_a_factorys_closure_is_found_again_by_what_it_captures(tmp_path):
-    import casadi as ca
-
     (tmp_path / "fact.py").write_text(FACTORY)
-    cube = lambda x: x**3 - ca.sin(x)  # noqa: E731
-    v1, hits1 = _closure_run(tmp_path, cube, 2.0)
-    v2, hits2 = _closure_run(tmp_path, cube, 2.0)  # the same model: loaded, not compiled
-    v3, hits3 = _closure_run(tmp_path, lambda x: x**2, 2.0)  # another captured function: its own entry
-    v4, hits4 = _closure_run(tmp_path, cube, 3.0)  # another captured constant: its own entry
-    ref = [sum(f(i * 0.5) for i in range(50)) for f in (lambda x: 2.0 * (x**3 - np.sin(x)), lambda x: 2.0 * x**2,
-                                                        lambda x: 3.0 * (x**3 - np.sin(x)))]
-    assert (hits1, hits2, hits3, hits4) == (0, 1, 0, 0)
-    assert v1 == v2 and v1 == pytest.approx(ref[0], rel=1e-12)
-    assert v3 == pytest.approx(ref[1], rel=1e-12) and v4 == pytest.approx(ref[2], rel=1e-12)
-    assert _closure_run(tmp_path, lambda x: x**2, 2.0) == (v3, 1)
+    values = []
+    for run in range(2):
+        name = "_hevoc_test_factory"  # the same module, imported afresh (a kernel module in a new process)
+        spec = importlib.util.spec_from_file_location(name, tmp_path / "fact.py")
+        mod = importlib.util.module_from_spec(spec)
+        sys.modules[name] = mod  # as an imported module is (numba rebuilds a kernel's environment from it)
+        spec.loader.exec_module(mod)
+        x = ca.SX.sym("x")
+        kern = mod.make(compiled_scalar(ca.Function("g", [x], [x**2 + 3.0 * x + float(run == 5)])), 1.5)
+        values.append((kern(40), sum(kern.stats.cache_hits.values())))
+        del kern, mod, sys.modules[name]
+        gc.collect()
+    assert values[0][0] == values[1][0] and [h for _, h in values] == [0, 1]
+    assert not [r for r in caplog.records if r.name == "hevoc.cache"]
 
 
 def test_fingerprint_is_by_value():
