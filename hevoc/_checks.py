@@ -87,3 +87,12 @@ def only_keys(data: Mapping, valid: Iterable[str], where: str) -> dict:
     """Check that the mapping ``data`` has only ``valid`` keys and return it as a dict."""
     reject_unknown(data.keys(), valid, where)
     return dict(data)
+
+
+def is_ocp(problem) -> bool:
+    """True if ``problem`` is a general :class:`hevoc.ocp.OCP`, without importing :mod:`hevoc.ocp`
+    (a one-state solve never loads it: if that module is not loaded, no OCP exists)."""
+    import sys
+
+    module = sys.modules.get("hevoc.ocp.problem")
+    return module is not None and isinstance(problem, module.OCP)

@@ -420,13 +420,13 @@ def _print_series(s: dict, wall: float) -> None:
 
 
 def _solve(args) -> int:
-    from .ocp import OCP
+    from ._checks import is_ocp
 
     _check_solve_outputs(args)
     t0 = time.perf_counter()
     problem = load_problem(args.problem, cycle=args.cycle, mode=args.mode, cap_power=args.cap_power,
                            params=_params_of(args))
-    several = isinstance(problem, OCP)
+    several = is_ocp(problem)
     opts = _ocp_options(args, problem) if several else _method_options(args)
     if getattr(args, "save_policy", None) and not several:
         opts = _trained_policy(args, problem, opts)

@@ -84,9 +84,9 @@ def solve(problem, method: str = "collocation", options=None, **kwargs):
     201
     """
     from .errors import ParameterError
-    from .ocp import OCP
+    from ._checks import is_ocp
 
-    if isinstance(problem, OCP):
+    if is_ocp(problem):
         methods = ocp_methods()
         if method in METHODS and method not in methods:
             raise ParameterError(
