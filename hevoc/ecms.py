@@ -94,6 +94,13 @@ def _ecms_price(problem, s_dis, s_chg, use_penalty, zeta_ref, n_p1, n_p2, q):
         s = np.where(U >= 0, s_dis, s_chg)
         return -(s * pz * E / q / grams) * d
 
+    def coefficients(k, z):
+        """``price = K * d``: ``K`` of each strategy for a discharging and a charging control,
+        computed as :func:`price` computes it (so the C loop of a rollout chooses as numpy does)."""
+        pz = penalty(z, zeta_ref, problem.zeta_min, problem.zeta_max, n_p1, n_p2)[:, None] if use_penalty else 1.0
+        return -(s_dis * pz * E / q / grams)[:, 0], -(s_chg * pz * E / q / grams)[:, 0]
+
+    price.coefficients = coefficients
     return price
 
 

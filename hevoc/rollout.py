@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from . import _causal_loops
 from ._threads import kernel_threads_block
 from .candidates import candidate_spacing, control_candidates
 from .errors import ParameterError, SolverError
@@ -370,9 +371,20 @@ class CausalRollout:
         zeta[:, 0] = p.zeta_initial
         hi_z = p.zeta_max
         lo_nodes = np.full(N + 1, p.zeta_min) if floor is None else np.maximum(p.zeta_min, floor)
+        linear = getattr(price, "coefficients", None) if mdl.separable else None
         for k in range(N):
             lo_z = lo_nodes[k + 1]
             z = zeta[:, k]
+            if linear is not None:  # the choice in C (hevoc._causal_loops), numpy's to the bit
+                Kd, Kc = linear(k, z)
+                m = _causal_loops.choose(z, mdl.U[k], mdl.d[k], mdl.c[k], np.broadcast_to(Kd, (B,)),
+                                         np.broadcast_to(Kc, (B,)), lo_z - 1e-12, hi_z + 1e-12)
+                if m is not None:
+                    best = mdl.U[k][m]
+                    lam[:, k] = price(k, z, best[:, None], np.ones((B, 1)))[:, 0]
+                    u[:, k] = best
+                    zeta[:, k + 1] = z + mdl.d[k][m]
+                    continue
             U = np.broadcast_to(mdl.U[k], (B, mdl.U.shape[1]))
             d, c = self.step_arcs(k, z, U)
             d = np.broadcast_to(d, U.shape)
