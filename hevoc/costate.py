@@ -30,7 +30,7 @@ import numpy as np
 
 from . import _atomic
 from .problem import row
-from .rollout import CausalRollout
+from .rollout import CausalRollout, linear_price
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -269,7 +269,7 @@ def costate_report(problem, collocation=None, pmp=None, dp=None) -> CostateRepor
     eng = CausalRollout(p, 201)
     # the co-state of each step as check 5 takes it (the step's end for the rk4 transcription)
     lam_steps = (lam[1:] if col.diagnostics.get("transcription") == "rk4" else lam[:-1]) / grams
-    zeta_e, u_e, _ = eng.run(lambda k, zz, U, d: lam_steps[k] * d, 1)
+    zeta_e, u_e, _ = eng.run(linear_price(lambda k, zz: lam_steps[k]), 1)
     sim = p.simulate(u_e[0], p.brake_W(u_e[0]))
     cost_e = (float(np.sum(sim.cost)) + float(p.functions()["terminal"](sim.zeta[-1]))) * grams
     err6 = abs(cost_e - col.cost_g) / max(1.0, abs(col.cost_g))

@@ -52,7 +52,7 @@ import numpy as np
 
 from ._checks import finite, nonnegative, positive_int
 from .errors import InfeasibleProblemError, ParameterError
-from .rollout import ArcModel, CausalRollout
+from .rollout import ArcModel, CausalRollout, linear_price
 from .solution import build_solution
 from .options import AECMSOptions, ECMSOptions, IECMSOptions, takes
 from .progress import progress
@@ -422,10 +422,10 @@ def solve_iecms(problem, *, lambda0_g: float | None = None, penalty_on: bool | N
         zeta, u, lam = eng.run_compiled(0, [[lam0, 0.0, 1.0 if penalty_on else 0.0, ref_const, n_p1 or 0,
                                              n_p2 or 0, 1.0]], ref_k=ref_k, floor=floor)
     elif penalty_on:
-        zeta, u, lam = eng.run(lambda k, z, U, d: lam0 * penalty(z, ref_k[k], p.zeta_min, p.zeta_max,
-                                                                 n_p1, n_p2)[:, None] * d, 1, floor=floor)
+        zeta, u, lam = eng.run(linear_price(lambda k, z: lam0 * penalty(z, ref_k[k], p.zeta_min, p.zeta_max,
+                                                                        n_p1, n_p2)), 1, floor=floor)
     else:
-        zeta, u, lam = eng.run(lambda k, z, U, d: lam0 * d, 1, floor=floor)
+        zeta, u, lam = eng.run(linear_price(lambda k, z: lam0), 1, floor=floor)
     q = eng.q_lhv_Jpg
     return _solution(p, "iecms", zeta[0], u[0], lam[0], t0, {
         "lambda0_source": "pmp", "lambda0_used_g": float(lam0 * grams), "penalty": bool(penalty_on),

@@ -277,6 +277,23 @@ class ArcModel:
         return zeta, u, lam
 
 
+def linear_price(coefficient):
+    """The price ``K * d`` of :meth:`CausalRollout.run`, ``K = coefficient(k, z)`` (a number, or one
+    per strategy of the batch) for either sign of the control: run's C step (hevoc._causal_loops)
+    takes its coefficients (``price.coefficients``)."""
+
+    def price(k, z, U, d):
+        K = coefficient(k, z)
+        return (K[:, None] if np.ndim(K) else K) * d
+
+    def coefficients(k, z):
+        K = coefficient(k, z)
+        return K, K
+
+    price.coefficients = coefficients
+    return price
+
+
 class CausalRollout:
     """Step-by-step rollout of a batch of causal strategies on the continuous model.
 

@@ -1,5 +1,5 @@
 """The C step of the causal rollouts (hevoc._causal_loops) chooses as numpy does: the ECMS sweep's
-table and an ECMS solve are the same to the bit with and without it; a strategy with no admissible
+table, ECMS and i-ECMS (with and without the penalty) are the same to the bit with and without it; a strategy with no admissible
 candidate leaves the step to numpy (its least-violation fallback)."""
 
 import numpy as np
@@ -18,14 +18,18 @@ def test_sweep_and_ecms_are_numpys_to_the_bit(monkeypatch):
     p = hevoc.load_problem("ecocar_phev", cycle="us06", mode="cs")
     grid = np.round(np.arange(2.4, 3.01, 0.2), 3)
     fast, best_fast = ecms_sweep(p, grid, grid)
-    sol_fast = hevoc.solve(p, method="ecms")
+    sols_fast = [hevoc.solve(p, method=m) for m in ("ecms", "iecms")]
+    sols_fast.append(hevoc.solve(p, method="iecms", penalty_on=True))
     with monkeypatch.context() as m:
         m.setattr(_causal_loops, "choose", lambda *a, **k: None)
         ref, best_ref = ecms_sweep(p, grid, grid)
-        sol_ref = hevoc.solve(p, method="ecms")
+        sols_ref = [hevoc.solve(p, method=m) for m in ("ecms", "iecms")]
+        sols_ref.append(hevoc.solve(p, method="iecms", penalty_on=True))
     pd.testing.assert_frame_equal(fast, ref, check_exact=True)
     assert best_fast == best_ref
-    assert np.array_equal(sol_fast.table["P_ress_W"].to_numpy(), sol_ref.table["P_ress_W"].to_numpy(), equal_nan=True)
+    for a, b in zip(sols_fast, sols_ref):
+        assert np.array_equal(a.table["P_ress_W"].to_numpy(), b.table["P_ress_W"].to_numpy(), equal_nan=True)
+        assert a.fuel_g == b.fuel_g
 
 
 def test_choose_takes_the_first_least_admissible_candidate_or_gives_up():
