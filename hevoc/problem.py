@@ -301,6 +301,7 @@ class ProblemFunctions:
         self._rk4: dict = {}
         self._mapped: dict = {}
         self._numpy: dict = {}
+        self._tables: dict = {}
         self._cost_checked = False
         self.structure = ProblemStructure(self)
 
@@ -462,6 +463,14 @@ class ProblemFunctions:
         if key not in cache:
             cache[key] = self.functions()[name].map(n)
         return cache[key]
+
+    def table(self, key, build):
+        """A table of the problem's arcs (arrays the caller does not modify), built once by
+        ``build()`` and kept by ``key``: the candidate arcs that ECMS, i-ECMS, the sweep and the
+        co-state report's check would each tabulate again."""
+        if key not in self._tables:
+            self._tables[key] = build()
+        return self._tables[key]
 
     def numpy(self, name: str):
         """``functions()[name]`` as a numpy function (:func:`hevoc.numeric.numpy_function`), cached.

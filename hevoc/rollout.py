@@ -92,9 +92,16 @@ class ArcModel:
         #: state-dependent models run their rollouts in compiled code (the model's CasADi Functions
         #: translated to numba); a per-step Python loop takes minutes on a 1,000-step cycle
         self.compiled = not self.separable
-        if self.separable:
-            steps = np.repeat(np.arange(problem.n_steps)[:, None], self.U.shape[1], axis=1)
-            self.d, self.c = self.arcs(np.full(self.U.shape, problem.zeta_initial), self.U, steps)
+        if self.separable:  # tabulated once per problem and grid (read-only: append_candidates stacks anew)
+            self.d, self.c = problem.model_functions.table(("separable arcs", M), self._tabulate)
+
+    def _tabulate(self):
+        p = self.problem
+        steps = np.repeat(np.arange(p.n_steps)[:, None], self.U.shape[1], axis=1)
+        d, c = self.arcs(np.full(self.U.shape, p.zeta_initial), self.U, steps)
+        d, c = np.array(d), np.array(c)  # own arrays (arcs may return broadcast views)
+        d.flags.writeable = c.flags.writeable = False
+        return d, c
 
     def append_candidates(self, U):
         """Add the candidate controls ``U`` (N, 1) to each step's grid (and to the tabulated arcs
