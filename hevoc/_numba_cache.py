@@ -45,7 +45,7 @@ from numba.core.caching import FunctionCache, IndexDataCacheFile
 
 from . import _atomic
 
-__all__ = ["njit", "prange", "HealingCache", "CorruptCacheFile", "fingerprint"]
+__all__ = ["njit", "prange", "HealingCache", "CorruptCacheFile", "fingerprint", "distinct_name"]
 
 _LOG = logging.getLogger("hevoc.cache")
 #: the first bytes of every file a HealingCache writes (then 32 bytes of SHA-256, then the content)
@@ -266,14 +266,38 @@ class HealingCache(FunctionCache):
         return removed
 
 
+def distinct_name(func) -> None:
+    """Give a closure (a kernel made by a factory) a name of its own: its qualified name with the
+    :func:`fingerprint` of its cells. numba names a compiled function's symbols by its module, its
+    name and a counter of the process; two kernels of one factory loaded from the disk cache (each
+    compiled by another process, where each got the same count) would define the same symbols, and
+    the second would run the first one's code. Different captured functions now give different
+    names; equal ones give equal code."""
+    if func.__closure__ is not None and "__hevoc_named__" not in func.__dict__:
+        cells = tuple(c.cell_contents for c in func.__closure__)
+        func.__qualname__ = f"{func.__qualname__}_{fingerprint(cells).hex()[:16]}"
+        func.__hevoc_named__ = True
+
+
 def njit(*args, **kwargs):
     """``numba.njit``; with ``cache=True`` the function's disk cache is a :class:`HealingCache`.
+    A closure gets a name of its own (:func:`distinct_name`) either way.
 
     Takes what ``numba.njit`` takes (bare ``@njit``, ``@njit(**options)``, ``@njit(signature,
     **options)``: a signature is compiled at once, after the cache is in place).
     """
     if not kwargs.get("cache"):
-        return numba.njit(*args, **kwargs)
+        if args and len(args) == 1 and callable(args[0]) and not isinstance(args[0], str) and not kwargs:
+            distinct_name(args[0])
+            return numba.njit(args[0])
+        if args:
+            return numba.njit(*args, **kwargs)
+
+        def plain(func):
+            distinct_name(func)
+            return numba.njit(**kwargs)(func)
+
+        return plain
     options = dict(kwargs, cache=False)
     sigs = None
     if args and not (len(args) == 1 and callable(args[0]) and not isinstance(args[0], str)):
@@ -281,6 +305,7 @@ def njit(*args, **kwargs):
         args = args[1:]
 
     def decorate(func):
+        distinct_name(func)
         disp = numba.njit(**options)(func)
         disp._cache = HealingCache(disp.py_func)  # what Dispatcher.enable_caching does with FunctionCache
         for sig in sigs or ():

@@ -208,6 +208,22 @@ def _broadcast(value, args):
     return np.broadcast_to(value, shape).copy() if value.shape != shape else value
 
 
+def median(values) -> float:
+    """``numpy.median`` of the values (flattened), without the import of ``numpy.ma`` that
+    ``numpy.median`` makes on first use (10-40 ms of a command-line solve): the middle value, or
+    the mean of the two middle ones, as numpy computes them; NaN if any value is NaN or none is
+    given.
+
+    >>> median([3.0, 1.0, 2.0]), median([4.0, 1.0, 2.0, 3.0]), median([])
+    (2.0, 2.5, nan)
+    """
+    a = np.sort(np.asarray(values, dtype=float).ravel())
+    if a.size == 0 or np.isnan(a[-1]):  # sort puts NaN last
+        return float("nan")
+    mid = a.size // 2
+    return float(a[mid]) if a.size % 2 else float((a[mid - 1] + a[mid]) / 2.0)
+
+
 GOLDEN = 0.5 * (5.0**0.5 - 1.0)
 
 
@@ -336,6 +352,11 @@ def compiled_scalar(f: ca.Function, scalar_inputs=None, inline: bool = False, ca
     exec(compile(src, f"<compiled {f.name()}>", "exec"), ns)  # noqa: S102 - generated from the SX graph
     # what a kernel's disk cache keys a captured function by (hevoc._numba_cache.fingerprint)
     ns["_scalar"].__hevoc_source__ = src
+    # a name of its own (numba's symbols carry it: generated functions linked into kernels loaded from
+    # the disk cache must not share a symbol with another model's)
+    import hashlib
+
+    ns["_scalar"].__qualname__ = f"_scalar_{hashlib.sha256(src.encode()).hexdigest()[:16]}"
     opts = {"inline": "always"} if inline else {}
     _COMPILED[key] = _COMPILED[fkey] = fn = njit(cache=False, fastmath=False, **opts)(ns["_scalar"])
     return fn

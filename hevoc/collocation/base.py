@@ -25,6 +25,7 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
+from ..numeric import median
 from ..problem import row
 from .rows import KW, genset_rows, limits_bind_at_step_ends, sparse
 
@@ -48,7 +49,7 @@ def objective_scale(problem, u_guess) -> float:
     )
     g = np.abs(np.asarray(dLdP).ravel())
     g = g[np.isfinite(g) & (g > 0)]
-    scale = float(np.median(g)) * KW * float(np.mean(problem.h_s)) if g.size else 1.0
+    scale = median(g) * KW * float(np.mean(problem.h_s)) if g.size else 1.0
     return scale if scale > 0 else 1.0
 
 

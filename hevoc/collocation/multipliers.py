@@ -28,6 +28,7 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
+from ..numeric import median
 from ..problem import row
 from .rows import KW
 
@@ -96,7 +97,7 @@ def costate_guess(tr, u_steps, zeta_nodes, objective_scale, n_g):
     interior = (u_steps > p.P_lo_W + 1.0) & (u_steps < p.P_hi_W - 1.0) & (np.abs(fp) > 0)
     if not interior.any():
         return None, None
-    lam = float(np.median(-Lp[interior] / fp[interior]))
+    lam = median(-Lp[interior] / fp[interior])
     Hp, _ = hu(zk, row(u_steps), bus, t, ex, row(np.full(N, lam)))
     Hp = np.asarray(Hp).ravel()
     lam_g = np.zeros(n_g)

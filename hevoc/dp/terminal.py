@@ -39,8 +39,10 @@ def terminal_cost_to_go(problem, grid, arcs, n_controls: int, V: np.ndarray, sof
     V[N][grid.nearest(target)] = 0.0
     lo = problem.P_lo_W[last]
     if arcs.state_independent:  # one set of arcs for every state: a fine control grid is cheap
-        Uf = np.union1d(np.linspace(lo, problem.P_hi_W[last], LANDING_POINTS),
-                        np.linspace(lo, problem.P_hi_nobrake_W[last], LANDING_POINTS))
+        # np.union1d (sorted distinct values) as np.unique computes it, without its import of numpy.ma
+        Uf = np.sort(np.concatenate([np.linspace(lo, problem.P_hi_W[last], LANDING_POINTS),
+                                     np.linspace(lo, problem.P_hi_nobrake_W[last], LANDING_POINTS)]))
+        Uf = Uf[np.concatenate([[True], Uf[1:] != Uf[:-1]])]
         d, c = arcs.landing_arcs(last, Uf)
         good = c < BIG / 2
         d, c = d[good], c[good]

@@ -8,6 +8,7 @@ import numpy as np
 
 from .. import roots
 from ..guess import constant_power_guess
+from ..numeric import median
 
 __all__ = ["TerminalCondition", "costate_estimate", "find_root"]
 
@@ -67,7 +68,7 @@ def costate_estimate(problem) -> float:
     Lp, _ = hu(z_g[:-1], u_g, p.P_bus_W, p.t_s[:-1], p.exogenous(), np.zeros(p.n_steps))
     fp = np.broadcast_to(fdu(z_g[:-1], u_g)[0], Lp.shape)
     inner = (u_g > p.P_lo_W + 1) & (u_g < p.P_hi_nobrake_W - 1) & (np.abs(fp) > 0)
-    return float(np.median(-Lp[inner] / fp[inner])) if inner.any() else -1.0
+    return median(-Lp[inner] / fp[inner]) if inner.any() else -1.0
 
 
 def find_root(fun, guess, what, tol, budget=80, scale=1.0):

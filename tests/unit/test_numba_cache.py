@@ -238,6 +238,36 @@ def test_a_closure_loads_in_the_process_that_made_it_after_a_collection(tmp_path
     assert not [r for r in caplog.records if r.name == "hevoc.cache"]
 
 
+def test_two_models_kernels_compiled_apart_run_their_own_code_in_one_process(tmp_path):
+    # each process compiles one model's kernel (both get the same count in numba's symbol names);
+    # a third loads both from the disk cache: each must run its own model, not the first one loaded
+    (tmp_path / "fact.py").write_text(FACTORY)
+    run = textwrap.dedent(f"""
+        import sys
+        sys.path.insert(0, {str(tmp_path)!r})
+        import casadi as ca
+        from hevoc.numeric import compiled_scalar
+        import fact
+        x = ca.SX.sym("x")
+        out = []
+        for e in sys.argv[1:]:
+            kern = fact.make(compiled_scalar(ca.Function("g", [x], [eval(e)])), 1.0)
+            out.append(f"{{kern(50)!r}}:{{sum(kern.stats.cache_hits.values())}}")
+        print(" ".join(out))
+    """)
+
+    def go(*exprs):
+        return subprocess.run([sys.executable, "-c", run, *exprs], capture_output=True, text=True,
+                              check=True).stdout.split()
+
+    go("x**3")
+    go("x**2 + 1.0")
+    both = [item.split(":") for item in go("x**3", "x**2 + 1.0")]
+    ref = [sum((i * 0.5) ** 3 for i in range(50)), sum((i * 0.5) ** 2 + 1.0 for i in range(50))]
+    assert [h for _, h in both] == ["1", "1"]  # both from the cache
+    assert [float(v) for v, _ in both] == pytest.approx(ref, rel=1e-12)
+
+
 def test_fingerprint_is_by_value():
     import numpy as np
 

@@ -194,6 +194,9 @@ def _compile_source(src: str, name: str):
     ns = {"math": math}
     exec(compile(src, f"<pmp kernel {name}>", "exec"), ns)  # noqa: S102 - generated from the SX graph
     ns["_kernel_fn"].__hevoc_source__ = src  # the key of the disk cache of the kernels that call it
+    import hashlib  # and a name of its own (numba's symbols carry it; see hevoc._numba_cache.distinct_name)
+
+    ns["_kernel_fn"].__qualname__ = f"_kernel_fn_{hashlib.sha256(src.encode()).hexdigest()[:16]}"
     return njit(cache=False, fastmath=False)(ns["_kernel_fn"])
 
 
