@@ -46,16 +46,19 @@ and returns the maps of the seed's Figs 4.44-4.49 and the best pair (Table 4.7).
 from __future__ import annotations
 
 import time
+from typing import TYPE_CHECKING
 
 import numpy as np
-import pandas as pd
 
 from ._checks import finite, nonnegative, positive_int
 from .errors import InfeasibleProblemError, ParameterError
-from .rollout import ArcModel, CausalRollout
+from .rollout import ArcModel, CausalRollout, linear_price
 from .solution import build_solution
 from .options import AECMSOptions, ECMSOptions, IECMSOptions, takes
 from .progress import progress
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 __all__ = ["solve_ecms", "solve_iecms", "solve_aecms", "ecms_sweep", "penalty", "discharge_reserve",
            "regen_reference", "kinetic_soe"]
@@ -91,6 +94,13 @@ def _ecms_price(problem, s_dis, s_chg, use_penalty, zeta_ref, n_p1, n_p2, q):
         s = np.where(U >= 0, s_dis, s_chg)
         return -(s * pz * E / q / grams) * d
 
+    def coefficients(k, z):
+        """``price = K * d``: ``K`` of each strategy for a discharging and a charging control,
+        computed as :func:`price` computes it (so the C loop of a rollout chooses as numpy does)."""
+        pz = penalty(z, zeta_ref, problem.zeta_min, problem.zeta_max, n_p1, n_p2)[:, None] if use_penalty else 1.0
+        return -(s_dis * pz * E / q / grams)[:, 0], -(s_chg * pz * E / q / grams)[:, 0]
+
+    price.coefficients = coefficients
     return price
 
 
@@ -175,6 +185,8 @@ def ecms_sweep(problem, s_dis_values, s_chg_values, *, penalty_on: bool | None =
         mode, whose criterion is the plug-in cost) -- seed Table 4.7; ``on_grid_edge`` says
         whether it lies on the border of the swept ranges.
     """
+    import pandas as pd
+
     zeta_ref, n_p1, n_p2, use = _ecms_settings(problem, zeta_ref, n_p1, n_p2, penalty_on)
     sd, sc = np.meshgrid(np.asarray(s_dis_values, float), np.asarray(s_chg_values, float), indexing="ij")
     sd, sc = sd.ravel(), sc.ravel()
@@ -410,10 +422,10 @@ def solve_iecms(problem, *, lambda0_g: float | None = None, penalty_on: bool | N
         zeta, u, lam = eng.run_compiled(0, [[lam0, 0.0, 1.0 if penalty_on else 0.0, ref_const, n_p1 or 0,
                                              n_p2 or 0, 1.0]], ref_k=ref_k, floor=floor)
     elif penalty_on:
-        zeta, u, lam = eng.run(lambda k, z, U, d: lam0 * penalty(z, ref_k[k], p.zeta_min, p.zeta_max,
-                                                                 n_p1, n_p2)[:, None] * d, 1, floor=floor)
+        zeta, u, lam = eng.run(linear_price(lambda k, z: lam0 * penalty(z, ref_k[k], p.zeta_min, p.zeta_max,
+                                                                        n_p1, n_p2)), 1, floor=floor)
     else:
-        zeta, u, lam = eng.run(lambda k, z, U, d: lam0 * d, 1, floor=floor)
+        zeta, u, lam = eng.run(linear_price(lambda k, z: lam0), 1, floor=floor)
     q = eng.q_lhv_Jpg
     return _solution(p, "iecms", zeta[0], u[0], lam[0], t0, {
         "lambda0_source": "pmp", "lambda0_used_g": float(lam0 * grams), "penalty": bool(penalty_on),

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from . import _causal_loops
 from ._threads import kernel_threads_block
 from .candidates import candidate_spacing, control_candidates
 from .errors import ParameterError, SolverError
@@ -91,9 +92,16 @@ class ArcModel:
         #: state-dependent models run their rollouts in compiled code (the model's CasADi Functions
         #: translated to numba); a per-step Python loop takes minutes on a 1,000-step cycle
         self.compiled = not self.separable
-        if self.separable:
-            steps = np.repeat(np.arange(problem.n_steps)[:, None], self.U.shape[1], axis=1)
-            self.d, self.c = self.arcs(np.full(self.U.shape, problem.zeta_initial), self.U, steps)
+        if self.separable:  # tabulated once per problem and grid (read-only: append_candidates stacks anew)
+            self.d, self.c = problem.model_functions.table(("separable arcs", M), self._tabulate)
+
+    def _tabulate(self):
+        p = self.problem
+        steps = np.repeat(np.arange(p.n_steps)[:, None], self.U.shape[1], axis=1)
+        d, c = self.arcs(np.full(self.U.shape, p.zeta_initial), self.U, steps)
+        d, c = np.array(d), np.array(c)  # own arrays (arcs may return broadcast views)
+        d.flags.writeable = c.flags.writeable = False
+        return d, c
 
     def append_candidates(self, U):
         """Add the candidate controls ``U`` (N, 1) to each step's grid (and to the tabulated arcs
@@ -170,13 +178,30 @@ class ArcModel:
                  out_c, self.last_cost, int(stop_after), self.last_first, self.last_side, self.last_stop)
         return out_z, out_u, out_l, out_c
 
+    def _step_data(self, steps):
+        """The step data gathered at ``steps`` (request, regenerative power, time, step, exogenous
+        signals), kept for the last ``steps`` array: a golden-section search gathers once, not once
+        per iteration."""
+        last = getattr(self, "_gathered", None)
+        if last is not None and last[0] is steps:
+            return last[1]
+        p, d = self.problem, self.problem.steps
+        data = (p.P_req_W[steps], d.P_req_W[steps], d.P_regen_W[steps], p.t_s[steps], p.h_s[steps],
+                self.exo[:, steps])
+        if isinstance(steps, np.ndarray) and not steps.flags.writeable:  # a read-only view cannot change
+            self._gathered = (steps, data)
+        return data
+
     def arcs(self, z, u, steps):
         """SOE increment ``d`` and running cost ``c`` of controls ``u`` at steps ``steps`` from
         states ``z`` (arrays of one shape). Non-finite arcs, and controls outside the
         SOE-dependent storage limits, cost ``inf`` (``d = 0`` where the arc is not finite)."""
         p = self.problem
-        bus = p.P_req_W[steps] + p.brake_W(u, steps)
-        d, c, _ = self.arc(z, u, bus, p.t_s[steps], p.h_s[steps], self.exo[:, steps])
+        req, breq, bregen, t, h, exo = self._step_data(steps)
+        # p.brake_W(u, steps), on the gathered data
+        (brake,) = p.numpy("brake")(u, breq, bregen)
+        bus = req + (brake[()] if brake.ndim == 0 else brake)
+        d, c, _ = self.arc(z, u, bus, t, h, exo)
         d = np.broadcast_to(d, np.shape(u))
         c = np.broadcast_to(c, np.shape(u))
         bad = ~(np.isfinite(d) & np.isfinite(c))
@@ -205,7 +230,10 @@ class ArcModel:
 
     def _minimise(self, k, z, lam):
         if self.separable:
-            d, c = self.d[k], self.c[k]
+            if k.ndim == 2 and k.shape[0] > 1 and k.strides[0] == 0:  # the same steps for every row
+                d, c = self.d[k[0]][None], self.c[k[0]][None]  # broadcast: no (B, n, C) copies
+            else:
+                d, c = self.d[k], self.c[k]
         else:
             Z = np.repeat(np.asarray(z)[..., None], self.U.shape[1], axis=-1)
             K = np.repeat(k[..., None], self.U.shape[1], axis=-1)
@@ -254,6 +282,23 @@ class ArcModel:
         par = np.column_stack([lam0, np.ones(B)])
         zeta, u, lam, _ = self.compiled_rollout(k0, k1, z0, par)
         return zeta, u, lam
+
+
+def linear_price(coefficient):
+    """The price ``K * d`` of :meth:`CausalRollout.run`, ``K = coefficient(k, z)`` (a number, or one
+    per strategy of the batch) for either sign of the control: run's C step (hevoc._causal_loops)
+    takes its coefficients (``price.coefficients``)."""
+
+    def price(k, z, U, d):
+        K = coefficient(k, z)
+        return (K[:, None] if np.ndim(K) else K) * d
+
+    def coefficients(k, z):
+        K = coefficient(k, z)
+        return K, K
+
+    price.coefficients = coefficients
+    return price
 
 
 class CausalRollout:
@@ -350,9 +395,20 @@ class CausalRollout:
         zeta[:, 0] = p.zeta_initial
         hi_z = p.zeta_max
         lo_nodes = np.full(N + 1, p.zeta_min) if floor is None else np.maximum(p.zeta_min, floor)
+        linear = getattr(price, "coefficients", None) if mdl.separable else None
         for k in range(N):
             lo_z = lo_nodes[k + 1]
             z = zeta[:, k]
+            if linear is not None:  # the choice in C (hevoc._causal_loops), numpy's to the bit
+                Kd, Kc = linear(k, z)
+                m = _causal_loops.choose(z, mdl.U[k], mdl.d[k], mdl.c[k], np.broadcast_to(Kd, (B,)),
+                                         np.broadcast_to(Kc, (B,)), lo_z - 1e-12, hi_z + 1e-12)
+                if m is not None:
+                    best = mdl.U[k][m]
+                    lam[:, k] = price(k, z, best[:, None], np.ones((B, 1)))[:, 0]
+                    u[:, k] = best
+                    zeta[:, k + 1] = z + mdl.d[k][m]
+                    continue
             U = np.broadcast_to(mdl.U[k], (B, mdl.U.shape[1]))
             d, c = self.step_arcs(k, z, U)
             d = np.broadcast_to(d, U.shape)
