@@ -62,6 +62,7 @@ Examples
 from __future__ import annotations
 
 import dataclasses
+import time
 
 import casadi as ca
 import numpy as np
@@ -77,7 +78,7 @@ from .model import Model
 from .problem import OCP
 
 __all__ = ["ParallelHybrid", "VARIANTS", "MODES", "parallel_ocp", "fixed_schedule", "smooth_deviation",
-           "schedule_collocation",
+           "schedule_collocation", "relaxed_collocation", "p2_collocation",
            "SPLIT_VALUES", "problem_from_file", "dp_settings", "DATA_CYCLE"]
 
 VARIANTS = ("published", "smooth")
@@ -318,16 +319,19 @@ def parallel_ocp(hybrid: ParallelHybrid | None = None, speed_mps=None, *, cycle=
 
 
 def p2_collocation(ocp, *, schedule=None, **options):
-    """``hevoc.solve(p2, method="collocation")``: the NLP needs a discrete schedule, so without one
-    it is :func:`schedule_collocation` (on DP's schedule, with ``options`` of the collocation);
-    with a ``schedule`` (a dict of the discrete controls per step, or a Solution) it is
-    :func:`hevoc.ocp.solve_collocation` on ``ocp`` itself."""
+    """``hevoc.solve(p2, method="collocation")``: the NLP cannot pick the discrete controls itself,
+    so without a ``schedule`` it is :func:`relaxed_collocation` (their relaxation, sum-up rounding
+    and a solve on the rounded schedule: ``lower_bound_g`` and ``gap``); with ``schedule="dp"`` or
+    ``"pmp"`` :func:`schedule_collocation` on that method's schedule; with a schedule (a dict of the
+    discrete controls per step, or a Solution) :func:`hevoc.ocp.solve_collocation` on ``ocp`` itself."""
     from .collocation import solve_collocation
 
-    if schedule is None:
+    if schedule is None or (isinstance(schedule, str) and schedule in ("dp", "pmp")):
         if options.get("warm_start") is None:
             options.pop("warm_start", None)  # the schedule's solution warm-starts it
-        return schedule_collocation(ocp, **options)
+        if schedule is None:
+            return relaxed_collocation(ocp, **options)
+        return schedule_collocation(ocp, schedule=schedule, **options)
     return solve_collocation(ocp, schedule=schedule, **options)
 
 
@@ -368,31 +372,95 @@ def schedule_collocation(ocp, *, schedule="dp", schedule_options: dict | None = 
     if isinstance(schedule, Solution):
         src, where = schedule, schedule.method
     elif schedule in ("dp", "pmp"):
-        defaults = dict(getattr(ocp, "method_defaults", {}).get(schedule, {}))
-        if schedule == "dp":
-            from .dp import solve_dp
-
-            defaults.setdefault("grid", {"zeta": 301})
-            defaults.setdefault("control_points", SPLIT_VALUES)
-            src = solve_dp(ocp, **dict(defaults, **(schedule_options or {})))
-        else:
-            from .pmp import solve_pmp
-
-            defaults.setdefault("control_points", SPLIT_VALUES)
-            src = solve_pmp(ocp, **dict(defaults, **(schedule_options or {})))
-        where = schedule
+        src, where = _schedule_source(ocp, schedule, schedule_options), schedule
     else:
         raise ParameterError(f"schedule must be 'dp', 'pmp' or a Solution, got {schedule!r}")
     smooth = parallel_ocp(**dict(args, variant="smooth"))
     sol = solve_collocation(smooth, schedule=fixed_schedule(src), warm_start=src, **options)
+    sol.diagnostics.update(schedule_from=where, schedule_fuel_g=float(src.fuel_g),
+                           smooth_deviation=smooth_deviation(args["hybrid"], args["smoothing"]), **_published(ocp, sol))
+    return sol
+
+
+def _schedule_source(ocp, schedule, schedule_options):
+    """A DP or PMP solution of ``ocp`` (the problem file's settings, else the data's grids)."""
+    defaults = dict(getattr(ocp, "method_defaults", {}).get(schedule, {}))
+    defaults.setdefault("control_points", SPLIT_VALUES)
+    if schedule == "dp":
+        from .dp import solve_dp
+
+        defaults.setdefault("grid", {"zeta": 301})
+        return solve_dp(ocp, **dict(defaults, **(schedule_options or {})))
+    from .pmp import solve_pmp
+
+    return solve_pmp(ocp, **dict(defaults, **(schedule_options or {})))
+
+
+def relaxed_collocation(ocp, *, dp_options: dict | None = None, transcription: str = "auto", degree: int = 3,
+                        tol: float = 1e-8, max_iter: int = 3000, ipopt_options: dict | None = None,
+                        verbose: bool = False, jit: bool | None = None):
+    """Collocation (b) of issue 16: the gears and engine states relaxed by partial outer
+    convexification (:func:`hevoc.ocp.relaxation.relax`: a convex multiplier per gear x
+    engine state and step, the split per mode), solved by Ipopt on the ``smooth`` twin of ``ocp``
+    from DP's solution, the multipliers rounded by sum-up rounding, and the split solved again on
+    the rounded schedule.
+
+    Parameters
+    ----------
+    ocp : OCP
+        A problem of :func:`parallel_ocp`.
+    dp_options : dict, optional
+        Of the DP that warm-starts the relaxation and checks its bound (default the problem file's
+        settings, else the data's grids).
+    transcription, degree
+        Only ``"auto"`` (the model's explicit Euler step, which the relaxation writes too).
+    tol, max_iter, ipopt_options, verbose
+        Ipopt's (the final solve takes a tolerance of at least 1e-10, the collocation's default).
+    jit : bool, optional
+        Compile the relaxed NLP to C (default: where it is large, :data:`hevoc.ocp.relaxation.JIT_PAIRS`).
+
+    Returns
+    -------
+    Solution
+        The rounded schedule's solution (:func:`hevoc.ocp.solve_collocation` on the smooth twin, from
+        the relaxation's states and controls) on the smooth twin (``fuel_g``, ``zeta_final``) with
+        ``lower_bound_g``, ``gap`` (relative to the bound), ``bound_status`` / ``bound_text`` /
+        ``bound_rigorous`` (:data:`hevoc.ocp.relaxation.BOUND_STATUS`: confirmed by DP where the bound
+        is at or below DP's fuel, else only a local optimum); ``diagnostics`` add the relaxation's
+        figures, ``dp_fuel_g``, ``smooth_deviation`` and ``published_fuel_g`` /
+        ``published_zeta_final`` (the rounded solution's controls on ``ocp``'s own model).
+    """
+    from .collocation import solve_collocation
+    from .relaxation import bound_report, relax
+
+    args = getattr(ocp, "parallel_args", None)
+    if args is None:
+        raise ParameterError("relaxed_collocation needs a problem made by hevoc.ocp.parallel.parallel_ocp")
+    if transcription != "auto":
+        raise ParameterError(f"transcription {transcription!r}: the relaxation writes the model's own explicit "
+                             "Euler step; only 'auto' applies")
+    t0 = time.perf_counter()
+    dp = _schedule_source(ocp, "dp", dp_options)
+    smooth = parallel_ocp(**dict(args, variant="smooth"))
+    rel = relax(smooth, warm_start=dp, warm_schedule=fixed_schedule(dp), tol=tol, max_iter=max_iter,
+                ipopt_options=ipopt_options, verbose=verbose, jit=jit)
+    sol = solve_collocation(smooth, schedule=rel.schedule, warm_start=rel.rounded, tol=max(tol, 1e-10),
+                            max_iter=max_iter, ipopt_options=ipopt_options, verbose=verbose)
+    sol.scalars.update(bound_report(rel.lower_bound_g, sol.cost_g, confirm=dp))
+    sol.diagnostics.update(schedule_from="relaxation", relaxation=rel.diagnostics, dp_fuel_g=float(dp.fuel_g),
+                           smooth_deviation=smooth_deviation(args["hybrid"], args["smoothing"]), **_published(ocp, sol))
+    sol.scalars["solve_s"] = time.perf_counter() - t0
+    sol.scalars["wall_s"] = ocp.build_s + sol.scalars["solve_s"]
+    return sol
+
+
+def _published(ocp, sol) -> dict:
+    """A smooth-twin solution's controls re-evaluated on ``ocp``'s own (published) model."""
     tab = sol.table
     U = tab["split"].to_numpy()[None, :-1]
     D = np.vstack([tab["gear"].to_numpy()[:-1], tab["engine_on"].to_numpy()[:-1]])
     pub = ocp.simulate(U, D)
-    sol.diagnostics.update(schedule_from=where, schedule_fuel_g=float(src.fuel_g),
-                           smooth_deviation=smooth_deviation(args["hybrid"], args["smoothing"]),
-                           published_fuel_g=float(np.sum(pub.fuel_g)), published_zeta_final=float(pub.x[0, -1]))
-    return sol
+    return {"published_fuel_g": float(np.sum(pub.fuel_g)), "published_zeta_final": float(pub.x[0, -1])}
 
 
 def fixed_schedule(solution) -> dict:

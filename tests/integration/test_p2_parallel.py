@@ -350,20 +350,23 @@ def test_pmp_and_ecms_land_on_the_cs_target(tail_ocps, tail_dp):
 
 
 def test_solve_routes_p2_collocation_through_the_schedule(tail_ocps, monkeypatch):
-    """hevoc.solve(p2, method="collocation") is the problem's own collocation: on DP's schedule
-    without a schedule (keywords or an options object alike: its warm_start=None left to the
-    schedule's solution), the plain NLP with one."""
+    """hevoc.solve(p2, method="collocation") is the problem's own collocation: the relaxation without
+    a schedule, DP's schedule with schedule="dp" (keywords or an options object alike: its
+    warm_start=None left to the schedule's solution), the plain NLP with a schedule of values."""
     from hevoc.ocp import parallel
     from hevoc.options import OcpCollocationOptions
 
     calls = []
+    monkeypatch.setattr(parallel, "relaxed_collocation", lambda ocp, **kw: calls.append(("relaxed", kw)) or "r")
     monkeypatch.setattr(parallel, "schedule_collocation", lambda ocp, **kw: calls.append(("schedule", kw)) or "s")
     monkeypatch.setattr("hevoc.ocp.collocation.solve_collocation",
                         lambda ocp, **kw: calls.append(("plain", kw)) or "p")
     ocp = tail_ocps["cs"]
-    assert hevoc.solve(ocp, method="collocation", tol=1e-8) == "s"
-    assert hevoc.solve(ocp, method="collocation", options=OcpCollocationOptions(tol=1e-8)) == "s"
+    assert hevoc.solve(ocp, method="collocation", tol=1e-8) == "r"
+    assert hevoc.solve(ocp, method="collocation", schedule="dp", tol=1e-8) == "s"
+    assert hevoc.solve(ocp, method="collocation", options=OcpCollocationOptions(tol=1e-8, schedule="dp")) == "s"
     assert hevoc.solve(ocp, method="collocation", schedule={"gear": [1]}) == "p"
-    assert calls[0] == ("schedule", {"tol": 1e-8})
-    assert calls[1][0] == "schedule" and "warm_start" not in calls[1][1] and calls[1][1]["tol"] == 1e-8
-    assert calls[2] == ("plain", {"schedule": {"gear": [1]}})
+    assert calls[0] == ("relaxed", {"tol": 1e-8})
+    assert calls[1] == ("schedule", {"schedule": "dp", "tol": 1e-8})
+    assert calls[2][0] == "schedule" and "warm_start" not in calls[2][1] and calls[2][1]["tol"] == 1e-8
+    assert calls[3] == ("plain", {"schedule": {"gear": [1]}})

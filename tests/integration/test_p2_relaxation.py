@@ -1,0 +1,125 @@
+"""Collocation (b) of the P2 (issue 16): the discrete controls relaxed by partial outer
+convexification, sum-up rounding, the final solve on the rounded schedule.
+
+Tolerances: Ipopt's (1e-8 on the scaled KKT conditions: ~1e-8 of SOC, ~1e-7 g of a few grams);
+SUR's deviation bound is exact arithmetic on the given multipliers.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import hevoc
+from hevoc.components import p2_data
+from hevoc.errors import ParameterError
+from hevoc.ocp import solve_dp
+from hevoc.ocp.parallel import fixed_schedule, parallel_ocp, relaxed_collocation, schedule_collocation
+from hevoc.ocp.relaxation import BOUND_STATUS, admissible_modes, bound_report, relax, sum_up_rounding
+
+#: a 25-s stretch of the data's UDDS (its first acceleration: the engine and the gears all matter)
+K0, K1 = 20, 45
+
+
+def test_sum_up_rounding_keeps_its_integral_bound():
+    """SUR's schedule follows the multipliers' integral to (sum_{i=2}^M 1/i) h_max (the tight bound of
+    Kirches, Lenders and Manns 2020), takes every integral column as it is, and never picks a mode
+    that is not admissible."""
+    rng = np.random.default_rng(7)
+    M, n = 10, 400
+    w = rng.random((M, n)) ** 3
+    w /= w.sum(axis=0)
+    h = rng.uniform(0.5, 1.0, n)
+    b, dev = sum_up_rounding(w, h)
+    acc = np.cumsum((w - np.eye(M)[:, b]) * h, axis=1)
+    assert dev == pytest.approx(np.max(np.abs(acc)), rel=1e-12)
+    assert dev <= sum(1.0 / i for i in range(2, M + 1)) * h.max()
+    onehot = np.eye(M)[:, rng.integers(0, M, n)]
+    assert np.array_equal(np.eye(M)[:, sum_up_rounding(onehot, h)[0]], onehot)
+    adm = np.ones((M, n), dtype=bool)
+    adm[0] = False
+    assert np.all(sum_up_rounding(w, h, adm)[0] != 0)
+    with pytest.raises(ParameterError, match="one column per step"):
+        sum_up_rounding(w, h[:-1])
+
+
+def test_bound_report_says_when_the_bound_is_confirmed():
+    class Sol:
+        method, cost_g = "dp", 10.0
+    rep = bound_report(9.9, 10.0, confirm=Sol())
+    assert rep["bound_status"] == "confirmed_by_dp" and rep["bound_rigorous"]
+    assert rep["gap"] == pytest.approx(0.1 / 9.9, rel=1e-12)
+    assert bound_report(10.1, 10.2, confirm=Sol())["bound_status"] == "local"
+    assert bound_report(9.9, 10.0)["bound_text"] == BOUND_STATUS["local"]
+
+
+@pytest.fixture(scope="module")
+def stretch():
+    v = p2_data.cycle().speed_mps[K0:K1]
+    ocp = parallel_ocp(speed_mps=v, mode="cs")
+    return ocp, relaxed_collocation(ocp, dp_options={"grid": {"zeta": 301}, "control_points": 21, "refine": 1})
+
+
+def test_admissible_modes_cover_the_dp_schedule(stretch):
+    """Every (gear, engine state) DP uses is offered by the relaxation at that step (tested on the
+    smooth twin at the SOC bounds and the initial SOC), and the engine-off mode has split 1 only."""
+    ocp, sol = stretch
+    smooth = parallel_ocp(**dict(ocp.parallel_args, variant="smooth"))
+    modes, adm, u = admissible_modes(smooth)
+    assert modes.shape == (10, 2) and adm.shape == (10, ocp.n_steps)
+    dp = solve_dp(ocp, grid={"zeta": 301}, control_points=21, refine=1)
+    sched = fixed_schedule(dp)
+    for k in range(ocp.n_steps):
+        m = np.flatnonzero((modes[:, 0] == sched["gear"][k]) & (modes[:, 1] == sched["engine_on"][k]))[0]
+        assert adm[m, k]
+    off = modes[:, 1] == 0
+    assert np.all(np.isnan(u[0, off]) | (u[0, off] == 1.0))
+
+
+def test_relaxation_bounds_the_integer_solutions(stretch):
+    """The relaxed optimum lies below the rounded schedule's solution (the same smooth model: an
+    integer point of the relaxation) and below DP's fuel (so the bound is reported as confirmed by
+    DP), the gap is at most 1 %, and the rounded solution lands on the cs target."""
+    ocp, sol = stretch
+    assert sol.success and sol.method == "collocation"
+    assert sol.final_state["zeta"] == pytest.approx(0.6, abs=1e-8)
+    lb = sol.lower_bound_g
+    assert lb <= sol.fuel_g + 1e-7
+    assert lb <= sol.diagnostics["dp_fuel_g"]
+    assert 0.0 <= sol.gap <= 0.01
+    assert sol.bound_status == "confirmed_by_dp" and sol.bound_rigorous
+    assert sol.diagnostics["schedule_from"] == "relaxation"
+    rel = sol.diagnostics["relaxation"]
+    assert rel["status"] == "Solve_Succeeded" and rel["relaxed_state_final"]["zeta"] == pytest.approx(0.6, abs=1e-8)
+    assert rel["sur_integral_deviation_s"] <= sum(1.0 / i for i in range(2, 11)) * 1.0
+
+
+def test_relaxation_below_the_dp_schedule_on_the_same_model(stretch):
+    """An integer point of the same NLP: DP's schedule held, the split by Ipopt on the smooth twin
+    (collocation (a), whose path constraints also hold at each step's end: a subset of the
+    relaxation's feasible set) costs no less than the relaxed optimum, to Ipopt's tolerance."""
+    ocp, sol = stretch
+    fixed = schedule_collocation(ocp, schedule="dp", schedule_options={"grid": {"zeta": 301}, "refine": 1})
+    assert sol.lower_bound_g <= fixed.fuel_g + 1e-7
+
+
+def test_solve_routes_collocation_to_the_relaxation(monkeypatch):
+    from hevoc.ocp import parallel
+
+    calls = []
+    monkeypatch.setattr(parallel, "relaxed_collocation", lambda ocp, **kw: calls.append(kw) or "r")
+    ocp = parallel_ocp(speed_mps=[0.0, 1.0, 2.0], mode="cs")
+    assert hevoc.solve(ocp, method="collocation", tol=1e-8) == "r"
+    assert calls == [{"tol": 1e-8}]
+
+
+def test_relax_needs_discrete_controls():
+    from hevoc.ocp import Model, OCP
+
+    m = Model("plain", step="euler")
+    m.state("zeta", unit="-", lower=0.0, upper=1.0)
+    u = m.control("u", unit="-", lower=0.0, upper=1.0)
+    m.dynamics(zeta=0.001 * u)
+    m.cost("fuel_rate_gps", (1 - u) ** 2, fuel=True)
+    with pytest.raises(ParameterError, match="no discrete control"):
+        relax(OCP(m, time_s=np.arange(4.0), initial={"zeta": 0.5}))
