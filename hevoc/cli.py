@@ -277,10 +277,10 @@ def _compare(args) -> int:
     from .ocp import OCP
 
     if isinstance(problem, OCP):
-        from .ocp.compare import OCP_DEFAULT_METHODS
+        from .ocp.compare import default_methods
 
         if args.methods == cm_default_methods():
-            methods = list(OCP_DEFAULT_METHODS)
+            methods = list(default_methods(problem))
         c = compare(problem, methods)
         paths = _save_comparison(c, args, methods) if args.out else {}
         if args.json:

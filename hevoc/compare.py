@@ -236,18 +236,19 @@ def compare(problem, methods=DEFAULT_METHODS, *, ecms_factors=None, costate=True
         chooses (the ECMS factors of its sweep, i-ECMS's PMP lambda0).
 
     On a general :class:`hevoc.ocp.OCP` this is :func:`hevoc.ocp.compare.compare_ocp` (methods
-    ``dp``, ``collocation``, ``pmp``; every state's final value and co-state in the table).
+    ``dp``, ``collocation``, ``pmp``, or the problem's own ``compare_methods``: the P2's add ECMS
+    and i-ECMS; every state's final value and co-state in the table).
     """
     from .ocp import OCP
 
     if isinstance(problem, OCP):
-        from .ocp.compare import OCP_DEFAULT_METHODS, compare_ocp
+        from .ocp.compare import compare_ocp, default_methods
 
         if ecms_factors is not None or sweep_grid is not None:
             from .errors import ParameterError
 
             raise ParameterError("ecms_factors and sweep_grid belong to the one-state ECMS; a general model has none")
-        chosen = OCP_DEFAULT_METHODS if tuple(methods) == DEFAULT_METHODS else methods
+        chosen = default_methods(problem) if tuple(methods) == DEFAULT_METHODS else methods
         return compare_ocp(problem, chosen, costate=costate, options=options)
     from .costate import costate_report
     from .ecms import ecms_sweep

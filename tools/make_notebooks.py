@@ -402,6 +402,84 @@ print(f"(c) plug-in cost {loose.cost_g:.2f} g (T max {loose.table.T_K.max():.2f}
 axes = loose.plot().axes
 tight.plot(axes=axes, label="T <= 35 C");"""),
     ],
+    "07_parallel_hybrid": [
+        ("md", """# A parallel hybrid with gears and engine on/off: discrete and continuous controls
+
+The P2 car of DynaProg's published example (F. Miretti, DynaProg; NREL ADVISOR components: Geo
+1.0 L engine map, 75 kW induction machine, 5-speed gearbox, NiMH pack; `problems/p2_parallel.toml`).
+Every step chooses a **gear** (1-5), the **engine state** (on/off) and the **torque split** (the
+machine's share of the shaft torque). DP enumerates the discrete choices and grids the split; PMP
+and ECMS minimise the Hamiltonian over the same enumeration; collocation cannot pick discrete
+controls, so it **relaxes** them (a convex multiplier per gear x engine state), rounds the
+multipliers (sum-up rounding) and solves the split again on the rounded schedule: the relaxed
+optimum is a lower bound, the rounded solution an integer one, and the gap between them is
+reported."""),
+        ("code", SETUP),
+        ("code", """from hevoc.components import p2_data
+from hevoc.ocp.parallel import ParallelHybrid, fixed_schedule, parallel_ocp, relaxed_collocation
+
+hy = ParallelHybrid.from_data()
+hy.model()"""),
+        ("md", """## DP at the data's own grids: the published problem
+
+The data's terminal condition is a final-SOC window [0.599, 0.601] (mode `window`); its grids are
+301 SOC points and 21 split values per gear and engine state."""),
+        ("code", """win = hevoc.load_problem("p2_parallel", cycle="udds_p2", mode="window")
+dp_win = hevoc.solve(win, method="dp", grid={"zeta": 301}, control_points=21, refine=1)
+print(f"DP, data's grids, window: {dp_win.fuel_g:.3f} g, final SOC {dp_win.zeta_final:.4f}")"""),
+        ("md", """## Charge-sustaining: DP's choices
+
+Mode `cs` holds the final SOC at the initial 0.6. The problem file's settings of each method (the
+data's grids for DP, its split grid refined for PMP and ECMS) are in `method_defaults`. DP's
+gears and engine states along the cycle (PMP and ECMS make the same kind of choices by minimising
+the Hamiltonian over the same enumeration: their figures are in the committed comparison below; their
+numba kernels take a few minutes to compile in a fresh kernel)."""),
+        ("code", """cs = hevoc.load_problem("p2_parallel", cycle="udds_p2", mode="cs")
+dp = hevoc.solve(cs, method="dp", **cs.method_defaults["dp"])
+print(f"DP, data's grids, cs: {dp.fuel_g:.3f} g, final SOC {dp.zeta_final:.6f}")
+t = dp.table
+sched = fixed_schedule(dp)
+fig, ax = plt.subplots(3, 1, sharex=True, figsize=(10, 6), layout="constrained")
+ax[0].plot(t["t_s"], t["zeta"])
+ax[1].step(t["t_s"][:-1], sched["gear"], where="post")
+ax[2].step(t["t_s"][:-1], sched["engine_on"], where="post")
+ax[0].set_ylabel("SOC")
+ax[1].set_ylabel("gear")
+ax[2].set_ylabel("engine on")
+ax[2].set_xlabel("t (s)");"""),
+        ("md", """## The relaxation: a lower bound and the gap
+
+On a stretch of the cycle (its first acceleration), collocation relaxes the gears and engine
+states: each step gets a multiplier per mode (summing to 1) and a split per mode, the step's SOC
+change and fuel the multiplier-weighted sums. Ipopt solves it from DP's solution on the model's
+smooth twin (the maps' kinks rounded); sum-up rounding gives a schedule and Ipopt solves the split
+on it. The bound is a nonconvex NLP's local optimum: it is reported as *confirmed by DP* when it
+lies at or below DP's fuel."""),
+        ("code", """v = p2_data.cycle().speed_mps[20:45 if QUICK else 60]
+short = parallel_ocp(speed_mps=v, mode="cs")
+col = relaxed_collocation(short, start="dp")  # the default "best" also runs PMP and starts from the cheaper
+rel = col.diagnostics["relaxation"]
+print(f"lower bound {col.lower_bound_g:.4f} g, rounded {col.fuel_g:.4f} g, gap {100 * col.gap:.3f} %, "
+      f"DP {col.diagnostics['dp_fuel_g']:.4f} g")
+print(f"{col.bound_status}: {col.bound_text}")
+print(f"{rel['pairs']} (step, mode) pairs, {rel['fractional_steps']} fractional steps, "
+      f"SUR's integral deviation {rel['sur_integral_deviation_s']:.2f} s")"""),
+        ("md", """## The whole cycle: every method (results/p2_parallel)
+
+`tools/make_results.py --only p2_parallel` runs `hevoc.compare` on the full trace (the relaxation of
+its 1370 steps takes minutes); the committed table:"""),
+        ("code", """import pathlib
+folder = pathlib.Path("..") / "results" / "p2_parallel" / "udds_cs"
+table = pd.read_csv(folder / "comparison.csv")[["method", "fuel_g", "relative_to_dp", "final_zeta", "lambda0_zeta",
+                                                  "lower_bound_g", "gap"]]
+table.set_index("method")"""),
+        ("code", """pd.read_csv(folder / "relaxation.csv").T.rename(columns={0: "udds_cs"})"""),
+        ("md", """The relaxation is solved on the smooth twin of the model, whose rounded maps cost a little more
+than the published ones (the same controls: about 0.2 %): its bound lies below every integer
+solution *of that model* (DP's and PMP's schedules held, the rounded one) and below DP's fuel, but
+PMP and ECMS on the published model's exact maps reach below it. `summary.md` in
+results/p2_parallel states the figures."""),
+    ],
     "08_causal_strategies": [
         ("md", """# Causal strategies in closed loop against the optimum (seed chapter 3)
 

@@ -2,7 +2,7 @@
 
 Run from the repository root::
 
-    .venv/bin/python tools/make_results.py [--only ecocar|refuse_truck|ecocar_thermal] [--quiet]
+    .venv/bin/python tools/make_results.py [--only ecocar|refuse_truck|ecocar_thermal|p2_parallel] [--quiet]
 
 A progress bar over the cases (and each comparison's over its methods, DP's over its steps) is
 drawn on a terminal; ``--quiet`` (or ``HEVOC_PROGRESS=0``) hides it, and where nobody watches (a
@@ -16,7 +16,9 @@ For each cycle (UDDS, HWFET, US06) and mode (cs, cd) it runs ``hevoc.compare`` a
 ``results/ecocar/environment.md`` with the software versions and the machine. The same for the
 refuse truck (issue 5) on its five cycles, mode free (SOE-corrected fuel), in
 ``results/refuse_truck/<cycle>_free/`` with ``results/refuse_truck/summary.md`` (the Table 4.9
-figures next to the seed's).
+figures next to the seed's). The P2 parallel hybrid (issue 16) in ``results/p2_parallel/<case>/``
+(the data's UDDS, modes cs and window: DP, PMP, ECMS, i-ECMS and the relaxed collocation, with
+``relaxation.csv``: its lower bound, the rounded solution and the gap) and its ``summary.md``.
 
 Every table holds, beside the optimum (DP, collocation, PMP) and the ECMS family, the causal
 strategies of issue 17 in closed loop (:func:`causal_methods`): the thermostat and power-follower
@@ -69,6 +71,15 @@ THERMAL_CASES = [
 #: points +0.83 %, 49 +0.38 %, 97 +0.044 %, 193 +0.025 %); the SOE with a constant V_oc moves
 #: the cost-to-go linearly (51 points give the same cost as 201 to 2e-5), so the nodes go to T_K.
 THERMAL_DP_OPTIONS = {"us06_cd_35C": {"grid": {"zeta": 51, "T_K": 97}}}
+OUT_P2 = ROOT / "results" / "p2_parallel"
+#: the P2 parallel hybrid (issue 16) on the data's own UDDS trace: (folder, cycle, mode, description)
+P2_CASES = [
+    ("udds_cs", "udds_p2", "cs", "charge-sustaining: final SOC = initial SOC (0.6)"),
+    ("udds_window", "udds_p2", "window", "the published example's final-SOC window [0.599, 0.601]"),
+]
+#: DynaProg's own DP on this problem (window mode, its grids and recursion), reproduced by
+#: tools/p2_reference.py (hevoc/data/p2/ORIGIN.md)
+P2_PUBLISHED_G = 368.0649
 SEED_TABLE_4_9 = {"approach": (1.005, 1.021), "route1": (1.003, 1.033), "route2": (1.005, 1.030),
                   "route3": (1.005, 1.035), "return": (1.008, 1.076)}
 #: columns of the committed tables (reproducible to solver tolerance; wall times are not)
@@ -336,16 +347,94 @@ def thermal(cases: Cases) -> None:
     cases.note(f"wrote {OUT_THERMAL}")
 
 
+def run_p2_case(folder_name: str, cycle: str, mode: str, folder: pathlib.Path):
+    """One case of the P2 study: DP at the data's grids, PMP, ECMS, i-ECMS and the relaxed
+    collocation (its lower bound and gap in the table), with the co-state report."""
+    from hevoc.ocp.parallel import schedule_collocation
+
+    problem = hevoc.load_problem("p2_parallel", cycle=cycle, mode=mode)
+    c = hevoc.compare(problem)
+    folder.parent.mkdir(parents=True, exist_ok=True)
+    with _atomic.replace_folder(folder, {"command": "tools/make_results.py", "problem": "p2_parallel",
+                                         "cycle": cycle, "mode": mode, "methods": list(c.solutions)}) as stage:
+        c.save(stage)
+        c.table[["method", "wall_s"]].to_csv(stage / "timing.csv", index=False, float_format="%.4f")
+        col = c.solutions["collocation"]
+        rel = col.diagnostics["relaxation"]
+        # integer solutions of the model the relaxation bounds (the smooth twin): DP's and PMP's
+        # schedules held, the split by Ipopt (collocation (a))
+        held = {m: schedule_collocation(problem, schedule=c.solutions[m]).fuel_g for m in ("dp", "pmp")}
+        pd.DataFrame([{"lower_bound_g": col.lower_bound_g, "rounded_fuel_g": col.fuel_g, "gap": col.gap,
+                       "bound_status": col.bound_status, "started_from": rel["started_from"],
+                       "dp_schedule_smooth_fuel_g": held["dp"], "pmp_schedule_smooth_fuel_g": held["pmp"],
+                       "dp_fuel_g": col.diagnostics["dp_fuel_g"],
+                       "published_fuel_g": col.diagnostics["published_fuel_g"],
+                       "published_zeta_final": col.diagnostics["published_zeta_final"],
+                       "relaxation_iterations": rel["iterations"], "pairs": rel["pairs"],
+                       "fractional_steps": rel["fractional_steps"], "max_fractionality": rel["max_fractionality"],
+                       "sur_integral_deviation_s": rel["sur_integral_deviation_s"],
+                       "engine_fuel_smoothing_gps": col.diagnostics["smooth_deviation"]["engine_fuel_gps"]}]
+                     ).to_csv(stage / "relaxation.csv", index=False, float_format="%.9g")
+    return c.table.assign(case=folder_name), c, held
+
+
+def p2(cases: Cases) -> None:
+    """results/p2_parallel: issue 16's comparison of every method on the P2 parallel hybrid."""
+    lines = ["# P2 parallel hybrid: every method against DP (issue 16)", "",
+             "DynaProg's P2 example on ADVISOR data (problems/p2_parallel.toml), the data's UDDS trace; DP at the "
+             "data's grids (301 SOC points, 5 gears x 21 split values, engine on/off), PMP and the ECMS family on "
+             "the same enumeration (the split refined), collocation: the gears and engine states relaxed (partial "
+             "outer convexification), sum-up rounded, the split solved again on the rounded schedule, on the "
+             "model's smooth twin (its maps' kinks rounded; the rounded solution's controls re-evaluated on the "
+             "published model in `relaxation.csv`). Fuel in g; relative to DP.", "",
+             "| case | description | DP (g) | PMP / DP | ECMS / DP | i-ECMS / DP | collocation / DP | lower bound (g) "
+             "| gap | bound |", "|---|---|---|---|---|---|---|---|---|---|"]
+    notes = []
+    for name, cycle, mode, text in P2_CASES:
+        cases.start(f"p2_parallel {name}")
+        t, c, held = run_p2_case(name, cycle, mode, OUT_P2 / name)
+        cases.done()
+        r = t.set_index("method")
+        col = c.solutions["collocation"]
+        lb = col.lower_bound_g
+        others = [(f"{m} (published model)", r.loc[m, "fuel_g"]) for m in ("dp", "pmp", "ecms", "iecms")]
+        others += [(f"{m}'s schedule held, smooth model", f) for m, f in held.items()]
+        others += [("the rounded schedule, smooth model", col.fuel_g)]
+        notes.append(f"- {name}: the bound {lb:.3f} g (started from {col.diagnostics['relaxation']['started_from']}) "
+                     "against the integer solutions: " + "; ".join(
+                         f"{what} {f:.3f} g ({'above' if f >= lb else 'BELOW'} it)" for what, f in others))
+        lines.append(f"| {name} | {text} | {r.loc['dp', 'fuel_g']:.3f} | {r.loc['pmp', 'relative_to_dp']:.5f} | "
+                     f"{r.loc['ecms', 'relative_to_dp']:.5f} | {r.loc['iecms', 'relative_to_dp']:.5f} | "
+                     f"{r.loc['collocation', 'relative_to_dp']:.5f} | {col.lower_bound_g:.3f} | "
+                     f"{100 * col.gap:.3f} % | {col.bound_status} |")
+    lines += ["", f"DynaProg's own DP of the published example (window mode, its recursion): {P2_PUBLISHED_G} g "
+              "(tools/p2_reference.py). The bound is that of a nonconvex NLP on the smooth twin (Ipopt's local "
+              "optimum); `confirmed_by_dp` says it lies at or below DP's fuel. Where it lies against every integer "
+              "solution (a solution of the published model is not one of the smooth model: the same controls cost "
+              "more on the smooth maps, so a published figure below the bound does not refute it as a bound of the "
+              "smooth problem, nor does it make it a bound of the published one):", ""] + notes + [
+              "", "Causal strategies (rules, MPC, SDP) are those of the series hybrid's power split and do not apply "
+              "to this model.", ""]
+    (OUT_P2 / "summary.md").write_text("\n".join(lines) + "\n")
+    environment(OUT_P2)
+    cases.note(f"wrote {OUT_P2}")
+
+
 def main() -> int:
     only = sys.argv[sys.argv.index("--only") + 1] if "--only" in sys.argv else None
-    if only not in (None, "ecocar", "refuse_truck", "ecocar_thermal"):
-        print(f"--only takes ecocar, refuse_truck or ecocar_thermal, got {only!r}", file=sys.stderr)
+    if only not in (None, "ecocar", "refuse_truck", "ecocar_thermal", "p2_parallel"):
+        print(f"--only takes ecocar, refuse_truck, ecocar_thermal or p2_parallel, got {only!r}", file=sys.stderr)
         return 2
     quiet = "--quiet" in sys.argv
     if quiet:
         hevoc.settings.progress = False
-    counts = {"ecocar_thermal": len(THERMAL_CASES), "refuse_truck": len(TRUCK_CASES), "ecocar": len(CASES)}
+    counts = {"ecocar_thermal": len(THERMAL_CASES), "refuse_truck": len(TRUCK_CASES), "ecocar": len(CASES),
+              "p2_parallel": len(P2_CASES)}
     cases = Cases(counts[only] if only else sum(counts.values()), quiet)
+    if only in (None, "p2_parallel"):
+        p2(cases)
+    if only == "p2_parallel":
+        return 0
     if only in (None, "ecocar_thermal"):
         thermal(cases)
     if only == "ecocar_thermal":

@@ -14,9 +14,16 @@ import pandas as pd
 from .._checks import check_choice
 from ..progress import progress
 
-__all__ = ["compare_ocp", "OcpComparison", "OCP_DEFAULT_METHODS"]
+__all__ = ["compare_ocp", "OcpComparison", "OCP_DEFAULT_METHODS", "default_methods"]
 
 OCP_DEFAULT_METHODS = ("dp", "collocation", "pmp")
+
+
+def default_methods(problem) -> tuple:
+    """The methods a comparison of ``problem`` runs by default: its ``compare_methods`` where it
+    declares them (the P2: DP, PMP, ECMS, i-ECMS and the relaxed collocation), else
+    :data:`OCP_DEFAULT_METHODS`."""
+    return tuple(getattr(problem, "compare_methods", OCP_DEFAULT_METHODS))
 
 
 @dataclasses.dataclass
@@ -40,6 +47,11 @@ class OcpComparison:
             vals = [f"{r[f'final_{s}']:.5g}" for s in self.states] + [f"{r[f'lambda0_{s}']:.5g}" for s in self.states]
             lines.append(f"| {r['method']} | {r[key]:.3f} | {r['relative_to_dp']:.5f} | " + " | ".join(vals)
                          + f" | {r['status']} |")
+        for m, sol in self.solutions.items():
+            if "lower_bound_g" in sol.scalars:
+                s = sol.scalars
+                lines += ["", f"{m}: relaxation lower bound {s['lower_bound_g']:.3f} g, the rounded solution "
+                          f"{s['cost_g']:.3f} g, gap {100 * s['gap']:.3f} % ({s['bound_text']})"]
         return "\n".join(lines) + "\n"
 
     def plot(self):
@@ -76,16 +88,19 @@ class OcpComparison:
                                 self.costate, dpi=100)
 
 
-def compare_ocp(problem, methods=OCP_DEFAULT_METHODS, *, options: dict | None = None,
+def compare_ocp(problem, methods=None, *, options: dict | None = None,
                 costate: bool = True) -> OcpComparison:
     """Run ``methods`` (DP always: the reference) on the OCP ``problem`` and tabulate them.
 
     Parameters
     ----------
-    methods : sequence of str
-        Methods of :data:`hevoc.solve.OCP_METHODS`.
+    methods : sequence of str, optional
+        Methods of :data:`hevoc.solve.OCP_METHODS` (default: the problem's own ``compare_methods``
+        where it declares them, else :data:`OCP_DEFAULT_METHODS`).
     options : dict, optional
-        ``{method: {option: value}}`` passed to each method.
+        ``{method: {option: value}}`` passed to each method, over the problem's own
+        ``method_defaults`` (a problem file's settings); i-ECMS takes PMP's ``lambda0`` when PMP
+        runs before it and no ``costate_g`` is given.
     costate : bool
         Build the co-state report of every state (needs collocation).
     """
@@ -93,22 +108,33 @@ def compare_ocp(problem, methods=OCP_DEFAULT_METHODS, *, options: dict | None = 
     from ..solve import OCP_METHODS, solve
 
     options = dict(options or {})
+    if methods is None:
+        methods = default_methods(problem)
     methods = list(dict.fromkeys(["dp"] + [check_choice(m, list(OCP_METHODS), "method") for m in methods]))
     for m in options:
         check_choice(m, methods, "method of the options")
     t_all = time.perf_counter()
     sols, walls = {}, {}
     bar = progress(len(methods), f"compare {problem.name}", unit="method")
+    #: the problem's own settings of each method (a problem file's, e.g. the P2's data grids; as the
+    #: CLI's solve applies them), under the options given
+    defaults = getattr(problem, "method_defaults", {})
     for m in methods:
         bar.set_postfix_str(m)
+        opts = dict(defaults.get(m, {}), **options.get(m, {}))
+        if m == "iecms" and "pmp" in sols and "costate_g" not in opts:
+            opts["costate_g"] = dict(sols["pmp"].lambda0)  # PMP's lambda0 on this cycle, as computed above
         t = time.perf_counter()
-        sols[m] = solve(problem, method=m, **options.get(m, {}))
+        sols[m] = solve(problem, method=m, **opts)
         walls[m] = time.perf_counter() - t
         bar.update()
     bar.close()
     report = None
     if costate and "collocation" in sols:
-        report = ocp_costate_report(problem, sols["collocation"], sols.get("pmp"), sols.get("dp"))
+        # on the problem the collocation solved (the P2's smooth twin: its multipliers are of that NLP)
+        twin = getattr(problem, "collocation_problem", None)
+        report = ocp_costate_report(twin() if callable(twin) else problem, sols["collocation"], sols.get("pmp"),
+                                    sols.get("dp"))
     key = "fuel_corrected_g" if problem.mode in ("cs", "free") and problem.soe_correction_gpu is not None else "cost_g"
     ref = sols["dp"].scalars[key]
     rows = []
@@ -119,6 +145,8 @@ def compare_ocp(problem, methods=OCP_DEFAULT_METHODS, *, options: dict | None = 
                "cost_g": s["cost_g"], "relative_to_dp": s[key] / ref}
         row.update({f"final_{k}": s["final_state"][k] for k in names})
         row.update({f"lambda0_{k}": s["lambda0"][k] for k in names})
+        # a relaxation's bound and its gap (collocation of a model with discrete controls), else NaN
+        row.update({"lower_bound_g": s.get("lower_bound_g", float("nan")), "gap": s.get("gap", float("nan"))})
         row.update({"bound_violation": max(s["bound_violation"].values()), "success": s["success"],
                     "status": s["status"], "wall_s": walls[m]})
         rows.append(row)

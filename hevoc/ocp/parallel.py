@@ -79,11 +79,13 @@ from .problem import OCP
 
 __all__ = ["ParallelHybrid", "VARIANTS", "MODES", "parallel_ocp", "fixed_schedule", "smooth_deviation",
            "schedule_collocation", "relaxed_collocation", "p2_collocation",
-           "SPLIT_VALUES", "problem_from_file", "dp_settings", "DATA_CYCLE"]
+           "SPLIT_VALUES", "COMPARE_METHODS", "problem_from_file", "dp_settings", "DATA_CYCLE"]
 
 VARIANTS = ("published", "smooth")
 #: final-SOC conditions: ``cs`` the initial SOC, ``window`` the data's [0.599, 0.601]
 MODES = ("cs", "window")
+#: the methods of a comparison of the P2 (``hevoc compare``), the Table 4.8-style one
+COMPARE_METHODS = ("dp", "pmp", "ecms", "iecms", "collocation")
 #: the data's split grid, -1:0.1:1 (21 values), as the DP candidates place it between the bounds
 SPLIT_VALUES = 21
 #: variant "smooth": the machine's motoring/generating switch blended over this torque (N m) and the
@@ -315,6 +317,11 @@ def parallel_ocp(hybrid: ParallelHybrid | None = None, speed_mps=None, *, cycle=
                              variant=variant, smoothing=smoothing, name=name)
     #: the methods of hevoc.solve this problem does its own way
     ocp.method_solvers = {"collocation": p2_collocation}
+    #: what a comparison runs by default (hevoc.ocp.compare.default_methods): the grid methods, the
+    #: equivalent-consumption ones and the relaxation (causal rules of the series hybrid do not apply)
+    ocp.compare_methods = COMPARE_METHODS
+    #: the problem collocation solves (the smooth twin), for the co-state report of a comparison
+    ocp.collocation_problem = lambda: parallel_ocp(**dict(ocp.parallel_args, variant="smooth"))
     return ocp
 
 
@@ -396,7 +403,12 @@ def _schedule_source(ocp, schedule, schedule_options):
     return solve_pmp(ocp, **dict(defaults, **(schedule_options or {})))
 
 
-def relaxed_collocation(ocp, *, dp_options: dict | None = None, transcription: str = "auto", degree: int = 3,
+#: where :func:`relaxed_collocation` starts the relaxation from
+STARTS = ("best", "dp", "pmp")
+
+
+def relaxed_collocation(ocp, *, start: str = "best", dp_options: dict | None = None, pmp_options: dict | None = None,
+                        transcription: str = "auto", degree: int = 3,
                         tol: float = 1e-8, max_iter: int = 3000, ipopt_options: dict | None = None,
                         verbose: bool = False, jit: bool | None = None):
     """Collocation (b) of issue 16: the gears and engine states relaxed by partial outer
@@ -409,9 +421,13 @@ def relaxed_collocation(ocp, *, dp_options: dict | None = None, transcription: s
     ----------
     ocp : OCP
         A problem of :func:`parallel_ocp`.
-    dp_options : dict, optional
-        Of the DP that warm-starts the relaxation and checks its bound (default the problem file's
-        settings, else the data's grids).
+    start : {"best", "dp", "pmp"}
+        The integer solution the relaxation starts from (its SOC trajectory, its modes as the
+        multipliers, its split): DP's, PMP's, or the one of lower fuel (``best``; the relaxed NLP is
+        not convex, and its local optimum depends on where Ipopt starts).
+    dp_options, pmp_options : dict, optional
+        Of the DP that checks the bound (and may start the relaxation) and of the PMP (default the
+        problem file's settings, else the data's grids).
     transcription, degree
         Only ``"auto"`` (the model's explicit Euler step, which the relaxation writes too).
     tol, max_iter, ipopt_options, verbose
@@ -439,15 +455,24 @@ def relaxed_collocation(ocp, *, dp_options: dict | None = None, transcription: s
     if transcription != "auto":
         raise ParameterError(f"transcription {transcription!r}: the relaxation writes the model's own explicit "
                              "Euler step; only 'auto' applies")
+    if start not in STARTS:
+        raise ParameterError(f"start {start!r} is not one of {', '.join(STARTS)}")
     t0 = time.perf_counter()
     dp = _schedule_source(ocp, "dp", dp_options)
+    src = dp
+    if start in ("best", "pmp"):
+        pmp = _schedule_source(ocp, "pmp", pmp_options)
+        if start == "pmp" or (pmp.success and pmp.fuel_g < dp.fuel_g):
+            src = pmp
     smooth = parallel_ocp(**dict(args, variant="smooth"))
-    rel = relax(smooth, warm_start=dp, warm_schedule=fixed_schedule(dp), tol=tol, max_iter=max_iter,
+    rel = relax(smooth, warm_start=src, warm_schedule=fixed_schedule(src), tol=tol, max_iter=max_iter,
                 ipopt_options=ipopt_options, verbose=verbose, jit=jit)
     sol = solve_collocation(smooth, schedule=rel.schedule, warm_start=rel.rounded, tol=max(tol, 1e-10),
                             max_iter=max_iter, ipopt_options=ipopt_options, verbose=verbose)
     sol.scalars.update(bound_report(rel.lower_bound_g, sol.cost_g, confirm=dp))
-    sol.diagnostics.update(schedule_from="relaxation", relaxation=rel.diagnostics, dp_fuel_g=float(dp.fuel_g),
+    sol.diagnostics.update(schedule_from="relaxation", relaxation=dict(rel.diagnostics, started_from=src.method,
+                                                                       start_fuel_g=float(src.fuel_g)),
+                           dp_fuel_g=float(dp.fuel_g),
                            smooth_deviation=smooth_deviation(args["hybrid"], args["smoothing"]), **_published(ocp, sol))
     sol.scalars["solve_s"] = time.perf_counter() - t0
     sol.scalars["wall_s"] = ocp.build_s + sol.scalars["solve_s"]

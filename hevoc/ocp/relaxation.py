@@ -275,7 +275,7 @@ def _jit_options(jit, pairs: int) -> dict:
 
 def relax(problem, *, warm_start=None, warm_schedule=None, admissible_points: int = ADMISSIBLE_POINTS,
           tol: float = 1e-8, max_iter: int = 3000, ipopt_options: dict | None = None, verbose: bool = False,
-          jit: bool | None = None) -> Relaxation:
+          jit: bool | None = None, integer: bool = False) -> Relaxation:
     """Relax the discrete controls of ``problem`` (outer convexification), solve by Ipopt and round
     the multipliers (SUR).
 
@@ -297,6 +297,11 @@ def relax(problem, *, warm_start=None, warm_schedule=None, admissible_points: in
         Ipopt's.
     jit : bool, optional
         Compile the NLP's functions to C (default: :func:`_jit_options`' rule).
+    integer : bool
+        Keep the multipliers binary and solve the mixed-integer NLP by bonmin (CasADi's plugin:
+        branch and bound over the same NLP, each node by Ipopt; ``ipopt_options`` then go to bonmin)
+        instead of the relaxation: an independent check on short horizons. ``lower_bound_g`` is
+        then bonmin's integer optimum (a local one: the NLP is not convex) and ``schedule`` its own.
 
     Returns
     -------
@@ -353,10 +358,16 @@ def relax(problem, *, warm_start=None, warm_schedule=None, admissible_points: in
     P = step_of.size
     x0 = np.concatenate([((X - problem.x0[:, None]) / sx[:, None]).ravel(order="F"),
                          Ug[:, mode_of, step_of].ravel(order="F"), Wg[mode_of, step_of]])
-    opts = ipopt_settings(_IPOPT, tol, max_iter, verbose, ipopt_options)
+    if integer:
+        nX = fn.nx * (n + 1)
+        discrete = [False] * (nX + fn.nu * P) + [True] * P
+        opts = dict({"print_level": 5 if verbose else 0, "bb_log_level": 1 if verbose else 0,
+                     "nlp_log_level": 1 if verbose else 0}, **(ipopt_options or {}))
+        plugin, cfg = "bonmin", {"bonmin": opts, "discrete": discrete}
+    else:
+        plugin, cfg = "ipopt", {"ipopt": ipopt_settings(_IPOPT, tol, max_iter, verbose, ipopt_options)}
     try:
-        solver = ca.nlpsol("relaxation", "ipopt", nlp, dict({"ipopt": opts, "print_time": False},
-                                                            **_jit_options(jit, P)))
+        solver = ca.nlpsol("relaxation", plugin, nlp, dict(cfg, print_time=False, **_jit_options(jit, P)))
     except RuntimeError as exc:
         raise ParameterError(f"Ipopt would not start with these options: {str(exc).splitlines()[-1]}") from None
     t1 = time.perf_counter()
@@ -366,7 +377,7 @@ def relax(problem, *, warm_start=None, warm_schedule=None, admissible_points: in
     status = stats.get("return_status", "unknown")
     iters = int(stats.get("iter_count", 0))
     if not stats.get("success", False):
-        raise SolverError(f"Ipopt did not converge on the relaxation of '{problem.name}': {status} after "
+        raise SolverError(f"{plugin} did not converge on the relaxation of '{problem.name}': {status} after "
                           f"{iters} iterations", status=status, iterations=iters)
     z = np.asarray(res["x"]).ravel()
     nX = fn.nx * (n + 1)
@@ -382,7 +393,7 @@ def relax(problem, *, warm_start=None, warm_schedule=None, admissible_points: in
     rounded = build_ocp_solution(problem, "relaxation", Xr, Uc, D, np.full_like(Xr, np.nan), status=status,
                                  success=True, iterations=iters, solve_s=t2 - t0)
     frac = np.minimum(W, 1.0 - W)[adm]
-    diag = {"status": status, "iterations": iters, "ipopt_s": t2 - t1, "build_s": t1 - t0, "pairs": int(P),
+    diag = {"solver": plugin, "status": status, "iterations": iters, "ipopt_s": t2 - t1, "build_s": t1 - t0, "pairs": int(P),
             "modes": int(M), "admissible_per_step_mean": float(adm.sum(axis=0).mean()),
             "compiled": bool(_jit_options(jit, P)),
             "fractional_steps": int(np.sum(np.max(W, axis=0) < 1.0 - 1e-6)),

@@ -57,7 +57,9 @@ def test_bound_report_says_when_the_bound_is_confirmed():
 def stretch():
     v = p2_data.cycle().speed_mps[K0:K1]
     ocp = parallel_ocp(speed_mps=v, mode="cs")
-    return ocp, relaxed_collocation(ocp, dp_options={"grid": {"zeta": 301}, "control_points": 21, "refine": 1})
+    # started from DP (the default "best" also runs PMP, whose numba kernels take minutes to compile afresh)
+    return ocp, relaxed_collocation(ocp, start="dp", dp_options={"grid": {"zeta": 301}, "control_points": 21,
+                                                                 "refine": 1})
 
 
 def test_admissible_modes_cover_the_dp_schedule(stretch):
@@ -89,6 +91,7 @@ def test_relaxation_bounds_the_integer_solutions(stretch):
     assert 0.0 <= sol.gap <= 0.01
     assert sol.bound_status == "confirmed_by_dp" and sol.bound_rigorous
     assert sol.diagnostics["schedule_from"] == "relaxation"
+    assert sol.diagnostics["relaxation"]["started_from"] == "dp"
     rel = sol.diagnostics["relaxation"]
     assert rel["status"] == "Solve_Succeeded" and rel["relaxed_state_final"]["zeta"] == pytest.approx(0.6, abs=1e-8)
     assert rel["sur_integral_deviation_s"] <= sum(1.0 / i for i in range(2, 11)) * 1.0
@@ -113,6 +116,12 @@ def test_solve_routes_collocation_to_the_relaxation(monkeypatch):
     assert calls == [{"tol": 1e-8}]
 
 
+def test_relaxed_collocation_names_a_bad_start():
+    ocp = parallel_ocp(speed_mps=[0.0, 1.0, 2.0], mode="cs")
+    with pytest.raises(ParameterError, match="start 'ecms' is not one of best, dp, pmp"):
+        relaxed_collocation(ocp, start="ecms")
+
+
 def test_relax_needs_discrete_controls():
     from hevoc.ocp import Model, OCP
 
@@ -123,3 +132,20 @@ def test_relax_needs_discrete_controls():
     m.cost("fuel_rate_gps", (1 - u) ** 2, fuel=True)
     with pytest.raises(ParameterError, match="no discrete control"):
         relax(OCP(m, time_s=np.arange(4.0), initial={"zeta": 0.5}))
+
+
+def test_bonmin_minlp_check_on_a_short_horizon():
+    """An independent check by bonmin (CasADi's MINLP plugin: branch and bound on the same NLP with
+    the multipliers binary) on 12 s of driving: its integer solution is binary, costs no less than the
+    relaxed optimum (to Ipopt's tolerance) and lies within the 1 % gap of it, as SUR's rounded one."""
+    v = p2_data.cycle().speed_mps[K0:K0 + 12]
+    ocp = parallel_ocp(speed_mps=v, mode="cs")
+    smooth = parallel_ocp(speed_mps=v, mode="cs", variant="smooth")
+    dp = solve_dp(ocp, grid={"zeta": 301}, control_points=21, refine=1)
+    rel = relax(smooth, warm_start=dp, warm_schedule=fixed_schedule(dp))
+    mi = relax(smooth, warm_start=dp, warm_schedule=fixed_schedule(dp), integer=True)
+    assert mi.diagnostics["solver"] == "bonmin"
+    w = mi.multipliers[mi.admissible]
+    assert np.all((np.abs(w) < 1e-6) | (np.abs(w - 1) < 1e-6))
+    assert rel.lower_bound_g <= mi.lower_bound_g + 1e-7
+    assert (mi.lower_bound_g - rel.lower_bound_g) / rel.lower_bound_g <= 0.01

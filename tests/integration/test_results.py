@@ -78,7 +78,10 @@ def test_every_case_is_committed():
     for name, *_ in tool.THERMAL_CASES:
         for f in ("comparison.csv", "comparison.md", "comparison.png", "costate_report.md", "costate_checks.csv"):
             assert (ROOT / "results" / "ecocar_thermal" / name / f).exists(), (name, f)
-    for study in ("ecocar", "refuse_truck", "ecocar_thermal"):
+    for name, *_ in tool.P2_CASES:
+        for f in ("comparison.csv", "comparison.md", "comparison.png", "costate_report.md", "relaxation.csv"):
+            assert (ROOT / "results" / "p2_parallel" / name / f).exists(), (name, f)
+    for study in ("ecocar", "refuse_truck", "ecocar_thermal", "p2_parallel"):
         assert (ROOT / "results" / study / "summary.md").exists()
 
 
@@ -131,3 +134,34 @@ def test_ecocar_thermal_results_meet_the_targets_and_reproduce(tmp_path):
     assert list(fresh["method"]) == list(committed["method"])
     for col in ("fuel_g", "cost_g", "lambda0_zeta", "lambda0_T_K", "final_T_K"):
         np.testing.assert_allclose(fresh[col], committed[col], rtol=1e-6, atol=1e-6, err_msg=col)
+
+
+def test_p2_parallel_results_meet_the_targets_and_dp_reproduces():
+    """results/p2_parallel (issue 16): PMP within 0.3 % of DP; the relaxation's lower bound (a local
+    optimum of the relaxed NLP on the smooth twin) at or below DP's fuel (confirmed by DP) and below
+    every integer solution of the model it bounds (DP's and PMP's schedules held and the rounded one,
+    on the smooth twin), its gap at most 1 %; and DP re-run here at the data's grids (~2 s) gives the
+    committed fuel (deterministic: printed to 1e-6 relative). PMP and ECMS on the published model's
+    exact maps are *not* asserted above the bound (summary.md states where they lie)."""
+    import hevoc
+
+    tool = load_tool()
+    for name, cycle, mode, _text in tool.P2_CASES:
+        folder = ROOT / "results" / "p2_parallel" / name
+        t = pd.read_csv(folder / "comparison.csv").set_index("method")
+        relax = pd.read_csv(folder / "relaxation.csv").iloc[0]
+        assert list(t.index) == ["dp", "pmp", "ecms", "iecms", "collocation"], name
+        assert t["success"].all(), name
+        assert abs(t.loc["pmp", "relative_to_dp"] - 1) < 3e-3, name
+        lb = relax["lower_bound_g"]
+        assert lb == pytest.approx(t.loc["collocation", "lower_bound_g"], rel=1e-8)
+        assert lb <= t.loc["dp", "fuel_g"], name
+        for col in ("rounded_fuel_g", "dp_schedule_smooth_fuel_g", "pmp_schedule_smooth_fuel_g"):
+            assert lb <= relax[col] + 1e-7, (name, col)  # Ipopt's tolerance on a few hundred grams
+        assert 0 <= relax["gap"] <= 0.01 and relax["bound_status"] == "confirmed_by_dp", name
+        assert relax["rounded_fuel_g"] == pytest.approx(t.loc["collocation", "fuel_g"], rel=1e-8)
+        p = hevoc.load_problem("p2_parallel", cycle=cycle, mode=mode)
+        dp = hevoc.solve(p, method="dp")
+        assert dp.fuel_g == pytest.approx(t.loc["dp", "fuel_g"], rel=1e-6), name
+    for f in ("summary.md", "environment.md"):
+        assert (ROOT / "results" / "p2_parallel" / f).exists()
