@@ -449,13 +449,13 @@ ax[2].set_ylabel("engine on")
 ax[2].set_xlabel("t (s)");"""),
         ("md", """## The relaxation: a lower bound and the gap
 
-On a stretch of the cycle (its first acceleration), collocation relaxes the gears and engine
+On 25 s of the cycle (its first acceleration), collocation relaxes the gears and engine
 states: each step gets a multiplier per mode (summing to 1) and a split per mode, the step's SOC
 change and fuel the multiplier-weighted sums. Ipopt solves it from DP's solution on the model's
 smooth twin (the maps' kinks rounded); sum-up rounding gives a schedule and Ipopt solves the split
 on it. The bound is a nonconvex NLP's local optimum: it is reported as *confirmed by DP* when it
 lies at or below DP's fuel."""),
-        ("code", """v = p2_data.cycle().speed_mps[20:45 if QUICK else 60]
+        ("code", """v = p2_data.cycle().speed_mps[20:45]  # 25 s: CasADi's virtual machine solves it in seconds
 short = parallel_ocp(speed_mps=v, mode="cs")
 col = relaxed_collocation(short, start="dp")  # the default "best" also runs PMP and starts from the cheaper
 rel = col.diagnostics["relaxation"]
