@@ -134,6 +134,7 @@ def test_relax_needs_discrete_controls():
         relax(OCP(m, time_s=np.arange(4.0), initial={"zeta": 0.5}))
 
 
+@pytest.mark.slow  # bonmin's branch and bound over ~100 binaries: ~150 s of a loaded 2-core machine
 def test_bonmin_minlp_check_on_a_short_horizon():
     """An independent check by bonmin (CasADi's MINLP plugin: branch and bound on the same NLP with
     the multipliers binary) on 12 s of driving: its integer solution is binary, costs no less than the
