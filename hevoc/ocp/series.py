@@ -63,6 +63,9 @@ def storage_power_limits_W(powertrain, thermal=None, *, zeta_range=(0.0, 1.0), t
     >>> pt = hevoc.load_problem("ecocar_phev", cycle="udds", mode="cs").model
     >>> [round(v) for v in storage_power_limits_W(pt, zeta_range=(0.32, 0.38))]  # constant V_oc and R
     [29700, 29700]
+    >>> uc = hevoc.load_problem("refuse_truck", cycle="approach", mode="free").model
+    >>> [round(v) for v in storage_power_limits_W(uc, zeta_range=(0.25, 1.0))]  # V_oc grows with the SOE
+    [188480, 88480]
     """
     ress = powertrain.ress
     zs = np.linspace(float(zeta_range[0]), float(zeta_range[1]), n)
@@ -76,7 +79,9 @@ def storage_power_limits_W(powertrain, thermal=None, *, zeta_range=(0.0, 1.0), t
         R = np.array([float(ress.resistance_ohm * thermal.resistance_factor(T)) for T in np.linspace(lo, hi, n)])
     zz, rr = np.meshgrid(zs, R)
     z, r = ca.SX.sym("z"), ca.SX.sym("R")
-    limit = ca.Function("p_max", [z, r], [ress.power_bounds_W(z, r)[1]])
+    # a resistance of its own only with the pack temperature (an ultracapacitor's limits take the SOE alone)
+    p_max = ress.power_bounds_W(z)[1] if thermal is None else ress.power_bounds_W(z, r)[1]
+    limit = ca.Function("p_max", [z, r], [p_max])
     values = np.asarray(limit(zz.reshape(1, -1), rr.reshape(1, -1))).ravel()
     return float(values.max()), float(values.min())
 
