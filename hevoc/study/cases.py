@@ -417,8 +417,8 @@ def check_sensitivities(spec: StudySpec, names) -> tuple:
     return tuple(dict.fromkeys(names))
 
 
-def _with_sensitivities(spec: StudySpec, case: Case, names) -> Case:
-    names = check_sensitivities(spec, names)
+def _with_sensitivities(spec: StudySpec, case: Case, names: tuple) -> Case:
+    """``case`` with the (checked) sensitivity ``names``, which are part of its key."""
     inputs = case_inputs(spec.problem, case.cycle, case.mode, case.method, case.params, case.options,
                          spec.formulation, spec.cap_power, spec.overrides)
     inputs["sensitivities"] = list(names)
@@ -496,7 +496,8 @@ def build_cases(problem, params: Mapping | None = None, cycles=None, modes=None,
             for cycle, mode, method in itertools.product(cycle_list, mode_list, default_methods):
                 out.append(_make_case(spec, point, cycle, mode, method, method_opts[method], trajectories))
     if sensitivities:
-        out = [_with_sensitivities(spec, case, sensitivities) if case.method == "collocation" else case for case in out]
+        names = check_sensitivities(spec, sensitivities)
+        out = [_with_sensitivities(spec, case, names) if case.method == "collocation" else case for case in out]
     seen, unique = set(), []
     for case in out:
         if case.key not in seen:
