@@ -36,6 +36,12 @@ REFINE_ITERATIONS = 16
 #: model): 2001 points put the control within 0.05 % of the admissible range of the step, no
 #: search needed
 FINE_GRID = 2001
+#: Newton steps of the Hamiltonian minimisation on a separable model, each to within NEWTON_TOL of
+#: the grid spacing (a convex smooth Hamiltonian takes three to five); the golden-section steps of
+#: the entries that do not converge in them (0.618**36 ~ 3e-8 of the bracket)
+NEWTON_STEPS = 12
+NEWTON_TOL = 1e-9
+GOLDEN_ITERATIONS = 36
 
 
 class ArcModel:
@@ -89,6 +95,7 @@ class ArcModel:
         self.lo, self.hi = problem.P_lo_W, problem.P_hi_W
         self.spacing = candidate_spacing(problem, M)
         self.exo = problem.exogenous()
+        self._derivative_fn = None
         #: state-dependent models run their rollouts in compiled code (the model's CasADi Functions
         #: translated to numba); a per-step Python loop takes minutes on a 1,000-step cycle
         self.compiled = not self.separable
@@ -97,7 +104,9 @@ class ArcModel:
 
     def _tabulate(self):
         p = self.problem
-        steps = np.repeat(np.arange(p.n_steps)[:, None], self.U.shape[1], axis=1)
+        # the steps as a column: each step's data gathered once and broadcast over its candidates
+        # (the same floats as a full (N, C) gather, in half the time)
+        steps = np.arange(p.n_steps)[:, None]
         d, c = self.arcs(np.full(self.U.shape, p.zeta_initial), self.U, steps)
         d, c = np.array(d), np.array(c)  # own arrays (arcs may return broadcast views)
         d.flags.writeable = c.flags.writeable = False
@@ -109,8 +118,7 @@ class ArcModel:
         p = self.problem
         self.U = np.hstack([self.U, U])
         if self.separable:
-            steps = np.repeat(np.arange(p.n_steps)[:, None], 1, axis=1)
-            d0, c0 = self.arcs(np.full(U.shape, p.zeta_initial), U, steps)
+            d0, c0 = self.arcs(np.full(U.shape, p.zeta_initial), U, np.arange(p.n_steps)[:, None])
             self.d = np.hstack([self.d, d0])
             self.c = np.hstack([self.c, c0])
 
@@ -250,7 +258,8 @@ class ArcModel:
         # (the convex Hamiltonian's minimum lies there; duplicates in the grid cannot collapse it)
         a = np.maximum(self.lo[k], best - self.spacing[k])
         b = np.minimum(self.hi[k], best + self.spacing[k])
-        kk = np.broadcast_to(k, best.shape)
+        # the same steps in every row (a rollout of a batch of co-states): gather their data once
+        kk = k[0] if k.ndim == 2 and k.shape[0] > 1 and k.strides[0] == 0 else np.broadcast_to(k, best.shape)
         zz = np.broadcast_to(z, best.shape)
         ll = np.broadcast_to(lam, best.shape)
 
@@ -258,12 +267,91 @@ class ArcModel:
             d_, c_ = self.arcs(zz, u, kk)
             return c_ + ll * d_
 
-        # golden-section search between the grid neighbours of the best point; the whole horizon
-        # at once (separable) is cheap: refine to ~1e-5 of a grid spacing; step by step
-        # (state-dependent model) to ~1e-4, where each iteration is a Python-level call
-        u = golden_section(H_at, a, b, 36 if self.separable else 20)
-        # keep the grid point if the search ended worse (a non-convex H)
+        if self.separable:  # safeguarded Newton steps on dH/du, golden sections where they stall
+            u, stalled = self._newton(kk, zz, ll, best, a, b, np.broadcast_to(self.spacing[k], best.shape))
+            if stalled.any():
+                sub = np.flatnonzero(stalled.ravel())
+                flat = [np.broadcast_to(x, best.shape).ravel()[sub] for x in (kk, zz, ll, a, b)]
+                fk, fz, fl, fa, fb = flat
+
+                def H_sub(x):
+                    d_, c_ = self.arcs(fz, x, fk)
+                    return c_ + fl * d_
+
+                u = u.copy()
+                u.ravel()[sub] = golden_section(H_sub, fa, fb, GOLDEN_ITERATIONS)
+        else:
+            # golden-section search between the grid neighbours of the best point, to ~1e-4 of a
+            # grid spacing, step by step (each iteration is a Python-level call)
+            u = golden_section(H_at, a, b, 20)
+        # keep the grid point if the search ended worse (a non-convex H, a kink at the grid point)
         return np.where(H_at(u) <= H_at(best), u, best)
+
+    def _derivatives(self):
+        """``(z, u, P_req, P_req_brake, P_regen, t, h, exo) -> (d_u, c_u, d_uu, c_uu)``: the first two
+        derivatives in the control of the step's SOE increment and running cost, with the friction
+        brakes of :meth:`arcs` (CasADi's derivatives of ``arc_increment`` and ``brake``, evaluated by
+        numpy; built once per model)."""
+        if self._derivative_fn is None:
+            import casadi as ca
+
+            from .numeric import numpy_function
+
+            f = self.problem.functions()
+            arc, brake = f["arc_increment"], f["brake"]
+            z, u, req, breq, regen, t, h = (ca.SX.sym(n) for n in ("z", "u", "req", "breq", "regen", "t", "h"))
+            exo = ca.SX.sym("exo", arc.size1_in(5))
+            d, c, _ = arc(z, u, req + brake(u, breq, regen), t, h, exo)
+            du, cu = ca.gradient(d, u), ca.gradient(c, u)
+            self._derivative_fn = numpy_function(ca.Function(
+                "arc_control_derivatives", [z, u, req, breq, regen, t, h, exo],
+                [du, cu, ca.gradient(du, u), ca.gradient(cu, u)]))
+        return self._derivative_fn
+
+    def _newton(self, k, z, lam, best, a, b, spacing):
+        """The minimum of the step Hamiltonian ``H = c + lam d`` in ``[a, b]`` around the grid's best
+        point ``best`` (arrays of one shape; ``k`` the steps, broadcasting to it): Newton steps on
+        ``dH/du = 0`` with ``d^2H/du^2`` from CasADi's derivatives, kept inside a bracket that each
+        slope's sign shrinks (a step leaving it bisects instead), to ``NEWTON_TOL`` of the grid
+        spacing.
+
+        A convex smooth H is minimised in three to five steps, where golden sections need 36 for the
+        same width. ``best`` is the minimum when the slopes just either side of it point away from it
+        (a kink at a grid point: the onset of the friction brakes, a bound). Returns the controls and
+        the entries whose steps did not converge in ``NEWTON_STEPS`` (the caller searches those by
+        golden sections)."""
+        der = self._derivatives()
+        req, breq, bregen, t, h, exo = self._step_data(k)
+
+        def slopes(u):
+            du, cu, duu, cuu = der(z, u, req, breq, bregen, t, h, exo)
+            return cu + lam * du, cuu + lam * duu
+
+        tol = NEWTON_TOL * spacing
+        # the one-sided slopes next to the grid point
+        uL, uR = np.maximum(a, best - tol), np.minimum(b, best + tol)
+        gL, sL = slopes(uL)
+        gR, sR = slopes(uR)
+        done = ((gL <= 0) | (uL <= a)) & ((gR >= 0) | (uR >= b))
+        at_grid = done.copy()
+        right = ~done & (gR < 0)  # the minimum lies right of the grid point
+        a = np.where(right, best, a)
+        b = np.where(~done & ~right, best, b)
+        u = np.where(right, uR, uL)
+        g, s = np.where(right, gR, gL), np.where(right, sR, sL)
+        for _ in range(NEWTON_STEPS):
+            with np.errstate(divide="ignore", invalid="ignore"):
+                nxt = u - g / s
+            nxt = np.where((s > 0) & (nxt > a) & (nxt < b), nxt, 0.5 * (a + b))
+            done |= (np.abs(nxt - u) <= tol) | (b - a <= tol)
+            u = np.where(done, u, nxt)
+            if done.all():
+                break
+            g, s = slopes(u)
+            a = np.where(~done & (g < 0), u, a)
+            b = np.where(~done & (g > 0), u, b)
+            done |= g == 0
+        return np.where(done & ~at_grid, np.clip(u, a, b), best), ~done
 
     def rollout(self, k0, k1, z0, lam0):
         """Trajectories over steps ``k0 .. k1 - 1`` from SOE ``z0`` for co-states ``lam0`` (array of B,

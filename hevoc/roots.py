@@ -30,7 +30,7 @@ OFFSETS = np.array([-2.0, -1.0, -0.5, -0.2, -0.05, 0.0, 0.05, 0.2, 0.5, 1.0, 2.0
 
 
 def find_root(fun, guess, scale, tol, what, *, budget=80, offsets=OFFSETS, xtol_rel=1e-14, xtol_floor=0.0,
-              require_finite=False, accept=None, advice=""):
+              require_finite=False, accept=None, advice="", rounds=12):
     """Root of a monotone scalar function: batched bracketing around ``guess``, then Illinois.
 
     Parameters
@@ -41,7 +41,7 @@ def find_root(fun, guess, scale, tol, what, *, budget=80, offsets=OFFSETS, xtol_
         Where the bracketing starts.
     scale : float
         The first round's candidates are ``guess + scale * offsets`` (``scale`` > 0), widened
-        fourfold per round until the residual changes sign (12 rounds at most).
+        fourfold per round until the residual changes sign (``rounds`` rounds at most).
     tol : float
         Tolerance on the residual (> 0); a residual above ``1e3 tol`` when Illinois stops is a jump.
     what : str
@@ -62,6 +62,8 @@ def find_root(fun, guess, scale, tol, what, *, budget=80, offsets=OFFSETS, xtol_
         set to its residual.
     advice : str
         Appended to the message of a residual that jumps (what to do about it).
+    rounds : int
+        Bracketing rounds before ``"no_bracket"`` (12: a bracket up to ``4**11`` times the first).
 
     Returns
     -------
@@ -94,7 +96,7 @@ def find_root(fun, guess, scale, tol, what, *, budget=80, offsets=OFFSETS, xtol_
     hevoc.errors.SolverError: PMP: x: a rollout has no admissible control (residual not finite)
     """
     evals = 0
-    for _ in range(12):
+    for _ in range(rounds):
         cands = guess + scale * offsets
         r = fun(cands)
         evals += cands.size

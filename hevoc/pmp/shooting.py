@@ -7,10 +7,17 @@ import casadi as ca
 import numpy as np
 
 from .. import roots
+from ..errors import SolverError
 from ..guess import constant_power_guess
 from ..numeric import median
 
-__all__ = ["TerminalCondition", "costate_estimate", "find_root"]
+__all__ = ["TerminalCondition", "costate_estimate", "find_root", "NEAR_OFFSETS"]
+
+#: the first bracketing round of a shooting, relative to the estimate's magnitude: three co-states
+#: next to it, where the estimate is good (stationarity along the constant-power guess is within
+#: 1e-9 of the root on UDDS and HWFET charge-sustaining, 0.5 % on US06); the wide rounds of
+#: :data:`hevoc.roots.OFFSETS` follow if the residual keeps its sign there
+NEAR_OFFSETS = np.array([-1e-3, 0.0, 1e-3])
 
 
 class TerminalCondition:
@@ -89,8 +96,10 @@ def find_root(fun, guess, what, tol, budget=80, scale=1.0):
     budget : int
         Regula falsi iterations.
     scale : float
-        The bracket's first half-width is ``2 max(|guess|, |scale|)``, widened fourfold until the
-        residual changes sign (12 times at most).
+        The first round brackets ``guess +- 1e-3 max(|guess|, |scale|)`` (:data:`NEAR_OFFSETS`); if
+        the residual keeps its sign there, the rounds of :func:`hevoc.roots.find_root` follow, the
+        first of half-width ``2 max(|guess|, |scale|)``, widened fourfold until the residual changes
+        sign (12 times at most).
 
     Returns
     -------
@@ -109,6 +118,14 @@ def find_root(fun, guess, what, tol, budget=80, scale=1.0):
     >>> round(root, 12), n > 0
     (2.0, True)
     """
-    return roots.find_root(fun, guess, max(abs(guess), abs(scale)), tol, what, budget=budget, xtol_rel=1e-13,
-                           xtol_floor=1.0, advice="; a control constraint switches (e.g. the brakes) -- use "
-                           "collocation or DP for this problem")
+    kw = dict(budget=budget, xtol_rel=1e-13, xtol_floor=1.0, advice="; a control constraint switches (e.g. the "
+              "brakes) -- use collocation or DP for this problem")
+    width = max(abs(guess), abs(scale))
+    try:  # a narrow round first: a good estimate is bracketed by three rollouts instead of eleven
+        return roots.find_root(fun, guess, width, tol, what, offsets=NEAR_OFFSETS, rounds=1, **kw)
+    except SolverError as exc:
+        if exc.status != "no_bracket":
+            raise
+        near = exc.iterations
+    root, n = roots.find_root(fun, guess, width, tol, what, **kw)
+    return root, n + near
