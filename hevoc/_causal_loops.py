@@ -23,28 +23,68 @@ __all__ = ["choose"]
 _SOURCE = r"""
 #include <math.h>
 #include <stdint.h>
+#include <stdlib.h>
 
 /* for each strategy b: the first candidate m with the least c[m] + K d[m] among those with c[m]
-   finite and lo <= z[b] + d[m] <= hi, K = Kd[b] if U[m] >= 0 else Kc[b]; -1 if none */
+   finite and lo <= z[b] + d[m] <= hi, K = Kd[b] if U[m] >= 0 else Kc[b]; -1 if none.
+
+   The step's candidates are split once into the runs of one sign of U (a sorted grid has two), and
+   the loop over a run is branch-light: an inadmissible candidate's value is +inf, and a strict <
+   keeps the first least value. A strategy whose admissible candidates all have an infinite value
+   (none in practice) is taken again by the plain loop, which keeps the first admissible one. */
+static int64_t plain(int64_t C, double zb, const double *U, const double *d, const double *c, double kd,
+                     double kc, double lo, double hi) {
+    double best = INFINITY;
+    int64_t arg = -1;
+    for (int64_t m = 0; m < C; m++) {
+        double cm = c[m];
+        if (!isfinite(cm)) continue;
+        double nxt = zb + d[m];
+        if (!(nxt >= lo && nxt <= hi)) continue;
+        double H = cm + (U[m] >= 0.0 ? kd : kc) * d[m];
+        if (H < best || arg < 0) { best = H; arg = m; }
+    }
+    return arg;
+}
+
 int64_t hevoc_causal_choose(int64_t B, int64_t C, const double *z, const double *U, const double *d,
                             const double *c, const double *Kd, const double *Kc, double lo, double hi,
                             int64_t *out) {
+    double *cc = (double *)malloc((size_t)(C > 0 ? C : 1) * sizeof(double));
+    int64_t *start = (int64_t *)malloc((size_t)(C + 1) * sizeof(int64_t));
+    if (!cc || !start) {
+        free(cc); free(start);
+        int64_t missing = 0;
+        for (int64_t b = 0; b < B; b++) { out[b] = plain(C, z[b], U, d, c, Kd[b], Kc[b], lo, hi); missing += out[b] < 0; }
+        return missing;
+    }
+    int64_t runs = 0;
+    for (int64_t m = 0; m < C; m++) {
+        cc[m] = isfinite(c[m]) ? c[m] : INFINITY;
+        if (m == 0 || ((U[m] >= 0.0) != (U[m - 1] >= 0.0))) start[runs++] = m;
+    }
+    start[runs] = C;
     int64_t missing = 0;
     for (int64_t b = 0; b < B; b++) {
         double best = INFINITY;
-        int64_t arg = -1;
-        double zb = z[b], kd = Kd[b], kc = Kc[b];
-        for (int64_t m = 0; m < C; m++) {
-            double cm = c[m];
-            if (!isfinite(cm)) continue;
-            double nxt = zb + d[m];
-            if (!(nxt >= lo && nxt <= hi)) continue;
-            double H = cm + (U[m] >= 0.0 ? kd : kc) * d[m];
-            if (H < best || arg < 0) { best = H; arg = m; }
+        int64_t arg = -1, any = 0;
+        double zb = z[b];
+        for (int64_t r = 0; r < runs; r++) {
+            int64_t m0 = start[r], m1 = start[r + 1];
+            double K = U[m0] >= 0.0 ? Kd[b] : Kc[b];
+            for (int64_t m = m0; m < m1; m++) {
+                double nxt = zb + d[m];
+                int ok = (nxt >= lo) & (nxt <= hi) & (cc[m] < INFINITY);
+                any |= ok;
+                double H = ok ? cc[m] + K * d[m] : INFINITY;
+                if (H < best) { best = H; arg = m; }
+            }
         }
+        if (arg < 0 && any) arg = plain(C, zb, U, d, c, Kd[b], Kc[b], lo, hi);
         out[b] = arg;
         if (arg < 0) missing++;
     }
+    free(cc); free(start);
     return missing;
 }
 """
