@@ -123,6 +123,18 @@ class ArcEvaluator:
         step ``k`` (``Vn``: ``V_{k+1}`` on the grid)."""
         raise NotImplementedError
 
+    def backward_chunk(self, V: np.ndarray, soft: np.ndarray, k0: int, k1: int, progress=None) -> None:
+        """The backward steps ``k1 - 1`` down to ``k0`` of the chunk prepared by :meth:`begin_chunk`:
+        ``V[k]`` from ``V[k + 1]`` by :meth:`backward_step`, then softened (:meth:`hevoc.dp.grid.Grid.soften`,
+        its mask in ``soft[k]``); ``progress(k)`` after each step."""
+        out = np.empty(self.grid.n)
+        for k in range(k1 - 1, k0 - 1, -1):
+            self.backward_step(V[k + 1], k, out)
+            V[k] = out
+            soft[k] = self.grid.soften(V[k])
+            if progress is not None:
+                progress(k)
+
     def forward(self, V: np.ndarray, k0: int, U: np.ndarray, zeta0: float):
         """Controls and states of steps ``k0 .. k0 + len(U) - 1`` from the state ``zeta0``, chosen
         against the stored cost-to-go ``V`` on the continuous model: ``(P, zeta)``, ``zeta`` the
@@ -161,6 +173,18 @@ class SeparableArcs(ArcEvaluator):
         self.full_rows += loops.backward_separable(Vn, g.lo, g.step, self.d[k - self.k0], self.c[k - self.k0], out,
                                                    monotone=settings.dp_monotone)
         self.rows += Vn.size
+
+    def backward_chunk(self, V, soft, k0, k1, progress=None):
+        # the whole chunk in one call of C (hevoc.dp.loops): no Python between the steps
+        g = self.grid
+        full = loops.backward_chunk(V, soft, g.nodes, g.lo, g.step, self.d, self.c, self.k0, k0, k1,
+                                    monotone=settings.dp_monotone)
+        if full is None:  # the numba kernels, step by step
+            return super().backward_chunk(V, soft, k0, k1, progress)
+        self.full_rows += full
+        self.rows += (k1 - k0) * g.n
+        if progress is not None:
+            progress(k0)
 
     def forward(self, V, k0, U, zeta0):
         # the arcs do not depend on the state: choose along the whole chunk in compiled code,

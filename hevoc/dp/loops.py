@@ -31,7 +31,7 @@ import ctypes
 
 import numpy as np
 
-__all__ = ["BIG", "HALF_BIG", "backward_separable", "forward_separable", "choose", "value_at", "warm_up",
+__all__ = ["BIG", "HALF_BIG", "backward_separable", "backward_chunk", "forward_separable", "choose", "value_at", "warm_up",
            "backend", "CONVEX_TOL"]
 
 BIG = 1e30
@@ -241,6 +241,61 @@ done:
     return ret;
 }
 
+/* Grid.soften (hevoc.dp.grid), operation for operation: the infeasible nodes of Vk (>= HALF_BIG)
+   replaced in place by V_edge + kappa |z - z_edge| from the nearest feasible node (the left one on a
+   tie), kappa ten times the largest of the steepest slope between neighbouring feasible nodes, the
+   feasible values' spread over the grid's width, and 1; bad[i] = 1 where node i was replaced */
+static void soften(double *Vk, const double *zg, int64_t nz, unsigned char *bad) {
+    int64_t nbad = 0, first = -1, last = -1;
+    for (int64_t i = 0; i < nz; i++) {
+        bad[i] = Vk[i] >= BIG / 2;
+        if (bad[i]) nbad++;
+        else { if (first < 0) first = i; last = i; }
+    }
+    if (nbad == 0 || first < 0) return;
+    double dzg = zg[1] - zg[0], slope = 0.0, vmax = -INFINITY, vmin = INFINITY;
+    for (int64_t i = first; i <= last; i++) {
+        if (bad[i]) continue;
+        if (Vk[i] > vmax) vmax = Vk[i];
+        if (Vk[i] < vmin) vmin = Vk[i];
+        if (i + 1 < nz && !bad[i + 1]) {
+            double s = fabs(Vk[i + 1] - Vk[i]) / dzg;
+            if (s > slope) slope = s;
+        }
+    }
+    double kappa = slope, spread = (vmax - vmin) / (zg[nz - 1] - zg[0]);
+    if (spread > kappa) kappa = spread;
+    if (1.0 > kappa) kappa = 1.0;
+    kappa = 10.0 * kappa;
+    int64_t left = first;  /* the last feasible node before i (the first one before any) */
+    for (int64_t i = 0; i < nz; i++) {
+        if (!bad[i]) { left = i; continue; }
+        int64_t right = i + 1;
+        while (right < nz && bad[right]) right++;
+        if (right >= nz) right = last;
+        int64_t near = fabs(zg[i] - zg[left]) <= fabs(zg[i] - zg[right]) ? left : right;
+        Vk[i] = Vk[near] + kappa * fabs(zg[i] - zg[near]);
+    }
+}
+
+/* the backward steps k1 - 1 down to k0 of a chunk whose candidates' arcs (d, c: one row of M per step)
+   start at step c0: V[k] from V[k + 1] (hevoc_backward_separable), then softened (soften, mask in
+   soft[k]); V and soft are (steps + 1) x nz. Returns the rows searched in full (as the Python loop
+   adds them), -1 if out of memory. */
+int64_t hevoc_backward_chunk(double *V, unsigned char *soft, int64_t nz, double z0, double dz, const double *zg,
+                             const double *d, const double *c, int64_t M, int64_t c0, int64_t k0, int64_t k1,
+                             int64_t allow_monotone, double tol) {
+    int64_t full = 0;
+    for (int64_t k = k1 - 1; k >= k0; k--) {
+        int64_t r = hevoc_backward_separable(V + (k + 1) * nz, nz, z0, dz, d + (k - c0) * M, c + (k - c0) * M, M,
+                                             V + k * nz, allow_monotone, tol);
+        if (r < 0) return -1;
+        full += r < nz ? r : nz;
+        soften(V + k * nz, zg, nz, soft + k * nz);
+    }
+    return full;
+}
+
 static int64_t pick(const double *Vn, int64_t nz, double z0, double dz, double z, const double *d,
                     const double *c, int64_t M, double *best_out) {
     double best = BIG;
@@ -303,6 +358,8 @@ def _load():
     vp, i64, f64 = ctypes.c_void_p, ctypes.c_int64, ctypes.c_double
     lib.hevoc_backward_separable.argtypes = [vp, i64, f64, f64, vp, vp, i64, vp, i64, f64]
     lib.hevoc_backward_separable.restype = i64
+    lib.hevoc_backward_chunk.argtypes = [vp, vp, i64, f64, f64, vp, vp, vp, i64, i64, i64, i64, i64, f64]
+    lib.hevoc_backward_chunk.restype = i64
     lib.hevoc_forward_separable.argtypes = [vp, i64, i64, f64, f64, f64, vp, vp, i64, i64, vp, vp]
     lib.hevoc_forward_separable.restype = i64
     lib.hevoc_choose.argtypes = [vp, i64, f64, f64, f64, vp, vp, i64, vp]
@@ -343,6 +400,28 @@ def backward_separable(Vn, z0, dz, d, c, out, monotone: bool = True) -> int:
     if r < 0:
         raise MemoryError("dynamic programming: no memory for a backward step's candidate table")
     return min(int(r), Vn.size)
+
+
+def backward_chunk(V, soft, nodes, z0, dz, d, c, c0, k0, k1, monotone: bool = True):
+    """The backward steps ``k1 - 1`` down to ``k0`` in one call of C: ``V[k]`` from ``V[k + 1]``
+    (:func:`backward_separable` on the row ``k - c0`` of the chunk's arcs ``d``, ``c``), then
+    softened in place as :meth:`hevoc.dp.grid.Grid.soften` does (``nodes``: the grid's), its mask in
+    ``soft[k]``; the floats of the step-by-step loop. Returns the rows searched in full, or None
+    where the C loops are not available (the caller then steps in Python)."""
+    lib = _load()
+    if lib is None:
+        return None
+    assert V.dtype == np.float64 and V.flags.c_contiguous and soft.dtype == np.bool_ and soft.flags.c_contiguous
+    assert V.shape == soft.shape and V.shape[1] == nodes.size
+    nodes, pn = _f64(nodes)
+    d, pd_ = _f64(d)
+    c, pc = _f64(c)
+    assert d.shape == c.shape and c0 <= k0 <= k1 <= c0 + d.shape[0] and k1 < V.shape[0]
+    r = lib.hevoc_backward_chunk(V.ctypes.data, soft.ctypes.data, V.shape[1], float(z0), float(dz), pn, pd_, pc,
+                                 d.shape[1], int(c0), int(k0), int(k1), int(bool(monotone)), CONVEX_TOL)
+    if r < 0:
+        raise MemoryError("dynamic programming: no memory for a backward step's candidate table")
+    return int(r)
 
 
 def forward_separable(V, k0, z0, dz, zeta, d, c, out_m, out_z) -> int:

@@ -20,7 +20,8 @@ def arcs(problem, z, u, steps):
     z, u : ndarray
         States and storage powers, of equal shape (flattened internally).
     steps : ndarray of int
-        The step index of each element (broadcast to the shape of ``z``).
+        The step index of each element (broadcast to the shape of ``z``; one of fewer elements and
+        the same dimensions, e.g. a column of steps, is gathered as it is and broadcast).
 
     Returns
     -------
@@ -28,11 +29,18 @@ def arcs(problem, z, u, steps):
         Of the shape of ``z``; non-finite results are left for :func:`mark`.
     """
     shape = z.shape
+    f = problem.numpy("arc_increment")
+    steps = np.asarray(steps)
+    if steps.size < z.size and steps.ndim == z.ndim:
+        # steps that broadcast (a column: one step per row of candidates): each step's data gathered
+        # once and broadcast by numpy, the same floats as the flat gather below
+        bus = problem.P_req_W[steps] + problem.brake_W(u, steps)
+        d, c, _ = f(z, u, bus, problem.t_s[steps], problem.h_s[steps], problem.exogenous()[:, steps])
+        return np.broadcast_to(d, shape), np.broadcast_to(c, shape)
     z = z.ravel()
     u = u.ravel()
     steps = np.broadcast_to(steps, shape).ravel()
     bus = problem.P_req_W[steps] + problem.brake_W(u, steps)
-    f = problem.numpy("arc_increment")
     d, c, _ = f(z, u, bus, problem.t_s[steps], problem.h_s[steps], problem.exogenous()[:, steps])
     return np.broadcast_to(d, z.shape).reshape(shape), np.broadcast_to(c, z.shape).reshape(shape)
 

@@ -78,15 +78,11 @@ def _solve(problem, grid_soe: int, grid_control: int, quiet):
     soft = np.zeros((N + 1, grid.n), dtype=bool)  # penalised (infeasible) nodes, see Grid.soften
     k_end = terminal_cost_to_go(problem, grid, arcs, M, V, soft)
 
-    prog, out, k1 = Progress(k_end, "DP backward", quiet), np.empty(grid.n), k_end
+    prog, k1 = Progress(k_end, "DP backward", quiet), k_end
     while k1 > 0:
         k0 = max(0, k1 - CHUNK_STEPS)
         arcs.begin_chunk(k0, control_candidates(problem, M, k0, k1))
-        for k in range(k1 - 1, k0 - 1, -1):
-            arcs.backward_step(V[k + 1], k, out)
-            V[k] = out
-            soft[k] = grid.soften(V[k])
-            prog.update(k_end - k)
+        arcs.backward_chunk(V, soft, k0, k1, lambda k: prog.update(k_end - k))
         k1 = k0
     t_back = time.perf_counter()
     v0 = _start_value(problem, grid, V, soft)

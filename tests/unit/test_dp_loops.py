@@ -94,3 +94,34 @@ def test_separable_dp_runs_without_numba_and_says_how():
             " d['full_rows'] < d['backward_rows'] // 10, abs(s.fuel_g / b.fuel_g - 1) < 1e-9)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split()
     assert out == ["False", "C", "monotone", "full", "True", "True"]
+
+
+@pytest.mark.parametrize("kind", ["convex", "kinks", "rough"])
+def test_the_chunk_in_one_call_is_the_step_by_step_loop_to_the_bit(kind):
+    """backward_chunk (the steps of a chunk in one call of C, each softened in C) gives the cost-to-go,
+    the penalty masks and the full-search count of backward_separable + Grid.soften step by step,
+    with infeasible nodes at both ends of the last row (softened, then searched on)."""
+    from hevoc.dp.grid import Grid
+
+    rng = np.random.default_rng(7)
+    V1, z0, dz, _d, _c = _case(rng, kind=kind)
+    V1[:60] = BIG  # beyond the longest arc (40 cells): the first step's lowest nodes are infeasible
+    grid = Grid(z0, z0 + dz * (V1.size - 1), V1.size)
+    steps = 40
+    d = np.empty((steps, 120))
+    c = np.empty((steps, 120))
+    for j in range(steps):
+        _, _, d[j], c[j] = _case(np.random.default_rng(100 + j), kind=kind)[1:]
+    Va = np.empty((steps + 1, V1.size))
+    Va[steps] = V1
+    Vb = Va.copy()
+    sa = np.zeros(Va.shape, dtype=bool)
+    sb = sa.copy()
+    full_b, out = 0, np.empty(V1.size)
+    for k in range(steps - 1, -1, -1):
+        full_b += loops.backward_separable(Vb[k + 1], grid.lo, grid.step, d[k], c[k], out)
+        Vb[k] = out
+        sb[k] = grid.soften(Vb[k])
+    full_a = loops.backward_chunk(Va, sa, grid.nodes, grid.lo, grid.step, d, c, 0, 0, steps)
+    assert np.array_equal(Va, Vb) and np.array_equal(sa, sb) and full_a == full_b
+    assert sb[steps - 1, :20].all()  # the softening ran
