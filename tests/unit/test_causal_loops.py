@@ -43,3 +43,33 @@ def test_choose_takes_the_first_least_admissible_candidate_or_gives_up():
     ok = (z[:, None] + d[None, :] <= 1.0) & np.isfinite(c)[None, :]
     assert list(m) == list(np.argmin(np.where(ok, H, np.inf), axis=1))
     assert _causal_loops.choose(z, U, d, c, Kd, Kc, 0.3, 0.31) is None  # no candidate lands in the window
+
+
+@pytest.mark.parametrize("shape", ["convex", "collinear", "rough"])
+def test_the_search_of_a_batch_is_the_plain_loop_to_the_bit(shape):
+    """A batch of strategies (the bisection search over the convex runs, the plain loop over the
+    others) chooses numpy's first least admissible candidate: convex runs (with the appended u = 0),
+    exactly collinear stretches (ties in exact arithmetic), a non-convex step, windows that cut the
+    runs and coefficients on either side of every slope."""
+    rng = np.random.default_rng({"convex": 1, "collinear": 2, "rough": 3}[shape])
+    U = np.append(np.linspace(-30e3, 60e3, 400), 0.0)
+    d = -(U + 1e-6 * U**2 * np.sign(U)) * 1e-7  # decreasing, a kink at 0
+    c = np.where(U >= 0, 0.15 + 1e-4 * (60e3 - U), 0.15 + 1e-4 * 60e3 - 0.5e-4 * U) * 1e-2
+    if shape == "collinear":
+        c = np.where(U > 20e3, c[np.searchsorted(U, 20e3)], c)  # a flat stretch: many exact ties
+    elif shape == "rough":
+        c = c + rng.normal(0.0, 1e-4, U.size)
+    B = 64
+    z = rng.uniform(0.3, 0.4, B)
+    # around the slopes dc/dd (~ -10: interior minima), exactly 0 (the flat stretch's ties), far off
+    sl = np.diff(c[:-1]) / np.diff(d[:-1])
+    Kd, Kc = (np.concatenate([-rng.uniform(sl[part].min(), sl[part].max(), B - 16), np.zeros(8),
+                              rng.uniform(-2e3, 2e3, 8)]) for part in (U[:-2] >= 0, U[:-2] < 0))
+    m = _causal_loops.choose(z, U, d, c, Kd, Kc, 0.3 - 1e-12, 0.4 + 1e-12)
+    K = np.where(U[None, :] >= 0, Kd[:, None], Kc[:, None])
+    H = c[None, :] + K * d[None, :]
+    nxt = z[:, None] + d[None, :]
+    ok = (nxt >= 0.3 - 1e-12) & (nxt <= 0.4 + 1e-12)
+    ref = np.argmin(np.where(ok, H, np.inf), axis=1)
+    assert m is not None and list(m) == list(ref)
+    assert shape != "convex" or len(set(ref[:B - 16])) > 20  # interior choices, not only the ends
