@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import platform
 import statistics
 import sys
@@ -34,48 +35,61 @@ def main(argv=None) -> int:
     ap.add_argument("--repeat", type=int, default=5)
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args(argv)
-    out = {"machine": {"platform": platform.platform(), "python": platform.python_version()}}
+    out = {"machine": {"platform": platform.platform(), "python": platform.python_version(),
+                       "load_start": os.getloadavg()}}
 
     p = hevoc.load_problem("ecocar_phev", cycle="udds", mode="cs")
     col = hevoc.solve(p)
     hevoc.solve(p, method="pmp")  # warm-up
-    times, sol = [], None
+    times, cpus, sol = [], [], None
     for _ in range(args.repeat):
         p = hevoc.load_problem("ecocar_phev", cycle="udds", mode="cs")
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         sol = hevoc.solve(p, method="pmp")
         times.append(time.perf_counter() - t)
+        cpus.append(time.process_time() - c)
     out["pmp_udds_cs"] = {
         "median_s": statistics.median(times), "min_s": min(times), "runs": len(times),
+        "cpu_median_s": statistics.median(cpus),
         "shooting_evaluations": sol.shooting_evaluations,
         "gap_to_collocation": sol.fuel_g / col.fuel_g - 1, "lambda0_g": sol.lambda0_g,
     }
-    print("PMP, UDDS charge-sustaining: median %.3f s (min %.3f s, %d runs), %d shooting evaluations, "
-          "fuel %+.2e relative to collocation" % (out["pmp_udds_cs"]["median_s"], min(times), len(times),
+    print("PMP, UDDS charge-sustaining: median %.3f s (min %.3f s, %d runs; CPU median %.3f s), %d shooting "
+          "evaluations, fuel %+.2e relative to collocation" % (out["pmp_udds_cs"]["median_s"], min(times), len(times),
+                                                             statistics.median(cpus),
                                                   sol.shooting_evaluations, out["pmp_udds_cs"]["gap_to_collocation"]),
           file=sys.stderr if args.json else sys.stdout)
 
     compare(hevoc.load_problem("ecocar_phev", cycle="us06", mode="cs"))  # warm-up
-    rows, total_wall, total_sweep = [], 0.0, 0.0
+    rows, total_wall, total_sweep, total_cpu = [], 0.0, 0.0, 0.0
     for cycle in ("udds", "hwfet", "us06"):
         for mode in ("cs", "cd"):
-            c = compare(hevoc.load_problem("ecocar_phev", cycle=cycle, mode=mode))
+            problem = hevoc.load_problem("ecocar_phev", cycle=cycle, mode=mode)
+            cpu0 = time.process_time()
+            c = compare(problem)
+            cpu = time.process_time() - cpu0
             total_wall += c.wall_s
             total_sweep += c.sweep_s
+            total_cpu += cpu
             t = c.table.set_index("method")
-            rows.append({"cycle": cycle, "mode": mode, "wall_s": c.wall_s, "sweep_s": c.sweep_s,
+            rows.append({"cycle": cycle, "mode": mode, "wall_s": c.wall_s, "sweep_s": c.sweep_s, "cpu_s": cpu,
                          "relative_to_dp": t["relative_to_dp"].round(5).to_dict(),
                          "costate_checks_passed": bool(c.costate.passed)})
             if not args.json:
                 rel = "  ".join(f"{m} {v:.4f}" for m, v in t["relative_to_dp"].items())
-                print(f"compare {cycle:5s} {mode}: {c.wall_s:5.2f} s (+ sweep {c.sweep_s:4.2f} s)  {rel}"
+                print(f"compare {cycle:5s} {mode}: {c.wall_s:5.2f} s (+ sweep {c.sweep_s:4.2f} s; CPU of both "
+                      f"{cpu:4.2f} s)  {rel}"
                       f"  co-state checks {'pass' if c.costate.passed else 'FAIL'}")
-    out["compare"] = {"cases": rows, "total_s_without_sweep": total_wall, "sweeps_s": total_sweep}
+    out["compare"] = {"cases": rows, "total_s_without_sweep": total_wall, "sweeps_s": total_sweep,
+                      "total_s": total_wall + total_sweep, "cpu_s": total_cpu}
+    out["machine"]["load_end"] = os.getloadavg()
     if args.json:
         print(json.dumps(out, indent=2, default=float))
     else:
         print(f"compare, three cycles x two modes: {total_wall:.2f} s without the ECMS sweeps "
-              f"(target < 30 s), sweeps {total_sweep:.2f} s")
+              f"(target < 30 s), sweeps {total_sweep:.2f} s, in all {total_wall + total_sweep:.2f} s (target < 10 s); "
+              f"CPU {total_cpu:.2f} s; load average {out['machine']['load_start'][0]:.2f} at the start, "
+              f"{out['machine']['load_end'][0]:.2f} at the end")
     return 0
 
 

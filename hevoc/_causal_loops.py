@@ -33,7 +33,7 @@ import ctypes
 
 import numpy as np
 
-__all__ = ["choose"]
+__all__ = ["choose", "Chooser"]
 
 _SOURCE = r"""
 #include <math.h>
@@ -196,3 +196,35 @@ def choose(z, U, d, c, Kd, Kc, lo: float, hi: float):
     out = np.empty(B, dtype=np.int64)
     missing = lib.hevoc_causal_choose(B, C, *(a.ctypes.data for a in arrs), float(lo), float(hi), out.ctypes.data)
     return None if missing else out
+
+
+class Chooser:
+    """:func:`choose` on the steps of whole candidate tables ``U``, ``d``, ``c`` (N, C), made once per
+    rollout: the tables' addresses are taken once and the step's rows passed by offset, so a step of a
+    one-strategy rollout (ECMS, i-ECMS) costs one C call, not six array conversions around it.
+    ``available`` is False where the C loop is not (the caller stays in numpy)."""
+
+    def __init__(self, U, d, c):
+        self.lib = _load()
+        self.available = self.lib is not None
+        if not self.available:
+            return
+        self.tables = [np.ascontiguousarray(a, dtype=np.float64) for a in (U, d, c)]
+        self.C = self.tables[0].shape[1]
+        self.base = [a.ctypes.data for a in self.tables]
+        self.out = None
+
+    def choose(self, k: int, z, Kd, Kc, lo: float, hi: float):
+        """:func:`choose` on step ``k`` (``z``, ``Kd``, ``Kc``: ``(B,)``, or numbers for ``Kd``, ``Kc``);
+        the array returned is reused by the next call."""
+        z = np.ascontiguousarray(z, dtype=np.float64)
+        B = z.size
+        Kd = np.full(B, Kd, dtype=np.float64) if np.ndim(Kd) == 0 else np.ascontiguousarray(Kd, dtype=np.float64)
+        Kc = np.full(B, Kc, dtype=np.float64) if np.ndim(Kc) == 0 else np.ascontiguousarray(Kc, dtype=np.float64)
+        if self.out is None or self.out.size != B:
+            self.out = np.empty(B, dtype=np.int64)
+        off = 8 * self.C * int(k)
+        missing = self.lib.hevoc_causal_choose(B, self.C, z.ctypes.data, self.base[0] + off, self.base[1] + off,
+                                               self.base[2] + off, Kd.ctypes.data, Kc.ctypes.data, float(lo),
+                                               float(hi), self.out.ctypes.data)
+        return None if missing else self.out

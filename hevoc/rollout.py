@@ -112,15 +112,31 @@ class ArcModel:
         d.flags.writeable = c.flags.writeable = False
         return d, c
 
-    def append_candidates(self, U):
+    def append_candidates(self, U, key=None):
         """Add the candidate controls ``U`` (N, 1) to each step's grid (and to the tabulated arcs
-        of a separable model); the spacing of the grid is unchanged."""
+        of a separable model); the spacing of the grid is unchanged. ``key``: a name of ``U`` under
+        which the extended tables of a separable model are kept with the problem's tables
+        (:meth:`hevoc.problem.ProblemFunctions.table`, read-only), built once for every rollout
+        that adds the same candidates (ECMS, i-ECMS, adaptive ECMS and the sweep add ``u = 0``)."""
         p = self.problem
-        self.U = np.hstack([self.U, U])
-        if self.separable:
+
+        def extend():
+            Ux = np.hstack([self.U, U])
+            if not self.separable:
+                return Ux, None, None
             d0, c0 = self.arcs(np.full(U.shape, p.zeta_initial), U, np.arange(p.n_steps)[:, None])
-            self.d = np.hstack([self.d, d0])
-            self.c = np.hstack([self.c, c0])
+            out = Ux, np.hstack([self.d, d0]), np.hstack([self.c, c0])
+            for a in out:
+                a.flags.writeable = False
+            return out
+
+        if key is not None and self.separable:
+            self.U, self.d, self.c = p.model_functions.table(("separable arcs", self.M, key), extend)
+            return
+        Ux, d, c = extend()
+        self.U = Ux
+        if self.separable:
+            self.d, self.c = d, c
 
     def compiled_rollout(self, k0, k1, z0, par, kind=0, clamp=False, ref_k=None, iterations=24, stop_after=0,
                          zeta_floor=None):
@@ -431,7 +447,7 @@ class CausalRollout:
         M = grid_control if not separable else max(grid_control, min(FINE_GRID, int(2e7 // max(problem.n_steps, 1))))
         self.model = ArcModel(problem, M)
         # u = 0 as an extra candidate (the ECMS kink), clipped into each step's bounds
-        self.model.append_candidates(np.clip(0.0, problem.P_lo_W, problem.P_hi_W)[:, None])
+        self.model.append_candidates(np.clip(0.0, problem.P_lo_W, problem.P_hi_W)[:, None], key="u = 0")
         self.q_lhv_Jpg = problem.model.fuel_lhv_Jpkg / 1000.0
 
     def step_arcs(self, k, z, U):
@@ -484,16 +500,20 @@ class CausalRollout:
         hi_z = p.zeta_max
         lo_nodes = np.full(N + 1, p.zeta_min) if floor is None else np.maximum(p.zeta_min, floor)
         linear = getattr(price, "coefficients", None) if mdl.separable else None
+        chooser = _causal_loops.Chooser(mdl.U, mdl.d, mdl.c) if linear is not None else None
+        if chooser is not None and not chooser.available:
+            chooser = None
         for k in range(N):
             lo_z = lo_nodes[k + 1]
             z = zeta[:, k]
-            if linear is not None:  # the choice in C (hevoc._causal_loops), numpy's to the bit
+            if chooser is not None:  # the choice in C (hevoc._causal_loops), numpy's to the bit
                 Kd, Kc = linear(k, z)
-                m = _causal_loops.choose(z, mdl.U[k], mdl.d[k], mdl.c[k], np.broadcast_to(Kd, (B,)),
-                                         np.broadcast_to(Kc, (B,)), lo_z - 1e-12, hi_z + 1e-12)
+                m = chooser.choose(k, z, Kd, Kc, lo_z - 1e-12, hi_z + 1e-12)
                 if m is not None:
                     best = mdl.U[k][m]
-                    lam[:, k] = price(k, z, best[:, None], np.ones((B, 1)))[:, 0]
+                    # the price per unit increment at the chosen control: price = K d with K the
+                    # coefficient of the control's sign (what price(k, z, best, 1) computes)
+                    lam[:, k] = np.where(best >= 0, Kd, Kc)
                     u[:, k] = best
                     zeta[:, k + 1] = z + mdl.d[k][m]
                     continue
