@@ -253,29 +253,30 @@ class ArcModel:
         return self._minimise(k, z, lam)
 
     def _minimise(self, k, z, lam):
+        # the same steps in every row (a rollout of a batch of co-states): the tables' rows taken once
+        # (a slice where the steps follow each other: views, no (B, n, C) copies)
+        same = k.ndim == 2 and (k.shape[0] == 1 or k.strides[0] == 0)
+        sel = _steps_index(k[0]) if same else k
         if self.separable:
-            if k.ndim == 2 and k.shape[0] > 1 and k.strides[0] == 0:  # the same steps for every row
-                d, c = self.d[k[0]][None], self.c[k[0]][None]  # broadcast: no (B, n, C) copies
-            else:
-                d, c = self.d[k], self.c[k]
+            d, c = (self.d[sel][None], self.c[sel][None]) if same else (self.d[k], self.c[k])
         else:
             Z = np.repeat(np.asarray(z)[..., None], self.U.shape[1], axis=-1)
             K = np.repeat(k[..., None], self.U.shape[1], axis=-1)
             d, c = self.arcs(Z, self.U[k], K)
-        H = c + np.asarray(lam)[..., None] * d
+        H = np.asarray(lam)[..., None] * d
+        H += c
         m = np.argmin(H, axis=-1)
         if not np.all(np.isfinite(np.take_along_axis(H, m[..., None], -1))):
             raise SolverError(
                 "PMP: no admissible control with a finite Hamiltonian at some step", status="no_admissible_control"
             )
-        U = self.U[k]
+        U = self.U[sel][None] if same else self.U[k]
         best = np.take_along_axis(U, m[..., None], -1)[..., 0]
         # bracket: one candidate spacing either side of the best point, within the step's bounds
         # (the convex Hamiltonian's minimum lies there; duplicates in the grid cannot collapse it)
-        a = np.maximum(self.lo[k], best - self.spacing[k])
-        b = np.minimum(self.hi[k], best + self.spacing[k])
-        # the same steps in every row (a rollout of a batch of co-states): gather their data once
-        kk = k[0] if k.ndim == 2 and k.shape[0] > 1 and k.strides[0] == 0 else np.broadcast_to(k, best.shape)
+        a = np.maximum(self.lo[sel], best - self.spacing[sel])
+        b = np.minimum(self.hi[sel], best + self.spacing[sel])
+        kk = k[0] if same else np.broadcast_to(k, best.shape)
         zz = np.broadcast_to(z, best.shape)
         ll = np.broadcast_to(lam, best.shape)
 
@@ -284,7 +285,7 @@ class ArcModel:
             return c_ + ll * d_
 
         if self.separable:  # safeguarded Newton steps on dH/du, golden sections where they stall
-            u, stalled = self._newton(kk, zz, ll, best, a, b, np.broadcast_to(self.spacing[k], best.shape))
+            u, stalled = self._newton(kk, zz, ll, best, a, b, np.broadcast_to(self.spacing[sel], best.shape))
             if stalled.any():
                 sub = np.flatnonzero(stalled.ravel())
                 flat = [np.broadcast_to(x, best.shape).ravel()[sub] for x in (kk, zz, ll, a, b)]
@@ -386,6 +387,15 @@ class ArcModel:
         par = np.column_stack([lam0, np.ones(B)])
         zeta, u, lam, _ = self.compiled_rollout(k0, k1, z0, par)
         return zeta, u, lam
+
+
+def _steps_index(steps):
+    """``steps`` (one row of step indices) as a slice where they follow each other (rows of the
+    tables are then views), else as they are."""
+    n = steps.size
+    if n and steps[-1] - steps[0] == n - 1 and (n < 2 or bool(np.all(np.diff(steps) == 1))):
+        return slice(int(steps[0]), int(steps[0]) + n)
+    return steps
 
 
 def linear_price(coefficient):
