@@ -40,6 +40,15 @@ __all__ = ["ArcEvaluator", "SeparableArcs", "TabulatedArcs", "CompiledArcs", "Nu
 CHUNK_STEPS = 2000
 #: points of the forward pass's local refinement between the neighbours of a chosen candidate
 REFINE_POINTS = 17
+#: the tabulated path's walk (:func:`hevoc.dp.kernels.backward_table_walk`): relative tolerances of
+#: its certificates (the cost-to-go not increasing, the table's rows concave; the costs' slopes,
+#: against the largest) and its band (candidates within 1e-9 of the least total are all evaluated)
+WALK_TOL = 1e-12
+WALK_SLOPE_TOL = 1e-9
+WALK_BAND = 1e-9
+#: a step whose candidates fall into more convex runs than this is searched in full (the walk's
+#: cost grows with the runs)
+MAX_RUNS = 16
 #: power points of the increment table of the tabulated path (linear interpolation in the power
 #: between them: an error below 1e-9 in SOE for a 2 MJ ultracapacitor at 100 W spacing)
 TABLE_POWER_POINTS = 4001
@@ -73,6 +82,38 @@ def arc_evaluator(problem, grid, n_controls: int) -> "ArcEvaluator":
     if grid.n * (n_controls + BRAKE_POINTS - 1) * problem.n_steps > settings.dp_compile_above:
         return CompiledArcs(problem, grid)
     return NumpyArcs(problem, grid)
+
+
+def _row_ok(row) -> bool:
+    """The finite part of an increment table's row is contiguous, decreasing and concave in the
+    power (within ``WALK_TOL`` of its scale): a walk may search the row."""
+    fin = np.flatnonzero(np.isfinite(row))
+    if fin.size < 3 or fin[-1] - fin[0] + 1 != fin.size:
+        return False
+    r = row[fin[0]:fin[-1] + 1]
+    return bool(np.all(np.diff(r) < 0) and np.all(np.diff(r, 2) <= WALK_TOL * float(np.abs(r).max())))
+
+
+def convex_runs(U, c):
+    """The runs of one step's candidates ``U`` along which the powers increase and the costs ``c``
+    are finite and convex in the power: their starts, then ``U.size`` (int64;
+    :func:`hevoc.dp.kernels.convex_runs`). A run grows while the power does not decrease, the next
+    slope is not below the last (within ``WALK_SLOPE_TOL`` of the step's largest slope: the costs'
+    rounding), equal powers keep equal costs and the cost is finite; a candidate of infinite cost
+    (``>= BIG / 2``) is a run of its own.
+
+    Examples
+    --------
+    >>> convex_runs(np.array([0.0, 1.0, 2.0, 3.0, 4.0, 5.0]), np.array([4.0, 2.0, 1.0, 3.0, 2.5, 2.0])).tolist()
+    [0, 3, 6]
+    >>> convex_runs(np.array([0.0, 1.0, 2.0, 1.5, 1.0]), np.array([3.0, 2.0, 1.5, 1.6, 1.7])).tolist()
+    [0, 3, 4, 5]
+    """
+    U = np.ascontiguousarray(U, dtype=float)
+    c = np.ascontiguousarray(c, dtype=float)
+    out = np.empty(U.size + 1, dtype=np.int64)
+    n = _kernels().convex_runs(U, c, WALK_SLOPE_TOL, BIG / 2, out)
+    return out[:n].copy()
 
 
 def _no_control(problem, k, nz, where="on the forward pass"):
@@ -306,17 +347,46 @@ class TabulatedArcs(_CompiledForward):
         else:
             self.lo_t = self.hi_t = self.lo_s = self.hi_s = np.zeros(nz)
 
+        # the rows of the table a walk may search (finite, decreasing and concave in the power)
+        self.row_ok = np.array([_row_ok(row) for row in self.D], dtype=np.bool_)
+        # the walk's argument needs the storage's limits monotone in the SOE (an interval of admissible
+        # candidates); without SOE-dependent limits there is nothing to check
+        self.walk = bool(settings.dp_monotone) and (not self.check_bounds or problem.structure.limits_bind_at_step_ends)
+        self.Vc = np.empty(nz)
+        #: backward steps, those that walked (:func:`kernels.backward_table_walk`), candidates evaluated there
+        self.steps = self.walk_steps = self.walk_evaluations = 0
+
     def begin_chunk(self, k0, U):
         super().begin_chunk(k0, U)
         p = self.problem
         _, c = arcs(p, np.full(U.shape, p.zeta_initial), U, np.arange(k0, k0 + U.shape[0])[:, None])
         self.c = np.where(np.isfinite(c), c, BIG)
+        self.runs = [convex_runs(self.U[j], self.c[j]) if self.walk else None for j in range(U.shape[0])]
 
     def backward_step(self, Vn, k, out):
         g, j = self.grid, k - self.k0
-        _kernels().backward_table(Vn, g.lo, g.step, np.ascontiguousarray(self.U[j]), np.ascontiguousarray(self.c[j]), self.D,
-                         self.P0, self.dP, self.lo_t, self.hi_t, self.lo_s, self.hi_s, self.check_bounds, out)
+        K = _kernels()
+        U, c = np.ascontiguousarray(self.U[j]), np.ascontiguousarray(self.c[j])
+        self.steps += 1
+        runs = self.runs[j]
+        if runs is not None and runs.size - 1 <= MAX_RUNS and K.convex_minorant(Vn, WALK_TOL, self.Vc):
+            self.walk_evaluations += K.backward_table_walk(Vn, self.Vc, g.lo, g.step, U, c, self.D, self.P0, self.dP,
+                                                           self.lo_t, self.hi_t, self.lo_s, self.hi_s,
+                                                           self.check_bounds, self.row_ok, runs, WALK_BAND, out)
+            self.walk_steps += 1
+        else:
+            K.backward_table(Vn, g.lo, g.step, U, c, self.D, self.P0, self.dP, self.lo_t, self.hi_t, self.lo_s,
+                             self.hi_s, self.check_bounds, out)
         self.arc_count += g.n * self.U.shape[1]
+
+    def diagnostics(self) -> dict:
+        """How the backward steps ran: ``backward_search`` ("walk" where any step walked
+        (:func:`hevoc.dp.kernels.backward_table_walk`), else "full"), ``walk_steps`` of
+        ``backward_steps``, and the candidates the walking steps evaluated per grid state
+        (``walk_candidates_per_state``; a full step evaluates every candidate)."""
+        per = self.walk_evaluations / max(1, self.walk_steps * self.grid.n)
+        return {"backward_search": "walk" if self.walk_steps else "full", "backward_steps": int(self.steps),
+                "walk_steps": int(self.walk_steps), "walk_candidates_per_state": float(per)}
 
 
 class CompiledArcs(_CompiledForward):

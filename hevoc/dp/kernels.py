@@ -264,6 +264,112 @@ def _table_total(Vn, z0, dz, nz, i, u, U, C, D, P0, dP, lo_z, hi_z, check_bounds
     return cm + v
 
 
+@njit(cache=True, inline="always")
+def _table_candidate(Vn, z0, dz, nz, i, z, m, U, C, D, jm, wm, lo_z, hi_z, lo_safe, hi_safe, check_bounds):
+    """The total (arc cost + interpolated cost-to-go) of candidate ``m`` from grid state ``i`` (at
+    ``z``) on the tabulated path, BIG if infeasible; ``jm``, ``wm``: the candidates' table column
+    and weight (:func:`table_columns`)."""
+    cm = C[m]
+    if cm >= HALF_BIG:
+        return BIG
+    u = U[m]
+    if check_bounds and (u < lo_z[i] - 1e-6 or u > hi_z[i] + 1e-6):
+        return BIG
+    # inside the limits of every end state one step can reach: no end-state check needed
+    safe = lo_safe[i] <= u <= hi_safe[i]
+    j = jm[m]
+    w = wm[m]
+    a = D[i, j]
+    dm = a + w * (D[i, j + 1] - a)
+    if not math.isfinite(dm):
+        return BIG
+    zn = z + dm
+    if check_bounds and not safe:
+        xn = (min(max(zn, z0), z0 + (nz - 1) * dz) - z0) / dz
+        jn = int(math.floor(xn))
+        if jn > nz - 2:
+            jn = nz - 2
+        wn = xn - jn
+        lo_n = lo_z[jn] + wn * (lo_z[jn + 1] - lo_z[jn])
+        hi_n = hi_z[jn] + wn * (hi_z[jn + 1] - hi_z[jn])
+        if u < lo_n - 1e-6 or u > hi_n + 1e-6:
+            return BIG
+    v = _interp(Vn, z0, dz, nz, zn)
+    if v >= HALF_BIG:
+        return BIG
+    return cm + v
+
+
+@njit(cache=True)
+def table_columns(U, P0, dP, nP, jm, wm):
+    """Each candidate's column ``j`` of the increment table and its weight ``w`` (``U = P0 + (j + w) dP``),
+    the same for every grid state."""
+    for m in range(U.size):
+        x = (U[m] - P0) / dP
+        j = int(math.floor(x))
+        if j < 0:
+            j = 0
+        if j > nP - 2:
+            j = nP - 2
+        jm[m] = j
+        wm[m] = x - j
+
+
+@njit(cache=True, inline="always")
+def _table_extras(Vn, z0, dz, nz, i, z, best, U, C, D, P0, dP, nP, lo_z, hi_z, check_bounds):
+    """``best`` lowered by the controls of state ``i`` that end exactly on an SOE bound and by the
+    storage's own power limits (the extra candidates of :func:`backward_table`)."""
+    M = U.size
+    # the controls that end exactly on an SOE bound (holding a full storage while the brakes
+    # take the rest of the regeneration; emptying it before a stop): no candidate of the grid
+    # does in general, and the cell lost at every such step adds up over a cycle
+    for side in range(2):
+        target = z0 + (nz - 1) * dz if side == 0 else z0
+        need = target - z
+        row = D[i]
+        # D decreases with the power: find j with row[j] >= need >= row[j + 1]
+        if not (row[0] >= need >= row[nP - 1]):
+            continue
+        a_ = 0
+        b_ = nP - 1
+        while b_ - a_ > 1:
+            mid = (a_ + b_) // 2
+            if row[mid] >= need:
+                a_ = mid
+            else:
+                b_ = mid
+        span = row[a_] - row[b_]
+        w = (row[a_] - need) / span if span > 0 else 0.0
+        u = P0 + (a_ + w) * dP
+        if u < U[0] or u > U[M - 1]:
+            continue
+        if check_bounds:
+            if u < max(lo_z[i], lo_z[nz - 1 if side == 0 else 0]) - 1e-6:
+                continue
+            if u > min(hi_z[i], hi_z[nz - 1 if side == 0 else 0]) + 1e-6:
+                continue
+        m = _segment(U, u)
+        if C[m] >= HALF_BIG or C[m + 1] >= HALF_BIG:
+            continue
+        gap = U[m + 1] - U[m]
+        wc = (u - U[m]) / gap if gap > 0 else 0.0
+        cm = C[m] + wc * (C[m + 1] - C[m])
+        v = Vn[nz - 1] if side == 0 else Vn[0]
+        if v >= HALF_BIG:
+            continue
+        if cm + v < best:
+            best = cm + v
+    # the storage's own power limits at this state (charging at the current limit while
+    # braking hard): between the candidates otherwise, one spacing lost per such step
+    if check_bounds:
+        for u in (lo_z[i], hi_z[i], hi_z[i] - 1e-3 * (hi_z[i] - lo_z[i])):
+            tot = _table_total(Vn, z0, dz, nz, i, min(max(u, U[0]), U[M - 1]), U, C, D, P0, dP, lo_z, hi_z,
+                               check_bounds)
+            if tot < best:
+                best = tot
+    return best
+
+
 @njit(cache=True, parallel=True)
 def backward_table(Vn, z0, dz, U, C, D, P0, dP, lo_z, hi_z, lo_safe, hi_safe, check_bounds, out):
     """One backward step with state-dependent SOE increments read from a table.
@@ -276,96 +382,216 @@ def backward_table(Vn, z0, dz, U, C, D, P0, dP, lo_z, hi_z, lo_safe, hi_safe, ch
     (:func:`safe_limits`): the limits that hold at every end state reachable in one step.
     """
     nz = Vn.size
-    M = U.size
     nP = D.shape[1]
+    jm = np.empty(U.size, dtype=np.int64)
+    wm = np.empty(U.size)
+    table_columns(U, P0, dP, nP, jm, wm)
     for i in prange(nz):
         z = z0 + i * dz
         best = BIG
-        for m in range(M):
-            cm = C[m]
-            if cm >= HALF_BIG:
-                continue
-            u = U[m]
-            if check_bounds and (u < lo_z[i] - 1e-6 or u > hi_z[i] + 1e-6):
-                continue
-            # inside the limits of every end state one step can reach: no end-state check needed
-            safe = lo_safe[i] <= u <= hi_safe[i]
-            x = (u - P0) / dP
-            j = int(math.floor(x))
-            if j < 0:
-                j = 0
-            if j > nP - 2:
-                j = nP - 2
-            w = x - j
-            a = D[i, j]
-            dm = a + w * (D[i, j + 1] - a)
-            if not math.isfinite(dm):
-                continue
-            zn = z + dm
-            if check_bounds and not safe:
-                xn = (min(max(zn, z0), z0 + (nz - 1) * dz) - z0) / dz
-                jn = int(math.floor(xn))
-                if jn > nz - 2:
-                    jn = nz - 2
-                wn = xn - jn
-                lo_n = lo_z[jn] + wn * (lo_z[jn + 1] - lo_z[jn])
-                hi_n = hi_z[jn] + wn * (hi_z[jn + 1] - hi_z[jn])
-                if u < lo_n - 1e-6 or u > hi_n + 1e-6:
-                    continue
-            v = _interp(Vn, z0, dz, nz, zn)
-            if v >= HALF_BIG:
-                continue
-            tot = cm + v
+        for m in range(U.size):
+            tot = _table_candidate(Vn, z0, dz, nz, i, z, m, U, C, D, jm, wm, lo_z, hi_z, lo_safe, hi_safe,
+                                   check_bounds)
             if tot < best:
                 best = tot
-        # the controls that end exactly on an SOE bound (holding a full storage while the brakes
-        # take the rest of the regeneration; emptying it before a stop): no candidate of the grid
-        # does in general, and the cell lost at every such step adds up over a cycle
-        for side in range(2):
-            target = z0 + (nz - 1) * dz if side == 0 else z0
-            need = target - z
-            row = D[i]
-            # D decreases with the power: find j with row[j] >= need >= row[j + 1]
-            if not (row[0] >= need >= row[nP - 1]):
-                continue
-            a_ = 0
-            b_ = nP - 1
-            while b_ - a_ > 1:
-                mid = (a_ + b_) // 2
-                if row[mid] >= need:
-                    a_ = mid
-                else:
-                    b_ = mid
-            span = row[a_] - row[b_]
-            w = (row[a_] - need) / span if span > 0 else 0.0
-            u = P0 + (a_ + w) * dP
-            if u < U[0] or u > U[M - 1]:
-                continue
-            if check_bounds:
-                if u < max(lo_z[i], lo_z[nz - 1 if side == 0 else 0]) - 1e-6:
-                    continue
-                if u > min(hi_z[i], hi_z[nz - 1 if side == 0 else 0]) + 1e-6:
-                    continue
-            m = _segment(U, u)
-            if C[m] >= HALF_BIG or C[m + 1] >= HALF_BIG:
-                continue
-            gap = U[m + 1] - U[m]
-            wc = (u - U[m]) / gap if gap > 0 else 0.0
-            cm = C[m] + wc * (C[m + 1] - C[m])
-            v = Vn[nz - 1] if side == 0 else Vn[0]
-            if v >= HALF_BIG:
-                continue
-            if cm + v < best:
-                best = cm + v
-        # the storage's own power limits at this state (charging at the current limit while
-        # braking hard): between the candidates otherwise, one spacing lost per such step
-        if check_bounds:
-            for u in (lo_z[i], hi_z[i], hi_z[i] - 1e-3 * (hi_z[i] - lo_z[i])):
-                tot = _table_total(Vn, z0, dz, nz, i, min(max(u, U[0]), U[M - 1]), U, C, D, P0, dP, lo_z, hi_z,
-                                   check_bounds)
+        out[i] = _table_extras(Vn, z0, dz, nz, i, z, best, U, C, D, P0, dP, nP, lo_z, hi_z, check_bounds)
+
+
+@njit(cache=True)
+def convex_minorant(Vn, tol, Vc):
+    """``Vc``: ``Vn`` where it lies within ``tol`` (relative) of its lower convex hull over its
+    feasible nodes, the hull where it lies above (``Vc <= Vn``; BIG where ``Vn`` is). Returns 1 if
+    the feasible nodes are one interval on which ``Vn`` does not increase (within ``tol``), else 0
+    (then ``Vc`` is not set)."""
+    nz = Vn.size
+    a = -1
+    b = -1
+    for i in range(nz):
+        if Vn[i] < HALF_BIG:
+            if a < 0:
+                a = i
+            b = i
+    if a < 0:
+        return 0
+    for i in range(a, b):
+        if Vn[i + 1] >= HALF_BIG:
+            return 0
+        if Vn[i + 1] - Vn[i] > tol * max(1.0, abs(Vn[i])):
+            return 0
+    h = np.empty(b - a + 1, dtype=np.int64)
+    top = 0
+    for i in range(a, b + 1):
+        while top >= 2:
+            p = h[top - 2]
+            q = h[top - 1]
+            if (Vn[q] - Vn[p]) * (i - p) >= (Vn[i] - Vn[p]) * (q - p):
+                top -= 1
+            else:
+                break
+        h[top] = i
+        top += 1
+    for i in range(nz):
+        Vc[i] = Vn[i]
+    for t in range(top - 1):
+        p = h[t]
+        q = h[t + 1]
+        for i in range(p + 1, q):
+            line = Vn[p] + (Vn[q] - Vn[p]) * (i - p) / (q - p)
+            if line < Vc[i]:
+                Vc[i] = line
+    return 1
+
+
+@njit(cache=True)
+def convex_runs(U, c, slope_tol, half_big, out):
+    """The starts of the runs of candidates along which ``U`` increases and ``c`` is finite and
+    convex in ``U`` (:func:`hevoc.dp.arcs.convex_runs`), then ``U.size``, in ``out``; returns how
+    many entries were written."""
+    M = U.size
+    smax = 0.0
+    for m in range(M - 1):
+        du = U[m + 1] - U[m]
+        if du > 0 and c[m] < half_big and c[m + 1] < half_big:
+            smax = max(smax, abs((c[m + 1] - c[m]) / du))
+    tol = slope_tol * smax
+    n = 0
+    out[n] = 0
+    n += 1
+    have = False  # the current run has a slope
+    last = 0.0
+    for m in range(1, M):
+        du = U[m] - U[m - 1]
+        if not (c[m] < half_big and c[m - 1] < half_big) or du < 0:
+            out[n] = m
+            n += 1
+            have = False
+            continue
+        if du == 0:
+            if c[m] != c[m - 1]:
+                out[n] = m
+                n += 1
+                have = False
+            continue
+        sl = (c[m] - c[m - 1]) / du
+        if have and sl < last - tol:
+            if out[n - 1] != m - 1:  # the kink's candidate closes this run and opens the next
+                out[n] = m - 1
+                n += 1
+        have = True
+        last = sl
+    out[n] = M
+    n += 1
+    return n
+
+
+@njit(cache=True)
+def backward_table_walk(Vn, Vc, z0, dz, U, C, D, P0, dP, lo_z, hi_z, lo_safe, hi_safe, check_bounds, row_ok,
+                        runs, tau_rel, out):
+    """:func:`backward_table` by a walk along each row: the same minima, a few candidates per row.
+
+    Preconditions (the caller's certificate, :meth:`hevoc.dp.arcs.TabulatedArcs.backward_step`): the
+    candidates ``U`` do not decrease; ``runs`` (starts, then ``U.size``) splits them into runs
+    along which the costs ``C`` are finite and convex in the power (a candidate of infinite cost is
+    a run of its own); ``Vc`` (:func:`convex_minorant`) is convex, does not increase and lies below
+    ``Vn``; ``row_ok[i]``: the finite part of the table's row ``i`` is contiguous, decreasing and
+    concave in the power. Then from state ``i`` the total on ``Vc``,
+    ``Fc(u) = C(u) + Vc(z_i + D_i(u))``, is convex in ``u`` along a run (a convex non-increasing
+    function of a concave one, plus a convex one) on the candidates it admits, which form an
+    interval (the end state decreases with ``u``; the storage's limits are monotone in the SOE:
+    ``ProblemStructure.limits_bind_at_step_ends``). On each run the walk starts at the previous
+    row's least candidate (it moves by a candidate or two per row) and goes down ``Fc`` to its
+    least value; then outward both ways it evaluates the total on ``Vn``, ``Fn >= Fc``, at every
+    candidate whose ``Fc`` is within ``tau = tau_rel max(1, |Fc|)`` of the least or of the least
+    ``Fn`` found so far (``tau``: far above the rounding of one total). Every candidate left out has
+    ``Fc``, hence ``Fn``, above that least ``Fn`` (``Fc`` grows away from its minimum), so the
+    row's minimum is :func:`backward_table`'s. Rows that are not ``row_ok`` are searched in full; the
+    extras (bound landings, the storage's limits) are added as :func:`backward_table` adds them.
+    Returns the candidates evaluated."""
+    nz = Vn.size
+    M = U.size
+    nP = D.shape[1]
+    nr = runs.size - 1
+    jm = np.empty(M, dtype=np.int64)
+    wm = np.empty(M)
+    table_columns(U, P0, dP, nP, jm, wm)
+    starts = runs[:nr].copy()  # each run's warm start
+    evaluated = 0
+    for i in range(nz):
+        z = z0 + i * dz
+        best = BIG
+        if not row_ok[i]:
+            for m in range(M):
+                tot = _table_candidate(Vn, z0, dz, nz, i, z, m, U, C, D, jm, wm, lo_z, hi_z, lo_safe, hi_safe,
+                                       check_bounds)
                 if tot < best:
                     best = tot
-        out[i] = best
+            evaluated += M
+            out[i] = _table_extras(Vn, z0, dz, nz, i, z, best, U, C, D, P0, dP, nP, lo_z, hi_z, check_bounds)
+            continue
+        for r in range(nr):
+            m0 = runs[r]
+            m1 = runs[r + 1]
+            g = starts[r]
+            # start from the previous row's least candidate, else the first admissible one
+            fg = _table_candidate(Vc, z0, dz, nz, i, z, g, U, C, D, jm, wm, lo_z, hi_z, lo_safe, hi_safe,
+                                  check_bounds)
+            evaluated += 1
+            if fg >= HALF_BIG:
+                g = -1
+                for m in range(m0, m1):
+                    fg = _table_candidate(Vc, z0, dz, nz, i, z, m, U, C, D, jm, wm, lo_z, hi_z, lo_safe, hi_safe,
+                                          check_bounds)
+                    evaluated += 1
+                    if fg < HALF_BIG:
+                        g = m
+                        break
+                if g < 0:  # nothing admissible on this run
+                    continue
+            # down Fc to its least value (convex along the run: a local minimum is the minimum)
+            while g > m0:
+                f = _table_candidate(Vc, z0, dz, nz, i, z, g - 1, U, C, D, jm, wm, lo_z, hi_z, lo_safe, hi_safe,
+                                     check_bounds)
+                evaluated += 1
+                if not f < fg:
+                    break
+                g -= 1
+                fg = f
+            while g < m1 - 1:
+                f = _table_candidate(Vc, z0, dz, nz, i, z, g + 1, U, C, D, jm, wm, lo_z, hi_z, lo_safe, hi_safe,
+                                     check_bounds)
+                evaluated += 1
+                if not f < fg:
+                    break
+                g += 1
+                fg = f
+            starts[r] = g
+            # outward: every candidate with Fc within the band of the least or of the least Fn
+            tau = tau_rel * max(1.0, abs(fg))
+            least = fg
+            fn = _table_candidate(Vn, z0, dz, nz, i, z, g, U, C, D, jm, wm, lo_z, hi_z, lo_safe, hi_safe,
+                                  check_bounds)
+            evaluated += 1
+            if fn < best:
+                best = fn
+            for side in range(2):
+                step = -1 if side == 0 else 1
+                m = g + step
+                while m0 <= m < m1:
+                    f = _table_candidate(Vc, z0, dz, nz, i, z, m, U, C, D, jm, wm, lo_z, hi_z, lo_safe, hi_safe,
+                                         check_bounds)
+                    evaluated += 1
+                    if f > least + tau and f > best + tau:
+                        break
+                    if f < least:
+                        least = f
+                    fn = _table_candidate(Vn, z0, dz, nz, i, z, m, U, C, D, jm, wm, lo_z, hi_z, lo_safe, hi_safe,
+                                          check_bounds)
+                    evaluated += 1
+                    if fn < best:
+                        best = fn
+                    m += step
+        out[i] = _table_extras(Vn, z0, dz, nz, i, z, best, U, C, D, P0, dP, nP, lo_z, hi_z, check_bounds)
+    return evaluated
 
 
 @njit(cache=True)

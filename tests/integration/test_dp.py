@@ -131,3 +131,29 @@ def test_bad_grid_options():
         hevoc.solve(p, method="dp", grid_soe=2)
     with pytest.raises(hevoc.UnknownKeyError, match="did you mean 'grid_soe'"):
         hevoc.solve(p, method="dp", grid_so=100)
+
+
+@pytest.mark.parametrize("case", ["truck", "voc"])
+def test_the_tabulated_paths_walk_is_its_full_search_to_the_bit(case):
+    """The tabulated path's backward steps by the walk (hevoc.dp.kernels.backward_table_walk, the
+    default) and by the full search over every candidate (settings.dp_monotone off) give the same
+    cost-to-go and forward trajectory to the bit: the refuse truck (an ultracapacitor: SOE-dependent
+    increments and power limits) on 400 s of Route 1, and EcoCAR with a sloped V_oc(zeta) on 400 s
+    of UDDS (charge-sustaining); the walk ran on most steps and evaluated a few candidates per state."""
+    from conftest import voc_problem
+
+    if case == "truck":
+        p = hevoc.load_problem("refuse_truck", cycle=hevoc.cycles.load("route1").head(400), mode="free")
+    else:
+        p = voc_problem(cycle=hevoc.cycles.load("udds").head(400))
+    walk = hevoc.solve(p, method="dp", quiet=True)
+    with hevoc.settings.override(dp_monotone=False):
+        full = hevoc.solve(p, method="dp", quiet=True)
+    dw, df = walk.diagnostics, full.diagnostics
+    assert dw["arc_path"] == "tabulated" and dw["backward_search"] == "walk" and df["backward_search"] == "full"
+    # charge-sustaining (voc): near the end the cost-to-go rises on both sides of the target SOE, and
+    # a cost-to-go that increases somewhere is searched in full
+    assert dw["walk_steps"] >= (0.8 if case == "truck" else 0.6) * dw["backward_steps"]
+    assert dw["walk_candidates_per_state"] < 40
+    assert dw["cost_to_go_g"] == df["cost_to_go_g"] and walk.fuel_g == full.fuel_g
+    assert np.array_equal(walk.table["P_ress_W"].to_numpy(), full.table["P_ress_W"].to_numpy(), equal_nan=True)
