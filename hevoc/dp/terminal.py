@@ -6,6 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import SolverError
+from ..numeric import illinois
 from ..problem import row
 from .loops import BIG
 from .model import step
@@ -69,14 +70,14 @@ def terminal_cost_to_go(problem, grid, arcs, n_controls: int, V: np.ndarray, sof
 
 def final_step(problem, z: float):
     """The last step of a fixed final SOE from the state ``z``: the control that ends exactly on
-    the target (bisection on the model) and the final SOE it reaches, ``(P, zeta_N)``."""
+    the target (regula falsi on the model) and the final SOE it reaches, ``(P, zeta_N)``."""
     k = problem.n_steps - 1
     P = _land(problem, z, problem.zeta_initial, k)
     return P, step(problem, k, z, P)
 
 
 def _land(problem, z, target, k):
-    """The control of step k that ends exactly on ``target`` from ``z`` (bisection on the model)."""
+    """The control of step k that ends exactly on ``target`` from ``z`` (regula falsi on the model)."""
     lo, hi = problem.P_lo_W[k], problem.P_hi_W[k]
     e_lo, e_hi = step(problem, k, z, lo), step(problem, k, z, hi)  # the SOE falls as P rises: e_lo >= e_hi
     if not e_hi - 1e-12 <= target <= e_lo + 1e-12:
@@ -85,10 +86,13 @@ def _land(problem, z, target, k):
             f"from zeta = {z:.6f} (reachable [{e_hi:.6f}, {e_lo:.6f}]); refine grid_soe",
             status="infeasible_landing",
         )
-    for _ in range(60):
-        mid = 0.5 * (lo + hi)
-        if step(problem, k, z, mid) > target:
-            lo = mid
-        else:
-            hi = mid
-    return 0.5 * (lo + hi)
+    if e_lo <= target:  # at the top of the reach (within its tolerance): the lowest power
+        return float(lo)
+    if e_hi >= target:
+        return float(hi)
+    # Illinois regula falsi on the SOE reached (smooth and monotone in P): about eight model steps
+    # where sixty bisections took 20 ms of a command-line solve; to a residual of 1e-15 in SOE or a
+    # bracket of 1e-9 W, as exact as the bisection's 2**-60 of the interval for the landing
+    P, _, _ = illinois(lambda x: step(problem, k, z, x) - target, float(lo), float(hi), e_lo - target, e_hi - target,
+                       1e-15, 1e-9, budget=80)
+    return P
