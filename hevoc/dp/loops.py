@@ -31,8 +31,8 @@ import ctypes
 
 import numpy as np
 
-__all__ = ["BIG", "HALF_BIG", "backward_separable", "backward_chunk", "forward_separable", "choose", "value_at", "warm_up",
-           "backend", "CONVEX_TOL"]
+__all__ = ["BIG", "HALF_BIG", "backward_separable", "backward_chunk", "forward_separable", "choose", "value_at",
+           "warm_up", "backend", "CONVEX_TOL"]
 
 BIG = 1e30
 HALF_BIG = 0.5e30
