@@ -36,6 +36,12 @@ REFINE_ITERATIONS = 16
 #: model): 2001 points put the control within 0.05 % of the admissible range of the step, no
 #: search needed
 FINE_GRID = 2001
+#: Newton steps of the Hamiltonian minimisation on a separable model, each to within NEWTON_TOL of
+#: the grid spacing (a convex smooth Hamiltonian takes three to five); the golden-section steps of
+#: the entries that do not converge in them (0.618**36 ~ 3e-8 of the bracket)
+NEWTON_STEPS = 12
+NEWTON_TOL = 1e-9
+GOLDEN_ITERATIONS = 36
 
 
 class ArcModel:
@@ -89,6 +95,7 @@ class ArcModel:
         self.lo, self.hi = problem.P_lo_W, problem.P_hi_W
         self.spacing = candidate_spacing(problem, M)
         self.exo = problem.exogenous()
+        self._derivative_fn = None
         #: state-dependent models run their rollouts in compiled code (the model's CasADi Functions
         #: translated to numba); a per-step Python loop takes minutes on a 1,000-step cycle
         self.compiled = not self.separable
@@ -97,22 +104,39 @@ class ArcModel:
 
     def _tabulate(self):
         p = self.problem
-        steps = np.repeat(np.arange(p.n_steps)[:, None], self.U.shape[1], axis=1)
+        # the steps as a column: each step's data gathered once and broadcast over its candidates
+        # (the same floats as a full (N, C) gather, in half the time)
+        steps = np.arange(p.n_steps)[:, None]
         d, c = self.arcs(np.full(self.U.shape, p.zeta_initial), self.U, steps)
         d, c = np.array(d), np.array(c)  # own arrays (arcs may return broadcast views)
         d.flags.writeable = c.flags.writeable = False
         return d, c
 
-    def append_candidates(self, U):
+    def append_candidates(self, U, key=None):
         """Add the candidate controls ``U`` (N, 1) to each step's grid (and to the tabulated arcs
-        of a separable model); the spacing of the grid is unchanged."""
+        of a separable model); the spacing of the grid is unchanged. ``key``: a name of ``U`` under
+        which the extended tables of a separable model are kept with the problem's tables
+        (:meth:`hevoc.problem.ProblemFunctions.table`, read-only), built once for every rollout
+        that adds the same candidates (ECMS, i-ECMS, adaptive ECMS and the sweep add ``u = 0``)."""
         p = self.problem
-        self.U = np.hstack([self.U, U])
+
+        def extend():
+            Ux = np.hstack([self.U, U])
+            if not self.separable:
+                return Ux, None, None
+            d0, c0 = self.arcs(np.full(U.shape, p.zeta_initial), U, np.arange(p.n_steps)[:, None])
+            out = Ux, np.hstack([self.d, d0]), np.hstack([self.c, c0])
+            for a in out:
+                a.flags.writeable = False
+            return out
+
+        if key is not None and self.separable:
+            self.U, self.d, self.c = p.model_functions.table(("separable arcs", self.M, key), extend)
+            return
+        Ux, d, c = extend()
+        self.U = Ux
         if self.separable:
-            steps = np.repeat(np.arange(p.n_steps)[:, None], 1, axis=1)
-            d0, c0 = self.arcs(np.full(U.shape, p.zeta_initial), U, steps)
-            self.d = np.hstack([self.d, d0])
-            self.c = np.hstack([self.c, c0])
+            self.d, self.c = d, c
 
     def compiled_rollout(self, k0, k1, z0, par, kind=0, clamp=False, ref_k=None, iterations=24, stop_after=0,
                          zeta_floor=None):
@@ -229,28 +253,30 @@ class ArcModel:
         return self._minimise(k, z, lam)
 
     def _minimise(self, k, z, lam):
+        # the same steps in every row (a rollout of a batch of co-states): the tables' rows taken once
+        # (a slice where the steps follow each other: views, no (B, n, C) copies)
+        same = k.ndim == 2 and (k.shape[0] == 1 or k.strides[0] == 0)
+        sel = _steps_index(k[0]) if same else k
         if self.separable:
-            if k.ndim == 2 and k.shape[0] > 1 and k.strides[0] == 0:  # the same steps for every row
-                d, c = self.d[k[0]][None], self.c[k[0]][None]  # broadcast: no (B, n, C) copies
-            else:
-                d, c = self.d[k], self.c[k]
+            d, c = (self.d[sel][None], self.c[sel][None]) if same else (self.d[k], self.c[k])
         else:
             Z = np.repeat(np.asarray(z)[..., None], self.U.shape[1], axis=-1)
             K = np.repeat(k[..., None], self.U.shape[1], axis=-1)
             d, c = self.arcs(Z, self.U[k], K)
-        H = c + np.asarray(lam)[..., None] * d
+        H = np.asarray(lam)[..., None] * d
+        H += c
         m = np.argmin(H, axis=-1)
         if not np.all(np.isfinite(np.take_along_axis(H, m[..., None], -1))):
             raise SolverError(
                 "PMP: no admissible control with a finite Hamiltonian at some step", status="no_admissible_control"
             )
-        U = self.U[k]
+        U = self.U[sel][None] if same else self.U[k]
         best = np.take_along_axis(U, m[..., None], -1)[..., 0]
         # bracket: one candidate spacing either side of the best point, within the step's bounds
         # (the convex Hamiltonian's minimum lies there; duplicates in the grid cannot collapse it)
-        a = np.maximum(self.lo[k], best - self.spacing[k])
-        b = np.minimum(self.hi[k], best + self.spacing[k])
-        kk = np.broadcast_to(k, best.shape)
+        a = np.maximum(self.lo[sel], best - self.spacing[sel])
+        b = np.minimum(self.hi[sel], best + self.spacing[sel])
+        kk = k[0] if same else np.broadcast_to(k, best.shape)
         zz = np.broadcast_to(z, best.shape)
         ll = np.broadcast_to(lam, best.shape)
 
@@ -258,12 +284,91 @@ class ArcModel:
             d_, c_ = self.arcs(zz, u, kk)
             return c_ + ll * d_
 
-        # golden-section search between the grid neighbours of the best point; the whole horizon
-        # at once (separable) is cheap: refine to ~1e-5 of a grid spacing; step by step
-        # (state-dependent model) to ~1e-4, where each iteration is a Python-level call
-        u = golden_section(H_at, a, b, 36 if self.separable else 20)
-        # keep the grid point if the search ended worse (a non-convex H)
+        if self.separable:  # safeguarded Newton steps on dH/du, golden sections where they stall
+            u, stalled = self._newton(kk, zz, ll, best, a, b, np.broadcast_to(self.spacing[sel], best.shape))
+            if stalled.any():
+                sub = np.flatnonzero(stalled.ravel())
+                flat = [np.broadcast_to(x, best.shape).ravel()[sub] for x in (kk, zz, ll, a, b)]
+                fk, fz, fl, fa, fb = flat
+
+                def H_sub(x):
+                    d_, c_ = self.arcs(fz, x, fk)
+                    return c_ + fl * d_
+
+                u = u.copy()
+                u.ravel()[sub] = golden_section(H_sub, fa, fb, GOLDEN_ITERATIONS)
+        else:
+            # golden-section search between the grid neighbours of the best point, to ~1e-4 of a
+            # grid spacing, step by step (each iteration is a Python-level call)
+            u = golden_section(H_at, a, b, 20)
+        # keep the grid point if the search ended worse (a non-convex H, a kink at the grid point)
         return np.where(H_at(u) <= H_at(best), u, best)
+
+    def _derivatives(self):
+        """``(z, u, P_req, P_req_brake, P_regen, t, h, exo) -> (d_u, c_u, d_uu, c_uu)``: the first two
+        derivatives in the control of the step's SOE increment and running cost, with the friction
+        brakes of :meth:`arcs` (CasADi's derivatives of ``arc_increment`` and ``brake``, evaluated by
+        numpy; built once per model)."""
+        if self._derivative_fn is None:
+            import casadi as ca
+
+            from .numeric import numpy_function
+
+            f = self.problem.functions()
+            arc, brake = f["arc_increment"], f["brake"]
+            z, u, req, breq, regen, t, h = (ca.SX.sym(n) for n in ("z", "u", "req", "breq", "regen", "t", "h"))
+            exo = ca.SX.sym("exo", arc.size1_in(5))
+            d, c, _ = arc(z, u, req + brake(u, breq, regen), t, h, exo)
+            du, cu = ca.gradient(d, u), ca.gradient(c, u)
+            self._derivative_fn = numpy_function(ca.Function(
+                "arc_control_derivatives", [z, u, req, breq, regen, t, h, exo],
+                [du, cu, ca.gradient(du, u), ca.gradient(cu, u)]))
+        return self._derivative_fn
+
+    def _newton(self, k, z, lam, best, a, b, spacing):
+        """The minimum of the step Hamiltonian ``H = c + lam d`` in ``[a, b]`` around the grid's best
+        point ``best`` (arrays of one shape; ``k`` the steps, broadcasting to it): Newton steps on
+        ``dH/du = 0`` with ``d^2H/du^2`` from CasADi's derivatives, kept inside a bracket that each
+        slope's sign shrinks (a step leaving it bisects instead), to ``NEWTON_TOL`` of the grid
+        spacing.
+
+        A convex smooth H is minimised in three to five steps, where golden sections need 36 for the
+        same width. ``best`` is the minimum when the slopes just either side of it point away from it
+        (a kink at a grid point: the onset of the friction brakes, a bound). Returns the controls and
+        the entries whose steps did not converge in ``NEWTON_STEPS`` (the caller searches those by
+        golden sections)."""
+        der = self._derivatives()
+        req, breq, bregen, t, h, exo = self._step_data(k)
+
+        def slopes(u):
+            du, cu, duu, cuu = der(z, u, req, breq, bregen, t, h, exo)
+            return cu + lam * du, cuu + lam * duu
+
+        tol = NEWTON_TOL * spacing
+        # the one-sided slopes next to the grid point
+        uL, uR = np.maximum(a, best - tol), np.minimum(b, best + tol)
+        gL, sL = slopes(uL)
+        gR, sR = slopes(uR)
+        done = ((gL <= 0) | (uL <= a)) & ((gR >= 0) | (uR >= b))
+        at_grid = done.copy()
+        right = ~done & (gR < 0)  # the minimum lies right of the grid point
+        a = np.where(right, best, a)
+        b = np.where(~done & ~right, best, b)
+        u = np.where(right, uR, uL)
+        g, s = np.where(right, gR, gL), np.where(right, sR, sL)
+        for _ in range(NEWTON_STEPS):
+            with np.errstate(divide="ignore", invalid="ignore"):
+                nxt = u - g / s
+            nxt = np.where((s > 0) & (nxt > a) & (nxt < b), nxt, 0.5 * (a + b))
+            done |= (np.abs(nxt - u) <= tol) | (b - a <= tol)
+            u = np.where(done, u, nxt)
+            if done.all():
+                break
+            g, s = slopes(u)
+            a = np.where(~done & (g < 0), u, a)
+            b = np.where(~done & (g > 0), u, b)
+            done |= g == 0
+        return np.where(done & ~at_grid, np.clip(u, a, b), best), ~done
 
     def rollout(self, k0, k1, z0, lam0):
         """Trajectories over steps ``k0 .. k1 - 1`` from SOE ``z0`` for co-states ``lam0`` (array of B,
@@ -282,6 +387,15 @@ class ArcModel:
         par = np.column_stack([lam0, np.ones(B)])
         zeta, u, lam, _ = self.compiled_rollout(k0, k1, z0, par)
         return zeta, u, lam
+
+
+def _steps_index(steps):
+    """``steps`` (one row of step indices) as a slice where they follow each other (rows of the
+    tables are then views), else as they are."""
+    n = steps.size
+    if n and steps[-1] - steps[0] == n - 1 and (n < 2 or bool(np.all(np.diff(steps) == 1))):
+        return slice(int(steps[0]), int(steps[0]) + n)
+    return steps
 
 
 def linear_price(coefficient):
@@ -343,7 +457,7 @@ class CausalRollout:
         M = grid_control if not separable else max(grid_control, min(FINE_GRID, int(2e7 // max(problem.n_steps, 1))))
         self.model = ArcModel(problem, M)
         # u = 0 as an extra candidate (the ECMS kink), clipped into each step's bounds
-        self.model.append_candidates(np.clip(0.0, problem.P_lo_W, problem.P_hi_W)[:, None])
+        self.model.append_candidates(np.clip(0.0, problem.P_lo_W, problem.P_hi_W)[:, None], key="u = 0")
         self.q_lhv_Jpg = problem.model.fuel_lhv_Jpkg / 1000.0
 
     def step_arcs(self, k, z, U):
@@ -396,16 +510,20 @@ class CausalRollout:
         hi_z = p.zeta_max
         lo_nodes = np.full(N + 1, p.zeta_min) if floor is None else np.maximum(p.zeta_min, floor)
         linear = getattr(price, "coefficients", None) if mdl.separable else None
+        chooser = _causal_loops.Chooser(mdl.U, mdl.d, mdl.c) if linear is not None else None
+        if chooser is not None and not chooser.available:
+            chooser = None
         for k in range(N):
             lo_z = lo_nodes[k + 1]
             z = zeta[:, k]
-            if linear is not None:  # the choice in C (hevoc._causal_loops), numpy's to the bit
+            if chooser is not None:  # the choice in C (hevoc._causal_loops), numpy's to the bit
                 Kd, Kc = linear(k, z)
-                m = _causal_loops.choose(z, mdl.U[k], mdl.d[k], mdl.c[k], np.broadcast_to(Kd, (B,)),
-                                         np.broadcast_to(Kc, (B,)), lo_z - 1e-12, hi_z + 1e-12)
+                m = chooser.choose(k, z, Kd, Kc, lo_z - 1e-12, hi_z + 1e-12)
                 if m is not None:
                     best = mdl.U[k][m]
-                    lam[:, k] = price(k, z, best[:, None], np.ones((B, 1)))[:, 0]
+                    # the price per unit increment at the chosen control: price = K d with K the
+                    # coefficient of the control's sign (what price(k, z, best, 1) computes)
+                    lam[:, k] = np.where(best >= 0, Kd, Kc)
                     u[:, k] = best
                     zeta[:, k + 1] = z + mdl.d[k][m]
                     continue
