@@ -6,7 +6,6 @@ from __future__ import annotations
 import numpy as np
 
 from .numeric import illinois
-from .problem import row
 
 __all__ = ["constant_power_guess"]
 
@@ -28,7 +27,11 @@ def constant_power_guess(problem):
     >>> u.shape, zeta.shape, round(float(abs(zeta[-1] - zeta[0])), 6)
     ((1369,), (1370,), 0.0)
     """
-    f = problem.mapped("soe_rate")
+    N = problem.n_steps
+
+    def f(z, u):
+        return problem.evaluate("soe_rate", np.broadcast_to(z, (N,)), u)[0]
+
     lo, hi = problem.P_lo_W, np.maximum(problem.P_lo_W, problem.P_hi_nobrake_W)
     bus = problem.P_bus_W
     h = problem.h_s
@@ -36,7 +39,7 @@ def constant_power_guess(problem):
 
     def delta(c):
         u = np.clip(np.full_like(bus, -c), lo, hi)
-        return float(np.sum(h * np.asarray(f(z0, row(u))).ravel())), u
+        return float(np.sum(h * f(z0, u))), u
 
     # delta(c) increases with c; Illinois regula falsi on the bracket of all admissible levels
     a, b = -float(np.max(hi)) - 1.0, -float(np.min(lo)) + 1.0
@@ -46,14 +49,13 @@ def constant_power_guess(problem):
     if fa < 0 < fb:
         c, _, _ = illinois(lambda x: delta(x)[0], a, b, fa, fb, 1e-10, 1e-6, budget=60)  # a guess
     _, u = delta(c)
-    zeta = z0 + np.concatenate([[0.0], np.cumsum(h * np.asarray(f(z0, row(u))).ravel())])
+    zeta = z0 + np.concatenate([[0.0], np.cumsum(h * f(z0, u))])
     margin = 1e-3 * (problem.zeta_max - problem.zeta_min)
     zeta = np.clip(zeta, problem.zeta_min + margin, problem.zeta_max - margin)
     zeta[0] = z0
     if problem.soe_dependent_bounds:
         # keep the guess inside the storage limits at both ends of each step (the limits are
         # monotone in zeta through V_oc), so the model is evaluated where it is defined
-        pb = problem.mapped("power_bounds", problem.n_steps + 1)
-        lo_n, hi_n = (np.asarray(v).ravel() for v in pb(row(zeta)))
+        lo_n, hi_n = problem.evaluate("power_bounds", zeta)
         u = np.clip(u, np.maximum(lo_n[:-1], lo_n[1:]), np.minimum(hi_n[:-1], hi_n[1:]))
     return u, zeta

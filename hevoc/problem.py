@@ -456,7 +456,7 @@ class ProblemFunctions:
         cost_at = None
         with np.errstate(all="ignore"):
             for z in zs:
-                fdot, cost, _ = self._evaluate("ode", np.full(u.size, z), u, bus, t, exo)
+                fdot, cost, _ = self.evaluate("ode", np.full(u.size, z), u, bus, t, exo)
                 good = (np.isfinite(fdot) & np.isfinite(cost)).reshape(N, C).any(axis=1)
                 ok |= good
                 if cost_at is None:
@@ -480,15 +480,21 @@ class ProblemFunctions:
                         f"({', '.join(f'{v:g}: {c:g}' for v, c in zip(zs, term))}); {hint}")
         self._cost_checked = True
 
-    def _evaluate(self, name, *args):
-        """``functions()[name]`` on arrays of points (numpy; CasADi's map for an operation the numpy
-        translation does not know)."""
+    def evaluate(self, name, *args):
+        """``functions()[name]`` on arrays of points: a tuple of its outputs, each an array over the
+        points (a multi-row output as ``(rows, points)``). Inputs as for :meth:`numpy` (a multi-row
+        input such as ``exo`` as ``(rows, points)``; scalars broadcast). By the numpy translation,
+        ~100x faster than CasADi's mapped virtual machine on 30,000 points (68 ms -> 0.4 ms for
+        ``hamiltonian_u``); CasADi's map for an operation the translation does not know."""
         try:
-            return self.numpy(name)(*args)
+            return tuple(self.numpy(name)(*args))
         except NotImplementedError:
-            n = np.size(args[0])
-            out = self.mapped(name, n)(*[a.reshape(-1, n) if np.ndim(a) > 1 else row(a) for a in args])
-            return tuple(np.asarray(o).ravel() for o in out)
+            n = max(np.shape(a)[-1] if np.ndim(a) else 1 for a in args)
+            ins = [np.broadcast_to(np.asarray(a, float), np.shape(a)[:-1] + (n,)) if np.ndim(a) > 1
+                   else np.broadcast_to(np.asarray(a, float), (n,)) for a in args]
+            out = self.mapped(name, n)(*[a.reshape(-1, n) if a.ndim > 1 else row(a) for a in ins])
+            out = out if isinstance(out, (tuple, list)) else (out,)
+            return tuple(np.asarray(o) if o.shape[0] > 1 else np.asarray(o).ravel() for o in out)
 
     def rk4_increment(self, substeps: int) -> ca.Function:
         """``(zeta, P, P_bus, t, h, exo) -> (d zeta, cost, fuel)`` over one step by RK4 with
@@ -721,6 +727,10 @@ class Problem:
     def numpy(self, name: str):
         """:meth:`ProblemFunctions.numpy`."""
         return self.model_functions.numpy(name)
+
+    def evaluate(self, name: str, *args):
+        """:meth:`ProblemFunctions.evaluate`."""
+        return self.model_functions.evaluate(name, *args)
 
     def check_finite_cost(self) -> None:
         """:meth:`ProblemFunctions.check_finite_cost` (every method runs it first)."""

@@ -235,8 +235,8 @@ def build_solution(
     lam = np.asarray(lambda_nodes, dtype=float).ravel()
     bus = sim.P_bus_W
     zk = zeta_nodes[:-1]
-    current = np.asarray(problem.mapped("current")(zk.reshape(1, -1), P.reshape(1, -1))).ravel()
-    eps = np.asarray(problem.mapped("effectiveness")(zk.reshape(1, -1), P.reshape(1, -1))).ravel()
+    (current,) = problem.evaluate("current", zk, P)
+    (eps,) = problem.evaluate("effectiveness", zk, P)
 
     def node(step_values):
         return np.concatenate([step_values, [np.nan]])

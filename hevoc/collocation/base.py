@@ -39,15 +39,9 @@ MAP_MODE: tuple = ()
 def objective_scale(problem, u_guess) -> float:
     """Marginal running cost of 1 kW over a mean step, from the guess (so NLP gradients are O(1))."""
     N = problem.n_steps
-    dLdP, _ = problem.mapped("hamiltonian_u")(
-        row(np.full(N, problem.zeta_initial)),
-        row(u_guess),
-        row(problem.P_bus_W),
-        row(problem.t_s[:-1]),
-        problem.exogenous(),
-        row(np.zeros(N)),
-    )
-    g = np.abs(np.asarray(dLdP).ravel())
+    dLdP, _ = problem.evaluate("hamiltonian_u", np.full(N, problem.zeta_initial), u_guess, problem.P_bus_W,
+                               problem.t_s[:-1], problem.exogenous(), np.zeros(N))
+    g = np.abs(np.asarray(dLdP, dtype=float).ravel())
     g = g[np.isfinite(g) & (g > 0)]
     scale = median(g) * KW * float(np.mean(problem.h_s)) if g.size else 1.0
     return scale if scale > 0 else 1.0

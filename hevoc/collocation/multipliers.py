@@ -45,11 +45,7 @@ def half_step_costate(problem, zeta_rows, u, brake, lam_j, t_j):
     bus_row = np.concatenate([bus, [bus[-1]]])
     exo = p.exogenous()
     exo_row = np.hstack([exo, exo[:, -1:]])
-    hx = np.asarray(
-        p.mapped("hamiltonian_x", N + 1)(
-            row(zeta_rows), row(u_row), row(bus_row), row(p.t_s), exo_row, row(lam_j)
-        )
-    ).ravel()
+    (hx,) = p.evaluate("hamiltonian_x", zeta_rows, u_row, bus_row, p.t_s, exo_row, lam_j)
     return lam_j - (p.t_s - t_j) * hx
 
 
@@ -86,20 +82,17 @@ def costate_guess(tr, u_steps, zeta_nodes, objective_scale, n_g):
     guess has no interior step."""
     p = tr.p
     N = p.n_steps
-    hu = p.mapped("hamiltonian_u")
-    zk = row(zeta_nodes[:-1])
+    zk = zeta_nodes[:-1]
     ex = p.exogenous()
-    bus = row(p.P_bus_W)
-    t = row(p.t_s[:-1])
-    Lp, _ = hu(zk, row(u_steps), bus, t, ex, row(np.zeros(N)))
-    fp = p.mapped("soe_rate_du")(zk, row(u_steps))
-    Lp, fp = np.asarray(Lp).ravel(), np.asarray(fp).ravel()
+    bus = p.P_bus_W
+    t = p.t_s[:-1]
+    Lp, _ = p.evaluate("hamiltonian_u", zk, u_steps, bus, t, ex, np.zeros(N))
+    (fp,) = p.evaluate("soe_rate_du", zk, u_steps)
     interior = (u_steps > p.P_lo_W + 1.0) & (u_steps < p.P_hi_W - 1.0) & (np.abs(fp) > 0)
     if not interior.any():
         return None, None
     lam = median(-Lp[interior] / fp[interior])
-    Hp, _ = hu(zk, row(u_steps), bus, t, ex, row(np.full(N, lam)))
-    Hp = np.asarray(Hp).ravel()
+    Hp, _ = p.evaluate("hamiltonian_u", zk, u_steps, bus, t, ex, np.full(N, lam))
     lam_g = np.zeros(n_g)
     scale = tr.D * objective_scale
     lam_g[: tr.n_defects] = -lam * tr.defect_weights() / scale
@@ -112,7 +105,7 @@ def costate_guess(tr, u_steps, zeta_nodes, objective_scale, n_g):
         kb = p.brake_steps
         gmin = p.model.genset.power_min_W
         at_min = u_steps[kb] >= p.P_bus_W[kb] - gmin - 1e-6 * np.maximum(1.0, np.abs(p.P_bus_W[kb]))
-        Lbus = np.asarray(p.mapped("running_cost_bus")(zk, row(u_steps), bus, t, ex)).ravel()[kb]
+        Lbus = p.evaluate("running_cost_bus", zk, u_steps, bus, t, ex)[0][kb]
         mu = np.where(at_min, weight[kb] * Hp[kb], 0.0)
         lam_g[tr.n_defects:tr.n_defects + tr.nb] = mu
         lam_x[tr.ns + kb] = np.where(at_min, 0.0, lam_x[tr.ns + kb])

@@ -27,12 +27,16 @@ __all__ = ["START", "PMP_START_OPTIONS", "WARM_START_OPTIONS", "check_warm_start
 
 #: the starting points without a warm start
 START = ("pmp", "primal", "zero")
-#: Ipopt's options when it starts from the multipliers of the guess's constant co-state
+#: Ipopt's options when it starts from the multipliers of the guess's constant co-state. The start
+#: is near the optimum, so the barrier parameter follows the start's own complementarity (Mehrotra's
+#: probing oracle) instead of the quality-function search, which pushed it up to ~4e-6 and away from
+#: the optimum: UDDS cs 5 -> 2 iterations, UDDS x 22 (30,118 steps) 7 -> 2 (bench/bench_collocation.py)
 PMP_START_OPTIONS = {
     "warm_start_init_point": "yes",
     "warm_start_bound_push": 1e-8,
     "warm_start_mult_bound_push": 1e-8,
     "mu_init": 1e-6,
+    "mu_oracle": "probing",
 }
 #: Ipopt's options when it starts from the NLP point of an earlier solve of the same NLP
 WARM_START_OPTIONS = {
@@ -41,6 +45,7 @@ WARM_START_OPTIONS = {
     "warm_start_slack_bound_push": 1e-9,
     "warm_start_mult_bound_push": 1e-9,
     "mu_init": 1e-6,
+    "mu_oracle": "probing",
 }
 
 
