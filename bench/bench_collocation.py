@@ -32,6 +32,22 @@ What is measured, all in one process, with ``time.perf_counter``:
    comparison, hevoc is also timed from that same point (``start="zero"``); both ratios are
    printed, and iteration counts are reported.
 
+4. (``--day``) A day of driving, ``cycle=["udds"] * n`` for n in ``--day-repeats`` (default 2, 5, 11,
+   22: 2,738 to 30,118 steps), mode "cs", each after one untimed warm-up of its size (the compiled NLP
+   kernels are loaded once per process), ``--day-runs`` timed runs (median): wall and CPU time
+   (``time.process_time``, the figure to compare on a shared machine), Ipopt's iterations, and the
+   exponent ``b`` of ``time ~ a n^b`` by least squares on log-log (wall and CPU). The day's fuel
+   must be n times the UDDS optimum (a constant co-state: the same policy on every lap); the script
+   fails otherwise (``--tolerance-g`` per lap).
+
+GEKKO is not a dependency of hevoc. To run part 3, install it where it cannot touch the project's
+environment, e.g. in a throwaway venv without the system site packages, with ``--no-deps`` (its one
+dependency, numpy, comes from the project's environment), and put that venv's site-packages on the
+path after the repository::
+
+    python -m venv /tmp/gekko-venv && /tmp/gekko-venv/bin/pip install --no-deps gekko
+    PYTHONPATH=.:/tmp/gekko-venv/lib/python3.11/site-packages .venv/bin/python bench/bench_collocation.py --gekko-repeat 3
+
 The NLP (piecewise-constant storage power per 1 s step; the trapezoidal rule is exact
 here because the SOE rate does not depend on zeta): variables zeta_0..zeta_N in
 [zeta_min, zeta_max] with zeta_0 = zeta_N = zeta_initial, and u_k = P_k / 1000 (kW) in
@@ -99,13 +115,15 @@ def run_hevoc(cycle, mode: str, start: str = "pmp") -> dict:
     from zero storage power and a constant SOE (the like-for-like solver comparison).
     """
     gc.collect()  # outside the timed region, so a collection of earlier garbage is not billed
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     problem = hevoc.load_problem(PROBLEM, cycle=cycle, mode=mode)
     sol = hevoc.solve(problem, start=start)
-    t1 = time.perf_counter()
+    t1, c1 = time.perf_counter(), time.process_time()
     s = {**sol.scalars, **sol.diagnostics}  # common figures and the method's own
     return {
         "wall_s": t1 - t0,
+        "cpu_s": c1 - c0,
+        "lambda0_g": float(s["lambda0_g"]),
         "n_steps": int(problem.n_steps),
         "status": s["status"],
         "iterations": int(s["iterations"]),
@@ -132,7 +150,7 @@ def summarize(runs: list[dict]) -> dict:
         "max_s": max(walls),
         "all_s": walls,
     }
-    for key in ("build_s", "transcription_s", "solve_s", "ipopt_s", "model_s", "solve_call_s"):
+    for key in ("cpu_s", "build_s", "transcription_s", "solve_s", "ipopt_s", "model_s", "solve_call_s"):
         vals = [r[key] for r in runs if r.get(key) is not None]
         if vals:
             out[f"median_{key}"] = statistics.median(vals)
@@ -270,6 +288,58 @@ def run_gekko(d: dict, tol: float, objective: str) -> dict:
 
 
 # ----------------------------------------------------------------------------------------------
+# a day of driving: the scaling with the horizon
+# ----------------------------------------------------------------------------------------------
+def fit_exponent(ns, ts) -> tuple[float, float]:
+    """``b`` and ``R^2`` of ``t ~ a n^b`` by least squares on log-log."""
+    x, y = np.log(np.asarray(ns, float)), np.log(np.asarray(ts, float))
+    b, a = np.polyfit(x, y, 1)
+    r2 = 1 - np.sum((y - (a + b * x)) ** 2) / np.sum((y - y.mean()) ** 2)
+    return float(b), float(r2)
+
+
+def run_day(repeats: list[int], runs: int, udds_fuel_g: float, tolerance_g: float) -> tuple[dict, list[str]]:
+    """UDDS x n for n in ``repeats``: median wall and CPU time of ``runs`` runs after a warm-up of the
+    size; the scaling exponents; the check fuel = n x the UDDS optimum."""
+    points, failures = [], []
+    for n in repeats:
+        log(f"day: UDDS x {n}: warm-up + {runs} runs")
+        run_hevoc([CS_CYCLE] * n, "cs")
+        rs = [run_hevoc([CS_CYCLE] * n, "cs") for _ in range(runs)]
+        st = summarize(rs)
+        last = rs[-1]
+        points.append({"laps": n, "n_steps": last["n_steps"], "median_s": st["median_s"], "min_s": st["min_s"],
+                       "median_cpu_s": st["median_cpu_s"], "iterations": last["iterations"],
+                       "status": last["status"], "fuel_g": last["fuel_g"], "fuel_per_lap_g": last["fuel_g"] / n,
+                       "lambda0_g": last["lambda0_g"], "median_transcription_s": st["median_transcription_s"],
+                       "median_solve_s": st["median_solve_s"]})
+        if last["status"] != "Solve_Succeeded":
+            failures.append(f"day UDDS x {n}: status {last['status']}")
+        if abs(last["fuel_g"] / n - udds_fuel_g) > tolerance_g:
+            failures.append(f"day UDDS x {n}: {last['fuel_g'] / n:.5f} g per lap, UDDS alone {udds_fuel_g:.5f} g")
+    ns = [pt["n_steps"] for pt in points]
+    out = {"points": points}
+    if len(points) >= 2:
+        out["wall_exponent"], out["wall_r2"] = fit_exponent(ns, [pt["median_s"] for pt in points])
+        out["cpu_exponent"], out["cpu_r2"] = fit_exponent(ns, [pt["median_cpu_s"] for pt in points])
+    return out, failures
+
+
+def print_day(day: dict) -> None:
+    print()
+    print("4. a day of driving (UDDS x n, cs): median of the timed runs")
+    print(f"  {'laps':>5}{'steps':>8}{'wall ms':>10}{'cpu ms':>10}{'NLP ms':>9}{'nlpsol ms':>11}{'iter':>6}"
+          f"{'g per lap':>12}{'lambda0 g':>12}")
+    for pt in day["points"]:
+        print(f"  {pt['laps']:>5}{pt['n_steps']:>8}{1e3 * pt['median_s']:>10.1f}{1e3 * pt['median_cpu_s']:>10.1f}"
+              f"{1e3 * pt['median_transcription_s']:>9.1f}{1e3 * pt['median_solve_s']:>11.1f}{pt['iterations']:>6}"
+              f"{pt['fuel_per_lap_g']:>12.5f}{pt['lambda0_g']:>12.4f}")
+    if "wall_exponent" in day:
+        print(f"  time ~ n^b: wall b = {day['wall_exponent']:.3f} (R^2 {day['wall_r2']:.3f}), "
+              f"cpu b = {day['cpu_exponent']:.3f} (R^2 {day['cpu_r2']:.3f})")
+
+
+# ----------------------------------------------------------------------------------------------
 # report
 # ----------------------------------------------------------------------------------------------
 def machine_info() -> dict:
@@ -294,7 +364,7 @@ def print_table(r: dict) -> None:
     print(f"  python {mi['python']}, casadi {mi['casadi']}, gekko {mi['gekko']}, hevoc {mi['hevoc']}")
     print()
     print("end to end, ms (hevoc: load_problem + solve; GEKKO: model build + m.solve)")
-    print(f"  {'case':<34}{'runs':>5}{'first*':>10}{'median':>10}{'min':>10}{'max':>10}")
+    print(f"  {'case':<34}{'runs':>5}{'first*':>10}{'median':>10}{'min':>10}{'max':>10}{'cpu**':>10}")
     rows = [
         (f"hevoc UDDS cs ({cs['n_steps']} steps)", cs),
         ("hevoc UDDS cs, start='zero'", z),
@@ -305,9 +375,10 @@ def print_table(r: dict) -> None:
     for name, x in rows:
         st = x["stats"]
         print(f"  {name:<34}{st['runs']:>5}{ms(x.get('cold_s', x.get('first_run_s'))):>10}{ms(st['median_s']):>10}"
-              f"{ms(st['min_s']):>10}{ms(st['max_s']):>10}")
+              f"{ms(st['min_s']):>10}{ms(st['max_s']):>10}{ms(st.get('median_cpu_s')):>10}")
     print("  * first run of the case, not in the statistics; for hevoc UDDS it is the cold run of the")
     print("    process (first nlpsol, loads Ipopt). GEKKO has no warm-up: all its runs are in the statistics.")
+    print("  ** median CPU time of this process (time.process_time); GEKKO's runs in a subprocess: not counted")
     print()
     print("where the time goes, medians in ms")
     for name, x in rows[:3]:
@@ -351,6 +422,10 @@ def main(argv=None) -> int:
                          "'sum': m.Minimize(m.sum(...)), which adds a variable per term")
     ap.add_argument("--tolerance-g", type=float, default=0.05,
                     help="fail if the two optima differ by more than this, g (default 0.05)")
+    ap.add_argument("--day", action="store_true", help="part 4: a day of driving, the scaling with the horizon")
+    ap.add_argument("--day-repeats", type=int, nargs="+", default=[2, 5, 11, 22],
+                    help="UDDS laps of the day's points (default 2 5 11 22)")
+    ap.add_argument("--day-runs", type=int, default=3, help="timed runs per day point (default 3)")
     ap.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
     args = ap.parse_args(argv)
     if args.repeat < 1 or args.gekko_repeat < 0:
@@ -421,6 +496,10 @@ def main(argv=None) -> int:
                     f"GEKKO's optimum {r['objective_g']:.4f} g differs from hevoc's {cs['fuel_g']:.4f} g "
                     f"by more than {args.tolerance_g} g: the two NLPs are not the same"
                 )
+    # 4. a day of driving
+    if args.day:
+        result["day"], day_failures = run_day(args.day_repeats, args.day_runs, cs["fuel_g"], args.tolerance_g)
+        failures += day_failures
     result["ok"] = not failures
     result["failures"] = failures
 
@@ -428,6 +507,8 @@ def main(argv=None) -> int:
         print(json.dumps(result, indent=2, default=float))
     else:
         print_table(result)
+        if args.day:
+            print_day(result["day"])
     for msg in failures:
         print(f"bench_collocation: FAILED: {msg}", file=sys.stderr)
     return 1 if failures else 0
