@@ -40,10 +40,11 @@ What is measured, all in one process, with ``time.perf_counter``:
    must be n times the UDDS optimum (a constant co-state: the same policy on every lap); the script
    fails otherwise (``--tolerance-g`` per lap).
 
-GEKKO is not a dependency of hevoc. To run part 3, install it where it cannot touch the project's
-environment, e.g. in a throwaway venv without the system site packages, with ``--no-deps`` (its one
-dependency, numpy, comes from the project's environment), and put that venv's site-packages on the
-path after the repository::
+GEKKO is not a dependency of hevoc: ``bash scripts/setup.sh --bench`` installs it into ``.venv``
+(``requirements/bench.txt``). To leave the project's environment untouched instead, install it in a
+throwaway venv without the system site packages, with ``--no-deps`` (its one dependency, numpy,
+comes from the project's environment), and put that venv's site-packages on the path after the
+repository (how the figures of issue 15 were measured)::
 
     python -m venv /tmp/gekko-venv && /tmp/gekko-venv/bin/pip install --no-deps gekko
     PYTHONPATH=.:/tmp/gekko-venv/lib/python3.11/site-packages .venv/bin/python bench/bench_collocation.py --gekko-repeat 3

@@ -43,6 +43,12 @@ class Settings:
     compile_from_intervals : int
         Meshes of at least this many intervals compile their NLP kernels to C (below, compiling
         would cost more than it saves: a fraction of a second per model, once per machine).
+    compile_from_work : float
+        Also compile the NLP kernels when the mesh's intervals times the kernels' CasADi instructions
+        reach this: the trapezoidal EcoCAR kernels (228 instructions) stay in the virtual machine up
+        to ~2,200 intervals, the 4-substep RK4 kernels of the truck (3,813) from ~130 (measured on
+        the Approach, 1,200 steps, 30 iterations: 1.64 s CPU in the virtual machine, 0.44-0.6 s
+        compiled; compiling them took 2.2 s once on the machine).
     compile_kernels : bool or None
         Compile kernels to C at all; None: unless ``HEVOC_COMPILE=0`` is set.
     cache_dir : path or None
@@ -74,6 +80,7 @@ class Settings:
 
     nlp_kernels: bool = True
     compile_from_intervals: int = 2000
+    compile_from_work: float = 5e5
     compile_kernels: bool | None = None
     cache_dir: str | None = None
     dp_compile_above: float = 2e7

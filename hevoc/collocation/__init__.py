@@ -12,8 +12,8 @@ storage power) piecewise constant over each cycle step:
     are imposed at every cycle node on the states the step increments accumulate to.
 ``rk4``
     One-step defect ``x_{j+1} - x_j - F(x_j, u_j)`` with ``F`` the RK4 increment of the step
-    (2 substeps, :data:`hevoc.collocation.rk4.RK4_SUBSTEPS`; the continuous-model
-    re-evaluation integrates with 4), the cost by the same RK4 quadrature; states at the
+    (4 substeps, :data:`hevoc.collocation.rk4.RK4_SUBSTEPS`, those the continuous-model
+    re-evaluation integrates with), the cost by the same RK4 quadrature; states at the
     nodes, as trapezoidal. For models whose rates depend on the SOE (an ultracapacitor's
     ``V_oc = V_max sqrt(zeta)``) the trapezoidal rule is only second order: over a
     30,000-step shift its SOE drifts far from the re-evaluated one, while this transcription
@@ -40,8 +40,8 @@ per step remain, and a row is dropped where the step's own power bound is alread
 the storage limit at its tightest (``zeta_min``). For the nodal transcriptions on the cycle
 steps (or finer) the gradient, Jacobian and Hessian come from per-interval kernels
 (:mod:`hevoc.collocation.kernel`, compiled to C when the machine has a compiler, for meshes of
-2,000 intervals or more); the coarse mesh and Radau use CasADi's derivatives of the mapped
-interval Function. Both give the same NLP (the tests compare them).
+2,000 intervals or more, or fewer of costlier kernels: ``hevoc.settings.compile_from_work``); the
+coarse mesh and Radau use CasADi's derivatives of the mapped interval Function. Both give the same NLP (the tests compare them).
 
 Co-state from the multipliers (the derivation)
 ----------------------------------------------

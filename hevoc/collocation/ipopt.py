@@ -19,10 +19,18 @@ IPOPT_DEFAULTS = {
     "max_iter": 1000,
     "mu_strategy": "adaptive",
     "linear_solver": "mumps",
+    # MUMPS's fill-reducing ordering: AMD (0) on these banded KKT systems, instead of the automatic
+    # choice (7): the solve on UDDS x 22 (30,118 steps, 2 iterations) 700 -> 370 ms CPU, the truck's
+    # first 7,800 shift steps (55 iterations) 6.1 -> 4.9 s; UDDS alone unchanged (20 ms)
+    "mumps_pivot_order": 0,
     "print_level": 0,
     "sb": "yes",
-    # Ipopt relaxes bounds by 1e-8 while iterating; project the returned point back into the
-    # variable bounds (the re-simulated SOE can still differ from the bounds by that order)
+    # no relaxation of the bounds (Ipopt's default relaxes them by 1e-8): a state that rides a bound
+    # relaxed, then projected back, leaves its increments inconsistent with the nodes by that much,
+    # which the truck's charging dynamics amplify ~2e4-fold over its 31,200-step shift (the
+    # re-evaluated SOE 2e-4 above zeta_max; see hevoc.collocation.rk4.RK4_SUBSTEPS)
+    "bound_relax_factor": 0.0,
+    # and the returned point projected into the variable bounds (a no-op without the relaxation)
     "honor_original_bounds": "yes",
 }
 

@@ -107,7 +107,8 @@ def nodal_nlp(tr, f_int, objective_scale, compile_kernels: bool | None = None):
     data = np.vstack([tr.mesh.sub_t, tr.mesh.sub_h, np.full(S, tr.D), np.full(S, 1.0 / objective_scale), exo])
     (kval, kjac, kgrad, khess), m, (jr, jc), (hr, hc) = _kernels(f_int, data.shape[0])
     if compile_kernels is None:
-        compile_kernels = S >= settings.compile_from_intervals
+        work = S * sum(k.n_instructions() for k in (kval, kjac, kgrad, khess))
+        compile_kernels = S >= settings.compile_from_intervals or work >= settings.compile_from_work
     how = "virtual machine: small mesh"
     if compile_kernels:
         (kval, kjac, kgrad, khess), how = compile_functions([kval, kjac, kgrad, khess], "nlp_kernel",

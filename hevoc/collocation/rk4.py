@@ -1,6 +1,6 @@
 """The rk4 transcription: the one-step defect ``x_{j+1} - x_j - F(x_j, u_j)`` with ``F`` the
-explicit RK4 increment of the interval (:data:`RK4_SUBSTEPS` substeps), the cost by the same RK4
-quadrature; states at the mesh nodes.
+explicit RK4 increment of the interval (:data:`RK4_SUBSTEPS` substeps, those of the re-evaluation), the
+cost by the same RK4 quadrature; states at the mesh nodes.
 
 For models whose rates depend on the SOE (an ultracapacitor's ``V_oc = V_max sqrt(zeta)``) the
 trapezoidal rule is only second order: over a 30,000-step shift its SOE drifts far from the
@@ -13,7 +13,7 @@ Examples
 >>> p = hevoc.load_problem("ecocar_phev", cycle="udds", mode="cs")
 >>> tr = RK4(p, StepMesh(p, 1))
 >>> tr.interval_function().name(), tr.substeps
-('rk4', 2)
+('rk4', 4)
 """
 
 from __future__ import annotations
@@ -27,10 +27,14 @@ from .rows import step_limit_rows
 
 __all__ = ["RK4", "RK4_SUBSTEPS"]
 
-#: RK4 substeps per mesh interval. Two keep its SOE within ~1e-7 per step of the 4-substep
-#: re-evaluation on the ultracapacitor truck's hardest steps (1.6e-6 with one, at 100 kW from a
-#: quarter-charged pack), at half the Hessian cost of four.
-RK4_SUBSTEPS = 2
+#: RK4 substeps per mesh interval: 4, those of the continuous-model re-evaluation
+#: (``Problem.simulate``), so the NLP's arcs are the re-evaluation's own. Two substeps are within
+#: ~1e-9 per step of it, but the charging dynamics of the ultracapacitor amplify a difference (a
+#: lower SOE stores less of the same charging power): over the truck's 31,200-step shift the
+#: re-evaluated SOE ended 2.65e-4 above ``zeta_max`` (flagged invalid) with 2 substeps and Ipopt's
+#: 1e-8 bound relaxation; with 4 and no relaxation (:data:`~hevoc.collocation.ipopt.IPOPT_DEFAULTS`)
+#: the model error is 1.7e-14 on its first 7,800 steps (3.8e-7 before), at ~35 % more CPU there.
+RK4_SUBSTEPS = 4
 
 
 class RK4(NodalTranscription):

@@ -137,7 +137,7 @@ def test_warm_start_from_a_problem_with_other_path_rows():
     """Which path rows exist depends on the step bounds: a warm start from a problem whose rows
     differ takes the primal values only (the multipliers would not line up)."""
     cyc = cycles.load("route1").head(200)
-    with hevoc.settings.override(compile_from_intervals=10**9):
+    with hevoc.settings.override(compile_from_intervals=10**9, compile_from_work=float("inf")):
         a = hevoc.solve(hevoc.load_problem("refuse_truck", cycle=cyc, mode="free"))
         q = hevoc.load_problem("refuse_truck", cycle=cyc, mode="free", zeta_min=0.35)
         b = hevoc.solve(q, warm_start=a)

@@ -40,7 +40,7 @@ _ROUTE3 = pytest.mark.slow
 def test_pmp_with_contacts_meets_collocation(name, steps, mode, approach):
     """Contacts with both SOE bounds (the pack emptied before a braking that fills it): PMP's
     contact arcs give the constrained optimum. Tolerance 1e-4: PMP's arcs are the 4-substep RK4
-    the re-evaluation uses, collocation's the 2-substep one (1e-6 relative apart here); the
+    the re-evaluation uses, as collocation's are; the
     earlier single-co-state arcs were 0.57 % and 0.80 % above on the two free cases, and the
     charge-sustaining one ended in a NaN trajectory."""
     if name == "approach":

@@ -84,3 +84,31 @@ def test_compiled_dp_path_matches_numpy_path():
         b = hevoc.solve(p, method="dp", grid_soe=101, grid_control=31)
     assert (a.diagnostics["arc_path"], b.diagnostics["arc_path"]) == ("numpy", "compiled")
     assert b.cost_g == pytest.approx(a.cost_g, rel=1e-10)
+
+
+def test_problem_evaluate_numpy_and_fallback_agree_with_casadi(monkeypatch):
+    """Problem.evaluate: the numpy translation, and CasADi's map where the translation does not know an
+    operation, both equal the mapped Function; a scalar input broadcasts over the points."""
+    p = hevoc.load_problem("ecocar_phev", cycle="us06", mode="cs")
+    rng = np.random.default_rng(3)
+    n = p.n_steps
+    zeta, P = rng.uniform(0.32, 0.38, n), rng.uniform(-3e4, 2.5e4, n)
+    lam = rng.uniform(-2500.0, -2000.0, n)
+    args = (zeta, P, p.P_bus_W, p.t_s[:-1], p.exogenous(), lam)
+    want = [np.asarray(w).ravel() for w in p.mapped("hamiltonian_u")(*[a.reshape(-1, n) for a in
+                                                                         map(np.atleast_2d, args)])]
+    got = p.evaluate("hamiltonian_u", *args)
+    (rate_scalar_zeta,) = p.evaluate("soe_rate", 0.35, P)
+    (rate,) = p.evaluate("soe_rate", np.full(n, 0.35), P)
+
+    def untranslatable(name):
+        raise NotImplementedError(name)
+
+    monkeypatch.setattr(p.model_functions, "numpy", untranslatable)
+    fallback = p.evaluate("hamiltonian_u", *args)
+    (rate_fallback,) = p.evaluate("soe_rate", 0.35, P)
+    for g, f, w in zip(got, fallback, want):
+        np.testing.assert_allclose(g, w, rtol=1e-13, atol=1e-12)
+        np.testing.assert_allclose(f, w, rtol=1e-13, atol=1e-12)
+    np.testing.assert_array_equal(rate_scalar_zeta, rate)
+    np.testing.assert_allclose(rate_fallback, rate, rtol=1e-13, atol=1e-18)
