@@ -1,0 +1,176 @@
+"""Benchmark: the refuse truck's 31,200-step shift by collocation alone (issue 15), with Ipopt's own
+time split, against the previous configuration in the same process.
+
+Run from the repository root::
+
+    NUMBA_NUM_THREADS=1 PYTHONPATH=. .venv/bin/python bench/bench_truck_collocation.py [--steps 31200] [--baseline] [--scaling] [--json]
+
+What is measured, in one process, wall (``time.perf_counter``) and CPU (``time.process_time``), the
+problem (``load_problem("refuse_truck", cycle=shift.head(steps), mode="free")``) not timed:
+
+1. ``hevoc.solve(p)`` after a warm-up solve on the approach cycle (the compiled NLP kernels loaded
+   once per process; compiled once per machine): wall, CPU, Ipopt's iterations, its "Total seconds
+   in IPOPT" and "in NLP function evaluations" (``print_timing_statistics``, parsed from the log,
+   which Ipopt prints to the process's stdout, captured here), NLP build and ``nlpsol`` call,
+   whether the re-evaluated trajectory is valid (a :class:`hevoc.SolverError` otherwise), the SOE
+   model error and the corrected fuel.
+2. ``--baseline``: the same with the configuration before issue 15's work, in the same process:
+   the rk4 transcription with 2 RK4 substeps, Ipopt's default bound relaxation (1e-8) and MUMPS's
+   automatic ordering; the ratios baseline / this. (The baseline's shift is flagged invalid: its
+   re-evaluated SOE leaves ``zeta_max`` by 2.65e-4.)
+3. ``--scaling``: the first 3,900, 7,800, 15,600 and 31,200 steps, the exponent of
+   ``time ~ a n^b`` (wall and CPU) and of the time per iteration.
+
+The machine is shared: compare the ratios and the CPU times, not the absolute wall times, across runs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import os
+import re
+import sys
+import tempfile
+import time
+
+import numpy as np
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+import _machine  # noqa: E402
+
+import hevoc  # noqa: E402
+from hevoc import cycles  # noqa: E402
+from hevoc.collocation import rk4  # noqa: E402
+
+#: the Ipopt options of the configuration before issue 15's work
+BASELINE_IPOPT = {"bound_relax_factor": 1e-8, "mumps_pivot_order": 7}
+BASELINE_SUBSTEPS = 2
+
+
+@contextlib.contextmanager
+def baseline_substeps(n: int):
+    """The rk4 transcription with ``n`` RK4 substeps for a block (the baseline's 2)."""
+    saved = rk4.RK4.__init__.__defaults__
+    rk4.RK4.__init__.__defaults__ = (n,)
+    try:
+        yield
+    finally:
+        rk4.RK4.__init__.__defaults__ = saved
+
+
+@contextlib.contextmanager
+def captured_stdout():
+    """Ipopt writes to file descriptor 1: capture it through a temporary file."""
+    sys.stdout.flush()
+    saved = os.dup(1)
+    with tempfile.TemporaryFile(mode="w+b") as tmp:
+        os.dup2(tmp.fileno(), 1)
+        out = {}
+        try:
+            yield out
+        finally:
+            sys.stdout.flush()
+            os.dup2(saved, 1)
+            os.close(saved)
+            tmp.seek(0)
+            out["text"] = tmp.read().decode(errors="replace")
+
+
+def grab(pattern: str, text: str):
+    hit = re.search(pattern, text)
+    return float(hit.group(1)) if hit else None
+
+
+def solve_once(p, ipopt_options=None) -> dict:
+    opts = dict(ipopt_options or {}, print_level=3, print_timing_statistics="yes")
+    t, c = time.perf_counter(), time.process_time()
+    with captured_stdout() as log:
+        try:
+            sol, valid = hevoc.solve(p, ipopt_options=opts), True
+        except hevoc.SolverError as exc:
+            sol, valid = exc.last_iterate, False
+    wall, cpu = time.perf_counter() - t, time.process_time() - c
+    text = log["text"]
+    return {
+        "steps": int(p.n_steps), "wall_s": wall, "cpu_s": cpu, "iterations": int(sol.iterations),
+        "valid": valid, "status": sol.status, "fuel_corrected_g": float(sol.fuel_corrected_g),
+        "soe_model_error": float(sol.scalars["soe_model_error"]),
+        "soe_bound_violation": float(sol.scalars["soe_bound_violation"]),
+        "transcription_s": float(sol.scalars["transcription_s"]), "solve_s": float(sol.scalars["solve_s"]),
+        "ipopt_s": grab(r"Total seconds in IPOPT \(w/o function evaluations\)\s*=\s*([0-9.eE+-]+)", text),
+        "function_evaluations_s": grab(r"Total seconds in NLP function evaluations\s*=\s*([0-9.eE+-]+)", text),
+        "linear_solves_cpu_s": grab(r"PDSystemSolverTotal\.*:\s*([0-9.eE+-]+)", text),
+        "nlp_kernel": sol.diagnostics["nlp_kernel"],
+    }
+
+
+def fit(ns, ts):
+    x, y = np.log(ns), np.log(ts)
+    b, a = np.polyfit(x, y, 1)
+    return float(b), float(1 - np.sum((y - (a + b * x)) ** 2) / np.sum((y - y.mean()) ** 2))
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--steps", type=int, default=31200, help="first steps of the shift (default: all 31,200)")
+    ap.add_argument("--baseline", action="store_true", help="also the configuration before issue 15's work")
+    ap.add_argument("--scaling", action="store_true", help="the first 3,900 to 31,200 steps and the exponent")
+    ap.add_argument("--json", action="store_true")
+    args = ap.parse_args(argv)
+    log = lambda *a: print(*a, file=sys.stderr, flush=True)  # noqa: E731
+    out = {"machine": _machine.basic_info(), "command": " ".join(sys.argv)}
+
+    warm = hevoc.load_problem("refuse_truck", cycle="approach", mode="free")
+    hevoc.solve(warm)
+    with baseline_substeps(BASELINE_SUBSTEPS):
+        hevoc.solve(warm, ipopt_options=BASELINE_IPOPT)  # its kernels compiled and loaded too
+    shift = cycles.load("shift")
+    p = hevoc.load_problem("refuse_truck", cycle=shift.head(args.steps), mode="free")
+    log(f"this configuration, {p.n_steps} steps")
+    out["this"] = solve_once(p)
+    log(json.dumps(out["this"]))
+    if args.baseline:
+        log("baseline configuration")
+        with baseline_substeps(BASELINE_SUBSTEPS):
+            out["baseline"] = solve_once(p, BASELINE_IPOPT)
+        log(json.dumps(out["baseline"]))
+        out["ratios"] = {k: out["baseline"][k] / out["this"][k] for k in ("wall_s", "cpu_s")}
+    if args.scaling:
+        ns = [3900, 7800, 15600, 31200]
+        pts = []
+        for n in ns:
+            q = hevoc.load_problem("refuse_truck", cycle=shift.head(n), mode="free")
+            pts.append(solve_once(q))
+            log(f"scaling {n}: {pts[-1]['cpu_s']:.2f} s CPU, {pts[-1]['iterations']} iterations")
+        cpu = [pt["cpu_s"] for pt in pts]
+        its = [pt["iterations"] for pt in pts]
+        out["scaling"] = {"steps": ns, "points": pts, "cpu_exponent": fit(ns, cpu),
+                          "wall_exponent": fit(ns, [pt["wall_s"] for pt in pts]),
+                          "cpu_per_iteration_exponent": fit(ns, np.array(cpu) / np.array(its))}
+    if args.json:
+        print(json.dumps(out, indent=1))
+        return 0
+    for name in ("this", "baseline"):
+        if name not in out:
+            continue
+        r = out[name]
+        print(f"{name:9s} {r['steps']} steps: {r['wall_s']:.2f} s wall, {r['cpu_s']:.2f} s CPU, {r['iterations']} "
+              f"iterations ({r['nlp_kernel']}); NLP build {r['transcription_s']:.2f} s, nlpsol call "
+              f"{r['solve_s']:.2f} s (Ipopt {r['ipopt_s']} s, function evaluations {r['function_evaluations_s']} s, "
+              f"linear solves {r['linear_solves_cpu_s']} s CPU)")
+        print(f"          {'valid' if r['valid'] else 'INVALID'}: corrected fuel {r['fuel_corrected_g']:.4f} g, SOE model "
+              f"error {r['soe_model_error']:.1e}, bound violation {r['soe_bound_violation']:.1e}")
+    if "ratios" in out:
+        print(f"ratios baseline / this: wall {out['ratios']['wall_s']:.2f}, CPU {out['ratios']['cpu_s']:.2f}")
+    if "scaling" in out:
+        sc = out["scaling"]
+        print(f"scaling over {sc['steps']} steps: CPU n^{sc['cpu_exponent'][0]:.2f} (R^2 {sc['cpu_exponent'][1]:.3f}), "
+              f"wall n^{sc['wall_exponent'][0]:.2f}, CPU per iteration n^{sc['cpu_per_iteration_exponent'][0]:.2f}; "
+              f"iterations {[pt['iterations'] for pt in sc['points']]}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
