@@ -8,7 +8,8 @@ in kW including the friction-brake variable of a braking step), and contributes
 - the running cost ``cost_j / J_scale``,
 - the path rows of the SOE-dependent storage limits.
 
-Three SX Functions of one interval hold all the NLP needs: the values, their first derivatives
+SX Functions of one interval hold all the NLP needs: the values (the rows, and the cost apart,
+since Ipopt evaluates the objective and the rows at different calls), their first derivatives
 in ``a_j`` (the structural nonzeros of the constraint Jacobian and the cost gradient), and the
 upper triangle of the Hessian of ``sigma cost_j / J_scale + nu^T rows_j`` in ``a_j``. They are
 mapped over the mesh and their nonzeros scattered (and summed, where neighbouring intervals share
@@ -16,8 +17,8 @@ a node) into the global gradient, Jacobian and Hessian by constant sparse matric
 receives these as ``grad_f``, ``jac_g`` and ``hess_lag``. This is the same NLP CasADi derives from
 the mapped interval Function (the tests compare both), without the generic sweeps of its
 algorithmic differentiation over the whole mesh; with a C compiler on the machine the kernels are
-compiled (:mod:`hevoc._ccompile`; the compiled value kernel carries first derivatives only, which
-is all CasADi's Ipopt interface asks of it once the three derivative Functions are given).
+compiled (:mod:`hevoc._ccompile`; the compiled value kernels carry first derivatives only, which
+is all CasADi's Ipopt interface asks of them once the three derivative Functions are given).
 """
 
 from __future__ import annotations
@@ -46,7 +47,12 @@ def _kernels(f_int, n_data):
     rows = ca.vertcat(d[2] * (xr - xl - inc), path)
     fc = cost * d[3]
     m = int(path.numel())
-    kval = ca.Function("hevoc_kval", [a, d], [ca.vertcat(rows, fc)])
+    # the rows and the cost in Functions of their own: Ipopt evaluates the objective and the rows
+    # apart, and the cost alone does not read the dynamics when the running cost does not depend on the
+    # SOE (the EcoCAR's and the truck's fuel): the truck's shift spent as long in the objective as in
+    # the rows, RK4 included, before
+    kval = ca.Function("hevoc_kval", [a, d], [rows])
+    kcost = ca.Function("hevoc_kcost", [a, d], [fc])
     jac = ca.jacobian(rows, a)
     grad = ca.densify(ca.gradient(fc, a))
     # the derivative kernels also return the values they differentiate (shared subexpressions):
@@ -59,7 +65,7 @@ def _kernels(f_int, n_data):
     khess = ca.Function("hevoc_khess", [a, d, lam, sigma], [ca.vertcat(*hess.nonzeros())])
     jr, jc = jac.sparsity().get_triplet()
     hr, hc = hess.sparsity().get_triplet()
-    return (kval, kjac, kgrad, khess), m, (np.array(jr, int), np.array(jc, int)), (np.array(hr, int), np.array(hc, int))
+    return (kval, kjac, kgrad, khess, kcost), m, (np.array(jr, int), np.array(jc, int)), (np.array(hr, int), np.array(hc, int))
 
 
 def _scatter(rows, cols, src, n_src, shape):
@@ -105,14 +111,14 @@ def nodal_nlp(tr, f_int, objective_scale, compile_kernels: bool | None = None):
     sub = np.asarray(tr.mesh.sub_step, dtype=np.int64)
     exo = p.exogenous()[:, sub]
     data = np.vstack([tr.mesh.sub_t, tr.mesh.sub_h, np.full(S, tr.D), np.full(S, 1.0 / objective_scale), exo])
-    (kval, kjac, kgrad, khess), m, (jr, jc), (hr, hc) = _kernels(f_int, data.shape[0])
+    (kval, kjac, kgrad, khess, kcost), m, (jr, jc), (hr, hc) = _kernels(f_int, data.shape[0])
     if compile_kernels is None:
-        work = S * sum(k.n_instructions() for k in (kval, kjac, kgrad, khess))
+        work = S * sum(k.n_instructions() for k in (kval, kjac, kgrad, khess, kcost))
         compile_kernels = S >= settings.compile_from_intervals or work >= settings.compile_from_work
     how = "virtual machine: small mesh"
     if compile_kernels:
-        (kval, kjac, kgrad, khess), how = compile_functions([kval, kjac, kgrad, khess], "nlp_kernel",
-                                                            with_jacobian=(0,))
+        kernels, how = compile_functions([kval, kjac, kgrad, khess, kcost], "nlp_kernel", with_jacobian=(0, 4))
+        kval, kjac, kgrad, khess, kcost = kernels
     # path rows: with the limits binding at the step ends (charge row at the start, discharge row
     # at the end), a row is redundant where the step's own power bound is already tighter than the
     # storage limit at its tightest (zeta_min) -- it holds for every SOE in the bounds; dropped
@@ -154,7 +160,7 @@ def nodal_nlp(tr, f_int, objective_scale, compile_kernels: bool | None = None):
     phi_x, dphi_x, d2phi_x = terminal(X[-1])
 
     val = kval.map(S)(A, D_)
-    f = ca.sum2(val[1 + m, :]) + phi_x
+    f = ca.sum2(kcost.map(S)(A, D_)) + phi_x
     gen = genset_rows(p, U, B) if nb else ca.MX(0, 1)
     g = ca.vertcat(val[0, :].T, gen, ca.reshape(val[1:1 + m, :], m * S, 1)[np.flatnonzero(flat).tolist()])
 
