@@ -18,11 +18,18 @@ solver's own linear-algebra time: fatrop's ``compute_sd_time`` (its search direc
 ``PDSystemSolverTotal`` (CPU, from ``print_timing_statistics``). Both must reach the UDDS optimum
 (845.41496 g per lap).
 
-Measured (2 cores shared with other work; CPU times): on one UDDS lap (1,369 stages) fatrop takes 20
-iterations, 0.13-0.17 s, its search directions 6.5 ms per iteration; Ipopt 13 iterations, 0.13 s.
-On 4 laps (5,476 stages) fatrop's search direction is 24 ms per iteration (4.4 us per stage: with
-one state and one or two controls per stage its small dense blocks cost more per stage than MUMPS's
-sparse factorization of the banded KKT system), so Ipopt stays hevoc's solver.
+Measured (2 cores shared with other work, load ~3.5; ``--laps 1 4 --runs 2``, the faster run):
+
+    laps  stages  solver  iterations  solve CPU s  linear algebra s
+       1    1369  ipopt           13        0.190             0.046 (CPU)
+       1    1369  fatrop          20        0.336             0.182 (wall)
+       4    5476  ipopt           13        0.755             0.205 (CPU)
+       4    5476  fatrop          20        1.222             0.539 (wall)
+
+fatrop reports its search-direction time as wall time, Ipopt its linear solves as CPU time; on
+the solve's CPU time Ipopt is 1.6-1.8x faster, with fewer iterations. With one state and one or
+two controls per stage, fatrop's Riccati recursion on tiny dense blocks costs more per stage
+(~5 us) than MUMPS's sparse factorization of the banded KKT system, so Ipopt stays hevoc's solver.
 """
 
 from __future__ import annotations
