@@ -76,6 +76,8 @@ class Transcription:
 
     name: str = ""
     d: int = 1
+    #: Ipopt options of the transcription, under the user's (none by default)
+    ipopt_options: dict = {}
 
     def __init__(self, problem, mesh) -> None:
         self.p = problem

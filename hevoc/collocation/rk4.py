@@ -43,6 +43,15 @@ class RK4(NodalTranscription):
     discrete adjoint of the one-step defect."""
 
     name = "rk4"
+    #: Ipopt's options of this transcription: Mehrotra's predictor-corrector (the probing barrier
+    #: oracle, no line search), which halves the iterations on the SOE-dependent models (refuse truck,
+    #: ``hevoc.solve`` defaults otherwise: Approach 30 -> 20, Route 1-3 26/36/39 -> 20/22/27, Return
+    #: 30 -> 23, the shift's first 7,800 steps 54 -> 32, the full shift 55 -> 32 at 13.6 s CPU instead
+    #: of 20.7 s; EcoCAR with a V_oc(zeta) table, UDDS / US06 cs 53 / 44 -> 15 / 13; the same optima
+    #: to 1e-9); without a line search it is not globalized, so a solve it does not finish is run again
+    #: with the defaults (:func:`~hevoc.collocation.solve.solve_collocation`). Not for the trapezoidal
+    #: EcoCAR: UDDS cd 24 -> 29, from the PMP start 2 -> 4.
+    ipopt_options = {"mehrotra_algorithm": "yes"}
 
     def __init__(self, problem, mesh, substeps: int = RK4_SUBSTEPS) -> None:
         self.substeps = substeps

@@ -46,6 +46,15 @@ def check_memory(problem, transcription: str, degree: int, intervals_per_step: i
                "intervals_per_step (or the Radau degree, or the cycle's length)", parts)
 
 
+def _strategy(options: dict, fallback: dict | None) -> str:
+    """What Ipopt ran, for the diagnostics: the transcription's own options (``name=value``), Ipopt's
+    defaults, or the defaults after the transcription's options failed (their status, iterations)."""
+    own = ", ".join(f"{k}={v}" for k, v in options.items())
+    if fallback is not None:
+        return f"defaults after {own}: {fallback['status']} in {fallback['iterations']} iterations"
+    return own or "defaults"
+
+
 @takes(CollocationOptions)
 def solve_collocation(
     problem,
@@ -120,28 +129,42 @@ def solve_collocation(
     check_warm_start(problem, warm_start)
     scale = objective_scale(problem, guess[0])
     nlp, lbx, ubx, lbg, ubg = tr.build(scale)
-    opts = ipopt_settings(IPOPT_DEFAULTS, tol, max_iter, verbose, ipopt_options)
     x0, start_opts = starting_point(tr, warm_start, start, guess, scale, lbg.size)
-    opts.update(start_opts)
     blas = single_threaded_blas()
-    nlpsol_options = {"ipopt": opts, "print_time": False, "error_on_fail": False, **tr.nlpsol_options}
-    try:
-        solver = ca.nlpsol("hevoc_collocation", "ipopt", nlp, nlpsol_options)
-    except RuntimeError as exc:
-        raise ParameterError(f"Ipopt rejected the options {ipopt_options!r}: {exc}") from None
+
+    def ipopt(base, iterations):
+        opts = ipopt_settings(base, tol, iterations, verbose, ipopt_options)
+        opts.update(start_opts)
+        nlpsol_options = {"ipopt": opts, "print_time": False, "error_on_fail": False, **tr.nlpsol_options}
+        try:
+            return ca.nlpsol("hevoc_collocation", "ipopt", nlp, nlpsol_options)
+        except RuntimeError as exc:
+            raise ParameterError(f"Ipopt rejected the options {ipopt_options!r}: {exc}") from None
+
+    solver = ipopt(dict(IPOPT_DEFAULTS, **tr.ipopt_options), max_iter)
     t1 = time.perf_counter()
     res = solver(lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg, **x0)
-    t2 = time.perf_counter()
     stats = solver.stats()
+    fallback = None
+    used = int(stats.get("iter_count", 0))
+    if tr.ipopt_options and not stats.get("success", False) and used < max_iter:
+        # the transcription's own options are not globalized (rk4: Mehrotra's predictor-corrector):
+        # the same start again with Ipopt's globalized defaults, within what is left of max_iter
+        fallback = {"options": dict(tr.ipopt_options), "status": str(stats.get("return_status", "unknown")),
+                    "iterations": used}
+        solver = ipopt(IPOPT_DEFAULTS, max_iter - used)
+        res = solver(lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg, **x0)
+        stats = solver.stats()
+    t2 = time.perf_counter()
     status, success = str(stats.get("return_status", "unknown")), bool(stats.get("success", False))
-    iterations = int(stats.get("iter_count", 0))
+    iterations = int(stats.get("iter_count", 0)) + (fallback["iterations"] if fallback else 0)
     w, lam_g = np.asarray(res["x"]).ravel(), np.asarray(res["lam_g"]).ravel()
     zeta_rows, u, brake, lam_rows = tr.unpack(w, lam_g, scale)
     extra = {
         "transcription": tr.name, "degree": tr.d, "intervals_per_step": intervals_per_step,
         "steps_per_interval": steps_per_interval, "nlp_variables": int(w.size),
         "nlp_constraints": int(lam_g.size), "objective_scale": scale, "nlp_kernel": tr.kernel,
-        "blas_threads": blas,
+        "blas_threads": blas, "ipopt_strategy": _strategy(tr.ipopt_options, fallback),
         "warm_start": WarmStart(tr.signature, w, np.asarray(res["lam_x"]).ravel(), lam_g),
     }
     lambda_g = lam_rows * problem.formulation.grams_per_unit(problem)

@@ -65,7 +65,10 @@ def test_collocation_dp_and_pmp_agree_without_contacts(route):
     p, s = route
     ref = s["collocation"].fuel_corrected_g
     assert s["collocation"].diagnostics["transcription"] == "rk4"
-    assert s["collocation"].scalars["soe_model_error"] < 1e-6  # the NLP's arcs are the re-evaluation's
+    # the NLP's arcs are the re-evaluation's own (4 RK4 substeps, no bound relaxation): what remains
+    # is the defect tolerance, 1e-10 / D per step (D = 2,000 here), measured 7.6e-14 over these 400
+    # steps; 2 substeps left 1.8e-10 (9.7e-9 with Ipopt's bound relaxation of 1e-8)
+    assert s["collocation"].scalars["soe_model_error"] < 1e-11
     assert s["dp"].diagnostics["arc_path"] == "tabulated"
     for m in ("dp", "pmp"):
         assert s[m].fuel_corrected_g == pytest.approx(ref, rel=1e-3), m

@@ -81,3 +81,33 @@ def test_soe_dependent_running_cost_agrees_across_transcriptions():
     lam = r3.table["lambda_g"].to_numpy()
     d1, d2, d4 = (np.max(np.abs(t.table["lambda_g"].to_numpy() - lam)) for t in (t1, t2, t4))
     assert 3.0 < d1 / d2 < 5.0 and 3.0 < d2 / d4 < 5.0
+
+
+def _truck_approach():
+    return hevoc.load_problem("refuse_truck", cycle=hevoc.cycles.load("approach").head(240), mode="free")
+
+
+def test_rk4_runs_mehrotra_and_meets_the_globalized_optimum():
+    """The rk4 transcription runs Mehrotra's predictor-corrector (not globalized); Ipopt's defaults
+    (the user's mehrotra_algorithm=no on top) reach the same optimum, to Ipopt's tolerance."""
+    p = _truck_approach()
+    fast = hevoc.solve(p)
+    plain = hevoc.solve(p, ipopt_options={"mehrotra_algorithm": "no"})
+    assert fast.diagnostics["ipopt_strategy"] == "mehrotra_algorithm=yes"
+    assert fast.fuel_corrected_g == pytest.approx(plain.fuel_corrected_g, rel=1e-9)
+    assert np.max(np.abs(fast.table["zeta"] - plain.table["zeta"])) < 1e-6
+
+
+def test_a_failed_transcription_strategy_falls_back_to_the_defaults(monkeypatch):
+    """Where the transcription's own Ipopt options fail (here: a CPU budget it cannot meet), the same
+    start is solved again with Ipopt's globalized defaults, and the Solution says so."""
+    from hevoc.collocation import rk4
+
+    p = _truck_approach()
+    ref = hevoc.solve(p, ipopt_options={"mehrotra_algorithm": "no"})
+    monkeypatch.setattr(rk4.RK4, "ipopt_options", {"mehrotra_algorithm": "yes", "max_cpu_time": 1e-9})
+    sol = hevoc.solve(p)
+    assert sol.success
+    assert sol.diagnostics["ipopt_strategy"].startswith("defaults after mehrotra_algorithm=yes, max_cpu_time=1e-09: "
+                                                        "Maximum_CpuTime_Exceeded")
+    assert sol.fuel_corrected_g == pytest.approx(ref.fuel_corrected_g, rel=1e-9)

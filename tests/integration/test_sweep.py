@@ -83,10 +83,12 @@ def test_rows_are_the_direct_solves_and_failures_are_recorded(reference, short_u
 
 
 def test_a_solver_that_stops_is_a_failed_row_with_its_last_iterate(short_udds):
+    # one iteration: from the PMP start (the barrier parameter by the probing oracle) these cases
+    # converge in two
     r = run_sweep("ecocar_phev", {"genset.power_max_W": [20e3, 95e3]}, [short_udds], workers=1,
-                  options={"collocation": {"max_iter": 2}})
+                  options={"collocation": {"max_iter": 1}})
     assert r.failed == 2 and (r.table["status"] == "Maximum_Iterations_Exceeded").all()
-    assert r.table["error"].str.contains("did not converge").all() and r.table["iterations"].eq(2).all()
+    assert r.table["error"].str.contains("did not converge").all() and r.table["iterations"].eq(1).all()
 
 
 class _Interrupted(SerialRunner):
