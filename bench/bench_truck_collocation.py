@@ -15,8 +15,9 @@ problem (``load_problem("refuse_truck", cycle=shift.head(steps), mode="free")``)
    whether the re-evaluated trajectory is valid (a :class:`hevoc.SolverError` otherwise), the SOE
    model error and the corrected fuel.
 2. ``--baseline``: the same with the configuration before issue 15's work, in the same process:
-   the rk4 transcription with 2 RK4 substeps, Ipopt's default bound relaxation (1e-8) and MUMPS's
-   automatic ordering; the ratios baseline / this. (The baseline's shift is flagged invalid: its
+   the rk4 transcription with 2 RK4 substeps, Ipopt's adaptive barrier strategy (not Mehrotra's
+   predictor-corrector), its default bound relaxation (1e-8) and MUMPS's automatic ordering; the
+   ratios baseline / this. (The baseline's shift is flagged invalid: its
    re-evaluated SOE leaves ``zeta_max`` by 2.65e-4.)
 3. ``--scaling``: the first 3,900, 7,800, 15,600 and 31,200 steps, the exponent of
    ``time ~ a n^b`` (wall and CPU) and of the time per iteration.
@@ -44,8 +45,8 @@ import hevoc  # noqa: E402
 from hevoc import cycles  # noqa: E402
 from hevoc.collocation import rk4  # noqa: E402
 
-#: the Ipopt options of the configuration before issue 15's work
-BASELINE_IPOPT = {"bound_relax_factor": 1e-8, "mumps_pivot_order": 7}
+#: the Ipopt options of the configuration before issue 15's work (adaptive barrier, no Mehrotra)
+BASELINE_IPOPT = {"bound_relax_factor": 1e-8, "mumps_pivot_order": 7, "mehrotra_algorithm": "no"}
 BASELINE_SUBSTEPS = 2
 
 
