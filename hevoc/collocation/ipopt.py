@@ -23,6 +23,11 @@ IPOPT_DEFAULTS = {
     # choice (7): the solve on UDDS x 22 (30,118 steps, 2 iterations) 700 -> 370 ms CPU, the truck's
     # first 7,800 shift steps (55 iterations) 6.1 -> 4.9 s; UDDS alone unchanged (20 ms)
     "mumps_pivot_order": 0,
+    # and without its MC64 permutation and scaling, which these well-scaled systems (the defects in
+    # kJ, the powers in kW) do not need: the truck's first 7,800 shift steps 3.75 -> 3.08 s CPU and
+    # UDDS x 22's solve 0.71 -> 0.58 s, the same iterations and optima
+    "mumps_permuting_scaling": 0,
+    "mumps_scaling": 0,
     "print_level": 0,
     "sb": "yes",
     # no relaxation of the bounds (Ipopt's default relaxes them by 1e-8): a state that rides a bound
