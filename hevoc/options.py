@@ -395,6 +395,10 @@ class OcpDPOptions(Options):
     grid: dict | None = _field(None, _grid_spec, "DP (general model): {state: points or nodes}", cli=False)
     control_points: int | tuple = _field(101, _points, "candidate controls per gridded control (general model)")
     refine: int = _field(8, _int_at_least(1), "DP (general model): refinement of the innermost gridded control")
+    refine_minima: int = _field(1, _int_at_least(1), "DP (general model): local minima along the lines of candidates "
+                                "(one per combination of the other controls) refined, least first")
+    refine_limits: bool = _field(False, _bool(), "DP (general model): refined positions include the coarse ones' "
+                                 "one-sided limits")
     backend: str = _field("auto", _choice("auto", "split", "compiled", "numpy"),
                           "DP (general model): auto, split, compiled or numpy")
     threads: int = _field(1, _int_at_least(1), "DP (general model): numba threads of the candidate evaluation")

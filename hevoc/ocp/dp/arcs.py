@@ -16,10 +16,39 @@ from ..tables import StateSplit
 from .backends import CompiledBackend, NumpyBackend
 from .split_backend import SplitBackend
 
-__all__ = ["Arcs", "SPLIT_GAIN"]
+__all__ = ["Arcs", "SPLIT_GAIN", "LIMIT_OFFSET", "fine_axis"]
 
 #: the least :attr:`~hevoc.ocp.tables.StateSplit.gain` at which ``backend="auto"`` takes the split
 SPLIT_GAIN = 4.0
+#: ``refine_limits``: the one-sided limits of each coarse position are taken this far from it (in
+#: normalised position, a fraction of the control's span): far enough that a model's test of the
+#: exact value (the P2's ``split != 1``) sees another control, near enough that the cost differs from
+#: the limit by rounding only (P2: 2e-9 of the split is 1e-10 g of a stage)
+LIMIT_OFFSET = 1e-9
+
+
+def fine_axis(line: int, refine: int, limits: bool) -> np.ndarray:
+    """The refined positions in [0, 1] of a line of ``line`` uniform coarse ones: ``refine`` per
+    coarse interval (the coarse ones kept), and with ``limits`` each interval's ends approached from
+    inside as well (:data:`LIMIT_OFFSET`), so ``refine + 2`` per interval: the position just
+    after a coarse one and the one just before the next.
+
+    >>> fine_axis(3, 2, False).tolist()
+    [0.0, 0.25, 0.5, 0.75, 1.0]
+    >>> [round(float(v), 12) for v in fine_axis(2, 2, True)]
+    [0.0, 1e-09, 0.5, 0.999999999, 1.0]
+    """
+    if not limits:  # the uniform grid, as np.linspace places it
+        return np.linspace(0.0, 1.0, (line - 1) * refine + 1)
+    coarse = np.linspace(0.0, 1.0, line)
+    h = 1.0 / (line - 1)
+    out = []
+    for p in coarse[:-1]:
+        out.extend([p, p + LIMIT_OFFSET])
+        out.extend(p + h * np.arange(1, refine) / refine)
+        out.append(p + h - LIMIT_OFFSET)
+    out.append(1.0)
+    return np.array(out, dtype=float)
 
 
 class Arcs:
@@ -44,6 +73,11 @@ class Arcs:
         model uses an operation the compiler does not translate.
     threads : int
         Threads of the compiled candidate evaluation.
+    refine_minima : int
+        Local minima along the lines whose candidate is refined (1: the best candidate alone; see
+        :func:`~hevoc.ocp.dp.solve_dp`).
+    refine_limits : bool
+        The refined positions include each coarse position's one-sided limits (:func:`fine_axis`).
 
     Attributes
     ----------
@@ -70,7 +104,8 @@ class Arcs:
     ((2, 21, 2), (2, 21), [True, False])
     """
 
-    def __init__(self, ocp, points, refine: int, backend: str, threads: int):
+    def __init__(self, ocp, points, refine: int, backend: str, threads: int, refine_minima: int = 1,
+                 refine_limits: bool = False):
         fn = ocp.functions
         self.ocp = ocp
         self.nx, self.nu, self.nd, self.nw = fn.nx, fn.nu, fn.nd, fn.nw
@@ -85,11 +120,21 @@ class Arcs:
         self.strides = [int(np.prod(points[j + 1:])) for j in range(self.ng)]
         self.C = self.S.shape[0]
         self._all = np.arange(self.C, dtype=np.int64)
+        #: every candidate's own column (the column map of a full table, :meth:`grid`)
+        self.all_columns = self._all
+        #: lines (``C / line``: a combination of the discrete and outer gridded controls each)
+        self.lines = self.C // self.line
         # the refinement: the innermost gridded control ``refine`` times finer (coarse positions kept)
         self.refine = int(refine) if self.line > 1 else 1
+        self.refine_minima = max(1, min(int(refine_minima), self.C)) if self.refine > 1 else 1
+        self.refine_limits = bool(refine_limits) and self.refine > 1
+        #: refined positions per coarse interval (:func:`fine_axis`)
+        self.stride = self.refine + (2 if self.refine_limits else 0)
         if self.refine > 1:
-            fine = list(points[:-1]) + [(self.line - 1) * self.refine + 1]
-            unit_f = unit_grid(self.ng, fine)
+            axis = fine_axis(self.line, self.refine, self.refine_limits)
+            outer = unit_grid(self.ng - 1, list(points[:-1])) if self.ng > 1 else np.zeros((0, 1))
+            unit_f = np.vstack([np.repeat(outer, axis.size, axis=1), np.tile(axis, outer.shape[1])])
+            fine = list(points[:-1]) + [axis.size]
             self.S_fine = np.ascontiguousarray(np.tile(unit_f, (1, combos.shape[0])).T)
             self.D_fine = np.ascontiguousarray(np.repeat(combos, unit_f.shape[1], axis=0))
             self.line_fine = fine[-1]
@@ -214,10 +259,10 @@ class Arcs:
 
     def segment(self, c):
         """Indices into the refined grid of the positions between the line neighbours of the
-        candidates ``c`` (any shape), ``(..., 2 refine + 1)`` (clipped at the line's ends)."""
+        candidates ``c`` (any shape), ``(..., 2 stride + 1)`` (clipped at the line's ends)."""
         c = np.asarray(c)
         block, q = c // self.line, c % self.line
-        j = np.clip(q[..., None] * self.refine + np.arange(-self.refine, self.refine + 1), 0, self.line_fine - 1)
+        j = np.clip(q[..., None] * self.stride + np.arange(-self.stride, self.stride + 1), 0, self.line_fine - 1)
         return block[..., None] * self.line_fine + j
 
     def rows(self, k: int, X, S, D):

@@ -81,7 +81,17 @@ def backward(ocp, arcs: Arcs, grid: Grid, bar=None) -> Tables:
         else:  # the same, loops ordered for a passive first state
             DX, COST = arcs.grid(k, Xa)
             K.backward_step_passive0(grid.A[0][k], grid.A[1][k], act1, DX, COST, arcs.line, *nxt, ts, tv, V[k], Y, arg)
-        if arcs.refine > 1:
+        if arcs.refine > 1 and arcs.refine_minima > 1:  # around the best of each of the best lines
+            best = np.empty((n0 * n1, arcs.refine_minima), dtype=np.int64)
+            if act0 and n1 == 1:
+                K.line_minima(grid.A[0][k], grid.A[1][k], act0, act1, umap, DXu, COSTu, arcs.line, *nxt, best)
+            else:
+                K.line_minima(grid.A[0][k], grid.A[1][k], act0, act1, arcs.all_columns, DX, COST, arcs.line, *nxt,
+                            best)
+            for j in range(best.shape[1]):
+                DXr, COSTr = _refined_arcs(arcs, grid, k, Xa, amap, best[:, j])
+                K.backward_rows(grid.A[0][k], grid.A[1][k], DXr, COSTr, *nxt, ts, tv, V[k], Y)
+        elif arcs.refine > 1:
             DXr, COSTr = _refined_arcs(arcs, grid, k, Xa, amap, arg.ravel())
             K.backward_rows(grid.A[0][k], grid.A[1][k], DXr, COSTr, *nxt, ts, tv, V[k], Y)
         P_k = np.empty_like(P)

@@ -26,6 +26,8 @@ def diagnostics(ocp, opts: Options, arcs: Arcs, grid: Grid, tables: Tables, v0: 
         "control_points": list(opts.control_points),
         "candidates_per_step": int(arcs.C),
         "refine": arcs.refine,
+        "refine_minima": arcs.refine_minima,
+        "refine_limits": arcs.refine_limits,
         "backend": arcs.backend,
         "threads": opts.threads,
         "passive_states": passive,

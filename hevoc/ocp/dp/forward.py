@@ -50,7 +50,8 @@ def _forward_step(ocp, arcs: Arcs, grid: Grid, tables: Tables, k: int, x):
     if tot[c] >= K.HALF_BIG:
         return None
     if arcs.refine > 1:
-        seg = arcs.segment(c)
+        seg = arcs.segment(np.array(least_minima(tot, arcs.line, arcs.refine_minima)) if arcs.refine_minima > 1 else c)
+        seg = seg.ravel()
         S_r, D_r = arcs.S_fine[seg], arcs.D_fine[seg]
     else:
         S_r, D_r = np.zeros((0, arcs.ng)), np.zeros((0, arcs.nd))
@@ -70,6 +71,20 @@ def _forward_step(ocp, arcs: Arcs, grid: Grid, tables: Tables, k: int, x):
         if tr[j] < best:
             best, s_best, d_best = tr[j], S_r[j], D_r[j]
     return s_best, d_best
+
+
+def least_minima(tot, line: int, m: int) -> list:
+    """The ``m`` least local minima of ``tot`` ``(C,)`` along its lines of ``line`` consecutive
+    candidates (a plateau counts at its first candidate; ties: the first), feasible ones only: the
+    candidates the forward pass refines around (``refine_minima``; as
+    :func:`~hevoc.ocp.dp.kernels.line_minima` in the backward recursion)."""
+    t = np.asarray(tot, dtype=float)
+    pos = np.arange(t.size) % line
+    prev = np.where(pos > 0, np.roll(t, 1), np.inf)
+    nxt = np.where(pos < line - 1, np.roll(t, -1), np.inf)
+    minima = np.flatnonzero((t < K.HALF_BIG) & (t < prev) & (t <= nxt))
+    order = minima[np.argsort(t[minima], kind="stable")[:m]]
+    return [int(c) for c in order]
 
 
 def forward(ocp, arcs: Arcs, grid: Grid, tables: Tables, bar=None) -> Path:

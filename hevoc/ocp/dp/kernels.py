@@ -483,6 +483,74 @@ def backward_rows(X0, X1, DX, COST, A0n, A1n, inv0, inv1, Vn, xlo, xhi, tol, tar
 
 
 @njit(cache=True)
+def line_minima(X0, X1, act0, act1, umap, DX, COST, line, A0n, A1n, inv0, inv1, Vn, xlo, xhi, tol, out_arg):
+    """The ``m`` least local minima of the totals ``COST + V_{k+1}`` along the lines of candidates,
+    at every grid node (the local refinement of :func:`backward_rows` is made around each,
+    ``refine_minima``): ``out_arg`` ``(n0 * n1, m)`` (second axis fastest), least first (ties: the
+    first candidate), -1 where there are fewer. A line is ``line`` consecutive candidates (one
+    combination of the discrete controls and the outer gridded ones); a local minimum a feasible
+    candidate whose line neighbours are infeasible or not below it (a plateau counts once, at its
+    first candidate). ``DX`` ``(Pa, U, 2)`` and ``COST`` ``(Pa, U)`` hold the arcs of the columns
+    ``umap`` ``(C,)`` maps every candidate to (-1: infeasible at every state) at the active grid
+    points, read as in :func:`backward_step`. The least minimum is :func:`backward_step`'s best
+    candidate, so ``m = 1`` refines as before."""
+    n0 = X0.size
+    n1 = X1.size
+    C = umap.size
+    U = COST.shape[1]
+    L = C // line
+    m = out_arg.shape[1]
+    box = _box(xlo, xhi, tol)
+    tq = np.empty(max(U, 1))
+    lb = np.empty(max(C, 1))
+    la = np.empty(max(C, 1), dtype=np.int64)
+    for i0 in range(n0):
+        for i1 in range(n1):
+            a = (i0 if act0 else 0) * (n1 if act1 else 1) + (i1 if act1 else 0)
+            x0 = X0[i0]
+            x1 = X1[i1]
+            for q in range(U):
+                cc = COST[a, q]
+                tq[q] = BIG
+                if cc < HALF_BIG:
+                    v = value_at(Vn, A0n, A1n, inv0, inv1, box, x0 + DX[a, q, 0], x1 + DX[a, q, 1])
+                    if v < HALF_BIG:
+                        tq[q] = cc + v
+            # the local minima along each line (a plateau counts once, at its first candidate)
+            nm = 0
+            for c in range(C):
+                q = umap[c]
+                if q < 0 or tq[q] >= HALF_BIG:
+                    continue
+                t = tq[q]
+                pos = c % line
+                if pos > 0:
+                    qp = umap[c - 1]
+                    if qp >= 0 and tq[qp] <= t:
+                        continue
+                if pos < line - 1:
+                    qn = umap[c + 1]
+                    if qn >= 0 and tq[qn] < t:
+                        continue
+                lb[nm] = t
+                la[nm] = c
+                nm += 1
+            p = i0 * n1 + i1
+            for j in range(m):
+                bj = BIG
+                lj = -1
+                for l in range(nm):
+                    if la[l] >= 0 and lb[l] < bj:
+                        bj = lb[l]
+                        lj = l
+                if lj < 0:
+                    out_arg[p, j] = -1
+                else:
+                    out_arg[p, j] = la[lj]
+                    la[lj] = -1
+
+
+@njit(cache=True)
 def edge_weights(Y, V, A0n, A1n, inv0, inv1, Pn, Sn, out_P, out_S):
     """Flags of step k from the best arcs' end states ``Y``: ``out_P`` where the end state reads
     a node of ``Pn`` (penalised or penalty-derived at step k+1) with any weight, ``out_S`` where
@@ -730,6 +798,8 @@ def warm_up() -> None:
     backward_step_1d(a, np.arange(2), np.arange(2), np.zeros((4, 2, 2)), np.zeros((4, 2)), 2, a, 3.0, V, lo, hi, tol,
                      *targets, *out, np.empty((4, 1), dtype=np.int64))
     backward_rows(a, b, np.zeros((4, 2, 2)), np.zeros((4, 2)), a, b, 3.0, 0.0, V, lo, hi, tol, *targets, *out)
+    line_minima(a, b, True, True, np.arange(2), np.zeros((4, 2, 2)), np.zeros((4, 2)), 2, a, b, 3.0, 0.0, V, lo, hi,
+              tol, np.empty((4, 1), dtype=np.int64))
     edge_weights(out[1], V, a, b, 3.0, 0.0, S, S, S.copy(), S.copy())
     soften(V.copy(), S.copy(), a, b, np.ones(2))
     totals(V, S, a, b, 3.0, 0.0, lo, hi, tol, 0.5, 0.0, DX[0], COST[0], True, np.empty(2))

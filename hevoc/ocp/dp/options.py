@@ -32,6 +32,10 @@ class Options:
         Candidate points of each gridded control.
     refine : int
         Local refinement of the innermost gridded control (1: none).
+    refine_minima : int
+        Local minima along the lines of candidates that are refined.
+    refine_limits : bool
+        Refined positions include the coarse ones' one-sided limits.
     backend : str
         One of :data:`BACKENDS`.
     threads : int
@@ -41,6 +45,8 @@ class Options:
     grid: dict
     control_points: tuple
     refine: int
+    refine_minima: int
+    refine_limits: bool
     backend: str
     threads: int
 
@@ -53,6 +59,13 @@ def _int_option(value, name: str, minimum: int) -> int:
     if int(value) < minimum:
         raise ParameterError(f"{name} must be an integer >= {minimum}, got {value!r}")
     return int(value)
+
+
+def _bool_option(value, name: str) -> bool:
+    """``value`` if it is a bool, else a ParameterError naming it."""
+    if not isinstance(value, (bool, np.bool_)):
+        raise ParameterError(f"{name} must be True or False, got {value!r}")
+    return bool(value)
 
 
 def _grid_option(ocp, grid) -> dict:
@@ -85,7 +98,7 @@ def _grid_option(ocp, grid) -> dict:
     return out
 
 
-def parse_options(ocp, grid, control_points, refine, backend, threads) -> Options:
+def parse_options(ocp, grid, control_points, refine, backend, threads, refine_minima=1, refine_limits=False) -> Options:
     """The options of :func:`~hevoc.ocp.dp.solve_dp` checked against ``ocp`` (see its parameters).
 
     Raises
@@ -110,5 +123,6 @@ def parse_options(ocp, grid, control_points, refine, backend, threads) -> Option
         raise ParameterError(f"unknown backend {backend!r}{nearest(str(backend), BACKENDS)}; "
                              f"valid: {', '.join(BACKENDS)}")
     return Options(grid=_grid_option(ocp, grid), control_points=points,
-                   refine=_int_option(refine, "refine", 1), backend=backend,
+                   refine=_int_option(refine, "refine", 1), refine_minima=_int_option(refine_minima, "refine_minima", 1),
+                   refine_limits=_bool_option(refine_limits, "refine_limits"), backend=backend,
                    threads=_int_option(threads, "threads", 1))

@@ -26,8 +26,8 @@ __all__ = ["solve_dp"]
 
 
 @takes(OcpDPOptions)
-def solve_dp(ocp, *, grid=None, control_points=101, refine: int = 8, backend: str = "auto", threads: int = 1,
-             quiet: bool | None = None):
+def solve_dp(ocp, *, grid=None, control_points=101, refine: int = 8, refine_minima: int = 1, refine_limits: bool = False,
+             backend: str = "auto", threads: int = 1, quiet: bool | None = None):
     """Solve the general ``ocp`` (one or two states) by dynamic programming.
 
     Parameters
@@ -49,6 +49,23 @@ def solve_dp(ocp, *, grid=None, control_points=101, refine: int = 8, backend: st
         where the optimum sits on a kink of the cost (the genset reaching its minimum as the
         brakes start, a bound of another control), so this pays: UDDS charge-sustaining, 101
         candidates, ``V_0`` 1.1 g above the optimum without it, 0.1 g with 8.
+    refine_minima : int
+        How many local minima of the candidates' cost (arc plus cost-to-go) along their lines are
+        refined (>= 1; a line is one combination of the discrete controls and the outer gridded
+        ones, the innermost gridded control along it): the ``refine_minima`` least, not only the
+        best candidate (1, the default). Where the cost along the split has a minimum in every
+        gear and engine state (the P2), the best coarse candidate may lie in another basin than
+        the refined optimum. Costs one refinement per minimum.
+    refine_limits : bool
+        The refined positions include each coarse position's one-sided limits
+        (:func:`~hevoc.ocp.dp.arcs.fine_axis`, :data:`~hevoc.ocp.dp.arcs.LIMIT_OFFSET` inside):
+        where the model tests a control for an exact value, the supremum may be the limit beside
+        it, which no grid holds. The P2's published model keeps the engine's inertia in the torque
+        request at every split but exactly 1, so braking at a split just below 1 regenerates the
+        engine's kinetic energy as well (PMP's refinement finds 1 - 3e-8). UDDS cs at the data's
+        grids, ``refine=8`` (``bench/bench_p2_dp_convergence.py``, PMP 337.111 g): 339.903 g as
+        before, 338.211 g with the limits, 337.266 g with them and 10 minima; 337.163 g on 41
+        split values.
     backend : {"auto", "split", "compiled", "numpy"}
         Evaluation of the model's arcs: ``split``, the state-free part of the model's step once per
         candidate and step, the small state-dependent rest at every node
@@ -99,7 +116,7 @@ def solve_dp(ocp, *, grid=None, control_points=101, refine: int = 8, backend: st
     (69.66, 0.35, 'none (every state passive)')
     """
     t0 = time.perf_counter()
-    opts = parse_options(ocp, grid, control_points, refine, backend, threads)
+    opts = parse_options(ocp, grid, control_points, refine, backend, threads, refine_minima, refine_limits)
     check_memory(ocp, opts.grid)
     check_terminal(ocp)
     n_tail = uncontrolled_tail(ocp)
@@ -107,7 +124,8 @@ def solve_dp(ocp, *, grid=None, control_points=101, refine: int = 8, backend: st
         full, tail = ocp, split_tail(ocp, n_tail)
         ocp = tail.short
     warm_up()
-    arcs = Arcs(ocp, opts.control_points, opts.refine, opts.backend, opts.threads)
+    arcs = Arcs(ocp, opts.control_points, opts.refine, opts.backend, opts.threads, opts.refine_minima,
+                opts.refine_limits)
     t_compile = time.perf_counter()
     state_grid = Grid(ocp, arcs, opts.grid)
     t_grid = time.perf_counter()
