@@ -6,11 +6,19 @@ PMP (shooting) and DP (cost-to-go gradient) Solutions of the same :class:`~hevoc
 checks for each state ``x_i``:
 
 1. ``lambda_i' = -dH/dx_i``: along the collocation solution, ``(lambda_{k+1} - lambda_k) / h``
-   against ``-H_x`` at the step midpoint, on steps where no state bound, no state-dependent
-   control bound and no state-dependent path constraint is active, nor on the steps next to one
-   (there the multipliers of those constraints enter the co-state equation); the error is
-   relative to the larger of
-   ``max |H_x|`` and the co-state's range over the horizon.
+   against ``-H_x`` at the step midpoint (a model in continuous time: the midpoint rule, second
+   order in ``h``), or, for a model whose step *is* one explicit Euler step
+   (``Model(step="euler")``, a discrete-time model such as the P2's), against
+   ``-H_x(x_k, u_k, lambda_{k+1})``: the co-state equation of that step,
+   ``lambda_k = lambda_{k+1} + h H_x(x_k, u_k, lambda_{k+1})``, exact. The midpoint rule is wrong
+   there: a rate whose derivative in the state jumps (the P2's V_oc and resistances are linear
+   between SOC breakpoints 0.1 apart, and a cs trajectory runs about the 0.6 one) has a different
+   ``H_x`` at the midpoint than at the step's start, where the model's step evaluates it (on UDDS
+   cs the midpoint rule measured 0.425 of ``max |H_x|``). On steps where no state bound, no
+   state-dependent control bound and no state-dependent path constraint is active, nor on the
+   steps next to one (there the multipliers of those constraints enter the co-state equation);
+   the error is relative to the larger of ``max |H_x|`` and the co-state's range over the
+   horizon.
 2. ``lambda_i(tf) = dphi/dx_i``: transversality, for a free final state off its bounds at tf.
 3. ``lambda_i = 0 throughout``: when ``x_i`` reaches neither the running cost nor a constraint
    (directly or through another state's rate), its final value is free and unpriced (a sink:
@@ -170,9 +178,15 @@ def ocp_costate_report(problem, collocation, pmp=None, dp=None) -> OcpCostateRep
     # a node shared with a step whose constraint is active carries that constraint's multiplier:
     # the steps next to an active one are not checked either
     free = ~(active | np.r_[False, active[:-1]] | np.r_[active[1:], False])
-    mid = 0.5 * (X[:, :-1] + X[:, 1:])
-    lam_mid = 0.5 * (Lam[:, :-1] + Lam[:, 1:])
-    Hx = fn.numpy("hamiltonian")(mid, U, D, problem.W, lam_mid)[1]
+    euler = problem.model.step == "euler"
+    if euler:  # the co-state equation of the model's own step (module docstring, check 1)
+        Hx = fn.numpy("hamiltonian")(X[:, :-1], U, D, problem.W, Lam[:, 1:])[1]
+        rule = "the explicit Euler step's co-state equation, H_x at x_k with lambda_k+1"
+    else:
+        mid = 0.5 * (X[:, :-1] + X[:, 1:])
+        lam_mid = 0.5 * (Lam[:, :-1] + Lam[:, 1:])
+        Hx = fn.numpy("hamiltonian")(mid, U, D, problem.W, lam_mid)[1]
+        rule = "midpoint rule"
     dlam = np.diff(Lam, axis=1) / h
     phi_x = np.asarray(problem.terminal(X[:, -1])[1]).ravel()
     table = pd.DataFrame({"t_s": problem.t_s})
@@ -206,7 +220,7 @@ def ocp_costate_report(problem, collocation, pmp=None, dp=None) -> OcpCostateRep
         err = float(np.max(np.abs(dlam[i][free] + Hx[i][free]))) / scale if free.any() else np.nan
         checks.append(_check("lambda' = -dH/dx", s, free.any() and not inert, err, DYNAMICS_TOL,
                              f"max |dlambda/dt + dH/dx| over {scale:.3g} {unit}/s (max |dH/dx|, or range / "
-                             f"duration), midpoint rule; {int(free.sum())} of {n} steps (no active bound)"))
+                             f"duration), {rule}; {int(free.sum())} of {n} steps (no active bound)"))
         at_bound = X[i, -1] - problem.x_lo[i, -1] <= tol_b or problem.x_hi[i, -1] - X[i, -1] <= tol_b
         term_ok = problem.final_kind[s] == "free" and not at_bound
         terr = abs(Lam[i, -1] - phi_x[i]) / max(1.0, float(np.max(np.abs(Lam[i]))))
