@@ -350,8 +350,6 @@ def thermal(cases: Cases) -> None:
 def run_p2_case(folder_name: str, cycle: str, mode: str, folder: pathlib.Path):
     """One case of the P2 study: DP at the data's grids, PMP, ECMS, i-ECMS and the relaxed
     collocation (its lower bound and gap in the table), with the co-state report."""
-    from hevoc.ocp.parallel import schedule_collocation
-
     problem = hevoc.load_problem("p2_parallel", cycle=cycle, mode=mode)
     c = hevoc.compare(problem)
     folder.parent.mkdir(parents=True, exist_ok=True)
@@ -362,10 +360,11 @@ def run_p2_case(folder_name: str, cycle: str, mode: str, folder: pathlib.Path):
         col = c.solutions["collocation"]
         rel = col.diagnostics["relaxation"]
         # integer solutions of the model the relaxation bounds (the smooth twin): DP's and PMP's
-        # schedules held, the split by Ipopt (collocation (a))
-        held = {m: schedule_collocation(problem, schedule=c.solutions[m]).fuel_g for m in ("dp", "pmp")}
+        # schedules held, the split by Ipopt (collocation (a)), as the relaxation checked its bound
+        held = col.diagnostics["twin_schedule_fuel_g"]
         pd.DataFrame([{"lower_bound_g": col.lower_bound_g, "rounded_fuel_g": col.fuel_g, "gap": col.gap,
-                       "bound_status": col.bound_status, "started_from": rel["started_from"],
+                       "bound_status": col.bound_status, "bound_margin_g": col.bound_margin_g,
+                       "started_from": rel["started_from"],
                        "dp_schedule_smooth_fuel_g": held["dp"], "pmp_schedule_smooth_fuel_g": held["pmp"],
                        "dp_fuel_g": col.diagnostics["dp_fuel_g"],
                        "published_fuel_g": col.diagnostics["published_fuel_g"],
@@ -408,11 +407,13 @@ def p2(cases: Cases) -> None:
                      f"{r.loc['collocation', 'relative_to_dp']:.5f} | {col.lower_bound_g:.3f} | "
                      f"{100 * col.gap:.3f} % | {col.bound_status} |")
     lines += ["", f"DynaProg's own DP of the published example (window mode, its recursion): {P2_PUBLISHED_G} g "
-              "(tools/p2_reference.py). The bound is that of a nonconvex NLP on the smooth twin (Ipopt's local "
-              "optimum); `confirmed_by_dp` says it lies at or below DP's fuel. Where it lies against every integer "
-              "solution (a solution of the published model is not one of the smooth model: the same controls cost "
-              "more on the smooth maps, so a published figure below the bound does not refute it as a bound of the "
-              "smooth problem, nor does it make it a bound of the published one):", ""] + notes + [
+              "(tools/p2_reference.py). The bound is of the smooth twin's problem, not of the published one: a "
+              "nonconvex NLP on the smoothed maps (Ipopt's local optimum), compared like with like, with integer "
+              "solutions of the smooth twin (`below_integers`: at or below every one of them; not a certificate). "
+              "A solution of the published model is not one of the smooth model (the same controls cost "
+              "differently on the smooth maps), so a published figure below the bound neither refutes it as a "
+              "bound of the smooth problem nor makes it one of the published problem. Where it lies against "
+              "every integer solution:", ""] + notes + [
               "", "Causal strategies (rules, MPC, SDP) are those of the series hybrid's power split and do not apply "
               "to this model.", ""]
     (OUT_P2 / "summary.md").write_text("\n".join(lines) + "\n")

@@ -408,7 +408,7 @@ STARTS = ("best", "dp", "pmp")
 
 
 def relaxed_collocation(ocp, *, start: str = "best", dp_options: dict | None = None, pmp_options: dict | None = None,
-                        transcription: str = "auto", degree: int = 3,
+                        check_schedules: tuple = ("dp", "pmp"), transcription: str = "auto", degree: int = 3,
                         tol: float = 1e-8, max_iter: int = 3000, ipopt_options: dict | None = None,
                         verbose: bool = False, jit: bool | None = None):
     """Collocation (b) of issue 16: the gears and engine states relaxed by partial outer
@@ -426,8 +426,13 @@ def relaxed_collocation(ocp, *, start: str = "best", dp_options: dict | None = N
         multipliers, its split): DP's, PMP's, or the one of lower fuel (``best``; the relaxed NLP is
         not convex, and its local optimum depends on where Ipopt starts).
     dp_options, pmp_options : dict, optional
-        Of the DP that checks the bound (and may start the relaxation) and of the PMP (default the
-        problem file's settings, else the data's grids).
+        Of the DP and the PMP whose schedules check the bound (and may start the relaxation; default
+        the problem file's settings, else the data's grids).
+    check_schedules : tuple of {"dp", "pmp"}
+        The integer solutions the bound is compared with besides the rounded one: each of these
+        methods' schedules held on the smooth twin, the split by Ipopt (:func:`schedule_collocation`:
+        integer solutions of the model the relaxation bounds; PMP's is solved only where it is named
+        here or starts the relaxation). ``()``: the rounded solution only.
     transcription, degree
         Only ``"auto"`` (the model's explicit Euler step, which the relaxation writes too).
     tol, max_iter, ipopt_options, verbose
@@ -440,10 +445,15 @@ def relaxed_collocation(ocp, *, start: str = "best", dp_options: dict | None = N
     Solution
         The rounded schedule's solution (:func:`hevoc.ocp.solve_collocation` on the smooth twin, from
         the relaxation's states and controls) on the smooth twin (``fuel_g``, ``zeta_final``) with
-        ``lower_bound_g``, ``gap`` (relative to the bound), ``bound_status`` / ``bound_text`` /
-        ``bound_rigorous`` (:data:`hevoc.ocp.relaxation.BOUND_STATUS`: confirmed by DP where the bound
-        is at or below DP's fuel, else only a local optimum); ``diagnostics`` add the relaxation's
-        figures, ``dp_fuel_g``, ``smooth_deviation`` and ``published_fuel_g`` /
+        ``lower_bound_g``, ``gap`` (relative to the bound) and what the bound is
+        (:func:`hevoc.ocp.relaxation.bound_report`): ``bound_model`` (the smooth twin: the bound is
+        of the problem on the smoothed maps, *not* of ``ocp``'s published one, where PMP and ECMS
+        may lie below it), ``bound_status`` / ``bound_text`` / ``bound_rigorous``
+        (:data:`hevoc.ocp.relaxation.BOUND_STATUS`: ``below_integers`` where it lies at or below
+        every integer solution of the twin compared, ``contradicted`` where one lies below it),
+        ``bound_checks`` (those solutions' fuel, g) and ``bound_margin_g``; ``diagnostics`` add the
+        relaxation's figures, ``dp_fuel_g`` (published model), ``twin_schedule_fuel_g`` (the
+        checked schedules on the twin), ``smooth_deviation`` and ``published_fuel_g`` /
         ``published_zeta_final`` (the rounded solution's controls on ``ocp``'s own model).
     """
     from .collocation import solve_collocation
@@ -457,22 +467,35 @@ def relaxed_collocation(ocp, *, start: str = "best", dp_options: dict | None = N
                              "Euler step; only 'auto' applies")
     if start not in STARTS:
         raise ParameterError(f"start {start!r} is not one of {', '.join(STARTS)}")
+    bad = [c for c in check_schedules if c not in ("dp", "pmp")]
+    if bad:
+        raise ParameterError(f"check_schedules: {bad[0]!r} is not one of dp, pmp")
     t0 = time.perf_counter()
     dp = _schedule_source(ocp, "dp", dp_options)
     src = dp
-    if start in ("best", "pmp"):
-        pmp = _schedule_source(ocp, "pmp", pmp_options)
-        if start == "pmp" or (pmp.success and pmp.fuel_g < dp.fuel_g):
+    sources = {"dp": dp}
+    if start in ("best", "pmp") or "pmp" in check_schedules:
+        pmp = sources["pmp"] = _schedule_source(ocp, "pmp", pmp_options)
+        if start == "pmp" or (start == "best" and pmp.success and pmp.fuel_g < dp.fuel_g):
             src = pmp
     smooth = parallel_ocp(**dict(args, variant="smooth"))
     rel = relax(smooth, warm_start=src, warm_schedule=fixed_schedule(src), tol=tol, max_iter=max_iter,
                 ipopt_options=ipopt_options, verbose=verbose, jit=jit)
     sol = solve_collocation(smooth, schedule=rel.schedule, warm_start=rel.rounded, tol=max(tol, 1e-10),
                             max_iter=max_iter, ipopt_options=ipopt_options, verbose=verbose)
-    sol.scalars.update(bound_report(rel.lower_bound_g, sol.cost_g, confirm=dp))
+    # like with like: integer solutions of the twin (the published DP's fuel is of another model)
+    held = {}
+    for name in check_schedules:
+        twin = solve_collocation(smooth, schedule=fixed_schedule(sources[name]), warm_start=sources[name],
+                                 tol=max(tol, 1e-10), max_iter=max_iter, ipopt_options=ipopt_options, verbose=verbose)
+        if twin.success:
+            held[name] = float(twin.cost_g)
+    integers = {"rounded schedule": float(sol.cost_g), **{f"{m}'s schedule held": f for m, f in held.items()}}
+    sol.scalars.update(bound_report(rel.lower_bound_g, sol.cost_g, integers=integers,
+                                    model=f"the smooth twin (variant 'smooth', smoothing {args['smoothing']:g})"))
     sol.diagnostics.update(schedule_from="relaxation", relaxation=dict(rel.diagnostics, started_from=src.method,
                                                                        start_fuel_g=float(src.fuel_g)),
-                           dp_fuel_g=float(dp.fuel_g),
+                           dp_fuel_g=float(dp.fuel_g), twin_schedule_fuel_g=held,
                            smooth_deviation=smooth_deviation(args["hybrid"], args["smoothing"]), **_published(ocp, sol))
     sol.scalars["solve_s"] = time.perf_counter() - t0
     sol.scalars["wall_s"] = ocp.build_s + sol.scalars["solve_s"]

@@ -23,9 +23,15 @@ constant of ``M``; the final solve (:func:`hevoc.ocp.solve_collocation`) then op
 control on that schedule.
 
 The bound is that of a nonconvex NLP (the engine map, the battery): Ipopt's point is a local
-optimum, not a certificate. :func:`bound_report` says so (``bound_status``), and calls the bound
-*confirmed by DP* when it lies at or below the fuel of a DP solution of the same problem (the issue's
-test): a relaxation's global optimum must, since DP's is an integer solution.
+optimum, not a certificate. :func:`bound_report` says so (``bound_status``) and compares like with
+like: the bound against integer solutions *of the model the relaxation was written on* (for the P2
+its smooth twin: the same controls cost differently on the published maps, so a published figure
+neither confirms nor refutes it). It calls the bound *confirmed by DP* when it lies at or below the
+fuel of a DP solution of that same model (the issue's test: a relaxation's global optimum must,
+since DP's is an integer solution), *below the integer solutions* when it lies at or below every
+integer solution of that model given (e.g. DP's and PMP's schedules held, the rounded one), and
+*contradicted* when one of them lies below it (then it is certainly not the relaxation's global
+optimum).
 """
 
 from __future__ import annotations
@@ -54,12 +60,20 @@ JIT_PAIRS = 3000
 #: what ``bound_status`` can say of ``lower_bound_g``
 BOUND_STATUS = {
     "convex": "rigorous: the relaxed problem is convex, Ipopt's optimum is its global one",
-    "confirmed_by_dp": ("confirmed by DP: the relaxed optimum lies at or below DP's fuel on the same problem (the "
+    "confirmed_by_dp": ("confirmed by DP: the relaxed optimum lies at or below the fuel of DP on the same model (the "
                         "relaxed problem is not convex: Ipopt's point is a local optimum, and DP's integer "
                         "solution does not contradict it as a bound)"),
-    "local": ("only a local optimum: the relaxed problem is not convex and no DP solution below it was given or "
-              "the bound lies above DP's fuel"),
+    "below_integers": ("a local optimum of the nonconvex relaxation, at or below every integer solution of the same "
+                       "model given (not a certificate: a bound of that model's problem only if it is the "
+                       "relaxation's global optimum)"),
+    "contradicted": ("not a bound: an integer solution of the same model lies below it (Ipopt's point is a local "
+                     "optimum of the nonconvex relaxation, not its global one)"),
+    "local": "only a local optimum: the relaxed problem is not convex and no integer solution of the same model "
+             "was given",
 }
+#: the integer solutions' costs may lie this far (relative) below the bound and still count as at or above it
+#: (Ipopt's tolerance on the two NLPs: 1e-8 of the scaled cost, a few hundred grams)
+BOUND_TOL = 1e-9
 
 _IPOPT = dict(IPOPT_DEFAULTS, fixed_variable_treatment="relax_bounds")
 
@@ -248,16 +262,51 @@ class Relaxation:
     diagnostics: dict
 
 
-def bound_report(lower_bound_g: float, cost_g: float, confirm=None) -> dict:
-    """``lower_bound_g``, ``gap`` (``(cost_g - lower_bound_g) / lower_bound_g``), ``bound_status``
-    (a key of :data:`BOUND_STATUS`), ``bound_text`` and ``bound_rigorous``: the bound is confirmed
-    where ``confirm`` (an integer solution, DP's) costs no less than it."""
-    key = "local"
-    if confirm is not None and lower_bound_g <= float(confirm.cost_g):
-        key = "confirmed_by_dp" if confirm.method == "dp" else "local"
-    gap = (float(cost_g) - lower_bound_g) / lower_bound_g if lower_bound_g > 0 else float("nan")
-    return {"lower_bound_g": float(lower_bound_g), "gap": gap, "bound_status": key, "bound_text": BOUND_STATUS[key],
-            "bound_rigorous": key != "local"}
+def bound_report(lower_bound_g: float, cost_g: float, confirm=None, integers: dict | None = None,
+                 model: str = "the relaxed problem's") -> dict:
+    """The bound's figures and what it is (module docstring).
+
+    Parameters
+    ----------
+    lower_bound_g : float
+        The relaxed optimum's cost.
+    cost_g : float
+        The rounded solution's cost (the gap is ``(cost_g - lower_bound_g) / lower_bound_g``).
+    confirm : Solution, optional
+        A DP solution *of the same model* as the relaxation.
+    integers : dict, optional
+        ``{label: cost (g)}`` of integer solutions of the same model (the rounded one among them
+        where it is).
+    model : str
+        Which model the bound is of, for ``bound_model``.
+
+    Returns
+    -------
+    dict
+        ``lower_bound_g``, ``gap``, ``bound_status`` (a key of :data:`BOUND_STATUS`), ``bound_text``,
+        ``bound_rigorous`` (convex, or confirmed by DP), ``bound_model``, ``bound_checks``
+        (``{label: cost}`` of the integer solutions it was compared with) and ``bound_margin_g``
+        (the least of them minus the bound; NaN without any).
+    """
+    lb = float(lower_bound_g)
+    checks = {str(k): float(v) for k, v in (integers or {}).items()}
+    if confirm is not None:
+        checks.setdefault("dp", float(confirm.cost_g))
+    slack = BOUND_TOL * max(1.0, abs(lb))
+    below = [k for k, v in checks.items() if v < lb - slack]
+    if below:
+        key = "contradicted"
+    elif confirm is not None and confirm.method == "dp":
+        key = "confirmed_by_dp"
+    elif checks:
+        key = "below_integers"
+    else:
+        key = "local"
+    gap = (float(cost_g) - lb) / lb if lb > 0 else float("nan")
+    margin = min(checks.values()) - lb if checks else float("nan")
+    return {"lower_bound_g": lb, "gap": gap, "bound_status": key, "bound_text": BOUND_STATUS[key],
+            "bound_rigorous": key in ("convex", "confirmed_by_dp"), "bound_model": model, "bound_checks": checks,
+            "bound_margin_g": margin}
 
 
 def _jit_options(jit, pairs: int) -> dict:

@@ -49,8 +49,16 @@ def test_bound_report_says_when_the_bound_is_confirmed():
     rep = bound_report(9.9, 10.0, confirm=Sol())
     assert rep["bound_status"] == "confirmed_by_dp" and rep["bound_rigorous"]
     assert rep["gap"] == pytest.approx(0.1 / 9.9, rel=1e-12)
-    assert bound_report(10.1, 10.2, confirm=Sol())["bound_status"] == "local"
+    assert rep["bound_checks"] == {"dp": 10.0} and rep["bound_margin_g"] == pytest.approx(0.1, rel=1e-12)
+    assert bound_report(10.1, 10.2, confirm=Sol())["bound_status"] == "contradicted"
     assert bound_report(9.9, 10.0)["bound_text"] == BOUND_STATUS["local"]
+    # integer solutions of the same model: at or below all of them (not a certificate), or refuted by one
+    rep = bound_report(9.9, 10.0, integers={"rounded": 10.0, "held": 9.95}, model="the twin")
+    assert rep["bound_status"] == "below_integers" and not rep["bound_rigorous"] and rep["bound_model"] == "the twin"
+    assert rep["bound_margin_g"] == pytest.approx(0.05, rel=1e-9)
+    assert bound_report(9.9, 10.0, integers={"rounded": 10.0, "held": 9.8})["bound_status"] == "contradicted"
+    # within Ipopt's tolerance (1e-9 relative) an integer solution at the bound is not below it
+    assert bound_report(9.9, 9.9, integers={"rounded": 9.9 * (1 - 1e-10)})["bound_status"] == "below_integers"
 
 
 @pytest.fixture(scope="module")
@@ -59,7 +67,7 @@ def stretch():
     ocp = parallel_ocp(speed_mps=v, mode="cs")
     # started from DP (the default "best" also runs PMP, whose numba kernels take minutes to compile afresh)
     return ocp, relaxed_collocation(ocp, start="dp", dp_options={"grid": {"zeta": 301}, "control_points": 21,
-                                                                 "refine": 1})
+                                                                 "refine": 1}, check_schedules=("dp",))
 
 
 def test_admissible_modes_cover_the_dp_schedule(stretch):
@@ -79,9 +87,11 @@ def test_admissible_modes_cover_the_dp_schedule(stretch):
 
 
 def test_relaxation_bounds_the_integer_solutions(stretch):
-    """The relaxed optimum lies below the rounded schedule's solution (the same smooth model: an
-    integer point of the relaxation) and below DP's fuel (so the bound is reported as confirmed by
-    DP), the gap is at most 1 %, and the rounded solution lands on the cs target."""
+    """The relaxed optimum lies below the rounded schedule's solution and DP's schedule held (both
+    integer solutions of the same smooth model), so the bound is reported as below the integer
+    solutions of the smooth twin (not rigorous: a local optimum of a nonconvex NLP); it is also
+    below DP's fuel on the published model; the gap is at most 1 %, and the rounded solution lands
+    on the cs target."""
     ocp, sol = stretch
     assert sol.success and sol.method == "collocation"
     assert sol.final_state["zeta"] == pytest.approx(0.6, abs=1e-8)
@@ -89,7 +99,10 @@ def test_relaxation_bounds_the_integer_solutions(stretch):
     assert lb <= sol.fuel_g + 1e-7
     assert lb <= sol.diagnostics["dp_fuel_g"]
     assert 0.0 <= sol.gap <= 0.01
-    assert sol.bound_status == "confirmed_by_dp" and sol.bound_rigorous
+    assert sol.bound_status == "below_integers" and not sol.bound_rigorous
+    assert "smooth twin" in sol.bound_model
+    assert set(sol.bound_checks) == {"rounded schedule", "dp's schedule held"}
+    assert sol.bound_margin_g >= -1e-7 and sol.bound_checks["rounded schedule"] == pytest.approx(sol.fuel_g, rel=1e-12)
     assert sol.diagnostics["schedule_from"] == "relaxation"
     assert sol.diagnostics["relaxation"]["started_from"] == "dp"
     rel = sol.diagnostics["relaxation"]
@@ -104,6 +117,8 @@ def test_relaxation_below_the_dp_schedule_on_the_same_model(stretch):
     ocp, sol = stretch
     fixed = schedule_collocation(ocp, schedule="dp", schedule_options={"grid": {"zeta": 301}, "refine": 1})
     assert sol.lower_bound_g <= fixed.fuel_g + 1e-7
+    # the relaxation's own check of its bound is this solution
+    assert sol.diagnostics["twin_schedule_fuel_g"]["dp"] == pytest.approx(fixed.fuel_g, rel=1e-7)
 
 
 def test_solve_routes_collocation_to_the_relaxation(monkeypatch):
@@ -120,6 +135,8 @@ def test_relaxed_collocation_names_a_bad_start():
     ocp = parallel_ocp(speed_mps=[0.0, 1.0, 2.0], mode="cs")
     with pytest.raises(ParameterError, match="start 'ecms' is not one of best, dp, pmp"):
         relaxed_collocation(ocp, start="ecms")
+    with pytest.raises(ParameterError, match="check_schedules: 'ecms' is not one of dp, pmp"):
+        relaxed_collocation(ocp, check_schedules=("ecms",))
 
 
 def test_relax_needs_discrete_controls():
