@@ -83,7 +83,8 @@ def main(argv=None) -> int:
 
     # the data's grids, no refinement of the split (the published example's DP; refine=8, the
     # general DP's default, finds no feasible trajectory on this problem: see the report of issue 16)
-    settings = {**dp_settings(parse_toml(problem_path("p2_parallel"))), "refine": 1}
+    grids = dp_settings(parse_toml(problem_path("p2_parallel")))
+    settings = {"grid": grids["grid"], "control_points": grids["control_points"], "refine": 1}
     if "dp" in methods:
         base = None
         for arcs in [a for a in args.arcs.split(",") if a]:

@@ -430,13 +430,17 @@ print(f"DP, data's grids, window: {dp_win.fuel_g:.3f} g, final SOC {dp_win.zeta_
         ("md", """## Charge-sustaining: DP's choices
 
 Mode `cs` holds the final SOC at the initial 0.6. The problem file's settings of each method (the
-data's grids for DP, its split grid refined for PMP and ECMS) are in `method_defaults`. DP's
+data's grids for DP, refined around the 10 least local minima along the split and with each split
+value's one-sided limits; the split grid refined for PMP and ECMS) are in `method_defaults`. The
+limits matter: the published model counts the engine's inertia at every split but exactly 1, so
+braking at a split just below 1 regenerates it, a split no grid holds (without them DP burns
+339.903 g, 0.82 % above PMP; `bench/bench_p2_dp_convergence.py`). DP's
 gears and engine states along the cycle (PMP and ECMS make the same kind of choices by minimising
 the Hamiltonian over the same enumeration: their figures are in the committed comparison below; their
 numba kernels take a few minutes to compile in a fresh kernel)."""),
         ("code", """cs = hevoc.load_problem("p2_parallel", cycle="udds_p2", mode="cs")
 dp = hevoc.solve(cs, method="dp", **cs.method_defaults["dp"])
-print(f"DP, data's grids, cs: {dp.fuel_g:.3f} g, final SOC {dp.zeta_final:.6f}")
+print(f"DP, data's grids refined, cs: {dp.fuel_g:.3f} g, final SOC {dp.zeta_final:.6f}")
 t = dp.table
 sched = fixed_schedule(dp)
 fig, ax = plt.subplots(3, 1, sharex=True, figsize=(10, 6), layout="constrained")
@@ -453,15 +457,21 @@ On 25 s of the cycle (its first acceleration), collocation relaxes the gears and
 states: each step gets a multiplier per mode (summing to 1) and a split per mode, the step's SOC
 change and fuel the multiplier-weighted sums. Ipopt solves it from DP's solution on the model's
 smooth twin (the maps' kinks rounded); sum-up rounding gives a schedule and Ipopt solves the split
-on it. The bound is a nonconvex NLP's local optimum: it is reported as *confirmed by DP* when it
-lies at or below DP's fuel."""),
+on it. The bound is a nonconvex NLP's local optimum, of the smooth twin's problem: it is compared
+like with like, with integer solutions of the twin (the rounded one, DP's and PMP's schedules held),
+and reported *below the integer solutions* where it lies at or below all of them, *contradicted*
+where one lies below it. Started from DP's solution, the relaxation's local optimum here lies above
+PMP's schedule held on the twin: the check says so. Started from the cheaper of DP and PMP (the
+default, here PMP's) it lies below every one."""),
         ("code", """v = p2_data.cycle().speed_mps[20:45]  # 25 s: CasADi's virtual machine solves it in seconds
 short = parallel_ocp(speed_mps=v, mode="cs")
-col = relaxed_collocation(short, start="dp")  # the default "best" also runs PMP and starts from the cheaper
-rel = col.diagnostics["relaxation"]
-print(f"lower bound {col.lower_bound_g:.4f} g, rounded {col.fuel_g:.4f} g, gap {100 * col.gap:.3f} %, "
-      f"DP {col.diagnostics['dp_fuel_g']:.4f} g")
-print(f"{col.bound_status}: {col.bound_text}")
+for start in ("dp", "best"):
+    col = relaxed_collocation(short, start=start)
+    rel = col.diagnostics["relaxation"]
+    print(f"start {start} (from {rel['started_from']}): lower bound {col.lower_bound_g:.4f} g, rounded "
+          f"{col.fuel_g:.4f} g, gap {100 * col.gap:.3f} %, DP (published model) {col.diagnostics['dp_fuel_g']:.4f} g")
+    print("  integer solutions of the twin: " + ", ".join(f"{k} {f:.4f} g" for k, f in col.bound_checks.items()))
+    print(f"  {col.bound_status}: {col.bound_text}")
 print(f"{rel['pairs']} (step, mode) pairs, {rel['fractional_steps']} fractional steps, "
       f"SUR's integral deviation {rel['sur_integral_deviation_s']:.2f} s")"""),
         ("md", """## The whole cycle: every method (results/p2_parallel)

@@ -381,7 +381,9 @@ def p2(cases: Cases) -> None:
     """results/p2_parallel: issue 16's comparison of every method on the P2 parallel hybrid."""
     lines = ["# P2 parallel hybrid: every method against DP (issue 16)", "",
              "DynaProg's P2 example on ADVISOR data (problems/p2_parallel.toml), the data's UDDS trace; DP at the "
-             "data's grids (301 SOC points, 5 gears x 21 split values, engine on/off), PMP and the ECMS family on "
+             "data's grids (301 SOC points, 5 gears x 21 split values, engine on/off) with the problem file's "
+             "refinement of the split (8 times finer around the 10 least local minima, and each value's one-sided "
+             "limits: the published model counts the engine inertia at every split but 1), PMP and the ECMS family on "
              "the same enumeration (the split refined), collocation: the gears and engine states relaxed (partial "
              "outer convexification), sum-up rounded, the split solved again on the rounded schedule, on the "
              "model's smooth twin (its maps' kinks rounded; the rounded solution's controls re-evaluated on the "

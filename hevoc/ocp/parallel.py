@@ -533,7 +533,7 @@ def smooth_deviation(hybrid: ParallelHybrid | None = None, smoothing: float = 0.
 # -- problem files (kind = "parallel") ----------------------------------------------------------------
 _FILE_KEYS = ("name", "kind", "description", "data", "problem", "dp", "modes")
 _PROBLEM_KEYS = ("variant", "zeta_min", "zeta_max", "zeta_initial", "smoothing")
-_DP_KEYS = ("soc_points", "split_points")
+_DP_KEYS = ("soc_points", "split_points", "refine", "refine_minima", "refine_limits")
 _MODE_KEYS = {"cs": (), "window": ("zeta_final_min", "zeta_final_max")}
 
 
@@ -549,13 +549,24 @@ DATA_CYCLE = "udds_p2"
 
 def dp_settings(data: dict) -> dict:
     """The ``[dp]`` table of a parsed problem file as :func:`hevoc.ocp.solve_dp` keywords
-    (``grid``, ``control_points``): the data's grids."""
+    (``grid``, ``control_points``: the data's grids; ``refine``, ``refine_minima``, ``refine_limits``:
+    the refinement of the split)."""
     dp = dict(data.get("dp", {}))
     out = {}
     if "soc_points" in dp:
         out["grid"] = {"zeta": int(dp["soc_points"])}
     if "split_points" in dp:
         out["control_points"] = int(dp["split_points"])
+    for key in ("refine", "refine_minima"):
+        if key in dp:
+            v = dp[key]
+            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+                raise ParameterError(f"[dp] {key} must be an integer >= 1, got {v!r}")
+            out[key] = v
+    if "refine_limits" in dp:
+        if not isinstance(dp["refine_limits"], bool):
+            raise ParameterError(f"[dp] refine_limits must be true or false, got {dp['refine_limits']!r}")
+        out["refine_limits"] = dp["refine_limits"]
     return out
 
 

@@ -94,3 +94,17 @@ def test_refine_options_are_checked():
         solve_dp(ocp, refine_minima=0, backend="numpy")
     with pytest.raises(ParameterError, match="refine_limits"):
         solve_dp(ocp, refine_limits="yes", backend="numpy")
+
+
+def test_problem_file_dp_settings():
+    """The problem file's DP: the data's grids (301 SOC points, 21 split values) with hevoc's refinement
+    of the split; ``refine = 1`` on the same grids is the published example's DP."""
+    import hevoc
+
+    p = hevoc.load_problem("p2_parallel", cycle="udds_p2", mode="cs")
+    assert p.method_defaults["dp"] == {"grid": {"zeta": 301}, "control_points": 21, "refine": 8,
+                                       "refine_minima": 10, "refine_limits": True}
+    with pytest.raises(hevoc.errors.ParameterError, match="refine_minima"):
+        hevoc.load_problem("p2_parallel", cycle="udds_p2", mode="cs", params={"dp.refine_minima": 0})
+    with pytest.raises(hevoc.errors.ParameterError, match="refine_limits must be true or false"):
+        hevoc.load_problem("p2_parallel", cycle="udds_p2", mode="cs", params={"dp.refine_limits": 1})

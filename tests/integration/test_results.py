@@ -137,12 +137,11 @@ def test_ecocar_thermal_results_meet_the_targets_and_reproduce(tmp_path):
 
 
 def test_p2_parallel_results_meet_the_targets_and_dp_reproduces():
-    """results/p2_parallel (issue 16): PMP no worse than DP (it minimises the Hamiltonian over the same
-    enumeration with the split refined, where DP keeps the data's 21 values: on UDDS cs 0.82 % below
-    it, so issue 16's 0.3 % target is not met at the data's grids); the relaxation's lower bound (a local
-    optimum of the relaxed NLP on the smooth twin) at or below DP's fuel (confirmed by DP) and below
-    every integer solution of the model it bounds (DP's and PMP's schedules held and the rounded one,
-    on the smooth twin), its gap at most 1 %; and DP re-run here at the data's grids (~2 s) gives the
+    """results/p2_parallel (issue 16): PMP no worse than DP and within 0.3 % of it (DP at the data's
+    grids with the problem file's refinement of the split: 10 local minima and the one-sided limits;
+    without them DP was 0.82 % above PMP on UDDS cs); the relaxation's lower bound (a local optimum of
+    the relaxed NLP on the smooth twin) below every integer solution of the model it bounds (DP's and PMP's schedules held and the rounded one, on the smooth twin:
+    ``below_integers``), its gap at most 1 %; and DP re-run here with the file's settings gives the
     committed fuel (deterministic: printed to 1e-6 relative). PMP and ECMS on the published model's
     exact maps are *not* asserted above the bound (summary.md states where they lie)."""
     import hevoc
@@ -155,12 +154,17 @@ def test_p2_parallel_results_meet_the_targets_and_dp_reproduces():
         assert list(t.index) == ["dp", "pmp", "ecms", "iecms", "collocation"], name
         assert t.loc[["dp", "pmp", "ecms", "collocation"], "success"].all(), name
         assert t.loc["pmp", "relative_to_dp"] <= 1.0, name
+        # issue 16: PMP and DP within 0.3 % (DP at the data's grids with the file's refinement of the split)
+        assert abs(t.loc["pmp", "relative_to_dp"] - 1.0) <= 0.003, name
         lb = relax["lower_bound_g"]
         assert lb == pytest.approx(t.loc["collocation", "lower_bound_g"], rel=1e-8)
-        assert lb <= t.loc["dp", "fuel_g"], name
+        # not asserted against DP's fuel: DP solves the published model, the bound is of the smooth twin
+        # (with the split refined DP now lies below it, 337.266 g against 337.854 g on UDDS cs)
         for col in ("rounded_fuel_g", "dp_schedule_smooth_fuel_g", "pmp_schedule_smooth_fuel_g"):
             assert lb <= relax[col] + 1e-7, (name, col)  # Ipopt's tolerance on a few hundred grams
-        assert 0 <= relax["gap"] <= 0.01 and relax["bound_status"] == "confirmed_by_dp", name
+        # compared like with like: integer solutions of the smooth twin the relaxation bounds
+        assert 0 <= relax["gap"] <= 0.01 and relax["bound_status"] == "below_integers", name
+        assert relax["bound_margin_g"] >= -1e-7, name
         assert relax["rounded_fuel_g"] == pytest.approx(t.loc["collocation", "fuel_g"], rel=1e-8)
         p = hevoc.load_problem("p2_parallel", cycle=cycle, mode=mode)
         dp = hevoc.solve(p, method="dp", **p.method_defaults["dp"])  # the file's settings, as compare's
