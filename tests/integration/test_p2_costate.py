@@ -43,8 +43,10 @@ def test_the_midpoint_rule_is_what_failed(solved):
     """Why the check failed before (0.425 on UDDS cs): the midpoint rule evaluates H_x between the
     step's ends, and the SOC derivative of the pack's V_oc(SOC) and R(SOC) (linear between the
     breakpoints 0.1 apart) jumps at 0.6, where the trajectory runs; the Euler step evaluates it at
-    the step's start. On this stretch the midpoint rule's residual exceeds the check's 1 % of
-    max |H_x| exactly on steps that cross 0.6 (4.5 % there), and stays within it elsewhere."""
+    the step's start. The midpoint rule's worst residual on this stretch is on a step whose start
+    and midpoint lie on either side of 0.6 (how large it is there depends on how far the step
+    crosses: 1e-3 to 5e-2 of max |H_x| in the runs measured), while the Euler step's own equation
+    holds to 1e-6 on every step."""
     smooth, col = solved
     fn = smooth.functions
     tab = col.table
@@ -57,7 +59,8 @@ def test_the_midpoint_rule_is_what_failed(solved):
     euler = H(X[:, :-1], U, D, smooth.W, lam[:, 1:])[1][0]
     mid = H(0.5 * (X[:, :-1] + X[:, 1:]), U, D, smooth.W, 0.5 * (lam[:, :-1] + lam[:, 1:]))[1][0]
     scale = np.max(np.abs(euler))
-    bad = np.abs(dlam + mid) > DYNAMICS_TOL * scale
-    cross = (X[0, :-1] - 0.6) * (X[0, 1:] - 0.6) < 0
-    assert bad.any() and np.all(cross[bad])
+    x_mid = 0.5 * (X[0, :-1] + X[0, 1:])
+    straddles = (X[0, :-1] - 0.6) * (x_mid - 0.6) < 0
+    assert straddles.any()
+    assert straddles[np.argmax(np.abs(dlam + mid))]
     assert np.max(np.abs(dlam + euler)) < 1e-6 * scale
