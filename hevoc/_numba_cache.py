@@ -127,7 +127,8 @@ def fingerprint(obj) -> bytes:
     contents), the same in every process: a jitted function by its Python function, options and
     generated source (``__hevoc_source__``, set by :func:`hevoc.numeric.compiled_scalar`); a Python
     function by its module, name, bytecode and constants, its closure and the globals it reads
-    (numba freezes them as constants); numbers, strings, tuples and arrays by value. numba's own key
+    (numba freezes them as constants; of a hevoc module read as ``K.name``, the attributes named in
+    the code too); numbers, strings, tuples and arrays by value. numba's own key
     pickles the cells, and a jitted function pickles with a per-process id: its closures never hit
     the disk cache. Anything else falls back to that pickle (a miss, never a wrong hit)."""
     h = hashlib.sha256()
@@ -170,16 +171,30 @@ def _feed(h, obj, seen) -> None:
         _feed_code(h, obj.__code__)
         cells = tuple(c.cell_contents for c in obj.__closure__ or ())
         _feed(h, cells, seen)
-        for name in sorted(_names(obj.__code__)):
+        names = _names(obj.__code__)
+        for name in sorted(names):
             if name in obj.__globals__:
                 h.update(f"global:{name}=".encode())
-                _feed(h, obj.__globals__[name], seen)
+                value = obj.__globals__[name]
+                _feed(h, value, seen)
+                if isinstance(value, types.ModuleType) and value.__name__.split(".")[0] == "hevoc":
+                    # hevoc's own module read as ``K.name``: what it holds under the names the
+                    # code reads (a jitted function of another file, a constant) is compiled in too
+                    for attr in sorted(names):
+                        item = vars(value).get(attr)
+                        if isinstance(item, _COMPILED_IN) or isinstance(item, (Dispatcher, types.FunctionType)):
+                            h.update(f"attr:{attr}=".encode())
+                            _feed(h, item, seen)
     elif isinstance(obj, (types.BuiltinFunctionType, type)):
         h.update(f"builtin:{getattr(obj, '__module__', '')}.{obj.__qualname__};".encode())
     else:
         from numba.core.serialize import dumps
 
         h.update(dumps(obj))
+
+
+#: values numba compiles into a function as constants (the rest of a module's attributes is not read)
+_COMPILED_IN = (bool, int, float, complex, str, bytes)
 
 
 def _feed_code(h, code) -> None:

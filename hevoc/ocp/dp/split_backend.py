@@ -218,7 +218,7 @@ def _kernels(Sc, Hc, nx, nu, npar, nqcols, nqe, nse, ndep, nout, src, kind, dlo,
 def _make(Sc, Hc, nx, nu, npar, nqcols, nqe, nse, ndep, nout, src, kind, dlo, dhi, glo, ghi):
     """numba loops around the compiled ``S`` and ``H`` (closures over the layout), on tables of
     ``Q`` values (:meth:`hevoc.ocp.tables.StateSplit.q_table`)."""
-    from numba import njit
+    from ..._numba_cache import njit  # each loop kept on disk (found again by what it captures)
 
     BIG = K.BIG
     TOL = PATH_TOL
@@ -226,7 +226,7 @@ def _make(Sc, Hc, nx, nu, npar, nqcols, nqe, nse, ndep, nout, src, kind, dlo, dh
     # where dx_i and the cost come from: (1, j) output j of H, (0, j) column j of the Q table
     dsrc = np.ascontiguousarray(src[:nx + 1])
 
-    @njit
+    @njit(cache=True)
     def s_rows(X, SX):
         for p in range(X.shape[0]):
             r = Sc(X[p])
@@ -250,7 +250,7 @@ def _make(Sc, Hc, nx, nu, npar, nqcols, nqe, nse, ndep, nout, src, kind, dlo, dh
         cost = r[dsrc[nx, 1]] if dsrc[nx, 0] == 1 else qt[dsrc[nx, 1]]
         return True, cost
 
-    @njit
+    @njit(cache=True)
     def grid(X, SX, QT, PM, cols, umap, DX, COST):
         P = X.shape[0]
         C = umap.size
@@ -276,7 +276,7 @@ def _make(Sc, Hc, nx, nu, npar, nqcols, nqe, nse, ndep, nout, src, kind, dlo, dh
                     for i in range(nx):
                         DX[p, c, i] = du[m, i]
 
-    @njit
+    @njit(cache=True)
     def grid_distinct(X, SX, QT, PM, cols, DX, COST):
         dx = np.empty(nx)
         for p in range(X.shape[0]):
@@ -287,7 +287,7 @@ def _make(Sc, Hc, nx, nu, npar, nqcols, nqe, nse, ndep, nout, src, kind, dlo, dh
                 for i in range(nx):
                     DX[p, u, i] = dx[i] if ok else 0.0
 
-    @njit
+    @njit(cache=True)
     def block(X, SX, QT, PM, okc, inv, DX, COST):
         dx = np.empty(nx)
         for p in range(inv.shape[0]):
@@ -301,7 +301,7 @@ def _make(Sc, Hc, nx, nu, npar, nqcols, nqe, nse, ndep, nout, src, kind, dlo, dh
                 for i in range(nx):
                     DX[p, w, i] = dx[i] if ok else 0.0
 
-    @njit
+    @njit(cache=True)
     def rows(Z, QT, DX, COST, FUEL, U):
         o = np.empty(nout)
         for r in range(Z.shape[0]):

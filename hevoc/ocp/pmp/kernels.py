@@ -49,7 +49,7 @@ import weakref
 import casadi as ca
 import numpy as np
 
-from ...numeric import array_function, scalar_source
+from ...numeric import array_function, compiled_scalar
 from ..candidates import PATH_TOL
 
 __all__ = ["PMPFunctions", "pmp_functions", "compiled_rollout", "reduced"]
@@ -188,18 +188,6 @@ class PMPFunctions:
                 split(self.arc, "pmp_arc_s"), split(self.costate_step, "pmp_costate_step_s"))
 
 
-def _compile_source(src: str, name: str):
-    from numba import njit
-
-    ns = {"math": math}
-    exec(compile(src, f"<pmp kernel {name}>", "exec"), ns)  # noqa: S102 - generated from the SX graph
-    ns["_kernel_fn"].__hevoc_source__ = src  # the key of the disk cache of the kernels that call it
-    import hashlib  # and a name of its own (numba's symbols carry it; see hevoc._numba_cache.distinct_name)
-
-    ns["_kernel_fn"].__qualname__ = f"_kernel_fn_{hashlib.sha256(src.encode()).hexdigest()[:16]}"
-    return njit(cache=False, fastmath=False)(ns["_kernel_fn"])
-
-
 def reduced(fn):
     """The model's expressions as grid methods see them, in ``x, ug, d, w``: each ruled control
     replaced by its rule, evaluated with the ruled entries at their lower bounds (as
@@ -245,11 +233,13 @@ def compiled_rollout(pf: PMPFunctions, parallel: bool = False):
     parallel = bool(parallel)
     if parallel not in pf._rollout:
         fn = pf.fn
-        sources = [scalar_source(f, "_kernel_fn", scalar_inputs=scalar)
-                   for f, scalar in zip(pf.scalar_functions(), [(), (), (4,), (5,)])]
-        key = ("\n".join(sources), fn.nx, pf.ng, fn.nu, fn.nd, parallel)
+        # each generated function's machine code kept on disk by its source (compiled once per
+        # machine: most of the kernel's numba time on a large model) and in the process by its
+        # Function (equal models give the same compiled functions)
+        compiled = tuple(compiled_scalar(f, scalar_inputs=scalar, cache=True)
+                         for f, scalar in zip(pf.scalar_functions(), [(), (), (4,), (5,)]))
+        key = (compiled, fn.nx, pf.ng, fn.nu, fn.nd, parallel)
         if key not in _KERNELS:
-            compiled = [_compile_source(src, name) for src, name in zip(sources, ("bounds", "ham", "arc", "costate"))]
             _KERNELS[key] = _make_rollout(*compiled, fn.nx, pf.ng, fn.nu, fn.nd, parallel)
         pf._rollout[parallel] = _KERNELS[key]
     return pf._rollout[parallel]

@@ -209,12 +209,12 @@ def _make(Sc, Hc, Harc, nx, ng, nd, nu, nse, src_all, src_arc):
     """The numba rollout around the compiled ``S`` and the inlined ``H`` (closures over the
     layout: output ``i`` is column ``src[i, 1]`` of the ``Q`` table where ``src[i, 0] == 0``,
     else entry ``src[i, 1]`` of ``H``'s outputs)."""
-    from numba import njit
+    from ..._numba_cache import njit  # kept on disk (found again by what it captures)
 
     inf = math.inf
     i_cost, i_fuel, i_feas, i_u, i_lam = nx, nx + 1, nx + 2, nx + 3, nx + 3 + nu
 
-    @njit
+    @njit(cache=True)
     def rollout(par, x0, k0, QT, PM, cols, ncols, out_x, out_u, out_d, out_l, out_fail):
         B = par.shape[0]
         n = QT.shape[0] - k0
