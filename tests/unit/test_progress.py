@@ -53,8 +53,9 @@ def test_general_dp_draws_both_passes_only_when_asked(capsys, monkeypatch):
     ocp = from_problem(hevoc.load_problem("ecocar_phev", cycle=hevoc.cycles.load("udds").head(60), mode="cs"))
     monkeypatch.setenv("HEVOC_PROGRESS", "1")
     monkeypatch.setattr("hevoc.progress._DELAY_S", 0.0)
-    hevoc.solve(ocp, method="dp", grid={"zeta": 41}, backend="numpy")
+    small = dict(grid={"zeta": 41}, control_points=21, refine=1, backend="numpy")  # the bars, not the optimum
+    hevoc.solve(ocp, method="dp", **small)
     err = capsys.readouterr().err
     assert "DP backward" in err and "DP forward" in err and "/60 " in err  # a bar over the 60 steps, each pass
-    hevoc.solve(ocp, method="dp", grid={"zeta": 41}, backend="numpy", quiet=True)
+    hevoc.solve(ocp, method="dp", quiet=True, **small)
     assert capsys.readouterr().err == ""
