@@ -2,9 +2,12 @@
 
 Run from the repository root::
 
-    .venv/bin/python bench/bench_dp.py [--repeat 3] [--json] [--quick]
+    .venv/bin/python bench/bench_dp.py [--repeat 3] [--json] [--quick] [--compete N]
 
 ``--quick`` skips the day-long run (part 3) and uses fewer scaling points (part 2).
+``--compete N`` runs everything beside N CPU-bound processes (``python -c 'while True: pass'``,
+started before the first solve, killed at the end): the same command without it is the baseline
+(each case's median wall and CPU time, ``median_s`` and ``median_cpu_s``, side by side).
 ``--json`` prints one JSON object on stdout instead of the table. Progress goes to stderr.
 The exit status is non-zero if a solve fails, a check of part 3 fails, the repeated solves
 of a case disagree, or a source file read during the run was edited on disk while it ran.
@@ -160,11 +163,11 @@ class Bench:
         runs = []
         for _ in range(repeat):
             gc.collect()  # outside the timed region
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             sol = hevoc.solve(p, method="dp", grid_soe=nz, grid_control=M, quiet=True)
-            t1 = time.perf_counter()
+            t1, c1 = time.perf_counter(), time.process_time()
             s = {**sol.scalars, **sol.diagnostics}  # common figures and the method's own
-            runs.append({"wall_s": t1 - t0, "backward_s": float(s["backward_s"]), "forward_s": float(s["forward_s"]),
+            runs.append({"wall_s": t1 - t0, "cpu_s": c1 - c0, "backward_s": float(s["backward_s"]), "forward_s": float(s["forward_s"]),
                          "fuel_g": float(s["fuel_g"]), "cost_g": float(s["cost_g"])})
         s = {**sol.scalars, **sol.diagnostics}  # common figures and the method's own
         walls = [r["wall_s"] for r in runs]
@@ -176,6 +179,7 @@ class Bench:
             "runs": repeat,
             "warm_up": warm_up,
             "median_s": statistics.median(walls),
+            "median_cpu_s": statistics.median(r["cpu_s"] for r in runs),
             "min_s": min(walls),
             "max_s": max(walls),
             "all_s": walls,
@@ -390,11 +394,29 @@ def main(argv=None) -> int:
     ap.add_argument("--repeat", type=int, default=3, help="timed solves per case, after 1 warm-up (default 3)")
     ap.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
     ap.add_argument("--quick", action="store_true", help="skip the day-long run; fewer scaling points")
+    ap.add_argument("--compete", type=int, default=0, metavar="N",
+                    help="run beside N CPU-bound processes (python -c 'while True: pass'), started before the "
+                         "first solve and killed at the end: compare with a run without (default 0)")
     args = ap.parse_args(argv)
+    if args.compete < 0:
+        ap.error("--compete must be >= 0")
+    rivals = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(args.compete)]
+    try:
+        return _main(args)
+    finally:
+        for r in rivals:
+            r.kill()
+            r.wait()
+
+
+def _main(args) -> int:
     if args.repeat < 1:
         ap.error("--repeat must be >= 1")
     level = "quick" if args.quick else "full"
     b = Bench(args.repeat)
+    from hevoc._threads import kernel_threads
+
+    log(f"{args.compete} competing CPU-bound process(es); the DP's parallel kernels on {kernel_threads()} thread(s)")
     t_start = time.perf_counter()
     load_start = list(os.getloadavg())
     git_start = git_state()
@@ -505,6 +527,8 @@ def main(argv=None) -> int:
         "problem": PROBLEM,
         "machine": machine_info(),
         "load_average_at_start": load_start,
+        "load_average_at_end": list(os.getloadavg()),
+        "kernel_threads": kernel_threads(),
         "git": git_start,
         "source_digest": combined_digest(digests_start),
         "sources_changed_during_run": changed,
