@@ -37,8 +37,12 @@ golden-section search on each gridded control between its grid neighbours, then 
 steps (``polish``: comparisons of a Hamiltonian flat to rounding stall a search at ~1e-2 W on
 the EcoCAR; its differences over a stencil do not), a control within ``SNAP`` spacings of a
 bound is put exactly on it (the grid's end point too), the best combination is kept, and the
-co-state advances by ``costate_step`` (the active-bound flags: the control equal to its bound). Kernels are cached by their generated source, so models
-built twice from the same expressions compile once per process.
+co-state advances by ``costate_step`` (the active-bound flags: the control equal to its bound).
+Kernels are kept on disk: the four generated functions by their source in ``hevoc.settings.cache_path``
+(:func:`hevoc.numeric.compiled_scalar` with ``cache``: once per machine; most of the numba time of a
+large model, ~90 s of CPU on the P2), the rollout around them by what it captures
+(:mod:`hevoc._numba_cache`), and in the process by the compiled functions, so models built twice from
+the same expressions compile once.
 """
 
 from __future__ import annotations
