@@ -134,12 +134,13 @@ def test_relax_needs_discrete_controls():
         relax(OCP(m, time_s=np.arange(4.0), initial={"zeta": 0.5}))
 
 
-@pytest.mark.slow  # bonmin's branch and bound over ~100 binaries: ~150 s of a loaded 2-core machine
+@pytest.mark.slow  # bonmin's branch and bound over 58 binaries: ~25 s of CPU (on 10 s of driving, 75 binaries: 144 s)
 def test_bonmin_minlp_check_on_a_short_horizon():
     """An independent check by bonmin (CasADi's MINLP plugin: branch and bound on the same NLP with
-    the multipliers binary) on 12 s of driving: its integer solution is binary, costs no less than the
-    relaxed optimum (to Ipopt's tolerance) and lies within the 1 % gap of it, as SUR's rounded one."""
-    v = p2_data.cycle().speed_mps[K0:K0 + 12]
+    the multipliers binary) on 8 s of driving (13 fractional steps in the relaxation): its integer
+    solution is binary, costs no less than the relaxed optimum (to Ipopt's tolerance) and lies within
+    the 1 % gap of it, as SUR's rounded one."""
+    v = p2_data.cycle().speed_mps[K0:K0 + 8]
     ocp = parallel_ocp(speed_mps=v, mode="cs")
     smooth = parallel_ocp(speed_mps=v, mode="cs", variant="smooth")
     dp = solve_dp(ocp, grid={"zeta": 301}, control_points=21, refine=1)
