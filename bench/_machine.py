@@ -1,9 +1,12 @@
-"""What machine a benchmark ran on (shared by the scripts of bench/)."""
+"""What machine a benchmark ran on, and what the solvers print (shared by the scripts of bench/)."""
 
 from __future__ import annotations
 
+import contextlib
 import os
 import platform
+import sys
+import tempfile
 
 
 def cpu_name() -> str | None:
@@ -26,3 +29,22 @@ def basic_info() -> dict:
         "cpu_count": os.cpu_count(),
         "python": platform.python_version(),
     }
+
+
+@contextlib.contextmanager
+def captured_stdout():
+    """The solvers (Ipopt, fatrop) write to file descriptor 1: capture it through a temporary file;
+    the text is in the yielded dict's ``"text"`` after the block."""
+    sys.stdout.flush()
+    saved = os.dup(1)
+    with tempfile.TemporaryFile(mode="w+b") as tmp:
+        os.dup2(tmp.fileno(), 1)
+        out = {}
+        try:
+            yield out
+        finally:
+            sys.stdout.flush()
+            os.dup2(saved, 1)
+            os.close(saved)
+            tmp.seek(0)
+            out["text"] = tmp.read().decode(errors="replace")

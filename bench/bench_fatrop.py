@@ -35,12 +35,10 @@ two controls per stage, fatrop's Riccati recursion on tiny dense blocks costs mo
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
 import os
 import re
 import sys
-import tempfile
 import time
 
 import casadi as ca
@@ -58,24 +56,6 @@ from hevoc.guess import constant_power_guess  # noqa: E402
 from hevoc.problem import row  # noqa: E402
 
 UDDS_FUEL_G = 845.41496
-
-
-@contextlib.contextmanager
-def captured_stdout():
-    """The solvers write to file descriptor 1: capture it through a temporary file."""
-    sys.stdout.flush()
-    saved = os.dup(1)
-    with tempfile.TemporaryFile(mode="w+b") as tmp:
-        os.dup2(tmp.fileno(), 1)
-        out = {}
-        try:
-            yield out
-        finally:
-            sys.stdout.flush()
-            os.dup2(saved, 1)
-            os.close(saved)
-            tmp.seek(0)
-            out["text"] = tmp.read().decode(errors="replace")
 
 
 def stage_nlp(p):
@@ -153,7 +133,7 @@ def run(solver_name, nlp, bounds, equality, Js, runs):
     out = []
     for _ in range(runs):
         t, c = time.perf_counter(), time.process_time()
-        with captured_stdout() as log:
+        with _machine.captured_stdout() as log:
             res = solver(**bounds)
         wall, cpu = time.perf_counter() - t, time.process_time() - c
         st = solver.stats()

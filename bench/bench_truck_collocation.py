@@ -33,7 +33,6 @@ import json
 import os
 import re
 import sys
-import tempfile
 import time
 
 import numpy as np
@@ -61,24 +60,6 @@ def baseline_substeps(n: int):
         rk4.RK4.__init__.__defaults__ = saved
 
 
-@contextlib.contextmanager
-def captured_stdout():
-    """Ipopt writes to file descriptor 1: capture it through a temporary file."""
-    sys.stdout.flush()
-    saved = os.dup(1)
-    with tempfile.TemporaryFile(mode="w+b") as tmp:
-        os.dup2(tmp.fileno(), 1)
-        out = {}
-        try:
-            yield out
-        finally:
-            sys.stdout.flush()
-            os.dup2(saved, 1)
-            os.close(saved)
-            tmp.seek(0)
-            out["text"] = tmp.read().decode(errors="replace")
-
-
 def grab(pattern: str, text: str):
     hit = re.search(pattern, text)
     return float(hit.group(1)) if hit else None
@@ -87,7 +68,7 @@ def grab(pattern: str, text: str):
 def solve_once(p, ipopt_options=None) -> dict:
     opts = dict(ipopt_options or {}, print_level=3, print_timing_statistics="yes")
     t, c = time.perf_counter(), time.process_time()
-    with captured_stdout() as log:
+    with _machine.captured_stdout() as log:
         try:
             sol, valid = hevoc.solve(p, ipopt_options=opts), True
         except hevoc.SolverError as exc:

@@ -224,6 +224,20 @@ def _segment(U, u):
 
 
 @njit(cache=True, inline="always")
+def _outside_end_limits(z0, dz, nz, zn, u, lo_z, hi_z):
+    """Whether the storage power ``u`` lies outside the limits at the end state ``zn`` (the limits
+    interpolated on the grid, ``zn`` clamped to it; 1e-6 W of slack as at the start state)."""
+    xn = (min(max(zn, z0), z0 + (nz - 1) * dz) - z0) / dz
+    jn = int(math.floor(xn))
+    if jn > nz - 2:
+        jn = nz - 2
+    wn = xn - jn
+    lo_n = lo_z[jn] + wn * (lo_z[jn + 1] - lo_z[jn])
+    hi_n = hi_z[jn] + wn * (hi_z[jn + 1] - hi_z[jn])
+    return u < lo_n - 1e-6 or u > hi_n + 1e-6
+
+
+@njit(cache=True, inline="always")
 def _table_total(Vn, z0, dz, nz, i, u, U, C, D, P0, dP, lo_z, hi_z, check_bounds):
     """Total cost (arc + interpolated cost-to-go) of power ``u`` from grid state ``i`` on the
     tabulated path, with the arc cost interpolated between the candidates; BIG if infeasible."""
@@ -249,14 +263,7 @@ def _table_total(Vn, z0, dz, nz, i, u, U, C, D, P0, dP, lo_z, hi_z, check_bounds
     if check_bounds:
         if u < lo_z[i] - 1e-6 or u > hi_z[i] + 1e-6:
             return BIG
-        xn = (min(max(zn, z0), z0 + (nz - 1) * dz) - z0) / dz
-        jn = int(math.floor(xn))
-        if jn > nz - 2:
-            jn = nz - 2
-        wn = xn - jn
-        lo_n = lo_z[jn] + wn * (lo_z[jn + 1] - lo_z[jn])
-        hi_n = hi_z[jn] + wn * (hi_z[jn + 1] - hi_z[jn])
-        if u < lo_n - 1e-6 or u > hi_n + 1e-6:
+        if _outside_end_limits(z0, dz, nz, zn, u, lo_z, hi_z):
             return BIG
     v = _interp(Vn, z0, dz, nz, zn)
     if v >= HALF_BIG:
@@ -285,14 +292,7 @@ def _table_candidate(Vn, z0, dz, nz, i, z, m, U, C, D, jm, wm, lo_z, hi_z, lo_sa
         return BIG
     zn = z + dm
     if check_bounds and not safe:
-        xn = (min(max(zn, z0), z0 + (nz - 1) * dz) - z0) / dz
-        jn = int(math.floor(xn))
-        if jn > nz - 2:
-            jn = nz - 2
-        wn = xn - jn
-        lo_n = lo_z[jn] + wn * (lo_z[jn + 1] - lo_z[jn])
-        hi_n = hi_z[jn] + wn * (hi_z[jn + 1] - hi_z[jn])
-        if u < lo_n - 1e-6 or u > hi_n + 1e-6:
+        if _outside_end_limits(z0, dz, nz, zn, u, lo_z, hi_z):
             return BIG
     v = _interp(Vn, z0, dz, nz, zn)
     if v >= HALF_BIG:
