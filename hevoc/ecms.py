@@ -46,7 +46,6 @@ and returns the maps of the seed's Figs 4.44-4.49 and the best pair (Table 4.7).
 from __future__ import annotations
 
 import time
-import types
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -202,7 +201,7 @@ def ecms_sweep(problem, s_dis_values, s_chg_values, *, penalty_on: bool | None =
         else:
             price = _ecms_price(problem, sd[j], sc[j], use, zeta_ref, n_p1, n_p2, eng.q_lhv_Jpg)
             zeta, u, _ = eng.run(price, sd[j].size)
-        for b, sim in enumerate(_simulate_batch(problem, u)):
+        for b, sim in enumerate(problem.simulate_rows(u, problem.brake_W(u))):
             zf = float(sim.zeta[-1])
             fuel = float(np.sum(sim.fuel_g))
             cost = (float(np.sum(sim.cost)) + float(problem.functions()["terminal"](zf))) * problem.formulation.grams_per_unit(problem)
@@ -234,51 +233,6 @@ def ecms_sweep(problem, s_dis_values, s_chg_values, *, penalty_on: bool | None =
     # a best pair on the edge of the grid may not be the best pair: widen the ranges then
     best["on_grid_edge"] = bool(best["s_dis"] in (sd.min(), sd.max()) or best["s_chg"] in (sc.min(), sc.max()))
     return table, best
-
-
-
-def _simulate_batch(problem, u):
-    """The continuous model's re-evaluation (:meth:`hevoc.Problem.simulate`, RK4 with its friction
-    brakes) of each row of ``u`` (B, N): a list of B namespaces with ``zeta`` (N+1), ``fuel_g`` and
-    ``cost`` (N).
-
-    Where the RK4 step's increments do not depend on the SOE
-    (the SOE's, the cost's and the fuel's: :func:`_increments_free_of_soe`), every step of every row is one numpy
-    evaluation of the same RK4 increment (``rk4_increment``, the expression graph ``simulate``
-    steps through) and the SOE their running sum from the initial one, added in the order
-    ``simulate`` adds them: the 169 rows of a sweep in one call instead of 169 calls of CasADi's
-    virtual machine (0.8 s of a UDDS sweep). Otherwise one :meth:`~hevoc.Problem.simulate` per row.
-
-    Examples
-    --------
-    >>> import hevoc
-    >>> p = hevoc.load_problem("ecocar_phev", cycle="us06", mode="cs")
-    >>> u = np.stack([np.zeros(p.n_steps), np.full(p.n_steps, 2e3)])
-    >>> [s, *_] = _simulate_batch(p, u)
-    >>> ref = p.simulate(u[0], p.brake_W(u[0]))
-    >>> bool(np.allclose(s.zeta, ref.zeta, rtol=0, atol=1e-14) and np.allclose(s.fuel_g, ref.fuel_g, rtol=1e-14))
-    True
-    """
-    u = np.atleast_2d(np.asarray(u, dtype=float))
-    p = problem
-    brake = p.brake_W(u)  # (B, N): the steps' data broadcast over the rows
-    if not _increments_free_of_soe(p):
-        return [p.simulate(u[b], brake[b]) for b in range(u.shape[0])]
-    bus = p.P_req_W + brake
-    inc, cost, fuel = p.numpy("rk4_increment")(p.zeta_initial, u, bus, p.t_s[:-1], p.h_s, p.exogenous())
-    inc, cost, fuel = (np.broadcast_to(a, u.shape) for a in (inc, cost, fuel))
-    zeta = np.cumsum(np.hstack([np.full((u.shape[0], 1), p.zeta_initial), inc]), axis=1)
-    return [types.SimpleNamespace(zeta=zeta[b], fuel_g=fuel[b], cost=cost[b], P_bus_W=bus[b])
-            for b in range(u.shape[0])]
-
-
-def _increments_free_of_soe(problem) -> bool:
-    """The RK4 step's SOE, cost and fuel increments (``rk4_increment``) are structurally free of the SOE."""
-    import casadi as ca
-
-    f = problem.functions()["rk4_increment"]
-    args = [ca.SX.sym(f"a{i}", f.size_in(i)) for i in range(f.n_in())]
-    return not ca.depends_on(ca.vertcat(*f(*args)), args[0])
 
 
 #: share of the kinetic energy a stop returns to the storage (drivetrain and charge efficiency)

@@ -776,6 +776,43 @@ class Problem:
             P_bus_W=bus,
         )
 
+    def simulate_rows(self, P_ress_W, P_brake_W) -> list:
+        """:meth:`simulate` of each row of ``P_ress_W`` (B, n_steps) with the brake powers of the same
+        row of ``P_brake_W`` (B, n_steps; e.g. :meth:`brake_W` of the rows): a list of B namespaces
+        as :meth:`simulate` returns.
+
+        Where the RK4 step's SOE, cost and fuel increments (``rk4_increment``) are free of the SOE,
+        every step of every row is one numpy evaluation of that increment (the expression graph
+        ``simulate`` steps through) and the SOE their running sum from the initial one, added in the
+        order ``simulate`` adds them: the 169 rows of an ECMS sweep in one call instead of 169 calls
+        of CasADi's virtual machine (0.8 s of a UDDS sweep). Otherwise :meth:`simulate` per row.
+
+        Examples
+        --------
+        >>> import hevoc
+        >>> p = hevoc.load_problem("ecocar_phev", cycle="us06", mode="cs")
+        >>> u = np.stack([np.zeros(p.n_steps), np.full(p.n_steps, 2e3)])
+        >>> [s, *_] = p.simulate_rows(u, p.brake_W(u))
+        >>> ref = p.simulate(u[0], p.brake_W(u[0]))
+        >>> bool(np.allclose(s.zeta, ref.zeta, rtol=0, atol=1e-14) and np.allclose(s.fuel_g, ref.fuel_g, rtol=1e-14))
+        True
+        """
+        u = np.atleast_2d(np.asarray(P_ress_W, dtype=float))
+        brake = np.broadcast_to(np.asarray(P_brake_W, dtype=float), u.shape)
+        if u.shape[1] != self.n_steps:
+            raise ParameterError(f"P_ress_W must have {self.n_steps} columns (one per step), got {u.shape[1]}")
+        f = self.functions()["rk4_increment"]
+        args = [ca.SX.sym(f"a{i}", f.size_in(i)) for i in range(f.n_in())]
+        if ca.depends_on(ca.vertcat(*f(*args)), args[0]):
+            return [self.simulate(u[b], brake[b]) for b in range(u.shape[0])]
+        bus = self.P_req_W + brake
+        inc, cost, fuel = self.numpy("rk4_increment")(self.zeta_initial, u, bus, self.t_s[:-1], self.h_s,
+                                                      self.exogenous())
+        inc, cost, fuel = (np.broadcast_to(a, u.shape) for a in (inc, cost, fuel))
+        zeta = np.cumsum(np.hstack([np.full((u.shape[0], 1), self.zeta_initial), inc]), axis=1)
+        return [types.SimpleNamespace(zeta=zeta[b], fuel_g=fuel[b], cost=cost[b], P_bus_W=bus[b])
+                for b in range(u.shape[0])]
+
     #: where the problem came from (:class:`hevoc.params.Provenance`; set by :func:`hevoc.load_problem`)
     provenance = None
 

@@ -176,6 +176,10 @@ class ArcEvaluator:
             if progress is not None:
                 progress(k)
 
+    def diagnostics(self) -> dict:
+        """How this path's backward steps ran, for the Solution's diagnostics (none by default)."""
+        return {}
+
     def forward(self, V: np.ndarray, k0: int, U: np.ndarray, zeta0: float):
         """Controls and states of steps ``k0 .. k0 + len(U) - 1`` from the state ``zeta0``, chosen
         against the stored cost-to-go ``V`` on the continuous model: ``(P, zeta)``, ``zeta`` the

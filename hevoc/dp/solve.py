@@ -148,7 +148,7 @@ def _diagnostics(arcs, grid, M, k_end, V, soft, cost_to_go_g, times) -> dict:
         "peak_rss_MB": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
         "cost_to_go_g": cost_to_go_g,
         **_search(arcs),
-        **(arcs.diagnostics() if hasattr(arcs, "diagnostics") else {}),
+        **arcs.diagnostics(),
     }
 
 
