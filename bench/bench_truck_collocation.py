@@ -3,7 +3,7 @@ time split, against the previous configuration in the same process.
 
 Run from the repository root::
 
-    NUMBA_NUM_THREADS=1 PYTHONPATH=. .venv/bin/python bench/bench_truck_collocation.py [--steps 31200] [--baseline] [--scaling] [--json]
+    NUMBA_NUM_THREADS=1 PYTHONPATH=. .venv/bin/python bench/bench_truck_collocation.py [--steps 31200] [--previous] [--baseline] [--scaling] [--json]
 
 What is measured, in one process, wall (``time.perf_counter``) and CPU (``time.process_time``), the
 problem (``load_problem("refuse_truck", cycle=shift.head(steps), mode="free")``) not timed:
@@ -14,12 +14,14 @@ problem (``load_problem("refuse_truck", cycle=shift.head(steps), mode="free")``)
    which Ipopt prints to the process's stdout, captured here), NLP build and ``nlpsol`` call,
    whether the re-evaluated trajectory is valid (a :class:`hevoc.SolverError` otherwise), the SOE
    model error and the corrected fuel.
-2. ``--baseline``: the same with the configuration before issue 15's work, in the same process:
+2. ``--previous``: the same without the rk4 transcription's presolve (the 1-substep twin of the NLP
+   solved first, its primal-dual point starting the 4-substep NLP): ratios previous / this.
+3. ``--baseline``: the same with the configuration before issue 15's work, in the same process:
    the rk4 transcription with 2 RK4 substeps, Ipopt's adaptive barrier strategy (not Mehrotra's
    predictor-corrector), its default bound relaxation (1e-8) and MUMPS's automatic ordering; the
-   ratios baseline / this. (The baseline's shift is flagged invalid: its
+   ratios baseline / this (without the presolve). (The baseline's shift is flagged invalid: its
    re-evaluated SOE leaves ``zeta_max`` by 2.65e-4.)
-3. ``--scaling``: the first 3,900, 7,800, 15,600 and 31,200 steps, the exponent of
+4. ``--scaling``: the first 3,900, 7,800, 15,600 and 31,200 steps, the exponent of
    ``time ~ a n^b`` (wall and CPU) and of the time per iteration.
 
 The machine is shared: compare the ratios and the CPU times, not the absolute wall times, across runs.
@@ -50,19 +52,32 @@ BASELINE_SUBSTEPS = 2
 
 
 @contextlib.contextmanager
+def no_presolve():
+    """The rk4 transcription without its 1-substep presolve for a block (before it existed)."""
+    saved = rk4.PRESOLVE_SUBSTEPS
+    rk4.PRESOLVE_SUBSTEPS = None
+    try:
+        yield
+    finally:
+        rk4.PRESOLVE_SUBSTEPS = saved
+
+
+@contextlib.contextmanager
 def baseline_substeps(n: int):
-    """The rk4 transcription with ``n`` RK4 substeps for a block (the baseline's 2)."""
+    """The rk4 transcription with ``n`` RK4 substeps and no presolve for a block (the baseline's 2)."""
     saved = rk4.RK4.__init__.__defaults__
     rk4.RK4.__init__.__defaults__ = (n,)
     try:
-        yield
+        with no_presolve():
+            yield
     finally:
         rk4.RK4.__init__.__defaults__ = saved
 
 
 def grab(pattern: str, text: str):
-    hit = re.search(pattern, text)
-    return float(hit.group(1)) if hit else None
+    """The sum over every Ipopt run in ``text`` (the presolve's and the solve's), None if none."""
+    hits = re.findall(pattern, text)
+    return sum(float(h) for h in hits) if hits else None
 
 
 def solve_once(p, ipopt_options=None) -> dict:
@@ -84,7 +99,7 @@ def solve_once(p, ipopt_options=None) -> dict:
         "ipopt_s": grab(r"Total seconds in IPOPT \(w/o function evaluations\)\s*=\s*([0-9.eE+-]+)", text),
         "function_evaluations_s": grab(r"Total seconds in NLP function evaluations\s*=\s*([0-9.eE+-]+)", text),
         "linear_solves_cpu_s": grab(r"PDSystemSolverTotal\.*:\s*([0-9.eE+-]+)", text),
-        "nlp_kernel": sol.diagnostics["nlp_kernel"],
+        "nlp_kernel": sol.diagnostics["nlp_kernel"], "presolve": sol.diagnostics["presolve"],
     }
 
 
@@ -98,6 +113,8 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--steps", type=int, default=31200, help="first steps of the shift (default: all 31,200)")
     ap.add_argument("--baseline", action="store_true", help="also the configuration before issue 15's work")
+    ap.add_argument("--previous", action="store_true",
+                    help="also this configuration without the rk4 presolve (PRESOLVE_SUBSTEPS = None)")
     ap.add_argument("--scaling", action="store_true", help="the first 3,900 to 31,200 steps and the exponent")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args(argv)
@@ -113,6 +130,12 @@ def main(argv=None) -> int:
     log(f"this configuration, {p.n_steps} steps")
     out["this"] = solve_once(p)
     log(json.dumps(out["this"]))
+    if args.previous:
+        log("previous configuration (no presolve)")
+        with no_presolve():
+            out["previous"] = solve_once(p)
+        log(json.dumps(out["previous"]))
+        out["ratios_previous"] = {k: out["previous"][k] / out["this"][k] for k in ("wall_s", "cpu_s")}
     if args.baseline:
         log("baseline configuration")
         with baseline_substeps(BASELINE_SUBSTEPS):
@@ -134,7 +157,7 @@ def main(argv=None) -> int:
     if args.json:
         print(json.dumps(out, indent=1))
         return 0
-    for name in ("this", "baseline"):
+    for name in ("this", "previous", "baseline"):
         if name not in out:
             continue
         r = out[name]
@@ -144,6 +167,10 @@ def main(argv=None) -> int:
               f"linear solves {r['linear_solves_cpu_s']} s CPU)")
         print(f"          {'valid' if r['valid'] else 'INVALID'}: corrected fuel {r['fuel_corrected_g']:.4f} g, SOE model "
               f"error {r['soe_model_error']:.1e}, bound violation {r['soe_bound_violation']:.1e}")
+        print(f"          presolve: {r['presolve']}")
+    if "ratios_previous" in out:
+        print(f"ratios previous / this: wall {out['ratios_previous']['wall_s']:.2f}, "
+              f"CPU {out['ratios_previous']['cpu_s']:.2f}")
     if "ratios" in out:
         print(f"ratios baseline / this: wall {out['ratios']['wall_s']:.2f}, CPU {out['ratios']['cpu_s']:.2f}")
     if "scaling" in out:

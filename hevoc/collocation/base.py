@@ -127,6 +127,15 @@ class Transcription:
         ``lam = -nu D J_scale``."""
         raise NotImplementedError
 
+    def describe(self) -> str:
+        """The transcription in words, for the diagnostics."""
+        return self.name
+
+    def presolve(self):
+        """A cheaper transcription of the same NLP (the same variables, rows and sparsity) whose
+        solution starts this one's, or None (the default)."""
+        return None
+
     def extra_rows(self, X, U, B) -> list:
         """Rows after the genset rows (none unless a transcription adds some)."""
         return []

@@ -25,7 +25,7 @@ from .multipliers import rk4_adjoint_costate
 from .nodal import NodalTranscription
 from .rows import step_limit_rows
 
-__all__ = ["RK4", "RK4_SUBSTEPS"]
+__all__ = ["RK4", "RK4_SUBSTEPS", "PRESOLVE_SUBSTEPS"]
 
 #: RK4 substeps per mesh interval: 4, those of the continuous-model re-evaluation
 #: (``Problem.simulate``), so the NLP's arcs are the re-evaluation's own. Two substeps are within
@@ -35,6 +35,11 @@ __all__ = ["RK4", "RK4_SUBSTEPS"]
 #: 1e-8 bound relaxation; with 4 and no relaxation (:data:`~hevoc.collocation.ipopt.IPOPT_DEFAULTS`)
 #: the model error is 1.7e-14 on its first 7,800 steps (3.8e-7 before), at ~35 % more CPU there.
 RK4_SUBSTEPS = 4
+#: RK4 substeps of the presolve (:meth:`RK4.presolve`): the same NLP (variables, rows, sparsity)
+#: with 1 substep, whose kernels cost a quarter (the Hessian kernel 2,277 -> ~600 instructions on
+#: the truck), solved first; its primal-dual point then starts the 4-substep NLP, which converges
+#: from it in 1 iteration on the truck's shift (its optimum is within ~1e-9 per step of the other's)
+PRESOLVE_SUBSTEPS = 1
 
 
 class RK4(NodalTranscription):
@@ -51,11 +56,24 @@ class RK4(NodalTranscription):
     #: to 1e-9); without a line search it is not globalized, so a solve it does not finish is run again
     #: with the defaults (:func:`~hevoc.collocation.solve.solve_collocation`). Not for the trapezoidal
     #: EcoCAR: UDDS cd 24 -> 29, from the PMP start 2 -> 4.
-    ipopt_options = {"mehrotra_algorithm": "yes"}
+    #: ``min_refinement_steps=0``: no iterative refinement unless the residual asks for it (Ipopt
+    #: refines once by default): MUMPS solves 97 -> 68 over the 32 iterations of the shift's first
+    #: 7,800 steps, the same iterations and optimum.
+    ipopt_options = {"mehrotra_algorithm": "yes", "min_refinement_steps": 0}
 
     def __init__(self, problem, mesh, substeps: int = RK4_SUBSTEPS) -> None:
         self.substeps = substeps
         super().__init__(problem, mesh)
+
+    def describe(self) -> str:
+        return f"rk4 with {self.substeps} substep{'s' if self.substeps != 1 else ''}"
+
+    def presolve(self):
+        """The cheaper transcription of the same NLP to solve first (:data:`PRESOLVE_SUBSTEPS`
+        substeps), or None when this one has no more substeps than that."""
+        if PRESOLVE_SUBSTEPS is None or self.substeps <= PRESOLVE_SUBSTEPS:
+            return None
+        return type(self)(self.p, self.mesh, PRESOLVE_SUBSTEPS)
 
     def interval_equations(self, u, bus, t, h, exo, P) -> ca.Function:
         xl, xr = ca.SX.sym("xl"), ca.SX.sym("xr")

@@ -15,7 +15,7 @@ from ..options import CollocationOptions, takes
 from ..solution import Solution, WarmStart, build_solution
 from .base import objective_scale
 from .ipopt import IPOPT_DEFAULTS, ipopt_settings
-from .start import check_warm_start, starting_point
+from .start import WARM_START_OPTIONS, check_warm_start, starting_point
 from .transcriptions import make_transcription
 
 __all__ = ["solve_collocation", "check_memory", "BYTES_PER_NLP_ENTRY"]
@@ -53,6 +53,36 @@ def _strategy(options: dict, fallback: dict | None) -> str:
     if fallback is not None:
         return f"defaults after {own}: {fallback['status']} in {fallback['iterations']} iterations"
     return own or "defaults"
+
+
+def _presolve(tr, scale, x0, ipopt):
+    """Solve the transcription's cheaper twin (:meth:`~hevoc.collocation.base.Transcription.presolve`)
+    from the starting point ``x0``; ``ipopt(nlp, nlpsol_options)`` makes the solver. Returns None
+    without a twin, else its status, iterations, wall time and its NLP point as the next start."""
+    twin = tr.presolve()
+    if twin is None:
+        return None
+    t = time.perf_counter()
+    nlp, lbx, ubx, lbg, ubg = twin.build(scale)
+    if twin.signature != tr.signature:  # not the same NLP: its point would not start this one
+        return None
+    solver = ipopt(nlp, twin.nlpsol_options)
+    res = solver(lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg, **x0)
+    stats = solver.stats()
+    start = {"x0": np.asarray(res["x"]).ravel(), "lam_x0": np.asarray(res["lam_x"]).ravel(),
+             "lam_g0": np.asarray(res["lam_g"]).ravel()}
+    return {"name": twin.describe(), "success": bool(stats.get("success", False)),
+            "status": str(stats.get("return_status", "unknown")), "iterations": int(stats.get("iter_count", 0)),
+            "wall_s": time.perf_counter() - t, "start": start}
+
+
+def _presolve_summary(presolved) -> str:
+    """What the presolve did, for the diagnostics ("none" without one)."""
+    if presolved is None:
+        return "none"
+    used = "its point started this solve" if presolved["success"] else "not used"
+    return (f"{presolved['name']}: {presolved['status']} in {presolved['iterations']} iterations, "
+            f"{presolved['wall_s']:.2f} s; {used}")
 
 
 @takes(CollocationOptions)
@@ -132,32 +162,40 @@ def solve_collocation(
     x0, start_opts = starting_point(tr, warm_start, start, guess, scale, lbg.size)
     blas = single_threaded_blas()
 
-    def ipopt(base, iterations):
+    def ipopt(base, iterations, nlp=nlp, nlpsol_options=tr.nlpsol_options, start_opts=start_opts):
         opts = ipopt_settings(base, tol, iterations, verbose, ipopt_options)
         opts.update(start_opts)
-        nlpsol_options = {"ipopt": opts, "print_time": False, "error_on_fail": False, **tr.nlpsol_options}
+        nlpsol_options = {"ipopt": opts, "print_time": False, "error_on_fail": False, **nlpsol_options}
         try:
             return ca.nlpsol("hevoc_collocation", "ipopt", nlp, nlpsol_options)
         except RuntimeError as exc:
             raise ParameterError(f"Ipopt rejected the options {ipopt_options!r}: {exc}") from None
 
-    solver = ipopt(dict(IPOPT_DEFAULTS, **tr.ipopt_options), max_iter)
-    t1 = time.perf_counter()
+    presolved = None
+    if start_opts is not WARM_START_OPTIONS:
+        presolved = _presolve(tr, scale, x0, lambda n, o: ipopt(dict(IPOPT_DEFAULTS, **tr.ipopt_options), max_iter,
+                                                                n, o))
+        if presolved is not None and presolved["success"]:
+            x0, start_opts = presolved["start"], WARM_START_OPTIONS
+    used_before = presolved["iterations"] if presolved is not None else 0
+    presolve_s = presolved["wall_s"] if presolved is not None else 0.0
+    solver = ipopt(dict(IPOPT_DEFAULTS, **tr.ipopt_options), max_iter - used_before, start_opts=start_opts)
+    t1 = time.perf_counter() - presolve_s  # the presolve (its NLP built and solved) counts as solving
     res = solver(lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg, **x0)
     stats = solver.stats()
     fallback = None
-    used = int(stats.get("iter_count", 0))
+    used = int(stats.get("iter_count", 0)) + used_before
     if tr.ipopt_options and not stats.get("success", False) and used < max_iter:
         # the transcription's own options are not globalized (rk4: Mehrotra's predictor-corrector):
         # the same start again with Ipopt's globalized defaults, within what is left of max_iter
         fallback = {"options": dict(tr.ipopt_options), "status": str(stats.get("return_status", "unknown")),
                     "iterations": used}
-        solver = ipopt(IPOPT_DEFAULTS, max_iter - used)
+        solver = ipopt(IPOPT_DEFAULTS, max_iter - used, start_opts=start_opts)
         res = solver(lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg, **x0)
         stats = solver.stats()
     t2 = time.perf_counter()
     status, success = str(stats.get("return_status", "unknown")), bool(stats.get("success", False))
-    iterations = int(stats.get("iter_count", 0)) + (fallback["iterations"] if fallback else 0)
+    iterations = int(stats.get("iter_count", 0)) + (fallback["iterations"] if fallback else used_before)
     w, lam_g = np.asarray(res["x"]).ravel(), np.asarray(res["lam_g"]).ravel()
     zeta_rows, u, brake, lam_rows = tr.unpack(w, lam_g, scale)
     extra = {
@@ -165,6 +203,7 @@ def solve_collocation(
         "steps_per_interval": steps_per_interval, "nlp_variables": int(w.size),
         "nlp_constraints": int(lam_g.size), "objective_scale": scale, "nlp_kernel": tr.kernel,
         "blas_threads": blas, "ipopt_strategy": _strategy(tr.ipopt_options, fallback),
+        "presolve": _presolve_summary(presolved),
         "warm_start": WarmStart(tr.signature, w, np.asarray(res["lam_x"]).ravel(), lam_g),
     }
     lambda_g = lam_rows * problem.formulation.grams_per_unit(problem)

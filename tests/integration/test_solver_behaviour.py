@@ -93,7 +93,7 @@ def test_rk4_runs_mehrotra_and_meets_the_globalized_optimum():
     p = _truck_approach()
     fast = hevoc.solve(p)
     plain = hevoc.solve(p, ipopt_options={"mehrotra_algorithm": "no"})
-    assert fast.diagnostics["ipopt_strategy"] == "mehrotra_algorithm=yes"
+    assert fast.diagnostics["ipopt_strategy"] == "mehrotra_algorithm=yes, min_refinement_steps=0"
     assert fast.fuel_corrected_g == pytest.approx(plain.fuel_corrected_g, rel=1e-9)
     assert np.max(np.abs(fast.table["zeta"] - plain.table["zeta"])) < 1e-6
 
@@ -106,8 +106,30 @@ def test_a_failed_transcription_strategy_falls_back_to_the_defaults(monkeypatch)
     p = _truck_approach()
     ref = hevoc.solve(p, ipopt_options={"mehrotra_algorithm": "no"})
     monkeypatch.setattr(rk4.RK4, "ipopt_options", {"mehrotra_algorithm": "yes", "max_cpu_time": 1e-9})
+    monkeypatch.setattr(rk4, "PRESOLVE_SUBSTEPS", None)  # no presolve: the solve itself fails
     sol = hevoc.solve(p)
     assert sol.success
     assert sol.diagnostics["ipopt_strategy"].startswith("defaults after mehrotra_algorithm=yes, max_cpu_time=1e-09: "
                                                         "Maximum_CpuTime_Exceeded")
     assert sol.fuel_corrected_g == pytest.approx(ref.fuel_corrected_g, rel=1e-9)
+
+
+def test_rk4_presolve_starts_the_solve_at_its_optimum(monkeypatch):
+    """The rk4 transcription first solves its 1-substep twin (the same NLP, cheaper kernels) and
+    starts the 4-substep NLP from that primal-dual point: the same optimum as without the presolve
+    (to Ipopt's tolerance), reached from it in a few iterations, and the re-evaluation still
+    without model error (the arcs are the 4-substep ones)."""
+    from hevoc.collocation import rk4
+
+    p = _truck_approach()
+    sol = hevoc.solve(p)
+    pre = sol.diagnostics["presolve"]
+    assert pre.startswith("rk4 with 1 substep: Solve_Succeeded in ") and pre.endswith("its point started this solve")
+    pre_iterations = int(pre.split(" in ")[1].split()[0])
+    assert 1 <= sol.iterations - pre_iterations <= 3
+    monkeypatch.setattr(rk4, "PRESOLVE_SUBSTEPS", None)
+    plain = hevoc.solve(p)
+    assert plain.diagnostics["presolve"] == "none"
+    assert sol.fuel_corrected_g == pytest.approx(plain.fuel_corrected_g, rel=1e-9)
+    assert np.max(np.abs(sol.table["zeta"] - plain.table["zeta"])) < 1e-6
+    assert sol.soe_model_error < 1e-11
