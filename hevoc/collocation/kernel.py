@@ -34,6 +34,12 @@ from .rows import KW, genset_rows
 __all__ = ["nodal_nlp"]
 
 
+#: intervals per call of a compiled kernel (the library holds each kernel mapped over this many):
+#: one call per interval cost ~0.15 us apart from the work, 3-7 ms per kernel and NLP evaluation
+#: on the truck's 31,200-step shift (its cost kernel 3.6 -> 0.6 ms, the rows 20 -> 15 ms)
+CHUNK = 64
+
+
 def _kernels(f_int, n_data):
     """The per-interval SX Functions and the sparsity of their derivative outputs.
 
@@ -116,9 +122,22 @@ def nodal_nlp(tr, f_int, objective_scale, compile_kernels: bool | None = None):
         work = S * sum(k.n_instructions() for k in (kval, kjac, kgrad, khess, kcost))
         compile_kernels = S >= settings.compile_from_intervals or work >= settings.compile_from_work
     how = "virtual machine: small mesh"
+    chunk = 1
     if compile_kernels:
-        kernels, how = compile_functions([kval, kjac, kgrad, khess, kcost], "nlp_kernel", with_jacobian=(0, 4))
-        kval, kjac, kgrad, khess, kcost = kernels
+        chunked = [k.map(f"{k.name()}_x{CHUNK}", "serial", CHUNK, [], []) for k in (kval, kjac, kgrad, khess, kcost)]
+        kernels, how = compile_functions(chunked, "nlp_kernel", with_jacobian=(0, 4))
+        if how == "compiled":
+            (kval, kjac, kgrad, khess, kcost), chunk = kernels, CHUNK
+    S_pad = -(-S // chunk) * chunk
+
+    def mapped(kernel, *args):
+        """``kernel`` over the S intervals (1 x S or rows x S arguments, scalars broadcast), in calls
+        of ``chunk`` intervals: the arguments padded with copies of the last interval, the padding's
+        results dropped."""
+        if S_pad > S:
+            args = [a if a.shape[1] == 1 else ca.horzcat(a, ca.repmat(a[:, -1], 1, S_pad - S)) for a in args]
+        out = kernel.map(S_pad // chunk)(*args)
+        return out[:, :S] if S_pad > S else out
     # path rows: with the limits binding at the step ends (charge row at the start, discharge row
     # at the end), a row is redundant where the step's own power bound is already tighter than the
     # storage limit at its tightest (zeta_min) -- it holds for every SOE in the bounds; dropped
@@ -159,14 +178,14 @@ def nodal_nlp(tr, f_int, objective_scale, compile_kernels: bool | None = None):
     terminal = ca.Function("terminal_scaled", [zf], [phi, dphi, ca.gradient(dphi, zf)])
     phi_x, dphi_x, d2phi_x = terminal(X[-1])
 
-    val = kval.map(S)(A, D_)
-    f = ca.sum2(kcost.map(S)(A, D_)) + phi_x
+    val = mapped(kval, A, D_)
+    f = ca.sum2(mapped(kcost, A, D_)) + phi_x
     gen = genset_rows(p, U, B) if nb else ca.MX(0, 1)
     g = ca.vertcat(val[0, :].T, gen, ca.reshape(val[1:1 + m, :], m * S, 1)[np.flatnonzero(flat).tolist()])
 
     # Jacobian: the kernel's nonzeros, column-major over its nJ x S output (after the 1 + m rows)
     nJ = jr.size
-    jout = kjac.map(S)(A, D_)
+    jout = mapped(kjac, A, D_)
     Jv = ca.reshape(jout[1 + m:, :], nJ * S, 1)
     g_j = ca.vertcat(jout[0, :].T, gen, ca.reshape(jout[1:1 + m, :], m * S, 1)[np.flatnonzero(flat).tolist()])
     src = (j[None, :] * nJ + np.arange(nJ)[:, None]).ravel()
@@ -186,7 +205,7 @@ def nodal_nlp(tr, f_int, objective_scale, compile_kernels: bool | None = None):
     jac_g = ca.MX(sp_j, ca.mtimes(M_j, ca.vertcat(Jv, consts)))
 
     # gradient of the objective: the kernel's four entries per interval, summed at shared nodes
-    gout = kgrad.map(S)(A, D_)
+    gout = mapped(kgrad, A, D_)
     f_g = ca.sum2(gout[0, :]) + phi_x
     Gv = ca.reshape(gout[1:, :], 4 * S, 1)
     gsrc = (j[None, :] * 4 + np.arange(4)[:, None]).ravel()
@@ -206,7 +225,7 @@ def nodal_nlp(tr, f_int, objective_scale, compile_kernels: bool | None = None):
         idx = np.where(path_row >= 0, path_row, ng).T.ravel()
         lam_rows = ca.vertcat(lam_rows, ca.reshape(ext[idx.tolist()], m, S))
     nH = hr.size
-    Hv = ca.reshape(khess.map(S)(A, D_, lam_rows, lam_f), nH * S, 1)
+    Hv = ca.reshape(mapped(khess, A, D_, lam_rows, lam_f), nH * S, 1)
     hsrc = (j[None, :] * nH + np.arange(nH)[:, None]).ravel()
     hrow = colmap[hr].ravel()
     hcol = colmap[hc].ravel()
