@@ -23,6 +23,8 @@ is all CasADi's Ipopt interface asks of them once the three derivative Functions
 
 from __future__ import annotations
 
+import hashlib
+
 import casadi as ca
 import numpy as np
 
@@ -74,12 +76,33 @@ def _kernels(f_int, n_data):
     return (kval, kjac, kgrad, khess, kcost), m, (np.array(jr, int), np.array(jc, int)), (np.array(hr, int), np.array(hc, int))
 
 
+#: the last scatter patterns built (:func:`_scatter`), by a digest of their arguments: the rk4
+#: presolve's NLP and the solve's have the same Jacobian and Hessian patterns (0.25 s of the
+#: 0.85-s build of the truck's shift NLP)
+_SCATTERS: dict = {}
+_SCATTERS_KEPT = 4
+
+
 def _scatter(rows, cols, src, n_src, shape):
     """Sparsity of the (row, col) pattern and the sparse DM summing sources into its nonzeros.
 
     Entry ``i`` of the source vector lands at ``(rows[i], cols[i])``; duplicates are summed.
-    Returns the global Sparsity (column-major nonzeros) and the (nnz x n_src) DM.
+    Returns the global Sparsity (column-major nonzeros) and the (nnz x n_src) DM; the last
+    :data:`_SCATTERS_KEPT` patterns are kept (the DM is constant: a caller must not modify it).
     """
+    digest = hashlib.sha1()
+    for a in (rows, cols, src):
+        digest.update(np.ascontiguousarray(a, dtype=np.int64).tobytes())
+    key = (digest.hexdigest(), int(n_src), tuple(int(n) for n in shape))
+    if key not in _SCATTERS:
+        while len(_SCATTERS) >= _SCATTERS_KEPT:
+            _SCATTERS.pop(next(iter(_SCATTERS)))
+        _SCATTERS[key] = _build_scatter(rows, cols, src, n_src, shape)
+    return _SCATTERS[key]
+
+
+def _build_scatter(rows, cols, src, n_src, shape):
+    """:func:`_scatter`, built."""
     key = cols.astype(np.int64) * shape[0] + rows
     uniq, pos = np.unique(key, return_inverse=True)
     r_u, c_u = uniq % shape[0], uniq // shape[0]
