@@ -58,8 +58,12 @@ class RK4(NodalTranscription):
     #: EcoCAR: UDDS cd 24 -> 29, from the PMP start 2 -> 4.
     #: ``min_refinement_steps=0``: no iterative refinement unless the residual asks for it (Ipopt
     #: refines once by default): MUMPS solves 97 -> 68 over the 32 iterations of the shift's first
-    #: 7,800 steps, the same iterations and optimum.
-    ipopt_options = {"mehrotra_algorithm": "yes", "min_refinement_steps": 0}
+    #: 7,800 steps, the same iterations and optimum; ``fast_step_computation``: nor the residuals
+    #: of the step (the system is well conditioned, no regularization ran): Ipopt's linear-system
+    #: time there 1.61 -> 1.23 and 1.63 -> 1.04 s CPU (two pairs in one process), the same 33
+    #: iterations and optimum (a step solved badly would show in the iterations and in the
+    #: re-evaluation, which the Solution checks).
+    ipopt_options = {"mehrotra_algorithm": "yes", "min_refinement_steps": 0, "fast_step_computation": "yes"}
 
     def __init__(self, problem, mesh, substeps: int = RK4_SUBSTEPS) -> None:
         self.substeps = substeps
