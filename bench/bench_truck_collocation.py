@@ -14,8 +14,10 @@ problem (``load_problem("refuse_truck", cycle=shift.head(steps), mode="free")``)
    which Ipopt prints to the process's stdout, captured here), NLP build and ``nlpsol`` call,
    whether the re-evaluated trajectory is valid (a :class:`hevoc.SolverError` otherwise), the SOE
    model error and the corrected fuel.
-2. ``--previous``: the same without the rk4 transcription's presolve (the 1-substep twin of the NLP
-   solved first, its primal-dual point starting the 4-substep NLP): ratios previous / this.
+2. ``--previous``: the same in the configuration before the presolve (the 1-substep twin of the NLP
+   solved first, its primal-dual point starting the 4-substep NLP), the lazy charge rows, Ipopt's
+   ``min_refinement_steps=0`` and ``fast_step_computation`` and the kernels mapped in chunks
+   (:data:`PREVIOUS`): ratios previous / this.
 3. ``--baseline``: the same with the configuration before issue 15's work, in the same process:
    the rk4 transcription with 2 RK4 substeps, Ipopt's adaptive barrier strategy (not Mehrotra's
    predictor-corrector), its default bound relaxation (1e-8) and MUMPS's automatic ordering; the
@@ -44,22 +46,35 @@ import _machine  # noqa: E402
 
 import hevoc  # noqa: E402
 from hevoc import cycles  # noqa: E402
-from hevoc.collocation import rk4  # noqa: E402
+from hevoc.collocation import kernel, rk4  # noqa: E402
 
 #: the Ipopt options of the configuration before issue 15's work (adaptive barrier, no Mehrotra)
 BASELINE_IPOPT = {"bound_relax_factor": 1e-8, "mumps_pivot_order": 7, "mehrotra_algorithm": "no"}
 BASELINE_SUBSTEPS = 2
 
 
+#: the configuration before this session's work (``--previous``): no presolve, every path row,
+#: Mehrotra alone among the rk4 options, the kernels called once per interval
+PREVIOUS = {(rk4, "PRESOLVE_SUBSTEPS"): None, (rk4.RK4, "lazy_path_rows"): False,
+            (rk4.RK4, "ipopt_options"): {"mehrotra_algorithm": "yes"}, (kernel, "CHUNK"): 1}
+
+
 @contextlib.contextmanager
-def no_presolve():
-    """The rk4 transcription without its 1-substep presolve for a block (before it existed)."""
-    saved = rk4.PRESOLVE_SUBSTEPS
-    rk4.PRESOLVE_SUBSTEPS = None
+def patched(values: dict):
+    """``{(owner, attribute): value}`` set for a block."""
+    saved = {key: getattr(*key) for key in values}
     try:
+        for (owner, name), value in values.items():
+            setattr(owner, name, value)
         yield
     finally:
-        rk4.PRESOLVE_SUBSTEPS = saved
+        for (owner, name), value in saved.items():
+            setattr(owner, name, value)
+
+
+def no_presolve():
+    """The configuration before this session's work for a block (:data:`PREVIOUS`)."""
+    return patched(PREVIOUS)
 
 
 @contextlib.contextmanager
@@ -100,6 +115,7 @@ def solve_once(p, ipopt_options=None) -> dict:
         "function_evaluations_s": grab(r"Total seconds in NLP function evaluations\s*=\s*([0-9.eE+-]+)", text),
         "linear_solves_cpu_s": grab(r"PDSystemSolverTotal\.*:\s*([0-9.eE+-]+)", text),
         "nlp_kernel": sol.diagnostics["nlp_kernel"], "presolve": sol.diagnostics["presolve"],
+        "path_rows": sol.diagnostics["path_rows"], "nlp_constraints": int(sol.diagnostics["nlp_constraints"]),
     }
 
 
@@ -114,7 +130,7 @@ def main(argv=None) -> int:
     ap.add_argument("--steps", type=int, default=31200, help="first steps of the shift (default: all 31,200)")
     ap.add_argument("--baseline", action="store_true", help="also the configuration before issue 15's work")
     ap.add_argument("--previous", action="store_true",
-                    help="also this configuration without the rk4 presolve (PRESOLVE_SUBSTEPS = None)")
+                    help="also the configuration before the presolve, lazy charge rows, Ipopt options and chunked kernels")
     ap.add_argument("--scaling", action="store_true", help="the first 3,900 to 31,200 steps and the exponent")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args(argv)
@@ -123,8 +139,10 @@ def main(argv=None) -> int:
 
     warm = hevoc.load_problem("refuse_truck", cycle="approach", mode="free")
     hevoc.solve(warm)
+    with no_presolve():
+        hevoc.solve(warm)  # the previous configuration's kernels compiled and loaded too
     with baseline_substeps(BASELINE_SUBSTEPS):
-        hevoc.solve(warm, ipopt_options=BASELINE_IPOPT)  # its kernels compiled and loaded too
+        hevoc.solve(warm, ipopt_options=BASELINE_IPOPT)  # and the baseline's
     shift = cycles.load("shift")
     p = hevoc.load_problem("refuse_truck", cycle=shift.head(args.steps), mode="free")
     log(f"this configuration, {p.n_steps} steps")
@@ -167,7 +185,7 @@ def main(argv=None) -> int:
               f"linear solves {r['linear_solves_cpu_s']} s CPU)")
         print(f"          {'valid' if r['valid'] else 'INVALID'}: corrected fuel {r['fuel_corrected_g']:.4f} g, SOE model "
               f"error {r['soe_model_error']:.1e}, bound violation {r['soe_bound_violation']:.1e}")
-        print(f"          presolve: {r['presolve']}")
+        print(f"          presolve: {r['presolve']}; path rows: {r['path_rows']}; {r['nlp_constraints']} NLP rows")
     if "ratios_previous" in out:
         print(f"ratios previous / this: wall {out['ratios_previous']['wall_s']:.2f}, "
               f"CPU {out['ratios_previous']['cpu_s']:.2f}")

@@ -37,7 +37,13 @@ it (they are monotone in the SOE, which is monotone over a step of constant powe
 charge limit falls and the discharge limit rises with the SOE (an ultracapacitor's or battery's
 current limits), only the step's start binds a charge and only its end a discharge, so two rows
 per step remain, and a row is dropped where the step's own power bound is already tighter than
-the storage limit at its tightest (``zeta_min``). For the nodal transcriptions on the cycle
+the storage limit at its tightest (``zeta_min``). The rk4 NLP also leaves out the charge rows where
+regeneration alone cannot reach the limit (only the genset charging the storage harder than that
+could) and adds those its solution violates, solving again (the optimum is that of the NLP with
+every row: the truck's shift 741 charge rows of 31,200, none added, 67,836 -> 40,088 NLP rows).
+The rk4 NLP is first solved with 1 RK4 substep (the same variables, rows and sparsity, the kernels
+about half the cost), and that primal-dual point starts the 4-substep NLP, which then takes one
+iteration on the truck's shift (:meth:`hevoc.collocation.rk4.RK4.presolve`). For the nodal transcriptions on the cycle
 steps (or finer) the gradient, Jacobian and Hessian come from per-interval kernels
 (:mod:`hevoc.collocation.kernel`, compiled to C when the machine has a compiler, for meshes of
 2,000 intervals or more, or fewer of costlier kernels: ``hevoc.settings.compile_from_work``); the

@@ -88,8 +88,12 @@ class Transcription:
         self.ns = self.n_states()
         self.nb = problem.brake_steps.size
         self.n_defects = self.defect_weights().size
-        self.signature = (self.name, self.d, mesh.n, mesh.m, problem.n_steps, self.nb,
-                          problem.soe_dependent_bounds, self.ends_bind)
+        self.base_signature = (self.name, self.d, mesh.n, mesh.m, problem.n_steps, self.nb,
+                               problem.soe_dependent_bounds, self.ends_bind)
+        self.signature = self.base_signature
+        #: which path rows (rows x intervals) the NLP holds, beside those the step bounds make
+        #: redundant; None: all (:meth:`start_path_rows`)
+        self.row_mask = None
         self.nlpsol_options: dict = {}
         self.kernel = "casadi graph"
 
@@ -126,6 +130,19 @@ class Transcription:
         """The co-state (cost units) at the cycle nodes from the scaled defect multipliers
         ``lam = -nu D J_scale``."""
         raise NotImplementedError
+
+    def start_path_rows(self) -> None:
+        """Choose the path rows of the first NLP (:attr:`row_mask`; by default all of them)."""
+        self.row_mask = None
+
+    def add_violated_path_rows(self, w) -> bool:
+        """Add the path rows the NLP left out that the NLP point ``w`` violates; True if any (the
+        NLP is then solved again). By default the NLP leaves none out."""
+        return False
+
+    def path_rows_summary(self, rounds: int) -> str:
+        """Which path rows the NLP held, for the diagnostics."""
+        return "all"
 
     def describe(self) -> str:
         """The transcription in words, for the diagnostics."""

@@ -169,6 +169,8 @@ def nodal_nlp(tr, f_int, objective_scale, compile_kernels: bool | None = None):
         lo_min, hi_min = (float(v) for v in p.functions()["power_bounds"](p.zeta_min))
         keep[0] = p.P_lo_W[sub] < lo_min
         keep[1] = p.P_hi_W[sub] > hi_min
+    if tr.row_mask is not None:  # the rows the transcription holds (the others added if violated)
+        keep &= tr.row_mask
     flat = keep.T.ravel()  # interval by interval, as the rows are ordered
     n_path = int(flat.sum())
     path_row = np.full(m * S, -1, dtype=np.int64)

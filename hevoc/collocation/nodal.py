@@ -12,9 +12,14 @@ import numpy as np
 from ..settings import settings
 from .base import Transcription
 from .kernel import nodal_nlp
+from .rows import KW
 from .multipliers import half_step_costate
 
 __all__ = ["NodalTranscription"]
+
+
+#: how far (kW) a solution may violate a charge row the NLP left out before the row is added
+PATH_ROW_TOL_KW = 1e-9
 
 
 class NodalTranscription(Transcription):
@@ -25,6 +30,10 @@ class NodalTranscription(Transcription):
     it; the node values follow by the half-step correction
     (:func:`~hevoc.collocation.multipliers.half_step_costate`).
     """
+
+    #: whether the NLP may leave out the charge rows no regeneration can reach (the rk4
+    #: transcription: :meth:`start_path_rows`)
+    lazy_path_rows = False
 
     def n_states(self) -> int:
         return self.mesh.M
@@ -41,8 +50,48 @@ class NodalTranscription(Transcription):
         nlp, self.nlpsol_options, self.kernel, n_path, kept = nodal_nlp(
             self, self.interval_function(), objective_scale)
         # which path rows exist depends on the step bounds: part of what a warm start must match
-        self.signature = self.signature + (hashlib.sha1(np.packbits(kept).tobytes()).hexdigest(),)
+        self.signature = self.base_signature + (hashlib.sha1(np.packbits(kept).tobytes()).hexdigest(),)
         return (nlp,) + self.bounds(n_path)
+
+    def _lazy_path_rows(self) -> bool:
+        """Whether the NLP may leave charge rows out: :attr:`lazy_path_rows`, the NLP kernels, one
+        mesh interval per step, the two rows per step of limits binding at the step ends."""
+        return bool(self.lazy_path_rows and settings.nlp_kernels and self.mesh.n == 1 and self.S == self.p.n_steps
+                    and self.ends_bind)
+
+    def start_path_rows(self) -> None:
+        """Every discharge row; the charge rows (``P >= P_min(x_j)``) only where the regeneration
+        alone (the bus power with the genset off) charges beyond the charge limit at ``zeta_min``,
+        where the limit is tightest: elsewhere only the genset charging the storage at more than
+        that could reach it. The rows a solution violates are added after it
+        (:meth:`add_violated_path_rows`), so the optimum is that of the NLP with every row."""
+        self.row_mask, self.rows_added = None, 0
+        if not self._lazy_path_rows():
+            return
+        p = self.p
+        lo_min, _ = (float(v) for v in p.functions()["power_bounds"](p.zeta_min))
+        self.row_mask = np.ones((2, self.S), dtype=bool)
+        self.row_mask[0] = p.P_bus_W < lo_min
+
+    def add_violated_path_rows(self, w) -> bool:
+        if self.row_mask is None:
+            return False
+        p = self.p
+        u_kW = w[self.ns:self.ns + p.n_steps]
+        lo_W, _ = p.evaluate("power_bounds", w[:self.ns - 1])
+        charge_kW = u_kW - np.asarray(lo_W, dtype=float).ravel() / KW
+        violated = ~self.row_mask[0] & (charge_kW < -PATH_ROW_TOL_KW)
+        if not violated.any():
+            return False
+        self.row_mask[0] |= violated
+        self.rows_added += int(violated.sum())
+        return True
+
+    def path_rows_summary(self, rounds: int) -> str:
+        if self.row_mask is None:
+            return "all"
+        return (f"charge rows at {int(self.row_mask[0].sum())} of {self.S} steps ({self.rows_added} added "
+                f"after violations, {rounds} NLP solve{'s' if rounds != 1 else ''})")
 
     def node_states(self, X):
         """The SOE at the start and the end of each sub-step (1 x S rows)."""

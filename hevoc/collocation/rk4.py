@@ -6,6 +6,13 @@ For models whose rates depend on the SOE (an ultracapacitor's ``V_oc = V_max sqr
 trapezoidal rule is only second order: over a 30,000-step shift its SOE drifts far from the
 re-evaluated one, while this transcription has no model error at all.
 
+The solve runs the NLP with 1 substep first (:meth:`RK4.presolve`, :data:`PRESOLVE_SUBSTEPS`) and
+starts this one from its primal-dual point, and leaves out the charge rows regeneration cannot reach
+until a solution violates one (:attr:`RK4.lazy_path_rows`): the truck's 31,200-step shift in 15.6
+-> 9.5 s CPU (29.4 -> 19.2 s wall at a load of 6 on 2 cores; ``bench/bench_truck_collocation.py
+--previous``, the same run), 33 + 1 iterations, the same optimum (68190.4607 g) and model error
+(2.9e-11).
+
 Examples
 --------
 >>> import hevoc
@@ -25,7 +32,7 @@ from .multipliers import rk4_adjoint_costate
 from .nodal import NodalTranscription
 from .rows import step_limit_rows
 
-__all__ = ["RK4", "RK4_SUBSTEPS", "PRESOLVE_SUBSTEPS"]
+__all__ = ["RK4", "RK4_SUBSTEPS", "PRESOLVE_SUBSTEPS", "PRESOLVE_FROM_INTERVALS"]
 
 #: RK4 substeps per mesh interval: 4, those of the continuous-model re-evaluation
 #: (``Problem.simulate``), so the NLP's arcs are the re-evaluation's own. Two substeps are within
@@ -40,6 +47,11 @@ RK4_SUBSTEPS = 4
 #: the truck), solved first; its primal-dual point then starts the 4-substep NLP, which converges
 #: from it in 1 iteration on the truck's shift (its optimum is within ~1e-9 per step of the other's)
 PRESOLVE_SUBSTEPS = 1
+#: mesh intervals from which the presolve runs: it adds an NLP build and an Ipopt set-up, which
+#: short horizons do not earn back (CPU, medians of 3 at a load of ~6: Route 1's first 400 steps
+#: 0.26 s with it against 0.14 s, 1,200 steps 0.33 / 0.29, the shift's first 3,900 1.12 / 1.06,
+#: 15,600 4.24 / 5.13)
+PRESOLVE_FROM_INTERVALS = 5000
 
 
 class RK4(NodalTranscription):
@@ -64,6 +76,9 @@ class RK4(NodalTranscription):
     #: iterations and optimum (a step solved badly would show in the iterations and in the
     #: re-evaluation, which the Solution checks).
     ipopt_options = {"mehrotra_algorithm": "yes", "min_refinement_steps": 0, "fast_step_computation": "yes"}
+    #: the charge rows no regeneration reaches left out until a solution violates one
+    #: (:meth:`~hevoc.collocation.nodal.NodalTranscription.start_path_rows`)
+    lazy_path_rows = True
 
     def __init__(self, problem, mesh, substeps: int = RK4_SUBSTEPS) -> None:
         self.substeps = substeps
@@ -74,10 +89,13 @@ class RK4(NodalTranscription):
 
     def presolve(self):
         """The cheaper transcription of the same NLP to solve first (:data:`PRESOLVE_SUBSTEPS`
-        substeps), or None when this one has no more substeps than that."""
-        if PRESOLVE_SUBSTEPS is None or self.substeps <= PRESOLVE_SUBSTEPS:
+        substeps), or None when this one has no more substeps than that or fewer than
+        :data:`PRESOLVE_FROM_INTERVALS` mesh intervals."""
+        if PRESOLVE_SUBSTEPS is None or self.substeps <= PRESOLVE_SUBSTEPS or self.S < PRESOLVE_FROM_INTERVALS:
             return None
-        return type(self)(self.p, self.mesh, PRESOLVE_SUBSTEPS)
+        twin = type(self)(self.p, self.mesh, PRESOLVE_SUBSTEPS)
+        twin.row_mask = self.row_mask
+        return twin
 
     def interval_equations(self, u, bus, t, h, exo, P) -> ca.Function:
         xl, xr = ca.SX.sym("xl"), ca.SX.sym("xr")

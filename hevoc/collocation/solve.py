@@ -85,6 +85,52 @@ def _presolve_summary(presolved) -> str:
             f"{presolved['wall_s']:.2f} s; {used}")
 
 
+def _solve_nlp(tr, scale, warm_start, start, guess, tol, max_iter, verbose, ipopt_options) -> dict:
+    """Build ``tr``'s NLP and solve it with Ipopt from the starting point (the presolve first, when
+    the transcription has one; the globalized defaults after the transcription's own options
+    failed). Returns the result, Ipopt's stats, the fallback and presolve records, the iterations
+    and the build and solve wall times."""
+    t0 = time.perf_counter()
+    nlp, lbx, ubx, lbg, ubg = tr.build(scale)
+    x0, start_opts = starting_point(tr, warm_start, start, guess, scale, lbg.size)
+
+    def ipopt(base, iterations, nlp=nlp, nlpsol_options=tr.nlpsol_options, start_opts=start_opts):
+        opts = ipopt_settings(base, tol, iterations, verbose, ipopt_options)
+        opts.update(start_opts)
+        nlpsol_options = {"ipopt": opts, "print_time": False, "error_on_fail": False, **nlpsol_options}
+        try:
+            return ca.nlpsol("hevoc_collocation", "ipopt", nlp, nlpsol_options)
+        except RuntimeError as exc:
+            raise ParameterError(f"Ipopt rejected the options {ipopt_options!r}: {exc}") from None
+
+    presolved = None
+    if start_opts is not WARM_START_OPTIONS:
+        presolved = _presolve(tr, scale, x0, lambda n, o: ipopt(dict(IPOPT_DEFAULTS, **tr.ipopt_options), max_iter,
+                                                                n, o))
+        if presolved is not None and presolved["success"]:
+            x0, start_opts = presolved["start"], WARM_START_OPTIONS
+    used_before = presolved["iterations"] if presolved is not None else 0
+    presolve_s = presolved["wall_s"] if presolved is not None else 0.0
+    solver = ipopt(dict(IPOPT_DEFAULTS, **tr.ipopt_options), max_iter - used_before, start_opts=start_opts)
+    t1 = time.perf_counter() - presolve_s  # the presolve (its NLP built and solved) counts as solving
+    res = solver(lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg, **x0)
+    stats = solver.stats()
+    fallback = None
+    used = int(stats.get("iter_count", 0)) + used_before
+    if tr.ipopt_options and not stats.get("success", False) and used < max_iter:
+        # the transcription's own options are not globalized (rk4: Mehrotra's predictor-corrector):
+        # the same start again with Ipopt's globalized defaults, within what is left of max_iter
+        fallback = {"options": dict(tr.ipopt_options), "status": str(stats.get("return_status", "unknown")),
+                    "iterations": used}
+        solver = ipopt(IPOPT_DEFAULTS, max_iter - used, start_opts=start_opts)
+        res = solver(lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg, **x0)
+        stats = solver.stats()
+    iterations = int(stats.get("iter_count", 0)) + (fallback["iterations"] if fallback else used_before)
+    return {"res": res, "stats": stats, "fallback": fallback, "presolved": presolved, "iterations": iterations,
+            "success": bool(stats.get("success", False)), "build_s": t1 - t0,
+            "solve_s": time.perf_counter() - t1}
+
+
 @takes(CollocationOptions)
 def solve_collocation(
     problem,
@@ -158,44 +204,21 @@ def solve_collocation(
     guess = constant_power_guess(problem)
     check_warm_start(problem, warm_start)
     scale = objective_scale(problem, guess[0])
-    nlp, lbx, ubx, lbg, ubg = tr.build(scale)
-    x0, start_opts = starting_point(tr, warm_start, start, guess, scale, lbg.size)
     blas = single_threaded_blas()
-
-    def ipopt(base, iterations, nlp=nlp, nlpsol_options=tr.nlpsol_options, start_opts=start_opts):
-        opts = ipopt_settings(base, tol, iterations, verbose, ipopt_options)
-        opts.update(start_opts)
-        nlpsol_options = {"ipopt": opts, "print_time": False, "error_on_fail": False, **nlpsol_options}
-        try:
-            return ca.nlpsol("hevoc_collocation", "ipopt", nlp, nlpsol_options)
-        except RuntimeError as exc:
-            raise ParameterError(f"Ipopt rejected the options {ipopt_options!r}: {exc}") from None
-
-    presolved = None
-    if start_opts is not WARM_START_OPTIONS:
-        presolved = _presolve(tr, scale, x0, lambda n, o: ipopt(dict(IPOPT_DEFAULTS, **tr.ipopt_options), max_iter,
-                                                                n, o))
-        if presolved is not None and presolved["success"]:
-            x0, start_opts = presolved["start"], WARM_START_OPTIONS
-    used_before = presolved["iterations"] if presolved is not None else 0
-    presolve_s = presolved["wall_s"] if presolved is not None else 0.0
-    solver = ipopt(dict(IPOPT_DEFAULTS, **tr.ipopt_options), max_iter - used_before, start_opts=start_opts)
-    t1 = time.perf_counter() - presolve_s  # the presolve (its NLP built and solved) counts as solving
-    res = solver(lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg, **x0)
-    stats = solver.stats()
-    fallback = None
-    used = int(stats.get("iter_count", 0)) + used_before
-    if tr.ipopt_options and not stats.get("success", False) and used < max_iter:
-        # the transcription's own options are not globalized (rk4: Mehrotra's predictor-corrector):
-        # the same start again with Ipopt's globalized defaults, within what is left of max_iter
-        fallback = {"options": dict(tr.ipopt_options), "status": str(stats.get("return_status", "unknown")),
-                    "iterations": used}
-        solver = ipopt(IPOPT_DEFAULTS, max_iter - used, start_opts=start_opts)
-        res = solver(lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg, **x0)
-        stats = solver.stats()
+    tr.start_path_rows()
+    iterations, rounds, build_s = 0, 0, 0.0
+    t_loop = time.perf_counter()
+    while True:  # until no path row the NLP left out is violated (at most every row added once)
+        rounds += 1
+        run = _solve_nlp(tr, scale, warm_start, start, guess, tol, max_iter - iterations, verbose, ipopt_options)
+        iterations += run["iterations"]
+        build_s += run["build_s"]
+        if not run["success"] or not tr.add_violated_path_rows(np.asarray(run["res"]["x"]).ravel()):
+            break
+    res, stats, fallback, presolved = run["res"], run["stats"], run["fallback"], run["presolved"]
     t2 = time.perf_counter()
+    t1 = t_loop + build_s  # transcription_s: before the loop and the NLP builds; solve_s: the rest
     status, success = str(stats.get("return_status", "unknown")), bool(stats.get("success", False))
-    iterations = int(stats.get("iter_count", 0)) + (fallback["iterations"] if fallback else used_before)
     w, lam_g = np.asarray(res["x"]).ravel(), np.asarray(res["lam_g"]).ravel()
     zeta_rows, u, brake, lam_rows = tr.unpack(w, lam_g, scale)
     extra = {
@@ -203,7 +226,7 @@ def solve_collocation(
         "steps_per_interval": steps_per_interval, "nlp_variables": int(w.size),
         "nlp_constraints": int(lam_g.size), "objective_scale": scale, "nlp_kernel": tr.kernel,
         "blas_threads": blas, "ipopt_strategy": _strategy(tr.ipopt_options, fallback),
-        "presolve": _presolve_summary(presolved),
+        "presolve": _presolve_summary(presolved), "path_rows": tr.path_rows_summary(rounds),
         "warm_start": WarmStart(tr.signature, w, np.asarray(res["lam_x"]).ravel(), lam_g),
     }
     lambda_g = lam_rows * problem.formulation.grams_per_unit(problem)

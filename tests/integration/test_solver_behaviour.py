@@ -123,6 +123,8 @@ def test_rk4_presolve_starts_the_solve_at_its_optimum(monkeypatch):
     from hevoc.collocation import rk4
 
     p = _truck_approach()
+    assert hevoc.solve(p).diagnostics["presolve"] == "none"  # 240 steps: below PRESOLVE_FROM_INTERVALS
+    monkeypatch.setattr(rk4, "PRESOLVE_FROM_INTERVALS", 0)
     sol = hevoc.solve(p)
     pre = sol.diagnostics["presolve"]
     assert pre.startswith("rk4 with 1 substep: Solve_Succeeded in ") and pre.endswith("its point started this solve")
@@ -134,3 +136,36 @@ def test_rk4_presolve_starts_the_solve_at_its_optimum(monkeypatch):
     assert sol.fuel_corrected_g == pytest.approx(plain.fuel_corrected_g, rel=1e-9)
     assert np.max(np.abs(sol.table["zeta"] - plain.table["zeta"])) < 1e-6
     assert sol.soe_model_error < 1e-11
+
+
+def test_rk4_lazy_charge_rows_reach_the_optimum_with_every_row(monkeypatch):
+    """The rk4 NLP holds the charge rows (``P >= P_min(zeta)``) only where regeneration alone can
+    reach the limit, and adds those a solution violates: the same optimum as the NLP with every
+    row. Forced to start without any charge row, the Approach's hard braking (at the current limit)
+    violates some; they are added and the NLP solved again, to the same optimum."""
+    from hevoc.collocation import nodal, rk4
+
+    p = _truck_approach()
+    lazy = hevoc.solve(p)
+    held = int(lazy.diagnostics["path_rows"].split()[3])
+    assert 0 < held < p.n_steps and "0 added" in lazy.diagnostics["path_rows"]
+    monkeypatch.setattr(rk4.RK4, "lazy_path_rows", False)
+    every = hevoc.solve(p)
+    assert every.diagnostics["path_rows"] == "all"
+    assert every.diagnostics["nlp_constraints"] > lazy.diagnostics["nlp_constraints"]
+    assert lazy.fuel_corrected_g == pytest.approx(every.fuel_corrected_g, rel=1e-9)
+    monkeypatch.setattr(rk4.RK4, "lazy_path_rows", True)
+    start = nodal.NodalTranscription.start_path_rows
+
+    def without_charge_rows(self):
+        start(self)
+        self.row_mask[0] = False
+
+    monkeypatch.setattr(nodal.NodalTranscription, "start_path_rows", without_charge_rows)
+    added = hevoc.solve(p)
+    summary = added.diagnostics["path_rows"]
+    assert " 0 added" not in summary and "1 NLP solve)" not in summary, summary
+    assert added.fuel_corrected_g == pytest.approx(every.fuel_corrected_g, rel=1e-9)
+    z = added.table["zeta"].to_numpy()
+    lo_W, _ = p.evaluate("power_bounds", z[:-1])
+    assert np.min(added.table["P_ress_W"].to_numpy()[:-1] - np.asarray(lo_W).ravel()) > -1e-5  # W
