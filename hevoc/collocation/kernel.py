@@ -23,6 +23,8 @@ is all CasADi's Ipopt interface asks of them once the three derivative Functions
 
 from __future__ import annotations
 
+import hashlib
+
 import casadi as ca
 import numpy as np
 
@@ -32,6 +34,12 @@ from ..settings import settings
 from .rows import KW, genset_rows
 
 __all__ = ["nodal_nlp"]
+
+
+#: intervals per call of a compiled kernel (the library holds each kernel mapped over this many):
+#: one call per interval cost ~0.15 us apart from the work, 3-7 ms per kernel and NLP evaluation
+#: on the truck's 31,200-step shift (its cost kernel 3.6 -> 0.6 ms, the rows 20 -> 15 ms)
+CHUNK = 64
 
 
 def _kernels(f_int, n_data):
@@ -68,12 +76,33 @@ def _kernels(f_int, n_data):
     return (kval, kjac, kgrad, khess, kcost), m, (np.array(jr, int), np.array(jc, int)), (np.array(hr, int), np.array(hc, int))
 
 
+#: the last scatter patterns built (:func:`_scatter`), by a digest of their arguments: the rk4
+#: presolve's NLP and the solve's have the same Jacobian and Hessian patterns (0.25 s of the
+#: 0.85-s build of the truck's shift NLP)
+_SCATTERS: dict = {}
+_SCATTERS_KEPT = 4
+
+
 def _scatter(rows, cols, src, n_src, shape):
     """Sparsity of the (row, col) pattern and the sparse DM summing sources into its nonzeros.
 
     Entry ``i`` of the source vector lands at ``(rows[i], cols[i])``; duplicates are summed.
-    Returns the global Sparsity (column-major nonzeros) and the (nnz x n_src) DM.
+    Returns the global Sparsity (column-major nonzeros) and the (nnz x n_src) DM; the last
+    :data:`_SCATTERS_KEPT` patterns are kept (the DM is constant: a caller must not modify it).
     """
+    digest = hashlib.sha1()
+    for a in (rows, cols, src):
+        digest.update(np.ascontiguousarray(a, dtype=np.int64).tobytes())
+    key = (digest.hexdigest(), int(n_src), tuple(int(n) for n in shape))
+    if key not in _SCATTERS:
+        while len(_SCATTERS) >= _SCATTERS_KEPT:
+            _SCATTERS.pop(next(iter(_SCATTERS)))
+        _SCATTERS[key] = _build_scatter(rows, cols, src, n_src, shape)
+    return _SCATTERS[key]
+
+
+def _build_scatter(rows, cols, src, n_src, shape):
+    """:func:`_scatter`, built."""
     key = cols.astype(np.int64) * shape[0] + rows
     uniq, pos = np.unique(key, return_inverse=True)
     r_u, c_u = uniq % shape[0], uniq // shape[0]
@@ -116,9 +145,22 @@ def nodal_nlp(tr, f_int, objective_scale, compile_kernels: bool | None = None):
         work = S * sum(k.n_instructions() for k in (kval, kjac, kgrad, khess, kcost))
         compile_kernels = S >= settings.compile_from_intervals or work >= settings.compile_from_work
     how = "virtual machine: small mesh"
+    chunk = 1
     if compile_kernels:
-        kernels, how = compile_functions([kval, kjac, kgrad, khess, kcost], "nlp_kernel", with_jacobian=(0, 4))
-        kval, kjac, kgrad, khess, kcost = kernels
+        chunked = [k.map(f"{k.name()}_x{CHUNK}", "serial", CHUNK, [], []) for k in (kval, kjac, kgrad, khess, kcost)]
+        kernels, how = compile_functions(chunked, "nlp_kernel", with_jacobian=(0, 4))
+        if how == "compiled":
+            (kval, kjac, kgrad, khess, kcost), chunk = kernels, CHUNK
+    S_pad = -(-S // chunk) * chunk
+
+    def mapped(kernel, *args):
+        """``kernel`` over the S intervals (1 x S or rows x S arguments, scalars broadcast), in calls
+        of ``chunk`` intervals: the arguments padded with copies of the last interval, the padding's
+        results dropped."""
+        if S_pad > S:
+            args = [a if a.shape[1] == 1 else ca.horzcat(a, ca.repmat(a[:, -1], 1, S_pad - S)) for a in args]
+        out = kernel.map(S_pad // chunk)(*args)
+        return out[:, :S] if S_pad > S else out
     # path rows: with the limits binding at the step ends (charge row at the start, discharge row
     # at the end), a row is redundant where the step's own power bound is already tighter than the
     # storage limit at its tightest (zeta_min) -- it holds for every SOE in the bounds; dropped
@@ -127,6 +169,8 @@ def nodal_nlp(tr, f_int, objective_scale, compile_kernels: bool | None = None):
         lo_min, hi_min = (float(v) for v in p.functions()["power_bounds"](p.zeta_min))
         keep[0] = p.P_lo_W[sub] < lo_min
         keep[1] = p.P_hi_W[sub] > hi_min
+    if tr.row_mask is not None:  # the rows the transcription holds (the others added if violated)
+        keep &= tr.row_mask
     flat = keep.T.ravel()  # interval by interval, as the rows are ordered
     n_path = int(flat.sum())
     path_row = np.full(m * S, -1, dtype=np.int64)
@@ -159,14 +203,14 @@ def nodal_nlp(tr, f_int, objective_scale, compile_kernels: bool | None = None):
     terminal = ca.Function("terminal_scaled", [zf], [phi, dphi, ca.gradient(dphi, zf)])
     phi_x, dphi_x, d2phi_x = terminal(X[-1])
 
-    val = kval.map(S)(A, D_)
-    f = ca.sum2(kcost.map(S)(A, D_)) + phi_x
+    val = mapped(kval, A, D_)
+    f = ca.sum2(mapped(kcost, A, D_)) + phi_x
     gen = genset_rows(p, U, B) if nb else ca.MX(0, 1)
     g = ca.vertcat(val[0, :].T, gen, ca.reshape(val[1:1 + m, :], m * S, 1)[np.flatnonzero(flat).tolist()])
 
     # Jacobian: the kernel's nonzeros, column-major over its nJ x S output (after the 1 + m rows)
     nJ = jr.size
-    jout = kjac.map(S)(A, D_)
+    jout = mapped(kjac, A, D_)
     Jv = ca.reshape(jout[1 + m:, :], nJ * S, 1)
     g_j = ca.vertcat(jout[0, :].T, gen, ca.reshape(jout[1:1 + m, :], m * S, 1)[np.flatnonzero(flat).tolist()])
     src = (j[None, :] * nJ + np.arange(nJ)[:, None]).ravel()
@@ -186,7 +230,7 @@ def nodal_nlp(tr, f_int, objective_scale, compile_kernels: bool | None = None):
     jac_g = ca.MX(sp_j, ca.mtimes(M_j, ca.vertcat(Jv, consts)))
 
     # gradient of the objective: the kernel's four entries per interval, summed at shared nodes
-    gout = kgrad.map(S)(A, D_)
+    gout = mapped(kgrad, A, D_)
     f_g = ca.sum2(gout[0, :]) + phi_x
     Gv = ca.reshape(gout[1:, :], 4 * S, 1)
     gsrc = (j[None, :] * 4 + np.arange(4)[:, None]).ravel()
@@ -206,7 +250,7 @@ def nodal_nlp(tr, f_int, objective_scale, compile_kernels: bool | None = None):
         idx = np.where(path_row >= 0, path_row, ng).T.ravel()
         lam_rows = ca.vertcat(lam_rows, ca.reshape(ext[idx.tolist()], m, S))
     nH = hr.size
-    Hv = ca.reshape(khess.map(S)(A, D_, lam_rows, lam_f), nH * S, 1)
+    Hv = ca.reshape(mapped(khess, A, D_, lam_rows, lam_f), nH * S, 1)
     hsrc = (j[None, :] * nH + np.arange(nH)[:, None]).ravel()
     hrow = colmap[hr].ravel()
     hcol = colmap[hc].ravel()

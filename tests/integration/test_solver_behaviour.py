@@ -93,7 +93,8 @@ def test_rk4_runs_mehrotra_and_meets_the_globalized_optimum():
     p = _truck_approach()
     fast = hevoc.solve(p)
     plain = hevoc.solve(p, ipopt_options={"mehrotra_algorithm": "no"})
-    assert fast.diagnostics["ipopt_strategy"] == "mehrotra_algorithm=yes"
+    assert fast.diagnostics["ipopt_strategy"] == ("mehrotra_algorithm=yes, min_refinement_steps=0, "
+                                                  "fast_step_computation=yes")
     assert fast.fuel_corrected_g == pytest.approx(plain.fuel_corrected_g, rel=1e-9)
     assert np.max(np.abs(fast.table["zeta"] - plain.table["zeta"])) < 1e-6
 
@@ -106,8 +107,65 @@ def test_a_failed_transcription_strategy_falls_back_to_the_defaults(monkeypatch)
     p = _truck_approach()
     ref = hevoc.solve(p, ipopt_options={"mehrotra_algorithm": "no"})
     monkeypatch.setattr(rk4.RK4, "ipopt_options", {"mehrotra_algorithm": "yes", "max_cpu_time": 1e-9})
+    monkeypatch.setattr(rk4, "PRESOLVE_SUBSTEPS", None)  # no presolve: the solve itself fails
     sol = hevoc.solve(p)
     assert sol.success
     assert sol.diagnostics["ipopt_strategy"].startswith("defaults after mehrotra_algorithm=yes, max_cpu_time=1e-09: "
                                                         "Maximum_CpuTime_Exceeded")
     assert sol.fuel_corrected_g == pytest.approx(ref.fuel_corrected_g, rel=1e-9)
+
+
+def test_rk4_presolve_starts_the_solve_at_its_optimum(monkeypatch):
+    """The rk4 transcription first solves its 1-substep twin (the same NLP, cheaper kernels) and
+    starts the 4-substep NLP from that primal-dual point: the same optimum as without the presolve
+    (to Ipopt's tolerance), reached from it in a few iterations, and the re-evaluation still
+    without model error (the arcs are the 4-substep ones)."""
+    from hevoc.collocation import rk4
+
+    p = _truck_approach()
+    assert hevoc.solve(p).diagnostics["presolve"] == "none"  # 240 steps: below PRESOLVE_FROM_INTERVALS
+    monkeypatch.setattr(rk4, "PRESOLVE_FROM_INTERVALS", 0)
+    sol = hevoc.solve(p)
+    pre = sol.diagnostics["presolve"]
+    assert pre.startswith("rk4 with 1 substep: Solve_Succeeded in ") and pre.endswith("its point started this solve")
+    pre_iterations = int(pre.split(" in ")[1].split()[0])
+    assert 1 <= sol.iterations - pre_iterations <= 3
+    monkeypatch.setattr(rk4, "PRESOLVE_SUBSTEPS", None)
+    plain = hevoc.solve(p)
+    assert plain.diagnostics["presolve"] == "none"
+    assert sol.fuel_corrected_g == pytest.approx(plain.fuel_corrected_g, rel=1e-9)
+    assert np.max(np.abs(sol.table["zeta"] - plain.table["zeta"])) < 1e-6
+    assert sol.soe_model_error < 1e-11
+
+
+def test_rk4_lazy_charge_rows_reach_the_optimum_with_every_row(monkeypatch):
+    """The rk4 NLP holds the charge rows (``P >= P_min(zeta)``) only where regeneration alone can
+    reach the limit, and adds those a solution violates: the same optimum as the NLP with every
+    row. Forced to start without any charge row, the Approach's hard braking (at the current limit)
+    violates some; they are added and the NLP solved again, to the same optimum."""
+    from hevoc.collocation import nodal, rk4
+
+    p = _truck_approach()
+    lazy = hevoc.solve(p)
+    held = int(lazy.diagnostics["path_rows"].split()[3])
+    assert 0 < held < p.n_steps and "0 added" in lazy.diagnostics["path_rows"]
+    monkeypatch.setattr(rk4.RK4, "lazy_path_rows", False)
+    every = hevoc.solve(p)
+    assert every.diagnostics["path_rows"] == "all"
+    assert every.diagnostics["nlp_constraints"] > lazy.diagnostics["nlp_constraints"]
+    assert lazy.fuel_corrected_g == pytest.approx(every.fuel_corrected_g, rel=1e-9)
+    monkeypatch.setattr(rk4.RK4, "lazy_path_rows", True)
+    start = nodal.NodalTranscription.start_path_rows
+
+    def without_charge_rows(self):
+        start(self)
+        self.row_mask[0] = False
+
+    monkeypatch.setattr(nodal.NodalTranscription, "start_path_rows", without_charge_rows)
+    added = hevoc.solve(p)
+    summary = added.diagnostics["path_rows"]
+    assert " 0 added" not in summary and "1 NLP solve)" not in summary, summary
+    assert added.fuel_corrected_g == pytest.approx(every.fuel_corrected_g, rel=1e-9)
+    z = added.table["zeta"].to_numpy()
+    lo_W, _ = p.evaluate("power_bounds", z[:-1])
+    assert np.min(added.table["P_ress_W"].to_numpy()[:-1] - np.asarray(lo_W).ravel()) > -1e-5  # W
