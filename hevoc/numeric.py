@@ -144,10 +144,7 @@ def numpy_function(f: ca.Function):
             ret.append("np.stack([" + ", ".join(f"_b({it}, args)" for it in items) + "])")
     lines.append("    return (" + ", ".join(ret) + ",)")
     src = "\n".join(lines)
-    ns = {"np": np, "_b": _broadcast, "inf": np.inf, "nan": np.nan}
-    with np.errstate(all="ignore"):
-        exec(compile(src, f"<numpy_function {f.name()}>", "exec"), ns)  # noqa: S102 - generated from the SX graph
-    fn = ns["_f"]
+    fn = _compiled_source(src, f.name())
 
     def evaluate(*args):
         if len(args) != n_in:
@@ -159,6 +156,26 @@ def numpy_function(f: ca.Function):
     evaluate.__doc__ = f"numpy evaluation of the CasADi Function {f.name()!r}:\n{f}"
     evaluate.source = src
     return evaluate
+
+
+#: generated numpy sources -> their compiled functions, for the process (a problem built again from
+#: the same model translates to the same source: its compilation, ~40 % of a translation, is reused)
+_SOURCES: dict = {}
+_SOURCES_KEPT = 256
+
+
+def _compiled_source(src: str, name: str):
+    """The function ``_f`` that the generated source ``src`` defines, compiled once per process."""
+    fn = _SOURCES.get(src)
+    if fn is None:
+        ns = {"np": np, "_b": _broadcast, "inf": np.inf, "nan": np.nan}
+        with np.errstate(all="ignore"):
+            exec(compile(src, f"<numpy_function {name}>", "exec"), ns)  # noqa: S102 - generated from the SX graph
+        fn = ns["_f"]
+        if len(_SOURCES) >= _SOURCES_KEPT:
+            _SOURCES.pop(next(iter(_SOURCES)))  # the oldest
+        _SOURCES[src] = fn
+    return fn
 
 
 def array_function(f: ca.Function):

@@ -342,6 +342,21 @@ def check_servable(spec: ProblemSpec, steps: StepData) -> None:
         f"reaches {z_next[k]:.4f}; a lower zeta_min, a higher zeta_initial, a larger genset or storage ({limits})")
 
 
+class _Functions(dict):
+    """The dict of :meth:`ProblemFunctions.functions`, with entries built on first look-up
+    (``lazy``: name -> builder): ``functions()["simulate"]`` builds the mapaccum when first read."""
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self.lazy: dict = {}
+
+    def __missing__(self, name):
+        if name not in self.lazy:
+            raise KeyError(name)
+        self[name] = value = self.lazy.pop(name)()
+        return value
+
+
 class ProblemFunctions:
     """The CasADi Functions of one problem, their numeric backends (mapped CasADi, numpy, numba
     scalar code; the collocation compiles its NLP kernels to C from them) and the structure checks (:class:`ProblemStructure`), each built once on first use."""
@@ -412,7 +427,7 @@ class ProblemFunctions:
         brake = ca.Function("brake", [p, P_req, regen], [problem.model.friction_brake_W(p, P_req, regen)])
         lo, hi = base["power_bounds"](z)
         dbounds = ca.Function("power_bounds_dzeta", [z], [ca.gradient(lo, z), ca.gradient(hi, z)])
-        self._functions = dict(
+        self._functions = _Functions(
             base,
             brake=brake,
             power_bounds_dzeta=dbounds,
@@ -425,8 +440,10 @@ class ProblemFunctions:
             rk4_step=step,
             rk4_increment=increment,
             arc_increment=exact,
-            simulate=step.mapaccum("simulate", problem.n_steps),
         )
+        # RK4 over every step, built on first use (mapaccum: 4 ms of a command-line solve that a
+        # model whose increments are free of the SOE never needs, see Problem.simulate)
+        self._functions.lazy["simulate"] = lambda: step.mapaccum("simulate", problem.n_steps)
         return self._functions
 
     def check_finite_cost(self) -> None:
@@ -454,8 +471,10 @@ class ProblemFunctions:
         zs = (problem.zeta_min, problem.zeta_initial, problem.zeta_max)
         ok = np.zeros(N, dtype=bool)
         cost_at = None
+        # rates free of the SOE: one probe SOE says what all three would
+        probe_soe = zs if self.structure.rates_depend_on_soe else zs[:1]
         with np.errstate(all="ignore"):
-            for z in zs:
+            for z in probe_soe:
                 fdot, cost, _ = self.evaluate("ode", np.full(u.size, z), u, bus, t, exo)
                 good = (np.isfinite(fdot) & np.isfinite(cost)).reshape(N, C).any(axis=1)
                 ok |= good
@@ -592,6 +611,15 @@ class ProblemStructure:
         args = [z] + [ca.SX.sym(f"a{i}", f.size_in(i)) for i in range(1, f.n_in())]
         inc, cost, _ = f(*args)
         return not (ca.depends_on(inc, z) or ca.depends_on(cost, z))
+
+    @functools.cached_property
+    def increments_free_of_soe(self) -> bool:
+        """The RK4 step's SOE, cost and fuel increments (``rk4_increment``) are structurally
+        independent of the SOE: the SOE along a control trajectory is the running sum of
+        increments evaluated at once (:meth:`Problem.simulate_rows`)."""
+        f = self._f.functions()["rk4_increment"]
+        args = [ca.SX.sym(f"a{i}", f.size_in(i)) for i in range(f.n_in())]
+        return not ca.depends_on(ca.vertcat(*f(*args)), args[0])
 
     @functools.cached_property
     def arcs_tabulable(self) -> bool:
@@ -761,11 +789,19 @@ class Problem:
         -------
         namespace with ``zeta`` (n_steps + 1), ``fuel_g`` and ``cost`` per step (n_steps),
         ``P_bus_W`` per step.
+
+        Where the increments are free of the SOE (:attr:`ProblemStructure.increments_free_of_soe`),
+        by :meth:`simulate_rows` (one numpy evaluation of every step, the same floats as CasADi's
+        mapaccum of the RK4 step), else by that mapaccum (``functions()["simulate"]``).
         """
         P = np.asarray(P_ress_W, dtype=float).ravel()
         if P.size != self.n_steps:
             raise ParameterError(f"P_ress_W must have {self.n_steps} values (one per step), got {P.size}")
-        bus = self.P_req_W + (self.P_brake_fixed_W if P_brake_W is None else np.asarray(P_brake_W, float))
+        brake = self.P_brake_fixed_W if P_brake_W is None else np.asarray(P_brake_W, float)
+        if self.structure.increments_free_of_soe:
+            (sim,) = self.simulate_rows(P[None], np.broadcast_to(brake, P.shape)[None])
+            return types.SimpleNamespace(**{k: np.array(v) for k, v in vars(sim).items()})  # own arrays
+        bus = self.P_req_W + brake
         f = self.functions()["simulate"]
         zs, cost, fuel = f(self.zeta_initial, row(P), row(bus), row(self.t_s[:-1]), row(self.h_s), self.exogenous())
         zeta = np.concatenate([[self.zeta_initial], np.asarray(zs).ravel()])
@@ -801,9 +837,7 @@ class Problem:
         brake = np.broadcast_to(np.asarray(P_brake_W, dtype=float), u.shape)
         if u.shape[1] != self.n_steps:
             raise ParameterError(f"P_ress_W must have {self.n_steps} columns (one per step), got {u.shape[1]}")
-        f = self.functions()["rk4_increment"]
-        args = [ca.SX.sym(f"a{i}", f.size_in(i)) for i in range(f.n_in())]
-        if ca.depends_on(ca.vertcat(*f(*args)), args[0]):
+        if not self.structure.increments_free_of_soe:
             return [self.simulate(u[b], brake[b]) for b in range(u.shape[0])]
         bus = self.P_req_W + brake
         inc, cost, fuel = self.numpy("rk4_increment")(self.zeta_initial, u, bus, self.t_s[:-1], self.h_s,

@@ -308,22 +308,26 @@ class ArcModel:
         """``(z, u, P_req, P_req_brake, P_regen, t, h, exo) -> (d_u, c_u, d_uu, c_uu)``: the first two
         derivatives in the control of the step's SOE increment and running cost, with the friction
         brakes of :meth:`arcs` (CasADi's derivatives of ``arc_increment`` and ``brake``, evaluated by
-        numpy; built once per model)."""
+        numpy; built once per problem, kept with its tables)."""
         if self._derivative_fn is None:
-            import casadi as ca
-
-            from .numeric import numpy_function
-
-            f = self.problem.functions()
-            arc, brake = f["arc_increment"], f["brake"]
-            z, u, req, breq, regen, t, h = (ca.SX.sym(n) for n in ("z", "u", "req", "breq", "regen", "t", "h"))
-            exo = ca.SX.sym("exo", arc.size1_in(5))
-            d, c, _ = arc(z, u, req + brake(u, breq, regen), t, h, exo)
-            du, cu = ca.gradient(d, u), ca.gradient(c, u)
-            self._derivative_fn = numpy_function(ca.Function(
-                "arc_control_derivatives", [z, u, req, breq, regen, t, h, exo],
-                [du, cu, ca.gradient(du, u), ca.gradient(cu, u)]))
+            self._derivative_fn = self.problem.model_functions.table(("arc control derivatives",),
+                                                                     self._build_derivatives)
         return self._derivative_fn
+
+    def _build_derivatives(self):
+        import casadi as ca
+
+        from .numeric import numpy_function
+
+        f = self.problem.functions()
+        arc, brake = f["arc_increment"], f["brake"]
+        z, u, req, breq, regen, t, h = (ca.SX.sym(n) for n in ("z", "u", "req", "breq", "regen", "t", "h"))
+        exo = ca.SX.sym("exo", arc.size1_in(5))
+        d, c, _ = arc(z, u, req + brake(u, breq, regen), t, h, exo)
+        du, cu = ca.gradient(d, u), ca.gradient(c, u)
+        return numpy_function(ca.Function(
+            "arc_control_derivatives", [z, u, req, breq, regen, t, h, exo],
+            [du, cu, ca.gradient(du, u), ca.gradient(cu, u)]))
 
     def _newton(self, k, z, lam, best, a, b, spacing):
         """The minimum of the step Hamiltonian ``H = c + lam d`` in ``[a, b]`` around the grid's best

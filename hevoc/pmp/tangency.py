@@ -61,22 +61,24 @@ class TangencyArcs:
 
         while True:
             # the unconstrained arc to the end
-            lam_a, n = find_root(self._terminal_residual(model, terminal, k0, z0), guess,
+            roll = _Rollouts(model, k0, z0)
+            lam_a, n = find_root(self._terminal_residual(roll, terminal), guess,
                                  what="lambda0 for the terminal condition",
                                  tol=max(1e-12, tol_soe) if terminal.fixed else 1e-9 * max(1.0, abs(guess)),
                                  scale=lambda_estimate)
             evals += n
-            zs, us, ls = (x[0] for x in model.rollout(k0, N, z0, lam_a))
+            zs, us, ls = roll.at(lam_a)
             violated = self._first_violated_bound(p, zs)
             if violated is None:  # within the bounds: the last arc
                 keep(k0, zs, us, ls, N - k0)
                 break
             # find the co-state whose arc just touches the bound
             bound, lower = violated
-            lam_t, n = find_root(self._tangency_residual(model, k0, z0, bound, lower), lam_a,
+            roll = _Rollouts(model, k0, z0)
+            lam_t, n = find_root(self._tangency_residual(roll, bound, lower), lam_a,
                                  what=f"the co-state touching zeta = {bound}", tol=tol_soe, scale=lambda_estimate)
             evals += n
-            zs, us, ls = (x[0] for x in model.rollout(k0, N, z0, lam_t))
+            zs, us, ls = roll.at(lam_t)
             j = self._touching_node(p, zs, k0, bound, lower, evals)
             keep(k0, zs, us, ls, j)
             kt = k0 + j
@@ -91,20 +93,16 @@ class TangencyArcs:
         return ArcResult(zeta, u, lam, touches, evals, status)
 
     @staticmethod
-    def _terminal_residual(model, terminal, k0, z0):
-        N = model.problem.n_steps
-
+    def _terminal_residual(roll, terminal):
         def r(lams):
-            zeta, _, lam = model.rollout(k0, N, z0, lams)
+            zeta, _, lam = roll(lams)
             return terminal(zeta[:, -1], lam[:, -1])
         return r
 
     @staticmethod
-    def _tangency_residual(model, k0, z0, bound, lower):
-        N = model.problem.n_steps
-
+    def _tangency_residual(roll, bound, lower):
         def r(lams):
-            zeta, _, _ = model.rollout(k0, N, z0, lams)
+            zeta, _, _ = roll(lams)
             ext = zeta[:, 1:].min(axis=1) if lower else zeta[:, 1:].max(axis=1)
             return ext - bound
         return r
@@ -132,3 +130,43 @@ class TangencyArcs:
                 iterations=evals,
             )
         return j
+
+
+class _Rollouts:
+    """The rollouts of one arc (from node ``k0`` at SOE ``z0`` to ``tf``) that a shooting asks for,
+    the last batch kept: the root a shooting returns is a co-state it has just evaluated (the exact
+    zero of a bracketing round, or Illinois' last iterate), so :meth:`at` finds its trajectory
+    there instead of rolling it out again (one rollout of three on UDDS).
+
+    Examples
+    --------
+    >>> import hevoc
+    >>> from hevoc.rollout import ArcModel
+    >>> p = hevoc.load_problem("ecocar_phev", cycle=hevoc.cycles.load("udds").head(50), mode="cs")
+    >>> roll = _Rollouts(ArcModel(p, 11), 0, p.zeta_initial)
+    >>> zeta, _, _ = roll(np.array([-2500.0, -2300.0]))
+    >>> z, u, lam = roll.at(-2300.0)
+    >>> bool(np.array_equal(z, zeta[1])), roll.calls
+    (True, 1)
+    """
+
+    def __init__(self, model, k0, z0):
+        self.model, self.k0, self.z0 = model, k0, z0
+        self.last = None
+        self.calls = 0
+
+    def __call__(self, lams):
+        lams = np.atleast_1d(np.asarray(lams, dtype=float))
+        zeta, u, lam = self.model.rollout(self.k0, self.model.problem.n_steps, self.z0, lams)
+        self.calls += 1
+        self.last = (lams, zeta, u, lam)
+        return zeta, u, lam
+
+    def at(self, lam0):
+        """The trajectory ``(zeta, u, lambda)`` of the co-state ``lam0``: the last batch's row if it
+        holds ``lam0``, else a new rollout."""
+        if self.last is not None:
+            hit = np.flatnonzero(self.last[0] == lam0)
+            if hit.size:
+                return tuple(x[hit[0]] for x in self.last[1:])
+        return tuple(x[0] for x in self(np.array([lam0])))
