@@ -350,6 +350,11 @@ class TabulatedArcs(_CompiledForward):
             _kernels().safe_limits(self.D, grid.lo, grid.step, self.lo_t, self.hi_t, self.lo_s, self.hi_s)
         else:
             self.lo_t = self.hi_t = self.lo_s = self.hi_s = np.zeros(nz)
+        # the extras' parts that do not depend on the step (the SOE-bound landings inverted on the
+        # table's rows, the increments at the storage's limits), read by every backward step
+        self.land, self.lim_u, self.lim_dm = np.empty((nz, 2)), np.zeros((nz, 3)), np.zeros((nz, 3))
+        _kernels().table_extras_prepare(self.D, grid.lo, grid.step, self.P0, self.dP, self.lo_t, self.hi_t,
+                                        self.check_bounds, self.land, self.lim_u, self.lim_dm)
 
         # the rows of the table a walk may search (finite, decreasing and concave in the power)
         self.row_ok = np.array([_row_ok(row) for row in self.D], dtype=np.bool_)
@@ -376,11 +381,12 @@ class TabulatedArcs(_CompiledForward):
         if runs is not None and runs.size - 1 <= MAX_RUNS and K.convex_minorant(Vn, WALK_TOL, self.Vc):
             self.walk_evaluations += K.backward_table_walk(Vn, self.Vc, g.lo, g.step, U, c, self.D, self.P0, self.dP,
                                                            self.lo_t, self.hi_t, self.lo_s, self.hi_s,
-                                                           self.check_bounds, self.row_ok, runs, WALK_BAND, out)
+                                                           self.check_bounds, self.land, self.lim_u, self.lim_dm,
+                                                           self.row_ok, runs, WALK_BAND, out)
             self.walk_steps += 1
         else:
             K.backward_table(Vn, g.lo, g.step, U, c, self.D, self.P0, self.dP, self.lo_t, self.hi_t, self.lo_s,
-                             self.hi_s, self.check_bounds, out)
+                             self.hi_s, self.check_bounds, self.land, self.lim_u, self.lim_dm, out)
         self.arc_count += g.n * self.U.shape[1]
 
     def diagnostics(self) -> dict:

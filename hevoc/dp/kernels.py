@@ -242,15 +242,20 @@ def _table_total(Vn, z0, dz, nz, i, u, U, C, D, P0, dP, lo_z, hi_z, check_bounds
     """Total cost (arc + interpolated cost-to-go) of power ``u`` from grid state ``i`` on the
     tabulated path, with the arc cost interpolated between the candidates; BIG if infeasible."""
     M = U.size
-    nP = D.shape[1]
     if u < U[0] or u > U[M - 1]:
         return BIG
     m = _segment(U, u)
     if C[m] >= HALF_BIG or C[m + 1] >= HALF_BIG:
         return BIG
-    gap = U[m + 1] - U[m]
-    wc = (u - U[m]) / gap if gap > 0 else 0.0
-    cm = C[m] + wc * (C[m + 1] - C[m])
+    return _table_total_dm(Vn, z0, dz, nz, i, u, m, U, C, _table_increment(D, i, u, P0, dP), lo_z, hi_z,
+                           check_bounds)
+
+
+@njit(cache=True, inline="always")
+def _table_increment(D, i, u, P0, dP):
+    """The SOE increment from grid state ``i`` under power ``u``: the table's row ``i`` interpolated
+    linearly in the power."""
+    nP = D.shape[1]
     x = (u - P0) / dP
     j = int(math.floor(x))
     if j < 0:
@@ -258,7 +263,16 @@ def _table_total(Vn, z0, dz, nz, i, u, U, C, D, P0, dP, lo_z, hi_z, check_bounds
     if j > nP - 2:
         j = nP - 2
     w = x - j
-    dm = D[i, j] + w * (D[i, j + 1] - D[i, j])
+    return D[i, j] + w * (D[i, j + 1] - D[i, j])
+
+
+@njit(cache=True, inline="always")
+def _table_total_dm(Vn, z0, dz, nz, i, u, m, U, C, dm, lo_z, hi_z, check_bounds):
+    """:func:`_table_total` of power ``u`` in the candidates' segment ``m`` with its SOE increment
+    ``dm`` given."""
+    gap = U[m + 1] - U[m]
+    wc = (u - U[m]) / gap if gap > 0 else 0.0
+    cm = C[m] + wc * (C[m + 1] - C[m])
     zn = z0 + i * dz + dm
     if check_bounds:
         if u < lo_z[i] - 1e-6 or u > hi_z[i] + 1e-6:
@@ -315,46 +329,167 @@ def table_columns(U, P0, dP, nP, jm, wm):
         wm[m] = x - j
 
 
+@njit(cache=True)
+def table_extras_prepare(D, z0, dz, P0, dP, lo_z, hi_z, check_bounds, land, lim_u, lim_dm):
+    """The parts of every step's extras (:func:`_table_extras`) that do not depend on the step, once
+    per table: ``land[i, side]``, the power whose increment from grid state ``i`` ends exactly on the
+    upper (side 0) or the lower (side 1) SOE bound (inverted on the table's row by bisection), NaN
+    where no power of the table does or where it leaves the storage's limits at either end;
+    ``lim_u[i]``, the storage's own limits tried (``lo``, ``hi``, ``hi - 1e-3 (hi - lo)`` at the
+    state), and ``lim_dm[i]`` the table's increment at each (with ``check_bounds``). The same floats
+    a step computes from the row: a step then reads them instead of searching a row of the table
+    (a 19 MB table: two bisections of cache misses per state and step)."""
+    nz = D.shape[0]
+    nP = D.shape[1]
+    for i in range(nz):
+        z = z0 + i * dz
+        row = D[i]
+        for side in range(2):
+            land[i, side] = math.nan
+            target = z0 + (nz - 1) * dz if side == 0 else z0
+            need = target - z
+            # D decreases with the power: find j with row[j] >= need >= row[j + 1]
+            if not (row[0] >= need >= row[nP - 1]):
+                continue
+            a_ = 0
+            b_ = nP - 1
+            while b_ - a_ > 1:
+                mid = (a_ + b_) // 2
+                if row[mid] >= need:
+                    a_ = mid
+                else:
+                    b_ = mid
+            span = row[a_] - row[b_]
+            w = (row[a_] - need) / span if span > 0 else 0.0
+            u = P0 + (a_ + w) * dP
+            if check_bounds:
+                if u < max(lo_z[i], lo_z[nz - 1 if side == 0 else 0]) - 1e-6:
+                    continue
+                if u > min(hi_z[i], hi_z[nz - 1 if side == 0 else 0]) + 1e-6:
+                    continue
+            land[i, side] = u
+        if check_bounds:
+            lim_u[i, 0] = lo_z[i]
+            lim_u[i, 1] = hi_z[i]
+            lim_u[i, 2] = hi_z[i] - 1e-3 * (hi_z[i] - lo_z[i])
+            for q in range(3):
+                lim_dm[i, q] = _table_increment(D, i, lim_u[i, q], P0, dP)
+
+
+#: rows of the walk's per-state array ``S`` (one value per grid state each): the cost-to-go's
+#: convex minorant and the cost-to-go, the storage's limits at the states, the limits safe for every
+#: end state of a step (the walk's candidates read every array through ``S``, ``Q`` and the table:
+#: numba counts a reference per array argument of an inlined helper, two atomic operations per
+#: array and call, which took a third of the walk's time with fourteen arrays)
+_S_VC, _S_VN, _S_LO, _S_HI, _S_LO_SAFE, _S_HI_SAFE = 0, 1, 2, 3, 4, 5
+#: rows of the walk's per-candidate array ``Q`` (one value per candidate each): power, arc cost,
+#: table column (an integer held as a float) and weight, the totals kept on ``Vc`` and ``Vn`` and
+#: the stamp of the (state, run) they were computed for
+_Q_U, _Q_C, _Q_J, _Q_W, _Q_KEPT_C, _Q_KEPT_N, _Q_STAMP = 0, 1, 2, 3, 4, 5, 6
+
+
 @njit(cache=True, inline="always")
-def _table_extras(Vn, z0, dz, nz, i, z, best, U, C, D, P0, dP, nP, lo_z, hi_z, check_bounds):
+def _blend(a, b, w):
+    """The tail of :func:`_interp` for the neighbours ``a``, ``b`` at weight ``w`` in [0, 1]."""
+    if w <= 1e-12:
+        return a
+    if w >= 1.0 - 1e-12:
+        return b
+    if a >= HALF_BIG or b >= HALF_BIG:
+        return BIG
+    return (1.0 - w) * a + w * b
+
+
+@njit(cache=True, inline="always")
+def _segment_row(A, r, n, u):
+    """:func:`_segment` on the first ``n`` entries of row ``r`` of ``A``."""
+    a = 0
+    b = n - 1
+    while b - a > 1:
+        mid = (a + b) // 2
+        if A[r, mid] <= u:
+            a = mid
+        else:
+            b = mid
+    return a
+
+
+@njit(cache=True, inline="always")
+def _total_rows(S, Q, z0, dz, nz, i, u, m, dm, check_bounds):
+    """:func:`_table_total_dm` on the rows of ``S`` (the cost-to-go ``Vn``, the limits) and ``Q``
+    (the candidates and their costs), :func:`_outside_end_limits` and :func:`_interp` written out."""
+    gap = Q[_Q_U, m + 1] - Q[_Q_U, m]
+    wc = (u - Q[_Q_U, m]) / gap if gap > 0 else 0.0
+    cm = Q[_Q_C, m] + wc * (Q[_Q_C, m + 1] - Q[_Q_C, m])
+    zn = z0 + i * dz + dm
+    if check_bounds:
+        if u < S[_S_LO, i] - 1e-6 or u > S[_S_HI, i] + 1e-6:
+            return BIG
+        xn = (min(max(zn, z0), z0 + (nz - 1) * dz) - z0) / dz
+        jn = int(math.floor(xn))
+        if jn > nz - 2:
+            jn = nz - 2
+        wn = xn - jn
+        lo_n = S[_S_LO, jn] + wn * (S[_S_LO, jn + 1] - S[_S_LO, jn])
+        hi_n = S[_S_HI, jn] + wn * (S[_S_HI, jn + 1] - S[_S_HI, jn])
+        if u < lo_n - 1e-6 or u > hi_n + 1e-6:
+            return BIG
+    x = (zn - z0) / dz
+    if x < -1e-9 or x > nz - 1 + 1e-9:
+        return BIG
+    j = int(math.floor(x))
+    if j < 0:
+        j = 0
+    if j > nz - 2:
+        j = nz - 2
+    w = x - j
+    if w < 0.0:
+        w = 0.0
+    if w > 1.0:
+        w = 1.0
+    v = _blend(S[_S_VN, j], S[_S_VN, j + 1], w)
+    if v >= HALF_BIG:
+        return BIG
+    return cm + v
+
+
+#: columns of the extras' prepared parts ``X`` (:func:`table_extras_prepare`, one row per grid state):
+#: the landings on the upper and the lower SOE bound, the three storage limits tried, their increments
+_X_LAND, _X_LIM_U, _X_LIM_DM = 0, 2, 5
+
+
+@njit(cache=True)
+def _extras_rows(land, lim_u, lim_dm):
+    """The extras' prepared parts as one array ``X`` (grid states x 8, columns ``_X_*``)."""
+    X = np.empty((land.shape[0], 8))
+    X[:, _X_LAND:_X_LAND + 2] = land
+    X[:, _X_LIM_U:_X_LIM_U + 3] = lim_u
+    X[:, _X_LIM_DM:_X_LIM_DM + 3] = lim_dm
+    return X
+
+
+@njit(cache=True, inline="always")
+def _table_extras(S, Q, X, D, z0, dz, nz, i, best, M, P0, dP, check_bounds):
     """``best`` lowered by the controls of state ``i`` that end exactly on an SOE bound and by the
-    storage's own power limits (the extra candidates of :func:`backward_table`)."""
-    M = U.size
+    storage's own power limits (the extra candidates of :func:`backward_table`), on the rows of ``S``
+    (``Vn``, the limits) and ``Q`` (the ``M`` candidates and costs); their step-independent parts in
+    ``X`` (:func:`table_extras_prepare`)."""
     # the controls that end exactly on an SOE bound (holding a full storage while the brakes
     # take the rest of the regeneration; emptying it before a stop): no candidate of the grid
     # does in general, and the cell lost at every such step adds up over a cycle
     for side in range(2):
-        target = z0 + (nz - 1) * dz if side == 0 else z0
-        need = target - z
-        row = D[i]
-        # D decreases with the power: find j with row[j] >= need >= row[j + 1]
-        if not (row[0] >= need >= row[nP - 1]):
+        u = X[i, _X_LAND + side]
+        if not (u == u):  # none
             continue
-        a_ = 0
-        b_ = nP - 1
-        while b_ - a_ > 1:
-            mid = (a_ + b_) // 2
-            if row[mid] >= need:
-                a_ = mid
-            else:
-                b_ = mid
-        span = row[a_] - row[b_]
-        w = (row[a_] - need) / span if span > 0 else 0.0
-        u = P0 + (a_ + w) * dP
-        if u < U[0] or u > U[M - 1]:
+        if u < Q[_Q_U, 0] or u > Q[_Q_U, M - 1]:
             continue
-        if check_bounds:
-            if u < max(lo_z[i], lo_z[nz - 1 if side == 0 else 0]) - 1e-6:
-                continue
-            if u > min(hi_z[i], hi_z[nz - 1 if side == 0 else 0]) + 1e-6:
-                continue
-        m = _segment(U, u)
-        if C[m] >= HALF_BIG or C[m + 1] >= HALF_BIG:
+        m = _segment_row(Q, _Q_U, M, u)
+        if Q[_Q_C, m] >= HALF_BIG or Q[_Q_C, m + 1] >= HALF_BIG:
             continue
-        gap = U[m + 1] - U[m]
-        wc = (u - U[m]) / gap if gap > 0 else 0.0
-        cm = C[m] + wc * (C[m + 1] - C[m])
-        v = Vn[nz - 1] if side == 0 else Vn[0]
+        gap = Q[_Q_U, m + 1] - Q[_Q_U, m]
+        wc = (u - Q[_Q_U, m]) / gap if gap > 0 else 0.0
+        cm = Q[_Q_C, m] + wc * (Q[_Q_C, m + 1] - Q[_Q_C, m])
+        v = S[_S_VN, nz - 1] if side == 0 else S[_S_VN, 0]
         if v >= HALF_BIG:
             continue
         if cm + v < best:
@@ -362,16 +497,51 @@ def _table_extras(Vn, z0, dz, nz, i, z, best, U, C, D, P0, dP, nP, lo_z, hi_z, c
     # the storage's own power limits at this state (charging at the current limit while
     # braking hard): between the candidates otherwise, one spacing lost per such step
     if check_bounds:
-        for u in (lo_z[i], hi_z[i], hi_z[i] - 1e-3 * (hi_z[i] - lo_z[i])):
-            tot = _table_total(Vn, z0, dz, nz, i, min(max(u, U[0]), U[M - 1]), U, C, D, P0, dP, lo_z, hi_z,
-                               check_bounds)
+        for q in range(3):
+            u0 = X[i, _X_LIM_U + q]
+            u = min(max(u0, Q[_Q_U, 0]), Q[_Q_U, M - 1])
+            if u < Q[_Q_U, 0] or u > Q[_Q_U, M - 1]:
+                continue
+            m = _segment_row(Q, _Q_U, M, u)
+            if Q[_Q_C, m] >= HALF_BIG or Q[_Q_C, m + 1] >= HALF_BIG:
+                continue
+            # not clamped into the candidates: the prepared increment, else the table's
+            dm = X[i, _X_LIM_DM + q] if u == u0 else _table_increment(D, i, u, P0, dP)
+            tot = _total_rows(S, Q, z0, dz, nz, i, u, m, dm, check_bounds)
             if tot < best:
                 best = tot
     return best
 
 
+@njit(cache=True)
+def _state_rows(Vc, Vn, lo_z, hi_z, lo_safe, hi_safe):
+    """The walk's per-state array ``S`` (rows ``_S_*``)."""
+    S = np.empty((6, Vn.size))
+    S[_S_VC] = Vc
+    S[_S_VN] = Vn
+    S[_S_LO] = lo_z
+    S[_S_HI] = hi_z
+    S[_S_LO_SAFE] = lo_safe
+    S[_S_HI_SAFE] = hi_safe
+    return S
+
+
+@njit(cache=True)
+def _candidate_rows(U, C, jm, wm):
+    """The walk's per-candidate array ``Q`` (rows ``_Q_*``), nothing kept yet."""
+    M = U.size
+    Q = np.empty((7, M))
+    Q[_Q_U] = U
+    Q[_Q_C] = C
+    for m in range(M):
+        Q[_Q_J, m] = jm[m]
+    Q[_Q_W] = wm
+    Q[_Q_STAMP] = -1.0
+    return Q
+
+
 @njit(cache=True, parallel=True)
-def backward_table(Vn, z0, dz, U, C, D, P0, dP, lo_z, hi_z, lo_safe, hi_safe, check_bounds, out):
+def backward_table(Vn, z0, dz, U, C, D, P0, dP, lo_z, hi_z, lo_safe, hi_safe, check_bounds, land, lim_u, lim_dm, out):
     """One backward step with state-dependent SOE increments read from a table.
 
     ``D[i, j]``: the SOE increment of the arc from grid state ``i`` under the storage power
@@ -379,13 +549,17 @@ def backward_table(Vn, z0, dz, U, C, D, P0, dP, lo_z, hi_z, lo_safe, hi_safe, ch
     depends on the state and the power only); linear interpolation in the power. ``C``: the arc
     costs of the candidates ``U`` (independent of the state). ``lo_z``, ``hi_z``: the storage
     power limits at the grid states, interpolated at the arc's end state; ``lo_safe``, ``hi_safe``
-    (:func:`safe_limits`): the limits that hold at every end state reachable in one step.
+    (:func:`safe_limits`): the limits that hold at every end state reachable in one step; ``land``,
+    ``lim_u``, ``lim_dm``: the extras' parts prepared per table (:func:`table_extras_prepare`).
     """
     nz = Vn.size
     nP = D.shape[1]
     jm = np.empty(U.size, dtype=np.int64)
     wm = np.empty(U.size)
     table_columns(U, P0, dP, nP, jm, wm)
+    S = _state_rows(Vn, Vn, lo_z, hi_z, lo_safe, hi_safe)
+    Q = _candidate_rows(U, C, jm, wm)
+    X = _extras_rows(land, lim_u, lim_dm)
     for i in prange(nz):
         z = z0 + i * dz
         best = BIG
@@ -394,7 +568,7 @@ def backward_table(Vn, z0, dz, U, C, D, P0, dP, lo_z, hi_z, lo_safe, hi_safe, ch
                                    check_bounds)
             if tot < best:
                 best = tot
-        out[i] = _table_extras(Vn, z0, dz, nz, i, z, best, U, C, D, P0, dP, nP, lo_z, hi_z, check_bounds)
+        out[i] = _table_extras(S, Q, X, D, z0, dz, nz, i, best, U.size, P0, dP, check_bounds)
 
 
 @njit(cache=True)
@@ -484,9 +658,71 @@ def convex_runs(U, c, slope_tol, half_big, out):
     return n
 
 
+@njit(cache=True, inline="always")
+def _walk_pair(S, Q, D, z0, dz, nz, i, z, m, check_bounds, cur):
+    """The totals of candidate ``m`` from grid state ``i`` (at ``z``) on ``Vc`` and on ``Vn``: what
+    :func:`_table_candidate` computes for each (the same floats: its end-limit test and
+    :func:`_interp` written out on the rows of ``S``), the arc, its limits and its end state once;
+    kept in ``Q`` under the stamp ``cur`` of the current (state, run) and read from there when the
+    walk asks again. Returns them and 1 if they were computed, 0 if read."""
+    if Q[_Q_STAMP, m] == cur:
+        return Q[_Q_KEPT_C, m], Q[_Q_KEPT_N, m], 0
+    fc = BIG
+    fn = BIG
+    cm = Q[_Q_C, m]
+    u = Q[_Q_U, m]
+    ok = cm < HALF_BIG
+    if ok and check_bounds and (u < S[_S_LO, i] - 1e-6 or u > S[_S_HI, i] + 1e-6):
+        ok = False
+    if ok:
+        # inside the limits of every end state one step can reach: no end-state check needed
+        safe = S[_S_LO_SAFE, i] <= u <= S[_S_HI_SAFE, i]
+        j = int(Q[_Q_J, m])
+        w = Q[_Q_W, m]
+        a = D[i, j]
+        dm = a + w * (D[i, j + 1] - a)
+        if not math.isfinite(dm):
+            ok = False
+        else:
+            zn = z + dm
+            if check_bounds and not safe:  # _outside_end_limits
+                xn = (min(max(zn, z0), z0 + (nz - 1) * dz) - z0) / dz
+                jn = int(math.floor(xn))
+                if jn > nz - 2:
+                    jn = nz - 2
+                wn = xn - jn
+                lo_n = S[_S_LO, jn] + wn * (S[_S_LO, jn + 1] - S[_S_LO, jn])
+                hi_n = S[_S_HI, jn] + wn * (S[_S_HI, jn + 1] - S[_S_HI, jn])
+                if u < lo_n - 1e-6 or u > hi_n + 1e-6:
+                    ok = False
+            if ok:  # _interp of both rows at zn
+                x = (zn - z0) / dz
+                if not (x < -1e-9 or x > nz - 1 + 1e-9):
+                    jz = int(math.floor(x))
+                    if jz < 0:
+                        jz = 0
+                    if jz > nz - 2:
+                        jz = nz - 2
+                    wz = x - jz
+                    if wz < 0.0:
+                        wz = 0.0
+                    if wz > 1.0:
+                        wz = 1.0
+                    vc = _blend(S[_S_VC, jz], S[_S_VC, jz + 1], wz)
+                    vn = _blend(S[_S_VN, jz], S[_S_VN, jz + 1], wz)
+                    if vc < HALF_BIG:
+                        fc = cm + vc
+                    if vn < HALF_BIG:
+                        fn = cm + vn
+    Q[_Q_STAMP, m] = cur
+    Q[_Q_KEPT_C, m] = fc
+    Q[_Q_KEPT_N, m] = fn
+    return fc, fn, 1
+
+
 @njit(cache=True)
-def backward_table_walk(Vn, Vc, z0, dz, U, C, D, P0, dP, lo_z, hi_z, lo_safe, hi_safe, check_bounds, row_ok,
-                        runs, tau_rel, out):
+def backward_table_walk(Vn, Vc, z0, dz, U, C, D, P0, dP, lo_z, hi_z, lo_safe, hi_safe, check_bounds, land,
+                        lim_u, lim_dm, row_ok, runs, tau_rel, out):
     """:func:`backward_table` by a walk along each row: the same minima, a few candidates per row.
 
     Preconditions (the caller's certificate, :meth:`hevoc.dp.arcs.TabulatedArcs.backward_step`): the
@@ -515,6 +751,13 @@ def backward_table_walk(Vn, Vc, z0, dz, U, C, D, P0, dP, lo_z, hi_z, lo_safe, hi
     wm = np.empty(M)
     table_columns(U, P0, dP, nP, jm, wm)
     starts = runs[:nr].copy()  # each run's warm start
+    # the arrays the candidates read, as rows of S (per state) and Q (per candidate; with the totals
+    # on Vc and Vn of the candidates evaluated for the current (state, run): the walk down and the
+    # band around its end visit some candidates twice)
+    S = _state_rows(Vc, Vn, lo_z, hi_z, lo_safe, hi_safe)
+    Q = _candidate_rows(U, C, jm, wm)
+    X = _extras_rows(land, lim_u, lim_dm)
+    cur = 0.0
     evaluated = 0
     for i in range(nz):
         z = z0 + i * dz
@@ -526,22 +769,21 @@ def backward_table_walk(Vn, Vc, z0, dz, U, C, D, P0, dP, lo_z, hi_z, lo_safe, hi
                 if tot < best:
                     best = tot
             evaluated += M
-            out[i] = _table_extras(Vn, z0, dz, nz, i, z, best, U, C, D, P0, dP, nP, lo_z, hi_z, check_bounds)
+            out[i] = _table_extras(S, Q, X, D, z0, dz, nz, i, best, M, P0, dP, check_bounds)
             continue
         for r in range(nr):
             m0 = runs[r]
             m1 = runs[r + 1]
             g = starts[r]
+            cur += 1  # a new (state, run): the totals kept from the last one are stale
             # start from the previous row's least candidate, else the first admissible one
-            fg = _table_candidate(Vc, z0, dz, nz, i, z, g, U, C, D, jm, wm, lo_z, hi_z, lo_safe, hi_safe,
-                                  check_bounds)
-            evaluated += 1
+            fg, fng, new = _walk_pair(S, Q, D, z0, dz, nz, i, z, g, check_bounds, cur)
+            evaluated += new
             if fg >= HALF_BIG:
                 g = -1
                 for m in range(m0, m1):
-                    fg = _table_candidate(Vc, z0, dz, nz, i, z, m, U, C, D, jm, wm, lo_z, hi_z, lo_safe, hi_safe,
-                                          check_bounds)
-                    evaluated += 1
+                    fg, fng, new = _walk_pair(S, Q, D, z0, dz, nz, i, z, m, check_bounds, cur)
+                    evaluated += new
                     if fg < HALF_BIG:
                         g = m
                         break
@@ -549,48 +791,41 @@ def backward_table_walk(Vn, Vc, z0, dz, U, C, D, P0, dP, lo_z, hi_z, lo_safe, hi
                     continue
             # down Fc to its least value (convex along the run: a local minimum is the minimum)
             while g > m0:
-                f = _table_candidate(Vc, z0, dz, nz, i, z, g - 1, U, C, D, jm, wm, lo_z, hi_z, lo_safe, hi_safe,
-                                     check_bounds)
-                evaluated += 1
+                f, fn, new = _walk_pair(S, Q, D, z0, dz, nz, i, z, g - 1, check_bounds, cur)
+                evaluated += new
                 if not f < fg:
                     break
                 g -= 1
                 fg = f
+                fng = fn
             while g < m1 - 1:
-                f = _table_candidate(Vc, z0, dz, nz, i, z, g + 1, U, C, D, jm, wm, lo_z, hi_z, lo_safe, hi_safe,
-                                     check_bounds)
-                evaluated += 1
+                f, fn, new = _walk_pair(S, Q, D, z0, dz, nz, i, z, g + 1, check_bounds, cur)
+                evaluated += new
                 if not f < fg:
                     break
                 g += 1
                 fg = f
+                fng = fn
             starts[r] = g
             # outward: every candidate with Fc within the band of the least or of the least Fn
             tau = tau_rel * max(1.0, abs(fg))
             least = fg
-            fn = _table_candidate(Vn, z0, dz, nz, i, z, g, U, C, D, jm, wm, lo_z, hi_z, lo_safe, hi_safe,
-                                  check_bounds)
-            evaluated += 1
-            if fn < best:
-                best = fn
+            if fng < best:
+                best = fng
             for side in range(2):
                 step = -1 if side == 0 else 1
                 m = g + step
                 while m0 <= m < m1:
-                    f = _table_candidate(Vc, z0, dz, nz, i, z, m, U, C, D, jm, wm, lo_z, hi_z, lo_safe, hi_safe,
-                                         check_bounds)
-                    evaluated += 1
+                    f, fn, new = _walk_pair(S, Q, D, z0, dz, nz, i, z, m, check_bounds, cur)
+                    evaluated += new
                     if f > least + tau and f > best + tau:
                         break
                     if f < least:
                         least = f
-                    fn = _table_candidate(Vn, z0, dz, nz, i, z, m, U, C, D, jm, wm, lo_z, hi_z, lo_safe, hi_safe,
-                                          check_bounds)
-                    evaluated += 1
                     if fn < best:
                         best = fn
                     m += step
-        out[i] = _table_extras(Vn, z0, dz, nz, i, z, best, U, C, D, P0, dP, nP, lo_z, hi_z, check_bounds)
+        out[i] = _table_extras(S, Q, X, D, z0, dz, nz, i, best, M, P0, dP, check_bounds)
     return evaluated
 
 
