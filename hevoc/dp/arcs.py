@@ -31,7 +31,7 @@ from ..problem import row
 from ..settings import settings
 from . import loops
 from .loops import BIG
-from .model import arcs, mark, step
+from .model import arc_costs, arcs, mark, step
 
 __all__ = ["ArcEvaluator", "SeparableArcs", "TabulatedArcs", "CompiledArcs", "NumpyArcs", "arc_evaluator",
            "CHUNK_STEPS", "REFINE_POINTS"]
@@ -368,7 +368,7 @@ class TabulatedArcs(_CompiledForward):
     def begin_chunk(self, k0, U):
         super().begin_chunk(k0, U)
         p = self.problem
-        _, c = arcs(p, np.full(U.shape, p.zeta_initial), U, np.arange(k0, k0 + U.shape[0])[:, None])
+        c = arc_costs(p, np.full(U.shape, p.zeta_initial), U, np.arange(k0, k0 + U.shape[0])[:, None])
         self.c = np.where(np.isfinite(c), c, BIG)
         self.runs = [convex_runs(self.U[j], self.c[j]) if self.walk else None for j in range(U.shape[0])]
 

@@ -7,7 +7,7 @@ import numpy as np
 
 from .loops import BIG
 
-__all__ = ["arcs", "mark", "extra_brake", "step"]
+__all__ = ["arcs", "arc_costs", "mark", "extra_brake", "step"]
 
 
 def arcs(problem, z, u, steps):
@@ -43,6 +43,30 @@ def arcs(problem, z, u, steps):
     bus = problem.P_req_W[steps] + problem.brake_W(u, steps)
     d, c, _ = f(z, u, bus, problem.t_s[steps], problem.h_s[steps], problem.exogenous()[:, steps])
     return np.broadcast_to(d, z.shape).reshape(shape), np.broadcast_to(c, z.shape).reshape(shape)
+
+
+def arc_costs(problem, z, u, steps):
+    """The running costs of :func:`arcs` alone (the same floats): the numpy evaluation of the
+    ``arc_increment`` Function's cost output, whose expression graph leaves out what only the SOE
+    increment needs (an RK4 arc's four stages of the storage model, where the cost reads none of
+    them: the refuse truck's fuel). ``steps`` broadcast as a column of step indices (one per row of
+    ``u``), as in :func:`arcs`."""
+    f = problem.model_functions.table(("arc cost function",), lambda: _cost_function(problem))
+    steps = np.asarray(steps)
+    bus = problem.P_req_W[steps] + problem.brake_W(u, steps)
+    (c,) = f(z, u, bus, problem.t_s[steps], problem.h_s[steps], problem.exogenous()[:, steps])
+    return np.broadcast_to(c, np.shape(u))
+
+
+def _cost_function(problem):
+    import casadi as ca
+
+    from ..numeric import numpy_function
+
+    arc = problem.functions()["arc_increment"]
+    args = [ca.SX.sym(arc.name_in(i), arc.sparsity_in(i)) for i in range(arc.n_in())]
+    _, c, _ = arc(*args)
+    return numpy_function(ca.Function("arc_cost", args, [c]))
 
 
 def mark(d, c):
