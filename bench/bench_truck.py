@@ -4,6 +4,12 @@ memory, the scaling of time with the horizon, and the agreement of the methods o
 Run from the repository root::
 
     .venv/bin/python bench/bench_truck.py [--quick] [--json]
+    .venv/bin/python bench/bench_truck.py --dp-only [--repeat 2]   # DP on the full shift alone
+
+``--dp-only``: after the warm-up DP on the approach cycle, DP on the full shift ``--repeat``
+times: wall and CPU time (``time.process_time``) of each, the backward and forward times, the
+walk's figures and the corrected fuel as Python prints it (every digit: to compare checkouts run
+with ``PYTHONPATH`` of each, one after the other, the same fuel to the bit).
 
 What is measured, in one process, with ``time.perf_counter`` (``load_problem`` not timed):
 
@@ -64,9 +70,13 @@ def main() -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--json", action="store_true")
+    ap.add_argument("--dp-only", action="store_true", help="DP on the full shift alone (see the docstring)")
+    ap.add_argument("--repeat", type=int, default=2, help="shift solves with --dp-only")
     args = ap.parse_args()
     out = {"machine": _machine.basic_info()}
     log = lambda *a: print(*a, file=sys.stderr, flush=True)  # noqa: E731
+    if args.dp_only:
+        return dp_only(args, out)
 
     warm = hevoc.load_problem("refuse_truck", cycle="approach", mode="free")
     _, w1 = timed(lambda: hevoc.solve(warm))
@@ -169,6 +179,34 @@ def main() -> int:
         flag = "" if r["iecms_soe_bound_violation"] == 0 else " (leaves the SOE bounds)"
         print(f"  {r['cycle']:9s} collocation/DP {r['collocation_to_dp']:.5f}  PMP/DP {r['pmp_to_dp']:.4f} "
               f"({r['pmp_s']:.0f} s)  i-ECMS/DP {r['iecms_to_dp']:.4f}{flag} ({r['iecms_s']:.2f} s)")
+    return 0
+
+
+def dp_only(args, out) -> int:
+    """DP on the full shift ``args.repeat`` times after a warm-up on the approach cycle."""
+    warm = hevoc.load_problem("refuse_truck", cycle="approach", mode="free")
+    _, out["warmup_s"] = timed(lambda: hevoc.solve(warm, method="dp", quiet=True))
+    runs = []
+    for _ in range(args.repeat):
+        p = hevoc.load_problem("refuse_truck", cycle=cycles.load("shift"), mode="free")
+        c0 = time.process_time()
+        dp, wall = timed(lambda: hevoc.solve(p, method="dp", quiet=True))
+        d = dp.diagnostics
+        runs.append({"steps": p.n_steps, "wall_s": wall, "cpu_s": time.process_time() - c0,
+                     "backward_s": d["backward_s"], "forward_s": d["forward_s"], "arc_path": d["arc_path"],
+                     "backward_search": d.get("backward_search"), "walk_steps": d.get("walk_steps"),
+                     "walk_candidates_per_state": d.get("walk_candidates_per_state"),
+                     "fuel_corrected_g": repr(dp.fuel_corrected_g), "peak_rss_MB": rss_mb()})
+    out["dp_shift"] = runs
+    if args.json:
+        print(json.dumps(out, indent=1))
+        return 0
+    print(f"warm-up DP on approach {out['warmup_s']:.1f} s")
+    for r in runs:
+        print(f"dp 601x201 on the shift ({r['steps']} steps, {r['arc_path']}, {r['backward_search']}: "
+              f"{r['walk_steps']} walking steps, {r['walk_candidates_per_state']:.2f} candidates per state): "
+              f"{r['wall_s']:.1f} s wall, {r['cpu_s']:.1f} s CPU (backward {r['backward_s']:.1f} s, forward "
+              f"{r['forward_s']:.1f} s), corrected fuel {r['fuel_corrected_g']} g, peak RSS {r['peak_rss_MB']:.0f} MB")
     return 0
 
 
