@@ -2,7 +2,7 @@
 
 Run from the repository root::
 
-    .venv/bin/python bench/bench_methods.py [--repeat 5] [--json]
+    .venv/bin/python bench/bench_methods.py [--repeat 5] [--pmp-only] [--json]
 
 Measured in one process, after one untimed warm-up of each case (which loads numba's
 cache and builds the numpy versions of the model):
@@ -13,7 +13,10 @@ cache and builds the numpy versions of the model):
 2. ``hevoc compare`` (every method: DP, collocation, PMP, ECMS, i-ECMS, adaptive ECMS, and
    the co-state report) on UDDS, HWFET and US06 in both modes (cs, cd): wall time without
    the ECMS sweep (``Comparison.wall_s``), the sweep's time apart, and the total; the target
-   is under 30 s for the six, sweep excluded.
+   is under 30 s for the six, sweep excluded. (Skipped with ``--pmp-only``.)
+
+With ``--pmp-only`` the bench runs with another checkout's hevoc (``PYTHONPATH=DIR``) as well: run
+it with each, one after the other, for a before/after of case 1.
 """
 
 from __future__ import annotations
@@ -34,6 +37,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--repeat", type=int, default=5)
     ap.add_argument("--json", action="store_true")
+    ap.add_argument("--pmp-only", action="store_true", help="case 1 only (PMP on UDDS charge-sustaining)")
     args = ap.parse_args(argv)
     out = {"machine": {"platform": platform.platform(), "python": platform.python_version(),
                        "load_start": os.getloadavg()}}
@@ -59,6 +63,10 @@ def main(argv=None) -> int:
                                                              statistics.median(cpus),
                                                   sol.shooting_evaluations, out["pmp_udds_cs"]["gap_to_collocation"]),
           file=sys.stderr if args.json else sys.stdout)
+    if args.pmp_only:
+        if args.json:
+            print(json.dumps(out, indent=2, default=float))
+        return 0
 
     compare(hevoc.load_problem("ecocar_phev", cycle="us06", mode="cs"))  # warm-up
     rows, total_wall, total_sweep, total_cpu = [], 0.0, 0.0, 0.0

@@ -29,6 +29,11 @@ __all__ = ["ArcModel", "CausalRollout", "REFINE_ITERATIONS", "FINE_GRID"]
 
 #: candidate values evaluated at once in the Hamiltonian minimisation (about 40 MB per array)
 _CHUNK_ELEMENTS = 5_000_000
+#: candidate values per block of steps where whole tables are built or searched (the tabulation,
+#: the grid search of a batch of co-states): 16384 doubles, 128 KB per temporary array, which the
+#: allocator keeps and reuses instead of mapping fresh pages for each (a command-line solve's
+#: tabulation of 1369 x 206 arcs: 33 ms of first-touch page faults in one piece, 10-13 ms in blocks)
+_BLOCK_ELEMENTS = 16384
 #: golden-section steps of the causal rollout after the grid: the bracket shrinks to
 #: 0.618**16 ~ 5e-4 of one grid spacing
 REFINE_ITERATIONS = 16
@@ -105,10 +110,14 @@ class ArcModel:
     def _tabulate(self):
         p = self.problem
         # the steps as a column: each step's data gathered once and broadcast over its candidates
-        # (the same floats as a full (N, C) gather, in half the time)
-        steps = np.arange(p.n_steps)[:, None]
-        d, c = self.arcs(np.full(self.U.shape, p.zeta_initial), self.U, steps)
-        d, c = np.array(d), np.array(c)  # own arrays (arcs may return broadcast views)
+        # (the same floats as a full (N, C) gather, in half the time), in blocks of steps
+        N, C = self.U.shape
+        d, c = np.empty((N, C)), np.empty((N, C))
+        rows = max(1, _BLOCK_ELEMENTS // max(C, 1))
+        for j in range(0, N, rows):
+            k = min(rows, N - j)
+            d[j:j + k], c[j:j + k] = self.arcs(np.full((k, C), p.zeta_initial), self.U[j:j + k],
+                                               np.arange(j, j + k)[:, None])
         d.flags.writeable = c.flags.writeable = False
         return d, c
 
@@ -263,13 +272,7 @@ class ArcModel:
             Z = np.repeat(np.asarray(z)[..., None], self.U.shape[1], axis=-1)
             K = np.repeat(k[..., None], self.U.shape[1], axis=-1)
             d, c = self.arcs(Z, self.U[k], K)
-        H = np.asarray(lam)[..., None] * d
-        H += c
-        m = np.argmin(H, axis=-1)
-        if not np.all(np.isfinite(np.take_along_axis(H, m[..., None], -1))):
-            raise SolverError(
-                "PMP: no admissible control with a finite Hamiltonian at some step", status="no_admissible_control"
-            )
+        m = _grid_argmin(np.asarray(lam), d, c)
         U = self.U[sel][None] if same else self.U[k]
         best = np.take_along_axis(U, m[..., None], -1)[..., 0]
         # bracket: one candidate spacing either side of the best point, within the step's bounds
@@ -391,6 +394,34 @@ class ArcModel:
         par = np.column_stack([lam0, np.ones(B)])
         zeta, u, lam, _ = self.compiled_rollout(k0, k1, z0, par)
         return zeta, u, lam
+
+
+def _grid_argmin(lam, d, c):
+    """The candidate of least ``H = lam d + c`` on the last axis (``lam`` broadcasting to the arcs'
+    leading axes), computed in blocks of steps (:data:`_BLOCK_ELEMENTS`) along the second last axis;
+    raises :class:`hevoc.SolverError` where the least is not finite."""
+    shape = np.broadcast_shapes(lam.shape + (1,), d.shape, c.shape)
+    m = np.empty(shape[:-1], dtype=np.intp)
+    n = shape[-2] if len(shape) >= 2 else 1
+    rows = max(1, _BLOCK_ELEMENTS // max(1, int(np.prod(shape)) // max(n, 1)))
+    if len(shape) < 2 or n <= rows:
+        blocks = [slice(None)]
+    else:
+        blocks = [slice(j, j + rows) for j in range(0, n, rows)]
+    for blk in blocks:
+        sel = (Ellipsis, blk) if len(shape) >= 2 else (Ellipsis,)
+        lb = np.broadcast_to(lam, shape[:-1])[sel]
+        db = np.broadcast_to(d, shape)[sel + (slice(None),)]
+        cb = np.broadcast_to(c, shape)[sel + (slice(None),)]
+        H = lb[..., None] * db
+        H += cb
+        mb = np.argmin(H, axis=-1)
+        if not np.all(np.isfinite(np.take_along_axis(H, mb[..., None], -1))):
+            raise SolverError(
+                "PMP: no admissible control with a finite Hamiltonian at some step", status="no_admissible_control"
+            )
+        m[sel] = mb
+    return m
 
 
 def _steps_index(steps):
