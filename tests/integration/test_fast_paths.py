@@ -1,0 +1,149 @@
+"""The faster paths of issue 15 give what the paths they replace give: the numpy re-evaluation of
+``Problem.simulate`` against CasADi's mapaccum of the RK4 step, PMP's blocked tables and kept
+rollouts, the finite-cost probe at one SOE, and DP's per-table extras (the SOE-bound landings and
+the storage's limits) against the row searches every backward step made before."""
+
+import numpy as np
+import pytest
+
+import hevoc
+from hevoc.candidates import control_candidates
+from hevoc.dp import kernels as K
+from hevoc.dp.arcs import TabulatedArcs, arc_evaluator
+from hevoc.dp.grid import Grid
+from hevoc.dp.model import arc_costs, arcs
+from hevoc.problem import row
+
+
+def _mapaccum(p, u, brake):
+    """The RK4 re-evaluation by CasADi's mapaccum (the path ``Problem.simulate`` took before)."""
+    bus = p.P_req_W + brake
+    zs, cost, fuel = p.functions()["simulate"](p.zeta_initial, row(u), row(bus), row(p.t_s[:-1]), row(p.h_s),
+                                                p.exogenous())
+    return np.concatenate([[p.zeta_initial], np.asarray(zs).ravel()]), np.asarray(fuel).ravel(), np.asarray(cost).ravel()
+
+
+@pytest.mark.parametrize("cycle, mode", [("us06", "cs"), ("hwfet", "cd")])
+def test_simulate_by_numpy_is_the_mapaccum_to_the_bit(cycle, mode):
+    p = hevoc.load_problem("ecocar_phev", cycle=cycle, mode=mode)
+    assert p.structure.increments_free_of_soe
+    assert "simulate" not in p.functions()  # built on first look-up only
+    u = np.clip(np.sin(np.arange(p.n_steps) / 7.0) * 2e4, p.P_lo_W, p.P_hi_W)
+    brake = p.brake_W(u)
+    sim = p.simulate(u, brake)
+    zeta, fuel, cost = _mapaccum(p, u, brake)
+    assert np.array_equal(sim.zeta, zeta) and np.array_equal(sim.fuel_g, fuel) and np.array_equal(sim.cost, cost)
+    sim.zeta[0] = -1.0  # the namespace owns its arrays
+    assert p.simulate(u, brake).zeta[0] == p.zeta_initial
+
+
+def test_simulate_keeps_the_mapaccum_where_the_increments_read_the_soe():
+    p = hevoc.load_problem("refuse_truck", cycle=hevoc.cycles.load("route1").head(120), mode="free")
+    assert not p.structure.increments_free_of_soe
+    u = np.zeros(p.n_steps)
+    sim = p.simulate(u, p.brake_W(u))
+    zeta, fuel, _ = _mapaccum(p, u, p.brake_W(u))
+    assert np.array_equal(sim.zeta, zeta) and np.array_equal(sim.fuel_g, fuel)
+
+
+def test_finite_cost_probe_at_one_soe_still_names_the_step():
+    """The rates of a constant-V_oc EcoCAR do not read the SOE: one probe SOE stands for three; a
+    cost that is NaN at every power of some steps is still reported."""
+    import casadi as ca
+
+    bad = hevoc.CustomCost(lambda s: s.fuel_rate_gps + ca.sqrt(-1.0 - s.speed_mps ** 2), final_soe="fixed")
+    p = hevoc.load_problem("ecocar_phev", cycle="us06", mode="cs", formulation=bad)
+    assert not p.structure.rates_depend_on_soe
+    with pytest.raises(hevoc.errors.CustomCostError, match="not finite at 600 step"):
+        p.check_finite_cost()
+
+
+def test_pmp_tables_in_blocks_are_the_whole_tables():
+    """The tabulation and the grid search in blocks of steps (rollout._BLOCK_ELEMENTS) give the
+    whole-array evaluation's floats."""
+    from hevoc.rollout import ArcModel
+
+    p = hevoc.load_problem("ecocar_phev", cycle="udds", mode="cs")
+    m = ArcModel(p, 201)
+    d, c = m.arcs(np.full(m.U.shape, p.zeta_initial), m.U, np.arange(p.n_steps)[:, None])
+    assert np.array_equal(m.d, d) and np.array_equal(m.c, c)
+    lam = np.array([-2400.0, -2385.6, -2300.0])
+    H = lam[:, None, None] * m.d[None] + m.c[None]
+    ks = np.broadcast_to(np.arange(p.n_steps), (3, p.n_steps))
+    u = m.minimise(ks, np.full(ks.shape, p.zeta_initial), np.broadcast_to(lam[:, None], ks.shape))
+    # every control the Newton steps refine lies within a candidate spacing of the grid's best
+    best = np.take_along_axis(np.broadcast_to(m.U, H.shape), np.argmin(H, axis=-1)[..., None], -1)[..., 0]
+    assert np.all(np.abs(u - best) <= m.spacing[None] * (1 + 1e-12))
+
+
+@pytest.fixture(scope="module")
+def truck_table():
+    p = hevoc.load_problem("refuse_truck", cycle=hevoc.cycles.load("route1").head(300), mode="free")
+    g = Grid(p.zeta_min, p.zeta_max, 601)
+    ev = arc_evaluator(p, g, 201)
+    assert isinstance(ev, TabulatedArcs) and ev.check_bounds
+    return p, g, ev
+
+
+def test_the_prepared_landings_invert_the_tables_rows(truck_table):
+    """table_extras_prepare's landing on each SOE bound is the power whose table increment from the
+    state ends on the bound (linear in the power between the row's points), within the storage's
+    limits at both ends; a state without one has none of the row's increments reaching the bound."""
+    p, g, ev = truck_table
+    P = ev.P0 + ev.dP * np.arange(ev.D.shape[1])
+    found = 0
+    for i in range(0, g.n, 3):
+        z = g.lo + i * g.step
+        for side, target in enumerate((g.lo + (g.n - 1) * g.step, g.lo)):
+            u = ev.land[i, side]
+            row = ev.D[i]
+            if np.isnan(u):
+                if row[0] >= target - z >= row[-1]:  # the row reaches the bound: its power leaves a limit
+                    lo = max(ev.lo_t[i], ev.lo_t[-1 if side == 0 else 0])
+                    hi = min(ev.hi_t[i], ev.hi_t[-1 if side == 0 else 0])
+                    u_row = np.interp(target - z, row[::-1], P[::-1])  # the row decreases with the power
+                    assert u_row < lo - 1e-6 + 1e-3 or u_row > hi + 1e-6 - 1e-3
+                continue
+            found += 1
+            assert np.interp(u, P, row) == pytest.approx(target - z, abs=1e-12)
+        for q, u in enumerate((ev.lo_t[i], ev.hi_t[i], ev.hi_t[i] - 1e-3 * (ev.hi_t[i] - ev.lo_t[i]))):
+            assert ev.lim_u[i, q] == u
+            # the row's segment of u, extended linearly beyond the table's ends (as a step reads it)
+            x = (u - ev.P0) / ev.dP
+            j = min(max(int(np.floor(x)), 0), ev.D.shape[1] - 2)
+            assert ev.lim_dm[i, q] == pytest.approx(ev.D[i, j] + (x - j) * (ev.D[i, j + 1] - ev.D[i, j]), abs=1e-15)
+    assert found > 20
+
+
+def test_the_walks_steps_are_the_full_searchs_on_the_truck(truck_table):
+    """One backward step by the walk and by the full search over every candidate, from the same
+    cost-to-go (the truck's terminal one and one step back): the same values to the bit."""
+    p, g, ev = truck_table
+    N = p.n_steps
+    V = np.empty((N + 1, g.n))
+    soft = np.zeros((N + 1, g.n), dtype=bool)
+    from hevoc.dp.terminal import terminal_cost_to_go
+
+    k_end = terminal_cost_to_go(p, g, ev, 201, V, soft)
+    ev.begin_chunk(0, control_candidates(p, 201, 0, k_end))
+    out_w, out_f = np.empty(g.n), np.empty(g.n)
+    for k in range(k_end - 1, k_end - 40, -1):
+        U, c = np.ascontiguousarray(ev.U[k]), np.ascontiguousarray(ev.c[k])
+        Vn = V[k + 1]
+        assert K.convex_minorant(Vn, 1e-12, ev.Vc)
+        K.backward_table_walk(Vn, ev.Vc, g.lo, g.step, U, c, ev.D, ev.P0, ev.dP, ev.lo_t, ev.hi_t, ev.lo_s,
+                              ev.hi_s, ev.check_bounds, ev.land, ev.lim_u, ev.lim_dm, ev.row_ok, ev.runs[k], 1e-9,
+                              out_w)
+        K.backward_table(Vn, g.lo, g.step, U, c, ev.D, ev.P0, ev.dP, ev.lo_t, ev.hi_t, ev.lo_s, ev.hi_s,
+                         ev.check_bounds, ev.land, ev.lim_u, ev.lim_dm, out_f)
+        assert np.array_equal(out_w, out_f)
+        V[k] = out_w
+        soft[k] = g.soften(V[k])
+
+
+def test_dp_costs_alone_are_the_arcs_costs(truck_table):
+    p, _, _ = truck_table
+    U = control_candidates(p, 201, 0, p.n_steps)
+    steps = np.arange(p.n_steps)[:, None]
+    Z = np.full(U.shape, p.zeta_initial)
+    assert np.array_equal(arc_costs(p, Z, U, steps), arcs(p, Z, U, steps)[1], equal_nan=True)
