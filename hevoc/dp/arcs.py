@@ -356,6 +356,9 @@ class TabulatedArcs(_CompiledForward):
         _kernels().table_extras_prepare(self.D, grid.lo, grid.step, self.P0, self.dP, self.lo_t, self.hi_t,
                                         self.check_bounds, self.land, self.lim_u, self.lim_dm)
 
+        # the table transposed (power x state) for the walk, which takes the states one after the
+        # other at the same candidates' columns
+        self.DT = np.ascontiguousarray(self.D.T)
         # the rows of the table a walk may search (finite, decreasing and concave in the power)
         self.row_ok = np.array([_row_ok(row) for row in self.D], dtype=np.bool_)
         # the walk's argument needs the storage's limits monotone in the SOE (an interval of admissible
@@ -379,8 +382,8 @@ class TabulatedArcs(_CompiledForward):
         self.steps += 1
         runs = self.runs[j]
         if runs is not None and runs.size - 1 <= MAX_RUNS and K.convex_minorant(Vn, WALK_TOL, self.Vc):
-            self.walk_evaluations += K.backward_table_walk(Vn, self.Vc, g.lo, g.step, U, c, self.D, self.P0, self.dP,
-                                                           self.lo_t, self.hi_t, self.lo_s, self.hi_s,
+            self.walk_evaluations += K.backward_table_walk(Vn, self.Vc, g.lo, g.step, U, c, self.D, self.DT, self.P0,
+                                                           self.dP, self.lo_t, self.hi_t, self.lo_s, self.hi_s,
                                                            self.check_bounds, self.land, self.lim_u, self.lim_dm,
                                                            self.row_ok, runs, WALK_BAND, out)
             self.walk_steps += 1

@@ -659,12 +659,15 @@ def convex_runs(U, c, slope_tol, half_big, out):
 
 
 @njit(cache=True, inline="always")
-def _walk_pair(S, Q, D, z0, dz, nz, i, z, m, check_bounds, cur):
+def _walk_pair(S, Q, DT, z0, dz, nz, i, z, m, check_bounds, cur):
     """The totals of candidate ``m`` from grid state ``i`` (at ``z``) on ``Vc`` and on ``Vn``: what
     :func:`_table_candidate` computes for each (the same floats: its end-limit test and
     :func:`_interp` written out on the rows of ``S``), the arc, its limits and its end state once;
     kept in ``Q`` under the stamp ``cur`` of the current (state, run) and read from there when the
-    walk asks again. Returns them and 1 if they were computed, 0 if read."""
+    walk asks again. ``DT``: the increment table transposed (power x state), so that the states the
+    walk takes one after the other read neighbouring memory at a candidate's column (the table's
+    rows are 32 KB apart: a cache miss per candidate and state). Returns them and 1 if they were
+    computed, 0 if read."""
     if Q[_Q_STAMP, m] == cur:
         return Q[_Q_KEPT_C, m], Q[_Q_KEPT_N, m], 0
     fc = BIG
@@ -679,8 +682,8 @@ def _walk_pair(S, Q, D, z0, dz, nz, i, z, m, check_bounds, cur):
         safe = S[_S_LO_SAFE, i] <= u <= S[_S_HI_SAFE, i]
         j = int(Q[_Q_J, m])
         w = Q[_Q_W, m]
-        a = D[i, j]
-        dm = a + w * (D[i, j + 1] - a)
+        a = DT[j, i]
+        dm = a + w * (DT[j + 1, i] - a)
         if not math.isfinite(dm):
             ok = False
         else:
@@ -721,7 +724,7 @@ def _walk_pair(S, Q, D, z0, dz, nz, i, z, m, check_bounds, cur):
 
 
 @njit(cache=True)
-def backward_table_walk(Vn, Vc, z0, dz, U, C, D, P0, dP, lo_z, hi_z, lo_safe, hi_safe, check_bounds, land,
+def backward_table_walk(Vn, Vc, z0, dz, U, C, D, DT, P0, dP, lo_z, hi_z, lo_safe, hi_safe, check_bounds, land,
                         lim_u, lim_dm, row_ok, runs, tau_rel, out):
     """:func:`backward_table` by a walk along each row: the same minima, a few candidates per row.
 
@@ -777,12 +780,12 @@ def backward_table_walk(Vn, Vc, z0, dz, U, C, D, P0, dP, lo_z, hi_z, lo_safe, hi
             g = starts[r]
             cur += 1  # a new (state, run): the totals kept from the last one are stale
             # start from the previous row's least candidate, else the first admissible one
-            fg, fng, new = _walk_pair(S, Q, D, z0, dz, nz, i, z, g, check_bounds, cur)
+            fg, fng, new = _walk_pair(S, Q, DT, z0, dz, nz, i, z, g, check_bounds, cur)
             evaluated += new
             if fg >= HALF_BIG:
                 g = -1
                 for m in range(m0, m1):
-                    fg, fng, new = _walk_pair(S, Q, D, z0, dz, nz, i, z, m, check_bounds, cur)
+                    fg, fng, new = _walk_pair(S, Q, DT, z0, dz, nz, i, z, m, check_bounds, cur)
                     evaluated += new
                     if fg < HALF_BIG:
                         g = m
@@ -791,7 +794,7 @@ def backward_table_walk(Vn, Vc, z0, dz, U, C, D, P0, dP, lo_z, hi_z, lo_safe, hi
                     continue
             # down Fc to its least value (convex along the run: a local minimum is the minimum)
             while g > m0:
-                f, fn, new = _walk_pair(S, Q, D, z0, dz, nz, i, z, g - 1, check_bounds, cur)
+                f, fn, new = _walk_pair(S, Q, DT, z0, dz, nz, i, z, g - 1, check_bounds, cur)
                 evaluated += new
                 if not f < fg:
                     break
@@ -799,7 +802,7 @@ def backward_table_walk(Vn, Vc, z0, dz, U, C, D, P0, dP, lo_z, hi_z, lo_safe, hi
                 fg = f
                 fng = fn
             while g < m1 - 1:
-                f, fn, new = _walk_pair(S, Q, D, z0, dz, nz, i, z, g + 1, check_bounds, cur)
+                f, fn, new = _walk_pair(S, Q, DT, z0, dz, nz, i, z, g + 1, check_bounds, cur)
                 evaluated += new
                 if not f < fg:
                     break
@@ -816,7 +819,7 @@ def backward_table_walk(Vn, Vc, z0, dz, U, C, D, P0, dP, lo_z, hi_z, lo_safe, hi
                 step = -1 if side == 0 else 1
                 m = g + step
                 while m0 <= m < m1:
-                    f, fn, new = _walk_pair(S, Q, D, z0, dz, nz, i, z, m, check_bounds, cur)
+                    f, fn, new = _walk_pair(S, Q, DT, z0, dz, nz, i, z, m, check_bounds, cur)
                     evaluated += new
                     if f > least + tau and f > best + tau:
                         break

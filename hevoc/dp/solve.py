@@ -112,7 +112,8 @@ def check_memory(problem, nz: int, M: int) -> None:
     """Refuse, before allocating, a grid whose arrays do not fit in memory
     (:func:`hevoc._memory.check_fits`): the cost-to-go and its penalty mask ((N + 1) x grid_soe),
     a chunk of candidate controls and their arcs (CHUNK_STEPS x candidates), the (grid_soe x
-    candidates) arcs of a state-dependent step and the increment table of the tabulated path."""
+    candidates) arcs of a state-dependent step and the increment table of the tabulated path (with its
+    transpose, which the walk reads)."""
     from .._memory import check_fits
     from .arcs import TABLE_POWER_POINTS
 
@@ -124,7 +125,7 @@ def check_memory(problem, nz: int, M: int) -> None:
     if not (structure.arcs_separable and not problem.soe_dependent_bounds):
         parts["arcs of a step from every grid state"] = 4 * 8.0 * nz * C
         if structure.arcs_tabulable:
-            parts["increment table"] = 8.0 * nz * TABLE_POWER_POINTS
+            parts["increment table and its transpose"] = 2 * 8.0 * nz * TABLE_POWER_POINTS
     check_fits(sum(parts.values()), f"dynamic programming on {problem.name} ({N} steps, grid_soe={nz}, "
                f"grid_control={M})", "grid_soe (the SOE grid), grid_control (the candidates per step) or the "
                "cycle's length", parts)

@@ -131,7 +131,7 @@ def test_the_walks_steps_are_the_full_searchs_on_the_truck(truck_table):
         U, c = np.ascontiguousarray(ev.U[k]), np.ascontiguousarray(ev.c[k])
         Vn = V[k + 1]
         assert K.convex_minorant(Vn, 1e-12, ev.Vc)
-        K.backward_table_walk(Vn, ev.Vc, g.lo, g.step, U, c, ev.D, ev.P0, ev.dP, ev.lo_t, ev.hi_t, ev.lo_s,
+        K.backward_table_walk(Vn, ev.Vc, g.lo, g.step, U, c, ev.D, ev.DT, ev.P0, ev.dP, ev.lo_t, ev.hi_t, ev.lo_s,
                               ev.hi_s, ev.check_bounds, ev.land, ev.lim_u, ev.lim_dm, ev.row_ok, ev.runs[k], 1e-9,
                               out_w)
         K.backward_table(Vn, g.lo, g.step, U, c, ev.D, ev.P0, ev.dP, ev.lo_t, ev.hi_t, ev.lo_s, ev.hi_s,
