@@ -20,7 +20,8 @@ def _mapaccum(p, u, brake):
     bus = p.P_req_W + brake
     zs, cost, fuel = p.functions()["simulate"](p.zeta_initial, row(u), row(bus), row(p.t_s[:-1]), row(p.h_s),
                                                 p.exogenous())
-    return np.concatenate([[p.zeta_initial], np.asarray(zs).ravel()]), np.asarray(fuel).ravel(), np.asarray(cost).ravel()
+    zeta = np.concatenate([[p.zeta_initial], np.asarray(zs).ravel()])
+    return zeta, np.asarray(fuel).ravel(), np.asarray(cost).ravel()
 
 
 @pytest.mark.parametrize("cycle, mode", [("us06", "cs"), ("hwfet", "cd")])
