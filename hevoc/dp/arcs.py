@@ -31,7 +31,7 @@ from ..problem import row
 from ..settings import settings
 from . import loops
 from .loops import BIG
-from .model import arcs, mark, step
+from .model import arc_costs, arcs, mark, step
 
 __all__ = ["ArcEvaluator", "SeparableArcs", "TabulatedArcs", "CompiledArcs", "NumpyArcs", "arc_evaluator",
            "CHUNK_STEPS", "REFINE_POINTS"]
@@ -350,7 +350,15 @@ class TabulatedArcs(_CompiledForward):
             _kernels().safe_limits(self.D, grid.lo, grid.step, self.lo_t, self.hi_t, self.lo_s, self.hi_s)
         else:
             self.lo_t = self.hi_t = self.lo_s = self.hi_s = np.zeros(nz)
+        # the extras' parts that do not depend on the step (the SOE-bound landings inverted on the
+        # table's rows, the increments at the storage's limits), read by every backward step
+        self.land, self.lim_u, self.lim_dm = np.empty((nz, 2)), np.zeros((nz, 3)), np.zeros((nz, 3))
+        _kernels().table_extras_prepare(self.D, grid.lo, grid.step, self.P0, self.dP, self.lo_t, self.hi_t,
+                                        self.check_bounds, self.land, self.lim_u, self.lim_dm)
 
+        # the table transposed (power x state) for the walk, which takes the states one after the
+        # other at the same candidates' columns
+        self.DT = np.ascontiguousarray(self.D.T)
         # the rows of the table a walk may search (finite, decreasing and concave in the power)
         self.row_ok = np.array([_row_ok(row) for row in self.D], dtype=np.bool_)
         # the walk's argument needs the storage's limits monotone in the SOE (an interval of admissible
@@ -363,7 +371,7 @@ class TabulatedArcs(_CompiledForward):
     def begin_chunk(self, k0, U):
         super().begin_chunk(k0, U)
         p = self.problem
-        _, c = arcs(p, np.full(U.shape, p.zeta_initial), U, np.arange(k0, k0 + U.shape[0])[:, None])
+        c = arc_costs(p, np.full(U.shape, p.zeta_initial), U, np.arange(k0, k0 + U.shape[0])[:, None])
         self.c = np.where(np.isfinite(c), c, BIG)
         self.runs = [convex_runs(self.U[j], self.c[j]) if self.walk else None for j in range(U.shape[0])]
 
@@ -374,13 +382,14 @@ class TabulatedArcs(_CompiledForward):
         self.steps += 1
         runs = self.runs[j]
         if runs is not None and runs.size - 1 <= MAX_RUNS and K.convex_minorant(Vn, WALK_TOL, self.Vc):
-            self.walk_evaluations += K.backward_table_walk(Vn, self.Vc, g.lo, g.step, U, c, self.D, self.P0, self.dP,
-                                                           self.lo_t, self.hi_t, self.lo_s, self.hi_s,
-                                                           self.check_bounds, self.row_ok, runs, WALK_BAND, out)
+            self.walk_evaluations += K.backward_table_walk(Vn, self.Vc, g.lo, g.step, U, c, self.D, self.DT, self.P0,
+                                                           self.dP, self.lo_t, self.hi_t, self.lo_s, self.hi_s,
+                                                           self.check_bounds, self.land, self.lim_u, self.lim_dm,
+                                                           self.row_ok, runs, WALK_BAND, out)
             self.walk_steps += 1
         else:
             K.backward_table(Vn, g.lo, g.step, U, c, self.D, self.P0, self.dP, self.lo_t, self.hi_t, self.lo_s,
-                             self.hi_s, self.check_bounds, out)
+                             self.hi_s, self.check_bounds, self.land, self.lim_u, self.lim_dm, out)
         self.arc_count += g.n * self.U.shape[1]
 
     def diagnostics(self) -> dict:
