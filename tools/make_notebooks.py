@@ -438,7 +438,8 @@ braking at a split just below 1 regenerates it, a split no grid holds (without t
 gears and engine states along the cycle (PMP and ECMS make the same kind of choices by minimising
 the Hamiltonian over the same enumeration: their figures are in the committed comparison below; their
 numba kernels take a few minutes to compile in a fresh kernel)."""),
-        ("code", """cs = hevoc.load_problem("p2_parallel", cycle="udds_p2", mode="cs")
+        ("code", """cycle = p2_data.cycle().head(300) if QUICK else "udds_p2"   # the test suite: its first 300 s
+cs = hevoc.load_problem("p2_parallel", cycle=cycle, mode="cs")
 dp = hevoc.solve(cs, method="dp", **cs.method_defaults["dp"])
 print(f"DP, data's grids refined, cs: {dp.fuel_g:.3f} g, final SOC {dp.zeta_final:.6f}")
 t = dp.table
@@ -463,7 +464,7 @@ and reported *below the integer solutions* where it lies at or below all of them
 where one lies below it. Started from DP's solution, the relaxation's local optimum here lies above
 PMP's schedule held on the twin: the check says so. Started from the cheaper of DP and PMP (the
 default, here PMP's) it lies below every one."""),
-        ("code", """v = p2_data.cycle().speed_mps[20:45]  # 25 s: CasADi's virtual machine solves it in seconds
+        ("code", """v = p2_data.cycle().speed_mps[20:35 if QUICK else 45]  # 25 s (the test suite: 15): CasADi's virtual machine solves it in seconds
 short = parallel_ocp(speed_mps=v, mode="cs")
 for start in ("dp", "best"):
     col = relaxed_collocation(short, start=start)
@@ -649,9 +650,9 @@ mode (cost = fuel + the grid electricity to recharge, priced by `prices.electric
 grams of E85 of equal price). The pack's energy `battery.energy_J` is swept with its window of SOE
 fixed: a larger pack drives further on electricity."""),
         ("code", SETUP),
-        ("code", """energies_J = [12e6, 18e6, 24e6, 30e6] if QUICK else [12e6, 15e6, 18e6, 21e6, 24e6, 27e6, 30e6]
+        ("code", """energies_J = [12e6, 21e6, 30e6] if QUICK else [12e6, 15e6, 18e6, 21e6, 24e6, 27e6, 30e6]
 prices = [0.08, 0.25] if QUICK else [0.08, 0.13, 0.25]
-three_udds = ["udds", "udds", "udds"]   # a composite cycle: one entry of the list of cycles
+three_udds = ["udds"] * (2 if QUICK else 3)   # a composite cycle: one entry of the list of cycles
 study = hevoc.sweep("ecocar_phev",
                     params={"battery.energy_J": energies_J, "prices.electricity_usd_per_kWh": prices},
                     cycles=[three_udds], modes=["cd"], methods=["collocation"],

@@ -25,8 +25,9 @@ def truck(n=300):
     return hevoc.load_problem("refuse_truck", cycle=cycles.load("route1").head(n), mode="free")
 
 
-def ecocar():
-    return hevoc.load_problem("ecocar_phev", cycle="udds", mode="cs")
+def ecocar(n=None):
+    cycle = "udds" if n is None else cycles.load("udds").head(n)
+    return hevoc.load_problem("ecocar_phev", cycle=cycle, mode="cs")
 
 
 def built(p, transcription, compile_kernels=False, intervals_per_step=1):
@@ -45,8 +46,10 @@ def close(a, b, rel=1e-9):
 
 @pytest.mark.parametrize("case", ["truck-rk4", "truck-trapezoidal", "ecocar-trapezoidal", "ecocar-fine"])
 def test_kernel_derivatives_are_casadis(case):
+    """Every derivative of the kernel NLP equals CasADi's of the same f and g, on the first 300 s of
+    each cycle (the check is per interval: a longer cycle repeats the same kernels)."""
     name, kind = case.split("-")
-    p = truck() if name == "truck" else ecocar()
+    p = truck() if name == "truck" else ecocar(300)
     n = 2 if kind == "fine" else 1
     tr, nlp, opts, _, n_path, x0 = built(p, "trapezoidal" if kind == "fine" else kind, intervals_per_step=n)
     w, f, g = nlp["x"], nlp["f"], nlp["g"]

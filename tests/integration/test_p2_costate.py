@@ -20,7 +20,8 @@ K0, K1 = 20, 120
 def solved():
     v = p2_data.cycle().speed_mps[K0:K1]
     ocp = parallel_ocp(speed_mps=v, mode="cs")
-    dp = solve_dp(ocp, grid={"zeta": 61}, control_points=21, refine=1, backend="numpy", quiet=True)
+    # the default (split) backend: the numpy backend's decisions (test_p2_tables), 15x faster
+    dp = solve_dp(ocp, grid={"zeta": 61}, control_points=21, refine=1, quiet=True)
     col = schedule_collocation(ocp, schedule=dp)
     smooth = parallel_ocp(speed_mps=v, mode="cs", variant="smooth")
     return smooth, col

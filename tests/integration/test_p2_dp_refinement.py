@@ -56,7 +56,8 @@ def test_line_minima_kernel_and_the_forward_pass_pick_the_same_minima():
 @pytest.fixture(scope="module")
 def tail():
     ocp = parallel_ocp(speed_mps=V_ALL[T0:T1], mode="cs")
-    sols = {name: solve_dp(ocp, grid={"zeta": 61}, control_points=21, refine=8, backend="numpy", quiet=True, **kw)
+    # the default (split) backend: the numpy backend's decisions (the test below), 10x faster
+    sols = {name: solve_dp(ocp, grid={"zeta": 61}, control_points=21, refine=8, quiet=True, **kw)
             for name, kw in (("plain", {}), ("limits", {"refine_limits": True}),
                              ("both", {"refine_limits": True, "refine_minima": 10}))}
     return ocp, sols
@@ -84,6 +85,22 @@ def test_the_limits_regenerate_the_engine_inertia_while_braking(tail):
     v = {name: sol.diagnostics["cost_to_go"] for name, sol in sols.items()}
     assert v["limits"] < v["plain"] - 0.05
     assert v["both"] < v["limits"] - 0.1
+
+
+def test_refinement_takes_the_same_decisions_on_both_backends():
+    """The refined DP (the limits and the minima) on the split backend (the default, which the
+    fixture above uses) and on the numpy one: the same trajectory, fuel and cost-to-go, on 15
+    stages of the stretch where DP brakes at a limit split (stages 284-287 and 291)."""
+    ocp = parallel_ocp(speed_mps=V_ALL[280:295], mode="cs")
+    opts = dict(grid={"zeta": 61}, control_points=21, refine=8, refine_limits=True, refine_minima=10, quiet=True)
+    a = solve_dp(ocp, backend="numpy", **opts)
+    b = solve_dp(ocp, **opts)
+    assert b.diagnostics["backend"].startswith("split") and a.diagnostics["backend"] == "numpy"
+    assert b.fuel_g == pytest.approx(a.fuel_g, rel=1e-12)
+    assert b.diagnostics["cost_to_go"] == pytest.approx(a.diagnostics["cost_to_go"], rel=1e-12)
+    for col in ("zeta", "split", "gear", "engine_on"):
+        np.testing.assert_allclose(b.table[col].to_numpy(), a.table[col].to_numpy(), rtol=0, atol=1e-12)
+    assert np.count_nonzero(np.abs(b.table["split"].to_numpy()[:-1] - (1.0 - 2 * LIMIT_OFFSET)) < 1e-12) >= 3
 
 
 def test_refine_options_are_checked():

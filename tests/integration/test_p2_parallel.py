@@ -173,7 +173,8 @@ K0, K1 = 200, 240
 def short_dp():
     v = V_ALL[K0:K1]
     ocp = parallel_ocp(speed_mps=v, mode="window", window=(0.598, 0.601))
-    sol = solve_dp(ocp, grid={"zeta": 61}, control_points=21, refine=1, backend="numpy")
+    # the default (split) backend: the numpy backend's decisions (test_p2_tables), 15x faster
+    sol = solve_dp(ocp, grid={"zeta": 61}, control_points=21, refine=1)
     return ocp, sol
 
 
@@ -236,7 +237,7 @@ def tail_ocps():
 
 @pytest.fixture(scope="module")
 def tail_dp(tail_ocps):
-    return {mode: solve_dp(ocp, grid={"zeta": 61}, control_points=21, refine=1, backend="numpy")
+    return {mode: solve_dp(ocp, grid={"zeta": 61}, control_points=21, refine=1)  # the default (split) backend
             for mode, ocp in tail_ocps.items()}
 
 

@@ -136,16 +136,15 @@ def test_ecocar_thermal_results_meet_the_targets_and_reproduce(tmp_path):
         np.testing.assert_allclose(fresh[col], committed[col], rtol=1e-6, atol=1e-6, err_msg=col)
 
 
-def test_p2_parallel_results_meet_the_targets_and_dp_reproduces():
-    """results/p2_parallel (issue 16): PMP no worse than DP and within 0.3 % of it (DP at the data's
-    grids with the problem file's refinement of the split: 10 local minima and the one-sided limits;
-    without them DP was 0.82 % above PMP on UDDS cs); the relaxation's lower bound (a local optimum of
-    the relaxed NLP on the smooth twin) below every integer solution of the model it bounds (DP's and PMP's schedules held and the rounded one, on the smooth twin:
-    ``below_integers``), its gap at most 1 %; and DP re-run here with the file's settings gives the
-    committed fuel (deterministic: printed to 1e-6 relative). PMP and ECMS on the published model's
-    exact maps are *not* asserted above the bound (summary.md states where they lie)."""
-    import hevoc
-
+def test_p2_parallel_results_meet_the_targets():
+    """results/p2_parallel (issue 16), the committed tables (no solve): PMP no worse than DP and
+    within 0.3 % of it (DP at the data's grids with the problem file's refinement of the split: 10
+    local minima and the one-sided limits; without them DP was 0.82 % above PMP on UDDS cs); the
+    relaxation's lower bound (a local optimum of the relaxed NLP on the smooth twin) below every
+    integer solution of the model it bounds (DP's and PMP's schedules held and the rounded one, on
+    the smooth twin: ``below_integers``), its gap at most 1 %. PMP and ECMS on the published model's
+    exact maps are *not* asserted above the bound (summary.md states where they lie). That the
+    committed DP figure is what the code gives: the slow test below (CI)."""
     tool = load_tool()
     for name, cycle, mode, _text in tool.P2_CASES:
         folder = ROOT / "results" / "p2_parallel" / name
@@ -166,8 +165,20 @@ def test_p2_parallel_results_meet_the_targets_and_dp_reproduces():
         assert 0 <= relax["gap"] <= 0.01 and relax["bound_status"] == "below_integers", name
         assert relax["bound_margin_g"] >= -1e-7, name
         assert relax["rounded_fuel_g"] == pytest.approx(t.loc["collocation", "fuel_g"], rel=1e-8)
+    for f in ("summary.md", "environment.md"):
+        assert (ROOT / "results" / "p2_parallel" / f).exists()
+
+
+@pytest.mark.slow  # ~30 s of CPU (DP refined on the whole UDDS); every run, notebook 07's quick run solves
+# DP with the file's settings on the first 300 s and test_p2_dp_refinement.py the same refinement on 70 s
+def test_p2_parallel_committed_dp_reproduces():
+    """DP re-run with the problem file's settings (as compare's) on each committed P2 case gives the
+    committed fuel (deterministic: printed to 1e-6 relative)."""
+    import hevoc
+
+    tool = load_tool()
+    for name, cycle, mode, _text in tool.P2_CASES:
+        t = pd.read_csv(ROOT / "results" / "p2_parallel" / name / "comparison.csv").set_index("method")
         p = hevoc.load_problem("p2_parallel", cycle=cycle, mode=mode)
         dp = hevoc.solve(p, method="dp", **p.method_defaults["dp"])  # the file's settings, as compare's
         assert dp.fuel_g == pytest.approx(t.loc["dp", "fuel_g"], rel=1e-6), name
-    for f in ("summary.md", "environment.md"):
-        assert (ROOT / "results" / "p2_parallel" / f).exists()
