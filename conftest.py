@@ -5,7 +5,9 @@ when numba is imported) and any OpenMP runtime (``OMP_NUM_THREADS``) start one t
 neither compete with each other's threads nor with other processes on a small machine (numba's
 OpenMP threads spin at every parallel step while they wait for a core: ``bench/bench_threads.py``).
 A value already in the environment is kept (``NUMBA_NUM_THREADS=2 bash scripts/test.sh`` runs the
-parallel kernels on two threads).
+parallel kernels on two threads). ``scripts/test.sh`` runs the files on pytest-xdist's worker
+processes (one per core, at most 4: ``HEVOC_TEST_WORKERS``), each started after this file set the
+variables, so every worker runs one thread per kernel as well.
 
 Slow studies: a test marked ``@pytest.mark.slow`` (tens of seconds: long horizons, PMP's contact
 arcs on a full route) is skipped unless ``HEVOC_RUN_SLOW=1`` (CI sets it: ``.ci/run``), so that the
