@@ -14,7 +14,10 @@ instead of numba's ``FunctionCache``:
   ``<function>-<line>.pyXY.hevoc.nbi`` and ``...hevoc.<n>.nbc``, so numba's own loader never reads
   them and an older hevoc never reads numba's), checked before unpickling;
 - each file is written to a temporary name in the same folder, flushed, ``fsync``-ed and renamed
-  (:func:`hevoc._atomic.write_file`), so no process reads a file still being written;
+  (:func:`hevoc._atomic.write_file`), so no process reads a file still being written; a data
+  file is named by a digest of its overload's key and written before the index names it, so two
+  processes compiling one function at once (test workers on a cold cache) never make the index
+  point to the other's library (:meth:`_CheckedCacheFile.save`);
 - any failure to load (a damaged file, a pickle of another numba, a library LLVM refuses) removes
   the function's damaged files (all of them if none is visibly damaged), logs one line on the
   ``hevoc.cache`` logger, and lets numba compile the function again and save it afresh;
@@ -93,6 +96,24 @@ class _CheckedCacheFile(IndexDataCacheFile):
         # temporary files of this function left by a killed process (an hour old) go first
         _atomic.clean_stale(self._cache_path, f".{self._data_prefix}*.tmp")
         return _atomic.write_file(filepath, "wb")
+
+    def save(self, key, data):
+        """Save one overload: its data file, named by a digest of ``key``, first, then the index.
+
+        numba names a new data file by the first number its index does not use and writes the index
+        before the data. Two processes compiling two signatures of one function at once (two test
+        workers on a cold cache) then both pick number 1: the index of one can end up pointing to
+        the library the other wrote (a function loaded for another signature), and a reader can see
+        an index entry whose data file is not written yet. Here each key has its own file (equal
+        keys: the same compiled function), written before an index names it: two writers can only
+        lose one index entry (that overload is compiled and saved again by the next process)."""
+        digest = hashlib.sha256(pickle.dumps(key, protocol=4)).digest()
+        name = self._data_name(int.from_bytes(digest[:6], "big"))
+        self._save_data(name, data)
+        overloads = self._load_index()
+        if overloads.get(key) != name:
+            overloads[key] = name
+            self._save_index(overloads)
 
     def _save_index(self, overloads):
         payload = pickle.dumps(self._version, protocol=-1) + self._dump((self._source_stamp, overloads))

@@ -126,6 +126,33 @@ def test_a_cache_that_cannot_be_written_is_not_an_error(kernel_folder, monkeypat
     assert again == value and any("not saved" in r.getMessage() for r in caplog.records)
 
 
+def test_two_writers_of_one_function_keep_their_own_data_files(tmp_path, monkeypatch):
+    """Two processes compiling two signatures of one function at once (test workers on a cold
+    cache), neither seeing the other's index entry: each overload's library goes to a file of its
+    own, written before an index names it, so whichever index survives points to its own library
+    (numba's numbering gave both file 1: an index could name the other's library)."""
+    File = _numba_cache._CheckedCacheFile
+    a, b = (File(str(tmp_path), "kern.kernel-5.py311", "stamp") for _ in range(2))
+    save_index = File._save_index
+
+    def checked_save_index(self, overloads):
+        for name in overloads.values():  # a reader that finds the entry finds the library
+            assert (tmp_path / name).exists(), name
+        save_index(self, overloads)
+
+    monkeypatch.setattr(File, "_save_index", checked_save_index)
+    monkeypatch.setattr(File, "_load_index", lambda self: {})  # both read the index before either wrote
+    a.save(("float64",), {"library": "a"})
+    b.save(("int64",), {"library": "b"})
+    monkeypatch.undo()
+    assert len(list(tmp_path.glob("kern.kernel-5.py311.hevoc.*.nbc"))) == 2
+    fresh = File(str(tmp_path), "kern.kernel-5.py311", "stamp")
+    assert fresh.load(("int64",)) == {"library": "b"}  # the index that survived names its own library
+    assert fresh.load(("float64",)) is None  # the lost entry: compiled and saved again by the next process
+    fresh.save(("float64",), {"library": "a"})
+    assert fresh.load(("float64",)) == {"library": "a"} and fresh.load(("int64",)) == {"library": "b"}
+
+
 def test_njit_passes_through_without_cache():
     def f(x):
         return x + 1
