@@ -369,6 +369,8 @@ def run_p2_case(folder_name: str, cycle: str, mode: str, folder: pathlib.Path):
                        "dp_fuel_g": col.diagnostics["dp_fuel_g"],
                        "published_fuel_g": col.diagnostics["published_fuel_g"],
                        "published_zeta_final": col.diagnostics["published_zeta_final"],
+                       "published_lower_bound_g": col.scalars.get("published_lower_bound_g", float("nan")),
+                       "published_bound_status": col.scalars.get("published_bound_status", ""),
                        "relaxation_iterations": rel["iterations"], "pairs": rel["pairs"],
                        "fractional_steps": rel["fractional_steps"], "max_fractionality": rel["max_fractionality"],
                        "sur_integral_deviation_s": rel["sur_integral_deviation_s"],
@@ -387,9 +389,12 @@ def p2(cases: Cases) -> None:
              "the same enumeration (the split refined), collocation: the gears and engine states relaxed (partial "
              "outer convexification), sum-up rounded, the split solved again on the rounded schedule, on the "
              "model's smooth twin (its maps' kinks rounded; the rounded solution's controls re-evaluated on the "
-             "published model in `relaxation.csv`). Fuel in g; relative to DP.", "",
-             "| case | description | DP (g) | PMP / DP | ECMS / DP | i-ECMS / DP | collocation / DP | lower bound (g) "
-             "| gap | bound |", "|---|---|---|---|---|---|---|---|---|---|"]
+             "published model in `relaxation.csv`). Fuel in g; relative to DP. Two lower bounds: the relaxation's "
+             "(of the smooth twin) and the Lagrangian dual bound of the problem as stated (hevoc.ocp.dual_bound: "
+             "its own piecewise-linear model; gap: the best integer solution meeting the final condition over it).",
+             "", "| case | description | DP (g) | PMP / DP | ECMS / DP | i-ECMS / DP | collocation / DP | lower bound, "
+             "twin (g) | gap | bound | dual bound, as stated (g) | gap of the best integer | dual bound |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     notes = []
     for name, cycle, mode, text in P2_CASES:
         cases.start(f"p2_parallel {name}")
@@ -404,18 +409,33 @@ def p2(cases: Cases) -> None:
         notes.append(f"- {name}: the bound {lb:.3f} g (started from {col.diagnostics['relaxation']['started_from']}) "
                      "against the integer solutions: " + "; ".join(
                          f"{what} {f:.3f} g ({'above' if f >= lb else 'BELOW'} it)" for what, f in others))
+        dual = col.published_lower_bound_g
+        prob = hevoc.load_problem("p2_parallel", cycle=cycle, mode=mode)
+        flo, fhi = float(prob.x_final_lo[0]) - 1e-9, float(prob.x_final_hi[0]) + 1e-9
+        met = {m: float(r.loc[m, "fuel_g"]) for m in ("dp", "pmp", "ecms", "iecms") if flo <= r.loc[m, "final_zeta"] <= fhi}
+        best = min(met, key=met.get)
+        below = [m for m, f in met.items() if f < dual]
+        notes.append(f"- {name}: the dual bound of the problem as stated {dual:.4f} g against the published model's "
+                     "integer solutions meeting the final condition: " + "; ".join(
+                         f"{m} {f:.4f} g ({'above' if f >= dual else 'BELOW'} it)" for m, f in met.items())
+                     + f"; the best, {best}, {100 * (met[best] - dual) / dual:.4f} % above it")
         lines.append(f"| {name} | {text} | {r.loc['dp', 'fuel_g']:.3f} | {r.loc['pmp', 'relative_to_dp']:.5f} | "
                      f"{r.loc['ecms', 'relative_to_dp']:.5f} | {r.loc['iecms', 'relative_to_dp']:.5f} | "
                      f"{r.loc['collocation', 'relative_to_dp']:.5f} | {col.lower_bound_g:.3f} | "
-                     f"{100 * col.gap:.3f} % | {col.bound_status} |")
+                     f"{100 * col.gap:.3f} % | {col.bound_status} | {dual:.3f} | "
+                     f"{100 * (met[best] - dual) / dual:.3f} % ({best}) | "
+                     f"{'contradicted by ' + ', '.join(below) if below else 'dual_grid'} |")
     lines += ["", f"DynaProg's own DP of the published example (window mode, its recursion): {P2_PUBLISHED_G} g "
               "(tools/p2_reference.py). The bound is of the smooth twin's problem, not of the published one: a "
               "nonconvex NLP on the smoothed maps (Ipopt's local optimum), compared like with like, with integer "
               "solutions of the smooth twin (`below_integers`: at or below every one of them; not a certificate). "
               "A solution of the published model is not one of the smooth model (the same controls cost "
               "differently on the smooth maps), so a published figure below the bound neither refutes it as a "
-              "bound of the smooth problem nor makes it one of the published problem. Where it lies against "
-              "every integer solution:", ""] + notes + [
+              "bound of the smooth problem nor makes it one of the published problem. The dual bound is of the "
+              "published problem itself (weak duality: at or below every feasible cost for any multipliers; each "
+              "step's inner minimum over 801 split values per gear and engine state and SOC 0.4:0.01:0.7, the grid's "
+              "error measured by bench/bench_p2_dual_bound.py, not certified). Where they lie against every integer "
+              "solution:", ""] + notes + [
               "", "Causal strategies (rules, MPC, SDP) are those of the series hybrid's power split and do not apply "
               "to this model.", ""]
     (OUT_P2 / "summary.md").write_text("\n".join(lines) + "\n")

@@ -51,9 +51,13 @@ from .tables import StateSplit
 __all__ = ["dual_bound", "DualBound", "step_hulls", "dual_value", "DUAL_STATUS", "SPLIT_POINTS", "STATE_POINTS"]
 
 #: default values of the continuous control per discrete combination and step (the data's split
-#: grid, -1:0.1:1, twenty times finer)
-SPLIT_POINTS = 401
-#: default states per step (0.4:0.01:0.7 for the P2's SOC bounds; the initial state added)
+#: grid, -1:0.1:1, forty times finer). The grid's error of each step's minimum is first order in the
+#: spacing (the published maps are piecewise linear, the limits cut between grid points): on the UDDS
+#: cs the bound moves by -0.054 g from 201 to 401 values and -0.021 g from 401 to 801 (at 201 it lies
+#: 0.017 g above ECMS's solution, at 801 0.058 g below it; bench/bench_p2_dual_bound.py)
+SPLIT_POINTS = 801
+#: default states per step (0.4:0.01:0.7 for the P2's SOC bounds; the initial state added: 61 states
+#: move the UDDS cs bound by less than 1e-4 g)
 STATE_POINTS = 31
 #: the one-sided limit at the continuous control's upper bound, as a fraction of its range below it
 LIMIT_OFFSET = 1e-9

@@ -410,7 +410,8 @@ STARTS = ("best", "dp", "pmp")
 def relaxed_collocation(ocp, *, start: str = "best", dp_options: dict | None = None, pmp_options: dict | None = None,
                         check_schedules: tuple = ("dp", "pmp"), transcription: str = "auto", degree: int = 3,
                         tol: float = 1e-8, max_iter: int = 3000, ipopt_options: dict | None = None,
-                        verbose: bool = False, jit: bool | None = None):
+                        verbose: bool = False, jit: bool | None = None, dual: bool = True,
+                        dual_options: dict | None = None):
     """Collocation (b) of issue 16: the gears and engine states relaxed by partial outer
     convexification (:func:`hevoc.ocp.relaxation.relax`: a convex multiplier per gear x
     engine state and step, the split per mode), solved by Ipopt on the ``smooth`` twin of ``ocp``
@@ -439,6 +440,12 @@ def relaxed_collocation(ocp, *, start: str = "best", dp_options: dict | None = N
         Ipopt's (the final solve takes a tolerance of at least 1e-10, the collocation's default).
     jit : bool, optional
         Compile the relaxed NLP to C (default: where it is large, :data:`hevoc.ocp.relaxation.JIT_PAIRS`).
+    dual : bool
+        Also bound ``ocp``'s own (published) problem by :func:`hevoc.ocp.dual_bound.dual_bound` (a
+        Lagrangian dual bound on its own model: ~70 s on the UDDS) and compare it with DP's and PMP's
+        solutions of that model.
+    dual_options : dict, optional
+        Of :func:`hevoc.ocp.dual_bound.dual_bound` (``split_points``, ``state_points``).
 
     Returns
     -------
@@ -454,7 +461,12 @@ def relaxed_collocation(ocp, *, start: str = "best", dp_options: dict | None = N
         ``bound_checks`` (those solutions' fuel, g) and ``bound_margin_g``; ``diagnostics`` add the
         relaxation's figures, ``dp_fuel_g`` (published model), ``twin_schedule_fuel_g`` (the
         checked schedules on the twin), ``smooth_deviation`` and ``published_fuel_g`` /
-        ``published_zeta_final`` (the rounded solution's controls on ``ocp``'s own model).
+        ``published_zeta_final`` (the rounded solution's controls on ``ocp``'s own model). With
+        ``dual``: ``published_lower_bound_g`` (the dual bound of ``ocp``'s problem as stated),
+        ``published_bound_checks`` (DP's and PMP's fuel on ``ocp``'s model, where they meet its final
+        condition), ``published_gap`` (the least of them over the bound, minus 1), ``published_bound_status``
+        (``dual_grid``, or ``contradicted`` where one lies below it) and ``published_bound_text``;
+        ``diagnostics["dual_bound"]`` its grids and times.
     """
     from .collocation import solve_collocation
     from .relaxation import bound_report, relax
@@ -497,9 +509,30 @@ def relaxed_collocation(ocp, *, start: str = "best", dp_options: dict | None = N
                                                                        start_fuel_g=float(src.fuel_g)),
                            dp_fuel_g=float(dp.fuel_g), twin_schedule_fuel_g=held,
                            smooth_deviation=smooth_deviation(args["hybrid"], args["smoothing"]), **_published(ocp, sol))
+    if dual:
+        sol.scalars.update(_published_bound(ocp, sources, sol, dual_options))
     sol.scalars["solve_s"] = time.perf_counter() - t0
     sol.scalars["wall_s"] = ocp.build_s + sol.scalars["solve_s"]
     return sol
+
+
+def _published_bound(ocp, sources: dict, sol, dual_options) -> dict:
+    """The dual bound of ``ocp``'s own problem against its integer solutions ``sources`` (those that
+    meet its final condition), as the Solution's ``published_*`` scalars."""
+    from .dual_bound import DUAL_STATUS, dual_bound
+
+    db = dual_bound(ocp, **(dual_options or {}))
+    lo, hi = float(ocp.x_final_lo[0]), float(ocp.x_final_hi[0])
+    tol = 1e-9
+    checks = {m: float(s.fuel_g) for m, s in sources.items()
+              if s.success and lo - tol <= float(s.scalars["final_state"]["zeta"]) <= hi + tol}
+    lb = db.lower_bound_g
+    below = [m for m, f in checks.items() if f < lb - 1e-9 * max(1.0, abs(lb))]
+    gap = (min(checks.values()) - lb) / lb if checks and lb > 0 else float("nan")
+    sol.diagnostics["dual_bound"] = {k: v for k, v in db.diagnostics.items() if k != "status_text"}
+    return {"published_lower_bound_g": lb, "published_bound_checks": checks, "published_gap": gap,
+            "published_bound_status": "contradicted" if below else "dual_grid",
+            "published_bound_text": (f"not a bound: {', '.join(below)} lie below it" if below else DUAL_STATUS)}
 
 
 def _published(ocp, sol) -> dict:

@@ -110,6 +110,20 @@ def test_relaxation_bounds_the_integer_solutions(stretch):
     assert rel["sur_integral_deviation_s"] <= sum(1.0 / i for i in range(2, 11)) * 1.0
 
 
+def test_the_published_problem_is_bounded_by_its_dual(stretch):
+    """Beside the twin's bound, the dual bound of the published problem itself
+    (:mod:`hevoc.ocp.dual_bound`) lies below DP's solution of that model, with a gap under 1 %
+    (DP unrefined, 8.059 g against ~7.76 g: 3.9 %; the test of the bound's gap to the refined DP is in
+    test_p2_dual_bound)."""
+    ocp, sol = stretch
+    assert sol.published_bound_status == "dual_grid"
+    assert sol.published_bound_checks == {"dp": pytest.approx(sol.diagnostics["dp_fuel_g"], rel=1e-12)}
+    assert sol.published_lower_bound_g <= sol.diagnostics["dp_fuel_g"]
+    assert sol.published_gap == pytest.approx(sol.diagnostics["dp_fuel_g"] / sol.published_lower_bound_g - 1,
+                                              rel=1e-12)
+    assert sol.diagnostics["dual_bound"]["split_points"] == 801
+
+
 def test_relaxation_below_the_dp_schedule_on_the_same_model(stretch):
     """An integer point of the same NLP: DP's schedule held, the split by Ipopt on the smooth twin
     (collocation (a), whose path constraints also hold at each step's end: a subset of the
