@@ -220,6 +220,9 @@ def step_hulls(problem, *, split_points: int = SPLIT_POINTS, state_points: int =
     if fn.nx != 1 or fn.nu != 1:
         raise ParameterError(f"dual_bound grids one state and one continuous control; model '{problem.model.name}' "
                              f"has {fn.nx} states and {fn.nu} controls")
+    if fn.bounds_depend_on_state:
+        raise ParameterError(f"dual_bound grids the control between bounds free of the state; model "
+                             f"'{problem.model.name}' has bounds that depend on it")
     for name, v in (("split_points", split_points), ("state_points", state_points)):
         if isinstance(v, bool) or int(v) != v or int(v) < 2:
             raise ParameterError(f"{name} must be an integer >= 2, got {v!r}")
