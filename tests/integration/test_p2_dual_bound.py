@@ -103,3 +103,17 @@ def test_bad_grids_are_refused():
         step_hulls(ocp, split_points=1)
     with pytest.raises(ParameterError, match="state_points must be an integer >= 2"):
         step_hulls(ocp, state_points=2.5)
+
+
+def test_the_final_window_is_priced_by_its_nearer_end():
+    """Mode window: the final SOC in [0.599, 0.601]; the bound lies below DP's solution of that
+    problem and below the cs problem's bound (a window holds the cs target: a larger feasible set)."""
+    v = p2_data.cycle().speed_mps[K0:K1]
+    ocp = parallel_ocp(speed_mps=v, mode="window")
+    b = dual_bound(ocp, split_points=SPLIT)
+    dp = solve_dp(ocp, grid={"zeta": 301}, control_points=21, refine=8, refine_minima=10, refine_limits=True)
+    assert 0.599 - 1e-9 <= dp.zeta_final <= 0.601 + 1e-9
+    assert b.lower_bound_g <= dp.fuel_g
+    assert b.lower_bound_g == pytest.approx(b.lp_g, rel=1e-7)
+    cs = dual_bound(parallel_ocp(speed_mps=v, mode="cs"), split_points=SPLIT)
+    assert b.lower_bound_g <= cs.lower_bound_g * (1 + 1e-7)
