@@ -472,6 +472,9 @@ for start in ("dp", "best"):
           f"{col.fuel_g:.4f} g, gap {100 * col.gap:.3f} %, DP (published model) {col.diagnostics['dp_fuel_g']:.4f} g")
     print("  integer solutions of the twin: " + ", ".join(f"{k} {f:.4f} g" for k, f in col.bound_checks.items()))
     print(f"  {col.bound_status}: {col.bound_text}")
+print(f"dual bound of the published problem: {col.published_lower_bound_g:.4f} g, its integer solutions "
+      + ", ".join(f"{k} {f:.4f} g" for k, f in col.published_bound_checks.items())
+      + f", gap {100 * col.published_gap:.3f} % ({col.published_bound_status})")
 print(f"{rel['pairs']} (step, mode) pairs, {rel['fractional_steps']} fractional steps, "
       f"SUR's integral deviation {rel['sur_integral_deviation_s']:.2f} s")"""),
         ("md", """## The whole cycle: every method (results/p2_parallel)
@@ -487,8 +490,12 @@ table.set_index("method")"""),
         ("md", """The relaxation is solved on the smooth twin of the model, whose rounded maps cost a little more
 than the published ones (the same controls: about 0.2 %): its bound lies below every integer
 solution *of that model* (DP's and PMP's schedules held, the rounded one) and below DP's fuel, but
-PMP and ECMS on the published model's exact maps reach below it. `summary.md` in
-results/p2_parallel states the figures."""),
+PMP and ECMS on the published model's exact maps reach below it. The problem as stated is
+bounded instead by Lagrangian duality on its own model (`hevoc.ocp.dual_bound`: each step's
+dynamics priced by a multiplier; at or below every feasible cost for any multipliers, the best
+ones from an LP; each step's inner minimum on a grid of 801 split values and 31 SOC values,
+measured by refining it, not certified): `published_lower_bound_g` above, and below every method's
+solution of the published model. `summary.md` in results/p2_parallel states the figures."""),
     ],
     "08_causal_strategies": [
         ("md", """# Causal strategies in closed loop against the optimum (seed chapter 3)

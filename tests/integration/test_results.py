@@ -143,7 +143,8 @@ def test_p2_parallel_results_meet_the_targets_and_dp_reproduces():
     the relaxed NLP on the smooth twin) below every integer solution of the model it bounds (DP's and PMP's schedules held and the rounded one, on the smooth twin:
     ``below_integers``), its gap at most 1 %; and DP re-run here with the file's settings gives the
     committed fuel (deterministic: printed to 1e-6 relative). PMP and ECMS on the published model's
-    exact maps are *not* asserted above the bound (summary.md states where they lie)."""
+    exact maps are *not* asserted above the twin's bound (summary.md states where they lie), but above
+    the dual bound of the published problem, the best of them within 1 % of it."""
     import hevoc
 
     tool = load_tool()
@@ -167,6 +168,16 @@ def test_p2_parallel_results_meet_the_targets_and_dp_reproduces():
         assert relax["bound_margin_g"] >= -1e-7, name
         assert relax["rounded_fuel_g"] == pytest.approx(t.loc["collocation", "fuel_g"], rel=1e-8)
         p = hevoc.load_problem("p2_parallel", cycle=cycle, mode=mode)
+        # the problem as stated: its dual bound (weak duality on the published model, each step's inner
+        # minimum on the grid) below every integer solution of that model meeting the final condition,
+        # the best of them at most 1 % above it (issue 16)
+        dual = relax["published_lower_bound_g"]
+        lo, hi = float(p.x_final_lo[0]) - 1e-9, float(p.x_final_hi[0]) + 1e-9
+        met = t.loc[["dp", "pmp", "ecms", "iecms"]]
+        met = met[(met["final_zeta"] >= lo) & (met["final_zeta"] <= hi)]
+        assert {"dp", "pmp"} <= set(met.index), name
+        assert (met["fuel_g"] >= dual).all() and relax["published_bound_status"] == "dual_grid", name
+        assert met["fuel_g"].min() / dual - 1 <= 0.01, name
         dp = hevoc.solve(p, method="dp", **p.method_defaults["dp"])  # the file's settings, as compare's
         assert dp.fuel_g == pytest.approx(t.loc["dp", "fuel_g"], rel=1e-6), name
     for f in ("summary.md", "environment.md"):
