@@ -87,7 +87,8 @@ def main(argv=None) -> int:
         return 0
     print(f"P2 UDDS {args.mode}, {ocp.n_steps} steps; {out['machine']}")
     for k, v in integers.items():
-        print(f"  {k:5s} {v['fuel_g']:10.4f} g  final SOC {v['zeta_final']:.6f} ({'met' if v['final_met'] else 'NOT met'})"
+        met = "met" if v["final_met"] else "NOT met"
+        print(f"  {k:5s} {v['fuel_g']:10.4f} g  final SOC {v['zeta_final']:.6f} ({met})"
               f"  {v['wall_s']:7.1f} s wall {v['cpu_s']:7.1f} s CPU")
     for b in bounds:
         print(f"  bound {b['split_points']}x{b['state_points']}: {b['lower_bound_g']:10.4f} g (LP {b['lp_g']:.4f}), "

@@ -412,7 +412,8 @@ def p2(cases: Cases) -> None:
         dual = col.published_lower_bound_g
         prob = hevoc.load_problem("p2_parallel", cycle=cycle, mode=mode)
         flo, fhi = float(prob.x_final_lo[0]) - 1e-9, float(prob.x_final_hi[0]) + 1e-9
-        met = {m: float(r.loc[m, "fuel_g"]) for m in ("dp", "pmp", "ecms", "iecms") if flo <= r.loc[m, "final_zeta"] <= fhi}
+        met = {m: float(r.loc[m, "fuel_g"]) for m in ("dp", "pmp", "ecms", "iecms")
+               if flo <= r.loc[m, "final_zeta"] <= fhi}
         best = min(met, key=met.get)
         below = [m for m, f in met.items() if f < dual]
         notes.append(f"- {name}: the dual bound of the problem as stated {dual:.4f} g against the published model's "

@@ -60,7 +60,8 @@ class OcpComparison:
             if "published_lower_bound_g" in sol.scalars:
                 s = sol.scalars
                 lines += ["", f"{m}: dual bound of the problem as stated {s['published_lower_bound_g']:.3f} g, its "
-                          f"integer solutions " + ", ".join(f"{k} {v:.3f} g" for k, v in s["published_bound_checks"].items())
+                          "integer solutions "
+                          + ", ".join(f"{k} {v:.3f} g" for k, v in s["published_bound_checks"].items())
                           + f", gap of the best {100 * s['published_gap']:.3f} % ({s['published_bound_text']})"]
         return "\n".join(lines) + "\n"
 

@@ -338,7 +338,8 @@ def _best_multipliers(hulls: StepHulls, x0: float, final, verbose: bool = False)
     lba = np.concatenate([np.ones(n), np.zeros(n - 1), [final[0]]])
     uba = np.concatenate([np.ones(n), np.zeros(n - 1), [final[1]]])
     lp = ca.conic("dual_lp", "highs", {"a": Am.sparsity(), "h": ca.Sparsity(V, V)},
-                  {"highs": {"output_flag": bool(verbose), "solver": "ipm", "run_crossover": "off"}, "error_on_fail": False})
+                  {"highs": {"output_flag": bool(verbose), "solver": "ipm", "run_crossover": "off"},
+                   "error_on_fail": False})
     res = lp(g=g, a=Am, lba=lba, uba=uba, lbx=np.zeros(V), ubx=np.full(V, np.inf))
     stats = lp.stats()
     if not stats.get("success", False):
