@@ -18,12 +18,13 @@ HALF_BIG = 0.5e30
 
 
 @njit(cache=True, inline="always")
-def _interp(V, z0, dz, nz, z):
-    """Linear interpolation of the grid values V at z; BIG outside the grid or next to an
-    infeasible node (conservative: an arc is feasible only if both neighbours are)."""
+def _grid_cell(z0, dz, nz, z):
+    """The cell ``j`` of the grid ``z0 + i dz`` (``nz`` nodes) holding ``z`` and the weight ``w`` of
+    its upper node; ``j = -1`` outside the grid (1e-9 cells of slack). Scalars only: the inlined
+    kernels that call it count no array references."""
     x = (z - z0) / dz
     if x < -1e-9 or x > nz - 1 + 1e-9:
-        return BIG
+        return -1, 0.0
     j = int(math.floor(x))
     if j < 0:
         j = 0
@@ -34,6 +35,26 @@ def _interp(V, z0, dz, nz, z):
         w = 0.0
     if w > 1.0:
         w = 1.0
+    return j, w
+
+
+@njit(cache=True, inline="always")
+def _clamped_cell(z0, dz, nz, z):
+    """As :func:`_grid_cell` with ``z`` clamped to the grid (the storage's limits at an end state)."""
+    xn = (min(max(z, z0), z0 + (nz - 1) * dz) - z0) / dz
+    jn = int(math.floor(xn))
+    if jn > nz - 2:
+        jn = nz - 2
+    return jn, xn - jn
+
+
+@njit(cache=True, inline="always")
+def _interp(V, z0, dz, nz, z):
+    """Linear interpolation of the grid values V at z; BIG outside the grid or next to an
+    infeasible node (conservative: an arc is feasible only if both neighbours are)."""
+    j, w = _grid_cell(z0, dz, nz, z)
+    if j < 0:
+        return BIG
     a = V[j]
     b = V[j + 1]
     if w <= 1e-12:
@@ -227,11 +248,7 @@ def _segment(U, u):
 def _outside_end_limits(z0, dz, nz, zn, u, lo_z, hi_z):
     """Whether the storage power ``u`` lies outside the limits at the end state ``zn`` (the limits
     interpolated on the grid, ``zn`` clamped to it; 1e-6 W of slack as at the start state)."""
-    xn = (min(max(zn, z0), z0 + (nz - 1) * dz) - z0) / dz
-    jn = int(math.floor(xn))
-    if jn > nz - 2:
-        jn = nz - 2
-    wn = xn - jn
+    jn, wn = _clamped_cell(z0, dz, nz, zn)
     lo_n = lo_z[jn] + wn * (lo_z[jn + 1] - lo_z[jn])
     hi_n = hi_z[jn] + wn * (hi_z[jn + 1] - hi_z[jn])
     return u < lo_n - 1e-6 or u > hi_n + 1e-6
@@ -417,7 +434,8 @@ def _segment_row(A, r, n, u):
 @njit(cache=True, inline="always")
 def _total_rows(S, Q, z0, dz, nz, i, u, m, dm, check_bounds):
     """:func:`_table_total_dm` on the rows of ``S`` (the cost-to-go ``Vn``, the limits) and ``Q``
-    (the candidates and their costs), :func:`_outside_end_limits` and :func:`_interp` written out."""
+    (the candidates and their costs): :func:`_outside_end_limits` and :func:`_interp` on those rows, their cell
+    arithmetic by the scalar helpers :func:`_clamped_cell` and :func:`_grid_cell`."""
     gap = Q[_Q_U, m + 1] - Q[_Q_U, m]
     wc = (u - Q[_Q_U, m]) / gap if gap > 0 else 0.0
     cm = Q[_Q_C, m] + wc * (Q[_Q_C, m + 1] - Q[_Q_C, m])
@@ -425,28 +443,14 @@ def _total_rows(S, Q, z0, dz, nz, i, u, m, dm, check_bounds):
     if check_bounds:
         if u < S[_S_LO, i] - 1e-6 or u > S[_S_HI, i] + 1e-6:
             return BIG
-        xn = (min(max(zn, z0), z0 + (nz - 1) * dz) - z0) / dz
-        jn = int(math.floor(xn))
-        if jn > nz - 2:
-            jn = nz - 2
-        wn = xn - jn
+        jn, wn = _clamped_cell(z0, dz, nz, zn)
         lo_n = S[_S_LO, jn] + wn * (S[_S_LO, jn + 1] - S[_S_LO, jn])
         hi_n = S[_S_HI, jn] + wn * (S[_S_HI, jn + 1] - S[_S_HI, jn])
         if u < lo_n - 1e-6 or u > hi_n + 1e-6:
             return BIG
-    x = (zn - z0) / dz
-    if x < -1e-9 or x > nz - 1 + 1e-9:
-        return BIG
-    j = int(math.floor(x))
+    j, w = _grid_cell(z0, dz, nz, zn)
     if j < 0:
-        j = 0
-    if j > nz - 2:
-        j = nz - 2
-    w = x - j
-    if w < 0.0:
-        w = 0.0
-    if w > 1.0:
-        w = 1.0
+        return BIG
     v = _blend(S[_S_VN, j], S[_S_VN, j + 1], w)
     if v >= HALF_BIG:
         return BIG
@@ -689,28 +693,14 @@ def _walk_pair(S, Q, DT, z0, dz, nz, i, z, m, check_bounds, cur):
         else:
             zn = z + dm
             if check_bounds and not safe:  # _outside_end_limits
-                xn = (min(max(zn, z0), z0 + (nz - 1) * dz) - z0) / dz
-                jn = int(math.floor(xn))
-                if jn > nz - 2:
-                    jn = nz - 2
-                wn = xn - jn
+                jn, wn = _clamped_cell(z0, dz, nz, zn)
                 lo_n = S[_S_LO, jn] + wn * (S[_S_LO, jn + 1] - S[_S_LO, jn])
                 hi_n = S[_S_HI, jn] + wn * (S[_S_HI, jn + 1] - S[_S_HI, jn])
                 if u < lo_n - 1e-6 or u > hi_n + 1e-6:
                     ok = False
             if ok:  # _interp of both rows at zn
-                x = (zn - z0) / dz
-                if not (x < -1e-9 or x > nz - 1 + 1e-9):
-                    jz = int(math.floor(x))
-                    if jz < 0:
-                        jz = 0
-                    if jz > nz - 2:
-                        jz = nz - 2
-                    wz = x - jz
-                    if wz < 0.0:
-                        wz = 0.0
-                    if wz > 1.0:
-                        wz = 1.0
+                jz, wz = _grid_cell(z0, dz, nz, zn)
+                if jz >= 0:
                     vc = _blend(S[_S_VC, jz], S[_S_VC, jz + 1], wz)
                     vn = _blend(S[_S_VN, jz], S[_S_VN, jz + 1], wz)
                     if vc < HALF_BIG:
