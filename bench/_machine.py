@@ -48,3 +48,27 @@ def captured_stdout():
             os.close(saved)
             tmp.seek(0)
             out["text"] = tmp.read().decode(errors="replace")
+
+
+def timed(fn):
+    """``fn()``, its wall time and its CPU time (of this process): ``(out, wall_s, cpu_s)``."""
+    import time
+
+    t, c = time.perf_counter(), time.process_time()
+    out = fn()
+    return out, time.perf_counter() - t, time.process_time() - c
+
+
+def p2_problem(steps=None, mode="cs"):
+    """The P2 on the data's UDDS trace (``load_problem("p2_parallel", cycle="udds_p2")``), or on its
+    first ``steps`` samples (``parallel_ocp``, with the problem file's method defaults)."""
+    import hevoc
+    from hevoc.components import p2_data
+    from hevoc.ocp.parallel import parallel_ocp
+
+    full = hevoc.load_problem("p2_parallel", cycle="udds_p2", mode=mode)
+    if steps is None:
+        return full
+    ocp = parallel_ocp(speed_mps=p2_data.cycle().speed_mps[:steps], mode=mode)
+    ocp.method_defaults = full.method_defaults
+    return ocp

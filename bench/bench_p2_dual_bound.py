@@ -23,30 +23,10 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-import time
 
 sys.path.insert(0, __file__.rsplit("/", 1)[0])
 
-import hevoc  # noqa: E402
-from _machine import basic_info  # noqa: E402
-
-
-def problem(steps, mode):
-    from hevoc.components import p2_data
-    from hevoc.ocp.parallel import parallel_ocp
-
-    full = hevoc.load_problem("p2_parallel", cycle="udds_p2", mode=mode)
-    if steps is None:
-        return full
-    ocp = parallel_ocp(speed_mps=p2_data.cycle().speed_mps[:steps], mode=mode)
-    ocp.method_defaults = full.method_defaults
-    return ocp
-
-
-def timed(fn):
-    t, c = time.perf_counter(), time.process_time()
-    out = fn()
-    return out, time.perf_counter() - t, time.process_time() - c
+from _machine import basic_info, p2_problem, timed  # noqa: E402
 
 
 def main(argv=None) -> int:
@@ -59,7 +39,7 @@ def main(argv=None) -> int:
     ap.add_argument("--grids", default="401x31,801x31,401x61", help="splits x states, comma-separated")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args(argv)
-    ocp = problem(args.steps, args.mode)
+    ocp = p2_problem(args.steps, args.mode)
     md = ocp.method_defaults
     integers = {}
     for name, fn in (("dp", lambda: solve_dp(ocp, **md["dp"])), ("pmp", lambda: solve_pmp(ocp, **md["pmp"])),

@@ -21,30 +21,10 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-import time
 
 sys.path.insert(0, __file__.rsplit("/", 1)[0])
 
-import hevoc  # noqa: E402
-from _machine import basic_info  # noqa: E402
-
-
-def problem(steps):
-    from hevoc.components import p2_data
-    from hevoc.ocp.parallel import parallel_ocp
-
-    full = hevoc.load_problem("p2_parallel", cycle="udds_p2", mode="cs")
-    if steps is None:
-        return full
-    ocp = parallel_ocp(speed_mps=p2_data.cycle().speed_mps[:steps], mode="cs")
-    ocp.method_defaults = full.method_defaults
-    return ocp
-
-
-def timed(fn):
-    t, c = time.perf_counter(), time.process_time()
-    out = fn()
-    return out, time.perf_counter() - t, time.process_time() - c
+from _machine import basic_info, p2_problem, timed  # noqa: E402
 
 
 def main(argv=None) -> int:
@@ -55,7 +35,7 @@ def main(argv=None) -> int:
     ap.add_argument("--start", default="best", help="best, dp or pmp (relaxed_collocation's start)")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args(argv)
-    ocp = problem(args.steps)
+    ocp = p2_problem(args.steps)
     base, bw, bc = timed(lambda: schedule_collocation(ocp, schedule="dp"))
     sol, rw, rc = timed(lambda: relaxed_collocation(ocp, start=args.start))
     rel = sol.diagnostics["relaxation"]
