@@ -125,3 +125,37 @@ def test_problem_file_dp_settings():
         hevoc.load_problem("p2_parallel", cycle="udds_p2", mode="cs", params={"dp.refine_minima": 0})
     with pytest.raises(hevoc.errors.ParameterError, match="refine_limits must be true or false"):
         hevoc.load_problem("p2_parallel", cycle="udds_p2", mode="cs", params={"dp.refine_limits": 1})
+
+
+def test_edge_flags_beside_the_path_do_not_move_the_forward_pass():
+    """The edge flags of the cost-to-go (``Tables.S``: penalised nodes and those whose best arc
+    reads them) also cover interior bands of genuine values; on the whole UDDS cs at 301 x 81
+    refined, such a band beside the optimum made the forward pass, which kept away from cells
+    with a flagged node where it could, burn 368.222 g against a cost-to-go of 337.265 g
+    (``bench/bench_p2_dp_convergence.py --settings 301x81x8x10x1``). Here the band is laid by
+    hand beside the optimal path of 80 stages (every node below its end state flagged at every
+    step, the values untouched): the forward pass must take the same trajectory as without flags,
+    and its fuel stays at the cost-to-go (to the gap of the refinement's choice: 0.01 g)."""
+    from hevoc.ocp.dp.arcs import Arcs
+    from hevoc.ocp.dp.backward import Tables, backward, start_value
+    from hevoc.ocp.dp.forward import forward
+    from hevoc.ocp.dp.grid import Grid
+    from hevoc.ocp.dp.options import parse_options
+
+    ocp = parallel_ocp(speed_mps=V_ALL[440:520], mode="cs")
+    opts = parse_options(ocp, {"zeta": 301}, 81, 8, "split", 1, 10, True)
+    arcs = Arcs(ocp, opts.control_points, opts.refine, opts.backend, opts.threads, opts.refine_minima,
+                opts.refine_limits)
+    grid = Grid(ocp, arcs, opts.grid)
+    tables = backward(ocp, arcs, grid)
+    v0 = start_value(ocp, grid, tables)
+    clear = Tables(tables.V, np.zeros_like(tables.S))
+    ref = forward(ocp, arcs, grid, clear)
+    assert ref.fuel.sum() == pytest.approx(v0, abs=0.01)
+    band = np.zeros_like(tables.S)
+    for k in range(1, ocp.n_steps + 1):
+        band[k, :, 0] = grid.A[0][k] < ref.X[0, k]
+    assert band.sum() > 0.2 * band.size  # a wide band, every step's end cell holds a flagged node
+    got = forward(ocp, arcs, grid, Tables(tables.V, band))
+    np.testing.assert_allclose(got.X, ref.X, rtol=0, atol=1e-12)
+    assert got.fuel.sum() == pytest.approx(ref.fuel.sum(), rel=1e-12)

@@ -38,14 +38,15 @@ def _forward_step(ocp, arcs: Arcs, grid: Grid, tables: Tables, k: int, x):
     X = x[None, :]
     DX, COST = arcs.grid(k, X)
     x1 = float(x[1]) if nx > 1 else 0.0
-    args = (tables.V[k + 1], tables.S[k + 1], grid.A[0][k + 1], grid.A[1][k + 1], *grid.inv(k + 1), grid.lo[:, k + 1],
+    args = (tables.V[k + 1], grid.A[0][k + 1], grid.A[1][k + 1], *grid.inv(k + 1), grid.lo[:, k + 1],
             grid.hi[:, k + 1], grid.tol, float(x[0]), x1)
+    # every candidate against V_{k+1}, end states at the edge of the feasible set (tables.S) included:
+    # a penalised node's value lies above its feasible neighbour's (kernels.soften), so an edge cell
+    # never makes a candidate look better than it is, and the edge flags also cover interior bands
+    # of genuine values (nodes whose best arc leads to the edge). Preferring the candidates away from
+    # the edge, as before, took the P2 (UDDS cs, 301 x 81 refined) to 368.222 g against V_0 337.265 g.
     tot = np.empty(arcs.C)
-    strict = True  # away from the edge of the feasible set where possible: penalised values there are guesses
-    K.totals(*args, DX[0], COST[0], strict, tot)
-    if np.min(tot) >= K.HALF_BIG:
-        strict = False
-        K.totals(*args, DX[0], COST[0], strict, tot)
+    K.totals(*args, DX[0], COST[0], tot)
     c = int(np.argmin(tot))
     if tot[c] >= K.HALF_BIG:
         return None
@@ -66,7 +67,7 @@ def _forward_step(ocp, arcs: Arcs, grid: Grid, tables: Tables, k: int, x):
     if S_r.shape[0]:
         DXr, COSTr, _f, _u = arcs.rows(k, np.repeat(X, S_r.shape[0], axis=0), S_r, D_r)
         tr = np.empty(S_r.shape[0])
-        K.totals(*args, DXr, COSTr, strict, tr)
+        K.totals(*args, DXr, COSTr, tr)
         j = int(np.argmin(tr))
         if tr[j] < best:
             best, s_best, d_best = tr[j], S_r[j], D_r[j]

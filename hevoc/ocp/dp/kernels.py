@@ -18,8 +18,10 @@ optimal path rides an active edge, so it rides the guess, into states from which
 feasible. The penalty is pessimistic instead: within the last cell the path pays to go further.
 ``P`` flags the penalised nodes and those whose best arc reads one (with any weight: their
 slopes do not set ``kappa``); ``S`` those penalised or whose best arc reads such nodes with a
-weight above one half: the edge of the feasible set, where no co-state is resolved and the
-forward pass goes only if it must.
+weight above one half: the edge of the feasible set, where no co-state is resolved. The forward
+pass weighs edge cells as any other (the penalty being pessimistic, they never look better than
+they are; the flags also cover interior bands of genuine values, nodes whose best arc leads to the
+edge): keeping it off them where it could cost the P2 (UDDS cs, 301 x 81 refined) 9 % of its fuel.
 """
 
 from __future__ import annotations
@@ -218,13 +220,10 @@ def value_start(Vn, Sn, A0n, A1n, inv0, inv1, y0, y1):
 
 
 @njit(cache=True)
-def value_smooth(Vn, Sn, A0n, A1n, inv0, inv1, box, y0, y1, strict):
-    """As :func:`value_at`, cubic where the stencil is feasible (the forward pass); ``strict``:
-    BIG in a cell with an edge node (``Sn``)."""
+def value_smooth(Vn, A0n, A1n, inv0, inv1, box, y0, y1):
+    """As :func:`value_at`, cubic where the stencil is feasible (the forward pass)."""
     j0, w0, j1, w1, ok = _cell(A0n, A1n, inv0, inv1, box, y0, y1)
     if not ok:
-        return BIG
-    if strict and _weight(Sn, j0, w0, j1, w1) > 0.0:
         return BIG
     v = _bilinear(Vn, j0, w0, j1, w1)
     if v >= HALF_BIG:
@@ -574,16 +573,15 @@ def edge_weights(Y, V, A0n, A1n, inv0, inv1, Pn, Sn, out_P, out_S):
 
 
 @njit(cache=True)
-def totals(Vn, Sn, A0n, A1n, inv0, inv1, xlo, xhi, tol, x0, x1, DX, COST, strict, out):
+def totals(Vn, A0n, A1n, inv0, inv1, xlo, xhi, tol, x0, x1, DX, COST, out):
     """Arc cost plus cost-to-go of each row ``(DX[r], COST[r])`` from the actual state (x0, x1)
-    (the forward pass: cubic interpolation where its stencil is feasible; ``strict``: no end state
-    in a cell at the edge of the feasible set, see :func:`value_smooth`)."""
+    (the forward pass: cubic interpolation where its stencil is feasible, :func:`value_smooth`)."""
     box = _box(xlo, xhi, tol)
     for r in range(COST.size):
         if COST[r] >= HALF_BIG:
             out[r] = BIG
             continue
-        v = value_smooth(Vn, Sn, A0n, A1n, inv0, inv1, box, x0 + DX[r, 0], x1 + DX[r, 1], strict)
+        v = value_smooth(Vn, A0n, A1n, inv0, inv1, box, x0 + DX[r, 0], x1 + DX[r, 1])
         out[r] = BIG if v >= HALF_BIG else COST[r] + v
 
 
@@ -802,6 +800,6 @@ def warm_up() -> None:
               tol, np.empty((4, 1), dtype=np.int64))
     edge_weights(out[1], V, a, b, 3.0, 0.0, S, S, S.copy(), S.copy())
     soften(V.copy(), S.copy(), a, b, np.ones(2))
-    totals(V, S, a, b, 3.0, 0.0, lo, hi, tol, 0.5, 0.0, DX[0], COST[0], True, np.empty(2))
+    totals(V, a, b, 3.0, 0.0, lo, hi, tol, 0.5, 0.0, DX[0], COST[0], np.empty(2))
     gradient_at(V, S, a, b, 3.0, 0.0, 0.5, 0.0, 0.02, np.zeros(2), np.empty(4))
     value_start(V, S, a, b, 3.0, 0.0, 0.5, 0.0)

@@ -64,8 +64,8 @@ def solve_dp(ocp, *, grid=None, control_points=101, refine: int = 8, refine_mini
         request at every split but exactly 1, so braking at a split just below 1 regenerates the
         engine's kinetic energy as well (PMP's refinement finds 1 - 3e-8). UDDS cs at the data's
         grids, ``refine=8`` (``bench/bench_p2_dp_convergence.py``, PMP 337.111 g): 339.903 g as
-        before, 338.211 g with the limits, 337.266 g with them and 10 minima; 337.163 g on 41
-        split values.
+        before, 338.211 g with the limits, 337.266 g with them and 10 minima; 337.158 g on 41
+        split values, 337.110 g on 81.
     backend : {"auto", "split", "compiled", "numpy"}
         Evaluation of the model's arcs: ``split``, the state-free part of the model's step once per
         candidate and step, the small state-dependent rest at every node
