@@ -97,6 +97,12 @@ def test_solve_out_and_plot_are_written_whole(tmp_path, short_cycles, monkeypatc
     assert out.read_bytes() == first and sorted(os.listdir(tmp_path)) == ["f.svg", "t.csv"]
 
 
+def _terminal_sigint():
+    """In the child before it runs Python: SIGINT's default disposition, as in a terminal (a test run
+    started in the background by a non-interactive shell passes SIGINT on ignored)."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def test_ctrl_c_from_outside_is_one_line_and_exit_130():
     """A real SIGINT to ``python -m hevoc`` during a long solve: one line on stderr, exit 130, no
     traceback. The solve (eight cycles, Radau) takes well over ten seconds; the signal is sent
@@ -107,7 +113,7 @@ def test_ctrl_c_from_outside_is_one_line_and_exit_130():
         proc = subprocess.Popen([sys.executable, "-m", "hevoc", "solve", PROBLEM, *sum((["--cycle", c] for c in cycles), []),
                                  "--mode", "cd", "--transcription", "radau", "--quiet"],
                                 env=env, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                                text=True)
+                                text=True, preexec_fn=_terminal_sigint)
         time.sleep(delay)
         proc.send_signal(signal.SIGINT)
         out, err = proc.communicate(timeout=120)
@@ -125,7 +131,8 @@ def test_ctrl_c_while_the_package_imports_is_one_line_and_exit_130():
     the command has just started): one line, exit 130, no traceback of the import."""
     env = dict(os.environ, PYTHONPATH=os.pathsep.join(sys.path), MPLBACKEND="Agg")
     proc = subprocess.Popen([sys.executable, "-m", "hevoc", "solve", PROBLEM, "--cycle", "udds", "--mode", "cs", "--quiet"],
-                            env=env, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                            env=env, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=_terminal_sigint)
     maps = pathlib.Path(f"/proc/{proc.pid}/maps")
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline and proc.poll() is None:

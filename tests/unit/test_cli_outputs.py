@@ -103,7 +103,17 @@ def test_a_bad_problem_file_is_one_line_and_exit_2(tmp_path, capsys):
         _one_line_error(capsys, fragment)
 
 
-def test_ctrl_c_is_one_line_and_exit_130(capsys, monkeypatch):
+@pytest.fixture
+def interactive_sigint():
+    """SIGINT as a terminal gives it (Python's KeyboardInterrupt handler), whatever the test run
+    inherited: a run started in the background by a non-interactive shell ignores SIGINT, and the
+    CLI then rightly leaves it ignored."""
+    saved = signal.signal(signal.SIGINT, signal.default_int_handler)
+    yield
+    signal.signal(signal.SIGINT, saved)
+
+
+def test_ctrl_c_is_one_line_and_exit_130(capsys, monkeypatch, interactive_sigint):
     def interrupted(*a, **k):
         os.kill(os.getpid(), signal.SIGINT)
         raise AssertionError("the interrupt should have been raised")
@@ -115,7 +125,7 @@ def test_ctrl_c_is_one_line_and_exit_130(capsys, monkeypatch):
     assert signal.getsignal(signal.SIGINT) is handler  # restored
 
 
-def test_ctrl_c_during_ipopt_is_not_a_solver_failure(capsys, monkeypatch):
+def test_ctrl_c_during_ipopt_is_not_a_solver_failure(capsys, monkeypatch, interactive_sigint):
     """CasADi turns Ctrl-C during Ipopt into a failed solve (NonIpopt_Exception_Thrown) with a
     warning: the command line still says "interrupted", in one line, and exits 130."""
     from hevoc.errors import SolverError
