@@ -49,14 +49,8 @@ def _clamped_cell(z0, dz, nz, z):
 
 
 @njit(cache=True, inline="always")
-def _interp(V, z0, dz, nz, z):
-    """Linear interpolation of the grid values V at z; BIG outside the grid or next to an
-    infeasible node (conservative: an arc is feasible only if both neighbours are)."""
-    j, w = _grid_cell(z0, dz, nz, z)
-    if j < 0:
-        return BIG
-    a = V[j]
-    b = V[j + 1]
+def _blend(a, b, w):
+    """The tail of :func:`_interp` for the neighbours ``a``, ``b`` at weight ``w`` in [0, 1]."""
     if w <= 1e-12:
         return a
     if w >= 1.0 - 1e-12:
@@ -64,6 +58,16 @@ def _interp(V, z0, dz, nz, z):
     if a >= HALF_BIG or b >= HALF_BIG:
         return BIG
     return (1.0 - w) * a + w * b
+
+
+@njit(cache=True, inline="always")
+def _interp(V, z0, dz, nz, z):
+    """Linear interpolation of the grid values V at z; BIG outside the grid or next to an
+    infeasible node (conservative: an arc is feasible only if both neighbours are)."""
+    j, w = _grid_cell(z0, dz, nz, z)
+    if j < 0:
+        return BIG
+    return _blend(V[j], V[j + 1], w)
 
 
 @njit(cache=True, parallel=True)
@@ -403,18 +407,6 @@ _S_VC, _S_VN, _S_LO, _S_HI, _S_LO_SAFE, _S_HI_SAFE = 0, 1, 2, 3, 4, 5
 #: table column (an integer held as a float) and weight, the totals kept on ``Vc`` and ``Vn`` and
 #: the stamp of the (state, run) they were computed for
 _Q_U, _Q_C, _Q_J, _Q_W, _Q_KEPT_C, _Q_KEPT_N, _Q_STAMP = 0, 1, 2, 3, 4, 5, 6
-
-
-@njit(cache=True, inline="always")
-def _blend(a, b, w):
-    """The tail of :func:`_interp` for the neighbours ``a``, ``b`` at weight ``w`` in [0, 1]."""
-    if w <= 1e-12:
-        return a
-    if w >= 1.0 - 1e-12:
-        return b
-    if a >= HALF_BIG or b >= HALF_BIG:
-        return BIG
-    return (1.0 - w) * a + w * b
 
 
 @njit(cache=True, inline="always")
