@@ -161,6 +161,12 @@ class Gearbox:
             Table2D(f"gearbox_efficiency_{g + 1}", self.speed_axis_radps, self.torque_axis_Nm, E[:, :, g])
             for g in range(r.size)))
 
+    def __getstate__(self):
+        return {k: v for k, v in self.__dict__.items() if k != "_eta_functions"}
+
+    def __setstate__(self, state):
+        self.__dict__.update(state)
+
     @classmethod
     def from_data(cls, data: dict | None = None) -> "Gearbox":
         g = _from(data)["gearbox"]
@@ -186,9 +192,13 @@ class Gearbox:
         return ca.fmin(ca.fmax(eta, EFFICIENCY_FLOOR), 1.0)
 
     def efficiency_values(self, gear: int, w_out_radps, T_out_Nm) -> np.ndarray:
-        """:meth:`efficiency` evaluated on arrays (numbers in, numbers out)."""
-        w, T = ca.SX.sym("w"), ca.SX.sym("T")
-        f = ca.Function("eta", [w, T], [self.efficiency(gear, w, T)])
+        """:meth:`efficiency` evaluated on arrays (numbers in, numbers out; the gear's CasADi
+        Function built once per gearbox: the map's symbolic lookup takes ~0.5 s to write)."""
+        cache = self.__dict__.setdefault("_eta_functions", {})  # not a field: not compared, not pickled
+        f = cache.get(gear)
+        if f is None:
+            w, T = ca.SX.sym("w"), ca.SX.sym("T")
+            f = cache[gear] = ca.Function("eta", [w, T], [self.efficiency(gear, w, T)])
         a, b = np.broadcast_arrays(np.asarray(w_out_radps, dtype=float), np.asarray(T_out_Nm, dtype=float))
         out = f.map(a.size)(a.reshape(1, -1), b.reshape(1, -1))
         return np.asarray(out, dtype=float).reshape(a.shape)

@@ -184,6 +184,12 @@ class Table1D:
     def deviation(self, smoothing: float = 0.1, samples: int = 2001) -> float:
         """Largest ``|smooth - exact|`` on ``samples`` points over the breakpoints and one cell
         beyond each end."""
+        memo = self.__dict__.setdefault("_deviations", {})  # a table is immutable: computed once per setting
+        if (smoothing, samples) not in memo:
+            memo[(smoothing, samples)] = self._deviation(smoothing, samples)
+        return memo[(smoothing, samples)]
+
+    def _deviation(self, smoothing: float, samples: int) -> float:
         bp = self.bp
         x = ca.SX.sym("x")
         f = ca.Function("dev", [x], [self.smooth(x, smoothing) - self(x)])
@@ -267,6 +273,12 @@ class Table2D:
     def deviation(self, smoothing: float = 0.1, samples: int = 201) -> float:
         """Largest ``|smooth - exact|`` on a ``samples`` x ``samples`` grid over the breakpoints and
         one cell beyond each end."""
+        memo = self.__dict__.setdefault("_deviations", {})  # a table is immutable: computed once per setting
+        if (smoothing, samples) not in memo:
+            memo[(smoothing, samples)] = self._deviation(smoothing, samples)
+        return memo[(smoothing, samples)]
+
+    def _deviation(self, smoothing: float, samples: int) -> float:
         bx, by = np.array(self.x_breakpoints), np.array(self.y_breakpoints)
         x, y = ca.SX.sym("x"), ca.SX.sym("y")
         f = ca.Function("dev", [x, y], [self.smooth(x, y, smoothing) - self(x, y)])

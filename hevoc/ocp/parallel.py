@@ -62,6 +62,7 @@ Examples
 from __future__ import annotations
 
 import dataclasses
+import functools
 import time
 
 import casadi as ca
@@ -111,7 +112,11 @@ class ParallelHybrid:
 
     @classmethod
     def from_data(cls, data: dict | None = None) -> "ParallelHybrid":
-        """Every component from a parsed ``data.json`` (the packaged copy by default)."""
+        """Every component from a parsed ``data.json`` (the packaged copy by default: built once per
+        process and shared, as every component is immutable; what its lookups compile is then
+        compiled once)."""
+        if not data and cls is ParallelHybrid:
+            return _packaged_hybrid()
         d = data or p2_data.load()
         return cls(RoadLoad.from_data(d), FinalDrive.from_data(d), Gearbox.from_data(d), TorqueCoupler.from_data(d),
                    TorqueMapEngine.from_data(d), MapMachine.from_data(d), PowerElectronics.from_data(d),
@@ -263,6 +268,15 @@ def _final(mode: str, zeta_initial: float, window):
     if not lo < hi:
         raise ParameterError(f"final SOC window must have lo < hi, got {window!r}")
     return (lo, hi)
+
+
+@functools.lru_cache(maxsize=1)
+def _packaged_hybrid() -> ParallelHybrid:
+    """The P2 of the packaged data (:meth:`ParallelHybrid.from_data`'s default), built once."""
+    d = p2_data.load()
+    return ParallelHybrid(RoadLoad.from_data(d), FinalDrive.from_data(d), Gearbox.from_data(d),
+                          TorqueCoupler.from_data(d), TorqueMapEngine.from_data(d), MapMachine.from_data(d),
+                          PowerElectronics.from_data(d), TabulatedBattery.from_data(d))
 
 
 def parallel_ocp(hybrid: ParallelHybrid | None = None, speed_mps=None, *, cycle=None, dt_s: float = 1.0,
