@@ -265,6 +265,22 @@ def test_dp_lands_before_the_final_standstill(tail_ocps, tail_dp):
     assert tail_dp["window"].fuel_g <= tail_dp["cs"].fuel_g + 0.05
 
 
+def test_dp_costate_at_the_window_edge_is_not_resolved(tail_dp):
+    """In mode window DP lands (at the last step that moves the SOC, before the standstill) a few
+    1e-6 inside the window's mapped lower edge, a fraction of a cell (0.3 / 60): the grid cannot tell
+    whether the window binds there, so its co-state at that node is not resolved and the last resolved
+    value is held over the end (it was taken as a free final state's dphi/dx = 0, and the stretch
+    before it interpolated down to 0: on the UDDS, -2042 g to 0 over 400 s)."""
+    tab = tail_dp["window"].table
+    lam, ok = tab["lambda_g"].to_numpy(), tab["lambda_resolved"].to_numpy()
+    m = len(tab) - 1 - tail_dp["window"].diagnostics["uncontrolled_tail_steps"]  # where DP landed
+    assert tab["zeta"].iloc[m] - 0.599 < 0.3 / 60
+    assert not ok[m:].any()
+    last = np.flatnonzero(ok)[-1]
+    np.testing.assert_allclose(lam[last:m + 1], lam[last], rtol=1e-12)
+    assert lam[m] < -1000.0
+
+
 def test_dp_penalty_floor_is_the_exchange_rate(tail_ocps):
     """The penalty slope's floor is ten times the fuel-for-SOC exchange rate of the candidates at
     x0: on this stretch between 1000 and 1e5 g per unit SOC (the co-state is ~-2000 g)."""

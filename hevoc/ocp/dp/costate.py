@@ -34,11 +34,18 @@ def costates(ocp, grid: Grid, tables: Tables, path: Path):
         lam[:, k] = out[:nx]
         ok[:, k] = out[2:2 + nx] > 0.5
     ok[:, _unresolved_near_edges(ocp, grid, path)] = False
-    # at t_f: dphi/dx for a free state (exact) inside its window; a fixed state keeps the last value
+    # at t_f: dphi/dx for a free state (exact) inside its window; a fixed state keeps the last value,
+    # and so does one within a cell of its window's edge: the grid cannot tell whether the window
+    # binds there (the P2's UDDS window: DP ends 2e-6 inside it, a 500th of a cell, where the NLP's
+    # final bound is active with a multiplier of -2073 g; taken as dphi/dx = 0, the unresolved stretch
+    # before it was interpolated from -2042 g down to 0 over 400 s, where the co-state is constant;
+    # ecocar_thermal's 35 C case: the unresolved last 120 s now hold 19.85 g/K beside the NLP's 20-21.5,
+    # where the ramp to 0 fell to 0.7)
     xf = ca.SX.sym("xf", nx)
     dphi = np.asarray(ca.Function("dphi", [xf], [ocp.terminal(xf)[1]])(path.X[:, N])).ravel()
     for i, name in enumerate(ocp.state_names):
-        edge = min(path.X[i, N] - ocp.x_final_lo[i], ocp.x_final_hi[i] - path.X[i, N]) <= grid.tol[i]
+        cell = float(np.min(np.diff(grid.A[i][N]))) if grid.A[i].shape[1] > 1 else 0.0
+        edge = min(path.X[i, N] - ocp.x_final_lo[i], ocp.x_final_hi[i] - path.X[i, N]) <= max(grid.tol[i], cell)
         if ocp.final_kind[name] == "fixed" or edge:
             lam[i, N], ok[i, N] = lam[i, N - 1], False
         else:
