@@ -93,6 +93,10 @@ class Solution:
         The method's options.
     warm_start : WarmStart or None
         Where a collocation solve ended, to start another one of the same NLP.
+    related : dict
+        Solutions the method solved on its way, by name (the P2's relaxed collocation: each
+        checked schedule held on the smooth twin, ``"pmp_schedule"`` and ``"dp_schedule"``, whose
+        multipliers the co-state report compares with PMP's); empty for most methods.
     """
 
     table: pd.DataFrame
@@ -103,6 +107,8 @@ class Solution:
     warm_start: WarmStart | None = dataclasses.field(default=None, repr=False, compare=False)
     #: the problem it solves (not pickled: its CasADi Functions stay in the process)
     source: object = dataclasses.field(default=None, repr=False, compare=False)
+    #: solutions the method solved on its way, by name (see the class docstring)
+    related: dict = dataclasses.field(default_factory=dict, repr=False, compare=False)
 
     def __getstate__(self):
         state = dict(self.__dict__)

@@ -144,10 +144,16 @@ def compare_ocp(problem, methods=None, *, options: dict | None = None,
     bar.close()
     report = None
     if costate and "collocation" in sols:
-        # on the problem the collocation solved (the P2's smooth twin: its multipliers are of that NLP)
+        # on the problem the collocation solved (the P2's smooth twin: its multipliers are of that NLP);
+        # with discrete controls, the NLP on PMP's schedule where the collocation solved it (the
+        # relaxation's rounded schedule is another one: its multipliers price other arcs)
         twin = getattr(problem, "collocation_problem", None)
-        report = ocp_costate_report(twin() if callable(twin) else problem, sols["collocation"], sols.get("pmp"),
-                                    sols.get("dp"))
+        col = sols["collocation"]
+        held = col.related.get("pmp_schedule") if "pmp" in sols else None
+        reference = ("the NLP on PMP's discrete schedule (split and SOC by Ipopt on the smooth twin), "
+                     "not the rounded relaxation's" if held is not None else "")
+        report = ocp_costate_report(twin() if callable(twin) else problem, held if held is not None else col,
+                                    sols.get("pmp"), sols.get("dp"), reference=reference)
     key = "fuel_corrected_g" if problem.mode in ("cs", "free") and problem.soe_correction_gpu is not None else "cost_g"
     ref = sols["dp"].scalars[key]
     rows = []

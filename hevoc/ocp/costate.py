@@ -64,6 +64,16 @@ class OcpCostateReport(CostateReport):
     cost_unit: str = "g"
     #: state -> unit (for the axis labels)
     state_units: dict | None = None
+    #: what "collocation" is in the checks, where it is not the method's own solution (the P2: the
+    #: NLP on PMP's schedule)
+    reference: str = ""
+
+    def to_markdown(self) -> str:
+        text = super().to_markdown()
+        if not self.reference:
+            return text
+        title, rest = text.split("\n", 1)
+        return f"{title}\n\nCollocation's co-state: {self.reference}.\n{rest}"
 
     def plot(self, ax=None):
         """Every state's estimates against time, one panel per state: a colour per method
@@ -155,7 +165,7 @@ def _active_steps(problem, X, U, D, sol) -> np.ndarray:
     return active
 
 
-def ocp_costate_report(problem, collocation, pmp=None, dp=None) -> OcpCostateReport:
+def ocp_costate_report(problem, collocation, pmp=None, dp=None, *, reference: str = "") -> OcpCostateReport:
     """The co-state report of a general OCP (see the module docstring).
 
     Parameters
@@ -165,6 +175,9 @@ def ocp_costate_report(problem, collocation, pmp=None, dp=None) -> OcpCostateRep
         The collocation solution (the reference estimate: the NLP multipliers).
     pmp, dp : Solution, optional
         PMP and DP solutions of the same problem.
+    reference : str
+        What ``collocation`` is, where it is not the comparison's own collocation (stated in the
+        report).
     """
     import pandas as pd
 
@@ -257,4 +270,4 @@ def ocp_costate_report(problem, collocation, pmp=None, dp=None) -> OcpCostateRep
                                  f"{unit}, {int(ok.sum())} nodes (resolved, no active bound within 2 steps)"))
     return OcpCostateReport(table=table, checks=pd.DataFrame(checks), problem=problem.name,
                             states=tuple(names), cost_unit=unit,
-                            state_units={s.name: s.unit for s in problem.model.states})
+                            state_units={s.name: s.unit for s in problem.model.states}, reference=reference)

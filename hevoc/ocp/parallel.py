@@ -480,7 +480,8 @@ def relaxed_collocation(ocp, *, start: str = "best", dp_options: dict | None = N
         ``published_bound_checks`` (DP's and PMP's fuel on ``ocp``'s model, where they meet its final
         condition), ``published_gap`` (the least of them over the bound, minus 1), ``published_bound_status``
         (``dual_grid``, or ``contradicted`` where one lies below it) and ``published_bound_text``;
-        ``diagnostics["dual_bound"]`` its grids and times.
+        ``diagnostics["dual_bound"]`` its grids and times. ``related``: each checked schedule held on
+        the twin (``"dp_schedule"``, ``"pmp_schedule"``: Solutions, with the NLP's multipliers).
     """
     from .collocation import solve_collocation
     from .relaxation import bound_report, relax
@@ -510,12 +511,13 @@ def relaxed_collocation(ocp, *, start: str = "best", dp_options: dict | None = N
     sol = solve_collocation(smooth, schedule=rel.schedule, warm_start=rel.rounded, tol=max(tol, 1e-10),
                             max_iter=max_iter, ipopt_options=ipopt_options, verbose=verbose)
     # like with like: integer solutions of the twin (the published DP's fuel is of another model)
-    held = {}
+    held, related = {}, {}
     for name in check_schedules:
         twin = solve_collocation(smooth, schedule=fixed_schedule(sources[name]), warm_start=sources[name],
                                  tol=max(tol, 1e-10), max_iter=max_iter, ipopt_options=ipopt_options, verbose=verbose)
         if twin.success:
             held[name] = float(twin.cost_g)
+            related[f"{name}_schedule"] = twin
     integers = {"rounded schedule": float(sol.cost_g), **{f"{m}'s schedule held": f for m, f in held.items()}}
     sol.scalars.update(bound_report(rel.lower_bound_g, sol.cost_g, integers=integers,
                                     model=f"the smooth twin (variant 'smooth', smoothing {args['smoothing']:g})"))
@@ -523,6 +525,7 @@ def relaxed_collocation(ocp, *, start: str = "best", dp_options: dict | None = N
                                                                        start_fuel_g=float(src.fuel_g)),
                            dp_fuel_g=float(dp.fuel_g), twin_schedule_fuel_g=held,
                            smooth_deviation=smooth_deviation(args["hybrid"], args["smoothing"]), **_published(ocp, sol))
+    sol.related.update(related)
     if dual:
         sol.scalars.update(_published_bound(ocp, sources, sol, dual_options))
     sol.scalars["solve_s"] = time.perf_counter() - t0

@@ -182,3 +182,26 @@ def test_bonmin_minlp_check_on_a_short_horizon():
     assert np.all((np.abs(w) < 1e-6) | (np.abs(w - 1) < 1e-6))
     assert rel.lower_bound_g <= mi.lower_bound_g + 1e-7
     assert (mi.lower_bound_g - rel.lower_bound_g) / rel.lower_bound_g <= 0.01
+
+
+def test_costate_report_compares_pmp_with_the_nlp_on_its_schedule():
+    """The comparison's co-state report takes the collocation's multipliers from the NLP on PMP's
+    discrete schedule (issue 16: "the PMP lambda against the NLP's multipliers on the fixed
+    schedule"), which the relaxation solved to check its bound, not from the rounded relaxation's
+    schedule (another schedule: its multipliers price other arcs), and says so."""
+    from hevoc.ocp.compare import compare_ocp
+
+    ocp = parallel_ocp(speed_mps=p2_data.cycle().speed_mps[20:35], mode="cs")
+    grids = {"grid": {"zeta": 301}, "control_points": 21, "refine": 1}
+    c = compare_ocp(ocp, ["pmp", "collocation"],
+                    options={"dp": grids, "pmp": {"control_points": 21},
+                             "collocation": {"dual": False, "dp_options": grids, "pmp_options": {"control_points": 21}}})
+    col = c.solutions["collocation"]
+    held = col.related["pmp_schedule"]
+    assert set(col.related) == {"dp_schedule", "pmp_schedule"} and held.success
+    assert col.diagnostics["twin_schedule_fuel_g"]["pmp"] == pytest.approx(held.cost_g, rel=1e-12)
+    np.testing.assert_array_equal(c.costate.table["lambda_collocation_g"], held.table["lambda_g"])
+    assert "PMP's discrete schedule" in c.costate.reference
+    assert c.costate.to_markdown().splitlines()[2].startswith("Collocation's co-state: the NLP on PMP's")
+    # the schedule held is PMP's (its gears; engine off where PMP's split is 1)
+    np.testing.assert_array_equal(held.table["gear"].to_numpy()[:-1], c.solutions["pmp"].table["gear"].to_numpy()[:-1])
