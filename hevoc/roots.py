@@ -23,10 +23,15 @@ import numpy as np
 from .errors import SolverError
 from .numeric import illinois
 
-__all__ = ["OFFSETS", "find_root"]
+__all__ = ["OFFSETS", "NEAR_OFFSETS", "find_root"]
 
 #: relative offsets of a bracketing round (one batch of ``fun`` per round)
 OFFSETS = np.array([-2.0, -1.0, -0.5, -0.2, -0.05, 0.0, 0.05, 0.2, 0.5, 1.0, 2.0])
+#: the first bracketing round of a shooting from a good estimate, relative to its magnitude: three
+#: co-states next to it (the one-state PMP's stationarity estimate is within 1e-9 of the root on UDDS
+#: and HWFET charge-sustaining, 0.5 % on US06); the wide rounds of :data:`OFFSETS` follow if the
+#: residual keeps its sign there
+NEAR_OFFSETS = np.array([-1e-3, 0.0, 1e-3])
 
 
 def find_root(fun, guess, scale, tol, what, *, budget=80, offsets=OFFSETS, xtol_rel=1e-14, xtol_floor=0.0,

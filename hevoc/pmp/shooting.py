@@ -10,14 +10,9 @@ from .. import roots
 from ..errors import SolverError
 from ..guess import constant_power_guess
 from ..numeric import median
+from ..roots import NEAR_OFFSETS  # the narrow first round (shared with the general PMP)
 
 __all__ = ["TerminalCondition", "costate_estimate", "find_root", "NEAR_OFFSETS"]
-
-#: the first bracketing round of a shooting, relative to the estimate's magnitude: three co-states
-#: next to it, where the estimate is good (stationarity along the constant-power guess is within
-#: 1e-9 of the root on UDDS and HWFET charge-sustaining, 0.5 % on US06); the wide rounds of
-#: :data:`hevoc.roots.OFFSETS` follow if the residual keeps its sign there
-NEAR_OFFSETS = np.array([-1e-3, 0.0, 1e-3])
 
 
 class TerminalCondition:

@@ -165,3 +165,75 @@ def test_dynaprog_recursion_is_the_reference_one():
     np.testing.assert_array_equal(sol.table["gear"].to_numpy()[:-1].astype(int), ref["gear"])
     np.testing.assert_allclose(sol.table["split"].to_numpy()[:-1], ref["split"], rtol=0, atol=1e-12)
     np.testing.assert_allclose(sol.table["zeta"].to_numpy(), ref["soc"], rtol=0, atol=1e-13)
+
+
+class _NoPlateaus:
+    """A rollout strategy's rollouts without their plateaus: the shooting bisects as before."""
+
+    plateaus = False
+
+    def __init__(self, roll) -> None:
+        self.roll = roll
+
+    def __call__(self, k0, x0, lam0):
+        return self.roll(k0, x0, lam0)
+
+
+def test_pmp_tabulated_plateau_is_where_the_rollout_stays(short):
+    """The plateau a tabulated rollout reports: co-states just inside each end (1e-12 of the
+    plateau's width on from the end) give the same controls, just outside (1e-9 relative) other
+    ones, and its final co-state moves along it at the reported rate (to rounding of the
+    trapezoidal rule's affine map, 1e-9 relative over 40 steps)."""
+    pytest.importorskip("numba")
+    from hevoc.ocp.pmp.kernels import pmp_functions
+    from hevoc.ocp.pmp.rollouts import make_rollout
+    from hevoc.ocp.pmp.structure import analyse
+    from hevoc.options import OcpPMPOptions
+
+    ocp, _ = short
+    st = analyse(ocp)
+    pf = pmp_functions(ocp.functions, st.sinks)
+    roll = make_rollout(ocp, pf, st, OcpPMPOptions(control_points=21, refine_iterations=0, rollout="tabulated"))
+    for lam0 in (-2400.0, -2000.0, -1500.0):
+        b = roll(0, ocp.x0, np.array([[lam0]]))
+        lo, hi, dlam = b.plateaus.lo[0], b.plateaus.hi[0], b.plateaus.dlam[0, 0]
+        assert lo <= lam0 <= hi and np.isfinite(lo) and np.isfinite(hi)
+        e_in, e_out = 1e-12 * (hi - lo), 1e-9 * abs(lam0)
+        t = roll(0, ocp.x0, np.array([[lo + e_in], [hi - e_in], [lo - e_out], [hi + e_out]]))
+        for j in (0, 1):
+            np.testing.assert_array_equal(t.U[j], b.U[0])
+            np.testing.assert_array_equal(t.D[j], b.D[0])
+        for j in (2, 3):
+            assert not (np.array_equal(t.U[j], b.U[0]) and np.array_equal(t.D[j], b.D[0]))
+        rate = (t.Lam[1, 0, -1] - t.Lam[0, 0, -1]) / (hi - lo - 2 * e_in)
+        assert rate == pytest.approx(dlam, rel=1e-9)
+
+
+@pytest.mark.parametrize("mode", ["window", "cs"])
+def test_pmp_staircase_shooting_lands_where_bisection_does(short, mode):
+    """Shooting on the plateaus of the tabulated rollouts against bisecting the same rollouts
+    (their plateaus hidden): the same controls (the jump's side inside the window; for a fixed
+    final state the same ties broken at the jump), lambda0 within the bisection's tolerance of the
+    jump (1e-9 relative), in fewer rollouts."""
+    pytest.importorskip("numba")
+    from hevoc.ocp.pmp.kernels import pmp_functions
+    from hevoc.ocp.pmp.rollouts import make_rollout
+    from hevoc.ocp.pmp.shooting import ArcShooting
+    from hevoc.ocp.pmp.estimates import initial_costates
+    from hevoc.ocp.pmp.structure import analyse
+    from hevoc.ocp.pmp.terminal import Terminal
+    from hevoc.options import OcpPMPOptions
+
+    ocp = parallel_ocp(speed_mps=V_UDDS[K0:K1], mode=mode, window=(0.598, 0.601))
+    st = analyse(ocp)
+    pf = pmp_functions(ocp.functions, st.sinks)
+    opts = OcpPMPOptions(control_points=21, refine_iterations=0, rollout="tabulated")
+    roll = make_rollout(ocp, pf, st, opts)
+    lam0 = initial_costates(ocp, pf, st, opts, roll)
+    term = Terminal(ocp, opts.tol, np.abs(lam0))
+    stairs = ArcShooting(ocp, roll, st, term, opts, pf=pf).solve(lam0, abs(lam0[0]))
+    bisect = ArcShooting(ocp, _NoPlateaus(roll), st, term, opts, pf=pf).solve(lam0, abs(lam0[0]))
+    np.testing.assert_array_equal(stairs.D, bisect.D)
+    np.testing.assert_allclose(stairs.U, bisect.U, rtol=0, atol=1e-9)
+    assert stairs.Lam[0, 0] == pytest.approx(bisect.Lam[0, 0], rel=1e-9)
+    assert stairs.evals < bisect.evals

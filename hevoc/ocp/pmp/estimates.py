@@ -7,7 +7,7 @@ import numpy as np
 from ...errors import ParameterError
 from ..candidates import step_candidates
 
-__all__ = ["costate_estimate", "initial_costates"]
+__all__ = ["costate_estimate", "initial_costates", "slope_estimate", "estimate_steps"]
 
 
 def costate_estimate(ocp, pf, i, opts) -> float:
@@ -35,15 +35,26 @@ def costate_estimate(ocp, pf, i, opts) -> float:
     >>> round(costate_estimate(ocp, pmp_functions(ocp.functions, [False]), 0, OcpPMPOptions()), 1)
     -3315.3
     """
-    n = ocp.n_steps
-    steps = np.unique(np.linspace(0, n - 1, min(n, 120)).astype(int))
+    steps = estimate_steps(ocp.n_steps)
     X0 = np.repeat(ocp.x0[:, None], steps.size, axis=1)
     cand = step_candidates(ocp, steps, X0, points=opts.control_points)
     dx, cost, _, feas, _ = pf.numpy("arc")(X0[:, :, None], cand.U[ocp.functions.gridded], cand.D,
                                            ocp.W[:, steps, None], ocp.h_s[None, steps, None])
     ok = cand.feasible & (feas[0] > 0.5) & np.isfinite(cost[0])
-    d = np.where(ok, dx[i], np.nan)
-    c = np.where(ok, cost[0], np.nan)
+    return slope_estimate(dx[i], cost[0], ok)
+
+
+def estimate_steps(n):
+    """The steps the estimate looks at: at most 120, evenly spread over the ``n`` steps."""
+    return np.unique(np.linspace(0, n - 1, min(n, 120)).astype(int))
+
+
+def slope_estimate(dx, cost, ok) -> float:
+    """Minus the median over steps (rows) of the least-squares slope of ``cost`` against ``dx``
+    over the candidates (columns) where ``ok``; -1 if no step has three feasible candidates with
+    distinct increments."""
+    d = np.where(ok, dx, np.nan)
+    c = np.where(ok, cost, np.nan)
     with np.errstate(all="ignore"):
         dm, cm = np.nanmean(d, axis=1, keepdims=True), np.nanmean(c, axis=1, keepdims=True)
         slope = np.nansum((d - dm) * (c - cm), axis=1) / np.nansum((d - dm) ** 2, axis=1)
@@ -51,10 +62,13 @@ def costate_estimate(ocp, pf, i, opts) -> float:
     return float(-np.median(slope)) if slope.size else -1.0
 
 
-def initial_costates(ocp, pf, st, opts) -> np.ndarray:
+def initial_costates(ocp, pf, st, opts, roll=None) -> np.ndarray:
     """The co-states at ``t0`` the shooting starts from, ``(nx,)``: ``opts.costate_guess`` where
     given, else :func:`costate_estimate` for the primary state and for a secondary one with a
-    final target (0 for a free one); 0 for the sink states.
+    final target (0 for a free one); 0 for the sink states. A rollout strategy ``roll`` that
+    evaluates its candidates' arcs itself (``arcs_at``: the tabulated one) gives them for the
+    estimate (the same candidates, the same estimate to rounding, without evaluating the model
+    anew).
 
     Raises
     ------
@@ -67,11 +81,23 @@ def initial_costates(ocp, pf, st, opts) -> np.ndarray:
         if key not in names:
             raise ParameterError(f"costate_guess: unknown state '{key}'; states: {', '.join(names)}")
     lam = np.zeros(ocp.functions.nx)
-    lam[st.primary] = float(guess.get(names[st.primary], costate_estimate(ocp, pf, st.primary, opts)))
+    arcs = getattr(roll, "arcs_at", None)
+    if arcs is not None:
+        dx, cost, ok = arcs(ocp.x0, estimate_steps(ocp.n_steps))
+
+        def estimate(i):
+            return slope_estimate(dx[i], cost, ok)
+    else:
+        def estimate(i):
+            return costate_estimate(ocp, pf, i, opts)
+    if names[st.primary] not in guess:
+        lam[st.primary] = estimate(st.primary)
+    else:
+        lam[st.primary] = float(guess[names[st.primary]])
     if st.secondary is not None:
         # a state with a final target trades against the cost like the primary; a free one starts at 0
         s = st.secondary
-        est = costate_estimate(ocp, pf, s, opts) if ocp.final_kind[names[s]] != "free" else 0.0
+        est = estimate(s) if ocp.final_kind[names[s]] != "free" and names[s] not in guess else 0.0
         lam[s] = float(guess.get(names[s], est))
     lam[st.sinks] = 0.0
     return lam

@@ -20,10 +20,24 @@ from ...options import OcpPMPOptions as PMPOptions
 from ..candidates import step_candidates, unit_grid
 from .kernels import POLISH_STEP, POLISH_STEPS, ROUNDING, SNAP, compiled_rollout
 
-__all__ = ["Batch", "Rollout", "SeparableRollout", "CompiledRollout", "make_rollout"]
+__all__ = ["Batch", "Plateaus", "Rollout", "SeparableRollout", "CompiledRollout", "make_rollout"]
 
 #: candidate evaluations per chunk of the vectorised minimisation (about 40 MB per array)
 _CHUNK_ELEMENTS = 5_000_000
+
+
+@dataclasses.dataclass
+class Plateaus:
+    """Where each rollout of a batch stays the same (a rollout over a finite candidate set: the
+    tabulated one): ``lo``, ``hi`` ``(B,)`` the interval of the primary co-state at the rollout's
+    start over which every step keeps its control (the states unchanged, the co-states affine in
+    it), predicted from each step's Hamiltonian gaps to its other candidates (to rounding: a switch
+    exactly at an end is a tie); ``dlam`` ``(B, nx)`` the derivative of the final co-states in it.
+    A rollout without an admissible control at some step has ``lo == hi``."""
+
+    lo: np.ndarray
+    hi: np.ndarray
+    dlam: np.ndarray
 
 
 @dataclasses.dataclass
@@ -37,6 +51,8 @@ class Batch:
     D: np.ndarray
     Lam: np.ndarray
     fail: np.ndarray
+    #: :class:`Plateaus` where the rollout strategy gives them (the tabulated one), else None
+    plateaus: Plateaus | None = None
 
 
 class Rollout(Protocol):

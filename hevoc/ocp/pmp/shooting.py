@@ -11,6 +11,8 @@ from ...numeric import illinois
 from ...options import OcpPMPOptions as PMPOptions
 from ...roots import OFFSETS, find_root
 from .estimates import initial_costates
+from .rollouts import Batch, Plateaus
+from .staircase import staircase_root
 from .terminal import Terminal, Trajectory
 from .ties import break_ties
 
@@ -48,6 +50,25 @@ class _Tried:
         return np.zeros(self.values.shape, dtype=bool)
 
 
+#: rollouts of one arc kept for a second look (about 55 kB each on the UDDS P2)
+_SEEN_MAX = 512
+
+
+def _take(b: Batch, idx) -> Batch:
+    """The rows ``idx`` of the batch ``b``."""
+    pl = b.plateaus
+    return Batch(b.X[idx], b.U[idx], b.D[idx], b.Lam[idx], b.fail[idx],
+                 plateaus=None if pl is None else Plateaus(pl.lo[idx], pl.hi[idx], pl.dlam[idx]))
+
+
+def _stack(parts) -> Batch:
+    pls = [p.plateaus for p in parts]
+    plateaus = None if any(p is None for p in pls) else Plateaus(*(np.concatenate([getattr(p, f) for p in pls])
+                                                                   for f in ("lo", "hi", "dlam")))
+    return Batch(*(np.concatenate([getattr(p, f) for p in parts]) for f in ("X", "U", "D", "Lam", "fail")),
+                 plateaus=plateaus)
+
+
 class ArcShooting:
     """1-D shooting on the primary co-state with tangency arcs at the primary state's bounds (the
     other co-states start from given values and are continuous)."""
@@ -58,11 +79,31 @@ class ArcShooting:
         self.roll_pf = pf
         self.p = structure.primary
         self._partial, self._last = None, None
+        self._seen_key, self._seen = None, {}
 
     def _batch(self, k0, x, lam, values):
-        L = np.repeat(lam[None, :], len(values), axis=0)
-        L[:, self.p] = values
-        b = self.roll(k0, x, L)
+        """The rollouts of the primary co-states ``values`` from ``(k0, x)``, the other co-states
+        ``lam``: rollouts are deterministic, so those of this arc already run are taken as they were
+        (the accepting and tie-breaking passes look again at co-states the root finder tried)."""
+        values = np.asarray(values, dtype=float).ravel()
+        key = (k0, np.asarray(x, dtype=float).tobytes(), np.asarray(lam, dtype=float).tobytes())
+        if key != self._seen_key:
+            self._seen_key, self._seen = key, {}
+        new = [v for v in dict.fromkeys(values.tolist()) if v not in self._seen]
+        if new:
+            L = np.repeat(lam[None, :], len(new), axis=0)
+            L[:, self.p] = new
+            got = self.roll(k0, x, L)
+            if len(self._seen) + len(new) > _SEEN_MAX:
+                self._seen = {}
+            for j, v in enumerate(new):
+                self._seen[v] = (got, j)
+        rows = [self._seen[v] for v in values.tolist()]
+        if len(rows) == 1 or all(r[0] is rows[0][0] for r in rows):
+            src, idx = rows[0][0], np.array([r[1] for r in rows])
+            b = src if len(idx) == src.fail.size and np.array_equal(idx, np.arange(idx.size)) else _take(src, idx)
+        else:
+            b = _stack([_take(r[0], np.array([r[1]])) for r in rows])
         self._last = (k0, b)
         return b
 
@@ -138,13 +179,18 @@ class ArcShooting:
             inside = self._inside(k0, x, lam)
             fixed = not np.all(ocp.x_final_hi > ocp.x_final_lo)
             tried = _Tried()
-            try:
-                l_a, n = _root(self._terminal(k0, x, lam), hint[0], guess_scale, tol_x, f"lambda0 of {self._name}",
-                               offsets=offsets, accept=tried if fixed else inside)
-            except SolverError as exc:
-                if not (fixed and k0 == 0 and exc.status == "no_root" and tried.values.size and self.roll_pf):
-                    raise
-                return self._ties(x, lam, tried.values, evals + exc.iterations)
+            if self._stairs:
+                l_a, n = self._stair_root(k0, x, lam, hint[0], guess_scale, fixed, inside)
+                if l_a is None:  # the jump of a fixed final state: its ties broken
+                    return self._ties(x, lam, n[1], evals + n[0])
+            else:
+                try:
+                    l_a, n = _root(self._terminal(k0, x, lam), hint[0], guess_scale, tol_x, f"lambda0 of {self._name}",
+                                   offsets=offsets, accept=tried if fixed else inside)
+                except SolverError as exc:
+                    if not (fixed and k0 == 0 and exc.status == "no_root" and tried.values.size and self.roll_pf):
+                        raise
+                    return self._ties(x, lam, tried.values, evals + exc.iterations)
             evals += n
             b = self._batch(k0, x, lam, [l_a])
             xs = b.X[0, p]
@@ -181,6 +227,46 @@ class ArcShooting:
                               f"condition (residual {r:.3g}); use collocation or DP", status="terminal_condition_not_met",
                               iterations=evals)
         return Trajectory(X, U, D, Lam, touches, evals, used)
+
+    @property
+    def _stairs(self) -> bool:
+        """The rollouts report their plateaus (a finite candidate set): shoot on the staircase."""
+        return bool(getattr(self.roll, "plateaus", False))
+
+    def _stair_root(self, k0, x, lam, guess, scale, fixed, inside):
+        """The terminal root on the staircase of a rollout over a finite candidate set
+        (:func:`~hevoc.ocp.pmp.staircase.staircase_root`): ``(root, evaluations)``; at a jump, for a
+        window the side of it inside (``inside.jump`` its residual, as :func:`hevoc.roots.find_root`'s
+        ``accept``), for a fixed final state ``(None, (evaluations, the two sides))`` (the ties to
+        break: the whole horizon only, as with the other rollouts)."""
+        p, what = self.p, f"lambda0 of {self._name}"
+        residual = self._terminal(k0, x, lam)
+
+        def fun(values):
+            b = self._batch(k0, x, lam, values)
+            pl = b.plateaus
+            t = self.term.costate_zero(p, b.X[:, :, -1].T, b.Lam[:, :, -1].T, pl.dlam.T)
+            zero = np.asarray(values) + t
+            zero = np.where((zero >= pl.lo) & (zero <= pl.hi), zero, np.nan)
+            return residual(values), pl.lo, pl.hi, zero
+
+        res = staircase_root(fun, guess, scale, self.term.tol_x[p], what)
+        if res.root is not None:
+            return res.root, res.evaluations
+        ends = np.array([res.below, res.above])
+        r = residual(ends)
+        n = res.evaluations + 2
+        if fixed:
+            if k0 == 0 and self.roll_pf is not None and r[0] < 0 < r[1]:
+                return None, (n, ends)
+        else:
+            ok = inside(ends) & (r[0] < 0) & (r[1] > 0)
+            if ok.any():
+                j = int(np.flatnonzero(ok)[np.argmin(np.abs(r[ok]))])
+                inside.jump = float(abs(r[j]))
+                return float(ends[j]), n
+        raise SolverError(f"PMP: {what} has no root in [{ends[0]:.10g}, {ends[1]:.10g}]: the residual jumps there "
+                          f"(|residual| {np.min(np.abs(r)):.3g}){_JUMP_ADVICE}", status="no_root", iterations=n)
 
     def _ties(self, x, lam, tried, evals) -> Trajectory:
         """The whole horizon landed on the fixed final state across the jump of the terminal
@@ -320,7 +406,7 @@ def shoot(ocp, pf, st, opts, roll) -> Trajectory:
         if b.fail[0] < ocp.n_steps:
             raise SolverError(f"PMP: no admissible control at step {int(b.fail[0])}", status="no_admissible_control")
         return Trajectory(b.X[0], b.U[0], b.D[0], b.Lam[0], [], 1)
-    lam0 = initial_costates(ocp, pf, st, opts)
+    lam0 = initial_costates(ocp, pf, st, opts, roll)
     scale = np.where(np.abs(lam0) > 0, np.abs(lam0), 1.0)
     term = Terminal(ocp, opts.tol, scale)
     inner = ArcShooting(ocp, roll, st, term, opts, pf=pf)

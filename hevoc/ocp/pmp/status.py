@@ -59,6 +59,8 @@ def solution_status(ocp, st, X):
 def diagnostics(ocp, st, opts, traj, roll) -> dict:
     """The Solution's ``diagnostics`` (see :func:`hevoc.ocp.pmp.solve_pmp`)."""
     names = ocp.state_names
+    # a rollout over a finite candidate set reports its plateaus: the shooting steps between them
+    inner = "staircase: Illinois between plateaus" if getattr(roll, "plateaus", False) else "bracketing + Illinois"
     return {
         "rollout": roll.name,
         "unknowns": [names[i] for i in st.unknowns],
@@ -73,6 +75,6 @@ def diagnostics(ocp, st, opts, traj, roll) -> dict:
         "refine_iterations": opts.refine_iterations,
         "threads": opts.threads,
         "costate_integration": "trapezoidal",
-        "shooting": ("none (every co-state zero)" if st.primary is None else "bracketing + Illinois"
-                     if st.secondary is None else "nested: secant/Illinois over bracketing + Illinois"),
+        "shooting": ("none (every co-state zero)" if st.primary is None else inner if st.secondary is None
+                     else f"nested: secant/Illinois over {inner}"),
     }

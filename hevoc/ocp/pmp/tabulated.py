@@ -60,6 +60,8 @@ class TabulatedRollout:
 
     name = "tabulated"
     integrates_sinks = True
+    #: each rollout reports its plateau (:class:`~hevoc.ocp.pmp.rollouts.Plateaus`)
+    plateaus = True
 
     def __init__(self, ocp, pf, structure, opts) -> None:
         if int(opts.refine_iterations) != 0:
@@ -69,6 +71,8 @@ class TabulatedRollout:
         if why:
             raise ParameterError(f"rollout='tabulated' is not available: {why}; use 'auto' or 'compiled'")
         self.ocp, self.pf = ocp, pf
+        #: the state whose co-state at the rollout's start the plateaus are of
+        self.primary = structure.primary if structure.primary is not None else 0
         fn = ocp.functions
         nx, ng, nd, nw, nu = fn.nx, pf.ng, fn.nd, fn.nw, fn.nu
         self.nx, self.ng, self.nd, self.nu = nx, ng, nd, nu
@@ -145,9 +149,10 @@ class TabulatedRollout:
                 ok &= QT[:, self._src_arc[self.nx + 2, 1]] > 0.5
             ok &= self._free_checks(QT)
         ok = ok.reshape(N, C)
-        _umap, cols, ncols = group_candidates(np.hstack([QT, PMf[:, self._used]]), ok)
+        umap, cols, ncols = group_candidates(np.hstack([QT, PMf[:, self._used]]), ok)
         self.PM, self.QT = PM, QT.reshape(N, C, -1)
         self.cols, self.ncols = cols, ncols
+        self._umap = umap
         self.distinct_per_step = float(np.mean(ncols))
 
     def _free_checks(self, QT):
@@ -180,8 +185,24 @@ class TabulatedRollout:
                 ok &= g <= ghi + PATH_TOL * max(1.0, abs(ghi))
         return ok
 
+    def arcs_at(self, x, steps):
+        """The step increments ``dx`` ``(nx, S, C)``, costs ``(S, C)`` and feasibility ``(S, C)`` of
+        every candidate (in the candidates' order, :func:`hevoc.ocp.candidates.step_candidates`'s)
+        of the steps ``steps`` from the state ``x``: the distinct ones evaluated, each standing for
+        the equal ones."""
+        steps = np.asarray(steps, dtype=np.int64)
+        S, C = steps.size, self.QT.shape[1]
+        dx, cost = np.zeros((S, C, self.nx)), np.zeros((S, C))
+        ok = np.zeros((S, C), dtype=np.bool_)
+        self._k["arcs_at"](np.array(x, dtype=float), steps, self.QT, self.PM, self.cols, self.ncols, dx, cost, ok)
+        u = self._umap[steps]
+        q = np.maximum(u, 0)
+        rows = np.arange(S)[:, None]
+        feasible = (u >= 0) & ok[rows, q]
+        return np.moveaxis(dx[rows, q], 2, 0), cost[rows, q], feasible
+
     def __call__(self, k0, x0, lam0):
-        from .rollouts import Batch
+        from .rollouts import Batch, Plateaus
 
         lam0 = np.ascontiguousarray(np.atleast_2d(np.asarray(lam0, dtype=float)))
         B, n = lam0.shape[0], self.ocp.n_steps - k0
@@ -189,10 +210,12 @@ class TabulatedRollout:
         X, L = np.empty((B, n + 1, nx)), np.empty((B, n + 1, nx))
         U, D = np.empty((B, n, nu)), np.empty((B, n, nd))
         fail = np.empty(B, dtype=np.int64)
+        lo, hi, dl = np.empty(B), np.empty(B), np.empty((B, nx))
         self._k["rollout"](lam0, np.array(x0, dtype=float), int(k0), self.QT, self.PM, self.cols, self.ncols,
-                           X, U, D, L, fail)
+                           int(self.primary), X, U, D, L, fail, lo, hi, dl)
         t = (0, 2, 1)
-        return Batch(X.transpose(t), U.transpose(t), D.transpose(t), L.transpose(t), fail)
+        return Batch(X.transpose(t), U.transpose(t), D.transpose(t), L.transpose(t), fail,
+                     plateaus=Plateaus(lo, hi, dl))
 
 
 _KERNELS: dict = {}
@@ -215,17 +238,26 @@ def _make(Sc, Hc, Harc, nx, ng, nd, nu, nse, src_all, src_arc):
     i_cost, i_fuel, i_feas, i_u, i_lam = nx, nx + 1, nx + 2, nx + 3, nx + 3 + nu
 
     @njit(cache=True)
-    def rollout(par, x0, k0, QT, PM, cols, ncols, out_x, out_u, out_d, out_l, out_fail):
+    def rollout(par, x0, k0, QT, PM, cols, ncols, primary, out_x, out_u, out_d, out_l, out_fail, out_lo, out_hi,
+                out_dl):
         B = par.shape[0]
         n = QT.shape[0] - k0
         xl = np.empty(2 * nx)
+        xp = np.empty(2 * nx)
         sv = np.empty(nse)
+        C = QT.shape[1]
+        hs = np.empty(C)
+        dxs = np.empty((C, nx))
+        alpha = np.empty(nx)
         for b in range(B):
             for i in range(nx):
                 xl[i] = x0[i]
                 xl[nx + i] = par[b, i]
                 out_x[b, 0, i] = x0[i]
                 out_l[b, 0, i] = par[b, i]
+                alpha[i] = 0.0
+            alpha[primary] = 1.0
+            t_lo, t_hi = -inf, inf
             out_fail[b] = n
             for j in range(n):
                 k = k0 + j
@@ -233,21 +265,25 @@ def _make(Sc, Hc, Harc, nx, ng, nd, nu, nse, src_all, src_arc):
                 for q in range(nse):
                     sv[q] = s[q]
                 best = inf
-                bc = -1
+                bq = -1
                 for q in range(ncols[k]):
                     c = cols[k, q]
                     qt = QT[k, c]
                     r = Harc(xl, sv, qt, PM[k, c])
+                    hs[q] = inf
                     f = r[src_arc[i_feas, 1]] if src_arc[i_feas, 0] == 1 else qt[src_arc[i_feas, 1]]
                     if f < 0.5:
                         continue
                     H = r[src_arc[i_cost, 1]] if src_arc[i_cost, 0] == 1 else qt[src_arc[i_cost, 1]]
                     for i in range(nx):
-                        H += xl[nx + i] * (r[src_arc[i, 1]] if src_arc[i, 0] == 1 else qt[src_arc[i, 1]])
-                    if math.isfinite(H) and H < best:
-                        best = H
-                        bc = c
-                if bc < 0:
+                        dxs[q, i] = r[src_arc[i, 1]] if src_arc[i, 0] == 1 else qt[src_arc[i, 1]]
+                        H += xl[nx + i] * dxs[q, i]
+                    if math.isfinite(H):
+                        hs[q] = H
+                        if H < best:
+                            best = H
+                            bq = q
+                if bq < 0:
                     out_fail[b] = j
                     for m in range(j, n):
                         for i in range(nx):
@@ -258,19 +294,78 @@ def _make(Sc, Hc, Harc, nx, ng, nd, nu, nse, src_all, src_arc):
                         for i in range(nd):
                             out_d[b, m, i] = math.nan
                     break
+                # the co-states t0's primary entry may move by (its plateau) with this choice kept:
+                # H_c - H_best = dH + t g, the co-states affine in it along the fixed trajectory
+                for q in range(ncols[k]):
+                    if q == bq or not hs[q] < inf:
+                        continue
+                    g = 0.0
+                    for i in range(nx):
+                        g += alpha[i] * (dxs[q, i] - dxs[bq, i])
+                    dH = hs[q] - best
+                    if g < 0.0:
+                        t_hi = min(t_hi, dH / -g)
+                    elif g > 0.0:
+                        t_lo = max(t_lo, -dH / g)
+                bc = cols[k, bq]
                 qt = QT[k, bc]
                 r = Hc(xl, sv, qt, PM[k, bc])
                 for i in range(nu):
                     out_u[b, j, i] = r[src_all[i_u + i, 1]] if src_all[i_u + i, 0] == 1 else qt[src_all[i_u + i, 1]]
                 for i in range(nd):
                     out_d[b, j, i] = PM[k, bc, ng + i]
+                # the co-state step is affine in the co-states: its derivative along alpha by one
+                # step of size of the co-states (exact to rounding)
+                amax, lmax = 0.0, 1.0
+                for i in range(nx):
+                    amax = max(amax, abs(alpha[i]))
+                    lmax = max(lmax, abs(xl[nx + i]))
+                delta = lmax / amax if amax > 0.0 else 1.0
+                for i in range(nx):
+                    xp[i] = xl[i]
+                    xp[nx + i] = xl[nx + i] + delta * alpha[i]
+                sp = Sc(xp)
+                for q in range(nse):
+                    sv[q] = sp[q]
+                rp = Hc(xp, sv, qt, PM[k, bc])
                 for i in range(nx):
                     dx = r[src_all[i, 1]] if src_all[i, 0] == 1 else qt[src_all[i, 1]]
                     l1 = r[src_all[i_lam + i, 1]] if src_all[i_lam + i, 0] == 1 else qt[src_all[i_lam + i, 1]]
+                    lp = rp[src_all[i_lam + i, 1]] if src_all[i_lam + i, 0] == 1 else qt[src_all[i_lam + i, 1]]
+                    alpha[i] = (lp - l1) / delta
                     xl[i] = xl[i] + dx
                     xl[nx + i] = l1
                     out_x[b, j + 1, i] = xl[i]
                     out_l[b, j + 1, i] = l1
+            out_lo[b] = par[b, primary] + t_lo if out_fail[b] == n else par[b, primary]
+            out_hi[b] = par[b, primary] + t_hi if out_fail[b] == n else par[b, primary]
+            for i in range(nx):
+                out_dl[b, i] = alpha[i]
         return 0
 
-    return {"rollout": rollout}
+    @njit(cache=True)
+    def arcs_at(x0, steps, QT, PM, cols, ncols, out_dx, out_cost, out_ok):
+        xl = np.zeros(2 * nx)
+        for i in range(nx):
+            xl[i] = x0[i]
+        s = Sc(xl)
+        sv = np.empty(nse)
+        for q in range(nse):
+            sv[q] = s[q]
+        for j in range(steps.size):
+            k = steps[j]
+            for q in range(ncols[k]):
+                c = cols[k, q]
+                qt = QT[k, c]
+                r = Harc(xl, sv, qt, PM[k, c])
+                f = r[src_arc[i_feas, 1]] if src_arc[i_feas, 0] == 1 else qt[src_arc[i_feas, 1]]
+                H = r[src_arc[i_cost, 1]] if src_arc[i_cost, 0] == 1 else qt[src_arc[i_cost, 1]]
+                fin = math.isfinite(H)
+                for i in range(nx):
+                    out_dx[j, q, i] = r[src_arc[i, 1]] if src_arc[i, 0] == 1 else qt[src_arc[i, 1]]
+                    fin = fin and math.isfinite(out_dx[j, q, i])
+                out_cost[j, q] = H
+                out_ok[j, q] = f >= 0.5 and fin
+        return 0
+
+    return {"rollout": rollout, "arcs_at": arcs_at}

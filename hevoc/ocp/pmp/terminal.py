@@ -39,6 +39,17 @@ class Terminal:
         lo, hi = self.ocp.x_final_lo[i] - xN[i], self.ocp.x_final_hi[i] - xN[i]
         return np.median(np.stack(np.broadcast_arrays(a, lo, hi)), axis=0)
 
+    def costate_zero(self, i, xN, lamN, dlamN):
+        """Where the residual of state ``i`` is zero on a plateau of rollouts (final states ``xN``
+        ``(nx, B)`` fixed, final co-states ``lamN + t dlamN``, ``t`` the change of the shot co-state):
+        ``t`` with ``lamN_i + t dlamN_i = phi_x``, where the final state lies inside its window (the
+        residual is then its co-state part), NaN elsewhere (a fixed final state, or outside)."""
+        phi_x = np.broadcast_to(self._phi_x(xN)[0], np.shape(lamN))[i]
+        inside = (self.ocp.x_final_lo[i] < xN[i]) & (xN[i] < self.ocp.x_final_hi[i])
+        with np.errstate(all="ignore"):
+            t = (phi_x - lamN[i]) / dlamN[i]
+        return np.where(inside & np.isfinite(t), t, np.nan)
+
 
 @dataclasses.dataclass
 class Trajectory:
