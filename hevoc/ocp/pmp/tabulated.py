@@ -102,7 +102,11 @@ class TabulatedRollout:
         self._src_arc = np.array([pos_arc[i] for i in range(n_arc)], dtype=np.int64)
         p = ca.SX.sym("p", sp.np_)
         used_expr = ca.vertcat(*sp.H.call([h_in[0], h_in[1], h_in[2], p]))
-        self._used = np.array([j for j in range(sp.np_) if ca.depends_on(used_expr, p[j])], dtype=np.int64)
+        # the parameters H reads that differ between the candidates of a step (the signals and the
+        # step length, the same for all of them, do not tell candidates apart)
+        per_step = range(ng + nd, ng + nd + nw + 1)
+        self._used = np.array([j for j in range(sp.np_) if j not in per_step and ca.depends_on(used_expr, p[j])],
+                              dtype=np.int64)
         # the minimisation's part inlined (it runs per candidate); S and the whole H (co-state step
         # included: hundreds of operations, once per step) called, their machine code kept on disk
         Sc = sp.compiled[0]
@@ -114,12 +118,21 @@ class TabulatedRollout:
         self._tables(unit_grid(ng, pts if ng else 1).T, ocp.model.discrete_combinations())
 
     def _tables(self, grid, combos) -> None:
-        """The state-free values of every candidate of every step and the distinct ones."""
+        """The state-free values of every candidate of every step and the distinct ones, once per
+        distinct step: steps of equal signals and length (a standstill, a cruise) have the same
+        candidates, bounds and state-free values (``step_table`` maps each step to its row)."""
         ocp, pf = self.ocp, self.pf
-        N, ng, nd = ocp.n_steps, self.ng, self.nd
+        ng, nd = self.ng, self.nd
         G, nc = grid.shape[0], combos.shape[0]
         C = G * nc
-        W = ocp.W
+        sig = np.ascontiguousarray(np.vstack([ocp.W, ocp.h_s[None, :]]).T)
+        # equal by their bytes (a -0.0 is not a 0.0: a model may tell them apart)
+        rows = sig.view(np.dtype((np.void, sig.dtype.itemsize * sig.shape[1]))).ravel()
+        _, first, inverse = np.unique(rows, return_index=True, return_inverse=True)
+        #: the row of the tables of each step
+        self.step_table = np.ascontiguousarray(np.asarray(inverse, dtype=np.int64).ravel())
+        W, h_s = ocp.W[:, first], ocp.h_s[first]
+        N = first.size
         lo, hi = pf.numpy("bounds_g")(ocp.x0[:, None, None], combos.T[:, None, :], W[:, :, None])
         lo = np.broadcast_to(np.asarray(lo, dtype=float), (ng, N, nc))
         hi = np.broadcast_to(np.asarray(hi, dtype=float), (ng, N, nc))
@@ -135,7 +148,7 @@ class TabulatedRollout:
         PM[:, :, :ng] = np.moveaxis(ugc, 0, -1)
         PM[:, :, ng:ng + nd] = np.repeat(combos, G, axis=0)[None]
         PM[:, :, ng + nd:ng + nd + W.shape[0]] = W.T[:, None, :]
-        PM[:, :, -1 - 2 * ng] = ocp.h_s[:, None]
+        PM[:, :, -1 - 2 * ng] = h_s[:, None]
         PM[:, :, npar - 2 * ng:npar - ng] = np.moveaxis(alo, 0, -1)
         PM[:, :, npar - ng:] = np.moveaxis(ahi, 0, -1)
         PMf = PM.reshape(N * C, npar)
@@ -149,11 +162,11 @@ class TabulatedRollout:
                 ok &= QT[:, self._src_arc[self.nx + 2, 1]] > 0.5
             ok &= self._free_checks(QT)
         ok = ok.reshape(N, C)
-        umap, cols, ncols = group_candidates(np.hstack([QT, PMf[:, self._used]]), ok)
+        umap, cols, ncols = group_candidates(np.hstack([QT, PMf[:, self._used]]) if self._used.size else QT, ok)
         self.PM, self.QT = PM, QT.reshape(N, C, -1)
         self.cols, self.ncols = cols, ncols
         self._umap = umap
-        self.distinct_per_step = float(np.mean(ncols))
+        self.distinct_per_step = float(np.mean(ncols[self.step_table]))
 
     def _free_checks(self, QT):
         """False where a test of the candidate feasibility (:func:`~hevoc.ocp.pmp.kernels._feasibility`'s,
@@ -190,7 +203,7 @@ class TabulatedRollout:
         every candidate (in the candidates' order, :func:`hevoc.ocp.candidates.step_candidates`'s)
         of the steps ``steps`` from the state ``x``: the distinct ones evaluated, each standing for
         the equal ones."""
-        steps = np.asarray(steps, dtype=np.int64)
+        steps = self.step_table[np.asarray(steps, dtype=np.int64)]
         S, C = steps.size, self.QT.shape[1]
         dx, cost = np.zeros((S, C, self.nx)), np.zeros((S, C))
         ok = np.zeros((S, C), dtype=np.bool_)
@@ -211,8 +224,8 @@ class TabulatedRollout:
         U, D = np.empty((B, n, nu)), np.empty((B, n, nd))
         fail = np.empty(B, dtype=np.int64)
         lo, hi, dl = np.empty(B), np.empty(B), np.empty((B, nx))
-        self._k["rollout"](lam0, np.array(x0, dtype=float), int(k0), self.QT, self.PM, self.cols, self.ncols,
-                           int(self.primary), X, U, D, L, fail, lo, hi, dl)
+        self._k["rollout"](lam0, np.array(x0, dtype=float), int(k0), self.step_table, self.QT, self.PM, self.cols,
+                           self.ncols, int(self.primary), X, U, D, L, fail, lo, hi, dl)
         t = (0, 2, 1)
         return Batch(X.transpose(t), U.transpose(t), D.transpose(t), L.transpose(t), fail,
                      plateaus=Plateaus(lo, hi, dl))
@@ -238,10 +251,10 @@ def _make(Sc, Hc, Harc, nx, ng, nd, nu, nse, src_all, src_arc):
     i_cost, i_fuel, i_feas, i_u, i_lam = nx, nx + 1, nx + 2, nx + 3, nx + 3 + nu
 
     @njit(cache=True)
-    def rollout(par, x0, k0, QT, PM, cols, ncols, primary, out_x, out_u, out_d, out_l, out_fail, out_lo, out_hi,
-                out_dl):
+    def rollout(par, x0, k0, step_table, QT, PM, cols, ncols, primary, out_x, out_u, out_d, out_l, out_fail, out_lo,
+                out_hi, out_dl):
         B = par.shape[0]
-        n = QT.shape[0] - k0
+        n = step_table.size - k0
         xl = np.empty(2 * nx)
         xp = np.empty(2 * nx)
         sv = np.empty(nse)
@@ -260,7 +273,7 @@ def _make(Sc, Hc, Harc, nx, ng, nd, nu, nse, src_all, src_arc):
             t_lo, t_hi = -inf, inf
             out_fail[b] = n
             for j in range(n):
-                k = k0 + j
+                k = step_table[k0 + j]
                 s = Sc(xl)
                 for q in range(nse):
                     sv[q] = s[q]
