@@ -14,7 +14,8 @@ residual's co-state part ``s (lam_N - phi_x)`` moves on a plateau: its zero ther
 searched).
 
 The first bracket comes as :func:`hevoc.roots.find_root`'s (the shared root finder of both PMPs):
-a narrow round of :data:`hevoc.roots.NEAR_OFFSETS` around the estimate, then the wide rounds.
+a narrow round of :data:`hevoc.roots.NEAR_OFFSETS` around the estimate (three rollouts), then a
+round around the secant's root through it, then the wide rounds.
 """
 
 from __future__ import annotations
@@ -32,6 +33,9 @@ __all__ = ["StairResult", "staircase_root"]
 _TOUCH_REL = 1e-12
 #: a trial co-state is kept this far (relative) inside the unexplored gap between two plateaus
 _MARGIN_REL = 1e-13
+#: the round after a narrow one that kept its sign: around the secant's root, relative to its
+#: distance from the estimate
+_SECANT_OFFSETS = np.array([-0.5, 0.0, 0.5])
 
 
 @dataclasses.dataclass
@@ -64,8 +68,9 @@ def staircase_root(fun, guess, scale, tol, what, *, budget=60, rounds=12) -> Sta
         plateau ``[lo, hi]`` it lies on, and the co-state on that plateau where the residual is zero
         (NaN where it has none there).
     guess, scale : float
-        The bracketing starts with ``guess + |guess| NEAR_OFFSETS``, then ``guess + scale OFFSETS``,
-        widened fourfold per round (``rounds`` rounds).
+        The bracketing starts with ``guess + |guess| NEAR_OFFSETS``; if the residual keeps its sign
+        there, three co-states around the root of the secant through that round, then
+        ``guess + scale OFFSETS``, widened fourfold per round (``rounds`` rounds).
     tol : float
         Tolerance on the residual.
     what : str
@@ -123,6 +128,13 @@ def staircase_root(fun, guess, scale, tol, what, *, budget=60, rounds=12) -> Sta
     try:
         ev(guess + max(abs(guess), abs(scale)) * NEAR_OFFSETS)
         br = bracket()
+        if br is None:  # the secant through the narrow round, three co-states around its root
+            (c0, r0, *_), (c1, r1, *_) = pts[0], pts[-1]
+            if r1 != r0:
+                c = c0 - r0 * (c1 - c0) / (r1 - r0)
+                if np.isfinite(c) and c != guess:
+                    ev(c + abs(c - guess) * _SECANT_OFFSETS)
+                    br = bracket()
         width = scale
         for _ in range(rounds if br is None else 0):
             ev(guess + width * OFFSETS)
