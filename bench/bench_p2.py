@@ -1,10 +1,11 @@
 """Benchmark: DP and PMP on the P2 parallel hybrid (issue 16), UDDS (the data's trace), mode
-``window``, the data's grids (301 SOC points, 21 split values x 5 gears x engine on/off).
+``window`` (``--mode cs``: charge-sustaining), the data's grids (301 SOC points, 21 split values x
+5 gears x engine on/off).
 
 Run from the repository root::
 
     NUMBA_NUM_THREADS=1 .venv/bin/python bench/bench_p2.py [--repeat 3] [--methods dp,pmp]
-        [--arcs plain,split] [--pmp-rollouts tabulated,compiled] [--json]
+        [--arcs plain,split] [--pmp-rollouts tabulated,compiled] [--mode window|cs] [--json]
 
 ``--methods dynaprog``: DynaProg's own recursion on the data's SOC nodes
 (:func:`hevoc.ocp.dp.solve_dynaprog`). Measured in one process, the problem built outside the
@@ -37,8 +38,11 @@ import hevoc  # noqa: E402
 from _machine import basic_info  # noqa: E402
 
 
+MODE = "window"
+
+
 def make():
-    return hevoc.load_problem("p2_parallel", cycle="udds_p2", mode="window")
+    return hevoc.load_problem("p2_parallel", cycle="udds_p2", mode=MODE)
 
 
 def timed(solve, repeat):
@@ -72,10 +76,13 @@ def main(argv=None) -> int:
     ap.add_argument("--arcs", default="plain,split", help="DP arc evaluations to time, comma-separated")
     ap.add_argument("--pmp-rollouts", default="tabulated", help="PMP rollouts to time, comma-separated "
                     "(tabulated, compiled)")
+    ap.add_argument("--mode", default="window", choices=("window", "cs"), help="the final condition")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args(argv)
+    global MODE
+    MODE = args.mode
     log = sys.stderr if args.json else sys.stdout
-    out = {"machine": basic_info(), "repeat": args.repeat, "cases": {}}
+    out = {"machine": basic_info(), "repeat": args.repeat, "mode": args.mode, "cases": {}}
     methods = [m for m in args.methods.split(",") if m]
     from hevoc.ocp import solve_dp
     from hevoc.ocp.parallel import dp_settings

@@ -54,7 +54,13 @@ co-state, such as the brakes) the final state moves by jumps with the co-state, 
 state may have no root: on a single arc the jump is bracketed to a few ulps and the ties of the
 Hamiltonian there are broken step by step, nearest first, until the final state lands
 (:mod:`~hevoc.ocp.pmp.ties`; diagnostics ``terminal_ties``); otherwise the SolverError says so
-(give the state a window or a terminal cost).
+(give the state a window or a terminal cost). Over a finite candidate set (the tabulated rollout)
+the final state is a staircase in the co-state and every rollout reports its plateau (the
+interval of the co-state over which it keeps every control): the shooting steps between the
+plateaus that bracket the root (:mod:`~hevoc.ocp.pmp.staircase`) and finds the jump exactly, in a
+handful of rollouts instead of bisecting it to rounding (UDDS window on the P2: 5 instead of 173).
+Rollouts are deterministic: those of the current arc are kept, and the passes that look again at
+co-states already tried (a window's accepting pass, the ties) do not roll them out again.
 
 **State constraints.** The primary state's bounds by tangency arcs, as the one-state PMP does on
 a model whose co-state is constant: when the unconstrained arc leaves the bounds, the co-state
@@ -74,7 +80,8 @@ Modules: :mod:`~hevoc.ocp.pmp.solve` (:func:`solve_pmp`), :mod:`~hevoc.ocp.pmp.s
 :class:`Trajectory`), :mod:`~hevoc.ocp.pmp.estimates` (the initial co-states),
 :mod:`~hevoc.ocp.pmp.status` (status, diagnostics, the last iterate of a failed shooting),
 :mod:`~hevoc.ocp.pmp.kernels` (the reduced CasADi Functions and the numba rollout kernel),
-:mod:`~hevoc.ocp.pmp.tabulated` (the grid's exact minimum with the state-free part tabulated).
+:mod:`~hevoc.ocp.pmp.tabulated` (the grid's exact minimum with the state-free part tabulated),
+:mod:`~hevoc.ocp.pmp.staircase` (the root finder on the plateaus of the tabulated rollouts).
 
 Examples
 --------

@@ -286,7 +286,8 @@ class ArcShooting:
         e = i + int(np.argmin(gap))
         X, U, D, Lam = b.X[e], b.U[e], b.D[e], b.Lam[e]
         Xn, Un, Dn, switched = break_ties(ocp, self.roll_pf, self.st, X, U, D, Lam,
-                                          control_points=self.opts.control_points, tol_x=self.term.tol_x[p])
+                                          control_points=self.opts.control_points, tol_x=self.term.tol_x[p],
+                                          candidates=getattr(self.roll, "candidates_along", None))
         traj = Trajectory(Xn, Un, Dn, Lam, [], evals + cs.size, [(cs[e], cs[e])])
         traj.ties = {"lambda0_bracket": [float(cs[i]), float(cs[i + 1])], "switched_steps": switched,
                      "final_gap_closed": float(ocp.x_final_lo[p] - X[p, -1])}

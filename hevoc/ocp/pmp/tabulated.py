@@ -13,6 +13,14 @@ rest (the battery at the current SOC, a few dozen operations) for each *distinct
 (:func:`hevoc.ocp.tables.distinct_steps`: equal state-free values and parameters, equal arcs;
 the first in candidate order stands for them, as it wins a tie of the full scan).
 
+Each rollout also reports its *plateau* (:class:`~hevoc.ocp.pmp.rollouts.Plateaus`): along the
+fixed trajectory the co-states are affine in the shot co-state (the co-state step is affine in the
+co-states; its derivative is carried along by a second evaluation of the step), so each step's
+Hamiltonian gaps to its other candidates say how far the shot co-state may move before that step
+switches; the tightest over the steps bounds the plateau (:mod:`hevoc.ocp.pmp.staircase` shoots on
+them). The tables are built once per distinct step (equal signals and step length: a standstill,
+a cruise).
+
 This is the exact minimum over the grid: no refinement between the grid points
 (``refine_iterations`` must be 0; the compiled rollout refines). It needs bounds of the gridded
 controls that do not depend on the state and no sink states.
@@ -203,16 +211,39 @@ class TabulatedRollout:
         every candidate (in the candidates' order, :func:`hevoc.ocp.candidates.step_candidates`'s)
         of the steps ``steps`` from the state ``x``: the distinct ones evaluated, each standing for
         the equal ones."""
-        steps = self.step_table[np.asarray(steps, dtype=np.int64)]
+        steps = np.asarray(steps, dtype=np.int64)
+        dx, cost, ok, _ = self._along(np.repeat(np.asarray(x, dtype=float)[:, None], steps.size, axis=1), steps)
+        return dx, cost, ok
+
+    def candidates_along(self, X):
+        """Every candidate of every step at the step's own state ``X[:, k]`` (``(nx, >= n)``):
+        ``(Ug (ng, n, C), D (nd, n, C), dx (nx, n, C), cost (n, C), feasible (n, C), u (nu, n, C))``,
+        the gridded controls and discrete values the tabulated kernel takes (a grid's upper end
+        exactly on its bound), their arcs and full control vectors (for breaking the ties of the
+        Hamiltonian at a jump, :func:`hevoc.ocp.pmp.ties.break_ties`)."""
+        n = self.step_table.size
+        steps = np.arange(n)
+        dx, cost, ok, u = self._along(np.asarray(X, dtype=float)[:, :n], steps)
+        PM = self.PM[self.step_table]
+        Ug = np.moveaxis(PM[:, :, :self.ng], 2, 0)
+        D = np.moveaxis(PM[:, :, self.ng:self.ng + self.nd], 2, 0)
+        return Ug, D, dx, cost, ok, u
+
+    def _along(self, X, steps):
+        """``dx (nx, S, C), cost (S, C), feasible (S, C), u (nu, S, C)`` of every candidate of the
+        steps ``steps`` at the states ``X`` ``(nx, S)`` (each distinct candidate evaluated once,
+        standing for the equal ones)."""
+        rows = self.step_table[steps]
         S, C = steps.size, self.QT.shape[1]
         dx, cost = np.zeros((S, C, self.nx)), np.zeros((S, C))
         ok = np.zeros((S, C), dtype=np.bool_)
-        self._k["arcs_at"](np.array(x, dtype=float), steps, self.QT, self.PM, self.cols, self.ncols, dx, cost, ok)
-        u = self._umap[steps]
-        q = np.maximum(u, 0)
-        rows = np.arange(S)[:, None]
-        feasible = (u >= 0) & ok[rows, q]
-        return np.moveaxis(dx[rows, q], 2, 0), cost[rows, q], feasible
+        u = np.zeros((S, C, self.nu))
+        self._k["arcs_along"](np.ascontiguousarray(X.T), rows, self.QT, self.PM, self.cols, self.ncols, dx, cost, ok, u)
+        g = self._umap[rows]
+        q = np.maximum(g, 0)
+        r = np.arange(S)[:, None]
+        feasible = (g >= 0) & ok[r, q]
+        return np.moveaxis(dx[r, q], 2, 0), np.where(feasible, cost[r, q], np.inf), feasible, np.moveaxis(u[r, q], 2, 0)
 
     def __call__(self, k0, x0, lam0):
         from .rollouts import Batch, Plateaus
@@ -356,17 +387,19 @@ def _make(Sc, Hc, Harc, nx, ng, nd, nu, nse, src_all, src_arc):
                 out_dl[b, i] = alpha[i]
         return 0
 
+    u_free = all(src_all[i_u + i, 0] == 0 for i in range(nu))
+
     @njit(cache=True)
-    def arcs_at(x0, steps, QT, PM, cols, ncols, out_dx, out_cost, out_ok):
+    def arcs_along(X, steps, QT, PM, cols, ncols, out_dx, out_cost, out_ok, out_u):
         xl = np.zeros(2 * nx)
-        for i in range(nx):
-            xl[i] = x0[i]
-        s = Sc(xl)
         sv = np.empty(nse)
-        for q in range(nse):
-            sv[q] = s[q]
         for j in range(steps.size):
             k = steps[j]
+            for i in range(nx):
+                xl[i] = X[j, i]
+            s = Sc(xl)
+            for q in range(nse):
+                sv[q] = s[q]
             for q in range(ncols[k]):
                 c = cols[k, q]
                 qt = QT[k, c]
@@ -379,6 +412,13 @@ def _make(Sc, Hc, Harc, nx, ng, nd, nu, nse, src_all, src_arc):
                     fin = fin and math.isfinite(out_dx[j, q, i])
                 out_cost[j, q] = H
                 out_ok[j, q] = f >= 0.5 and fin
+                if u_free:
+                    for i in range(nu):
+                        out_u[j, q, i] = qt[src_all[i_u + i, 1]]
+                else:
+                    ra = Hc(xl, sv, qt, PM[k, c])
+                    for i in range(nu):
+                        out_u[j, q, i] = ra[src_all[i_u + i, 1]] if src_all[i_u + i, 0] == 1 else qt[src_all[i_u + i, 1]]
         return 0
 
-    return {"rollout": rollout, "arcs_at": arcs_at}
+    return {"rollout": rollout, "arcs_along": arcs_along}

@@ -50,10 +50,14 @@ def _arcs(ocp, pf, X, Ug, D):
             np.broadcast_to(feas[0] > 0.5, shape), np.broadcast_to(u, (ocp.functions.nu,) + shape))
 
 
-def break_ties(ocp, pf, st, X, U, D, Lam, *, control_points, tol_x):
+def break_ties(ocp, pf, st, X, U, D, Lam, *, control_points, tol_x, candidates=None):
     """The trajectory ``(X, U, D, switched)`` that lands the primary state exactly on its fixed
     final value from the rollout ``X, U, D, Lam`` of a co-state at the jump (see the module
-    docstring); ``switched``: the steps whose control was changed.
+    docstring); ``switched``: the steps whose control was changed. ``candidates``: the rollout
+    strategy's own candidates at each step's state where it has them (``X -> (Ug, D, dx, cost,
+    feasible, u)``, :meth:`hevoc.ocp.pmp.tabulated.TabulatedRollout.candidates_along`: the ones its
+    rollouts chose among, evaluated once per distinct candidate), else the shared candidates of
+    :func:`~hevoc.ocp.candidates.step_candidates` with the model's arcs by numpy.
 
     Raises
     ------
@@ -66,9 +70,13 @@ def break_ties(ocp, pf, st, X, U, D, Lam, *, control_points, tol_x):
     target = float(ocp.x_final_lo[p])
     gi = list(fn.gridded)
     steps = np.arange(n)
-    cand = step_candidates(ocp, steps, X[:, :n], points=control_points)
-    dx, cost, feas, u_full = _arcs(ocp, pf, X, cand.U[gi], cand.D)
-    ok = cand.feasible & feas & np.isfinite(cost) & np.all(np.isfinite(dx), axis=0)
+    if candidates is not None:
+        _ug, cand_D, dx, cost, ok, u_full = candidates(X)
+    else:
+        cand = step_candidates(ocp, steps, X[:, :n], points=control_points)
+        cand_D = cand.D
+        dx, cost, feas, u_full = _arcs(ocp, pf, X, cand.U[gi], cand.D)
+        ok = cand.feasible & feas & np.isfinite(cost) & np.all(np.isfinite(dx), axis=0)
     cur_dx, cur_cost, _, _ = _arcs(ocp, pf, X, U[gi][:, :, None], D[:, :, None])
     lam = Lam[:, :n, None]
     H = cost + np.sum(lam * dx, axis=0)
@@ -88,7 +96,7 @@ def break_ties(ocp, pf, st, X, U, D, Lam, *, control_points, tol_x):
     U, D = U.copy(), D.copy()
     switched = list(order[:q])
     for k in switched:
-        U[:, k], D[:, k] = u_full[:, k, j[k]], cand.D[:, k, j[k]]
+        U[:, k], D[:, k] = u_full[:, k, j[k]], cand_D[:, k, j[k]]
 
     def final(Uc, Dc):
         return float(ocp.simulate(Uc, Dc).x[p, -1])
@@ -98,7 +106,7 @@ def break_ties(ocp, pf, st, X, U, D, Lam, *, control_points, tol_x):
         if abs(xN - target) <= tol_x:
             break
         direction = np.sign(target - xN)
-        same = ok[s] & np.all(cand.D[:, s, :] == D[:, s:s + 1], axis=0)
+        same = ok[s] & np.all(cand_D[:, s, :] == D[:, s:s + 1], axis=0)
         move = direction * (dx[p, s] - cur_dx[p, s])
         move = np.where(same, move, -np.inf)
         c = int(np.argmax(move))
