@@ -99,6 +99,17 @@ def staircase_root(fun, guess, scale, tol, what, *, budget=60, rounds=12) -> Sta
     >>> res = staircase_root(stairs, 0.3, 1.0, 1e-12, "a step")
     >>> round(res.below, 9), round(res.above, 9), res.r_below, res.r_above
     (3.0, 3.0, -0.5, 0.5)
+
+    The same stairs with the plateau [7, 8) holding a zero at 7.25 (a final state inside its
+    window, the co-state part of the residual moving on the plateau):
+
+    >>> def window(c):
+    ...     r, lo, hi, zero = stairs(c)
+    ...     on = lo == 7.0
+    ...     return np.where(on, c - 7.25, r - 4.0), lo, hi, np.where(on, 7.25, np.nan)
+    >>> res = staircase_root(window, 0.3, 1.0, 1e-12, "a step")
+    >>> res.root, res.below
+    (7.25, None)
     """
     evals = 0
     pts: list = []  # (c, r, lo, hi)
@@ -148,7 +159,8 @@ def staircase_root(fun, guess, scale, tol, what, *, budget=60, rounds=12) -> Sta
         a, b = br
         ra, rb, side = a[1], b[1], 0
         for _ in range(budget):
-            lo, hi = a[3], b[2]  # the facing edges of the two plateaus
+            lo, hi = a[3], b[2]  # the facing edges of the two plateaus (an unbounded one: its point)
+            lo, hi = (lo if np.isfinite(lo) else a[0]), (hi if np.isfinite(hi) else b[0])
             ref = max(abs(lo), abs(hi), 1e-300)
             if hi - lo <= _TOUCH_REL * ref:
                 return _edges(fun, a, b, evals + 0, tol)
