@@ -13,6 +13,14 @@ rest (the battery at the current SOC, a few dozen operations) for each *distinct
 (:func:`hevoc.ocp.tables.distinct_steps`: equal state-free values and parameters, equal arcs;
 the first in candidate order stands for them, as it wins a tie of the full scan).
 
+Each rollout also reports its *plateau* (:class:`~hevoc.ocp.pmp.rollouts.Plateaus`): along the
+fixed trajectory the co-states are affine in the shot co-state (the co-state step is affine in the
+co-states; its derivative is carried along by a second evaluation of the step), so each step's
+Hamiltonian gaps to its other candidates say how far the shot co-state may move before that step
+switches; the tightest over the steps bounds the plateau (:mod:`hevoc.ocp.pmp.staircase` shoots on
+them). The tables are built once per distinct step (equal signals and step length: a standstill,
+a cruise).
+
 This is the exact minimum over the grid: no refinement between the grid points
 (``refine_iterations`` must be 0; the compiled rollout refines). It needs bounds of the gridded
 controls that do not depend on the state and no sink states.
@@ -60,6 +68,8 @@ class TabulatedRollout:
 
     name = "tabulated"
     integrates_sinks = True
+    #: each rollout reports its plateau (:class:`~hevoc.ocp.pmp.rollouts.Plateaus`)
+    plateaus = True
 
     def __init__(self, ocp, pf, structure, opts) -> None:
         if int(opts.refine_iterations) != 0:
@@ -69,6 +79,8 @@ class TabulatedRollout:
         if why:
             raise ParameterError(f"rollout='tabulated' is not available: {why}; use 'auto' or 'compiled'")
         self.ocp, self.pf = ocp, pf
+        #: the state whose co-state at the rollout's start the plateaus are of
+        self.primary = structure.primary if structure.primary is not None else 0
         fn = ocp.functions
         nx, ng, nd, nw, nu = fn.nx, pf.ng, fn.nd, fn.nw, fn.nu
         self.nx, self.ng, self.nd, self.nu = nx, ng, nd, nu
@@ -98,7 +110,11 @@ class TabulatedRollout:
         self._src_arc = np.array([pos_arc[i] for i in range(n_arc)], dtype=np.int64)
         p = ca.SX.sym("p", sp.np_)
         used_expr = ca.vertcat(*sp.H.call([h_in[0], h_in[1], h_in[2], p]))
-        self._used = np.array([j for j in range(sp.np_) if ca.depends_on(used_expr, p[j])], dtype=np.int64)
+        # the parameters H reads that differ between the candidates of a step (the signals and the
+        # step length, the same for all of them, do not tell candidates apart)
+        per_step = range(ng + nd, ng + nd + nw + 1)
+        self._used = np.array([j for j in range(sp.np_) if j not in per_step and ca.depends_on(used_expr, p[j])],
+                              dtype=np.int64)
         # the minimisation's part inlined (it runs per candidate); S and the whole H (co-state step
         # included: hundreds of operations, once per step) called, their machine code kept on disk
         Sc = sp.compiled[0]
@@ -110,12 +126,21 @@ class TabulatedRollout:
         self._tables(unit_grid(ng, pts if ng else 1).T, ocp.model.discrete_combinations())
 
     def _tables(self, grid, combos) -> None:
-        """The state-free values of every candidate of every step and the distinct ones."""
+        """The state-free values of every candidate of every step and the distinct ones, once per
+        distinct step: steps of equal signals and length (a standstill, a cruise) have the same
+        candidates, bounds and state-free values (``step_table`` maps each step to its row)."""
         ocp, pf = self.ocp, self.pf
-        N, ng, nd = ocp.n_steps, self.ng, self.nd
+        ng, nd = self.ng, self.nd
         G, nc = grid.shape[0], combos.shape[0]
         C = G * nc
-        W = ocp.W
+        sig = np.ascontiguousarray(np.vstack([ocp.W, ocp.h_s[None, :]]).T)
+        # equal by their bytes (a -0.0 is not a 0.0: a model may tell them apart)
+        rows = sig.view(np.dtype((np.void, sig.dtype.itemsize * sig.shape[1]))).ravel()
+        _, first, inverse = np.unique(rows, return_index=True, return_inverse=True)
+        #: the row of the tables of each step
+        self.step_table = np.ascontiguousarray(np.asarray(inverse, dtype=np.int64).ravel())
+        W, h_s = ocp.W[:, first], ocp.h_s[first]
+        N = first.size
         lo, hi = pf.numpy("bounds_g")(ocp.x0[:, None, None], combos.T[:, None, :], W[:, :, None])
         lo = np.broadcast_to(np.asarray(lo, dtype=float), (ng, N, nc))
         hi = np.broadcast_to(np.asarray(hi, dtype=float), (ng, N, nc))
@@ -131,7 +156,7 @@ class TabulatedRollout:
         PM[:, :, :ng] = np.moveaxis(ugc, 0, -1)
         PM[:, :, ng:ng + nd] = np.repeat(combos, G, axis=0)[None]
         PM[:, :, ng + nd:ng + nd + W.shape[0]] = W.T[:, None, :]
-        PM[:, :, -1 - 2 * ng] = ocp.h_s[:, None]
+        PM[:, :, -1 - 2 * ng] = h_s[:, None]
         PM[:, :, npar - 2 * ng:npar - ng] = np.moveaxis(alo, 0, -1)
         PM[:, :, npar - ng:] = np.moveaxis(ahi, 0, -1)
         PMf = PM.reshape(N * C, npar)
@@ -145,10 +170,11 @@ class TabulatedRollout:
                 ok &= QT[:, self._src_arc[self.nx + 2, 1]] > 0.5
             ok &= self._free_checks(QT)
         ok = ok.reshape(N, C)
-        _umap, cols, ncols = group_candidates(np.hstack([QT, PMf[:, self._used]]), ok)
+        umap, cols, ncols = group_candidates(np.hstack([QT, PMf[:, self._used]]) if self._used.size else QT, ok)
         self.PM, self.QT = PM, QT.reshape(N, C, -1)
         self.cols, self.ncols = cols, ncols
-        self.distinct_per_step = float(np.mean(ncols))
+        self._umap = umap
+        self.distinct_per_step = float(np.mean(ncols[self.step_table]))
 
     def _free_checks(self, QT):
         """False where a test of the candidate feasibility (:func:`~hevoc.ocp.pmp.kernels._feasibility`'s,
@@ -180,8 +206,47 @@ class TabulatedRollout:
                 ok &= g <= ghi + PATH_TOL * max(1.0, abs(ghi))
         return ok
 
+    def arcs_at(self, x, steps):
+        """The step increments ``dx`` ``(nx, S, C)``, costs ``(S, C)`` and feasibility ``(S, C)`` of
+        every candidate (in the candidates' order, :func:`hevoc.ocp.candidates.step_candidates`'s)
+        of the steps ``steps`` from the state ``x``: the distinct ones evaluated, each standing for
+        the equal ones."""
+        steps = np.asarray(steps, dtype=np.int64)
+        dx, cost, ok, _ = self._along(np.repeat(np.asarray(x, dtype=float)[:, None], steps.size, axis=1), steps)
+        return dx, cost, ok
+
+    def candidates_along(self, X):
+        """Every candidate of every step at the step's own state ``X[:, k]`` (``(nx, >= n)``):
+        ``(Ug (ng, n, C), D (nd, n, C), dx (nx, n, C), cost (n, C), feasible (n, C), u (nu, n, C))``,
+        the gridded controls and discrete values the tabulated kernel takes (a grid's upper end
+        exactly on its bound), their arcs and full control vectors (for breaking the ties of the
+        Hamiltonian at a jump, :func:`hevoc.ocp.pmp.ties.break_ties`)."""
+        n = self.step_table.size
+        steps = np.arange(n)
+        dx, cost, ok, u = self._along(np.asarray(X, dtype=float)[:, :n], steps)
+        PM = self.PM[self.step_table]
+        Ug = np.moveaxis(PM[:, :, :self.ng], 2, 0)
+        D = np.moveaxis(PM[:, :, self.ng:self.ng + self.nd], 2, 0)
+        return Ug, D, dx, cost, ok, u
+
+    def _along(self, X, steps):
+        """``dx (nx, S, C), cost (S, C), feasible (S, C), u (nu, S, C)`` of every candidate of the
+        steps ``steps`` at the states ``X`` ``(nx, S)`` (each distinct candidate evaluated once,
+        standing for the equal ones)."""
+        rows = self.step_table[steps]
+        S, C = steps.size, self.QT.shape[1]
+        dx, cost = np.zeros((S, C, self.nx)), np.zeros((S, C))
+        ok = np.zeros((S, C), dtype=np.bool_)
+        u = np.zeros((S, C, self.nu))
+        self._k["arcs_along"](np.ascontiguousarray(X.T), rows, self.QT, self.PM, self.cols, self.ncols, dx, cost, ok, u)
+        g = self._umap[rows]
+        q = np.maximum(g, 0)
+        r = np.arange(S)[:, None]
+        feasible = (g >= 0) & ok[r, q]
+        return np.moveaxis(dx[r, q], 2, 0), np.where(feasible, cost[r, q], np.inf), feasible, np.moveaxis(u[r, q], 2, 0)
+
     def __call__(self, k0, x0, lam0):
-        from .rollouts import Batch
+        from .rollouts import Batch, Plateaus
 
         lam0 = np.ascontiguousarray(np.atleast_2d(np.asarray(lam0, dtype=float)))
         B, n = lam0.shape[0], self.ocp.n_steps - k0
@@ -189,10 +254,12 @@ class TabulatedRollout:
         X, L = np.empty((B, n + 1, nx)), np.empty((B, n + 1, nx))
         U, D = np.empty((B, n, nu)), np.empty((B, n, nd))
         fail = np.empty(B, dtype=np.int64)
-        self._k["rollout"](lam0, np.array(x0, dtype=float), int(k0), self.QT, self.PM, self.cols, self.ncols,
-                           X, U, D, L, fail)
+        lo, hi, dl = np.empty(B), np.empty(B), np.empty((B, nx))
+        self._k["rollout"](lam0, np.array(x0, dtype=float), int(k0), self.step_table, self.QT, self.PM, self.cols,
+                           self.ncols, int(self.primary), X, U, D, L, fail, lo, hi, dl)
         t = (0, 2, 1)
-        return Batch(X.transpose(t), U.transpose(t), D.transpose(t), L.transpose(t), fail)
+        return Batch(X.transpose(t), U.transpose(t), D.transpose(t), L.transpose(t), fail,
+                     plateaus=Plateaus(lo, hi, dl))
 
 
 _KERNELS: dict = {}
@@ -215,39 +282,52 @@ def _make(Sc, Hc, Harc, nx, ng, nd, nu, nse, src_all, src_arc):
     i_cost, i_fuel, i_feas, i_u, i_lam = nx, nx + 1, nx + 2, nx + 3, nx + 3 + nu
 
     @njit(cache=True)
-    def rollout(par, x0, k0, QT, PM, cols, ncols, out_x, out_u, out_d, out_l, out_fail):
+    def rollout(par, x0, k0, step_table, QT, PM, cols, ncols, primary, out_x, out_u, out_d, out_l, out_fail, out_lo,
+                out_hi, out_dl):
         B = par.shape[0]
-        n = QT.shape[0] - k0
+        n = step_table.size - k0
         xl = np.empty(2 * nx)
+        xp = np.empty(2 * nx)
         sv = np.empty(nse)
+        C = QT.shape[1]
+        hs = np.empty(C)
+        dxs = np.empty((C, nx))
+        alpha = np.empty(nx)
         for b in range(B):
             for i in range(nx):
                 xl[i] = x0[i]
                 xl[nx + i] = par[b, i]
                 out_x[b, 0, i] = x0[i]
                 out_l[b, 0, i] = par[b, i]
+                alpha[i] = 0.0
+            alpha[primary] = 1.0
+            t_lo, t_hi = -inf, inf
             out_fail[b] = n
             for j in range(n):
-                k = k0 + j
+                k = step_table[k0 + j]
                 s = Sc(xl)
                 for q in range(nse):
                     sv[q] = s[q]
                 best = inf
-                bc = -1
+                bq = -1
                 for q in range(ncols[k]):
                     c = cols[k, q]
                     qt = QT[k, c]
                     r = Harc(xl, sv, qt, PM[k, c])
+                    hs[q] = inf
                     f = r[src_arc[i_feas, 1]] if src_arc[i_feas, 0] == 1 else qt[src_arc[i_feas, 1]]
                     if f < 0.5:
                         continue
                     H = r[src_arc[i_cost, 1]] if src_arc[i_cost, 0] == 1 else qt[src_arc[i_cost, 1]]
                     for i in range(nx):
-                        H += xl[nx + i] * (r[src_arc[i, 1]] if src_arc[i, 0] == 1 else qt[src_arc[i, 1]])
-                    if math.isfinite(H) and H < best:
-                        best = H
-                        bc = c
-                if bc < 0:
+                        dxs[q, i] = r[src_arc[i, 1]] if src_arc[i, 0] == 1 else qt[src_arc[i, 1]]
+                        H += xl[nx + i] * dxs[q, i]
+                    if math.isfinite(H):
+                        hs[q] = H
+                        if H < best:
+                            best = H
+                            bq = q
+                if bq < 0:
                     out_fail[b] = j
                     for m in range(j, n):
                         for i in range(nx):
@@ -258,19 +338,87 @@ def _make(Sc, Hc, Harc, nx, ng, nd, nu, nse, src_all, src_arc):
                         for i in range(nd):
                             out_d[b, m, i] = math.nan
                     break
+                # the co-states t0's primary entry may move by (its plateau) with this choice kept:
+                # H_c - H_best = dH + t g, the co-states affine in it along the fixed trajectory
+                for q in range(ncols[k]):
+                    if q == bq or not hs[q] < inf:
+                        continue
+                    g = 0.0
+                    for i in range(nx):
+                        g += alpha[i] * (dxs[q, i] - dxs[bq, i])
+                    dH = hs[q] - best
+                    if g < 0.0:
+                        t_hi = min(t_hi, dH / -g)
+                    elif g > 0.0:
+                        t_lo = max(t_lo, -dH / g)
+                bc = cols[k, bq]
                 qt = QT[k, bc]
                 r = Hc(xl, sv, qt, PM[k, bc])
                 for i in range(nu):
                     out_u[b, j, i] = r[src_all[i_u + i, 1]] if src_all[i_u + i, 0] == 1 else qt[src_all[i_u + i, 1]]
                 for i in range(nd):
                     out_d[b, j, i] = PM[k, bc, ng + i]
+                # the co-state step is affine in the co-states: its derivative along alpha by one
+                # step of size of the co-states (exact to rounding)
+                amax, lmax = 0.0, 1.0
+                for i in range(nx):
+                    amax = max(amax, abs(alpha[i]))
+                    lmax = max(lmax, abs(xl[nx + i]))
+                delta = lmax / amax if amax > 0.0 else 1.0
+                for i in range(nx):
+                    xp[i] = xl[i]
+                    xp[nx + i] = xl[nx + i] + delta * alpha[i]
+                sp = Sc(xp)
+                for q in range(nse):
+                    sv[q] = sp[q]
+                rp = Hc(xp, sv, qt, PM[k, bc])
                 for i in range(nx):
                     dx = r[src_all[i, 1]] if src_all[i, 0] == 1 else qt[src_all[i, 1]]
                     l1 = r[src_all[i_lam + i, 1]] if src_all[i_lam + i, 0] == 1 else qt[src_all[i_lam + i, 1]]
+                    lp = rp[src_all[i_lam + i, 1]] if src_all[i_lam + i, 0] == 1 else qt[src_all[i_lam + i, 1]]
+                    alpha[i] = (lp - l1) / delta
                     xl[i] = xl[i] + dx
                     xl[nx + i] = l1
                     out_x[b, j + 1, i] = xl[i]
                     out_l[b, j + 1, i] = l1
+            out_lo[b] = par[b, primary] + t_lo if out_fail[b] == n else par[b, primary]
+            out_hi[b] = par[b, primary] + t_hi if out_fail[b] == n else par[b, primary]
+            for i in range(nx):
+                out_dl[b, i] = alpha[i]
         return 0
 
-    return {"rollout": rollout}
+    u_free = all(src_all[i_u + i, 0] == 0 for i in range(nu))
+
+    @njit(cache=True)
+    def arcs_along(X, steps, QT, PM, cols, ncols, out_dx, out_cost, out_ok, out_u):
+        xl = np.zeros(2 * nx)
+        sv = np.empty(nse)
+        for j in range(steps.size):
+            k = steps[j]
+            for i in range(nx):
+                xl[i] = X[j, i]
+            s = Sc(xl)
+            for q in range(nse):
+                sv[q] = s[q]
+            for q in range(ncols[k]):
+                c = cols[k, q]
+                qt = QT[k, c]
+                r = Harc(xl, sv, qt, PM[k, c])
+                f = r[src_arc[i_feas, 1]] if src_arc[i_feas, 0] == 1 else qt[src_arc[i_feas, 1]]
+                H = r[src_arc[i_cost, 1]] if src_arc[i_cost, 0] == 1 else qt[src_arc[i_cost, 1]]
+                fin = math.isfinite(H)
+                for i in range(nx):
+                    out_dx[j, q, i] = r[src_arc[i, 1]] if src_arc[i, 0] == 1 else qt[src_arc[i, 1]]
+                    fin = fin and math.isfinite(out_dx[j, q, i])
+                out_cost[j, q] = H
+                out_ok[j, q] = f >= 0.5 and fin
+                if u_free:
+                    for i in range(nu):
+                        out_u[j, q, i] = qt[src_all[i_u + i, 1]]
+                else:
+                    ra = Hc(xl, sv, qt, PM[k, c])
+                    for i in range(nu):
+                        out_u[j, q, i] = ra[src_all[i_u + i, 1]] if src_all[i_u + i, 0] == 1 else qt[src_all[i_u + i, 1]]
+        return 0
+
+    return {"rollout": rollout, "arcs_along": arcs_along}
