@@ -112,6 +112,24 @@ def _build_scatter(rows, cols, src, n_src, shape):
     return sp, M
 
 
+#: the last constant matrices made (:func:`_constant`), by a digest of their values: the rk4
+#: presolve's NLP and the solve's have the same interval data
+_CONSTANTS: dict = {}
+_CONSTANTS_KEPT = 2
+
+
+def _constant(values: np.ndarray) -> ca.DM:
+    """``ca.DM(values)``, the last :data:`_CONSTANTS_KEPT` kept (CasADi converts ~0.3 us per element:
+    0.1 s for the truck's 31,200-step shift's 13 x 31,232 interval data); a caller must not modify it."""
+    values = np.ascontiguousarray(values, dtype=float)
+    key = (hashlib.sha1(values.tobytes()).hexdigest(), values.shape)
+    if key not in _CONSTANTS:
+        while len(_CONSTANTS) >= _CONSTANTS_KEPT:
+            _CONSTANTS.pop(next(iter(_CONSTANTS)))
+        _CONSTANTS[key] = ca.DM(values)
+    return _CONSTANTS[key]
+
+
 def nodal_nlp(tr, f_int, objective_scale, compile_kernels: bool | None = None):
     """``(nlp, nlpsol options, how, number of path rows, which path rows are kept)`` for the
     nodal transcription ``tr`` (one step per interval or finer, not coarser) with interval
@@ -153,12 +171,13 @@ def nodal_nlp(tr, f_int, objective_scale, compile_kernels: bool | None = None):
             (kval, kjac, kgrad, khess, kcost), chunk = kernels, CHUNK
     S_pad = -(-S // chunk) * chunk
 
+    def padded(a):
+        """A 1 x S or rows x S argument padded to ``S_pad`` columns with copies of the last interval."""
+        return ca.horzcat(a, ca.repmat(a[:, -1], 1, S_pad - S)) if S_pad > S else a
+
     def mapped(kernel, *args):
-        """``kernel`` over the S intervals (1 x S or rows x S arguments, scalars broadcast), in calls
-        of ``chunk`` intervals: the arguments padded with copies of the last interval, the padding's
-        results dropped."""
-        if S_pad > S:
-            args = [a if a.shape[1] == 1 else ca.horzcat(a, ca.repmat(a[:, -1], 1, S_pad - S)) for a in args]
+        """``kernel`` over the S intervals (1 x S_pad or rows x S_pad arguments, :func:`padded`,
+        scalars broadcast), in calls of ``chunk`` intervals, the padding's results dropped."""
         out = kernel.map(S_pad // chunk)(*args)
         return out[:, :S] if S_pad > S else out
     # path rows: with the limits binding at the step ends (charge row at the start, discharge row
@@ -194,8 +213,8 @@ def nodal_nlp(tr, f_int, objective_scale, compile_kernels: bool | None = None):
         on = np.flatnonzero(brake_pos[sub] >= 0)
         pick = ca.DM.triplet(brake_pos[sub][on].tolist(), on.tolist(), ca.DM.ones(on.size), nb, S)
         bus = bus + ca.mtimes(B.T, pick)
-    A = ca.vertcat(X[:-1].T, X[1:].T, u_sub, bus)
-    D_ = ca.DM(data)
+    A = padded(ca.vertcat(X[:-1].T, X[1:].T, u_sub, bus))  # once for the five kernels
+    D_ = _constant(np.hstack([data, np.repeat(data[:, -1:], S_pad - S, axis=1)]))
 
     zf = ca.SX.sym("zeta_f")
     phi = p.functions()["terminal"](zf) / objective_scale
@@ -249,6 +268,7 @@ def nodal_nlp(tr, f_int, objective_scale, compile_kernels: bool | None = None):
         ext = ca.vertcat(lam_g, ca.MX(ca.DM(0.0)))
         idx = np.where(path_row >= 0, path_row, ng).T.ravel()
         lam_rows = ca.vertcat(lam_rows, ca.reshape(ext[idx.tolist()], m, S))
+    lam_rows = padded(lam_rows)
     nH = hr.size
     Hv = ca.reshape(mapped(khess, A, D_, lam_rows, lam_f), nH * S, 1)
     hsrc = (j[None, :] * nH + np.arange(nH)[:, None]).ravel()

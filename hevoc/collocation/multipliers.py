@@ -28,7 +28,7 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from ..numeric import median
+from ..numeric import median, numpy_function
 from ..problem import row
 from .rows import KW
 
@@ -52,18 +52,39 @@ def half_step_costate(problem, zeta_rows, u, brake, lam_j, t_j):
 def rk4_adjoint_costate(problem, substeps, zeta_rows, u, brake, lam):
     """The co-state (cost units) at the cycle nodes of the one-step RK4 defect (``substeps`` RK4
     substeps per step): the exact discrete adjoint ``lambda_k = C_x + lambda_{k+1} (1 + F_x)``
-    from the step multipliers ``lam`` (the co-state at each step's end node)."""
+    from the step multipliers ``lam`` (the co-state at each step's end node).
+
+    ``F_x, C_x`` by the numpy translation of the step's derivative Function over every step
+    (:func:`hevoc.numeric.numpy_function`; CasADi's map for an operation it does not know): the
+    truck's 31,200-step shift 0.33 s -> ~0.04 s through CasADi's mapped virtual machine before."""
     p = problem
     N = p.n_steps
-    inc = p.rk4_increment(substeps)
+    bus = p.P_req_W + brake
+    Fx, Cx = _adjoint_derivatives(p, substeps)(zeta_rows[:-1], u, bus, p.t_s[:-1], p.h_s, p.exogenous())
+    return np.concatenate([Cx + lam[:N] * (1.0 + Fx), [lam[N - 1]]])
+
+
+def _adjoint_derivatives(problem, substeps):
+    """``(zeta, P, P_bus, t, h, exo) -> (F_x, C_x)`` on arrays over the steps (``exo`` as
+    ``(rows, steps)``): the derivatives in the SOE of the RK4 step's SOE increment and cost."""
+    inc = problem.rk4_increment(substeps)
     zs_, ps_ = ca.SX.sym("z"), ca.SX.sym("p")
     args = [zs_, ps_] + [ca.SX.sym(f"a{i}", inc.size_in(i)) for i in range(2, inc.n_in())]
     d_, c_, _ = inc(*args)
-    jac = ca.Function("rk4_adjoint", args, [ca.gradient(d_, zs_), ca.gradient(c_, zs_)]).map(N)
-    bus = p.P_req_W + brake
-    Fx, Cx = (np.asarray(v).ravel() for v in jac(
-        row(zeta_rows[:-1]), row(u), row(bus), row(p.t_s[:-1]), row(p.h_s), p.exogenous()))
-    return np.concatenate([Cx + lam[:N] * (1.0 + Fx), [lam[N - 1]]])
+    jac = ca.Function("rk4_adjoint", args, [ca.gradient(d_, zs_), ca.gradient(c_, zs_)])
+    try:
+        evaluate = numpy_function(jac)
+    except NotImplementedError:
+        evaluate = None
+
+    def derivatives(*values):
+        n = np.size(values[0])
+        if evaluate is not None:
+            return tuple(np.broadcast_to(np.asarray(o, dtype=float), (n,)) for o in evaluate(*values))
+        out = jac.map(n)(*[v if np.ndim(v) > 1 else row(v) for v in values])
+        return tuple(np.asarray(o).ravel() for o in out)
+
+    return derivatives
 
 
 def radau_costate(lam, weights, extrap, first):

@@ -25,6 +25,11 @@ __all__ = ["solve_collocation", "check_memory", "BYTES_PER_NLP_ENTRY"]
 #: trapezoidal 32 intervals per step 1.6 kB, Radau degree 3 with 8 intervals 1.7 kB, Radau on the
 #: steps 2.6 kB; the estimate takes the lowest, so that it refuses only meshes that cannot fit
 BYTES_PER_NLP_ENTRY = 1500.0
+#: CasADi's options of every collocation solver: no multipliers of the parameters (the NLP has
+#: none), so nlpsol does not derive, by reverse mode through the whole NLP graph, the Function
+#: that computes them, nor evaluate it after the solve: nlpsol 0.36 -> 0.16 s on the truck's
+#: 31,200-step shift (first solver of an NLP), the same point and multipliers to the bit
+NLPSOL_OPTIONS = {"calc_lam_p": False}
 
 
 def check_memory(problem, transcription: str, degree: int, intervals_per_step: int, steps_per_interval: int) -> None:
@@ -55,22 +60,23 @@ def _strategy(options: dict, fallback: dict | None) -> str:
     return own or "defaults"
 
 
-def _presolve(tr, scale, x0, ipopt):
+def _presolve(tr, scale, x0, ipopt, bounds):
     """Solve the transcription's cheaper twin (:meth:`~hevoc.collocation.base.Transcription.presolve`)
-    from the starting point ``x0``; ``ipopt(nlp, nlpsol_options)`` makes the solver. Returns None
-    without a twin, else its status, iterations, wall time and its NLP point as the next start."""
+    from the starting point ``x0``; ``ipopt(nlp, nlpsol_options)`` makes the solver, ``bounds`` are
+    ``tr``'s (``lbx, ubx, lbg, ubg``), the twin's too. Returns None without a twin, else its status,
+    iterations, wall time and its NLP point as the next start."""
     twin = tr.presolve()
     if twin is None:
         return None
     t = time.perf_counter()
-    nlp, lbx, ubx, lbg, ubg = twin.build(scale)
+    nlp = twin.build(scale)[0]
     if twin.signature != tr.signature:  # not the same NLP: its point would not start this one
         return None
     solver = ipopt(nlp, twin.nlpsol_options)
-    res = solver(lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg, **x0)
+    res = solver(**bounds, **x0)
     stats = solver.stats()
-    start = {"x0": np.asarray(res["x"]).ravel(), "lam_x0": np.asarray(res["lam_x"]).ravel(),
-             "lam_g0": np.asarray(res["lam_g"]).ravel()}
+    # CasADi's own DMs (not numpy arrays: CasADi converts ~0.3 us per element each way)
+    start = {"x0": res["x"], "lam_x0": res["lam_x"], "lam_g0": res["lam_g"]}
     return {"name": twin.describe(), "success": bool(stats.get("success", False)),
             "status": str(stats.get("return_status", "unknown")), "iterations": int(stats.get("iter_count", 0)),
             "wall_s": time.perf_counter() - t, "start": start}
@@ -93,11 +99,14 @@ def _solve_nlp(tr, scale, warm_start, start, guess, tol, max_iter, verbose, ipop
     t0 = time.perf_counter()
     nlp, lbx, ubx, lbg, ubg = tr.build(scale)
     x0, start_opts = starting_point(tr, warm_start, start, guess, scale, lbg.size)
+    # the bounds as CasADi's DMs once for every solver call (CasADi converts ~0.3 us per element)
+    bounds = {"lbx": ca.DM(lbx), "ubx": ca.DM(ubx), "lbg": ca.DM(lbg), "ubg": ca.DM(ubg)}
 
     def ipopt(base, iterations, nlp=nlp, nlpsol_options=tr.nlpsol_options, start_opts=start_opts):
         opts = ipopt_settings(base, tol, iterations, verbose, ipopt_options)
         opts.update(start_opts)
-        nlpsol_options = {"ipopt": opts, "print_time": False, "error_on_fail": False, **nlpsol_options}
+        nlpsol_options = {"ipopt": opts, "print_time": False, "error_on_fail": False, **NLPSOL_OPTIONS,
+                          **nlpsol_options}
         try:
             return ca.nlpsol("hevoc_collocation", "ipopt", nlp, nlpsol_options)
         except RuntimeError as exc:
@@ -106,14 +115,14 @@ def _solve_nlp(tr, scale, warm_start, start, guess, tol, max_iter, verbose, ipop
     presolved = None
     if start_opts is not WARM_START_OPTIONS:
         presolved = _presolve(tr, scale, x0, lambda n, o: ipopt(dict(IPOPT_DEFAULTS, **tr.ipopt_options), max_iter,
-                                                                n, o))
+                                                                n, o), bounds)
         if presolved is not None and presolved["success"]:
             x0, start_opts = presolved["start"], WARM_START_OPTIONS
     used_before = presolved["iterations"] if presolved is not None else 0
     presolve_s = presolved["wall_s"] if presolved is not None else 0.0
     solver = ipopt(dict(IPOPT_DEFAULTS, **tr.ipopt_options), max_iter - used_before, start_opts=start_opts)
     t1 = time.perf_counter() - presolve_s  # the presolve (its NLP built and solved) counts as solving
-    res = solver(lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg, **x0)
+    res = solver(**bounds, **x0)
     stats = solver.stats()
     fallback = None
     used = int(stats.get("iter_count", 0)) + used_before
@@ -123,7 +132,7 @@ def _solve_nlp(tr, scale, warm_start, start, guess, tol, max_iter, verbose, ipop
         fallback = {"options": dict(tr.ipopt_options), "status": str(stats.get("return_status", "unknown")),
                     "iterations": used}
         solver = ipopt(IPOPT_DEFAULTS, max_iter - used, start_opts=start_opts)
-        res = solver(lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg, **x0)
+        res = solver(**bounds, **x0)
         stats = solver.stats()
     iterations = int(stats.get("iter_count", 0)) + (fallback["iterations"] if fallback else used_before)
     return {"res": res, "stats": stats, "fallback": fallback, "presolved": presolved, "iterations": iterations,
