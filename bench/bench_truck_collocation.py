@@ -4,6 +4,7 @@ time split, against the previous configuration in the same process.
 Run from the repository root::
 
     NUMBA_NUM_THREADS=1 PYTHONPATH=. .venv/bin/python bench/bench_truck_collocation.py [--steps 31200] [--previous] [--baseline] [--scaling] [--json]
+    NUMBA_NUM_THREADS=1 PYTHONPATH=. .venv/bin/python bench/bench_truck_collocation.py --against DIR [--repeat 3]
 
 What is measured, in one process, wall (``time.perf_counter``) and CPU (``time.process_time``), the
 problem (``load_problem("refuse_truck", cycle=shift.head(steps), mode="free")``) not timed:
@@ -25,6 +26,12 @@ problem (``load_problem("refuse_truck", cycle=shift.head(steps), mode="free")``)
    re-evaluated SOE leaves ``zeta_max`` by 2.65e-4.)
 4. ``--scaling``: the first 3,900, 7,800, 15,600 and 31,200 steps, the exponent of
    ``time ~ a n^b`` (wall and CPU) and of the time per iteration.
+5. ``--against DIR``: item 1 in fresh processes of this script, ``--repeat`` times with another
+   checkout of hevoc (``PYTHONPATH=DIR``: e.g. a ``git worktree`` of an earlier commit) and as many
+   with this one, interleaved run by run so both see the same load: the medians and their ratios
+   (other / this), and whether both reach the same optimum (corrected fuel, iterations). The
+   other checkout runs this file's measurement, so it needs only ``hevoc.solve`` and the
+   diagnostics it reads.
 
 The machine is shared: compare the ratios and the CPU times, not the absolute wall times, across runs.
 """
@@ -36,8 +43,11 @@ import contextlib
 import json
 import os
 import re
+import statistics
+import subprocess
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -125,6 +135,28 @@ def fit(ns, ts):
     return float(b), float(1 - np.sum((y - (a + b * x)) ** 2) / np.sum((y - y.mean()) ** 2))
 
 
+def against(other: Path, steps: int, repeat: int, log) -> dict:
+    """Item 5: this script's ``--child`` measurement in fresh processes, alternately with the checkout
+    ``other`` and this one; the runs, the medians and the ratios (other / this)."""
+    here = Path(__file__).resolve().parents[1]
+    runs = {"other": [], "this": []}
+    for i in range(repeat):
+        for who, root in (("other", other.resolve()), ("this", here)):
+            env = dict(os.environ, PYTHONPATH=str(root))
+            run = subprocess.run([sys.executable, __file__, "--child", "--steps", str(steps)], cwd=root, env=env,
+                                 capture_output=True, text=True)
+            if run.returncode != 0:
+                raise SystemExit(f"the {who} checkout's run failed ({run.returncode}): {run.stderr[-800:]}")
+            runs[who].append(json.loads(run.stdout.strip().splitlines()[-1]))
+            log(f"run {i + 1} {who}: {runs[who][-1]['wall_s']:.2f} s wall, {runs[who][-1]['cpu_s']:.2f} s CPU")
+    med = {who: {k: statistics.median(r[k] for r in rs) for k in ("wall_s", "cpu_s")} for who, rs in runs.items()}
+    return {"other": str(other), "runs": runs, "medians": med,
+            "ratios": {k: med["other"][k] / med["this"][k] for k in ("wall_s", "cpu_s")},
+            "same_optimum": all(r["fuel_corrected_g"] == runs["this"][0]["fuel_corrected_g"] and
+                                r["iterations"] == runs["this"][0]["iterations"]
+                                for rs in runs.values() for r in rs)}
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--steps", type=int, default=31200, help="first steps of the shift (default: all 31,200)")
@@ -132,19 +164,41 @@ def main(argv=None) -> int:
     ap.add_argument("--previous", action="store_true",
                     help="also the configuration before the presolve, lazy charge rows, Ipopt options and chunked kernels")
     ap.add_argument("--scaling", action="store_true", help="the first 3,900 to 31,200 steps and the exponent")
+    ap.add_argument("--against", type=Path, default=None, help="another checkout of hevoc to compare with (item 5)")
+    ap.add_argument("--repeat", type=int, default=3, help="runs per checkout with --against")
+    ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args(argv)
     log = lambda *a: print(*a, file=sys.stderr, flush=True)  # noqa: E731
     out = {"machine": _machine.basic_info(), "command": " ".join(sys.argv)}
+    if args.against is not None:
+        out["against"] = against(args.against, args.steps, args.repeat, log)
+        if args.json:
+            print(json.dumps(out, indent=1))
+            return 0
+        a = out["against"]
+        for who in ("other", "this"):
+            r = a["runs"][who]
+            print(f"{who:6s} medians of {len(r)}: {a['medians'][who]['wall_s']:.2f} s wall, "
+                  f"{a['medians'][who]['cpu_s']:.2f} s CPU; runs CPU {[round(x['cpu_s'], 2) for x in r]}; "
+                  f"corrected fuel {r[0]['fuel_corrected_g']!r} g, {r[0]['iterations']} iterations")
+        print(f"ratios other / this: wall {a['ratios']['wall_s']:.2f}, CPU {a['ratios']['cpu_s']:.2f}; "
+              f"same optimum and iterations in every run: {a['same_optimum']}")
+        return 0
 
     warm = hevoc.load_problem("refuse_truck", cycle="approach", mode="free")
     hevoc.solve(warm)
-    with no_presolve():
-        hevoc.solve(warm)  # the previous configuration's kernels compiled and loaded too
-    with baseline_substeps(BASELINE_SUBSTEPS):
-        hevoc.solve(warm, ipopt_options=BASELINE_IPOPT)  # and the baseline's
+    if args.previous:
+        with no_presolve():
+            hevoc.solve(warm)  # the previous configuration's kernels compiled and loaded too
+    if args.baseline:
+        with baseline_substeps(BASELINE_SUBSTEPS):
+            hevoc.solve(warm, ipopt_options=BASELINE_IPOPT)  # and the baseline's
     shift = cycles.load("shift")
     p = hevoc.load_problem("refuse_truck", cycle=shift.head(args.steps), mode="free")
+    if args.child:  # one run of item 5: item 1 alone, as one JSON line
+        print(json.dumps(solve_once(p)))
+        return 0
     log(f"this configuration, {p.n_steps} steps")
     out["this"] = solve_once(p)
     log(json.dumps(out["this"]))
