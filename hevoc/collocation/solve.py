@@ -25,11 +25,6 @@ __all__ = ["solve_collocation", "check_memory", "BYTES_PER_NLP_ENTRY"]
 #: trapezoidal 32 intervals per step 1.6 kB, Radau degree 3 with 8 intervals 1.7 kB, Radau on the
 #: steps 2.6 kB; the estimate takes the lowest, so that it refuses only meshes that cannot fit
 BYTES_PER_NLP_ENTRY = 1500.0
-#: CasADi's options of every collocation solver: no multipliers of the parameters (the NLP has
-#: none), so nlpsol does not derive, by reverse mode through the whole NLP graph, the Function
-#: that computes them, nor evaluate it after the solve: nlpsol 0.36 -> 0.16 s on the truck's
-#: 31,200-step shift (first solver of an NLP), the same point and multipliers to the bit
-NLPSOL_OPTIONS = {"calc_lam_p": False}
 
 
 def check_memory(problem, transcription: str, degree: int, intervals_per_step: int, steps_per_interval: int) -> None:
@@ -105,8 +100,7 @@ def _solve_nlp(tr, scale, warm_start, start, guess, tol, max_iter, verbose, ipop
     def ipopt(base, iterations, nlp=nlp, nlpsol_options=tr.nlpsol_options, start_opts=start_opts):
         opts = ipopt_settings(base, tol, iterations, verbose, ipopt_options)
         opts.update(start_opts)
-        nlpsol_options = {"ipopt": opts, "print_time": False, "error_on_fail": False, **NLPSOL_OPTIONS,
-                          **nlpsol_options}
+        nlpsol_options = {"ipopt": opts, "print_time": False, "error_on_fail": False, **nlpsol_options}
         try:
             return ca.nlpsol("hevoc_collocation", "ipopt", nlp, nlpsol_options)
         except RuntimeError as exc:
