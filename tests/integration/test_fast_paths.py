@@ -148,3 +148,27 @@ def test_dp_costs_alone_are_the_arcs_costs(truck_table):
     steps = np.arange(p.n_steps)[:, None]
     Z = np.full(U.shape, p.zeta_initial)
     assert np.array_equal(arc_costs(p, Z, U, steps), arcs(p, Z, U, steps)[1], equal_nan=True)
+
+
+def test_rk4_adjoint_costate_by_numpy_is_casadis_map_to_the_bit(monkeypatch):
+    """The co-state of the rk4 transcription from its derivatives by the numpy translation equals
+    the one from CasADi's map of the same derivative Function (the path it took before, and the
+    fallback for an operation the translation does not know), on the truck's Approach (SOE-dependent
+    rates, charging and discharging steps)."""
+    from hevoc.collocation import multipliers
+
+    p = hevoc.load_problem("refuse_truck", cycle="approach", mode="free")
+    rng = np.random.default_rng(3)
+    u = np.clip(rng.normal(0.0, 5e4, p.n_steps), p.P_lo_W, p.P_hi_W)
+    zeta = np.linspace(0.3, 0.95, p.n_steps + 1)
+    lam = rng.normal(-100.0, 5.0, p.n_steps)
+    fast = multipliers.rk4_adjoint_costate(p, 4, zeta, u, p.P_brake_fixed_W, lam)
+
+    def untranslatable(f):
+        raise NotImplementedError("test: no numpy translation")
+
+    monkeypatch.setattr(multipliers, "numpy_function", untranslatable)
+    mapped = multipliers.rk4_adjoint_costate(p, 4, zeta, u, p.P_brake_fixed_W, lam)
+    assert np.array_equal(fast, mapped)
+    assert fast.shape == (p.n_steps + 1,) and np.all(np.isfinite(fast))
+    assert np.max(np.abs(fast[:-1] - lam)) > 1e-6  # the SOE-dependent rates move the co-state
