@@ -75,7 +75,12 @@ class RK4(NodalTranscription):
     #: time there 1.61 -> 1.23 and 1.63 -> 1.04 s CPU (two pairs in one process), the same 33
     #: iterations and optimum (a step solved badly would show in the iterations and in the
     #: re-evaluation, which the Solution checks).
-    ipopt_options = {"mehrotra_algorithm": "yes", "min_refinement_steps": 0, "fast_step_computation": "yes"}
+    #: ``bound_mult_init_method=mu-based``: a cold start's bound multipliers ``mu / slack`` instead of 1
+    #: (a warm start keeps its own): fewer iterations on every truck cycle, the same optima to Ipopt's
+    #: tolerance (fuel within 1e-10 g): Approach 18 -> 18, Route 1-3 20/20/23 -> 15/18/22, Return 21 -> 19,
+    #: the shift's first 3,900 / 15,600 steps 28 / 32 -> 25 / 28, the shift's presolve 33 -> 30.
+    ipopt_options = {"mehrotra_algorithm": "yes", "min_refinement_steps": 0, "fast_step_computation": "yes",
+                     "bound_mult_init_method": "mu-based"}
     #: the charge rows no regeneration reaches left out until a solution violates one
     #: (:meth:`~hevoc.collocation.nodal.NodalTranscription.start_path_rows`)
     lazy_path_rows = True
