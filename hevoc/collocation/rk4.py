@@ -11,7 +11,8 @@ starts this one from its primal-dual point, and leaves out the charge rows regen
 until a solution violates one (:attr:`RK4.lazy_path_rows`): the truck's 31,200-step shift in 15.6
 -> 9.5 s CPU (29.4 -> 19.2 s wall at a load of 6 on 2 cores; ``bench/bench_truck_collocation.py
 --previous``, the same run), 33 + 1 iterations, the same optimum (68190.4607 g) and model error
-(2.9e-11).
+(2.9e-11); 30 + 1 iterations since the cold start's bound multipliers are ``mu / slack``
+(:attr:`RK4.ipopt_options`; the same optimum, model error 2.6e-11).
 
 Examples
 --------
