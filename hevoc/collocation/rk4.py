@@ -11,7 +11,8 @@ starts this one from its primal-dual point, and leaves out the charge rows regen
 until a solution violates one (:attr:`RK4.lazy_path_rows`): the truck's 31,200-step shift in 15.6
 -> 9.5 s CPU (29.4 -> 19.2 s wall at a load of 6 on 2 cores; ``bench/bench_truck_collocation.py
 --previous``, the same run), 33 + 1 iterations, the same optimum (68190.4607 g) and model error
-(2.9e-11).
+(2.9e-11); 30 + 1 iterations since the cold start's bound multipliers are ``mu / slack``
+(:attr:`RK4.ipopt_options`; the same optimum, model error 2.6e-11).
 
 Examples
 --------
@@ -75,7 +76,12 @@ class RK4(NodalTranscription):
     #: time there 1.61 -> 1.23 and 1.63 -> 1.04 s CPU (two pairs in one process), the same 33
     #: iterations and optimum (a step solved badly would show in the iterations and in the
     #: re-evaluation, which the Solution checks).
-    ipopt_options = {"mehrotra_algorithm": "yes", "min_refinement_steps": 0, "fast_step_computation": "yes"}
+    #: ``bound_mult_init_method=mu-based``: a cold start's bound multipliers ``mu / slack`` instead of 1
+    #: (a warm start keeps its own): fewer iterations on every truck cycle, the same optima to Ipopt's
+    #: tolerance (fuel within 1e-10 g): Approach 18 -> 18, Route 1-3 20/20/23 -> 15/18/22, Return 21 -> 19,
+    #: the shift's first 3,900 / 15,600 steps 28 / 32 -> 25 / 28, the shift's presolve 33 -> 30.
+    ipopt_options = {"mehrotra_algorithm": "yes", "min_refinement_steps": 0, "fast_step_computation": "yes",
+                     "bound_mult_init_method": "mu-based"}
     #: the charge rows no regeneration reaches left out until a solution violates one
     #: (:meth:`~hevoc.collocation.nodal.NodalTranscription.start_path_rows`)
     lazy_path_rows = True
