@@ -424,7 +424,8 @@ hy.model()"""),
 
 The data's terminal condition is a final-SOC window [0.599, 0.601] (mode `window`); its grids are
 301 SOC points and 21 split values per gear and engine state."""),
-        ("code", """win = hevoc.load_problem("p2_parallel", cycle="udds_p2", mode="window")
+        ("code", """cycle = p2_data.cycle().head(300) if QUICK else "udds_p2"   # the test suite: its first 300 s
+win = hevoc.load_problem("p2_parallel", cycle=cycle, mode="window")
 dp_win = hevoc.solve(win, method="dp", grid={"zeta": 301}, control_points=21, refine=1)
 print(f"DP, data's grids, window: {dp_win.fuel_g:.3f} g, final SOC {dp_win.zeta_final:.4f}")"""),
         ("md", """## Charge-sustaining: DP's choices
@@ -438,8 +439,7 @@ braking at a split just below 1 regenerates it, a split no grid holds (without t
 gears and engine states along the cycle (PMP and ECMS make the same kind of choices by minimising
 the Hamiltonian over the same enumeration: their figures are in the committed comparison below; their
 numba kernels take a few minutes to compile in a fresh kernel)."""),
-        ("code", """cycle = p2_data.cycle().head(300) if QUICK else "udds_p2"   # the test suite: its first 300 s
-cs = hevoc.load_problem("p2_parallel", cycle=cycle, mode="cs")
+        ("code", """cs = hevoc.load_problem("p2_parallel", cycle=cycle, mode="cs")
 dp = hevoc.solve(cs, method="dp", **cs.method_defaults["dp"])
 print(f"DP, data's grids refined, cs: {dp.fuel_g:.3f} g, final SOC {dp.zeta_final:.6f}")
 t = dp.table
@@ -467,7 +467,7 @@ default, here PMP's) it lies below every one."""),
         ("code", """v = p2_data.cycle().speed_mps[20:35 if QUICK else 45]  # 25 s (the test suite: 15): CasADi's virtual machine solves it in seconds
 short = parallel_ocp(speed_mps=v, mode="cs")
 for start in ("dp", "best"):
-    col = relaxed_collocation(short, start=start)
+    col = relaxed_collocation(short, start=start, dual=start == "best")  # the dual bound below: once
     rel = col.diagnostics["relaxation"]
     print(f"start {start} (from {rel['started_from']}): lower bound {col.lower_bound_g:.4f} g, rounded "
           f"{col.fuel_g:.4f} g, gap {100 * col.gap:.3f} %, DP (published model) {col.diagnostics['dp_fuel_g']:.4f} g")
@@ -575,7 +575,7 @@ The same closed loop for several horizons and the three built-in predictors. Eac
 built once and warm-started from the previous plan; its solve times change from run to run and
 machine to machine, so they are not printed here: `bench/bench_mpc.py` measures them (median
 horizon solve, 95th percentile and maximum; 6.5 ms median for a 30-s horizon on UDDS)."""),
-        ("code", """horizons = [10.0, 20.0] if QUICK else [10.0, 20.0, 30.0, 60.0, 120.0]
+        ("code", """horizons = [10.0] if QUICK else [10.0, 20.0, 30.0, 60.0, 120.0]
 predictors = ["perfect", "constant"] if QUICK else ["perfect", "constant", "decay"]
 dp = comp.solutions["dp"]
 lam = comp.solutions["collocation"].lambda0_g   # the charge-sustaining co-state, computed once
@@ -658,7 +658,7 @@ grams of E85 of equal price). The pack's energy `battery.energy_J` is swept with
 fixed: a larger pack drives further on electricity."""),
         ("code", SETUP),
         ("code", """energies_J = [12e6, 21e6, 30e6] if QUICK else [12e6, 15e6, 18e6, 21e6, 24e6, 27e6, 30e6]
-prices = [0.08, 0.25] if QUICK else [0.08, 0.13, 0.25]
+prices = [0.08] if QUICK else [0.08, 0.13, 0.25]
 three_udds = ["udds"] * (2 if QUICK else 3)   # a composite cycle: one entry of the list of cycles
 study = hevoc.sweep("ecocar_phev",
                     params={"battery.energy_J": energies_J, "prices.electricity_usd_per_kWh": prices},
@@ -714,7 +714,7 @@ sized = hevoc.size(cs, cycles=list(weights), weights=list(weights.values()))
 print(f"NLP: scale {sized.scale:.4f}, weighted cost {sized.cost_g:.3f} g "
       f"(pack {sized.component_cost_g:.3f} g), {sized.status}")
 
-scales = np.round(np.arange(0.3, 0.71, 0.1 if QUICK else 0.05), 10)
+scales = np.round(np.arange(0.3, 0.71, 0.2 if QUICK else 0.05), 10)
 cases = [{**scaled_battery_params(cs, s), "cycle": c} for s in scales for c in weights]
 loop = hevoc.sweep(cs, cases=cases, workers=2)
 per_km = BatteryCost().grams_per_km(cs)
