@@ -20,6 +20,8 @@ Examples
 
 from __future__ import annotations
 
+import hashlib
+
 import casadi as ca
 import numpy as np
 
@@ -126,6 +128,13 @@ def numpy_function(f: ca.Function):
     """
     if not f.is_a("SXFunction"):
         f = f.expand()
+    try:  # a problem built again from the same model has Functions equal to their serialisation
+        key = hashlib.sha256(f.serialize().encode()).digest()
+    except RuntimeError:  # pragma: no cover - an SX Function always serialises
+        key = None
+    done = _TRANSLATIONS.get(key) if key is not None else None
+    if done is not None:
+        return done
     lines = ["def _f(*args):"]
     n_in = f.n_in()
     for i in range(n_in):
@@ -155,9 +164,17 @@ def numpy_function(f: ca.Function):
     evaluate.__name__ = f.name()
     evaluate.__doc__ = f"numpy evaluation of the CasADi Function {f.name()!r}:\n{f}"
     evaluate.source = src
+    if key is not None:
+        if len(_TRANSLATIONS) >= _SOURCES_KEPT:
+            _TRANSLATIONS.pop(next(iter(_TRANSLATIONS)))  # the oldest
+        _TRANSLATIONS[key] = evaluate
     return evaluate
 
 
+#: serialised SX Functions -> their numpy translations, for the process (the translation walks the
+#: graph instruction by instruction in Python, ~6x the serialisation's time: 30 vs 5 ms for the P2's
+#: Hamiltonian of 2913 instructions)
+_TRANSLATIONS: dict = {}
 #: generated numpy sources -> their compiled functions, for the process (a problem built again from
 #: the same model translates to the same source: its compilation, ~40 % of a translation, is reused)
 _SOURCES: dict = {}

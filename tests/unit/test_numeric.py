@@ -41,6 +41,20 @@ def test_matches_casadi_on_every_problem_function(voc_table):
             np.testing.assert_allclose(np.asarray(g).reshape(-1), np.asarray(w).T.reshape(-1) if np.asarray(g).ndim > 1 else np.asarray(w).reshape(-1), rtol=1e-12, atol=1e-12, err_msg=name)
 
 
+def test_a_function_built_again_reuses_its_translation():
+    """Two Functions of the same graph (a problem built again) share one translation; another
+    graph, or the same graph under another name, gets its own."""
+    def make(c, name="g"):
+        x = ca.SX.sym("x")
+        return ca.Function(name, [x], [ca.sin(x) * c + x**2])
+
+    a, b, other, renamed = (numpy_function(f) for f in (make(2.0), make(2.0), make(3.0), make(2.0, "h")))
+    assert a is b and other is not a and renamed is not a
+    x = np.linspace(-1.0, 1.0, 7)
+    np.testing.assert_array_equal(a(x)[0], np.asarray(make(2.0)(x.reshape(1, -1))).ravel())
+    np.testing.assert_array_equal(other(x)[0], np.asarray(make(3.0)(x.reshape(1, -1))).ravel())
+
+
 def test_unknown_operation_is_reported():
     x = ca.SX.sym("x")
     interp = ca.interpolant("t", "linear", [[0.0, 1.0]], [0.0, 2.0])
