@@ -27,6 +27,7 @@ import numpy as np
 from ..errors import SolverError
 from ..candidates import BRAKE_POINTS
 from ..numeric import compiled_scalar
+from .lanes import compiled_map
 from ..problem import row
 from ..settings import settings
 from . import loops
@@ -309,9 +310,10 @@ class _CompiledForward(_StateDependent):
         p, g, n = self.problem, self.grid, U.shape[0]
         if self._fwd is None:
             f = p.functions()
-            self._fwd = _kernels().make_general_forward(compiled_scalar(f["arc_increment"]), compiled_scalar(f["power_bounds"]),
-                                               compiled_scalar(f["brake"]), self.check_bounds,
-                                               self.forward_extras)
+            self._fwd = _kernels().make_general_forward(
+                compiled_scalar(f["arc_increment"]), compiled_map(f["arc_increment"], outputs=(0, 1)),
+                compiled_scalar(f["power_bounds"]), compiled_scalar(f["brake"]), self.check_bounds,
+                self.forward_extras)
             self._exo = np.ascontiguousarray(p.exogenous().T)
         U = np.ascontiguousarray(U)
         sl = slice(k0, k0 + n)
@@ -336,7 +338,7 @@ class TabulatedArcs(_CompiledForward):
     def __init__(self, problem, grid):
         super().__init__(problem, grid)
         nz = grid.n
-        arc = compiled_scalar(problem.functions()["arc_increment"])
+        arc = compiled_map(problem.functions()["arc_increment"], outputs=(0,))
         P_table = np.linspace(float(problem.P_lo_W.min()), float(problem.P_hi_W.max()), TABLE_POWER_POINTS)
         self.P0, self.dP = P_table[0], P_table[1] - P_table[0]
         self.D = np.empty((nz, P_table.size))

@@ -844,33 +844,47 @@ def _cached(key, build):
     return _FACTORIES[key]
 
 
-def make_table_builder(arc):
-    return _cached(("table", arc), lambda: _make_table_builder(arc))
+def make_table_builder(arc_map):
+    return _cached(("table", arc_map), lambda: _make_table_builder(arc_map))
 
 
-def make_general_forward(arc, bounds, brake, check_bounds: bool, extras: bool):
-    return _cached(("forward", arc, bounds, brake, check_bounds, extras),
-                   lambda: _make_general_forward(arc, bounds, brake, check_bounds, extras))
+def make_general_forward(arc, arc_map, bounds, brake, check_bounds: bool, extras: bool):
+    return _cached(("forward", arc, arc_map, bounds, brake, check_bounds, extras),
+                   lambda: _make_general_forward(arc, arc_map, bounds, brake, check_bounds, extras))
 
 
-def _make_table_builder(arc):
-    """``table(zg, Pt, h, exo, D)``: fill ``D[i, j]`` with the SOE increment of ``arc`` (the
-    problem's compiled ``arc_increment``) from ``zg[i]`` under power ``Pt[j]``."""
+def _make_table_builder(arc_map):
+    """``table(zg, Pt, h, exo, D)``: fill ``D[i, j]`` with the SOE increment of the problem's
+    ``arc_increment`` from ``zg[i]`` under power ``Pt[j]``; ``arc_map``: its increment
+    (:func:`hevoc.dp.lanes.compiled_map`, output 0), four powers at a time: the floats of the
+    scalar function."""
 
     @njit(parallel=True, cache=True)
     def table(zg, Pt, h, exo, D):
+        n = Pt.size
         for i in prange(zg.size):
-            for j in range(Pt.size):
-                d, _c, _f = arc(zg[i], Pt[j], 0.0, 0.0, h, exo)
-                D[i, j] = d
+            X = np.empty((5, n))
+            O = np.empty((1, n))
+            X[0] = zg[i]
+            X[1] = Pt
+            X[2] = 0.0
+            X[3] = 0.0
+            X[4] = h
+            arc_map(X, exo, O, n)
+            D[i] = O[0]
     return table
 
 
-def _make_general_forward(arc, bounds, brake, check_bounds: bool, extras: bool):
+def _make_general_forward(arc, arc_map, bounds, brake, check_bounds: bool, extras: bool):
     """A compiled forward pass for state-dependent arcs: from the actual (off-grid) state, each
     step evaluates its candidates with the model, chooses against the stored cost-to-go, refines
     between the neighbours of the choice (``R`` points), with ``extras`` tries the storage's own
     limits and the controls that land on an SOE bound, and integrates the chosen arc.
+
+    ``arc_map``: the arc's increment and cost (outputs 0 and 1 of ``arc_increment``,
+    :func:`hevoc.dp.lanes.compiled_map`), with which the candidates and the refinement's points are
+    evaluated four at a time: the floats of ``arc``, which the sequential parts (the limits' and
+    the landings' searches, the chosen arc) call.
 
     The choice minimises what the backward step minimised (4.69)-(4.70): the arc cost plus the
     cost-to-go read by the same linear interpolation (:func:`_interp`), among controls within the
@@ -891,12 +905,8 @@ def _make_general_forward(arc, bounds, brake, check_bounds: bool, extras: bool):
         return d, c
 
     @njit(inline="always")
-    def candidate(Vn, z0, dz, nz, z, u, lo_i, hi_i, req, regen, t, h, exo, zmin, zmax, snap):
-        """(arc cost + cost-to-go, status, lo_n, hi_n) of control u from z: status 0 feasible,
-        1 arc not finite, 2 outside the storage limits of the start or end state (lo_n, hi_n: the
-        end state's), 3 infeasible cost-to-go. ``snap``: read the cost-to-go at the end state
-        clipped into the bounds (a control that lands on a bound)."""
-        d, c = increment(z, u, req, regen, t, h, exo)
+    def judge(Vn, z0, dz, nz, z, u, d, c, lo_i, hi_i, zmin, zmax, snap):
+        """:func:`candidate` of control ``u`` whose arc ``(d, c)`` is given."""
         if not (math.isfinite(d) and math.isfinite(c)):
             return BIG, 1, -math.inf, math.inf
         zn = min(max(z + d, zmin), zmax)
@@ -911,11 +921,36 @@ def _make_general_forward(arc, bounds, brake, check_bounds: bool, extras: bool):
             return BIG, 3, lo_n, hi_n
         return c + v, 0, lo_n, hi_n
 
+    @njit(inline="always")
+    def candidate(Vn, z0, dz, nz, z, u, lo_i, hi_i, req, regen, t, h, exo, zmin, zmax, snap):
+        """(arc cost + cost-to-go, status, lo_n, hi_n) of control u from z: status 0 feasible,
+        1 arc not finite, 2 outside the storage limits of the start or end state (lo_n, hi_n: the
+        end state's), 3 infeasible cost-to-go. ``snap``: read the cost-to-go at the end state
+        clipped into the bounds (a control that lands on a bound)."""
+        d, c = increment(z, u, req, regen, t, h, exo)
+        return judge(Vn, z0, dz, nz, z, u, d, c, lo_i, hi_i, zmin, zmax, snap)
+
+    @njit(inline="always")
+    def arcs_at(X, O, z, U, n, req, regen, t, h, exo):
+        """The arcs ``(d, c)`` of the ``n`` controls ``U`` from ``z`` in ``O[0]``, ``O[1]`` (the inputs
+        in ``X``: state, control, bus power with the step's brake rule, time, step)."""
+        for m in range(n):
+            u = U[m]
+            X[0, m] = z
+            X[1, m] = u
+            X[2, m] = req + brake(u, req, regen)[0]
+            X[3, m] = t
+            X[4, m] = h
+        arc_map(X, exo, O, n)
+
     @njit(cache=True)
     def forward(V, k0, z0, dz, zeta_start, U, P_req, P_regen, t, h, exo, R, zmin, zmax, out_u, out_z):
         nz = V.shape[1]
         z = zeta_start
         M = U.shape[1]
+        X = np.empty((5, max(M, R)))
+        O = np.empty((2, max(M, R)))
+        Ur = np.empty(R)
         for j in range(U.shape[0]):
             Vn = V[k0 + j + 1]
             req, regen, tj, hj, ex = P_req[j], P_regen[j], t[j], h[j], exo[j]
@@ -925,8 +960,9 @@ def _make_general_forward(arc, bounds, brake, check_bounds: bool, extras: bool):
                 lo_i, hi_i = bounds(z)
             best = BIG
             arg = -1
+            arcs_at(X, O, z, U[j], M, req, regen, tj, hj, ex)
             for m in range(M):
-                tot, st, _l, _h = candidate(Vn, z0, dz, nz, z, U[j, m], lo_i, hi_i, req, regen, tj, hj, ex, zmin, zmax, False)
+                tot, st, _l, _h = judge(Vn, z0, dz, nz, z, U[j, m], O[0, m], O[1, m], lo_i, hi_i, zmin, zmax, False)
                 if st == 0 and tot < best:
                     best = tot
                     arg = m
@@ -936,8 +972,11 @@ def _make_general_forward(arc, bounds, brake, check_bounds: bool, extras: bool):
             ub = U[j, min(arg + 1, M - 1)]
             uk = U[j, arg]
             for r in range(R):
-                u = ua + (ub - ua) * r / (R - 1)
-                tot, st, _l, _h = candidate(Vn, z0, dz, nz, z, u, lo_i, hi_i, req, regen, tj, hj, ex, zmin, zmax, False)
+                Ur[r] = ua + (ub - ua) * r / (R - 1)
+            arcs_at(X, O, z, Ur, R, req, regen, tj, hj, ex)
+            for r in range(R):
+                u = Ur[r]
+                tot, st, _l, _h = judge(Vn, z0, dz, nz, z, u, O[0, r], O[1, r], lo_i, hi_i, zmin, zmax, False)
                 if st == 0 and tot < best:
                     best = tot
                     uk = u

@@ -142,6 +142,34 @@ def test_the_walks_steps_are_the_full_searchs_on_the_truck(truck_table):
         soft[k] = g.soften(V[k])
 
 
+def test_the_arcs_four_at_a_time_are_the_scalar_arcs_to_the_bit(truck_table):
+    """hevoc.dp.lanes.compiled_map (the tabulated path's increment table, the compiled forward pass's
+    candidates) gives the floats of hevoc.numeric.compiled_scalar: the truck's arcs at random
+    states, powers (beyond the pack's: NaN), bus powers and steps, a count that is not a multiple of
+    the lanes, and the table's entries."""
+    from hevoc.dp.lanes import LANES, compiled_map
+    from hevoc.numeric import compiled_scalar
+
+    p, g, ev = truck_table
+    f = p.functions()["arc_increment"]
+    scalar, fmap = compiled_scalar(f), compiled_map(f, outputs=(0, 1))
+    rng = np.random.default_rng(5)
+    n = 4 * LANES * 25 + 3
+    X = np.vstack([rng.uniform(0.2, 1.0, n), rng.uniform(-4e5, 4e5, n), rng.uniform(-3e5, 3e5, n),
+                   rng.uniform(0.0, 1e4, n), rng.uniform(0.5, 2.0, n)])
+    exo = np.ascontiguousarray(p.exogenous()[:, 7])
+    O = np.empty((2, n))
+    fmap(X, exo, O, n)
+    ref = np.array([scalar(*X[:, q], exo)[:2] for q in range(n)]).T
+    assert np.isnan(ref[0]).any() and np.isfinite(ref[0]).sum() > n / 2
+    assert np.array_equal(O, ref, equal_nan=True)
+    zero = np.zeros(p.exogenous().shape[0])
+    P = np.linspace(float(p.P_lo_W.min()), float(p.P_hi_W.max()), ev.D.shape[1])  # the table's powers
+    for i, j in zip(rng.integers(0, g.n, 200), rng.integers(0, ev.D.shape[1], 200)):
+        d = scalar(g.nodes[i], P[j], 0.0, 0.0, float(p.h_s[0]), zero)[0]
+        assert ev.D[i, j] == d or (np.isnan(d) and np.isnan(ev.D[i, j]))
+
+
 def test_dp_costs_alone_are_the_arcs_costs(truck_table):
     p, _, _ = truck_table
     U = control_candidates(p, 201, 0, p.n_steps)
