@@ -375,7 +375,15 @@ class TabulatedArcs(_CompiledForward):
         p = self.problem
         c = arc_costs(p, np.full(U.shape, p.zeta_initial), U, np.arange(k0, k0 + U.shape[0])[:, None])
         self.c = np.where(np.isfinite(c), c, BIG)
-        self.runs = [convex_runs(self.U[j], self.c[j]) if self.walk else None for j in range(U.shape[0])]
+        self._runs = None
+
+    @property
+    def runs(self):
+        """Each step's convex runs of the chunk (:func:`convex_runs`; None without the walk), found
+        when a step is taken alone (:meth:`backward_step`): :meth:`backward_chunk` finds them itself."""
+        if self._runs is None:
+            self._runs = [convex_runs(self.U[j], self.c[j]) if self.walk else None for j in range(self.U.shape[0])]
+        return self._runs
 
     def backward_step(self, Vn, k, out):
         g, j = self.grid, k - self.k0
@@ -393,6 +401,22 @@ class TabulatedArcs(_CompiledForward):
             K.backward_table(Vn, g.lo, g.step, U, c, self.D, self.P0, self.dP, self.lo_t, self.hi_t, self.lo_s,
                              self.hi_s, self.check_bounds, self.land, self.lim_u, self.lim_dm, out)
         self.arc_count += g.n * self.U.shape[1]
+
+    def backward_chunk(self, V, soft, k0, k1, progress=None):
+        # the whole chunk in one call (kernels.backward_table_chunk): the floats of backward_step and
+        # Grid.soften step by step, without Python between the steps
+        g = self.grid
+        counts = np.zeros(3, dtype=np.int64)
+        _kernels().backward_table_chunk(V, soft, g.nodes, g.lo, g.step, self.k0, k0, k1, self.U, self.c, self.Vc,
+                                        self.D, self.DT, self.P0, self.dP, self.lo_t, self.hi_t, self.lo_s, self.hi_s,
+                                        self.check_bounds, self.land, self.lim_u, self.lim_dm, self.row_ok, self.walk,
+                                        WALK_TOL, WALK_SLOPE_TOL, MAX_RUNS, WALK_BAND, counts)
+        self.steps += int(counts[0])
+        self.walk_steps += int(counts[1])
+        self.walk_evaluations += int(counts[2])
+        self.arc_count += (k1 - k0) * g.n * self.U.shape[1]
+        if progress is not None:
+            progress(k0)
 
     def diagnostics(self) -> dict:
         """How the backward steps ran: ``backward_search`` ("walk" where any step walked

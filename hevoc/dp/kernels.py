@@ -424,6 +424,24 @@ def _segment_row(A, r, n, u):
 
 
 @njit(cache=True, inline="always")
+def _segment_near(A, r, n, u, seg, q):
+    """:func:`_segment_row` of ``u`` (``A[r, 0] <= u <= A[r, n - 1]``), ``min(the last index with
+    A[r, a] <= u, n - 2)``, found by stepping from the previous answer ``seg[q]`` (the states
+    of a step read powers that move little from one to the next) and kept there; by bisection where
+    ``seg[q] < 0`` (no previous answer)."""
+    a = seg[q]
+    if a < 0:
+        a = _segment_row(A, r, n, u)
+    else:
+        while a < n - 2 and A[r, a + 1] <= u:
+            a += 1
+        while a > 0 and A[r, a] > u:
+            a -= 1
+        seg[q] = a
+    return a
+
+
+@njit(cache=True, inline="always")
 def _total_rows(S, Q, z0, dz, nz, i, u, m, dm, check_bounds):
     """:func:`_table_total_dm` on the rows of ``S`` (the cost-to-go ``Vn``, the limits) and ``Q``
     (the candidates and their costs): :func:`_outside_end_limits` and :func:`_interp` on those rows, their cell
@@ -465,11 +483,12 @@ def _extras_rows(land, lim_u, lim_dm):
 
 
 @njit(cache=True, inline="always")
-def _table_extras(S, Q, X, D, z0, dz, nz, i, best, M, P0, dP, check_bounds):
+def _table_extras(S, Q, X, D, z0, dz, nz, i, best, M, P0, dP, check_bounds, seg):
     """``best`` lowered by the controls of state ``i`` that end exactly on an SOE bound and by the
     storage's own power limits (the extra candidates of :func:`backward_table`), on the rows of ``S``
     (``Vn``, the limits) and ``Q`` (the ``M`` candidates and costs); their step-independent parts in
-    ``X`` (:func:`table_extras_prepare`)."""
+    ``X`` (:func:`table_extras_prepare`). ``seg``: the candidates' segments of the five powers at the
+    previous state (:func:`_segment_near`; -1: none)."""
     # the controls that end exactly on an SOE bound (holding a full storage while the brakes
     # take the rest of the regeneration; emptying it before a stop): no candidate of the grid
     # does in general, and the cell lost at every such step adds up over a cycle
@@ -479,7 +498,7 @@ def _table_extras(S, Q, X, D, z0, dz, nz, i, best, M, P0, dP, check_bounds):
             continue
         if u < Q[_Q_U, 0] or u > Q[_Q_U, M - 1]:
             continue
-        m = _segment_row(Q, _Q_U, M, u)
+        m = _segment_near(Q, _Q_U, M, u, seg, side)
         if Q[_Q_C, m] >= HALF_BIG or Q[_Q_C, m + 1] >= HALF_BIG:
             continue
         gap = Q[_Q_U, m + 1] - Q[_Q_U, m]
@@ -498,7 +517,7 @@ def _table_extras(S, Q, X, D, z0, dz, nz, i, best, M, P0, dP, check_bounds):
             u = min(max(u0, Q[_Q_U, 0]), Q[_Q_U, M - 1])
             if u < Q[_Q_U, 0] or u > Q[_Q_U, M - 1]:
                 continue
-            m = _segment_row(Q, _Q_U, M, u)
+            m = _segment_near(Q, _Q_U, M, u, seg, 2 + q)
             if Q[_Q_C, m] >= HALF_BIG or Q[_Q_C, m + 1] >= HALF_BIG:
                 continue
             # not clamped into the candidates: the prepared increment, else the table's
@@ -564,7 +583,7 @@ def backward_table(Vn, z0, dz, U, C, D, P0, dP, lo_z, hi_z, lo_safe, hi_safe, ch
                                    check_bounds)
             if tot < best:
                 best = tot
-        out[i] = _table_extras(S, Q, X, D, z0, dz, nz, i, best, U.size, P0, dP, check_bounds)
+        out[i] = _table_extras(S, Q, X, D, z0, dz, nz, i, best, U.size, P0, dP, check_bounds, np.full(5, -1))
 
 
 @njit(cache=True)
@@ -742,6 +761,7 @@ def backward_table_walk(Vn, Vc, z0, dz, U, C, D, DT, P0, dP, lo_z, hi_z, lo_safe
     S = _state_rows(Vc, Vn, lo_z, hi_z, lo_safe, hi_safe)
     Q = _candidate_rows(U, C, jm, wm)
     X = _extras_rows(land, lim_u, lim_dm)
+    seg = np.zeros(5, dtype=np.int64)  # the extras' segments, from state to state
     cur = 0.0
     evaluated = 0
     for i in range(nz):
@@ -754,7 +774,7 @@ def backward_table_walk(Vn, Vc, z0, dz, U, C, D, DT, P0, dP, lo_z, hi_z, lo_safe
                 if tot < best:
                     best = tot
             evaluated += M
-            out[i] = _table_extras(S, Q, X, D, z0, dz, nz, i, best, M, P0, dP, check_bounds)
+            out[i] = _table_extras(S, Q, X, D, z0, dz, nz, i, best, M, P0, dP, check_bounds, seg)
             continue
         for r in range(nr):
             m0 = runs[r]
@@ -810,8 +830,98 @@ def backward_table_walk(Vn, Vc, z0, dz, U, C, D, DT, P0, dP, lo_z, hi_z, lo_safe
                     if fn < best:
                         best = fn
                     m += step
-        out[i] = _table_extras(S, Q, X, D, z0, dz, nz, i, best, M, P0, dP, check_bounds)
+        out[i] = _table_extras(S, Q, X, D, z0, dz, nz, i, best, M, P0, dP, check_bounds, seg)
     return evaluated
+
+
+@njit(cache=True)
+def soften(Vk, zg, bad):
+    """:meth:`hevoc.dp.grid.Grid.soften`, operation for operation (as the C loops' copy of it in
+    :mod:`hevoc.dp.loops`): the infeasible nodes of ``Vk`` (``>= HALF_BIG``) replaced in place by
+    ``V_edge + kappa |z - z_edge|`` from the nearest feasible node (the left one on a tie), ``kappa``
+    ten times the largest of the steepest slope between neighbouring feasible nodes, the feasible
+    values' spread over the grid's width, and 1; ``bad[i]`` set where node ``i`` was replaced."""
+    nz = Vk.size
+    nbad = 0
+    first = -1
+    last = -1
+    for i in range(nz):
+        bad[i] = Vk[i] >= HALF_BIG
+        if bad[i]:
+            nbad += 1
+        else:
+            if first < 0:
+                first = i
+            last = i
+    if nbad == 0 or first < 0:
+        return
+    dzg = zg[1] - zg[0]
+    slope = 0.0
+    vmax = -math.inf
+    vmin = math.inf
+    for i in range(first, last + 1):
+        if bad[i]:
+            continue
+        vmax = max(vmax, Vk[i])
+        vmin = min(vmin, Vk[i])
+        if i + 1 < nz and not bad[i + 1]:
+            sl = abs(Vk[i + 1] - Vk[i]) / dzg
+            if sl > slope:
+                slope = sl
+    kappa = slope
+    spread = (vmax - vmin) / (zg[nz - 1] - zg[0])
+    if spread > kappa:
+        kappa = spread
+    if 1.0 > kappa:
+        kappa = 1.0
+    kappa = 10.0 * kappa
+    left = first
+    for i in range(nz):
+        if not bad[i]:
+            left = i
+            continue
+        right = i + 1
+        while right < nz and bad[right]:
+            right += 1
+        if right >= nz:
+            right = last
+        near = left if abs(zg[i] - zg[left]) <= abs(zg[i] - zg[right]) else right
+        Vk[i] = Vk[near] + kappa * abs(zg[i] - zg[near])
+
+
+@njit(cache=True)
+def backward_table_chunk(V, soft, nodes, z0, dz, c0, k0, k1, U, C, Vc, D, DT, P0, dP, lo_z, hi_z, lo_safe, hi_safe,
+                         check_bounds, land, lim_u, lim_dm, row_ok, walk, walk_tol, slope_tol, max_runs, tau_rel,
+                         counts):
+    """The tabulated path's backward steps ``k1 - 1`` down to ``k0`` on the grid ``nodes`` (``z0 + i
+    dz``) in one call (no Python between the steps), each as :meth:`hevoc.dp.arcs.TabulatedArcs.backward_step` and
+    :meth:`hevoc.dp.grid.Grid.soften` make it, the same floats: ``V[k]`` from ``V[k + 1]`` by
+    :func:`backward_table_walk` where ``walk`` and the step's certificates hold (its candidates in at
+    most ``max_runs`` convex runs, :func:`convex_runs`; ``V[k + 1]`` non-increasing on one interval of
+    feasible nodes, :func:`convex_minorant`), else by :func:`backward_table`; then softened
+    (:func:`soften`, the mask in ``soft[k]``). ``U``, ``C``: the chunk's candidates and costs, row
+    ``k - c0`` for step ``k``. ``counts`` (int64) adds the steps, the walking steps and the
+    candidates the walks evaluated."""
+    M = U.shape[1]
+    runs = np.empty(M + 1, dtype=np.int64)
+    out = np.empty(V.shape[1])
+    for k in range(k1 - 1, k0 - 1, -1):
+        j = k - c0
+        Uk = U[j]
+        Ck = C[j]
+        Vn = V[k + 1]
+        counts[0] += 1
+        n = convex_runs(Uk, Ck, slope_tol, HALF_BIG, runs) if walk else 0
+        if walk and n - 1 <= max_runs and convex_minorant(Vn, walk_tol, Vc):
+            counts[2] += backward_table_walk(Vn, Vc, z0, dz, Uk, Ck, D, DT, P0, dP, lo_z,
+                                             hi_z, lo_safe, hi_safe, check_bounds, land, lim_u, lim_dm, row_ok,
+                                             runs[:n], tau_rel, out)
+            counts[1] += 1
+        else:
+            backward_table(Vn, z0, dz, Uk, Ck, D, P0, dP, lo_z, hi_z, lo_safe, hi_safe,
+                           check_bounds, land, lim_u, lim_dm, out)
+        V[k] = out
+        soften(V[k], nodes, soft[k])
 
 
 @njit(cache=True)
