@@ -142,6 +142,44 @@ def test_the_walks_steps_are_the_full_searchs_on_the_truck(truck_table):
         soft[k] = g.soften(V[k])
 
 
+def test_the_tabulated_chunk_in_one_call_is_the_step_by_step_loop_to_the_bit(truck_table):
+    """TabulatedArcs.backward_chunk (kernels.backward_table_chunk: runs, certificate, walk or full search
+    and the penalty of Grid.soften in one numba call) against the loop it replaces, backward_step and
+    Grid.soften step by step from Python: the same cost-to-go, penalty mask and counts on 300 steps of
+    the truck's Route 1, free final SOE with and without the walk, and charge-sustaining; the
+    penalty's port (kernels.soften) against Grid.soften on rows with infeasible nodes."""
+    from hevoc.dp.arcs import ArcEvaluator
+    from hevoc.dp.terminal import terminal_cost_to_go
+
+    g = truck_table[1]
+    for mode, walk in (("free", True), ("free", False), ("cs", True)):
+        p = hevoc.load_problem("refuse_truck", cycle=hevoc.cycles.load("route1").head(300), mode=mode)
+        runs = []
+        with hevoc.settings.override(dp_monotone=walk):
+            for chunk in (True, False):
+                ev = arc_evaluator(p, g, 201)
+                V = np.empty((p.n_steps + 1, g.n))
+                soft = np.zeros(V.shape, dtype=bool)
+                k_end = terminal_cost_to_go(p, g, ev, 201, V, soft)
+                for k0, k1 in ((k_end - 120, k_end), (0, k_end - 120)):
+                    ev.begin_chunk(k0, control_candidates(p, 201, k0, k1))
+                    (ev.backward_chunk if chunk else lambda *a: ArcEvaluator.backward_chunk(ev, *a))(V, soft, k0, k1)
+                runs.append((V, soft, ev.diagnostics(), ev.arc_count))
+        (Vc, sc, dc, nc), (Vs, ss, ds, ns) = runs
+        assert np.array_equal(Vc, Vs) and np.array_equal(sc, ss) and dc == ds and nc == ns
+        assert (dc["walk_steps"] > 0.5 * dc["backward_steps"]) == walk
+    # the penalty (Grid.soften) of the chunk's kernel on cost-to-go rows with infeasible nodes: at the
+    # ends, inside, on one side, all but one, none
+    rng = np.random.default_rng(3)
+    for bad in ([0, 1, 2, 598, 599, 600], [300, 301, 302, 450], list(range(0, 200)), list(range(1, 601)), []):
+        Vk = np.cumsum(rng.uniform(-1.0, 0.2, g.n)) + 50.0
+        Vk[bad] = K.BIG
+        mine, ref = Vk.copy(), Vk.copy()
+        mask = np.empty(g.n, dtype=bool)
+        K.soften(mine, g.nodes, mask)
+        assert np.array_equal(mask, g.soften(ref)) and np.array_equal(mine, ref)
+
+
 def test_the_arcs_four_at_a_time_are_the_scalar_arcs_to_the_bit(truck_table):
     """hevoc.dp.lanes.compiled_map (the tabulated path's increment table, the compiled forward pass's
     candidates) gives the floats of hevoc.numeric.compiled_scalar: the truck's arcs at random
