@@ -27,10 +27,10 @@ import numpy as np
 from ..errors import SolverError
 from ..candidates import BRAKE_POINTS
 from ..numeric import compiled_scalar
-from .lanes import compiled_map
 from ..problem import row
 from ..settings import settings
 from . import loops
+from .lanes import compiled_map
 from .loops import BIG
 from .model import arc_costs, arcs, mark, step
 
