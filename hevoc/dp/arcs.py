@@ -338,7 +338,8 @@ class TabulatedArcs(_CompiledForward):
     def __init__(self, problem, grid):
         super().__init__(problem, grid)
         nz = grid.n
-        arc = compiled_map(problem.functions()["arc_increment"], outputs=(0,))
+        # the forward pass's map (increment and cost): one compilation of the four lanes serves both
+        arc = compiled_map(problem.functions()["arc_increment"], outputs=(0, 1))
         P_table = np.linspace(float(problem.P_lo_W.min()), float(problem.P_hi_W.max()), TABLE_POWER_POINTS)
         self.P0, self.dP = P_table[0], P_table[1] - P_table[0]
         self.D = np.empty((nz, P_table.size))

@@ -965,16 +965,16 @@ def make_general_forward(arc, arc_map, bounds, brake, check_bounds: bool, extras
 
 def _make_table_builder(arc_map):
     """``table(zg, Pt, h, exo, D)``: fill ``D[i, j]`` with the SOE increment of the problem's
-    ``arc_increment`` from ``zg[i]`` under power ``Pt[j]``; ``arc_map``: its increment
-    (:func:`hevoc.dp.lanes.compiled_map`, output 0), four powers at a time: the floats of the
-    scalar function."""
+    ``arc_increment`` from ``zg[i]`` under power ``Pt[j]``; ``arc_map``: its increment and cost
+    (:func:`hevoc.dp.lanes.compiled_map`, outputs 0 and 1: the forward pass's, one compilation for
+    both), four powers at a time: the floats of the scalar function."""
 
     @njit(parallel=True, cache=True)
     def table(zg, Pt, h, exo, D):
         n = Pt.size
         for i in prange(zg.size):
             X = np.empty((5, n))
-            O = np.empty((1, n))
+            O = np.empty((2, n))
             X[0] = zg[i]
             X[1] = Pt
             X[2] = 0.0
