@@ -30,6 +30,7 @@ from ..numeric import compiled_scalar
 from ..problem import row
 from ..settings import settings
 from . import loops
+from .lanes import compiled_map
 from .loops import BIG
 from .model import arc_costs, arcs, mark, step
 
@@ -309,9 +310,10 @@ class _CompiledForward(_StateDependent):
         p, g, n = self.problem, self.grid, U.shape[0]
         if self._fwd is None:
             f = p.functions()
-            self._fwd = _kernels().make_general_forward(compiled_scalar(f["arc_increment"]), compiled_scalar(f["power_bounds"]),
-                                               compiled_scalar(f["brake"]), self.check_bounds,
-                                               self.forward_extras)
+            self._fwd = _kernels().make_general_forward(
+                compiled_scalar(f["arc_increment"]), compiled_map(f["arc_increment"], outputs=(0, 1)),
+                compiled_scalar(f["power_bounds"]), compiled_scalar(f["brake"]), self.check_bounds,
+                self.forward_extras)
             self._exo = np.ascontiguousarray(p.exogenous().T)
         U = np.ascontiguousarray(U)
         sl = slice(k0, k0 + n)
@@ -336,7 +338,8 @@ class TabulatedArcs(_CompiledForward):
     def __init__(self, problem, grid):
         super().__init__(problem, grid)
         nz = grid.n
-        arc = compiled_scalar(problem.functions()["arc_increment"])
+        # the forward pass's map (increment and cost): one compilation of the four lanes serves both
+        arc = compiled_map(problem.functions()["arc_increment"], outputs=(0, 1))
         P_table = np.linspace(float(problem.P_lo_W.min()), float(problem.P_hi_W.max()), TABLE_POWER_POINTS)
         self.P0, self.dP = P_table[0], P_table[1] - P_table[0]
         self.D = np.empty((nz, P_table.size))
@@ -373,7 +376,15 @@ class TabulatedArcs(_CompiledForward):
         p = self.problem
         c = arc_costs(p, np.full(U.shape, p.zeta_initial), U, np.arange(k0, k0 + U.shape[0])[:, None])
         self.c = np.where(np.isfinite(c), c, BIG)
-        self.runs = [convex_runs(self.U[j], self.c[j]) if self.walk else None for j in range(U.shape[0])]
+        self._runs = None
+
+    @property
+    def runs(self):
+        """Each step's convex runs of the chunk (:func:`convex_runs`; None without the walk), found
+        when a step is taken alone (:meth:`backward_step`): :meth:`backward_chunk` finds them itself."""
+        if self._runs is None:
+            self._runs = [convex_runs(self.U[j], self.c[j]) if self.walk else None for j in range(self.U.shape[0])]
+        return self._runs
 
     def backward_step(self, Vn, k, out):
         g, j = self.grid, k - self.k0
@@ -391,6 +402,22 @@ class TabulatedArcs(_CompiledForward):
             K.backward_table(Vn, g.lo, g.step, U, c, self.D, self.P0, self.dP, self.lo_t, self.hi_t, self.lo_s,
                              self.hi_s, self.check_bounds, self.land, self.lim_u, self.lim_dm, out)
         self.arc_count += g.n * self.U.shape[1]
+
+    def backward_chunk(self, V, soft, k0, k1, progress=None):
+        # the whole chunk in one call (kernels.backward_table_chunk): the floats of backward_step and
+        # Grid.soften step by step, without Python between the steps
+        g = self.grid
+        counts = np.zeros(3, dtype=np.int64)
+        _kernels().backward_table_chunk(V, soft, g.nodes, g.lo, g.step, self.k0, k0, k1, self.U, self.c, self.Vc,
+                                        self.D, self.DT, self.P0, self.dP, self.lo_t, self.hi_t, self.lo_s, self.hi_s,
+                                        self.check_bounds, self.land, self.lim_u, self.lim_dm, self.row_ok, self.walk,
+                                        WALK_TOL, WALK_SLOPE_TOL, MAX_RUNS, WALK_BAND, counts)
+        self.steps += int(counts[0])
+        self.walk_steps += int(counts[1])
+        self.walk_evaluations += int(counts[2])
+        self.arc_count += (k1 - k0) * g.n * self.U.shape[1]
+        if progress is not None:
+            progress(k0)
 
     def diagnostics(self) -> dict:
         """How the backward steps ran: ``backward_search`` ("walk" where any step walked

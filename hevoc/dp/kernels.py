@@ -424,6 +424,24 @@ def _segment_row(A, r, n, u):
 
 
 @njit(cache=True, inline="always")
+def _segment_near(A, r, n, u, seg, q):
+    """:func:`_segment_row` of ``u`` (``A[r, 0] <= u <= A[r, n - 1]``), ``min(the last index with
+    A[r, a] <= u, n - 2)``, found by stepping from the previous answer ``seg[q]`` (the states
+    of a step read powers that move little from one to the next) and kept there; by bisection where
+    ``seg[q] < 0`` (no previous answer)."""
+    a = seg[q]
+    if a < 0:
+        a = _segment_row(A, r, n, u)
+    else:
+        while a < n - 2 and A[r, a + 1] <= u:
+            a += 1
+        while a > 0 and A[r, a] > u:
+            a -= 1
+        seg[q] = a
+    return a
+
+
+@njit(cache=True, inline="always")
 def _total_rows(S, Q, z0, dz, nz, i, u, m, dm, check_bounds):
     """:func:`_table_total_dm` on the rows of ``S`` (the cost-to-go ``Vn``, the limits) and ``Q``
     (the candidates and their costs): :func:`_outside_end_limits` and :func:`_interp` on those rows, their cell
@@ -465,11 +483,12 @@ def _extras_rows(land, lim_u, lim_dm):
 
 
 @njit(cache=True, inline="always")
-def _table_extras(S, Q, X, D, z0, dz, nz, i, best, M, P0, dP, check_bounds):
+def _table_extras(S, Q, X, D, z0, dz, nz, i, best, M, P0, dP, check_bounds, seg):
     """``best`` lowered by the controls of state ``i`` that end exactly on an SOE bound and by the
     storage's own power limits (the extra candidates of :func:`backward_table`), on the rows of ``S``
     (``Vn``, the limits) and ``Q`` (the ``M`` candidates and costs); their step-independent parts in
-    ``X`` (:func:`table_extras_prepare`)."""
+    ``X`` (:func:`table_extras_prepare`). ``seg``: the candidates' segments of the five powers at the
+    previous state (:func:`_segment_near`; -1: none)."""
     # the controls that end exactly on an SOE bound (holding a full storage while the brakes
     # take the rest of the regeneration; emptying it before a stop): no candidate of the grid
     # does in general, and the cell lost at every such step adds up over a cycle
@@ -479,7 +498,7 @@ def _table_extras(S, Q, X, D, z0, dz, nz, i, best, M, P0, dP, check_bounds):
             continue
         if u < Q[_Q_U, 0] or u > Q[_Q_U, M - 1]:
             continue
-        m = _segment_row(Q, _Q_U, M, u)
+        m = _segment_near(Q, _Q_U, M, u, seg, side)
         if Q[_Q_C, m] >= HALF_BIG or Q[_Q_C, m + 1] >= HALF_BIG:
             continue
         gap = Q[_Q_U, m + 1] - Q[_Q_U, m]
@@ -498,7 +517,7 @@ def _table_extras(S, Q, X, D, z0, dz, nz, i, best, M, P0, dP, check_bounds):
             u = min(max(u0, Q[_Q_U, 0]), Q[_Q_U, M - 1])
             if u < Q[_Q_U, 0] or u > Q[_Q_U, M - 1]:
                 continue
-            m = _segment_row(Q, _Q_U, M, u)
+            m = _segment_near(Q, _Q_U, M, u, seg, 2 + q)
             if Q[_Q_C, m] >= HALF_BIG or Q[_Q_C, m + 1] >= HALF_BIG:
                 continue
             # not clamped into the candidates: the prepared increment, else the table's
@@ -564,7 +583,7 @@ def backward_table(Vn, z0, dz, U, C, D, P0, dP, lo_z, hi_z, lo_safe, hi_safe, ch
                                    check_bounds)
             if tot < best:
                 best = tot
-        out[i] = _table_extras(S, Q, X, D, z0, dz, nz, i, best, U.size, P0, dP, check_bounds)
+        out[i] = _table_extras(S, Q, X, D, z0, dz, nz, i, best, U.size, P0, dP, check_bounds, np.full(5, -1))
 
 
 @njit(cache=True)
@@ -742,6 +761,7 @@ def backward_table_walk(Vn, Vc, z0, dz, U, C, D, DT, P0, dP, lo_z, hi_z, lo_safe
     S = _state_rows(Vc, Vn, lo_z, hi_z, lo_safe, hi_safe)
     Q = _candidate_rows(U, C, jm, wm)
     X = _extras_rows(land, lim_u, lim_dm)
+    seg = np.zeros(5, dtype=np.int64)  # the extras' segments, from state to state
     cur = 0.0
     evaluated = 0
     for i in range(nz):
@@ -754,7 +774,7 @@ def backward_table_walk(Vn, Vc, z0, dz, U, C, D, DT, P0, dP, lo_z, hi_z, lo_safe
                 if tot < best:
                     best = tot
             evaluated += M
-            out[i] = _table_extras(S, Q, X, D, z0, dz, nz, i, best, M, P0, dP, check_bounds)
+            out[i] = _table_extras(S, Q, X, D, z0, dz, nz, i, best, M, P0, dP, check_bounds, seg)
             continue
         for r in range(nr):
             m0 = runs[r]
@@ -810,8 +830,98 @@ def backward_table_walk(Vn, Vc, z0, dz, U, C, D, DT, P0, dP, lo_z, hi_z, lo_safe
                     if fn < best:
                         best = fn
                     m += step
-        out[i] = _table_extras(S, Q, X, D, z0, dz, nz, i, best, M, P0, dP, check_bounds)
+        out[i] = _table_extras(S, Q, X, D, z0, dz, nz, i, best, M, P0, dP, check_bounds, seg)
     return evaluated
+
+
+@njit(cache=True)
+def soften(Vk, zg, bad):
+    """:meth:`hevoc.dp.grid.Grid.soften`, operation for operation (as the C loops' copy of it in
+    :mod:`hevoc.dp.loops`): the infeasible nodes of ``Vk`` (``>= HALF_BIG``) replaced in place by
+    ``V_edge + kappa |z - z_edge|`` from the nearest feasible node (the left one on a tie), ``kappa``
+    ten times the largest of the steepest slope between neighbouring feasible nodes, the feasible
+    values' spread over the grid's width, and 1; ``bad[i]`` set where node ``i`` was replaced."""
+    nz = Vk.size
+    nbad = 0
+    first = -1
+    last = -1
+    for i in range(nz):
+        bad[i] = Vk[i] >= HALF_BIG
+        if bad[i]:
+            nbad += 1
+        else:
+            if first < 0:
+                first = i
+            last = i
+    if nbad == 0 or first < 0:
+        return
+    dzg = zg[1] - zg[0]
+    slope = 0.0
+    vmax = -math.inf
+    vmin = math.inf
+    for i in range(first, last + 1):
+        if bad[i]:
+            continue
+        vmax = max(vmax, Vk[i])
+        vmin = min(vmin, Vk[i])
+        if i + 1 < nz and not bad[i + 1]:
+            sl = abs(Vk[i + 1] - Vk[i]) / dzg
+            if sl > slope:
+                slope = sl
+    kappa = slope
+    spread = (vmax - vmin) / (zg[nz - 1] - zg[0])
+    if spread > kappa:
+        kappa = spread
+    if 1.0 > kappa:
+        kappa = 1.0
+    kappa = 10.0 * kappa
+    left = first
+    for i in range(nz):
+        if not bad[i]:
+            left = i
+            continue
+        right = i + 1
+        while right < nz and bad[right]:
+            right += 1
+        if right >= nz:
+            right = last
+        near = left if abs(zg[i] - zg[left]) <= abs(zg[i] - zg[right]) else right
+        Vk[i] = Vk[near] + kappa * abs(zg[i] - zg[near])
+
+
+@njit(cache=True)
+def backward_table_chunk(V, soft, nodes, z0, dz, c0, k0, k1, U, C, Vc, D, DT, P0, dP, lo_z, hi_z, lo_safe, hi_safe,
+                         check_bounds, land, lim_u, lim_dm, row_ok, walk, walk_tol, slope_tol, max_runs, tau_rel,
+                         counts):
+    """The tabulated path's backward steps ``k1 - 1`` down to ``k0`` on the grid ``nodes`` (``z0 + i
+    dz``) in one call (no Python between the steps), each as :meth:`hevoc.dp.arcs.TabulatedArcs.backward_step` and
+    :meth:`hevoc.dp.grid.Grid.soften` make it, the same floats: ``V[k]`` from ``V[k + 1]`` by
+    :func:`backward_table_walk` where ``walk`` and the step's certificates hold (its candidates in at
+    most ``max_runs`` convex runs, :func:`convex_runs`; ``V[k + 1]`` non-increasing on one interval of
+    feasible nodes, :func:`convex_minorant`), else by :func:`backward_table`; then softened
+    (:func:`soften`, the mask in ``soft[k]``). ``U``, ``C``: the chunk's candidates and costs, row
+    ``k - c0`` for step ``k``. ``counts`` (int64) adds the steps, the walking steps and the
+    candidates the walks evaluated."""
+    M = U.shape[1]
+    runs = np.empty(M + 1, dtype=np.int64)
+    out = np.empty(V.shape[1])
+    for k in range(k1 - 1, k0 - 1, -1):
+        j = k - c0
+        Uk = U[j]
+        Ck = C[j]
+        Vn = V[k + 1]
+        counts[0] += 1
+        n = convex_runs(Uk, Ck, slope_tol, HALF_BIG, runs) if walk else 0
+        if walk and n - 1 <= max_runs and convex_minorant(Vn, walk_tol, Vc):
+            counts[2] += backward_table_walk(Vn, Vc, z0, dz, Uk, Ck, D, DT, P0, dP, lo_z,
+                                             hi_z, lo_safe, hi_safe, check_bounds, land, lim_u, lim_dm, row_ok,
+                                             runs[:n], tau_rel, out)
+            counts[1] += 1
+        else:
+            backward_table(Vn, z0, dz, Uk, Ck, D, P0, dP, lo_z, hi_z, lo_safe, hi_safe,
+                           check_bounds, land, lim_u, lim_dm, out)
+        V[k] = out
+        soften(V[k], nodes, soft[k])
 
 
 @njit(cache=True)
@@ -844,33 +954,47 @@ def _cached(key, build):
     return _FACTORIES[key]
 
 
-def make_table_builder(arc):
-    return _cached(("table", arc), lambda: _make_table_builder(arc))
+def make_table_builder(arc_map):
+    return _cached(("table", arc_map), lambda: _make_table_builder(arc_map))
 
 
-def make_general_forward(arc, bounds, brake, check_bounds: bool, extras: bool):
-    return _cached(("forward", arc, bounds, brake, check_bounds, extras),
-                   lambda: _make_general_forward(arc, bounds, brake, check_bounds, extras))
+def make_general_forward(arc, arc_map, bounds, brake, check_bounds: bool, extras: bool):
+    return _cached(("forward", arc, arc_map, bounds, brake, check_bounds, extras),
+                   lambda: _make_general_forward(arc, arc_map, bounds, brake, check_bounds, extras))
 
 
-def _make_table_builder(arc):
-    """``table(zg, Pt, h, exo, D)``: fill ``D[i, j]`` with the SOE increment of ``arc`` (the
-    problem's compiled ``arc_increment``) from ``zg[i]`` under power ``Pt[j]``."""
+def _make_table_builder(arc_map):
+    """``table(zg, Pt, h, exo, D)``: fill ``D[i, j]`` with the SOE increment of the problem's
+    ``arc_increment`` from ``zg[i]`` under power ``Pt[j]``; ``arc_map``: its increment and cost
+    (:func:`hevoc.dp.lanes.compiled_map`, outputs 0 and 1: the forward pass's, one compilation for
+    both), four powers at a time: the floats of the scalar function."""
 
     @njit(parallel=True, cache=True)
     def table(zg, Pt, h, exo, D):
+        n = Pt.size
         for i in prange(zg.size):
-            for j in range(Pt.size):
-                d, _c, _f = arc(zg[i], Pt[j], 0.0, 0.0, h, exo)
-                D[i, j] = d
+            X = np.empty((5, n))
+            O = np.empty((2, n))
+            X[0] = zg[i]
+            X[1] = Pt
+            X[2] = 0.0
+            X[3] = 0.0
+            X[4] = h
+            arc_map(X, exo, O, n)
+            D[i] = O[0]
     return table
 
 
-def _make_general_forward(arc, bounds, brake, check_bounds: bool, extras: bool):
+def _make_general_forward(arc, arc_map, bounds, brake, check_bounds: bool, extras: bool):
     """A compiled forward pass for state-dependent arcs: from the actual (off-grid) state, each
     step evaluates its candidates with the model, chooses against the stored cost-to-go, refines
     between the neighbours of the choice (``R`` points), with ``extras`` tries the storage's own
     limits and the controls that land on an SOE bound, and integrates the chosen arc.
+
+    ``arc_map``: the arc's increment and cost (outputs 0 and 1 of ``arc_increment``,
+    :func:`hevoc.dp.lanes.compiled_map`), with which the candidates and the refinement's points are
+    evaluated four at a time: the floats of ``arc``, which the sequential parts (the limits' and
+    the landings' searches, the chosen arc) call.
 
     The choice minimises what the backward step minimised (4.69)-(4.70): the arc cost plus the
     cost-to-go read by the same linear interpolation (:func:`_interp`), among controls within the
@@ -891,12 +1015,8 @@ def _make_general_forward(arc, bounds, brake, check_bounds: bool, extras: bool):
         return d, c
 
     @njit(inline="always")
-    def candidate(Vn, z0, dz, nz, z, u, lo_i, hi_i, req, regen, t, h, exo, zmin, zmax, snap):
-        """(arc cost + cost-to-go, status, lo_n, hi_n) of control u from z: status 0 feasible,
-        1 arc not finite, 2 outside the storage limits of the start or end state (lo_n, hi_n: the
-        end state's), 3 infeasible cost-to-go. ``snap``: read the cost-to-go at the end state
-        clipped into the bounds (a control that lands on a bound)."""
-        d, c = increment(z, u, req, regen, t, h, exo)
+    def judge(Vn, z0, dz, nz, z, u, d, c, lo_i, hi_i, zmin, zmax, snap):
+        """:func:`candidate` of control ``u`` whose arc ``(d, c)`` is given."""
         if not (math.isfinite(d) and math.isfinite(c)):
             return BIG, 1, -math.inf, math.inf
         zn = min(max(z + d, zmin), zmax)
@@ -911,11 +1031,36 @@ def _make_general_forward(arc, bounds, brake, check_bounds: bool, extras: bool):
             return BIG, 3, lo_n, hi_n
         return c + v, 0, lo_n, hi_n
 
+    @njit(inline="always")
+    def candidate(Vn, z0, dz, nz, z, u, lo_i, hi_i, req, regen, t, h, exo, zmin, zmax, snap):
+        """(arc cost + cost-to-go, status, lo_n, hi_n) of control u from z: status 0 feasible,
+        1 arc not finite, 2 outside the storage limits of the start or end state (lo_n, hi_n: the
+        end state's), 3 infeasible cost-to-go. ``snap``: read the cost-to-go at the end state
+        clipped into the bounds (a control that lands on a bound)."""
+        d, c = increment(z, u, req, regen, t, h, exo)
+        return judge(Vn, z0, dz, nz, z, u, d, c, lo_i, hi_i, zmin, zmax, snap)
+
+    @njit(inline="always")
+    def arcs_at(X, O, z, U, n, req, regen, t, h, exo):
+        """The arcs ``(d, c)`` of the ``n`` controls ``U`` from ``z`` in ``O[0]``, ``O[1]`` (the inputs
+        in ``X``: state, control, bus power with the step's brake rule, time, step)."""
+        for m in range(n):
+            u = U[m]
+            X[0, m] = z
+            X[1, m] = u
+            X[2, m] = req + brake(u, req, regen)[0]
+            X[3, m] = t
+            X[4, m] = h
+        arc_map(X, exo, O, n)
+
     @njit(cache=True)
     def forward(V, k0, z0, dz, zeta_start, U, P_req, P_regen, t, h, exo, R, zmin, zmax, out_u, out_z):
         nz = V.shape[1]
         z = zeta_start
         M = U.shape[1]
+        X = np.empty((5, max(M, R)))
+        O = np.empty((2, max(M, R)))
+        Ur = np.empty(R)
         for j in range(U.shape[0]):
             Vn = V[k0 + j + 1]
             req, regen, tj, hj, ex = P_req[j], P_regen[j], t[j], h[j], exo[j]
@@ -925,8 +1070,9 @@ def _make_general_forward(arc, bounds, brake, check_bounds: bool, extras: bool):
                 lo_i, hi_i = bounds(z)
             best = BIG
             arg = -1
+            arcs_at(X, O, z, U[j], M, req, regen, tj, hj, ex)
             for m in range(M):
-                tot, st, _l, _h = candidate(Vn, z0, dz, nz, z, U[j, m], lo_i, hi_i, req, regen, tj, hj, ex, zmin, zmax, False)
+                tot, st, _l, _h = judge(Vn, z0, dz, nz, z, U[j, m], O[0, m], O[1, m], lo_i, hi_i, zmin, zmax, False)
                 if st == 0 and tot < best:
                     best = tot
                     arg = m
@@ -936,8 +1082,11 @@ def _make_general_forward(arc, bounds, brake, check_bounds: bool, extras: bool):
             ub = U[j, min(arg + 1, M - 1)]
             uk = U[j, arg]
             for r in range(R):
-                u = ua + (ub - ua) * r / (R - 1)
-                tot, st, _l, _h = candidate(Vn, z0, dz, nz, z, u, lo_i, hi_i, req, regen, tj, hj, ex, zmin, zmax, False)
+                Ur[r] = ua + (ub - ua) * r / (R - 1)
+            arcs_at(X, O, z, Ur, R, req, regen, tj, hj, ex)
+            for r in range(R):
+                u = Ur[r]
+                tot, st, _l, _h = judge(Vn, z0, dz, nz, z, u, O[0, r], O[1, r], lo_i, hi_i, zmin, zmax, False)
                 if st == 0 and tot < best:
                     best = tot
                     uk = u
