@@ -128,13 +128,10 @@ def numpy_function(f: ca.Function):
     """
     if not f.is_a("SXFunction"):
         f = f.expand()
-    try:  # a problem built again from the same model has Functions equal to their serialisation
-        key = hashlib.sha256(f.serialize().encode()).digest()
-    except RuntimeError:  # pragma: no cover - an SX Function always serialises
-        key = None
-    done = _TRANSLATIONS.get(key) if key is not None else None
-    if done is not None:
-        return done
+    # a problem built again from the same model has Functions equal by their serialisation
+    key = hashlib.sha256(f.serialize().encode()).digest()
+    if key in _TRANSLATIONS:
+        return _TRANSLATIONS[key]
     lines = ["def _f(*args):"]
     n_in = f.n_in()
     for i in range(n_in):
@@ -164,10 +161,9 @@ def numpy_function(f: ca.Function):
     evaluate.__name__ = f.name()
     evaluate.__doc__ = f"numpy evaluation of the CasADi Function {f.name()!r}:\n{f}"
     evaluate.source = src
-    if key is not None:
-        if len(_TRANSLATIONS) >= _SOURCES_KEPT:
-            _TRANSLATIONS.pop(next(iter(_TRANSLATIONS)))  # the oldest
-        _TRANSLATIONS[key] = evaluate
+    if len(_TRANSLATIONS) >= _SOURCES_KEPT:
+        _TRANSLATIONS.pop(next(iter(_TRANSLATIONS)))  # the oldest
+    _TRANSLATIONS[key] = evaluate
     return evaluate
 
 

@@ -421,12 +421,13 @@ def p2(cases: Cases) -> None:
                          f"{m} {f:.4f} g ({'above' if f >= dual else 'BELOW'} it)" for m, f in met.items())
                      + f"; the best, {best}, {100 * (met[best] - dual) / dual:.4f} % above it")
         chk = c.costate.checks.set_index("check")
-        agree = [f"{m} {chk.loc[f'{m} agrees with collocation [zeta]', 'error']:.2%} "
-                 f"({'pass' if chk.loc[f'{m} agrees with collocation [zeta]', 'passed'] else 'FAIL'})"
-                 for m in ("pmp", "dp") if chk.loc[f"{m} agrees with collocation [zeta]", "applicable"]]
+        rows = [(m, chk.loc[f"{m} agrees with collocation [zeta]"]) for m in ("pmp", "dp")]
+        rows = [(m, r) for m, r in rows if r["applicable"]]
+        agree = [f"{m} {r['error']:.2%} ({'pass' if r['passed'] else 'FAIL'})" for m, r in rows]
+        tol = ", ".join(sorted({f"{100 * r['tolerance']:g} %" for _, r in rows}))  # the report's own
         notes.append(f"- {name}: co-states (costate_report.md): {c.costate.reference or 'the collocation'} against "
                      "PMP's lambda and DP's gradient (published model), largest difference over the largest "
-                     "co-state, tolerance 2 %: " + ", ".join(agree))
+                     f"co-state, tolerance {tol}: " + ", ".join(agree))
         lines.append(f"| {name} | {text} | {r.loc['dp', 'fuel_g']:.3f} | {r.loc['pmp', 'relative_to_dp']:.5f} | "
                      f"{r.loc['ecms', 'relative_to_dp']:.5f} | {r.loc['iecms', 'relative_to_dp']:.5f} | "
                      f"{r.loc['collocation', 'relative_to_dp']:.5f} | {col.lower_bound_g:.3f} | "

@@ -164,9 +164,6 @@ class Gearbox:
     def __getstate__(self):
         return {k: v for k, v in self.__dict__.items() if k != "_eta_functions"}
 
-    def __setstate__(self, state):
-        self.__dict__.update(state)
-
     @classmethod
     def from_data(cls, data: dict | None = None) -> "Gearbox":
         g = _from(data)["gearbox"]

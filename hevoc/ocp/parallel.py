@@ -273,10 +273,7 @@ def _final(mode: str, zeta_initial: float, window):
 @functools.lru_cache(maxsize=1)
 def _packaged_hybrid() -> ParallelHybrid:
     """The P2 of the packaged data (:meth:`ParallelHybrid.from_data`'s default), built once."""
-    d = p2_data.load()
-    return ParallelHybrid(RoadLoad.from_data(d), FinalDrive.from_data(d), Gearbox.from_data(d),
-                          TorqueCoupler.from_data(d), TorqueMapEngine.from_data(d), MapMachine.from_data(d),
-                          PowerElectronics.from_data(d), TabulatedBattery.from_data(d))
+    return ParallelHybrid.from_data(p2_data.load())
 
 
 def parallel_ocp(hybrid: ParallelHybrid | None = None, speed_mps=None, *, cycle=None, dt_s: float = 1.0,

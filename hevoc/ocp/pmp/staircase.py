@@ -68,7 +68,7 @@ def staircase_root(fun, guess, scale, tol, what, *, budget=60, rounds=12) -> Sta
         plateau ``[lo, hi]`` it lies on, and the co-state on that plateau where the residual is zero
         (NaN where it has none there).
     guess, scale : float
-        The bracketing starts with ``guess + |guess| NEAR_OFFSETS``; if the residual keeps its sign
+        The bracketing starts with ``guess + max(|guess|, |scale|) NEAR_OFFSETS``; if the residual keeps its sign
         there, three co-states around the root of the secant through that round, then
         ``guess + scale OFFSETS``, widened fourfold per round (``rounds`` rounds).
     tol : float
@@ -163,7 +163,7 @@ def staircase_root(fun, guess, scale, tol, what, *, budget=60, rounds=12) -> Sta
             lo, hi = (lo if np.isfinite(lo) else a[0]), (hi if np.isfinite(hi) else b[0])
             ref = max(abs(lo), abs(hi), 1e-300)
             if hi - lo <= _TOUCH_REL * ref:
-                return _edges(fun, a, b, evals + 0, tol)
+                return _edges(a, b, evals)
             m = _MARGIN_REL * ref
             c = (lo * rb - hi * ra) / (rb - ra)
             c = min(max(c, lo + m), hi - m) if hi - lo > 2 * m else 0.5 * (lo + hi)
@@ -186,7 +186,7 @@ def staircase_root(fun, guess, scale, tol, what, *, budget=60, rounds=12) -> Sta
                       status="no_root", iterations=evals)
 
 
-def _edges(fun, a, b, evals, tol) -> StairResult:
+def _edges(a, b, evals) -> StairResult:
     """The co-states on the facing edges of the plateaus ``a`` (below the jump) and ``b`` (above)."""
     ref = max(abs(a[3]), abs(b[2]), 1e-300)
     m = _MARGIN_REL * ref
