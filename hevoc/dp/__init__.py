@@ -47,8 +47,8 @@ The package: :mod:`~hevoc.dp.solve` (:func:`solve_dp`), :mod:`~hevoc.dp.arcs` (t
 evaluators), :mod:`~hevoc.dp.terminal` (terminal cost-to-go, exact landing),
 :mod:`~hevoc.dp.costate`, :mod:`~hevoc.dp.grid` (the SOE grid, the penalty on infeasible nodes),
 :mod:`~hevoc.dp.model` (the model's arcs on numpy arrays), :mod:`~hevoc.dp.kernels` (the numba
-loops, cached on disk), :mod:`~hevoc.dp.lanes` (the model's arcs four at a time, for the increment
-table and the compiled forward pass), :mod:`~hevoc.dp.progress`.
+loops, cached on disk; the model's arcs four at a time, for the increment table and the compiled
+forward pass, by :func:`hevoc.numeric.compiled_map`), :mod:`~hevoc.dp.progress`.
 """
 
 from .solve import solve_dp

@@ -26,11 +26,10 @@ import numpy as np
 
 from ..errors import SolverError
 from ..candidates import BRAKE_POINTS
-from ..numeric import compiled_scalar
+from ..numeric import compiled_map, compiled_scalar
 from ..problem import row
 from ..settings import settings
 from . import loops
-from .lanes import compiled_map
 from .loops import BIG
 from .model import arc_costs, arcs, mark, step
 
@@ -311,7 +310,7 @@ class _CompiledForward(_StateDependent):
         if self._fwd is None:
             f = p.functions()
             self._fwd = _kernels().make_general_forward(
-                compiled_scalar(f["arc_increment"]), compiled_map(f["arc_increment"], outputs=(0, 1)),
+                compiled_scalar(f["arc_increment"]), compiled_map(f["arc_increment"], outputs=(0, 1), cache=True),
                 compiled_scalar(f["power_bounds"]), compiled_scalar(f["brake"]), self.check_bounds,
                 self.forward_extras)
             self._exo = np.ascontiguousarray(p.exogenous().T)
@@ -339,7 +338,7 @@ class TabulatedArcs(_CompiledForward):
         super().__init__(problem, grid)
         nz = grid.n
         # the forward pass's map (increment and cost): one compilation of the four lanes serves both
-        arc = compiled_map(problem.functions()["arc_increment"], outputs=(0, 1))
+        arc = compiled_map(problem.functions()["arc_increment"], outputs=(0, 1), cache=True)
         P_table = np.linspace(float(problem.P_lo_W.min()), float(problem.P_hi_W.max()), TABLE_POWER_POINTS)
         self.P0, self.dP = P_table[0], P_table[1] - P_table[0]
         self.D = np.empty((nz, P_table.size))

@@ -966,7 +966,7 @@ def make_general_forward(arc, arc_map, bounds, brake, check_bounds: bool, extras
 def _make_table_builder(arc_map):
     """``table(zg, Pt, h, exo, D)``: fill ``D[i, j]`` with the SOE increment of the problem's
     ``arc_increment`` from ``zg[i]`` under power ``Pt[j]``; ``arc_map``: its increment and cost
-    (:func:`hevoc.dp.lanes.compiled_map`, outputs 0 and 1: the forward pass's, one compilation for
+    (:func:`hevoc.numeric.compiled_map`, outputs 0 and 1: the forward pass's, one compilation for
     both), four powers at a time: the floats of the scalar function."""
 
     @njit(parallel=True, cache=True)
@@ -992,7 +992,7 @@ def _make_general_forward(arc, arc_map, bounds, brake, check_bounds: bool, extra
     limits and the controls that land on an SOE bound, and integrates the chosen arc.
 
     ``arc_map``: the arc's increment and cost (outputs 0 and 1 of ``arc_increment``,
-    :func:`hevoc.dp.lanes.compiled_map`), with which the candidates and the refinement's points are
+    :func:`hevoc.numeric.compiled_map`), with which the candidates and the refinement's points are
     evaluated four at a time: the floats of ``arc``, which the sequential parts (the limits' and
     the landings' searches, the chosen arc) call.
 

@@ -181,16 +181,15 @@ def test_the_tabulated_chunk_in_one_call_is_the_step_by_step_loop_to_the_bit(tru
 
 
 def test_the_arcs_four_at_a_time_are_the_scalar_arcs_to_the_bit(truck_table):
-    """hevoc.dp.lanes.compiled_map (the tabulated path's increment table, the compiled forward pass's
+    """hevoc.numeric.compiled_map (the tabulated path's increment table, the compiled forward pass's
     candidates) gives the floats of hevoc.numeric.compiled_scalar: the truck's arcs at random
     states, powers (beyond the pack's: NaN), bus powers and steps, a count that is not a multiple of
     the lanes, and the table's entries."""
-    from hevoc.dp.lanes import LANES, compiled_map
-    from hevoc.numeric import compiled_scalar
+    from hevoc.numeric import LANES, compiled_map, compiled_scalar
 
     p, g, ev = truck_table
     f = p.functions()["arc_increment"]
-    scalar, fmap = compiled_scalar(f), compiled_map(f, outputs=(0, 1))
+    scalar, fmap = compiled_scalar(f), compiled_map(f, outputs=(0, 1), cache=True)
     rng = np.random.default_rng(5)
     n = 4 * LANES * 25 + 3
     X = np.vstack([rng.uniform(0.2, 1.0, n), rng.uniform(-4e5, 4e5, n), rng.uniform(-3e5, 3e5, n),

@@ -82,6 +82,27 @@ def test_compiled_scalar_matches_casadi():
     np.testing.assert_allclose([lo, hi], [float(x) for x in p.functions()["power_bounds"](0.35)], rtol=1e-14)
 
 
+def test_compiled_map_kept_on_disk_gives_the_floats_of_the_one_in_memory(tmp_path):
+    """compiled_map(cache=True) writes its four-lane source as a module of the cache folder (loaded from
+    there by the next process) and computes the floats of the map compiled in memory, for a count
+    that is not a multiple of the lanes."""
+    from hevoc.numeric import LANES, compiled_map
+
+    x, y = ca.SX.sym("x"), ca.SX.sym("y")
+    f = ca.Function("probe_lanes", [x, y], [ca.sqrt(x) / (1 + y * y), ca.atan2(y, x) - 0.125])
+    n = 3 * LANES + 1
+    X = np.vstack([np.linspace(0.1, 9.0, n), np.linspace(-2.0, 3.0, n)])
+    with hevoc.settings.override(cache_dir=str(tmp_path)):
+        disk = compiled_map(f, outputs=(1, 0), cache=True)
+    memory = compiled_map(f, outputs=(1, 0))
+    assert [p.name.startswith("hevoc_lanes_") for p in (tmp_path / "generated").glob("*.py")] == [True]
+    assert disk is not memory and disk.py_func.__module__.startswith("hevoc_lanes_")
+    a, b = np.empty((2, n)), np.empty((2, n))
+    disk(X, a, n)
+    memory(X, b, n)
+    assert np.array_equal(a, b) and np.array_equal(a[1], np.sqrt(X[0]) / (1 + X[1] ** 2))
+
+
 def test_compiled_dp_path_matches_numpy_path():
     """The state-dependent DP path gives the same result compiled or in numpy. Steps of unequal
     length (every seventh US06 sample dropped) keep the arcs from being tabulated, so the two
