@@ -102,24 +102,32 @@ class SeriesHybrid:
 
     def bounds_depend_on_soe(self) -> bool:
         """True if the storage power limits vary with the SOE."""
-        f = self.functions()["power_bounds"]
-        z = ca.SX.sym("z")
-        lo, hi = f(z)
-        return bool(ca.depends_on(ca.vertcat(lo, hi), z))
+        if "_bounds_depend" not in self.__dict__:
+            f = self.functions()["power_bounds"]
+            z = ca.SX.sym("z")
+            lo, hi = f(z)
+            object.__setattr__(self, "_bounds_depend", bool(ca.depends_on(ca.vertcat(lo, hi), z)))
+        return self.__dict__["_bounds_depend"]
 
     def power_bounds_range_W(self, zeta_min: float, zeta_max: float, n: int = 401):
         """(max over zeta of P_min, min over zeta of P_min, max over zeta of P_max) on a fine grid.
 
         Used to size the friction-brake slack and to flag steps no SOE can serve.
         """
-        zs = np.linspace(zeta_min, zeta_max, n)
-        table = getattr(self.ress, "voc_table_soe", None)
-        if table is not None:  # the extremes of a piecewise-linear V_oc sit at its breakpoints
-            zs = np.union1d(zs, [z for z in table if zeta_min <= z <= zeta_max])
-        lo, hi = self.functions()["power_bounds"](zs.reshape(1, -1))
-        lo = np.asarray(lo).ravel()
-        hi = np.asarray(hi).ravel()
-        return float(lo.max()), float(lo.min()), float(hi.max())
+        # kept per model (frozen: the same numbers every time), as a model predictive controller
+        # discretises one horizon per step (601 CasADi calls on US06, a fifth of its predictor's time)
+        memo = self.__dict__.setdefault("_bounds_range", {})
+        key = (float(zeta_min), float(zeta_max), int(n))
+        if key not in memo:
+            zs = np.linspace(zeta_min, zeta_max, n)
+            table = getattr(self.ress, "voc_table_soe", None)
+            if table is not None:  # the extremes of a piecewise-linear V_oc sit at its breakpoints
+                zs = np.union1d(zs, [z for z in table if zeta_min <= z <= zeta_max])
+            lo, hi = self.functions()["power_bounds"](zs.reshape(1, -1))
+            lo = np.asarray(lo).ravel()
+            hi = np.asarray(hi).ravel()
+            memo[key] = (float(lo.max()), float(lo.min()), float(hi.max()))
+        return memo[key]
 
 
 def signals(model: SeriesHybrid, zeta, P_ress_W, P_bus_W, exogenous: dict) -> Symbols:
