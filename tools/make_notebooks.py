@@ -663,7 +663,8 @@ three_udds = ["udds"] * (2 if QUICK else 3)   # a composite cycle: one entry of 
 study = hevoc.sweep("ecocar_phev",
                     params={"battery.energy_J": energies_J, "prices.electricity_usd_per_kWh": prices},
                     cycles=[three_udds], modes=["cd"], methods=["collocation"],
-                    sensitivities=["battery.energy_J"], workers=2)   # two worker processes
+                    sensitivities=["battery.energy_J"],
+                    workers=1 if QUICK else 2)   # two worker processes (the test suite: this one)
 print(f"{len(study)} cases, {int(study.success.sum())} solved")
 study.pivot_table(index="battery.energy_J", columns="prices.electricity_usd_per_kWh", values="cost_g").round(2)"""),
         ("md", """Every row is one solve with its inputs, status and every scalar of its Solution (a hundred
@@ -716,7 +717,7 @@ print(f"NLP: scale {sized.scale:.4f}, weighted cost {sized.cost_g:.3f} g "
 
 scales = np.round(np.arange(0.3, 0.71, 0.2 if QUICK else 0.05), 10)
 cases = [{**scaled_battery_params(cs, s), "cycle": c} for s in scales for c in weights]
-loop = hevoc.sweep(cs, cases=cases, workers=2)
+loop = hevoc.sweep(cs, cases=cases, workers=1 if QUICK else 2)
 per_km = BatteryCost().grams_per_km(cs)
 distance_km = {c: hevoc.cycles.load(c).distance_m / 1e3 for c in weights}
 loop["scale"] = (loop["battery.energy_J"] / cs.model.energy_J).round(10)
