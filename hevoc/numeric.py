@@ -147,9 +147,10 @@ def numpy_function(f: ca.Function):
         nnz = f.nnz_out(j)
         items = [outs.get((j, q), "0.0") for q in range(nnz)]
         if f.numel_out(j) == 1:
-            ret.append(f"_b({items[0] if items else '0.0'}, args)")
+            ret.append(f"_b({items[0] if items else '0.0'}, _p)")
         else:
-            ret.append("np.stack([" + ", ".join(f"_b({it}, args)" for it in items) + "])")
+            ret.append("np.stack([" + ", ".join(f"_b({it}, _p)" for it in items) + "])")
+    lines.append("    _p = _points(args)")
     lines.append("    return (" + ", ".join(ret) + ",)")
     src = "\n".join(lines)
     fn = _compiled_source(src, f.name())
@@ -183,7 +184,7 @@ def _compiled_source(src: str, name: str):
     """The function ``_f`` that the generated source ``src`` defines, compiled once per process."""
     fn = _SOURCES.get(src)
     if fn is None:
-        ns = {"np": np, "_b": _broadcast, "inf": np.inf, "nan": np.nan}
+        ns = {"np": np, "_b": _broadcast, "_points": _point_shape, "inf": np.inf, "nan": np.nan}
         with np.errstate(all="ignore"):
             exec(compile(src, f"<numpy_function {name}>", "exec"), ns)  # noqa: S102 - generated from the SX graph
         fn = ns["_f"]
@@ -224,19 +225,29 @@ def array_function(f: ca.Function):
     return evaluate
 
 
-def _broadcast(value, args):
-    """Give constant outputs the broadcast shape of the (per-point) inputs."""
-    value = np.asarray(value, dtype=float)
-    shapes = [np.shape(a) for a in args]
-    # trailing point shape: for multi-row inputs drop the leading nonzero axis
+def _point_shape(args):
+    """The broadcast shape of the points of the inputs ``args`` (of a multi-row input, its trailing
+    axes; of one element, its whole shape), once per call; None where they do not broadcast."""
     pts = []
-    for a, s in zip(args, shapes):
-        a = np.asarray(a)
-        pts.append(s[1:] if a.ndim >= 2 and s[0] > 1 else s)
+    for a in args:
+        s = np.shape(a)
+        pts.append(s[1:] if len(s) >= 2 and s[0] > 1 else s)
     try:
-        shape = np.broadcast_shapes(*pts, value.shape)
+        return np.broadcast_shapes(*pts)
     except ValueError:
-        shape = value.shape
+        return None
+
+
+def _broadcast(value, points):
+    """Give constant outputs the broadcast shape of the (per-point) inputs (``points``:
+    :func:`_point_shape`); an output already of that shape is returned as it is."""
+    value = np.asarray(value, dtype=float)
+    if points is None or value.shape == points:
+        return value
+    try:
+        shape = np.broadcast_shapes(points, value.shape)
+    except ValueError:
+        return value
     return np.broadcast_to(value, shape).copy() if value.shape != shape else value
 
 
