@@ -100,7 +100,7 @@ def _solve_nlp(tr, scale, warm_start, start, guess, tol, max_iter, verbose, ipop
     def ipopt(base, iterations, nlp=nlp, nlpsol_options=tr.nlpsol_options, start_opts=start_opts):
         opts = ipopt_settings(base, tol, iterations, verbose, ipopt_options)
         opts.update(start_opts)
-        nlpsol_options = {"ipopt": opts, "print_time": False, "error_on_fail": False, **nlpsol_options}
+        nlpsol_options = {"ipopt": opts, "print_time": False, "error_on_fail": False, "no_nlp_grad": True, **nlpsol_options}
         try:
             return ca.nlpsol("hevoc_collocation", "ipopt", nlp, nlpsol_options)
         except RuntimeError as exc:
