@@ -80,8 +80,12 @@ class RK4(NodalTranscription):
     #: (a warm start keeps its own): fewer iterations on every truck cycle, the same optima to Ipopt's
     #: tolerance (fuel within 1e-10 g): Approach 18 -> 18, Route 1-3 20/20/23 -> 15/18/22, Return 21 -> 19,
     #: the shift's first 3,900 / 15,600 steps 28 / 32 -> 25 / 28, the shift's presolve 33 -> 30.
+    #: ``mumps_mem_percent=100``: MUMPS's workspace twice its own estimate instead of Ipopt's 11 times
+    #: (1000 %; a factorization that runs short is retried with the margin doubled): the truck's shift
+    #: 179,000 -> 78,000 minor page faults and 0.65 -> 0.29 s system CPU in a fresh process (medians of 3
+    #: at a load of ~3.5), the same iterates to the bit (point, multipliers and fuel)
     ipopt_options = {"mehrotra_algorithm": "yes", "min_refinement_steps": 0, "fast_step_computation": "yes",
-                     "bound_mult_init_method": "mu-based"}
+                     "bound_mult_init_method": "mu-based", "mumps_mem_percent": 100}
     #: the charge rows no regeneration reaches left out until a solution violates one
     #: (:meth:`~hevoc.collocation.nodal.NodalTranscription.start_path_rows`)
     lazy_path_rows = True

@@ -94,7 +94,8 @@ def test_rk4_runs_mehrotra_and_meets_the_globalized_optimum():
     fast = hevoc.solve(p)
     plain = hevoc.solve(p, ipopt_options={"mehrotra_algorithm": "no"})
     assert fast.diagnostics["ipopt_strategy"] == ("mehrotra_algorithm=yes, min_refinement_steps=0, "
-                                                  "fast_step_computation=yes, bound_mult_init_method=mu-based")
+                                                  "fast_step_computation=yes, bound_mult_init_method=mu-based, "
+                                                  "mumps_mem_percent=100")
     assert fast.fuel_corrected_g == pytest.approx(plain.fuel_corrected_g, rel=1e-9)
     assert np.max(np.abs(fast.table["zeta"] - plain.table["zeta"])) < 1e-6
 
