@@ -171,8 +171,10 @@ class Transcription:
         exo = ca.SX.sym("exo", self.p.exogenous().shape[0])
         return self.interval_equations(u, bus, t, h, exo, KW * u)
 
-    def build(self, objective_scale: float):
-        """``(nlp, lbx, ubx, lbg, ubg)``: the NLP and its bounds."""
+    def build(self, objective_scale: float, twin=None):
+        """``(nlp, lbx, ubx, lbg, ubg)``: the NLP and its bounds. A transcription may let the NLP
+        hold its :meth:`presolve` ``twin``'s equations too, picked by the NLP's parameter ``p`` (0
+        its own, 1 the twin's); this one does not (``nlp`` has no ``p``)."""
         return self.graph_nlp(objective_scale)
 
     def graph_nlp(self, objective_scale: float):

@@ -130,7 +130,24 @@ def _constant(values: np.ndarray) -> ca.DM:
     return _CONSTANTS[key]
 
 
-def nodal_nlp(tr, f_int, objective_scale, compile_kernels: bool | None = None):
+def _same_structure(sets) -> bool:
+    """Whether the kernel sets of :func:`_kernels` have the same path rows and derivative patterns
+    (then one NLP can switch between them)."""
+    _, m, (jr, jc), (hr, hc) = sets[0]
+    return all(s[1] == m and all(np.array_equal(a, b) for a, b in zip(s[2] + s[3], (jr, jc, hr, hc)))
+               for s in sets[1:])
+
+
+def _switched(kernels):
+    """One kernel of each set, as one Function whose first input (a scalar) picks the set: 0 the
+    first, ``i`` the ``i``-th (CasADi's conditional: only the picked kernel runs); the kernel
+    itself when there is one set."""
+    if len(kernels) == 1:
+        return kernels[0]
+    return ca.Function.conditional(f"{kernels[0].name()}_switch", list(kernels[:-1]), kernels[-1])
+
+
+def nodal_nlp(tr, f_int, objective_scale, compile_kernels: bool | None = None, variants=()):
     """``(nlp, nlpsol options, how, number of path rows, which path rows are kept)`` for the
     nodal transcription ``tr`` (one step per interval or finer, not coarser) with interval
     Function ``f_int``.
@@ -139,6 +156,12 @@ def nodal_nlp(tr, f_int, objective_scale, compile_kernels: bool | None = None):
     :meth:`hevoc.collocation.base.Transcription.build`: ``x`` (SOE at the mesh nodes), ``u`` (kW
     per step), ``b`` (kW per braking step); defects, genset rows of the braking steps, path rows
     interval by interval. ``how`` says how the kernels run.
+
+    ``variants``: further interval Functions of the same NLP (the same path rows and derivative
+    patterns as ``f_int``'s, e.g. fewer RK4 substeps): the NLP then has a parameter ``p`` (one
+    value) that picks the interval Function, 0 ``f_int``, ``i`` the ``i``-th variant, so one NLP
+    (one graph, one set of scatter patterns) serves them all; the variants are dropped (``p`` has
+    no value) when their patterns differ from ``f_int``'s.
 
     Examples
     --------
@@ -158,17 +181,29 @@ def nodal_nlp(tr, f_int, objective_scale, compile_kernels: bool | None = None):
     sub = np.asarray(tr.mesh.sub_step, dtype=np.int64)
     exo = p.exogenous()[:, sub]
     data = np.vstack([tr.mesh.sub_t, tr.mesh.sub_h, np.full(S, tr.D), np.full(S, 1.0 / objective_scale), exo])
-    (kval, kjac, kgrad, khess, kcost), m, (jr, jc), (hr, hc) = _kernels(f_int, data.shape[0])
+    sets = [_kernels(f, data.shape[0]) for f in (f_int, *variants)]
+    if not _same_structure(sets):
+        sets = sets[:1]
+    kernel_sets = [k for k, *_ in sets]
+    _, m, (jr, jc), (hr, hc) = sets[0]
     if compile_kernels is None:
-        work = S * sum(k.n_instructions() for k in (kval, kjac, kgrad, khess, kcost))
+        work = S * sum(k.n_instructions() for k in kernel_sets[0])
         compile_kernels = S >= settings.compile_from_intervals or work >= settings.compile_from_work
     how = "virtual machine: small mesh"
     chunk = 1
     if compile_kernels:
-        chunked = [k.map(f"{k.name()}_x{CHUNK}", "serial", CHUNK, [], []) for k in (kval, kjac, kgrad, khess, kcost)]
-        kernels, how = compile_functions(chunked, "nlp_kernel", with_jacobian=(0, 4))
-        if how == "compiled":
-            (kval, kjac, kgrad, khess, kcost), chunk = kernels, CHUNK
+        compiled = []
+        for ks in kernel_sets:  # one library per set (the same as without variants: cached alike)
+            chunked = [k.map(f"{k.name()}_x{CHUNK}", "serial", CHUNK, [], []) for k in ks]
+            loaded, how = compile_functions(chunked, "nlp_kernel", with_jacobian=(0, 4))
+            if how != "compiled":
+                break
+            compiled.append(loaded)
+        else:
+            kernel_sets, chunk = compiled, CHUNK
+    kval, kjac, kgrad, khess, kcost = (_switched(ks) for ks in zip(*kernel_sets))
+    par = ca.MX.sym("p", 1 if len(kernel_sets) > 1 else 0)
+    selector = (par,) if len(kernel_sets) > 1 else ()  # the switch's first input
     S_pad = -(-S // chunk) * chunk
 
     def padded(a):
@@ -178,7 +213,7 @@ def nodal_nlp(tr, f_int, objective_scale, compile_kernels: bool | None = None):
     def mapped(kernel, *args):
         """``kernel`` over the S intervals (1 x S_pad or rows x S_pad arguments, :func:`padded`,
         scalars broadcast), in calls of ``chunk`` intervals, the padding's results dropped."""
-        out = kernel.map(S_pad // chunk)(*args)
+        out = kernel.map(S_pad // chunk)(*selector, *args)
         return out[:, :S] if S_pad > S else out
     # path rows: with the limits binding at the step ends (charge row at the start, discharge row
     # at the end), a row is redundant where the step's own power bound is already tighter than the
@@ -205,7 +240,6 @@ def nodal_nlp(tr, f_int, objective_scale, compile_kernels: bool | None = None):
     colmap = np.vstack([j, j + 1, ns + sub, bcol])  # (4, S)
 
     w = ca.MX.sym("w", nv)
-    par = ca.MX.sym("p", 0)
     X, U, B = w[:ns], w[ns:ns + N], w[ns + N:]
     u_sub = U.T if np.array_equal(sub, np.arange(N)) else U[sub.tolist()].T
     bus = ca.DM(row(p.P_bus_W[sub] / KW))
@@ -279,7 +313,7 @@ def nodal_nlp(tr, f_int, objective_scale, compile_kernels: bool | None = None):
                          np.concatenate([hsrc[keep], [nH * S]]), nH * S + 1, (nv, nv))
     hess = ca.MX(sp_h, ca.mtimes(M_h, ca.vertcat(Hv, lam_f * d2phi_x)))
 
-    nlp = {"x": w, "f": f, "g": g}
+    nlp = {"x": w, "p": par, "f": f, "g": g}
     opts = {
         "grad_f": ca.Function("nlp_grad_f", [w, par], [f_g, grad_f]),
         "jac_g": ca.Function("nlp_jac_g", [w, par], [g_j, jac_g]),

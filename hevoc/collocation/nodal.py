@@ -42,13 +42,17 @@ class NodalTranscription(Transcription):
         """Where in mesh interval ``j`` its defect multiplier is the co-state."""
         raise NotImplementedError
 
-    def build(self, objective_scale: float):
+    def build(self, objective_scale: float, twin=None):
         """The NLP from the per-interval kernels (unless ``hevoc.settings.nlp_kernels`` is False:
-        then from CasADi's derivatives, :meth:`graph_nlp`)."""
+        then from CasADi's derivatives, :meth:`graph_nlp`, without the twin). With ``twin``
+        (:meth:`presolve`'s transcription, the same mesh and rows), the NLP holds its interval
+        equations too, picked by the NLP's parameter ``p`` (0 this transcription's, 1 the twin's),
+        unless their derivative patterns differ (``p`` then has no value)."""
         if not settings.nlp_kernels:
             return self.graph_nlp(objective_scale)
+        variants = (twin.interval_function(),) if twin is not None else ()
         nlp, self.nlpsol_options, self.kernel, n_path, kept = nodal_nlp(
-            self, self.interval_function(), objective_scale)
+            self, self.interval_function(), objective_scale, variants=variants)
         # which path rows exist depends on the step bounds: part of what a warm start must match
         self.signature = self.base_signature + (hashlib.sha1(np.packbits(kept).tobytes()).hexdigest(),)
         return (nlp,) + self.bounds(n_path)

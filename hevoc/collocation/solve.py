@@ -55,20 +55,29 @@ def _strategy(options: dict, fallback: dict | None) -> str:
     return own or "defaults"
 
 
-def _presolve(tr, scale, x0, ipopt, bounds):
-    """Solve the transcription's cheaper twin (:meth:`~hevoc.collocation.base.Transcription.presolve`)
-    from the starting point ``x0``; ``ipopt(nlp, nlpsol_options)`` makes the solver, ``bounds`` are
-    ``tr``'s (``lbx, ubx, lbg, ubg``), the twin's too. Returns None without a twin, else its status,
-    iterations, wall time and its NLP point as the next start."""
-    twin = tr.presolve()
+def _holds_twin(nlp) -> bool:
+    """Whether the NLP of :meth:`~hevoc.collocation.base.Transcription.build` holds the presolve
+    twin's equations too (its parameter ``p`` picks them)."""
+    return "p" in nlp and nlp["p"].numel() == 1
+
+
+def _presolve(tr, twin, nlp, scale, x0, ipopt, bounds):
+    """Solve the transcription's cheaper twin (:meth:`~hevoc.collocation.base.Transcription.presolve`,
+    or None) from the starting point ``x0``: ``nlp`` at ``p = 1`` when it holds the twin's
+    equations, else the twin's own NLP; ``ipopt(nlp, nlpsol_options)`` makes the solver,
+    ``bounds`` are ``tr``'s (``lbx, ubx, lbg, ubg``), the twin's too. Returns None without a twin,
+    else its status, iterations, wall time and its NLP point as the next start."""
     if twin is None:
         return None
     t = time.perf_counter()
-    nlp = twin.build(scale)[0]
-    if twin.signature != tr.signature:  # not the same NLP: its point would not start this one
-        return None
-    solver = ipopt(nlp, twin.nlpsol_options)
-    res = solver(**bounds, **x0)
+    if _holds_twin(nlp):
+        solver, pick = ipopt(nlp, tr.nlpsol_options), {"p": 1.0}
+    else:
+        nlp = twin.build(scale)[0]
+        if twin.signature != tr.signature:  # not the same NLP: its point would not start this one
+            return None
+        solver, pick = ipopt(nlp, twin.nlpsol_options), {}
+    res = solver(**bounds, **x0, **pick)
     stats = solver.stats()
     # CasADi's own DMs (not numpy arrays: CasADi converts ~0.3 us per element each way)
     start = {"x0": res["x"], "lam_x0": res["lam_x"], "lam_g0": res["lam_g"]}
@@ -92,15 +101,21 @@ def _solve_nlp(tr, scale, warm_start, start, guess, tol, max_iter, verbose, ipop
     failed). Returns the result, Ipopt's stats, the fallback and presolve records, the iterations
     and the build and solve wall times."""
     t0 = time.perf_counter()
-    nlp, lbx, ubx, lbg, ubg = tr.build(scale)
+    # one NLP for the presolve and this solve where the transcription can (its parameter p picks
+    # the twin's equations): the truck's shift built one NLP graph instead of two (XXX)
+    twin = tr.presolve()
+    nlp, lbx, ubx, lbg, ubg = tr.build(scale, twin)
     x0, start_opts = starting_point(tr, warm_start, start, guess, scale, lbg.size)
     # the bounds as CasADi's DMs once for every solver call (CasADi converts ~0.3 us per element)
     bounds = {"lbx": ca.DM(lbx), "ubx": ca.DM(ubx), "lbg": ca.DM(lbg), "ubg": ca.DM(ubg)}
+    if _holds_twin(nlp):
+        bounds["p"] = 0.0  # this transcription's own equations (the presolve sets p = 1)
 
     def ipopt(base, iterations, nlp=nlp, nlpsol_options=tr.nlpsol_options, start_opts=start_opts):
         opts = ipopt_settings(base, tol, iterations, verbose, ipopt_options)
         opts.update(start_opts)
-        nlpsol_options = {"ipopt": opts, "print_time": False, "error_on_fail": False, "no_nlp_grad": True, **nlpsol_options}
+        nlpsol_options = {"ipopt": opts, "print_time": False, "error_on_fail": False, "no_nlp_grad": True,
+                          "calc_lam_p": False, **nlpsol_options}
         try:
             return ca.nlpsol("hevoc_collocation", "ipopt", nlp, nlpsol_options)
         except RuntimeError as exc:
@@ -108,8 +123,9 @@ def _solve_nlp(tr, scale, warm_start, start, guess, tol, max_iter, verbose, ipop
 
     presolved = None
     if start_opts is not WARM_START_OPTIONS:
-        presolved = _presolve(tr, scale, x0, lambda n, o: ipopt(dict(IPOPT_DEFAULTS, **tr.ipopt_options), max_iter,
-                                                                n, o), bounds)
+        presolved = _presolve(tr, twin, nlp, scale, x0,
+                              lambda n, o: ipopt(dict(IPOPT_DEFAULTS, **tr.ipopt_options), max_iter, n, o),
+                              {k: v for k, v in bounds.items() if k != "p"})
         if presolved is not None and presolved["success"]:
             x0, start_opts = presolved["start"], WARM_START_OPTIONS
     used_before = presolved["iterations"] if presolved is not None else 0
