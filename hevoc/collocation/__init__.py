@@ -43,7 +43,8 @@ could) and adds those its solution violates, solving again (the optimum is that 
 every row: the truck's shift 741 charge rows of 31,200, none added, 67,836 -> 40,088 NLP rows).
 The rk4 NLP is first solved with 1 RK4 substep (the same variables, rows and sparsity, the kernels
 about half the cost), and that primal-dual point starts the 4-substep NLP, which then takes one
-iteration on the truck's shift (:meth:`hevoc.collocation.rk4.RK4.presolve`). For the nodal transcriptions on the cycle
+iteration on the truck's shift (:meth:`hevoc.collocation.rk4.RK4.presolve`); both are one NLP, built
+once, whose parameter ``p`` picks the substeps' kernels (0 the solve's, 1 the presolve's). For the nodal transcriptions on the cycle
 steps (or finer) the gradient, Jacobian and Hessian come from per-interval kernels
 (:mod:`hevoc.collocation.kernel`, compiled to C when the machine has a compiler, for meshes of
 2,000 intervals or more, or fewer of costlier kernels: ``hevoc.settings.compile_from_work``); the

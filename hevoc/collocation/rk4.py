@@ -6,8 +6,9 @@ For models whose rates depend on the SOE (an ultracapacitor's ``V_oc = V_max sqr
 trapezoidal rule is only second order: over a 30,000-step shift its SOE drifts far from the
 re-evaluated one, while this transcription has no model error at all.
 
-The solve runs the NLP with 1 substep first (:meth:`RK4.presolve`, :data:`PRESOLVE_SUBSTEPS`) and
-starts this one from its primal-dual point, and leaves out the charge rows regeneration cannot reach
+The solve runs the NLP with 1 substep first (:meth:`RK4.presolve`, :data:`PRESOLVE_SUBSTEPS`; one NLP
+holds both, its parameter picking the substeps' kernels: :meth:`~hevoc.collocation.nodal.NodalTranscription.build`)
+and starts this one from its primal-dual point, and leaves out the charge rows regeneration cannot reach
 until a solution violates one (:attr:`RK4.lazy_path_rows`): the truck's 31,200-step shift in 15.6
 -> 9.5 s CPU (29.4 -> 19.2 s wall at a load of 6 on 2 cores; ``bench/bench_truck_collocation.py
 --previous``, the same run), 33 + 1 iterations, the same optimum (68190.4607 g) and model error
@@ -48,8 +49,9 @@ RK4_SUBSTEPS = 4
 #: the truck), solved first; its primal-dual point then starts the 4-substep NLP, which converges
 #: from it in 1 iteration on the truck's shift (its optimum is within ~1e-9 per step of the other's)
 PRESOLVE_SUBSTEPS = 1
-#: mesh intervals from which the presolve runs: it adds an NLP build and an Ipopt set-up, which
-#: short horizons do not earn back (CPU, medians of 3 at a load of ~6: Route 1's first 400 steps
+#: mesh intervals from which the presolve runs: it adds the twin's kernels and an Ipopt set-up (and an
+#: NLP build of its own when these were measured), which short horizons do not earn back (CPU,
+#: medians of 3 at a load of ~6: Route 1's first 400 steps
 #: 0.26 s with it against 0.14 s, 1,200 steps 0.33 / 0.29, the shift's first 3,900 1.12 / 1.06,
 #: 15,600 4.24 / 5.13)
 PRESOLVE_FROM_INTERVALS = 5000

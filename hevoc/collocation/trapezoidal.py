@@ -53,8 +53,8 @@ class CoarseTrapezoidal(Trapezoidal):
     on the states the step increments accumulate to (the straight line between mesh nodes would
     satisfy the bounds whatever the steps do). Always CasADi's derivatives (no kernels)."""
 
-    def build(self, objective_scale: float):
-        return self.graph_nlp(objective_scale)
+    def build(self, objective_scale: float, twin=None):
+        return self.graph_nlp(objective_scale)  # no presolve twin (it has none)
 
     def node_states(self, X):
         xhat = ca.mtimes(self.mesh.A, X)

@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 import hevoc
+from hevoc.collocation import rk4
 from hevoc.collocation.base import objective_scale
 from hevoc.collocation.kernel import nodal_nlp
 from hevoc.collocation.transcriptions import make_transcription
@@ -90,6 +91,42 @@ def test_compiled_kernels_evaluate_as_the_virtual_machine():
         for a, b in zip(cc[key](*args) if key != "hess_lag" else [cc[key](*args)],
                         vm[key](*args) if key != "hess_lag" else [vm[key](*args)]):
             close(a, b, rel=1e-12)
+
+
+
+@pytest.mark.parametrize("compile_kernels", [False, True])
+def test_one_nlp_holds_the_presolve_twin(compile_kernels):
+    """The NLP built with the rk4 presolve twin's interval equations as a variant is, at ``p = 0``,
+    the NLP of the transcription alone and, at ``p = 1``, the twin's own NLP: the same objective,
+    rows, gradient, Jacobian and Hessian to the bit (the same kernels, scatter patterns and sums)."""
+    p = truck(200)
+    tr = make_transcription(p, "rk4")
+    twin = type(tr)(p, tr.mesh, rk4.PRESOLVE_SUBSTEPS)  # the presolve's twin (presolve() only on long meshes)
+    u, z = constant_power_guess(p)
+    scale = objective_scale(p, u)
+    joint, jopts, how, _, _ = nodal_nlp(tr, tr.interval_function(), scale, compile_kernels,
+                                        variants=(twin.interval_function(),))
+    if compile_kernels and how != "compiled":
+        pytest.skip(f"no compiled kernels on this machine: {how}")
+    assert joint["p"].numel() == 1
+    x = tr.guess_from(u, z)
+    lam_g = np.random.default_rng(3).standard_normal(joint["g"].numel())
+    for which, alone in ((0.0, tr), (1.0, twin)):
+        nlp, opts, _, _, _ = nodal_nlp(alone, alone.interval_function(), scale, compile_kernels)
+        assert nlp["p"].numel() == 0
+        fg = ca.Function("fg", [nlp["x"]], [nlp["f"], nlp["g"]])(x)
+        jfg = ca.Function("jfg", [joint["x"], joint["p"]], [joint["f"], joint["g"]])(x, which)
+        pairs = list(zip(jfg, fg))
+        for key, args in (("grad_f", ()), ("jac_g", ()), ("hess_lag", (1.3, lam_g))):
+            a, b = jopts[key](x, which, *args), opts[key](x, [], *args)
+            pairs += list(zip(a, b)) if isinstance(a, tuple) else [(a, b)]
+        for a, b in pairs:
+            a, b = ca.DM(a), ca.DM(b)
+            assert a.sparsity() == b.sparsity()
+            assert np.array_equal(np.array(a.nonzeros()), np.array(b.nonzeros()))
+    # and the two variants differ (their substeps), so p does pick
+    g0, g1 = (ca.Function("g", [joint["x"], joint["p"]], [joint["g"]])(x, v) for v in (0.0, 1.0))
+    assert np.max(np.abs(np.array(g0) - np.array(g1))) > 0
 
 
 def test_compile_functions_caches_by_code(tmp_path, monkeypatch):
