@@ -49,12 +49,14 @@ RK4_SUBSTEPS = 4
 #: the truck), solved first; its primal-dual point then starts the 4-substep NLP, which converges
 #: from it in 1 iteration on the truck's shift (its optimum is within ~1e-9 per step of the other's)
 PRESOLVE_SUBSTEPS = 1
-#: mesh intervals from which the presolve runs: it adds the twin's kernels and an Ipopt set-up (and an
-#: NLP build of its own when these were measured), which short horizons do not earn back (CPU,
-#: medians of 3 at a load of ~6: Route 1's first 400 steps
-#: 0.26 s with it against 0.14 s, 1,200 steps 0.33 / 0.29, the shift's first 3,900 1.12 / 1.06,
-#: 15,600 4.24 / 5.13)
-PRESOLVE_FROM_INTERVALS = 5000
+#: mesh intervals from which the presolve runs: it adds the twin's kernels to the NLP and an Ipopt
+#: set-up, which short horizons do not earn back. CPU with and without it, medians of 5 in one process
+#: at a load of ~4.7 (the presolve in the NLP itself, no NLP build of its own): Route 1's first 240 /
+#: 400 / 800 steps 0.17 / 0.14, 0.12 / 0.11, 0.26 / 0.24 s; Approach (1,200) 0.22 / 0.26, Return
+#: (1,200) 0.31 / 0.34, Route 1 / 2 (1,800) 0.37 / 0.41, 0.39 / 0.46, the shift's first 3,900 / 7,800
+#: 0.81 / 1.10, 1.61 / 2.09 s (it ran from 5,000 when it cost an NLP build of its own: 3,900 steps
+#: 1.12 / 1.06 s then). From 2,000: a first solve in a process also looks its kernels up (~50 ms)
+PRESOLVE_FROM_INTERVALS = 2000
 
 
 class RK4(NodalTranscription):
