@@ -3,7 +3,7 @@ time split, against the previous configuration in the same process.
 
 Run from the repository root::
 
-    NUMBA_NUM_THREADS=1 PYTHONPATH=. .venv/bin/python bench/bench_truck_collocation.py [--steps 31200] [--previous] [--baseline] [--scaling] [--json]
+    NUMBA_NUM_THREADS=1 PYTHONPATH=. .venv/bin/python bench/bench_truck_collocation.py [--steps 31200] [--previous] [--baseline] [--scaling] [--profile] [--json]
     NUMBA_NUM_THREADS=1 PYTHONPATH=. .venv/bin/python bench/bench_truck_collocation.py --against DIR [--repeat 3]
 
 What is measured, in one process, wall (``time.perf_counter``) and CPU (``time.process_time``), the
@@ -26,7 +26,11 @@ problem (``load_problem("refuse_truck", cycle=shift.head(steps), mode="free")``)
    re-evaluated SOE leaves ``zeta_max`` by 2.65e-4.)
 4. ``--scaling``: the first 3,900, 7,800, 15,600 and 31,200 steps, the exponent of
    ``time ~ a n^b`` (wall and CPU) and of the time per iteration.
-5. ``--against DIR``: item 1 in fresh processes of this script, ``--repeat`` times with another
+5. ``--profile``: item 1 once more under ``cProfile``: the solve split into its parts (the calls
+   that take the most cumulative time: the NLP build, ``nlpsol``, the Ipopt runs, the solution), and
+   Ipopt's own timing statistics of each run (the presolve's and the solve's: linear solves,
+   function evaluations by kind, the rest of Ipopt), printed to stderr.
+6. ``--against DIR``: item 1 in fresh processes of this script, ``--repeat`` times with another
    checkout of hevoc (``PYTHONPATH=DIR``: e.g. a ``git worktree`` of an earlier commit) and as many
    with this one, interleaved run by run so both see the same load: the medians and their ratios
    (other / this), and whether both reach the same optimum (corrected fuel, iterations). The
@@ -129,6 +133,41 @@ def solve_once(p, ipopt_options=None) -> dict:
     }
 
 
+#: Ipopt's timing statistics printed by ``--profile`` (the lines of ``print_timing_statistics``)
+TIMING_LINES = ("OverallAlgorithm", "InitializeIterates", "UpdateHessian", "UpdateBarrierParameter",
+                "ComputeSearchDirection", "ComputeAcceptableTrialPoint", "CheckConvergence",
+                "PDSystemSolverTotal", "LinearSystemBackSolve", "Function Evaluations", "Objective function",
+                "Objective function gradient",
+                "Equality constraints", "Inequality constraints", "Equality constraint Jacobian",
+                "Inequality constraint Jacobian", "Lagrangian Hessian")
+
+
+def profile(p, log, top: int = 25) -> None:
+    """Item 5: one solve of ``p`` under cProfile; the ``top`` calls by cumulative time and Ipopt's
+    timing statistics of each of its runs, to ``log``."""
+    import cProfile
+    import io
+    import pstats
+
+    opts = {"print_level": 3, "print_timing_statistics": "yes"}
+    prof = cProfile.Profile()
+    t, c = time.perf_counter(), time.process_time()
+    with _machine.captured_stdout() as out:
+        prof.enable()
+        sol = hevoc.solve(p, ipopt_options=opts)
+        prof.disable()
+    log(f"profiled solve: {time.perf_counter() - t:.2f} s wall, {time.process_time() - c:.2f} s CPU, "
+        f"{sol.iterations} iterations; presolve: {sol.diagnostics['presolve']}")
+    text = io.StringIO()
+    pstats.Stats(prof, stream=text).sort_stats("cumulative").print_stats(top)
+    log(text.getvalue())
+    for i, run in enumerate(out["text"].split("Timing Statistics:")[1:]):
+        log(f"Ipopt run {i + 1} (CPU, sys and wall s):")
+        for line in run.splitlines():
+            if line.strip().split(".")[0] in TIMING_LINES:
+                log("  " + line.strip())
+
+
 def fit(ns, ts):
     x, y = np.log(ns), np.log(ts)
     b, a = np.polyfit(x, y, 1)
@@ -166,6 +205,7 @@ def main(argv=None) -> int:
     ap.add_argument("--scaling", action="store_true", help="the first 3,900 to 31,200 steps and the exponent")
     ap.add_argument("--against", type=Path, default=None, help="another checkout of hevoc to compare with (item 5)")
     ap.add_argument("--repeat", type=int, default=3, help="runs per checkout with --against")
+    ap.add_argument("--profile", action="store_true", help="also one solve under cProfile with Ipopt's timing (item 5)")
     ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args(argv)
@@ -202,6 +242,8 @@ def main(argv=None) -> int:
     log(f"this configuration, {p.n_steps} steps")
     out["this"] = solve_once(p)
     log(json.dumps(out["this"]))
+    if args.profile:
+        profile(hevoc.load_problem("refuse_truck", cycle=shift.head(args.steps), mode="free"), log)
     if args.previous:
         log("previous configuration (no presolve)")
         with no_presolve():

@@ -76,6 +76,30 @@ def _kernels(f_int, n_data):
     return (kval, kjac, kgrad, khess, kcost), m, (np.array(jr, int), np.array(jc, int)), (np.array(hr, int), np.array(hc, int))
 
 
+#: the compiled kernel sets loaded in this process (:func:`_compiled`), by a digest of the SX kernels
+_COMPILED: dict = {}
+
+
+def _compiled(kernels):
+    """``(compiled kernels, how)``: the SX kernels of :func:`_kernels` mapped over :data:`CHUNK`
+    intervals and compiled (:func:`hevoc._ccompile.compile_functions`), or the reason they are not.
+    A set loaded before in this process is looked up by the digest of its serialization (~9 ms
+    for the truck's) instead of generating its C code again to find its library (~60 ms per set:
+    the truck's shift solve after one on another cycle of the model, whose kernels are the same);
+    while compiling is on (``hevoc.settings.compiling``)."""
+    if not settings.compiling:
+        return compile_functions(kernels, "nlp_kernel")  # the originals, with the reason
+    digest = hashlib.sha256("\0".join(k.serialize() for k in kernels).encode()).hexdigest()
+    key = (digest, CHUNK)
+    if key not in _COMPILED:
+        chunked = [k.map(f"{k.name()}_x{CHUNK}", "serial", CHUNK, [], []) for k in kernels]
+        loaded, how = compile_functions(chunked, "nlp_kernel", with_jacobian=(0, 4))
+        if how != "compiled":
+            return loaded, how
+        _COMPILED[key] = loaded
+    return _COMPILED[key], "compiled"
+
+
 #: the last scatter patterns built (:func:`_scatter`), by a digest of their arguments: the rk4
 #: presolve's NLP and the solve's have the same Jacobian and Hessian patterns (0.25 s of the
 #: 0.85-s build of the truck's shift NLP)
@@ -194,8 +218,7 @@ def nodal_nlp(tr, f_int, objective_scale, compile_kernels: bool | None = None, v
     if compile_kernels:
         compiled = []
         for ks in kernel_sets:  # one library per set (the same as without variants: cached alike)
-            chunked = [k.map(f"{k.name()}_x{CHUNK}", "serial", CHUNK, [], []) for k in ks]
-            loaded, how = compile_functions(chunked, "nlp_kernel", with_jacobian=(0, 4))
+            loaded, how = _compiled(ks)
             if how != "compiled":
                 break
             compiled.append(loaded)
