@@ -6,8 +6,9 @@ For models whose rates depend on the SOE (an ultracapacitor's ``V_oc = V_max sqr
 trapezoidal rule is only second order: over a 30,000-step shift its SOE drifts far from the
 re-evaluated one, while this transcription has no model error at all.
 
-The solve runs the NLP with 1 substep first (:meth:`RK4.presolve`, :data:`PRESOLVE_SUBSTEPS`) and
-starts this one from its primal-dual point, and leaves out the charge rows regeneration cannot reach
+The solve runs the NLP with 1 substep first (:meth:`RK4.presolve`, :data:`PRESOLVE_SUBSTEPS`; one NLP
+holds both, its parameter picking the substeps' kernels: :meth:`~hevoc.collocation.nodal.NodalTranscription.build`)
+and starts this one from its primal-dual point, and leaves out the charge rows regeneration cannot reach
 until a solution violates one (:attr:`RK4.lazy_path_rows`): the truck's 31,200-step shift in 15.6
 -> 9.5 s CPU (29.4 -> 19.2 s wall at a load of 6 on 2 cores; ``bench/bench_truck_collocation.py
 --previous``, the same run), 33 + 1 iterations, the same optimum (68190.4607 g) and model error
@@ -48,11 +49,14 @@ RK4_SUBSTEPS = 4
 #: the truck), solved first; its primal-dual point then starts the 4-substep NLP, which converges
 #: from it in 1 iteration on the truck's shift (its optimum is within ~1e-9 per step of the other's)
 PRESOLVE_SUBSTEPS = 1
-#: mesh intervals from which the presolve runs: it adds an NLP build and an Ipopt set-up, which
-#: short horizons do not earn back (CPU, medians of 3 at a load of ~6: Route 1's first 400 steps
-#: 0.26 s with it against 0.14 s, 1,200 steps 0.33 / 0.29, the shift's first 3,900 1.12 / 1.06,
-#: 15,600 4.24 / 5.13)
-PRESOLVE_FROM_INTERVALS = 5000
+#: mesh intervals from which the presolve runs: it adds the twin's kernels to the NLP and an Ipopt
+#: set-up, which short horizons do not earn back. CPU with and without it, medians of 5 in one process
+#: at a load of ~4.7 (the presolve in the NLP itself, no NLP build of its own): Route 1's first 240 /
+#: 400 / 800 steps 0.17 / 0.14, 0.12 / 0.11, 0.26 / 0.24 s; Approach (1,200) 0.22 / 0.26, Return
+#: (1,200) 0.31 / 0.34, Route 1 / 2 (1,800) 0.37 / 0.41, 0.39 / 0.46, the shift's first 3,900 / 7,800
+#: 0.81 / 1.10, 1.61 / 2.09 s (it ran from 5,000 when it cost an NLP build of its own: 3,900 steps
+#: 1.12 / 1.06 s then). From 2,000: a first solve in a process also looks its kernels up (~50 ms)
+PRESOLVE_FROM_INTERVALS = 2000
 
 
 class RK4(NodalTranscription):
@@ -80,8 +84,12 @@ class RK4(NodalTranscription):
     #: (a warm start keeps its own): fewer iterations on every truck cycle, the same optima to Ipopt's
     #: tolerance (fuel within 1e-10 g): Approach 18 -> 18, Route 1-3 20/20/23 -> 15/18/22, Return 21 -> 19,
     #: the shift's first 3,900 / 15,600 steps 28 / 32 -> 25 / 28, the shift's presolve 33 -> 30.
+    #: ``mumps_mem_percent=100``: MUMPS's workspace twice its own estimate instead of Ipopt's 11 times
+    #: (1000 %; a factorization that runs short is retried with the margin doubled): the truck's shift
+    #: 179,000 -> 78,000 minor page faults and 0.65 -> 0.29 s system CPU in a fresh process (medians of 3
+    #: at a load of ~3.5), the same iterates to the bit (point, multipliers and fuel)
     ipopt_options = {"mehrotra_algorithm": "yes", "min_refinement_steps": 0, "fast_step_computation": "yes",
-                     "bound_mult_init_method": "mu-based"}
+                     "bound_mult_init_method": "mu-based", "mumps_mem_percent": 100}
     #: the charge rows no regeneration reaches left out until a solution violates one
     #: (:meth:`~hevoc.collocation.nodal.NodalTranscription.start_path_rows`)
     lazy_path_rows = True
