@@ -475,11 +475,17 @@ class ProblemFunctions:
         probe_soe = zs if self.structure.rates_depend_on_soe else zs[:1]
         with np.errstate(all="ignore"):
             for z in probe_soe:
-                fdot, cost, _ = self.evaluate("ode", np.full(u.size, z), u, bus, t, exo)
-                good = (np.isfinite(fdot) & np.isfinite(cost)).reshape(N, C).any(axis=1)
-                ok |= good
-                if cost_at is None:
+                if cost_at is None:  # every step at the first probe SOE
+                    fdot, cost, _ = self.evaluate("ode", np.full(u.size, z), u, bus, t, exo)
+                    ok |= (np.isfinite(fdot) & np.isfinite(cost)).reshape(N, C).any(axis=1)
                     cost_at = (z, np.asarray(cost).reshape(N, C), np.asarray(fdot).reshape(N, C))
+                    continue
+                rows = np.flatnonzero(~ok)  # the others at the steps still without a finite probe
+                if not rows.size:
+                    break
+                sel = (rows[:, None] * C + np.arange(C)).ravel()
+                fdot, cost, _ = self.evaluate("ode", np.full(sel.size, z), u[sel], bus[sel], t[sel], exo[:, sel])
+                ok[rows] |= (np.isfinite(fdot) & np.isfinite(cost)).reshape(rows.size, C).any(axis=1)
             term = np.array([float(self.functions()["terminal"](z)) for z in zs])
         error = CustomCostError if isinstance(problem.formulation, CustomCost) else ParameterError
         hint = "check the cost's domain (a sqrt or log of a negative value, a division by zero) and its units"
