@@ -47,7 +47,7 @@ import numpy as np
 from .._numba_cache import njit
 from ..numeric import compiled_scalar, numpy_function
 
-__all__ = ["StateSplit", "distinct_rows", "distinct_steps", "projection_weights"]
+__all__ = ["StateSplit", "distinct_rows", "distinct_steps", "projection_weights", "repeated_rows"]
 
 
 def _as_list(v) -> list:
@@ -109,6 +109,7 @@ class StateSplit:
         self._np = None
         self._compiled = None
         self._q_eval = None
+        self._q_repeat = None
 
     @property
     def compiled(self):
@@ -122,16 +123,30 @@ class StateSplit:
                               compiled_scalar(self.H, scalar_inputs=(), inline=True))
         return self._compiled
 
-    def q_table(self, PM) -> np.ndarray:
+    def q_table(self, PM, repeat=None) -> np.ndarray:
         """``Q`` at every row of ``PM`` ``(R, np)``: ``(R, nqe + len(free))``, compiled with numba
         (its machine code kept on disk: :func:`hevoc.numeric.compiled_scalar` with ``cache``, so
-        a model's state-free part compiles once per machine)."""
+        a model's state-free part compiles once per machine).
+
+        ``repeat`` ``(R,)`` bool, optional: rows whose ``Q`` values are those of the row before
+        them (the caller knows: :func:`repeated_rows`), copied instead of evaluated; the first
+        row is always evaluated."""
         PM = np.ascontiguousarray(PM, dtype=float)
         width = self.nqe + len(self.free)
+        Qc = compiled_scalar(self.Q, scalar_inputs=(), cache=True) if self._q_eval is None else None
         if self._q_eval is None:
-            self._q_eval = _numba_rows(compiled_scalar(self.Q, scalar_inputs=(), cache=True), width)
+            self._q_eval = _numba_rows(Qc, width)
         out = np.empty((PM.shape[0], width))
-        self._q_eval(PM, out)
+        if repeat is None:
+            self._q_eval(PM, out)
+        else:
+            if self._q_repeat is None:
+                self._q_repeat = _numba_repeated_rows(Qc or compiled_scalar(self.Q, scalar_inputs=(), cache=True),
+                                                      width)
+            rep = np.ascontiguousarray(repeat, dtype=np.bool_)
+            if rep.shape != (PM.shape[0],):
+                raise ValueError(f"q_table: repeat has shape {rep.shape}, expected ({PM.shape[0]},)")
+            self._q_repeat(PM, rep, out)
         return out
 
     def _numpy(self):
@@ -191,6 +206,45 @@ def _numba_rows(Qc, width: int):
 
     _ROWS[(Qc, width)] = rows
     return rows
+
+
+_REPEATED: dict = {}
+
+
+def _numba_repeated_rows(Qc, width: int):
+    """:func:`_numba_rows` with the rows flagged ``repeat`` copied from the row before (not
+    evaluated)."""
+    if (Qc, width) in _REPEATED:
+        return _REPEATED[(Qc, width)]
+    @njit(cache=True)  # found again by the next process (closure cells by fingerprint)
+    def rows(PM, repeat, QT):
+        for c in range(PM.shape[0]):
+            if repeat[c] and c > 0:
+                for j in range(width):
+                    QT[c, j] = QT[c - 1, j]
+                continue
+            r = Qc(PM[c])
+            for j in range(width):
+                QT[c, j] = r[j]
+
+    _REPEATED[(Qc, width)] = rows
+    return rows
+
+
+def repeated_rows(PM) -> np.ndarray:
+    """``(R,)`` bool: the rows of ``PM`` ``(R, m)`` equal to the row before them bit for bit (a
+    function of the row alone gives them the same values: :meth:`StateSplit.q_table`'s
+    ``repeat``); the first row is never repeated.
+
+    >>> repeated_rows(np.array([[1.0, 2.0], [1.0, 2.0], [0.0, 2.0], [-0.0, 2.0]])).tolist()
+    [False, True, False, False]
+    """
+    M = np.ascontiguousarray(PM, dtype=float)
+    out = np.zeros(M.shape[0], dtype=bool)
+    if M.shape[0] > 1:
+        bits = M.view(np.int64)
+        out[1:] = np.all(bits[1:] == bits[:-1], axis=1)
+    return out
 
 
 # -- the distinct candidates of a step: equal state-free values, equal arcs at every state ------------

@@ -257,6 +257,25 @@ class Arcs:
         DX, COST, _f, _u = self.rows(k, np.repeat(X, W, axis=0), self.S_fine[idx.ravel()], self.D_fine[idx.ravel()])
         return DX.reshape(P, W, 2), COST.reshape(P, W)
 
+    # -- the grid's sweeps of one state (:class:`~hevoc.ocp.dp.grid.Grid`), in one compiled call ------
+    @property
+    def sweeps(self) -> bool:
+        """Whether :meth:`reachable_1d` and :meth:`feasible_1d` run: one state, no refinement
+        (the extremes are the candidates' own), the split evaluation."""
+        return self.nx == 1 and self.refine == 1 and isinstance(self._eval, SplitBackend)
+
+    def reachable_1d(self, lo, hi, t, xlo, xhi) -> int:
+        """:meth:`~hevoc.ocp.dp.split_backend.SplitBackend.reachable_1d` (``lo``, ``hi`` ``(N + 1,)``
+        in place; the first step without a feasible candidate, or -1), every arc it evaluates
+        counted as :meth:`grid` counts them."""
+        fail = self._eval.reachable_1d(lo, hi, t, xlo, xhi)
+        self.evaluations += (fail if fail >= 0 else self.ocp.n_steps) * len(t) * self.C
+        return fail
+
+    def feasible_1d(self, lo, hi, iterations: int) -> None:
+        """:meth:`~hevoc.ocp.dp.split_backend.SplitBackend.feasible_1d` (in place), its arcs counted."""
+        self.evaluations += self._eval.feasible_1d(lo, hi, iterations) * self.C
+
     def segment(self, c):
         """Indices into the refined grid of the positions between the line neighbours of the
         candidates ``c`` (any shape), ``(..., 2 stride + 1)`` (clipped at the line's ends)."""

@@ -70,6 +70,9 @@ class Grid:
         self.shape = (self.A[0].shape[1], self.A[1].shape[1])
         self._inv = [1.0 / (a[:, 1] - a[:, 0]) if u and a.shape[1] > 1 else np.zeros(N + 1)
                      for a, u in zip(self.A, self.uniform)]
+        #: the values arcs land on per time node (:func:`bound_targets`), once each
+        self._targets: dict = {}
+        self._outside = None
 
     def inv(self, k: int):
         """(inverse spacing of each axis at time node ``k``, 0 where not uniform): the kernels'
@@ -139,6 +142,13 @@ class Grid:
         lo[:, 0] = hi[:, 0] = ocp.x0
         t = np.linspace(0.0, 1.0, _HULL_SAMPLE)
         xlo, xhi = ocp.x_lo[0], ocp.x_hi[0]
+        if arcs.sweeps:  # the same sweep, every step in one compiled call
+            fail = arcs.reachable_1d(lo[0], hi[0], t, np.ascontiguousarray(xlo, dtype=float),
+                                     np.ascontiguousarray(xhi, dtype=float))
+            if fail >= 0:
+                raise SolverError(f"dynamic programming: no feasible candidate at step {fail} (t = {ocp.t_s[fail]:g} s) "
+                                  "from the reachable set; the problem looks infeasible", status="infeasible_reachable_set")
+            return lo, hi
         for k in range(N):
             X = (lo[0, k] + (hi[0, k] - lo[0, k]) * t)[:, None]
             DX, COST = arcs.grid(k, X)
@@ -159,6 +169,9 @@ class Grid:
         lo[0, N] = max(lo[0, N], ocp.x_final_lo[0])
         hi[0, N] = min(hi[0, N], ocp.x_final_hi[0])
         iterations = 1 if arcs.passive[0] else 2
+        if arcs.sweeps:  # the same iteration, every step in one compiled call
+            arcs.feasible_1d(lo[0], hi[0], iterations)
+            return lo, hi
         for k in range(N - 1, -1, -1):
             edge = (hi[0, k + 1], lo[0, k + 1])
             x = [min(max(e, lo[0, k]), hi[0, k]) for e in edge]
@@ -254,6 +267,8 @@ class Grid:
     def active_nodes(self, k: int, passive):
         """The states at which the arcs are evaluated: each passive axis collapsed to one node at 0
         (nothing depends on it), ``(Pa, nx)``."""
+        if len(passive) == 1:
+            return np.zeros((1, 1)) if passive[0] else self.A[0][k][:, None].copy()
         axes = [np.zeros(1) if passive[i] else self.A[i][k] for i in range(len(passive))]
         return np.stack([g.ravel() for g in np.meshgrid(*axes, indexing="ij")], axis=1)
 
@@ -271,11 +286,14 @@ class Grid:
         return (not passive[0]), (len(passive) < 2 or not passive[1])
 
     def outside(self, k: int) -> np.ndarray:
-        """``(n0, n1)`` mask of the nodes outside the state bounds of time node ``k``."""
-        a0, a1 = self.A[0][k][:, None], self.A[1][k][None, :]
-        t = self.tol
-        return ((a0 < self.lo[0, k] - t[0]) | (a0 > self.hi[0, k] + t[0])
-                | (a1 < self.lo[1, k] - t[1]) | (a1 > self.hi[1, k] + t[1]))
+        """``(n0, n1)`` mask of the nodes outside the state bounds of time node ``k`` (those of
+        every time node found at the first call)."""
+        if self._outside is None:
+            a0, a1 = self.A[0][:, :, None], self.A[1][:, None, :]
+            t = self.tol
+            lo, hi = self.lo[:, :, None, None], self.hi[:, :, None, None]
+            self._outside = ((a0 < lo[0] - t[0]) | (a0 > hi[0] + t[0]) | (a1 < lo[1] - t[1]) | (a1 > hi[1] + t[1]))
+        return self._outside[k].copy()
 
 
 def _extreme(arcs: Arcs, k: int, X, values, ok, i: int, arg, offset, others=None) -> float:
@@ -308,6 +326,8 @@ def bound_targets(grid: Grid, nx: int, k: int):
     """The values of time node ``k`` arcs land on (candidates between two of the grid): the state
     bounds that lie on its grid, and the grid's edges where the feasible set sets them (not where
     the reachable set does: only the extreme candidates reach those)."""
+    if (nx, k) in grid._targets:  # the backward recursion and the forward pass ask for the same
+        return grid._targets[(nx, k)]
     ts, tv = [], []
     for i in range(nx):
         a = grid.A[i][k]
@@ -316,4 +336,5 @@ def bound_targets(grid: Grid, nx: int, k: int):
             if a[0] - grid.tol[i] <= v <= a[-1] + grid.tol[i]:
                 ts.append(i)
                 tv.append(v)
-    return np.array(ts, dtype=np.int64), np.array(tv, dtype=float)
+    grid._targets[(nx, k)] = out = (np.array(ts, dtype=np.int64), np.array(tv, dtype=float))
+    return out

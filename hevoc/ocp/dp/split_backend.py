@@ -81,6 +81,7 @@ class SplitBackend:
         self._k = _kernels(Sc, Hc, nx, nu, sp.np_, self._qcols, self.nqe, max(sp.ns, 1), len(sp.dep), nout,
                            src, kind, dlo, dhi, self.glo, self.ghi)
         self._tables: dict = {}
+        self._stack = None
 
     # -- the candidates' state-free table of a step ------------------------------------------------
     def _params(self, S, D, w, h):
@@ -145,21 +146,29 @@ class SplitBackend:
         candidates, one state-free test, the distinct arcs of every step found by one compiled
         sort (each grouping checked entry by entry; a step where a check fails is grouped again
         exactly by :func:`~hevoc.ocp.tables.distinct_rows`)."""
-        N, C, npar = W.shape[1], S.shape[0], self.split.np_
+        C, npar = S.shape[0], self.split.np_
         ng, nd = self.ng, self.nd
+        # steps of equal signals and length (a standstill, a cruise) have equal tables: one each
+        sig = np.ascontiguousarray(np.vstack([W, np.asarray(h, dtype=float)[None, :]]).T)
+        rows = sig.view(np.dtype((np.void, sig.dtype.itemsize * sig.shape[1]))).ravel()  # equal by their bytes
+        _, first, inverse = np.unique(rows, return_index=True, return_inverse=True)
+        step_table = np.asarray(inverse, dtype=np.int64).ravel()
+        N = first.size
         PM = np.empty((N, C, npar))
         PM[:, :, :ng] = S[None]
         PM[:, :, ng:ng + nd] = D[None]
-        PM[:, :, ng + nd:ng + nd + self.nw] = W.T[:, None, :]
-        PM[:, :, -1] = np.asarray(h, dtype=float)[:, None]
+        PM[:, :, ng + nd:ng + nd + self.nw] = sig[first, None, :self.nw]
+        PM[:, :, -1] = sig[first, None, self.nw]
         PMf = PM.reshape(N * C, npar)
         QT = self.split.q_table(PMf)
         ok = self._free_ok(QT).reshape(N, C)
         umap, cols, ncols = group_candidates(np.hstack([QT, PMf[:, self._used]]), ok)
         QT = QT.reshape(N, C, -1)
-        for k in range(N):
-            c_k = cols[k, :ncols[k]]
-            self._tables[(k, False)] = (PM[k], QT[k], np.ascontiguousarray(c_k), umap[k])
+        tables = [(PM[r], QT[r], np.ascontiguousarray(cols[r, :ncols[r]]), umap[r]) for r in range(N)]
+        for k, r in enumerate(step_table.tolist()):
+            self._tables[(k, False)] = tables[r]
+        #: every step's table at once (the sweeps of :meth:`reachable_1d` and :meth:`feasible_1d`)
+        self._stack = (step_table, PM, np.ascontiguousarray(QT), cols, ncols)
 
     def _s(self, X):
         SX = np.empty((X.shape[0], max(self.split.ns, 1)))
@@ -195,6 +204,26 @@ class SplitBackend:
         COST = np.empty((P, W))
         self._k["block"](X, self._s(X), QT, PM, ok, np.asarray(inv, dtype=np.int64).reshape(P, W), DX, COST)
         return DX, COST
+
+    # -- the grid's sweeps of one state, every step in one call ---------------------------------------
+    def reachable_1d(self, lo, hi, t, xlo, xhi) -> int:
+        """The reachable interval of one state at every time node, in place (``lo``, ``hi``
+        ``(N + 1,)``, the first entries ``x0``): from ``len(t)`` points ``lo_k + (hi_k - lo_k) t``
+        of each interval, the least and greatest end states of the feasible candidates, within
+        ``[xlo, xhi]`` of the next node (the arithmetic of the grid's own sweep with ``refine=1``,
+        :meth:`~hevoc.ocp.dp.grid.Grid.reachable`). Returns the first step without a feasible
+        candidate, or -1. Needs :meth:`prepare`."""
+        st, PM, QT, cols, ncols = self._stack
+        return int(self._k["reach_1d"](lo, hi, np.ascontiguousarray(t, dtype=float), xlo, xhi, st, QT, PM, cols,
+                                       ncols))
+
+    def feasible_1d(self, lo, hi, iterations: int) -> int:
+        """The reachable intervals ``lo``, ``hi`` ``(N + 1,)`` shrunk in place, backwards, to the
+        states from which the next one can be reached (the grid's fixed-point iteration with
+        ``refine=1``: ``iterations`` per edge, :meth:`~hevoc.ocp.dp.grid.Grid.feasible`). Returns the
+        points evaluated. Needs :meth:`prepare`."""
+        st, PM, QT, cols, ncols = self._stack
+        return int(self._k["feasible_1d"](lo, hi, int(iterations), st, QT, PM, cols, ncols))
 
     def rows(self, Z, DX):
         """As :meth:`~hevoc.ocp.dp.backends.NumpyBackend.rows`."""
@@ -324,5 +353,84 @@ def _make(Sc, Hc, nx, nu, npar, nqcols, nqe, nse, ndep, nout, src, kind, dlo, dh
             for j in range(U.shape[1]):
                 U[r, j] = o[nx + 2 + j] if nu else 0.0
 
+    @njit(inline="always")
+    def extremes(x, sv, r, QT, PM, cols, ncols, dx):
+        """(any feasible, least, greatest increment of the first state) over the distinct
+        candidates of table ``r`` at the state ``x``."""
+        lo, hi, found = math.inf, -math.inf, False
+        for u in range(ncols[r]):
+            c = cols[r, u]
+            ok, cost = mixed(x, sv, QT[r, c], PM[r, c], dx)
+            if ok and cost < K.HALF_BIG:
+                found = True
+                lo = min(lo, dx[0])
+                hi = max(hi, dx[0])
+        return found, lo, hi
+
+    @njit(cache=True)
+    def reach_1d(lo, hi, t, xlo, xhi, step_table, QT, PM, cols, ncols):
+        x = np.empty(nx)
+        dx = np.empty(nx)
+        sv = np.empty(nse)
+        for k in range(step_table.size):
+            r = step_table[k]
+            vlo, vhi, any_ok = math.inf, -math.inf, False
+            for j in range(t.size):
+                x[0] = lo[k] + (hi[k] - lo[k]) * t[j]
+                s = Sc(x)
+                for q in range(nse):
+                    sv[q] = s[q]
+                found, a, b = extremes(x, sv, r, QT, PM, cols, ncols, dx)
+                if found:
+                    any_ok = True
+                    vlo = min(vlo, x[0] + a)
+                    vhi = max(vhi, x[0] + b)
+            if not any_ok:
+                return k
+            lo[k + 1] = min(max(vlo, xlo[k + 1]), xhi[k + 1])
+            hi[k + 1] = min(max(vhi, xlo[k + 1]), xhi[k + 1])
+        return -1
+
+    @njit(cache=True)
+    def feasible_1d(lo, hi, iterations, step_table, QT, PM, cols, ncols):
+        x = np.empty(nx)
+        dx = np.empty(nx)
+        sv = np.empty(nse)
+        points = 0
+        for k in range(step_table.size - 1, -1, -1):
+            r = step_table[k]
+            edge_hi, edge_lo = hi[k + 1], lo[k + 1]
+            x_hi = min(max(edge_hi, lo[k]), hi[k])
+            x_lo = min(max(edge_lo, lo[k]), hi[k])
+            f_hi, f_lo = False, False
+            for it in range(iterations):
+                do_hi = it == 0 or f_hi
+                do_lo = it == 0 or f_lo
+                if not (do_hi or do_lo):
+                    break
+                if do_hi:  # the largest state whose least increment ends within the next interval
+                    points += 1
+                    x[0] = x_hi
+                    s = Sc(x)
+                    for q in range(nse):
+                        sv[q] = s[q]
+                    f_hi, a, _b = extremes(x, sv, r, QT, PM, cols, ncols, dx)
+                    if f_hi:
+                        x_hi = min(max(edge_hi - a, lo[k]), hi[k])
+                if do_lo:
+                    points += 1
+                    x[0] = x_lo
+                    s = Sc(x)
+                    for q in range(nse):
+                        sv[q] = s[q]
+                    f_lo, _a, b = extremes(x, sv, r, QT, PM, cols, ncols, dx)
+                    if f_lo:
+                        x_lo = min(max(edge_lo - b, lo[k]), hi[k])
+            new_hi = x_hi if f_hi else hi[k]
+            new_lo = x_lo if f_lo else lo[k]
+            if not new_lo > new_hi:
+                lo[k], hi[k] = new_lo, new_hi
+        return points
+
     return {"s_rows": s_rows, "grid": grid, "grid_distinct": grid_distinct, "block": block,
-            "rows": rows}
+            "rows": rows, "reach_1d": reach_1d, "feasible_1d": feasible_1d}

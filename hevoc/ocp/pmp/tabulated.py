@@ -36,7 +36,7 @@ import numpy as np
 from ...errors import ParameterError
 from ...numeric import compiled_scalar
 from ..candidates import PATH_TOL, unit_grid
-from ..tables import StateSplit, group_candidates
+from ..tables import StateSplit, group_candidates, repeated_rows
 from .kernels import reduced
 
 __all__ = ["TabulatedRollout", "tabulated_available"]
@@ -160,7 +160,9 @@ class TabulatedRollout:
         PM[:, :, npar - 2 * ng:npar - ng] = np.moveaxis(alo, 0, -1)
         PM[:, :, npar - ng:] = np.moveaxis(ahi, 0, -1)
         PMf = PM.reshape(N * C, npar)
-        QT = self.split.q_table(PMf)
+        # the candidates of a line that the bounds pin to one value (the P2's split at 1 with the
+        # engine off) have equal parameters: their state-free values are evaluated once
+        QT = self.split.q_table(PMf, repeat=repeated_rows(PMf))
         ok = np.ones(N * C, dtype=bool)
         with np.errstate(invalid="ignore"):
             for i in range(self.nx + 1):  # dx, cost: finite
