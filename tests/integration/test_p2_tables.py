@@ -17,7 +17,7 @@ from hevoc.components import p2_data
 from hevoc.ocp import solve_dp
 from hevoc.ocp.dp.arcs import Arcs
 from hevoc.ocp.parallel import ParallelHybrid, parallel_ocp
-from hevoc.ocp.tables import StateSplit, distinct_rows
+from hevoc.ocp.tables import StateSplit, distinct_rows, repeated_rows
 
 HY = ParallelHybrid.from_data()
 _T, _W = HY.cycle_signals(p2_data.cycle())
@@ -114,6 +114,55 @@ def test_dp_split_backend_equals_numpy_backend(short):
     assert b.diagnostics["cost_to_go"] == pytest.approx(a.diagnostics["cost_to_go"], rel=1e-12)
     for col in ("zeta", "split", "gear", "engine_on"):
         np.testing.assert_allclose(b.table[col].to_numpy(), a.table[col].to_numpy(), rtol=0, atol=1e-12)
+
+
+def test_repeated_rows_are_copied_to_the_bit(short):
+    """PMP's state-free table with the rows equal to the row before copied (the engine-off lines:
+    the bounds pin the split to 1, so the 21 positions have equal parameters) is the table of every
+    row evaluated, bit for bit (NaNs included); a row that differs from the one before by a sign of
+    zero only is evaluated."""
+    pytest.importorskip("numba")
+    from hevoc.ocp.pmp.kernels import pmp_functions
+    from hevoc.ocp.pmp.rollouts import make_rollout
+    from hevoc.ocp.pmp.structure import analyse
+    from hevoc.options import OcpPMPOptions
+
+    ocp, _ = short
+    st = analyse(ocp)
+    roll = make_rollout(ocp, pmp_functions(ocp.functions, st.sinks), st,
+                        OcpPMPOptions(control_points=21, refine_iterations=0, rollout="tabulated"))
+    PM = np.ascontiguousarray(roll.PM.reshape(-1, roll.split.np_))
+    rep = repeated_rows(PM)
+    # per step and gear, 20 of the 21 engine-off positions repeat the first (engine_on is the
+    # discrete value after the gear: the combination (gear, 0) comes first)
+    lines = rep.reshape(PM.shape[0] // 21, 21)
+    off = np.tile(np.arange(roll.PM.shape[1] // 21) % 2 == 0, roll.PM.shape[0])
+    assert np.all(lines[off, 1:]) and not np.any(lines[:, 0])
+    assert not np.any(lines[~off, 1:-1])
+    full, copied = roll.split.q_table(PM), roll.split.q_table(PM, repeat=rep)
+    assert np.array_equal(full.view(np.int64), copied.view(np.int64))
+    assert repeated_rows(np.array([[0.0, 1.0], [-0.0, 1.0], [-0.0, 1.0]])).tolist() == [False, False, True]
+    with pytest.raises(ValueError, match="repeat"):
+        roll.split.q_table(PM[:3], repeat=rep[:2])
+
+
+def test_dp_grid_sweeps_compiled_are_the_python_ones(short, monkeypatch):
+    """The split DP's reachable and feasible sweeps of the SOC, every step in one compiled call,
+    give the grid the Python sweeps give (nodes, feasible edges and arc count, to the bit)."""
+    pytest.importorskip("numba")
+    from hevoc.ocp.dp.grid import Grid
+
+    ocp, _ = short
+    arcs = Arcs(ocp, (21,), 1, "split", 1)
+    assert arcs.sweeps
+    fast = Grid(ocp, arcs, {"zeta": 61})
+    n_fast, arcs.evaluations = arcs.evaluations, 0
+    monkeypatch.setattr(Arcs, "sweeps", property(lambda self: False))
+    slow = Grid(ocp, arcs, {"zeta": 61})
+    assert arcs.evaluations == n_fast > 0
+    assert np.array_equal(fast.A[0], slow.A[0])
+    for a, b in zip(fast.feasible_edges, slow.feasible_edges):
+        assert np.array_equal(a, b, equal_nan=True)
 
 
 def test_pmp_tabulated_rollout_is_the_grid_minimum(short):
