@@ -4,6 +4,8 @@ condition can still be reached; and the values arcs land on (:func:`bound_target
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from ...errors import ParameterError, SolverError
@@ -325,16 +327,28 @@ def _extreme(arcs: Arcs, k: int, X, values, ok, i: int, arg, offset, others=None
 def bound_targets(grid: Grid, nx: int, k: int):
     """The values of time node ``k`` arcs land on (candidates between two of the grid): the state
     bounds that lie on its grid, and the grid's edges where the feasible set sets them (not where
-    the reachable set does: only the extreme candidates reach those)."""
-    if (nx, k) in grid._targets:  # the backward recursion and the forward pass ask for the same
-        return grid._targets[(nx, k)]
-    ts, tv = [], []
+    the reachable set does: only the extreme candidates reach those). Found for every time node at
+    the first call (the backward recursion and the forward pass ask for each)."""
+    if nx not in grid._targets:
+        grid._targets[nx] = _all_targets(grid, nx)
+    return grid._targets[nx][k]
+
+
+def _all_targets(grid: Grid, nx: int) -> list:
+    """:func:`bound_targets` of every time node, in plain floats (its comparisons as numpy's)."""
+    n = grid.A[0].shape[0]
+    per_state = []
     for i in range(nx):
-        a = grid.A[i][k]
-        values = [grid.lo[i, k], grid.hi[i, k]] + list(grid.feasible_edges[i][:, k])
-        for v in sorted(set(float(v) for v in values if np.isfinite(v))):
-            if a[0] - grid.tol[i] <= v <= a[-1] + grid.tol[i]:
-                ts.append(i)
-                tv.append(v)
-    grid._targets[(nx, k)] = out = (np.array(ts, dtype=np.int64), np.array(tv, dtype=float))
+        cols = [grid.lo[i].tolist(), grid.hi[i].tolist()] + [e.tolist() for e in grid.feasible_edges[i]]
+        first, last = grid.A[i][:, 0].tolist(), grid.A[i][:, -1].tolist()
+        per_state.append((cols, first, last, float(grid.tol[i])))
+    out = []
+    for k in range(n):
+        ts, tv = [], []
+        for i, (cols, first, last, tol) in enumerate(per_state):
+            for v in sorted(set(c[k] for c in cols if math.isfinite(c[k]))):
+                if first[k] - tol <= v <= last[k] + tol:
+                    ts.append(i)
+                    tv.append(v)
+        out.append((np.array(ts, dtype=np.int64), np.array(tv, dtype=float)))
     return out

@@ -573,6 +573,35 @@ def edge_weights(Y, V, A0n, A1n, inv0, inv1, Pn, Sn, out_P, out_S):
 
 
 @njit(cache=True)
+def bracket_pairs(X, DX, COST, line, ts, tv, out_p, out_c, out_r0, out_r1, out_t):
+    """The pairs of consecutive candidates of a line (``line`` candidates each) whose end states
+    bracket a target value strictly (feasible both, ``r0 r1 < 0``, ``r`` the end state of state
+    ``ts[q]`` minus ``tv[q]``), target by target and, per target, point by point and candidate by
+    candidate (the order of :func:`~hevoc.ocp.dp.terminal.brackets`, ``include_exact=False``):
+    into ``out_*`` (``P (C - 1) len(ts)`` entries each), the target's index in ``out_t``. Returns
+    the number of pairs."""
+    P, C = COST.shape
+    n = 0
+    for q in range(ts.size):
+        s = ts[q]
+        b = tv[q]
+        for p in range(P):
+            for c in range(C - 1):
+                if (c + 1) % line == 0 or COST[p, c] >= HALF_BIG or COST[p, c + 1] >= HALF_BIG:
+                    continue
+                r0 = X[p, s] + DX[p, c, s] - b
+                r1 = X[p, s] + DX[p, c + 1, s] - b
+                if r0 * r1 < 0:
+                    out_p[n] = p
+                    out_c[n] = c
+                    out_r0[n] = r0
+                    out_r1[n] = r1
+                    out_t[n] = q
+                    n += 1
+    return n
+
+
+@njit(cache=True)
 def totals(Vn, A0n, A1n, inv0, inv1, xlo, xhi, tol, x0, x1, DX, COST, out):
     """Arc cost plus cost-to-go of each row ``(DX[r], COST[r])`` from the actual state (x0, x1)
     (the forward pass: cubic interpolation where its stencil is feasible, :func:`value_smooth`)."""
@@ -801,5 +830,7 @@ def warm_up() -> None:
     edge_weights(out[1], V, a, b, 3.0, 0.0, S, S, S.copy(), S.copy())
     soften(V.copy(), S.copy(), a, b, np.ones(2))
     totals(V, a, b, 3.0, 0.0, lo, hi, tol, 0.5, 0.0, DX[0], COST[0], np.empty(2))
+    idx = np.empty(1, dtype=np.int64)
+    bracket_pairs(np.zeros((1, 1)), DX, COST, 2, *targets, idx, idx.copy(), np.empty(1), np.empty(1), idx.copy())
     gradient_at(V, S, a, b, 3.0, 0.0, 0.5, 0.0, 0.02, np.zeros(2), np.empty(4))
     value_start(V, S, a, b, 3.0, 0.0, 0.5, 0.0)

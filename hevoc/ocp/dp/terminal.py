@@ -32,6 +32,14 @@ def brackets(arcs: Arcs, X, DX, COST, targets, include_exact: bool):
     out = [[] for _ in range(6)]
     if arcs.line < 2 and not include_exact:
         return tuple(np.array(o) for o in out)
+    if not include_exact and targets:  # one compiled scan (the forward pass's, at every step)
+        ts = np.array([t[0] for t in targets], dtype=np.int64)
+        tv = np.array([t[1] for t in targets], dtype=float)
+        m = COST.shape[0] * max(COST.shape[1] - 1, 0) * ts.size
+        p, c, q = np.empty(m, dtype=np.int64), np.empty(m, dtype=np.int64), np.empty(m, dtype=np.int64)
+        r0, r1 = np.empty(m), np.empty(m)
+        n = K.bracket_pairs(np.ascontiguousarray(X, dtype=float), DX, COST, int(arcs.line), ts, tv, p, c, r0, r1, q)
+        return p[:n], c[:n], ts[q[:n]], tv[q[:n]], r0[:n], r1[:n]
     same_line = (np.arange(arcs.C - 1) + 1) % arcs.line != 0
     feas = COST < K.HALF_BIG
     for s, b in targets:
