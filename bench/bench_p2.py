@@ -13,7 +13,9 @@ timed region. Each case runs once
 untimed first (numba compiles the model's kernels on first use: that run's wall time is
 reported apart as ``first_s``), then ``--repeat`` timed runs: the median and min of the wall
 time (``time.perf_counter``) and of the process CPU time (``time.process_time``), and the fuel,
-final SOC and cost-to-go of the last run, so a speed change is shown not to change the answer.
+final SOC and cost-to-go of the last run, so a speed change is shown not to change the answer;
+for DP also the last run's split of the time (``compile_s``: the arcs and their state-free
+tables, ``grid_s``: the reachable and feasible sets, ``backward_s``, ``forward_s``).
 ``--arcs``: the DP's evaluation of the model's arcs (``plain``: ``backend="compiled"``, the whole
 fused Function at every SOC node and candidate; ``split``: ``backend="split"``, the SOC-free part
 once per candidate, the SOC-dependent rest on the grid); the ratio of each to the first listed is printed (same process, same machine).
@@ -98,7 +100,9 @@ def main(argv=None) -> int:
             backend = {"plain": "compiled", "split": "split"}[arcs]
             res = timed(lambda ocp: solve_dp(ocp, **settings, backend=backend), args.repeat)
             r = row(*res, lambda s: {"cost_to_go": s.diagnostics["cost_to_go"],
-                                     "arc_evaluations": s.diagnostics["arc_evaluations"]})
+                                     "arc_evaluations": s.diagnostics["arc_evaluations"],
+                                     "phases_s": {k: s.diagnostics[k] for k in ("compile_s", "grid_s", "backward_s",
+                                                                                "forward_s")}})
             base = base or r
             r["ratio_median_wall"] = r["median_wall_s"] / base["median_wall_s"]
             r["fuel_rel_diff"] = abs(r["fuel_g"] - base["fuel_g"]) / base["fuel_g"]
@@ -106,7 +110,8 @@ def main(argv=None) -> int:
             print(f"DP ({arcs} arcs, {settings}): wall median {r['median_wall_s']:.3f} s (min {r['min_wall_s']:.3f}), "
                   f"CPU median {r['median_cpu_s']:.3f} s, first run {r['first_s']:.2f} s; fuel {r['fuel_g']:.9f} g, "
                   f"zeta_final {r['zeta_final']:.9f}, V0 {r['cost_to_go']:.9f}; ratio {r['ratio_median_wall']:.4f}, "
-                  f"fuel rel. diff {r['fuel_rel_diff']:.2e}", file=log, flush=True)
+                  f"fuel rel. diff {r['fuel_rel_diff']:.2e}; last run's phases (wall s): "
+                  + ", ".join(f"{k[:-2]} {v:.3f}" for k, v in r["phases_s"].items()), file=log, flush=True)
     if "dynaprog" in methods:
         from hevoc.components import p2_data
         from hevoc.ocp.dp import solve_dynaprog
