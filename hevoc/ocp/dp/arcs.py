@@ -261,8 +261,8 @@ class Arcs:
     @property
     def sweeps(self) -> bool:
         """Whether :meth:`reachable_1d` and :meth:`feasible_1d` run: one state, no refinement
-        (the extremes are the candidates' own), the split evaluation."""
-        return self.nx == 1 and self.refine == 1 and isinstance(self._eval, SplitBackend)
+        (the extremes are the candidates' own), the split evaluation with every step tabulated."""
+        return self.nx == 1 and self.refine == 1 and isinstance(self._eval, SplitBackend) and self._eval.prepared
 
     def reachable_1d(self, lo, hi, t, xlo, xhi) -> int:
         """:meth:`~hevoc.ocp.dp.split_backend.SplitBackend.reachable_1d` (``lo``, ``hi`` ``(N + 1,)``

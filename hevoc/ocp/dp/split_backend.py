@@ -206,12 +206,17 @@ class SplitBackend:
         return DX, COST
 
     # -- the grid's sweeps of one state, every step in one call ---------------------------------------
+    @property
+    def prepared(self) -> bool:
+        """Whether :meth:`prepare` has tabulated every step (the sweeps need it)."""
+        return self._stack is not None
+
     def reachable_1d(self, lo, hi, t, xlo, xhi) -> int:
         """The reachable interval of one state at every time node, in place (``lo``, ``hi``
         ``(N + 1,)``, the first entries ``x0``): from ``len(t)`` points ``lo_k + (hi_k - lo_k) t``
         of each interval, the least and greatest end states of the feasible candidates, within
-        ``[xlo, xhi]`` of the next node (the arithmetic of the grid's own sweep with ``refine=1``,
-        :meth:`~hevoc.ocp.dp.grid.Grid.reachable`). Returns the first step without a feasible
+        ``[xlo, xhi]`` of the next node (the arithmetic of the reachable-set sweep of
+        :class:`~hevoc.ocp.dp.grid.Grid` with ``refine=1``). Returns the first step without a feasible
         candidate, or -1. Needs :meth:`prepare`."""
         st, PM, QT, cols, ncols = self._stack
         return int(self._k["reach_1d"](lo, hi, np.ascontiguousarray(t, dtype=float), xlo, xhi, st, QT, PM, cols,
@@ -219,8 +224,8 @@ class SplitBackend:
 
     def feasible_1d(self, lo, hi, iterations: int) -> int:
         """The reachable intervals ``lo``, ``hi`` ``(N + 1,)`` shrunk in place, backwards, to the
-        states from which the next one can be reached (the grid's fixed-point iteration with
-        ``refine=1``: ``iterations`` per edge, :meth:`~hevoc.ocp.dp.grid.Grid.feasible`). Returns the
+        states from which the next one can be reached (the fixed-point iteration of
+        :class:`~hevoc.ocp.dp.grid.Grid` with ``refine=1``: ``iterations`` per edge). Returns the
         points evaluated. Needs :meth:`prepare`."""
         st, PM, QT, cols, ncols = self._stack
         return int(self._k["feasible_1d"](lo, hi, int(iterations), st, QT, PM, cols, ncols))
