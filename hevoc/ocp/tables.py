@@ -109,7 +109,7 @@ class StateSplit:
         self._np = None
         self._compiled = None
         self._q_eval = None
-        self._q_repeat = None
+        self._q_masked: dict = {}
 
     @property
     def compiled(self):
@@ -123,30 +123,46 @@ class StateSplit:
                               compiled_scalar(self.H, scalar_inputs=(), inline=True))
         return self._compiled
 
-    def q_table(self, PM, repeat=None) -> np.ndarray:
+    def q_table(self, PM, repeat=None, rows=None, columns=None) -> np.ndarray:
         """``Q`` at every row of ``PM`` ``(R, np)``: ``(R, nqe + len(free))``, compiled with numba
         (its machine code kept on disk: :func:`hevoc.numeric.compiled_scalar` with ``cache``, so
         a model's state-free part compiles once per machine).
 
         ``repeat`` ``(R,)`` bool, optional: rows whose ``Q`` values are those of the row before
-        them (the caller knows: :func:`repeated_rows`), copied instead of evaluated; the first
-        row is always evaluated."""
+        them (the caller knows: :func:`repeated_rows`), copied instead of evaluated (the first
+        row, or one after a row left out, is evaluated). ``rows`` ``(R,)`` bool, optional: the
+        rows evaluated, the others NaN. ``columns`` (indices into the output), optional: only
+        these evaluated, by ``Q`` cut to them (its own compiled function: the same operations on
+        the same inputs, so the same floats), and returned in this order: ``(R, len(columns))``."""
         PM = np.ascontiguousarray(PM, dtype=float)
         width = self.nqe + len(self.free)
-        Qc = compiled_scalar(self.Q, scalar_inputs=(), cache=True) if self._q_eval is None else None
-        if self._q_eval is None:
-            self._q_eval = _numba_rows(Qc, width)
-        out = np.empty((PM.shape[0], width))
-        if repeat is None:
+        R = PM.shape[0]
+        if repeat is None and rows is None and columns is None:
+            if self._q_eval is None:
+                self._q_eval = _numba_rows(compiled_scalar(self.Q, scalar_inputs=(), cache=True), width)
+            out = np.empty((R, width))
             self._q_eval(PM, out)
-        else:
-            if self._q_repeat is None:
-                self._q_repeat = _numba_repeated_rows(Qc or compiled_scalar(self.Q, scalar_inputs=(), cache=True),
-                                                      width)
-            rep = np.ascontiguousarray(repeat, dtype=np.bool_)
-            if rep.shape != (PM.shape[0],):
-                raise ValueError(f"q_table: repeat has shape {rep.shape}, expected ({PM.shape[0]},)")
-            self._q_repeat(PM, rep, out)
+            return out
+        masks = []
+        for name, m, default in (("repeat", repeat, False), ("rows", rows, True)):
+            m = np.full(R, default) if m is None else np.ascontiguousarray(m, dtype=np.bool_)
+            if m.shape != (R,):
+                raise ValueError(f"q_table: {name} has shape {m.shape}, expected ({R},)")
+            masks.append(m)
+        cols = tuple(range(width)) if columns is None else tuple(int(j) for j in columns)
+        if any(not 0 <= j < width for j in cols):
+            raise ValueError(f"q_table: columns {list(cols)} outside the {width} of Q's output")
+        if cols not in self._q_masked:
+            f = self.Q
+            if columns is not None:
+                p = ca.SX.sym("p", self.np_)
+                outs = f.call([p])
+                f = ca.Function(f"state_free_{len(cols)}", [p], [outs[j] for j in cols])
+            self._q_masked[cols] = _numba_masked_rows(compiled_scalar(f, scalar_inputs=(), cache=True), len(cols))
+        out = np.empty((R, len(cols)))
+        self._q_masked[cols](PM, masks[0], masks[1], out)
+        if not masks[1].all():
+            out[~masks[1]] = np.nan
         return out
 
     def _numpy(self):
@@ -208,26 +224,29 @@ def _numba_rows(Qc, width: int):
     return rows
 
 
-_REPEATED: dict = {}
+_MASKED: dict = {}
 
 
-def _numba_repeated_rows(Qc, width: int):
-    """:func:`_numba_rows` with the rows flagged ``repeat`` copied from the row before (not
-    evaluated)."""
-    if (Qc, width) in _REPEATED:
-        return _REPEATED[(Qc, width)]
+def _numba_masked_rows(Qc, n: int):
+    """:func:`_numba_rows` over the rows flagged ``keep`` only (the others left as they are),
+    those flagged ``repeat`` (after a kept row) copied from the row before; ``Qc`` has ``n``
+    outputs."""
+    if (Qc, n) in _MASKED:
+        return _MASKED[(Qc, n)]
     @njit(cache=True)  # found again by the next process (closure cells by fingerprint)
-    def rows(PM, repeat, QT):
+    def rows(PM, repeat, keep, QT):
         for c in range(PM.shape[0]):
-            if repeat[c] and c > 0:
-                for j in range(width):
+            if not keep[c]:
+                continue
+            if repeat[c] and c > 0 and keep[c - 1]:
+                for j in range(n):
                     QT[c, j] = QT[c - 1, j]
                 continue
             r = Qc(PM[c])
-            for j in range(width):
+            for j in range(n):
                 QT[c, j] = r[j]
 
-    _REPEATED[(Qc, width)] = rows
+    _MASKED[(Qc, n)] = rows
     return rows
 
 

@@ -120,7 +120,8 @@ def test_repeated_rows_are_copied_to_the_bit(short):
     """PMP's state-free table with the rows equal to the row before copied (the engine-off lines:
     the bounds pin the split to 1, so the 21 positions have equal parameters) is the table of every
     row evaluated, bit for bit (NaNs included); a row that differs from the one before by a sign of
-    zero only is evaluated."""
+    zero only is evaluated. The columns the feasibility tests read, by Q cut to them, and the
+    rows evaluated only where those tests pass (what the tabulated rollout does): the same bits."""
     pytest.importorskip("numba")
     from hevoc.ocp.pmp.kernels import pmp_functions
     from hevoc.ocp.pmp.rollouts import make_rollout
@@ -141,6 +142,17 @@ def test_repeated_rows_are_copied_to_the_bit(short):
     assert not np.any(lines[~off, 1:-1])
     full, copied = roll.split.q_table(PM), roll.split.q_table(PM, repeat=rep)
     assert np.array_equal(full.view(np.int64), copied.view(np.int64))
+    # the part of Q the bounds' and paths' tests read, by Q cut to it; the rest only where they pass
+    cols = roll._check_columns()
+    assert 0 < len(cols) < full.shape[1]
+    cut = roll.split.q_table(PM, repeat=rep, columns=cols)
+    assert np.array_equal(cut.view(np.int64), full[:, cols].view(np.int64))
+    ok = roll._umap.reshape(-1) >= 0
+    assert 0.5 < ok.mean() < 1.0
+    part = roll.split.q_table(PM, repeat=rep, rows=ok)
+    assert np.array_equal(part[ok].view(np.int64), full[ok].view(np.int64)) and np.isnan(part[~ok]).all()
+    with pytest.raises(ValueError, match="columns"):
+        roll.split.q_table(PM[:3], columns=[full.shape[1]])
     assert repeated_rows(np.array([[0.0, 1.0], [-0.0, 1.0], [-0.0, 1.0]])).tolist() == [False, False, True]
     with pytest.raises(ValueError, match="repeat"):
         roll.split.q_table(PM[:3], repeat=rep[:2])

@@ -162,15 +162,26 @@ class TabulatedRollout:
         PMf = PM.reshape(N * C, npar)
         # the candidates of a line that the bounds pin to one value (the P2's split at 1 with the
         # engine off) have equal parameters: their state-free values are evaluated once
-        QT = self.split.q_table(PMf, repeat=repeated_rows(PMf))
-        ok = np.ones(N * C, dtype=bool)
+        rep = repeated_rows(PMf)
+        # the tests of the bounds and paths first, by the part of Q they read (the P2: 479 of its
+        # 4670 operations), and the rest of Q only where they pass (the P2's UDDS: 38 % of the
+        # rows left fail them); the other rows are never read (infeasible whatever the state)
+        checks = self._check_columns()
+        if checks:
+            CT = self.split.q_table(PMf, repeat=rep, columns=checks)
+            at = {j: q for q, j in enumerate(checks)}
+            with np.errstate(invalid="ignore"):
+                ok = self._free_checks(lambda j: CT[:, at[j]], PMf.shape[0])
+            QT = self.split.q_table(PMf, repeat=rep, rows=ok)
+        else:
+            ok = np.ones(N * C, dtype=bool)
+            QT = self.split.q_table(PMf, repeat=rep)
         with np.errstate(invalid="ignore"):
             for i in range(self.nx + 1):  # dx, cost: finite
                 if self._src_arc[i, 0] == 0:
                     ok &= np.isfinite(QT[:, self._src_arc[i, 1]])
             if self._src_arc[self.nx + 2, 0] == 0:  # the feasibility flag, where no state enters it
                 ok &= QT[:, self._src_arc[self.nx + 2, 1]] > 0.5
-            ok &= self._free_checks(QT)
         ok = ok.reshape(N, C)
         umap, cols, ncols = group_candidates(np.hstack([QT, PMf[:, self._used]]) if self._used.size else QT, ok)
         self.PM, self.QT = PM, QT.reshape(N, C, -1)
@@ -178,18 +189,35 @@ class TabulatedRollout:
         self._umap = umap
         self.distinct_per_step = float(np.mean(ncols[self.step_table]))
 
-    def _free_checks(self, QT):
+    def _check_columns(self) -> list:
+        """The columns of the state-free table :meth:`_free_checks` reads (the controls, their
+        bounds and the path values no state enters)."""
+        nx, nu, src = self.nx, self.nu, self._src_all
+        base = nx + 3 + nu + nx
+        out = set()
+        for j in range(nu):
+            ins = (nx + 3 + j, base + j, base + nu + j)
+            if all(src[i, 0] == 0 for i in ins):
+                out.update(int(src[i, 1]) for i in ins)
+        for q in range(self._n_paths):
+            i = base + 2 * nu + q
+            if src[i, 0] == 0:
+                out.add(int(src[i, 1]))
+        return sorted(out)
+
+    def _free_checks(self, column, rows: int):
         """False where a test of the candidate feasibility (:func:`~hevoc.ocp.pmp.kernels._feasibility`'s,
         to ``PATH_TOL``) fails on outputs no state enters: a control outside its bounds, a path value
-        outside its own."""
+        outside its own. ``column(j)``: column ``j`` of the state-free table (``rows`` entries; the
+        columns of :meth:`_check_columns` are read)."""
         fn = self.ocp.functions
         nx, nu = self.nx, self.nu
         src = self._src_all
         base = nx + 3 + nu + nx  # dx, cost, fuel, feasible, u, lam1; then lo, hi, paths
-        ok = np.ones(QT.shape[0], dtype=bool)
+        ok = np.ones(rows, dtype=bool)
 
         def col(i):
-            return QT[:, src[i, 1]] if src[i, 0] == 0 else None
+            return column(int(src[i, 1])) if src[i, 0] == 0 else None
 
         for j in range(nu):
             u, lo, hi = col(nx + 3 + j), col(base + j), col(base + nu + j)
