@@ -40,7 +40,7 @@ __all__ = ["ArcEvaluator", "SeparableArcs", "TabulatedArcs", "CompiledArcs", "Nu
 CHUNK_STEPS = 2000
 #: points of the forward pass's local refinement between the neighbours of a chosen candidate
 REFINE_POINTS = 17
-#: the tabulated path's walk (:func:`hevoc.dp.kernels.backward_table_walk`): relative tolerances of
+#: the tabulated path's walk (:func:`hevoc.dp.walk.backward_table_walk`): relative tolerances of
 #: its certificates (the cost-to-go not increasing, the table's rows concave; the costs' slopes,
 #: against the largest) and its band (candidates within 1e-9 of the least total are all evaluated)
 WALK_TOL = 1e-12
@@ -60,6 +60,21 @@ def _kernels():
     from . import kernels
 
     return kernels
+
+
+def _walk():
+    """The tabulated path's backward step (:mod:`hevoc.dp.walk`, numba), imported when it runs."""
+    from . import walk
+
+    return walk
+
+
+def _blocks() -> int:
+    """The blocks of grid states a tabulated backward step cuts its states into: numba's threads
+    now (set by :func:`hevoc.dp.solve.solve_dp`), one block per thread."""
+    import numba
+
+    return int(numba.get_num_threads())
 
 
 def arc_evaluator(problem, grid, n_controls: int) -> "ArcEvaluator":
@@ -332,7 +347,7 @@ class TabulatedArcs(_CompiledForward):
     evaluated once per (step, control)."""
 
     name = "tabulated"
-    forward_extras = True  # backward_table offers the storage's limits and the SOE-bound landings
+    forward_extras = True  # walk.backward_table offers the storage's limits and the SOE-bound landings
 
     def __init__(self, problem, grid):
         super().__init__(problem, grid)
@@ -367,7 +382,7 @@ class TabulatedArcs(_CompiledForward):
         # candidates); without SOE-dependent limits there is nothing to check
         self.walk = bool(settings.dp_monotone) and (not self.check_bounds or problem.structure.limits_bind_at_step_ends)
         self.Vc = np.empty(nz)
-        #: backward steps, those that walked (:func:`kernels.backward_table_walk`), candidates evaluated there
+        #: backward steps, those that walked (:func:`walk.backward_table_walk`), candidates evaluated there
         self.steps = self.walk_steps = self.walk_evaluations = 0
 
     def begin_chunk(self, k0, U):
@@ -387,30 +402,31 @@ class TabulatedArcs(_CompiledForward):
 
     def backward_step(self, Vn, k, out):
         g, j = self.grid, k - self.k0
-        K = _kernels()
+        K, W = _kernels(), _walk()
         U, c = np.ascontiguousarray(self.U[j]), np.ascontiguousarray(self.c[j])
         self.steps += 1
         runs = self.runs[j]
         if runs is not None and runs.size - 1 <= MAX_RUNS and K.convex_minorant(Vn, WALK_TOL, self.Vc):
-            self.walk_evaluations += K.backward_table_walk(Vn, self.Vc, g.lo, g.step, U, c, self.D, self.DT, self.P0,
+            self.walk_evaluations += W.backward_table_walk(Vn, self.Vc, g.lo, g.step, U, c, self.D, self.DT, self.P0,
                                                            self.dP, self.lo_t, self.hi_t, self.lo_s, self.hi_s,
                                                            self.check_bounds, self.land, self.lim_u, self.lim_dm,
-                                                           self.row_ok, runs, WALK_BAND, out)
+                                                           self.row_ok, runs, WALK_BAND, out, _blocks())
             self.walk_steps += 1
         else:
-            K.backward_table(Vn, g.lo, g.step, U, c, self.D, self.P0, self.dP, self.lo_t, self.hi_t, self.lo_s,
-                             self.hi_s, self.check_bounds, self.land, self.lim_u, self.lim_dm, out)
+            W.backward_table(Vn, g.lo, g.step, U, c, self.D, self.DT, self.P0, self.dP, self.lo_t, self.hi_t,
+                             self.lo_s, self.hi_s, self.check_bounds, self.land, self.lim_u, self.lim_dm, out,
+                             _blocks())
         self.arc_count += g.n * self.U.shape[1]
 
     def backward_chunk(self, V, soft, k0, k1, progress=None):
-        # the whole chunk in one call (kernels.backward_table_chunk): the floats of backward_step and
+        # the whole chunk in one call (walk.backward_table_chunk): the floats of backward_step and
         # Grid.soften step by step, without Python between the steps
         g = self.grid
         counts = np.zeros(3, dtype=np.int64)
-        _kernels().backward_table_chunk(V, soft, g.nodes, g.lo, g.step, self.k0, k0, k1, self.U, self.c, self.Vc,
-                                        self.D, self.DT, self.P0, self.dP, self.lo_t, self.hi_t, self.lo_s, self.hi_s,
-                                        self.check_bounds, self.land, self.lim_u, self.lim_dm, self.row_ok, self.walk,
-                                        WALK_TOL, WALK_SLOPE_TOL, MAX_RUNS, WALK_BAND, counts)
+        _walk().backward_table_chunk(V, soft, g.nodes, g.lo, g.step, self.k0, k0, k1, self.U, self.c, self.Vc,
+                                     self.D, self.DT, self.P0, self.dP, self.lo_t, self.hi_t, self.lo_s, self.hi_s,
+                                     self.check_bounds, self.land, self.lim_u, self.lim_dm, self.row_ok, self.walk,
+                                     WALK_TOL, WALK_SLOPE_TOL, MAX_RUNS, WALK_BAND, counts, _blocks())
         self.steps += int(counts[0])
         self.walk_steps += int(counts[1])
         self.walk_evaluations += int(counts[2])
@@ -420,7 +436,7 @@ class TabulatedArcs(_CompiledForward):
 
     def diagnostics(self) -> dict:
         """How the backward steps ran: ``backward_search`` ("walk" where any step walked
-        (:func:`hevoc.dp.kernels.backward_table_walk`), else "full"), ``walk_steps`` of
+        (:func:`hevoc.dp.walk.backward_table_walk`), else "full"), ``walk_steps`` of
         ``backward_steps``, and the candidates the walking steps evaluated per grid state
         (``walk_candidates_per_state``; a full step evaluates every candidate)."""
         per = self.walk_evaluations / max(1, self.walk_steps * self.grid.n)

@@ -18,7 +18,7 @@ HALF_BIG = 0.5e30
 
 
 @njit(cache=True, inline="always")
-def _grid_cell(z0, dz, nz, z):
+def grid_cell(z0, dz, nz, z):
     """The cell ``j`` of the grid ``z0 + i dz`` (``nz`` nodes) holding ``z`` and the weight ``w`` of
     its upper node; ``j = -1`` outside the grid (1e-9 cells of slack). Scalars only: the inlined
     kernels that call it count no array references."""
@@ -39,8 +39,8 @@ def _grid_cell(z0, dz, nz, z):
 
 
 @njit(cache=True, inline="always")
-def _clamped_cell(z0, dz, nz, z):
-    """As :func:`_grid_cell` with ``z`` clamped to the grid (the storage's limits at an end state)."""
+def clamped_cell(z0, dz, nz, z):
+    """As :func:`grid_cell` with ``z`` clamped to the grid (the storage's limits at an end state)."""
     xn = (min(max(z, z0), z0 + (nz - 1) * dz) - z0) / dz
     jn = int(math.floor(xn))
     if jn > nz - 2:
@@ -49,7 +49,7 @@ def _clamped_cell(z0, dz, nz, z):
 
 
 @njit(cache=True, inline="always")
-def _blend(a, b, w):
+def blend(a, b, w):
     """The tail of :func:`_interp` for the neighbours ``a``, ``b`` at weight ``w`` in [0, 1]."""
     if w <= 1e-12:
         return a
@@ -64,10 +64,10 @@ def _blend(a, b, w):
 def _interp(V, z0, dz, nz, z):
     """Linear interpolation of the grid values V at z; BIG outside the grid or next to an
     infeasible node (conservative: an arc is feasible only if both neighbours are)."""
-    j, w = _grid_cell(z0, dz, nz, z)
+    j, w = grid_cell(z0, dz, nz, z)
     if j < 0:
         return BIG
-    return _blend(V[j], V[j + 1], w)
+    return blend(V[j], V[j + 1], w)
 
 
 @njit(cache=True, parallel=True)
@@ -235,41 +235,13 @@ def make_general_backward(arc, bounds, check_bounds: bool):
 
 
 @njit(cache=True, inline="always")
-def _segment(U, u):
-    """Index m of the segment [U[m], U[m + 1]] of the sorted array U that holds u."""
-    a = 0
-    b = U.size - 1
-    while b - a > 1:
-        mid = (a + b) // 2
-        if U[mid] <= u:
-            a = mid
-        else:
-            b = mid
-    return a
-
-
-@njit(cache=True, inline="always")
 def _outside_end_limits(z0, dz, nz, zn, u, lo_z, hi_z):
     """Whether the storage power ``u`` lies outside the limits at the end state ``zn`` (the limits
     interpolated on the grid, ``zn`` clamped to it; 1e-6 W of slack as at the start state)."""
-    jn, wn = _clamped_cell(z0, dz, nz, zn)
+    jn, wn = clamped_cell(z0, dz, nz, zn)
     lo_n = lo_z[jn] + wn * (lo_z[jn + 1] - lo_z[jn])
     hi_n = hi_z[jn] + wn * (hi_z[jn + 1] - hi_z[jn])
     return u < lo_n - 1e-6 or u > hi_n + 1e-6
-
-
-@njit(cache=True, inline="always")
-def _table_total(Vn, z0, dz, nz, i, u, U, C, D, P0, dP, lo_z, hi_z, check_bounds):
-    """Total cost (arc + interpolated cost-to-go) of power ``u`` from grid state ``i`` on the
-    tabulated path, with the arc cost interpolated between the candidates; BIG if infeasible."""
-    M = U.size
-    if u < U[0] or u > U[M - 1]:
-        return BIG
-    m = _segment(U, u)
-    if C[m] >= HALF_BIG or C[m + 1] >= HALF_BIG:
-        return BIG
-    return _table_total_dm(Vn, z0, dz, nz, i, u, m, U, C, _table_increment(D, i, u, P0, dP), lo_z, hi_z,
-                           check_bounds)
 
 
 @njit(cache=True, inline="always")
@@ -288,26 +260,7 @@ def _table_increment(D, i, u, P0, dP):
 
 
 @njit(cache=True, inline="always")
-def _table_total_dm(Vn, z0, dz, nz, i, u, m, U, C, dm, lo_z, hi_z, check_bounds):
-    """:func:`_table_total` of power ``u`` in the candidates' segment ``m`` with its SOE increment
-    ``dm`` given."""
-    gap = U[m + 1] - U[m]
-    wc = (u - U[m]) / gap if gap > 0 else 0.0
-    cm = C[m] + wc * (C[m + 1] - C[m])
-    zn = z0 + i * dz + dm
-    if check_bounds:
-        if u < lo_z[i] - 1e-6 or u > hi_z[i] + 1e-6:
-            return BIG
-        if _outside_end_limits(z0, dz, nz, zn, u, lo_z, hi_z):
-            return BIG
-    v = _interp(Vn, z0, dz, nz, zn)
-    if v >= HALF_BIG:
-        return BIG
-    return cm + v
-
-
-@njit(cache=True, inline="always")
-def _table_candidate(Vn, z0, dz, nz, i, z, m, U, C, D, jm, wm, lo_z, hi_z, lo_safe, hi_safe, check_bounds):
+def table_candidate(Vn, z0, dz, nz, i, z, m, U, C, D, jm, wm, lo_z, hi_z, lo_safe, hi_safe, check_bounds):
     """The total (arc cost + interpolated cost-to-go) of candidate ``m`` from grid state ``i`` (at
     ``z``) on the tabulated path, BIG if infeasible; ``jm``, ``wm``: the candidates' table column
     and weight (:func:`table_columns`)."""
@@ -397,195 +350,6 @@ def table_extras_prepare(D, z0, dz, P0, dP, lo_z, hi_z, check_bounds, land, lim_
                 lim_dm[i, q] = _table_increment(D, i, lim_u[i, q], P0, dP)
 
 
-#: rows of the walk's per-state array ``S`` (one value per grid state each): the cost-to-go's
-#: convex minorant and the cost-to-go, the storage's limits at the states, the limits safe for every
-#: end state of a step (the walk's candidates read every array through ``S``, ``Q`` and the table:
-#: numba counts a reference per array argument of an inlined helper, two atomic operations per
-#: array and call, which took a third of the walk's time with fourteen arrays)
-_S_VC, _S_VN, _S_LO, _S_HI, _S_LO_SAFE, _S_HI_SAFE = 0, 1, 2, 3, 4, 5
-#: rows of the walk's per-candidate array ``Q`` (one value per candidate each): power, arc cost,
-#: table column (an integer held as a float) and weight, the totals kept on ``Vc`` and ``Vn`` and
-#: the stamp of the (state, run) they were computed for
-_Q_U, _Q_C, _Q_J, _Q_W, _Q_KEPT_C, _Q_KEPT_N, _Q_STAMP = 0, 1, 2, 3, 4, 5, 6
-
-
-@njit(cache=True, inline="always")
-def _segment_row(A, r, n, u):
-    """:func:`_segment` on the first ``n`` entries of row ``r`` of ``A``."""
-    a = 0
-    b = n - 1
-    while b - a > 1:
-        mid = (a + b) // 2
-        if A[r, mid] <= u:
-            a = mid
-        else:
-            b = mid
-    return a
-
-
-@njit(cache=True, inline="always")
-def _segment_near(A, r, n, u, seg, q):
-    """:func:`_segment_row` of ``u`` (``A[r, 0] <= u <= A[r, n - 1]``), ``min(the last index with
-    A[r, a] <= u, n - 2)``, found by stepping from the previous answer ``seg[q]`` (the states
-    of a step read powers that move little from one to the next) and kept there; by bisection where
-    ``seg[q] < 0`` (no previous answer)."""
-    a = seg[q]
-    if a < 0:
-        a = _segment_row(A, r, n, u)
-    else:
-        while a < n - 2 and A[r, a + 1] <= u:
-            a += 1
-        while a > 0 and A[r, a] > u:
-            a -= 1
-        seg[q] = a
-    return a
-
-
-@njit(cache=True, inline="always")
-def _total_rows(S, Q, z0, dz, nz, i, u, m, dm, check_bounds):
-    """:func:`_table_total_dm` on the rows of ``S`` (the cost-to-go ``Vn``, the limits) and ``Q``
-    (the candidates and their costs): :func:`_outside_end_limits` and :func:`_interp` on those rows, their cell
-    arithmetic by the scalar helpers :func:`_clamped_cell` and :func:`_grid_cell`."""
-    gap = Q[_Q_U, m + 1] - Q[_Q_U, m]
-    wc = (u - Q[_Q_U, m]) / gap if gap > 0 else 0.0
-    cm = Q[_Q_C, m] + wc * (Q[_Q_C, m + 1] - Q[_Q_C, m])
-    zn = z0 + i * dz + dm
-    if check_bounds:
-        if u < S[_S_LO, i] - 1e-6 or u > S[_S_HI, i] + 1e-6:
-            return BIG
-        jn, wn = _clamped_cell(z0, dz, nz, zn)
-        lo_n = S[_S_LO, jn] + wn * (S[_S_LO, jn + 1] - S[_S_LO, jn])
-        hi_n = S[_S_HI, jn] + wn * (S[_S_HI, jn + 1] - S[_S_HI, jn])
-        if u < lo_n - 1e-6 or u > hi_n + 1e-6:
-            return BIG
-    j, w = _grid_cell(z0, dz, nz, zn)
-    if j < 0:
-        return BIG
-    v = _blend(S[_S_VN, j], S[_S_VN, j + 1], w)
-    if v >= HALF_BIG:
-        return BIG
-    return cm + v
-
-
-#: columns of the extras' prepared parts ``X`` (:func:`table_extras_prepare`, one row per grid state):
-#: the landings on the upper and the lower SOE bound, the three storage limits tried, their increments
-_X_LAND, _X_LIM_U, _X_LIM_DM = 0, 2, 5
-
-
-@njit(cache=True)
-def _extras_rows(land, lim_u, lim_dm):
-    """The extras' prepared parts as one array ``X`` (grid states x 8, columns ``_X_*``)."""
-    X = np.empty((land.shape[0], 8))
-    X[:, _X_LAND:_X_LAND + 2] = land
-    X[:, _X_LIM_U:_X_LIM_U + 3] = lim_u
-    X[:, _X_LIM_DM:_X_LIM_DM + 3] = lim_dm
-    return X
-
-
-@njit(cache=True, inline="always")
-def _table_extras(S, Q, X, D, z0, dz, nz, i, best, M, P0, dP, check_bounds, seg):
-    """``best`` lowered by the controls of state ``i`` that end exactly on an SOE bound and by the
-    storage's own power limits (the extra candidates of :func:`backward_table`), on the rows of ``S``
-    (``Vn``, the limits) and ``Q`` (the ``M`` candidates and costs); their step-independent parts in
-    ``X`` (:func:`table_extras_prepare`). ``seg``: the candidates' segments of the five powers at the
-    previous state (:func:`_segment_near`; -1: none)."""
-    # the controls that end exactly on an SOE bound (holding a full storage while the brakes
-    # take the rest of the regeneration; emptying it before a stop): no candidate of the grid
-    # does in general, and the cell lost at every such step adds up over a cycle
-    for side in range(2):
-        u = X[i, _X_LAND + side]
-        if not (u == u):  # none
-            continue
-        if u < Q[_Q_U, 0] or u > Q[_Q_U, M - 1]:
-            continue
-        m = _segment_near(Q, _Q_U, M, u, seg, side)
-        if Q[_Q_C, m] >= HALF_BIG or Q[_Q_C, m + 1] >= HALF_BIG:
-            continue
-        gap = Q[_Q_U, m + 1] - Q[_Q_U, m]
-        wc = (u - Q[_Q_U, m]) / gap if gap > 0 else 0.0
-        cm = Q[_Q_C, m] + wc * (Q[_Q_C, m + 1] - Q[_Q_C, m])
-        v = S[_S_VN, nz - 1] if side == 0 else S[_S_VN, 0]
-        if v >= HALF_BIG:
-            continue
-        if cm + v < best:
-            best = cm + v
-    # the storage's own power limits at this state (charging at the current limit while
-    # braking hard): between the candidates otherwise, one spacing lost per such step
-    if check_bounds:
-        for q in range(3):
-            u0 = X[i, _X_LIM_U + q]
-            u = min(max(u0, Q[_Q_U, 0]), Q[_Q_U, M - 1])
-            if u < Q[_Q_U, 0] or u > Q[_Q_U, M - 1]:
-                continue
-            m = _segment_near(Q, _Q_U, M, u, seg, 2 + q)
-            if Q[_Q_C, m] >= HALF_BIG or Q[_Q_C, m + 1] >= HALF_BIG:
-                continue
-            # not clamped into the candidates: the prepared increment, else the table's
-            dm = X[i, _X_LIM_DM + q] if u == u0 else _table_increment(D, i, u, P0, dP)
-            tot = _total_rows(S, Q, z0, dz, nz, i, u, m, dm, check_bounds)
-            if tot < best:
-                best = tot
-    return best
-
-
-@njit(cache=True)
-def _state_rows(Vc, Vn, lo_z, hi_z, lo_safe, hi_safe):
-    """The walk's per-state array ``S`` (rows ``_S_*``)."""
-    S = np.empty((6, Vn.size))
-    S[_S_VC] = Vc
-    S[_S_VN] = Vn
-    S[_S_LO] = lo_z
-    S[_S_HI] = hi_z
-    S[_S_LO_SAFE] = lo_safe
-    S[_S_HI_SAFE] = hi_safe
-    return S
-
-
-@njit(cache=True)
-def _candidate_rows(U, C, jm, wm):
-    """The walk's per-candidate array ``Q`` (rows ``_Q_*``), nothing kept yet."""
-    M = U.size
-    Q = np.empty((7, M))
-    Q[_Q_U] = U
-    Q[_Q_C] = C
-    for m in range(M):
-        Q[_Q_J, m] = jm[m]
-    Q[_Q_W] = wm
-    Q[_Q_STAMP] = -1.0
-    return Q
-
-
-@njit(cache=True, parallel=True)
-def backward_table(Vn, z0, dz, U, C, D, P0, dP, lo_z, hi_z, lo_safe, hi_safe, check_bounds, land, lim_u, lim_dm, out):
-    """One backward step with state-dependent SOE increments read from a table.
-
-    ``D[i, j]``: the SOE increment of the arc from grid state ``i`` under the storage power
-    ``P0 + j dP`` (one uniform-step RK4 arc of the model, the same for every step: the increment
-    depends on the state and the power only); linear interpolation in the power. ``C``: the arc
-    costs of the candidates ``U`` (independent of the state). ``lo_z``, ``hi_z``: the storage
-    power limits at the grid states, interpolated at the arc's end state; ``lo_safe``, ``hi_safe``
-    (:func:`safe_limits`): the limits that hold at every end state reachable in one step; ``land``,
-    ``lim_u``, ``lim_dm``: the extras' parts prepared per table (:func:`table_extras_prepare`).
-    """
-    nz = Vn.size
-    nP = D.shape[1]
-    jm = np.empty(U.size, dtype=np.int64)
-    wm = np.empty(U.size)
-    table_columns(U, P0, dP, nP, jm, wm)
-    S = _state_rows(Vn, Vn, lo_z, hi_z, lo_safe, hi_safe)
-    Q = _candidate_rows(U, C, jm, wm)
-    X = _extras_rows(land, lim_u, lim_dm)
-    for i in prange(nz):
-        z = z0 + i * dz
-        best = BIG
-        for m in range(U.size):
-            tot = _table_candidate(Vn, z0, dz, nz, i, z, m, U, C, D, jm, wm, lo_z, hi_z, lo_safe, hi_safe,
-                                   check_bounds)
-            if tot < best:
-                best = tot
-        out[i] = _table_extras(S, Q, X, D, z0, dz, nz, i, best, U.size, P0, dP, check_bounds, np.full(5, -1))
-
-
 @njit(cache=True)
 def convex_minorant(Vn, tol, Vc):
     """``Vc``: ``Vn`` where it lies within ``tol`` (relative) of its lower convex hull over its
@@ -673,167 +437,6 @@ def convex_runs(U, c, slope_tol, half_big, out):
     return n
 
 
-@njit(cache=True, inline="always")
-def _walk_pair(S, Q, DT, z0, dz, nz, i, z, m, check_bounds, cur):
-    """The totals of candidate ``m`` from grid state ``i`` (at ``z``) on ``Vc`` and on ``Vn``: what
-    :func:`_table_candidate` computes for each (the same floats: its end-limit test and
-    :func:`_interp` written out on the rows of ``S``), the arc, its limits and its end state once;
-    kept in ``Q`` under the stamp ``cur`` of the current (state, run) and read from there when the
-    walk asks again. ``DT``: the increment table transposed (power x state), so that the states the
-    walk takes one after the other read neighbouring memory at a candidate's column (the table's
-    rows are 32 KB apart: a cache miss per candidate and state). Returns them and 1 if they were
-    computed, 0 if read."""
-    if Q[_Q_STAMP, m] == cur:
-        return Q[_Q_KEPT_C, m], Q[_Q_KEPT_N, m], 0
-    fc = BIG
-    fn = BIG
-    cm = Q[_Q_C, m]
-    u = Q[_Q_U, m]
-    ok = cm < HALF_BIG
-    if ok and check_bounds and (u < S[_S_LO, i] - 1e-6 or u > S[_S_HI, i] + 1e-6):
-        ok = False
-    if ok:
-        # inside the limits of every end state one step can reach: no end-state check needed
-        safe = S[_S_LO_SAFE, i] <= u <= S[_S_HI_SAFE, i]
-        j = int(Q[_Q_J, m])
-        w = Q[_Q_W, m]
-        a = DT[j, i]
-        dm = a + w * (DT[j + 1, i] - a)
-        if not math.isfinite(dm):
-            ok = False
-        else:
-            zn = z + dm
-            if check_bounds and not safe:  # _outside_end_limits
-                jn, wn = _clamped_cell(z0, dz, nz, zn)
-                lo_n = S[_S_LO, jn] + wn * (S[_S_LO, jn + 1] - S[_S_LO, jn])
-                hi_n = S[_S_HI, jn] + wn * (S[_S_HI, jn + 1] - S[_S_HI, jn])
-                if u < lo_n - 1e-6 or u > hi_n + 1e-6:
-                    ok = False
-            if ok:  # _interp of both rows at zn
-                jz, wz = _grid_cell(z0, dz, nz, zn)
-                if jz >= 0:
-                    vc = _blend(S[_S_VC, jz], S[_S_VC, jz + 1], wz)
-                    vn = _blend(S[_S_VN, jz], S[_S_VN, jz + 1], wz)
-                    if vc < HALF_BIG:
-                        fc = cm + vc
-                    if vn < HALF_BIG:
-                        fn = cm + vn
-    Q[_Q_STAMP, m] = cur
-    Q[_Q_KEPT_C, m] = fc
-    Q[_Q_KEPT_N, m] = fn
-    return fc, fn, 1
-
-
-@njit(cache=True)
-def backward_table_walk(Vn, Vc, z0, dz, U, C, D, DT, P0, dP, lo_z, hi_z, lo_safe, hi_safe, check_bounds, land,
-                        lim_u, lim_dm, row_ok, runs, tau_rel, out):
-    """:func:`backward_table` by a walk along each row: the same minima, a few candidates per row.
-
-    Preconditions (the caller's certificate, :meth:`hevoc.dp.arcs.TabulatedArcs.backward_step`): the
-    candidates ``U`` do not decrease; ``runs`` (starts, then ``U.size``) splits them into runs
-    along which the costs ``C`` are finite and convex in the power (a candidate of infinite cost is
-    a run of its own); ``Vc`` (:func:`convex_minorant`) is convex, does not increase and lies below
-    ``Vn``; ``row_ok[i]``: the finite part of the table's row ``i`` is contiguous, decreasing and
-    concave in the power. Then from state ``i`` the total on ``Vc``,
-    ``Fc(u) = C(u) + Vc(z_i + D_i(u))``, is convex in ``u`` along a run (a convex non-increasing
-    function of a concave one, plus a convex one) on the candidates it admits, which form an
-    interval (the end state decreases with ``u``; the storage's limits are monotone in the SOE:
-    ``ProblemStructure.limits_bind_at_step_ends``). On each run the walk starts at the previous
-    row's least candidate (it moves by a candidate or two per row) and goes down ``Fc`` to its
-    least value; then outward both ways it evaluates the total on ``Vn``, ``Fn >= Fc``, at every
-    candidate whose ``Fc`` is within ``tau = tau_rel max(1, |Fc|)`` of the least or of the least
-    ``Fn`` found so far (``tau``: far above the rounding of one total). Every candidate left out has
-    ``Fc``, hence ``Fn``, above that least ``Fn`` (``Fc`` grows away from its minimum), so the
-    row's minimum is :func:`backward_table`'s. Rows that are not ``row_ok`` are searched in full; the
-    extras (bound landings, the storage's limits) are added as :func:`backward_table` adds them.
-    Returns the candidates evaluated."""
-    nz = Vn.size
-    M = U.size
-    nP = D.shape[1]
-    nr = runs.size - 1
-    jm = np.empty(M, dtype=np.int64)
-    wm = np.empty(M)
-    table_columns(U, P0, dP, nP, jm, wm)
-    starts = runs[:nr].copy()  # each run's warm start
-    # the arrays the candidates read, as rows of S (per state) and Q (per candidate; with the totals
-    # on Vc and Vn of the candidates evaluated for the current (state, run): the walk down and the
-    # band around its end visit some candidates twice)
-    S = _state_rows(Vc, Vn, lo_z, hi_z, lo_safe, hi_safe)
-    Q = _candidate_rows(U, C, jm, wm)
-    X = _extras_rows(land, lim_u, lim_dm)
-    seg = np.zeros(5, dtype=np.int64)  # the extras' segments, from state to state
-    cur = 0.0
-    evaluated = 0
-    for i in range(nz):
-        z = z0 + i * dz
-        best = BIG
-        if not row_ok[i]:
-            for m in range(M):
-                tot = _table_candidate(Vn, z0, dz, nz, i, z, m, U, C, D, jm, wm, lo_z, hi_z, lo_safe, hi_safe,
-                                       check_bounds)
-                if tot < best:
-                    best = tot
-            evaluated += M
-            out[i] = _table_extras(S, Q, X, D, z0, dz, nz, i, best, M, P0, dP, check_bounds, seg)
-            continue
-        for r in range(nr):
-            m0 = runs[r]
-            m1 = runs[r + 1]
-            g = starts[r]
-            cur += 1  # a new (state, run): the totals kept from the last one are stale
-            # start from the previous row's least candidate, else the first admissible one
-            fg, fng, new = _walk_pair(S, Q, DT, z0, dz, nz, i, z, g, check_bounds, cur)
-            evaluated += new
-            if fg >= HALF_BIG:
-                g = -1
-                for m in range(m0, m1):
-                    fg, fng, new = _walk_pair(S, Q, DT, z0, dz, nz, i, z, m, check_bounds, cur)
-                    evaluated += new
-                    if fg < HALF_BIG:
-                        g = m
-                        break
-                if g < 0:  # nothing admissible on this run
-                    continue
-            # down Fc to its least value (convex along the run: a local minimum is the minimum)
-            while g > m0:
-                f, fn, new = _walk_pair(S, Q, DT, z0, dz, nz, i, z, g - 1, check_bounds, cur)
-                evaluated += new
-                if not f < fg:
-                    break
-                g -= 1
-                fg = f
-                fng = fn
-            while g < m1 - 1:
-                f, fn, new = _walk_pair(S, Q, DT, z0, dz, nz, i, z, g + 1, check_bounds, cur)
-                evaluated += new
-                if not f < fg:
-                    break
-                g += 1
-                fg = f
-                fng = fn
-            starts[r] = g
-            # outward: every candidate with Fc within the band of the least or of the least Fn
-            tau = tau_rel * max(1.0, abs(fg))
-            least = fg
-            if fng < best:
-                best = fng
-            for side in range(2):
-                step = -1 if side == 0 else 1
-                m = g + step
-                while m0 <= m < m1:
-                    f, fn, new = _walk_pair(S, Q, DT, z0, dz, nz, i, z, m, check_bounds, cur)
-                    evaluated += new
-                    if f > least + tau and f > best + tau:
-                        break
-                    if f < least:
-                        least = f
-                    if fn < best:
-                        best = fn
-                    m += step
-        out[i] = _table_extras(S, Q, X, D, z0, dz, nz, i, best, M, P0, dP, check_bounds, seg)
-    return evaluated
-
-
 @njit(cache=True)
 def soften(Vk, zg, bad):
     """:meth:`hevoc.dp.grid.Grid.soften`, operation for operation (as the C loops' copy of it in
@@ -887,41 +490,6 @@ def soften(Vk, zg, bad):
             right = last
         near = left if abs(zg[i] - zg[left]) <= abs(zg[i] - zg[right]) else right
         Vk[i] = Vk[near] + kappa * abs(zg[i] - zg[near])
-
-
-@njit(cache=True)
-def backward_table_chunk(V, soft, nodes, z0, dz, c0, k0, k1, U, C, Vc, D, DT, P0, dP, lo_z, hi_z, lo_safe, hi_safe,
-                         check_bounds, land, lim_u, lim_dm, row_ok, walk, walk_tol, slope_tol, max_runs, tau_rel,
-                         counts):
-    """The tabulated path's backward steps ``k1 - 1`` down to ``k0`` on the grid ``nodes`` (``z0 + i
-    dz``) in one call (no Python between the steps), each as :meth:`hevoc.dp.arcs.TabulatedArcs.backward_step` and
-    :meth:`hevoc.dp.grid.Grid.soften` make it, the same floats: ``V[k]`` from ``V[k + 1]`` by
-    :func:`backward_table_walk` where ``walk`` and the step's certificates hold (its candidates in at
-    most ``max_runs`` convex runs, :func:`convex_runs`; ``V[k + 1]`` non-increasing on one interval of
-    feasible nodes, :func:`convex_minorant`), else by :func:`backward_table`; then softened
-    (:func:`soften`, the mask in ``soft[k]``). ``U``, ``C``: the chunk's candidates and costs, row
-    ``k - c0`` for step ``k``. ``counts`` (int64) adds the steps, the walking steps and the
-    candidates the walks evaluated."""
-    M = U.shape[1]
-    runs = np.empty(M + 1, dtype=np.int64)
-    out = np.empty(V.shape[1])
-    for k in range(k1 - 1, k0 - 1, -1):
-        j = k - c0
-        Uk = U[j]
-        Ck = C[j]
-        Vn = V[k + 1]
-        counts[0] += 1
-        n = convex_runs(Uk, Ck, slope_tol, HALF_BIG, runs) if walk else 0
-        if walk and n - 1 <= max_runs and convex_minorant(Vn, walk_tol, Vc):
-            counts[2] += backward_table_walk(Vn, Vc, z0, dz, Uk, Ck, D, DT, P0, dP, lo_z,
-                                             hi_z, lo_safe, hi_safe, check_bounds, land, lim_u, lim_dm, row_ok,
-                                             runs[:n], tau_rel, out)
-            counts[1] += 1
-        else:
-            backward_table(Vn, z0, dz, Uk, Ck, D, P0, dP, lo_z, hi_z, lo_safe, hi_safe,
-                           check_bounds, land, lim_u, lim_dm, out)
-        V[k] = out
-        soften(V[k], nodes, soft[k])
 
 
 @njit(cache=True)
@@ -999,7 +567,7 @@ def _make_general_forward(arc, arc_map, bounds, brake, check_bounds: bool, extra
     The choice minimises what the backward step minimised (4.69)-(4.70): the arc cost plus the
     cost-to-go read by the same linear interpolation (:func:`_interp`), among controls within the
     storage limits of the start and the end state. ``extras`` only where the backward step offers
-    those controls too (:func:`backward_table`).
+    those controls too (:func:`hevoc.dp.walk.backward_table`).
 
     ``brake(u, P_req, P_regen) -> (P_brake,)``: the problem's friction-brake rule (the CasADi
     ``brake`` Function, :meth:`hevoc.Problem.brake_W`, compiled by
@@ -1090,7 +658,7 @@ def _make_general_forward(arc, arc_map, bounds, brake, check_bounds: bool, extra
                 if st == 0 and tot < best:
                     best = tot
                     uk = u
-            # the storage's power limits at this state (see backward_table); where the end state's
+            # the storage's power limits at this state (see walk.backward_table); where the end state's
             # limit binds, move to it and try again
             if check_bounds and extras:
                 for u0 in (lo_i, hi_i):
@@ -1103,7 +671,7 @@ def _make_general_forward(arc, arc_map, bounds, brake, check_bounds: bool, extra
                                 uk = u
                             break
                         u = min(max(min(max(u, max(lo_i, lo_n)), min(hi_i, hi_n)), U[j, 0]), U[j, M - 1])
-            # the controls that end exactly on an SOE bound (see backward_table), by bisection
+            # the controls that end exactly on an SOE bound (see walk.backward_table), by bisection
             for side in range(2 if extras else 0):
                 target = zmax if side == 0 else zmin
                 ua = U[j, 0]

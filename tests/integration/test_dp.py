@@ -135,7 +135,7 @@ def test_bad_grid_options():
 
 @pytest.mark.parametrize("case", ["truck", "voc"])
 def test_the_tabulated_paths_walk_is_its_full_search_to_the_bit(case):
-    """The tabulated path's backward steps by the walk (hevoc.dp.kernels.backward_table_walk, the
+    """The tabulated path's backward steps by the walk (hevoc.dp.walk.backward_table_walk, the
     default) and by the full search over every candidate (settings.dp_monotone off) give the same
     cost-to-go and forward trajectory to the bit: the refuse truck (an ultracapacitor: SOE-dependent
     increments and power limits) on 400 s of Route 1, and EcoCAR with a sloped V_oc(zeta) on 400 s

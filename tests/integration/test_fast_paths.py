@@ -9,6 +9,7 @@ import pytest
 import hevoc
 from hevoc.candidates import control_candidates
 from hevoc.dp import kernels as K
+from hevoc.dp import walk as W
 from hevoc.dp.arcs import TabulatedArcs, arc_evaluator
 from hevoc.dp.grid import Grid
 from hevoc.dp.model import arc_costs, arcs
@@ -132,10 +133,10 @@ def test_the_walks_steps_are_the_full_searchs_on_the_truck(truck_table):
         U, c = np.ascontiguousarray(ev.U[k]), np.ascontiguousarray(ev.c[k])
         Vn = V[k + 1]
         assert K.convex_minorant(Vn, 1e-12, ev.Vc)
-        K.backward_table_walk(Vn, ev.Vc, g.lo, g.step, U, c, ev.D, ev.DT, ev.P0, ev.dP, ev.lo_t, ev.hi_t, ev.lo_s,
+        W.backward_table_walk(Vn, ev.Vc, g.lo, g.step, U, c, ev.D, ev.DT, ev.P0, ev.dP, ev.lo_t, ev.hi_t, ev.lo_s,
                               ev.hi_s, ev.check_bounds, ev.land, ev.lim_u, ev.lim_dm, ev.row_ok, ev.runs[k], 1e-9,
                               out_w)
-        K.backward_table(Vn, g.lo, g.step, U, c, ev.D, ev.P0, ev.dP, ev.lo_t, ev.hi_t, ev.lo_s, ev.hi_s,
+        W.backward_table(Vn, g.lo, g.step, U, c, ev.D, ev.DT, ev.P0, ev.dP, ev.lo_t, ev.hi_t, ev.lo_s, ev.hi_s,
                          ev.check_bounds, ev.land, ev.lim_u, ev.lim_dm, out_f)
         assert np.array_equal(out_w, out_f)
         V[k] = out_w
