@@ -70,11 +70,11 @@ def _walk():
 
 
 def _blocks() -> int:
-    """The blocks of grid states a tabulated backward step cuts its states into: numba's threads
-    now (set by :func:`hevoc.dp.solve.solve_dp`), one block per thread."""
-    import numba
+    """The blocks of grid states a tabulated backward step cuts its states into, one per thread of
+    the walk (:func:`hevoc.dp.threads.walk_threads`)."""
+    from .threads import walk_threads
 
-    return int(numba.get_num_threads())
+    return walk_threads()
 
 
 def arc_evaluator(problem, grid, n_controls: int) -> "ArcEvaluator":
@@ -384,6 +384,8 @@ class TabulatedArcs(_CompiledForward):
         self.Vc = np.empty(nz)
         #: backward steps, those that walked (:func:`walk.backward_table_walk`), candidates evaluated there
         self.steps = self.walk_steps = self.walk_evaluations = 0
+        #: the most threads a chunk's walk ran on (:func:`hevoc.dp.threads.walk_threads`)
+        self.walk_threads = 1
 
     def begin_chunk(self, k0, U):
         super().begin_chunk(k0, U)
@@ -406,16 +408,17 @@ class TabulatedArcs(_CompiledForward):
         U, c = np.ascontiguousarray(self.U[j]), np.ascontiguousarray(self.c[j])
         self.steps += 1
         runs = self.runs[j]
+        blocks = _blocks()
+        self.walk_threads = max(self.walk_threads, blocks)
         if runs is not None and runs.size - 1 <= MAX_RUNS and K.convex_minorant(Vn, WALK_TOL, self.Vc):
             self.walk_evaluations += W.backward_table_walk(Vn, self.Vc, g.lo, g.step, U, c, self.D, self.DT, self.P0,
                                                            self.dP, self.lo_t, self.hi_t, self.lo_s, self.hi_s,
                                                            self.check_bounds, self.land, self.lim_u, self.lim_dm,
-                                                           self.row_ok, runs, WALK_BAND, out, _blocks())
+                                                           self.row_ok, runs, WALK_BAND, out, blocks)
             self.walk_steps += 1
         else:
             W.backward_table(Vn, g.lo, g.step, U, c, self.D, self.DT, self.P0, self.dP, self.lo_t, self.hi_t,
-                             self.lo_s, self.hi_s, self.check_bounds, self.land, self.lim_u, self.lim_dm, out,
-                             _blocks())
+                             self.lo_s, self.hi_s, self.check_bounds, self.land, self.lim_u, self.lim_dm, out, blocks)
         self.arc_count += g.n * self.U.shape[1]
 
     def backward_chunk(self, V, soft, k0, k1, progress=None):
@@ -423,10 +426,12 @@ class TabulatedArcs(_CompiledForward):
         # Grid.soften step by step, without Python between the steps
         g = self.grid
         counts = np.zeros(3, dtype=np.int64)
+        blocks = _blocks()
+        self.walk_threads = max(self.walk_threads, blocks)
         _walk().backward_table_chunk(V, soft, g.nodes, g.lo, g.step, self.k0, k0, k1, self.U, self.c, self.Vc,
                                      self.D, self.DT, self.P0, self.dP, self.lo_t, self.hi_t, self.lo_s, self.hi_s,
                                      self.check_bounds, self.land, self.lim_u, self.lim_dm, self.row_ok, self.walk,
-                                     WALK_TOL, WALK_SLOPE_TOL, MAX_RUNS, WALK_BAND, counts, _blocks())
+                                     WALK_TOL, WALK_SLOPE_TOL, MAX_RUNS, WALK_BAND, counts, blocks)
         self.steps += int(counts[0])
         self.walk_steps += int(counts[1])
         self.walk_evaluations += int(counts[2])
@@ -438,10 +443,12 @@ class TabulatedArcs(_CompiledForward):
         """How the backward steps ran: ``backward_search`` ("walk" where any step walked
         (:func:`hevoc.dp.walk.backward_table_walk`), else "full"), ``walk_steps`` of
         ``backward_steps``, and the candidates the walking steps evaluated per grid state
-        (``walk_candidates_per_state``; a full step evaluates every candidate)."""
+        (``walk_candidates_per_state``; a full step evaluates every candidate), and the most threads a
+        step ran on (``walk_threads``, :func:`hevoc.dp.threads.walk_threads`)."""
         per = self.walk_evaluations / max(1, self.walk_steps * self.grid.n)
         return {"backward_search": "walk" if self.walk_steps else "full", "backward_steps": int(self.steps),
-                "walk_steps": int(self.walk_steps), "walk_candidates_per_state": float(per)}
+                "walk_steps": int(self.walk_steps), "walk_candidates_per_state": float(per),
+                "walk_threads": int(self.walk_threads)}
 
 
 class CompiledArcs(_CompiledForward):

@@ -601,12 +601,13 @@ def _make_general_forward(arc, arc_map, bounds, brake, check_bounds: bool, extra
 
     @njit(inline="always")
     def candidate(Vn, z0, dz, nz, z, u, lo_i, hi_i, req, regen, t, h, exo, zmin, zmax, snap):
-        """(arc cost + cost-to-go, status, lo_n, hi_n) of control u from z: status 0 feasible,
+        """(arc cost + cost-to-go, status, lo_n, hi_n, d) of control u from z: status 0 feasible,
         1 arc not finite, 2 outside the storage limits of the start or end state (lo_n, hi_n: the
-        end state's), 3 infeasible cost-to-go. ``snap``: read the cost-to-go at the end state
-        clipped into the bounds (a control that lands on a bound)."""
+        end state's), 3 infeasible cost-to-go; d the arc's SOE increment. ``snap``: read the
+        cost-to-go at the end state clipped into the bounds (a control that lands on a bound)."""
         d, c = increment(z, u, req, regen, t, h, exo)
-        return judge(Vn, z0, dz, nz, z, u, d, c, lo_i, hi_i, zmin, zmax, snap)
+        tot, st, lo_n, hi_n = judge(Vn, z0, dz, nz, z, u, d, c, lo_i, hi_i, zmin, zmax, snap)
+        return tot, st, lo_n, hi_n, d
 
     @njit(inline="always")
     def arcs_at(X, O, z, U, n, req, regen, t, h, exo):
@@ -646,6 +647,11 @@ def _make_general_forward(arc, arc_map, bounds, brake, check_bounds: bool, extra
                     arg = m
             if arg < 0:
                 return k0 + j
+            # the increments of the first and the last candidate (the landings' brackets) and of the
+            # chosen control (the step taken): the map's floats are the scalar arc's
+            d_first = O[0, 0]
+            d_last = O[0, M - 1]
+            dk = O[0, arg]
             ua = U[j, max(arg - 1, 0)]
             ub = U[j, min(arg + 1, M - 1)]
             uk = U[j, arg]
@@ -658,17 +664,20 @@ def _make_general_forward(arc, arc_map, bounds, brake, check_bounds: bool, extra
                 if st == 0 and tot < best:
                     best = tot
                     uk = u
+                    dk = O[0, r]
             # the storage's power limits at this state (see walk.backward_table); where the end state's
             # limit binds, move to it and try again
             if check_bounds and extras:
                 for u0 in (lo_i, hi_i):
                     u = min(max(u0, U[j, 0]), U[j, M - 1])
                     for _it in range(3):
-                        tot, st, lo_n, hi_n = candidate(Vn, z0, dz, nz, z, u, lo_i, hi_i, req, regen, tj, hj, ex, zmin, zmax, False)
+                        tot, st, lo_n, hi_n, d = candidate(Vn, z0, dz, nz, z, u, lo_i, hi_i, req, regen, tj, hj, ex, zmin,
+                                                           zmax, False)
                         if st != 2:
                             if st == 0 and tot < best:
                                 best = tot
                                 uk = u
+                                dk = d
                             break
                         u = min(max(min(max(u, max(lo_i, lo_n)), min(hi_i, hi_n)), U[j, 0]), U[j, M - 1])
             # the controls that end exactly on an SOE bound (see walk.backward_table), by bisection
@@ -676,22 +685,35 @@ def _make_general_forward(arc, arc_map, bounds, brake, check_bounds: bool, extra
                 target = zmax if side == 0 else zmin
                 ua = U[j, 0]
                 ub = U[j, M - 1]
-                fa = z + increment(z, ua, req, regen, tj, hj, ex)[0] - target
-                fb = z + increment(z, ub, req, regen, tj, hj, ex)[0] - target
+                fa = z + d_first - target
+                fb = z + d_last - target
                 if not (fa >= 0.0 >= fb):
                     continue
+                # the test holds at ua (fa >= 0, then every um it moved to) and at ub as fb says until
+                # ub moves (then it fails there): a midpoint that rounds to either end (the last dozen
+                # of the 60 halvings, at the floats' resolution) needs no arc, its answer is known
+                holds_b = fb >= 0.0
                 for _ in range(60):
                     um = 0.5 * (ua + ub)
-                    if z + increment(z, um, req, regen, tj, hj, ex)[0] - target >= 0.0:
+                    if um == ua:
+                        ua = um
+                    elif um == ub:
+                        if holds_b:
+                            ua = um
+                        else:
+                            ub = um
+                    elif z + increment(z, um, req, regen, tj, hj, ex)[0] - target >= 0.0:
                         ua = um
                     else:
                         ub = um
+                        holds_b = False
                 u = ua if side == 0 else ub  # the side that stays within the bound
-                tot, st, _l, _h = candidate(Vn, z0, dz, nz, z, u, lo_i, hi_i, req, regen, tj, hj, ex, zmin, zmax, True)
+                tot, st, _l, _h, d = candidate(Vn, z0, dz, nz, z, u, lo_i, hi_i, req, regen, tj, hj, ex, zmin, zmax, True)
                 if st == 0 and tot < best:
                     best = tot
                     uk = u
-            z = z + increment(z, uk, req, regen, tj, hj, ex)[0]
+                    dk = d
+            z = z + dk
             out_u[j] = uk
             out_z[j] = z
         return -1

@@ -119,7 +119,9 @@ def test_the_prepared_landings_invert_the_tables_rows(truck_table):
 
 def test_the_walks_steps_are_the_full_searchs_on_the_truck(truck_table):
     """One backward step by the walk and by the full search over every candidate, from the same
-    cost-to-go (the truck's terminal one and one step back): the same values to the bit."""
+    cost-to-go (the truck's terminal one and one step back), the states in one block and cut into
+    blocks (hevoc.dp.walk: each block warm-started at its first state, in parallel where numba has the
+    threads): the same values to the bit."""
     p, g, ev = truck_table
     N = p.n_steps
     V = np.empty((N + 1, g.n))
@@ -139,6 +141,15 @@ def test_the_walks_steps_are_the_full_searchs_on_the_truck(truck_table):
         W.backward_table(Vn, g.lo, g.step, U, c, ev.D, ev.DT, ev.P0, ev.dP, ev.lo_t, ev.hi_t, ev.lo_s, ev.hi_s,
                          ev.check_bounds, ev.land, ev.lim_u, ev.lim_dm, out_f)
         assert np.array_equal(out_w, out_f)
+        for blocks in (2, 3):
+            out_b = np.empty(g.n)
+            W.backward_table_walk(Vn, ev.Vc, g.lo, g.step, U, c, ev.D, ev.DT, ev.P0, ev.dP, ev.lo_t, ev.hi_t,
+                                  ev.lo_s, ev.hi_s, ev.check_bounds, ev.land, ev.lim_u, ev.lim_dm, ev.row_ok,
+                                  ev.runs[k], 1e-9, out_b, blocks)
+            assert np.array_equal(out_b, out_f)
+            W.backward_table(Vn, g.lo, g.step, U, c, ev.D, ev.DT, ev.P0, ev.dP, ev.lo_t, ev.hi_t, ev.lo_s, ev.hi_s,
+                             ev.check_bounds, ev.land, ev.lim_u, ev.lim_dm, out_b, blocks)
+            assert np.array_equal(out_b, out_f)
         V[k] = out_w
         soft[k] = g.soften(V[k])
 
@@ -156,7 +167,7 @@ def test_the_tabulated_chunk_in_one_call_is_the_step_by_step_loop_to_the_bit(tru
     for mode, walk in (("free", True), ("free", False), ("cs", True)):
         p = hevoc.load_problem("refuse_truck", cycle=hevoc.cycles.load("route1").head(300), mode=mode)
         runs = []
-        with hevoc.settings.override(dp_monotone=walk):
+        with hevoc.settings.override(dp_monotone=walk, threads=1):  # the user's threads: the same walk blocks
             for chunk in (True, False):
                 ev = arc_evaluator(p, g, 201)
                 V = np.empty((p.n_steps + 1, g.n))
