@@ -48,6 +48,12 @@ def walk_block(i0, i1, Vn, Vc, z0, dz, U, C, jm, wm, D, DT, P0, dP, lo_z, hi_z, 
     FN = np.empty(M)
     stamp = np.full(M, -1, dtype=np.int64)
     seg = np.full(5, -1 if full else 0, dtype=np.int64)  # the extras' segments, from state to state
+    # candidates that repeat the last one (the same power and cost: the braking stretch of a step
+    # without regeneration is five copies of its top) have its totals, floats that depend on
+    # nothing else; the band around a least candidate with copies would evaluate each of them
+    same = np.zeros(M, dtype=np.bool_)
+    for m in range(1, M):
+        same[m] = U[m] == U[m - 1] and C[m] == C[m - 1]
     cur = 0
     evaluated = 0
     u_first = U[0]
@@ -84,6 +90,18 @@ def walk_block(i0, i1, Vn, Vc, z0, dz, U, C, jm, wm, D, DT, P0, dP, lo_z, hi_z, 
                     if stamp[m] == cur:
                         f = FC[m]
                         fn = FN[m]
+                    elif same[m] and stamp[m - 1] == cur:  # a copy of the last candidate: its totals
+                        f = FC[m - 1]
+                        fn = FN[m - 1]
+                        stamp[m] = cur
+                        FC[m] = f
+                        FN[m] = fn
+                    elif m + 1 < M and same[m + 1] and stamp[m + 1] == cur:  # of the next one
+                        f = FC[m + 1]
+                        fn = FN[m + 1]
+                        stamp[m] = cur
+                        FC[m] = f
+                        FN[m] = fn
                     else:
                         f = BIG
                         fn = BIG
@@ -202,6 +220,7 @@ def walk_block(i0, i1, Vn, Vc, z0, dz, U, C, jm, wm, D, DT, P0, dP, lo_z, hi_z, 
         # charging at the current limit while braking hard; between the candidates otherwise, one
         # spacing lost per such step), the parts that do not depend on the step prepared per table
         # (kernels.table_extras_prepare)
+        clamped = math.nan  # the last limit clamped into the candidates
         for q in range(5 if check_bounds else 2):
             if q < 2:
                 u = land[i, q]
@@ -211,6 +230,14 @@ def walk_block(i0, i1, Vn, Vc, z0, dz, U, C, jm, wm, D, DT, P0, dP, lo_z, hi_z, 
             else:
                 u0 = lim_u[i, q - 2]
                 u = min(max(u0, u_first), u_last)
+                if u != u0 and not full:
+                    # clamped onto the first candidate: its own total (its cost, its increment, the
+                    # same tests; or BIG), never below the walk's least; onto the power of the last
+                    # clamped limit: that one's total again (the full search tries them: the
+                    # reference the tests hold the walk to)
+                    if u == u_first or u == clamped:
+                        continue
+                    clamped = u
             if u < u_first or u > u_last:
                 continue
             # the candidates' segment of u: stepped from the previous state's (the states of a step

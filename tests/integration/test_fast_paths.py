@@ -249,3 +249,43 @@ def test_rk4_adjoint_costate_by_numpy_is_casadis_map_to_the_bit(monkeypatch):
     assert np.array_equal(fast, mapped)
     assert fast.shape == (p.n_steps + 1,) and np.all(np.isfinite(fast))
     assert np.max(np.abs(fast[:-1] - lam)) > 1e-6  # the SOE-dependent rates move the co-state
+
+
+def test_the_forward_pass_is_the_one_before_it_to_the_bit():
+    """The tabulated path's compiled forward pass (kernels.make_general_forward: the increments of
+    the first, last and chosen candidates from the four-lane map, the landing bisection without an
+    arc where the midpoint rounds to an end) against the pass as it was before
+    (tests/integration/_forward_before.py) on the truck's first 240 steps of the approach (the pack
+    nearly full, then emptied) from the walk's cost-to-go: the same controls and states to the bit,
+    the last step's landing on the empty pack among them."""
+    from _forward_before import make_forward_before
+
+    from hevoc.dp.arcs import REFINE_POINTS
+    from hevoc.dp.terminal import terminal_cost_to_go
+    from hevoc.numeric import compiled_map, compiled_scalar
+
+    p = hevoc.load_problem("refuse_truck", cycle=hevoc.cycles.load("approach").head(240), mode="free")
+    g = Grid(p.zeta_min, p.zeta_max, 601)
+    ev = arc_evaluator(p, g, 201)
+    N = p.n_steps
+    V = np.empty((N + 1, g.n))
+    soft = np.zeros(V.shape, dtype=bool)
+    k_end = terminal_cost_to_go(p, g, ev, 201, V, soft)
+    ev.begin_chunk(0, control_candidates(p, 201, 0, k_end))
+    ev.backward_chunk(V, soft, 0, k_end)
+    f = p.functions()
+    fns = (compiled_scalar(f["arc_increment"]), compiled_map(f["arc_increment"], outputs=(0, 1), cache=True),
+           compiled_scalar(f["power_bounds"]), compiled_scalar(f["brake"]), True, True)
+    U = np.ascontiguousarray(control_candidates(p, 201, 0, N))
+    exo = np.ascontiguousarray(p.exogenous().T)
+    runs = []
+    for make in (K.make_general_forward, make_forward_before):
+        us, zs = np.empty(N), np.empty(N)
+        fail = make(*fns)(V, 0, g.lo, g.step, p.zeta_initial, U, p.P_req_W, p.P_regen_W, p.t_s[:N], p.h_s, exo,
+                          REFINE_POINTS, g.lo, g.hi, us, zs)
+        assert fail == -1
+        runs.append((us, zs))
+    (u_new, z_new), (u_old, z_old) = runs
+    assert np.array_equal(u_new, u_old) and np.array_equal(z_new, z_old)
+    on_bound = np.isclose(z_new, g.hi, rtol=0, atol=1e-9) | np.isclose(z_new, g.lo, rtol=0, atol=1e-9)
+    assert on_bound[-1] and z_new.max() > 0.99  # landed on an SOE bound (a bisection's answer)
