@@ -8,8 +8,11 @@ Run from the repository root::
 
 ``--dp-only``: after the warm-up DP on the approach cycle, DP on the full shift ``--repeat``
 times: wall and CPU time (``time.process_time``) of each, the backward and forward times, the
-walk's figures and the corrected fuel as Python prints it (every digit: to compare checkouts run
-with ``PYTHONPATH`` of each, one after the other, the same fuel to the bit).
+walk's figures (its threads: numba's, fewer where other processes keep the cores busy,
+:mod:`hevoc.dp.threads`) and the corrected fuel as Python prints it (every digit: to compare
+checkouts run with ``PYTHONPATH`` of each, one after the other, the same fuel to the bit). One
+thread: ``NUMBA_NUM_THREADS=1``; two on a two-core machine: ``NUMBA_NUM_THREADS=2`` (with
+``HEVOC_THREADS=2`` the walk keeps both even where another process is busy).
 
 What is measured, in one process, with ``time.perf_counter`` (``load_problem`` not timed):
 
@@ -196,6 +199,7 @@ def dp_only(args, out) -> int:
                      "backward_s": d["backward_s"], "forward_s": d["forward_s"], "arc_path": d["arc_path"],
                      "backward_search": d.get("backward_search"), "walk_steps": d.get("walk_steps"),
                      "walk_candidates_per_state": d.get("walk_candidates_per_state"),
+                     "threads": d.get("threads"), "walk_threads": d.get("walk_threads"),
                      "fuel_corrected_g": repr(dp.fuel_corrected_g), "peak_rss_MB": rss_mb()})
     out["dp_shift"] = runs
     if args.json:
@@ -204,7 +208,8 @@ def dp_only(args, out) -> int:
     print(f"warm-up DP on approach {out['warmup_s']:.1f} s")
     for r in runs:
         print(f"dp 601x201 on the shift ({r['steps']} steps, {r['arc_path']}, {r['backward_search']}: "
-              f"{r['walk_steps']} walking steps, {r['walk_candidates_per_state']:.2f} candidates per state): "
+              f"{r['walk_steps']} walking steps, {r['walk_candidates_per_state']:.2f} candidates per state, "
+              f"{r['threads']} threads, the walk on {r['walk_threads']}): "
               f"{r['wall_s']:.1f} s wall, {r['cpu_s']:.1f} s CPU (backward {r['backward_s']:.1f} s, forward "
               f"{r['forward_s']:.1f} s), corrected fuel {r['fuel_corrected_g']} g, peak RSS {r['peak_rss_MB']:.0f} MB")
     return 0

@@ -4,11 +4,12 @@ candidates per grid state instead of all of them (numba, cached on disk).
 :func:`backward_table_walk` gives the minima of :func:`backward_table` (the full
 search) under the certificates its docstring states; the argument is there. What this module
 adds is how the walk runs: every array it reads is an argument of one function, read in place
-(no helper takes an array, so numba adds no reference counting to the inner loop: the walk
-before this module paid two runtime calls per array and candidate, half of its time), the
-candidate's totals come from a single place in a small state machine (start, scan for an
-admissible candidate, down, up, the band on either side), and the grid states of a step are
-cut into blocks, one per thread (:func:`walk_blocks`), each with its own warm start. The
+(no helper takes an array: the walk before, in :mod:`hevoc.dp.kernels`, read its arrays through
+inlined helpers that did, its optimised code held ~300 calls of numba's reference-counting
+runtime, and it copied its fourteen arrays into three each step; this one is 2-3x faster on the
+truck's shift), the candidate's totals come from a single place in a small state machine (start,
+scan for an admissible candidate, down, up, the band on either side), and the grid states of a
+step are cut into blocks, one per thread (:func:`walk_blocks`), each with its own warm start. The
 totals are the floats of :func:`hevoc.dp.kernels.table_candidate` and the full search is the same
 function told to search every candidate (:func:`backward_table`), so the cost-to-go is the full
 search's to the bit (``tests/integration/test_fast_paths.py``) whatever the blocks.
