@@ -671,8 +671,8 @@ def _make_general_forward(arc, arc_map, bounds, brake, check_bounds: bool, extra
                 for u0 in (lo_i, hi_i):
                     u = min(max(u0, U[j, 0]), U[j, M - 1])
                     for _it in range(3):
-                        tot, st, lo_n, hi_n, d = candidate(Vn, z0, dz, nz, z, u, lo_i, hi_i, req, regen, tj, hj, ex, zmin,
-                                                           zmax, False)
+                        tot, st, lo_n, hi_n, d = candidate(Vn, z0, dz, nz, z, u, lo_i, hi_i, req, regen, tj, hj, ex,
+                                                           zmin, zmax, False)
                         if st != 2:
                             if st == 0 and tot < best:
                                 best = tot
@@ -708,7 +708,8 @@ def _make_general_forward(arc, arc_map, bounds, brake, check_bounds: bool, extra
                         ub = um
                         holds_b = False
                 u = ua if side == 0 else ub  # the side that stays within the bound
-                tot, st, _l, _h, d = candidate(Vn, z0, dz, nz, z, u, lo_i, hi_i, req, regen, tj, hj, ex, zmin, zmax, True)
+                tot, st, _l, _h, d = candidate(Vn, z0, dz, nz, z, u, lo_i, hi_i, req, regen, tj, hj, ex, zmin, zmax,
+                                               True)
                 if st == 0 and tot < best:
                     best = tot
                     uk = u
