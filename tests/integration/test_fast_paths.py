@@ -9,6 +9,7 @@ import pytest
 import hevoc
 from hevoc.candidates import control_candidates
 from hevoc.dp import kernels as K
+from hevoc.dp import walk as W
 from hevoc.dp.arcs import TabulatedArcs, arc_evaluator
 from hevoc.dp.grid import Grid
 from hevoc.dp.model import arc_costs, arcs
@@ -118,7 +119,9 @@ def test_the_prepared_landings_invert_the_tables_rows(truck_table):
 
 def test_the_walks_steps_are_the_full_searchs_on_the_truck(truck_table):
     """One backward step by the walk and by the full search over every candidate, from the same
-    cost-to-go (the truck's terminal one and one step back): the same values to the bit."""
+    cost-to-go (the truck's terminal one and one step back), the states in one block and cut into
+    blocks (hevoc.dp.walk: each block warm-started at its first state, in parallel where numba has the
+    threads): the same values to the bit."""
     p, g, ev = truck_table
     N = p.n_steps
     V = np.empty((N + 1, g.n))
@@ -132,12 +135,21 @@ def test_the_walks_steps_are_the_full_searchs_on_the_truck(truck_table):
         U, c = np.ascontiguousarray(ev.U[k]), np.ascontiguousarray(ev.c[k])
         Vn = V[k + 1]
         assert K.convex_minorant(Vn, 1e-12, ev.Vc)
-        K.backward_table_walk(Vn, ev.Vc, g.lo, g.step, U, c, ev.D, ev.DT, ev.P0, ev.dP, ev.lo_t, ev.hi_t, ev.lo_s,
+        W.backward_table_walk(Vn, ev.Vc, g.lo, g.step, U, c, ev.D, ev.DT, ev.P0, ev.dP, ev.lo_t, ev.hi_t, ev.lo_s,
                               ev.hi_s, ev.check_bounds, ev.land, ev.lim_u, ev.lim_dm, ev.row_ok, ev.runs[k], 1e-9,
                               out_w)
-        K.backward_table(Vn, g.lo, g.step, U, c, ev.D, ev.P0, ev.dP, ev.lo_t, ev.hi_t, ev.lo_s, ev.hi_s,
+        W.backward_table(Vn, g.lo, g.step, U, c, ev.D, ev.DT, ev.P0, ev.dP, ev.lo_t, ev.hi_t, ev.lo_s, ev.hi_s,
                          ev.check_bounds, ev.land, ev.lim_u, ev.lim_dm, out_f)
         assert np.array_equal(out_w, out_f)
+        for blocks in (2, 3):
+            out_b = np.empty(g.n)
+            W.backward_table_walk(Vn, ev.Vc, g.lo, g.step, U, c, ev.D, ev.DT, ev.P0, ev.dP, ev.lo_t, ev.hi_t,
+                                  ev.lo_s, ev.hi_s, ev.check_bounds, ev.land, ev.lim_u, ev.lim_dm, ev.row_ok,
+                                  ev.runs[k], 1e-9, out_b, blocks)
+            assert np.array_equal(out_b, out_f)
+            W.backward_table(Vn, g.lo, g.step, U, c, ev.D, ev.DT, ev.P0, ev.dP, ev.lo_t, ev.hi_t, ev.lo_s, ev.hi_s,
+                             ev.check_bounds, ev.land, ev.lim_u, ev.lim_dm, out_b, blocks)
+            assert np.array_equal(out_b, out_f)
         V[k] = out_w
         soft[k] = g.soften(V[k])
 
@@ -155,7 +167,7 @@ def test_the_tabulated_chunk_in_one_call_is_the_step_by_step_loop_to_the_bit(tru
     for mode, walk in (("free", True), ("free", False), ("cs", True)):
         p = hevoc.load_problem("refuse_truck", cycle=hevoc.cycles.load("route1").head(300), mode=mode)
         runs = []
-        with hevoc.settings.override(dp_monotone=walk):
+        with hevoc.settings.override(dp_monotone=walk, threads=1):  # the user's threads: the same walk blocks
             for chunk in (True, False):
                 ev = arc_evaluator(p, g, 201)
                 V = np.empty((p.n_steps + 1, g.n))
@@ -237,3 +249,43 @@ def test_rk4_adjoint_costate_by_numpy_is_casadis_map_to_the_bit(monkeypatch):
     assert np.array_equal(fast, mapped)
     assert fast.shape == (p.n_steps + 1,) and np.all(np.isfinite(fast))
     assert np.max(np.abs(fast[:-1] - lam)) > 1e-6  # the SOE-dependent rates move the co-state
+
+
+def test_the_forward_pass_is_the_one_before_it_to_the_bit():
+    """The tabulated path's compiled forward pass (kernels.make_general_forward: the increments of
+    the first, last and chosen candidates from the four-lane map, the landing bisection without an
+    arc where the midpoint rounds to an end) against the pass as it was before
+    (tests/integration/_forward_before.py) on the truck's first 240 steps of the approach (the pack
+    nearly full, then emptied) from the walk's cost-to-go: the same controls and states to the bit,
+    the last step's landing on the empty pack among them."""
+    from _forward_before import make_forward_before
+
+    from hevoc.dp.arcs import REFINE_POINTS
+    from hevoc.dp.terminal import terminal_cost_to_go
+    from hevoc.numeric import compiled_map, compiled_scalar
+
+    p = hevoc.load_problem("refuse_truck", cycle=hevoc.cycles.load("approach").head(240), mode="free")
+    g = Grid(p.zeta_min, p.zeta_max, 601)
+    ev = arc_evaluator(p, g, 201)
+    N = p.n_steps
+    V = np.empty((N + 1, g.n))
+    soft = np.zeros(V.shape, dtype=bool)
+    k_end = terminal_cost_to_go(p, g, ev, 201, V, soft)
+    ev.begin_chunk(0, control_candidates(p, 201, 0, k_end))
+    ev.backward_chunk(V, soft, 0, k_end)
+    f = p.functions()
+    fns = (compiled_scalar(f["arc_increment"]), compiled_map(f["arc_increment"], outputs=(0, 1), cache=True),
+           compiled_scalar(f["power_bounds"]), compiled_scalar(f["brake"]), True, True)
+    U = np.ascontiguousarray(control_candidates(p, 201, 0, N))
+    exo = np.ascontiguousarray(p.exogenous().T)
+    runs = []
+    for make in (K.make_general_forward, make_forward_before):
+        us, zs = np.empty(N), np.empty(N)
+        fail = make(*fns)(V, 0, g.lo, g.step, p.zeta_initial, U, p.P_req_W, p.P_regen_W, p.t_s[:N], p.h_s, exo,
+                          REFINE_POINTS, g.lo, g.hi, us, zs)
+        assert fail == -1
+        runs.append((us, zs))
+    (u_new, z_new), (u_old, z_old) = runs
+    assert np.array_equal(u_new, u_old) and np.array_equal(z_new, z_old)
+    on_bound = np.isclose(z_new, g.hi, rtol=0, atol=1e-9) | np.isclose(z_new, g.lo, rtol=0, atol=1e-9)
+    assert on_bound[-1] and z_new.max() > 0.99  # landed on an SOE bound (a bisection's answer)
