@@ -8,11 +8,10 @@ Run from the repository root::
 
 ``--dp-only``: after the warm-up DP on the approach cycle, DP on the full shift ``--repeat``
 times: wall and CPU time (``time.process_time``) of each, the backward and forward times, the
-walk's figures (its threads: numba's, fewer where other processes keep the cores busy,
-:mod:`hevoc.dp.threads`) and the corrected fuel as Python prints it (every digit: to compare
-checkouts run with ``PYTHONPATH`` of each, one after the other, the same fuel to the bit). One
-thread: ``NUMBA_NUM_THREADS=1``; two on a two-core machine: ``NUMBA_NUM_THREADS=2`` (with
-``HEVOC_THREADS=2`` the walk keeps both even where another process is busy).
+walk's figures (its threads: one, or numba's where ``HEVOC_THREADS`` chooses them) and the
+corrected fuel as Python prints it (every digit: to compare checkouts run with ``PYTHONPATH`` of
+each, one after the other, the same fuel to the bit). One thread: ``NUMBA_NUM_THREADS=1``; the walk
+on two on a two-core machine: ``HEVOC_THREADS=2``.
 
 What is measured, in one process, with ``time.perf_counter`` (``load_problem`` not timed):
 

@@ -21,8 +21,8 @@ How the arcs are evaluated is a strategy (:mod:`hevoc.dp.arcs`), chosen from
 - "tabulated": an increment that depends on the SOE and the power only, a cost independent of
   the SOE and a uniform step: one increment table over (SOE x power) serves every step, and a
   step is searched by a walk along each state's candidates where its certificates hold (a few
-  candidates per state, the full search's minima; ``backward_search`` "walk"), on as many
-  threads as there are free cores (``walk_threads``);
+  candidates per state, the full search's minima; ``backward_search`` "walk"), on one thread
+  unless the user chose the threads (``walk_threads``);
 - "compiled": otherwise, for large problems (above ``hevoc.settings.dp_compile_above`` arc
   evaluations), the model compiled into the numba loop (:func:`hevoc.numeric.compiled_scalar`,
   straight-line code generated from the same SX Functions);
@@ -52,8 +52,7 @@ evaluators), :mod:`~hevoc.dp.terminal` (terminal cost-to-go, exact landing),
 :mod:`~hevoc.dp.model` (the model's arcs on numpy arrays), :mod:`~hevoc.dp.kernels` (the numba
 loops, cached on disk; the model's arcs four at a time, for the increment table and the compiled
 forward pass, by :func:`hevoc.numeric.compiled_map`), :mod:`~hevoc.dp.walk` (the tabulated
-path's backward step: the walk and the full search), :mod:`~hevoc.dp.threads` (the walk's
-threads), :mod:`~hevoc.dp.progress`.
+path's backward step: the walk and the full search), :mod:`~hevoc.dp.progress`.
 """
 
 from .solve import solve_dp

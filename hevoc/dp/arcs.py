@@ -71,10 +71,17 @@ def _walk():
 
 def _blocks() -> int:
     """The blocks of grid states a tabulated backward step cuts its states into, one per thread of
-    the walk (:func:`hevoc.dp.threads.walk_threads`)."""
-    from .threads import walk_threads
+    the walk: numba's threads where the user chose them (``hevoc.settings.threads`` or
+    ``HEVOC_THREADS``), else one. One per step's parallel region costs ~28 us against ~150 us of
+    the walk's work, and on a 2-core machine the walk on two threads was no faster than on one
+    (the truck's shift, idle, alternating: 10.1 and 8.5 s wall against 9.4 and 8.4 s, 11.8 and
+    9.4 s of CPU against 9.4 and 8.4)."""
+    import os
 
-    return walk_threads()
+    import numba
+
+    chosen = settings.threads is not None or os.environ.get("HEVOC_THREADS", "").strip()
+    return int(numba.get_num_threads()) if chosen else 1
 
 
 def arc_evaluator(problem, grid, n_controls: int) -> "ArcEvaluator":
@@ -384,7 +391,7 @@ class TabulatedArcs(_CompiledForward):
         self.Vc = np.empty(nz)
         #: backward steps, those that walked (:func:`walk.backward_table_walk`), candidates evaluated there
         self.steps = self.walk_steps = self.walk_evaluations = 0
-        #: the most threads a chunk's walk ran on (:func:`hevoc.dp.threads.walk_threads`)
+        #: the most threads a chunk's walk ran on (:func:`_blocks`)
         self.walk_threads = 1
 
     def begin_chunk(self, k0, U):
@@ -444,7 +451,7 @@ class TabulatedArcs(_CompiledForward):
         (:func:`hevoc.dp.walk.backward_table_walk`), else "full"), ``walk_steps`` of
         ``backward_steps``, and the candidates the walking steps evaluated per grid state
         (``walk_candidates_per_state``; a full step evaluates every candidate), and the most threads a
-        step ran on (``walk_threads``, :func:`hevoc.dp.threads.walk_threads`)."""
+        step ran on (``walk_threads``: one unless the user chose the threads)."""
         per = self.walk_evaluations / max(1, self.walk_steps * self.grid.n)
         return {"backward_search": "walk" if self.walk_steps else "full", "backward_steps": int(self.steps),
                 "walk_steps": int(self.walk_steps), "walk_candidates_per_state": float(per),
