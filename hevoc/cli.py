@@ -434,8 +434,9 @@ def _ocp_options(args, problem) -> dict:
     defaults = dict(getattr(problem, "method_defaults", {}).get(args.method, {}))
     if args.method == "dp":
         opts.pop("grid", None)  # --grid STATE=N items, parsed below
-        if "control_points" in defaults:
-            opts.setdefault("control_points", defaults["control_points"])
+        for key, value in defaults.items():  # the grids and the split's refinement (refine_minima, ...)
+            if key != "grid":
+                opts.setdefault(key, value)
         if "grid" in defaults and not args.grid:
             opts["grid"] = dict(defaults["grid"])
         grid = {}

@@ -387,3 +387,26 @@ def test_solve_routes_p2_collocation_through_the_schedule(tail_ocps, monkeypatch
     assert calls[1] == ("schedule", {"schedule": "dp", "tol": 1e-8})
     assert calls[2][0] == "schedule" and "warm_start" not in calls[2][1] and calls[2][1]["tol"] == 1e-8
     assert calls[3] == ("plain", {"schedule": {"gear": [1]}})
+
+
+def test_cli_dp_takes_the_problem_files_dp_settings(tmp_path, capsys):
+    """`hevoc solve problems/p2_parallel.toml --method dp` runs the file's [dp] table whole (the
+    data's grids and the split's refinement: refine, refine_minima, refine_limits), as compare does;
+    it used to take the grids only (UDDS cs: 339.903 g instead of the comparison's 337.266 g)."""
+    import json
+
+    from hevoc.cli import main
+
+    root = pathlib.Path(__file__).resolve().parents[2]
+    rows = np.loadtxt(root / "hevoc" / "data" / "p2" / "udds.csv", delimiter=",", skiprows=1)[T0:T1 + 1]
+    cyc = tmp_path / "udds_tail.csv"
+    np.savetxt(cyc, np.column_stack([rows[:, 0] - rows[0, 0], rows[:, 1]]), delimiter=",",
+               header="time_s,speed_mps", comments="", fmt="%.6f")
+    rc = main(["solve", str(root / "problems" / "p2_parallel.toml"), "--cycle", str(cyc), "--mode", "cs",
+               "--method", "dp", "--json", "--quiet"])
+    out = json.loads(capsys.readouterr().out)
+    p = hevoc.load_problem("p2_parallel", cycle=str(cyc), mode="cs")
+    file_dp = p.method_defaults["dp"]
+    assert file_dp["refine_minima"] > 1 and file_dp["refine_limits"]  # the settings this checks
+    assert rc == 0 and {k: out["options"][k] for k in file_dp} == file_dp
+    assert out["fuel_g"] == hevoc.solve(p, method="dp", **file_dp).fuel_g  # the same DP, to the bit
