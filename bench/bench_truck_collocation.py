@@ -203,7 +203,7 @@ def main(argv=None) -> int:
     ap.add_argument("--previous", action="store_true",
                     help="also the configuration before the presolve, lazy charge rows, Ipopt options and chunked kernels")
     ap.add_argument("--scaling", action="store_true", help="the first 3,900 to 31,200 steps and the exponent")
-    ap.add_argument("--against", type=Path, default=None, help="another checkout of hevoc to compare with (item 5)")
+    ap.add_argument("--against", type=Path, default=None, help="another checkout of hevoc to compare with (item 6)")
     ap.add_argument("--repeat", type=int, default=3, help="runs per checkout with --against")
     ap.add_argument("--profile", action="store_true", help="also one solve under cProfile with Ipopt's timing (item 5)")
     ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
@@ -236,7 +236,7 @@ def main(argv=None) -> int:
             hevoc.solve(warm, ipopt_options=BASELINE_IPOPT)  # and the baseline's
     shift = cycles.load("shift")
     p = hevoc.load_problem("refuse_truck", cycle=shift.head(args.steps), mode="free")
-    if args.child:  # one run of item 5: item 1 alone, as one JSON line
+    if args.child:  # one run of item 6: item 1 alone, as one JSON line
         print(json.dumps(solve_once(p)))
         return 0
     log(f"this configuration, {p.n_steps} steps")

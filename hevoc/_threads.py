@@ -6,7 +6,8 @@ threads: ``hevoc.settings.threads`` if set, else ``HEVOC_THREADS``, else the CPU
 actually run on (:func:`available_cpus`: its affinity mask, ``os.sched_getaffinity``, within a
 cgroup CPU quota), never more than numba's pool (``NUMBA_NUM_THREADS``). A container limited to one
 CPU of a large machine, or a process pinned with ``taskset``, thus starts no thread that could only
-wait for a core.
+wait for a core. The tabulated DP path's walk (:mod:`hevoc.dp.walk`) is the exception: one thread
+unless the user chose the threads (:func:`threads_chosen`), as two were no faster than one there.
 
 numba's OpenMP layer (GNU libgomp) makes a thread that waits at the end of a parallel region spin
 for a while (``GOMP_SPINCOUNT``, 300,000 turns by default) before it sleeps. The DP's backward pass
@@ -74,6 +75,13 @@ def available_cpus() -> int:
     except (OSError, ValueError):
         pass
     return max(1, n)
+
+
+def threads_chosen() -> bool:
+    """Whether the user chose the threads: ``hevoc.settings.threads`` or ``HEVOC_THREADS`` set."""
+    from .settings import settings
+
+    return settings.threads is not None or bool(os.environ.get("HEVOC_THREADS", "").strip())
 
 
 def usable_threads() -> int:

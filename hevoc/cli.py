@@ -430,7 +430,7 @@ def _ocp_options(args, problem) -> dict:
     if args.method not in OCP_METHODS:
         return {}  # hevoc.solve says which methods the model has (and why a one-state one is not)
     opts = _given(args, options_for("ocp", args.method), "ocp")
-    # the problem's own settings of the method (the P2 file's [dp] grids) where the command line is silent
+    # the problem's own settings of the method (the P2 file's whole [dp] table) where the command line is silent
     defaults = dict(getattr(problem, "method_defaults", {}).get(args.method, {}))
     if args.method == "dp":
         opts.pop("grid", None)  # --grid STATE=N items, parsed below

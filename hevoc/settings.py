@@ -64,7 +64,8 @@ class Settings:
         Threads of numba's parallel kernels (the one-state DP, the compiled rollouts of PMP and the
         ECMS family; a cap on the general model's ``threads`` option); None: ``HEVOC_THREADS`` if
         set, else the CPUs this process may run on (``os.sched_getaffinity``, within a cgroup CPU
-        quota: :func:`hevoc._threads.kernel_threads`). Waiting threads sleep rather than spin
+        quota: :func:`hevoc._threads.kernel_threads`); the tabulated DP path's walk runs on one
+        thread unless this or ``HEVOC_THREADS`` is set. Waiting threads sleep rather than spin
         (``OMP_WAIT_POLICY=PASSIVE``, set by ``import hevoc``), so a busy machine costs the DP
         little on either count (``bench/bench_threads.py``).
     dp_monotone : bool

@@ -100,9 +100,10 @@ def _compiled(kernels):
     return _COMPILED[key], "compiled"
 
 
-#: the last scatter patterns built (:func:`_scatter`), by a digest of their arguments: the rk4
-#: presolve's NLP and the solve's have the same Jacobian and Hessian patterns (0.25 s of the
-#: 0.85-s build of the truck's shift NLP)
+#: the last scatter patterns built (:func:`_scatter`), by a digest of their arguments: a solve
+#: built again (a repeated solve, the lazy path rows' next round, the rk4 presolve's own NLP where
+#: its patterns differ from the solve's) finds them (0.25 s of the 0.85-s build of the truck's
+#: shift NLP)
 _SCATTERS: dict = {}
 _SCATTERS_KEPT = 4
 
@@ -136,8 +137,8 @@ def _build_scatter(rows, cols, src, n_src, shape):
     return sp, M
 
 
-#: the last constant matrices made (:func:`_constant`), by a digest of their values: the rk4
-#: presolve's NLP and the solve's have the same interval data
+#: the last constant matrices made (:func:`_constant`), by a digest of their values: a solve built
+#: again on the same intervals (as above) finds them
 _CONSTANTS: dict = {}
 _CONSTANTS_KEPT = 2
 

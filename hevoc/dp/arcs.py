@@ -76,12 +76,9 @@ def _blocks() -> int:
     the walk's work, and on a 2-core machine the walk on two threads was no faster than on one
     (the truck's shift, idle, alternating: 10.1 and 8.5 s wall against 9.4 and 8.4 s, 11.8 and
     9.4 s of CPU against 9.4 and 8.4)."""
-    import os
+    from .._threads import kernel_threads, threads_chosen
 
-    import numba
-
-    chosen = settings.threads is not None or os.environ.get("HEVOC_THREADS", "").strip()
-    return int(numba.get_num_threads()) if chosen else 1
+    return kernel_threads() if threads_chosen() else 1
 
 
 def arc_evaluator(problem, grid, n_controls: int) -> "ArcEvaluator":

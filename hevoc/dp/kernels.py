@@ -305,7 +305,7 @@ def table_columns(U, P0, dP, nP, jm, wm):
 
 @njit(cache=True)
 def table_extras_prepare(D, z0, dz, P0, dP, lo_z, hi_z, check_bounds, land, lim_u, lim_dm):
-    """The parts of every step's extras (:func:`_table_extras`) that do not depend on the step, once
+    """The parts of every step's extras (the extras loop of :func:`hevoc.dp.walk.walk_block`) that do not depend on the step, once
     per table: ``land[i, side]``, the power whose increment from grid state ``i`` ends exactly on the
     upper (side 0) or the lower (side 1) SOE bound (inverted on the table's row by bisection), NaN
     where no power of the table does or where it leaves the storage's limits at either end;

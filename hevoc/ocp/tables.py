@@ -45,6 +45,7 @@ import casadi as ca
 import numpy as np
 
 from .._numba_cache import njit
+from ..errors import ParameterError
 from ..numeric import compiled_scalar, numpy_function
 
 __all__ = ["StateSplit", "distinct_rows", "distinct_steps", "projection_weights", "repeated_rows"]
@@ -147,11 +148,11 @@ class StateSplit:
         for name, m, default in (("repeat", repeat, False), ("rows", rows, True)):
             m = np.full(R, default) if m is None else np.ascontiguousarray(m, dtype=np.bool_)
             if m.shape != (R,):
-                raise ValueError(f"q_table: {name} has shape {m.shape}, expected ({R},)")
+                raise ParameterError(f"q_table: {name} has shape {m.shape}, expected ({R},)")
             masks.append(m)
         cols = tuple(range(width)) if columns is None else tuple(int(j) for j in columns)
         if any(not 0 <= j < width for j in cols):
-            raise ValueError(f"q_table: columns {list(cols)} outside the {width} of Q's output")
+            raise ParameterError(f"q_table: columns {list(cols)} outside the {width} of Q's output")
         if cols not in self._q_masked:
             f = self.Q
             if columns is not None:

@@ -9,7 +9,16 @@ import math
 import numpy as np
 
 from hevoc._numba_cache import njit
-from hevoc.dp.kernels import BIG, HALF_BIG, _interp
+from hevoc.dp.kernels import BIG, HALF_BIG, blend, grid_cell
+
+
+@njit(cache=True, inline="always")
+def _interp(V, z0, dz, nz, z):
+    """hevoc.dp.kernels' interpolation of the grid values at the time of this copy."""
+    j, w = grid_cell(z0, dz, nz, z)
+    if j < 0:
+        return BIG
+    return blend(V[j], V[j + 1], w)
 
 
 def make_forward_before(arc, arc_map, bounds, brake, check_bounds: bool, extras: bool):

@@ -155,7 +155,7 @@ def test_the_walks_steps_are_the_full_searchs_on_the_truck(truck_table):
 
 
 def test_the_tabulated_chunk_in_one_call_is_the_step_by_step_loop_to_the_bit(truck_table):
-    """TabulatedArcs.backward_chunk (kernels.backward_table_chunk: runs, certificate, walk or full search
+    """TabulatedArcs.backward_chunk (walk.backward_table_chunk: runs, certificate, walk or full search
     and the penalty of Grid.soften in one numba call) against the loop it replaces, backward_step and
     Grid.soften step by step from Python: the same cost-to-go, penalty mask and counts on 300 steps of
     the truck's Route 1, free final SOE with and without the walk, and charge-sustaining; the

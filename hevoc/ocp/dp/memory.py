@@ -12,11 +12,13 @@ __all__ = ["check_memory", "table_bytes"]
 
 def table_bytes(ocp, grid: dict) -> dict:
     """``{part: bytes}`` of the tables kept over the whole horizon for the checked ``grid``
-    (:attr:`hevoc.ocp.dp.options.Options.grid`): the cost-to-go (8 bytes per node and time node)
-    and its penalty masks (two flags)."""
+    (:attr:`hevoc.ocp.dp.options.Options.grid`): the cost-to-go (8 bytes per node and time node),
+    its penalty masks (two flags) and the grid's masks of the nodes outside the state bounds (one
+    flag, :meth:`hevoc.ocp.dp.grid.Grid.outside`)."""
     points = float(np.prod([float(spec) if np.ndim(spec) == 0 else float(np.size(spec)) for spec in grid.values()]))
     nodes = ocp.n_steps + 1
-    return {"cost-to-go": 8.0 * nodes * points, "its penalty masks": 2.0 * nodes * points}
+    return {"cost-to-go": 8.0 * nodes * points, "its penalty masks": 2.0 * nodes * points,
+            "outside-bound masks": 1.0 * nodes * points}
 
 
 def check_memory(ocp, grid: dict) -> None:
