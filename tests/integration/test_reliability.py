@@ -196,14 +196,15 @@ def test_memory_is_estimated_before_allocating(capsys):
     rc = main(["solve", "problems/ecocar_thermal.toml", "--cycle", "us06", "--mode", "cs", "--method", "dp",
                "--grid", "zeta=100000", "--grid", "T_K=100000"])
     err = capsys.readouterr().err.strip()
-    assert rc == 2 and "needs about 54.7 TiB" in err and "reduce the grid points of the states" in err
+    assert rc == 2 and "needs about 60.1 TiB" in err and "reduce the grid points of the states" in err  # 11 bytes per node
     # the general DP checks it itself, called directly too (a state the grid does not name counts
     # with its default points: 201 SOE nodes here beside 10^6 temperatures, 601 time nodes)
     from hevoc.ocp.dp import solve_dp
 
     thermal = hevoc.load_problem("ecocar_thermal", cycle="us06", mode="cs")
     with pytest.raises(hevoc.InsufficientMemoryError,
-                       match=r"grid zeta=201, T_K=1000000\) needs about 1.1 TiB \(cost-to-go 900 GiB"):
+                       match=r"grid zeta=201, T_K=1000000\) needs about 1.21 TiB \(cost-to-go 900 GiB, "
+                             r"its penalty masks 225 GiB, outside-bound masks 113 GiB"):
         solve_dp(thermal, grid={"T_K": 1_000_000})
 
 
