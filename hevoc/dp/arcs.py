@@ -71,8 +71,8 @@ def _walk():
 
 def _blocks() -> int:
     """The blocks of grid states a tabulated backward step cuts its states into, one per thread of
-    the walk: numba's threads where the user chose them (``hevoc.settings.threads`` or
-    ``HEVOC_THREADS``), else one. One per step's parallel region costs ~28 us against ~150 us of
+    the walk: the user's threads where they chose them (``hevoc.settings.threads`` or
+    ``HEVOC_THREADS``; :func:`hevoc._threads.kernel_threads`, within numba's pool), else one. One per step's parallel region costs ~28 us against ~150 us of
     the walk's work, and on a 2-core machine the walk on two threads was no faster than on one
     (the truck's shift, idle, alternating: 10.1 and 8.5 s wall against 9.4 and 8.4 s, 11.8 and
     9.4 s of CPU against 9.4 and 8.4)."""
