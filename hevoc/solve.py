@@ -70,7 +70,10 @@ def solve(problem, method: str = "collocation", options=None, **kwargs):
     The method's options are given as keywords (those of the method's function, e.g.
     :func:`hevoc.solve_collocation`) or as its options object (:mod:`hevoc.options`, e.g.
     ``options=hevoc.options.DPOptions(grid_soe=301)``); an unknown name is rejected with the
-    nearest valid one. The Solution records them (``solution.options``).
+    nearest valid one. The Solution records them (``solution.options``). A general model's problem
+    file may set a method's options of its own (``problem.method_defaults``: the P2's ``[dp]``
+    table, its grids and the split's refinement): the keywords are taken on top of them, as by the
+    command line and :func:`hevoc.compare`; an ``options`` object is taken whole.
 
     Examples
     --------
@@ -96,6 +99,10 @@ def solve(problem, method: str = "collocation", options=None, **kwargs):
         fn = methods[method]
         # a problem may bring its own version of a method (the P2's collocation on a DP schedule)
         fn = getattr(problem, "method_solvers", {}).get(method, fn)
+        if options is None:
+            # the problem file's own settings of the method (the P2's [dp] table: its grids and the
+            # split's refinement) where the call is silent, as the CLI and compare apply them
+            kwargs = dict(getattr(problem, "method_defaults", {}).get(method, {}), **kwargs)
     else:
         check_choice(method, list(METHODS), "method")
         fn = METHODS[method]

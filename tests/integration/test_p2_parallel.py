@@ -409,4 +409,9 @@ def test_cli_dp_takes_the_problem_files_dp_settings(tmp_path, capsys):
     file_dp = p.method_defaults["dp"]
     assert file_dp["refine_minima"] > 1 and file_dp["refine_limits"]  # the settings this checks
     assert rc == 0 and {k: out["options"][k] for k in file_dp} == file_dp
-    assert out["fuel_g"] == hevoc.solve(p, method="dp", **file_dp).fuel_g  # the same DP, to the bit
+    # hevoc.solve from Python takes the file's settings too where the call is silent: the same DP, to the bit
+    py = hevoc.solve(p, method="dp")
+    assert {k: getattr(py.options, k) for k in file_dp} == file_dp
+    assert out["fuel_g"] == py.fuel_g
+    # and a keyword given wins over the file's
+    assert hevoc.solve(p, method="dp", refine_minima=1, refine_limits=False).options.refine_minima == 1
