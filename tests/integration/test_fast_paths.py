@@ -60,6 +60,26 @@ def test_finite_cost_probe_at_one_soe_still_names_the_step():
         p.check_finite_cost()
 
 
+def test_finite_cost_probe_tries_the_other_soes_on_the_failing_steps():
+    """With rates that read the SOE (the truck's ultracapacitor), a cost NaN at ``zeta_min`` is
+    probed again at ``zeta_initial`` and ``zeta_max`` on the steps the first probe failed: finite
+    there, the problem is accepted; NaN at all three SOEs, the first failing step is named."""
+    import casadi as ca
+
+    cyc = hevoc.cycles.load("route1").head(60)
+
+    def problem(shift):  # log(zeta - shift): NaN below the shift, at every step
+        cost = hevoc.CustomCost(lambda s: s.fuel_rate_gps + ca.log(s.zeta - shift), final_soe="free")
+        return hevoc.load_problem("refuse_truck", cycle=cyc, mode="free", formulation=cost)
+
+    p = problem(0.3)  # NaN at zeta_min = 0.25, finite at 0.7 and 1.0
+    assert p.structure.rates_depend_on_soe and p.zeta_min < 0.3 < p.zeta_initial
+    p.check_finite_cost()  # the second probe rescues every step
+    problem(0.8).check_finite_cost()  # only zeta_max = 1.0 is finite: the third probe
+    with pytest.raises(hevoc.errors.CustomCostError, match="not finite at 60 step"):
+        problem(1.5).check_finite_cost()
+
+
 def test_pmp_tables_in_blocks_are_the_whole_tables():
     """The tabulation and the grid search in blocks of steps (rollout._BLOCK_ELEMENTS) give the
     whole-array evaluation's floats."""
