@@ -22,6 +22,10 @@ once per candidate, the SOC-dependent rest on the grid); the ratio of each to th
 ``--pmp-rollouts``: ``tabulated`` (the Hamiltonian minimised exactly over the 210 candidates of
 every step, ``refine_iterations=0``, the state-free part tabulated once per solve) and/or
 ``compiled`` (the numba kernel with its default golden-section refinement).
+``--settings file``: the problem file's own settings instead (``problem.method_defaults``, what
+``hevoc.solve``, ``hevoc solve`` and ``hevoc compare`` run and what results/p2_parallel holds): DP
+with the split refined (``refine=8``, ``refine_minima=10``, ``refine_limits``), PMP from the split
+grid with its default rollout (``--arcs`` and ``--pmp-rollouts`` then do not apply).
 """
 
 from __future__ import annotations
@@ -79,6 +83,8 @@ def main(argv=None) -> int:
     ap.add_argument("--pmp-rollouts", default="tabulated", help="PMP rollouts to time, comma-separated "
                     "(tabulated, compiled)")
     ap.add_argument("--mode", default="window", choices=("window", "cs"), help="the final condition")
+    ap.add_argument("--settings", default="data", choices=("data", "file"),
+                    help="data: the data's grids, no refinement; file: the problem file's own settings")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args(argv)
     global MODE
@@ -94,6 +100,8 @@ def main(argv=None) -> int:
     # general DP's default, finds no feasible trajectory on this problem: see the report of issue 16)
     grids = dp_settings(parse_toml(problem_path("p2_parallel")))
     settings = {"grid": grids["grid"], "control_points": grids["control_points"], "refine": 1}
+    if args.settings == "file":
+        return file_settings(args, methods, out, log)
     if "dp" in methods:
         base = None
         for arcs in [a for a in args.arcs.split(",") if a]:
@@ -139,6 +147,31 @@ def main(argv=None) -> int:
                   f"(min {r['min_wall_s']:.3f}), CPU median {r['median_cpu_s']:.3f} s, first run {r['first_s']:.2f} s; "
                   f"fuel {r['fuel_g']:.9f} g, zeta_final {r['zeta_final']:.9f}, {r['rollouts']} rollouts, "
                   f"status {r['status']}", file=log, flush=True)
+    if args.json:
+        print(json.dumps(out, indent=2, default=float))
+    return 0
+
+
+def file_settings(args, methods, out, log) -> int:
+    """``--settings file``: each method with the problem file's settings (``method_defaults``)."""
+    from hevoc.ocp import solve_dp
+    from hevoc.ocp.pmp import solve_pmp
+
+    defaults = make().method_defaults
+    solvers = {"dp": solve_dp, "pmp": solve_pmp}
+    for m in [m for m in methods if m in solvers]:
+        res = timed(lambda ocp: solvers[m](ocp, **defaults[m]), args.repeat)
+        extra = {"dp": lambda s: {"cost_to_go": s.diagnostics["cost_to_go"],
+                                  "phases_s": {k: s.diagnostics[k] for k in ("compile_s", "grid_s", "backward_s",
+                                                                             "forward_s")}},
+                 "pmp": lambda s: {"lambda0": s.scalars.get("lambda0"), "rollouts": s.iterations}}[m]
+        r = row(*res, extra)
+        out["cases"][f"{m}_file"] = r
+        print(f"{m.upper()} (the file's settings {defaults[m]}): wall median {r['median_wall_s']:.3f} s (min "
+              f"{r['min_wall_s']:.3f}), CPU median {r['median_cpu_s']:.3f} s, first run {r['first_s']:.2f} s; fuel "
+              f"{r['fuel_g']:.9f} g, zeta_final {r['zeta_final']:.9f}; "
+              + ", ".join(f"{k} {v}" for k, v in r.items() if k in ("cost_to_go", "lambda0", "rollouts", "phases_s")),
+              file=log, flush=True)
     if args.json:
         print(json.dumps(out, indent=2, default=float))
     return 0

@@ -27,7 +27,7 @@ import casadi as ca
 import numpy as np
 
 __all__ = ["numpy_function", "array_function", "scalar_source", "compiled_scalar", "LANES", "lanes_source",
-           "compiled_map"]
+           "compiled_map", "unique_below"]
 
 _BINARY = {
     ca.OP_ADD: "({a} + {b})",
@@ -265,6 +265,25 @@ def median(values) -> float:
         return float("nan")
     mid = a.size // 2
     return float(a[mid]) if a.size % 2 else float((a[mid - 1] + a[mid]) / 2.0)
+
+
+def unique_below(values, bound: int):
+    """``numpy.unique(values, return_inverse=True)`` for integers in ``[0, bound)``, by marking
+    them in a table of ``bound`` flags instead of sorting: ``(unique (U,), inverse of values'
+    shape)``, the same arrays (O(n + bound) instead of a sort: the DP's refined positions, ~60,000
+    indices below ~3,000 per step, 10x faster). Use it where ``bound`` is of the order of the
+    values' count or less.
+
+    >>> u, inv = unique_below([5, 2, 5, 0], 8)
+    >>> u.tolist(), inv.tolist()
+    ([0, 2, 5], [2, 1, 2, 0])
+    """
+    v = np.asarray(values, dtype=np.int64)
+    mark = np.zeros(int(bound), dtype=np.bool_)
+    mark[v.ravel()] = True
+    uniq = np.flatnonzero(mark)
+    rank = np.cumsum(mark, dtype=np.int64) - 1
+    return uniq, rank[v]
 
 
 GOLDEN = 0.5 * (5.0**0.5 - 1.0)

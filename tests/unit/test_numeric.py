@@ -147,3 +147,18 @@ def test_problem_evaluate_numpy_and_fallback_agree_with_casadi(monkeypatch):
         np.testing.assert_allclose(f, w, rtol=1e-13, atol=1e-12)
     np.testing.assert_array_equal(rate_scalar_zeta, rate)
     np.testing.assert_allclose(rate_fallback, rate, rtol=1e-13, atol=1e-18)
+
+
+def test_unique_below_is_numpys_unique():
+    """hevoc.numeric.unique_below gives numpy.unique's sorted values and inverse (any shape,
+    repeats, the bound's last value, a single value)."""
+    from hevoc.numeric import unique_below
+
+    rng = np.random.default_rng(7)
+    for shape, bound in [((3010,), 63210), ((301, 21), 2310), ((5, 4), 20), ((1,), 1)]:
+        v = rng.integers(0, bound, size=shape)
+        v.flat[0] = bound - 1
+        u, inv = unique_below(v, bound)
+        nu, ninv = np.unique(v, return_inverse=True)
+        assert np.array_equal(u, nu) and np.array_equal(inv, ninv.reshape(shape)) and inv.shape == shape
+        assert np.array_equal(u[inv], v)

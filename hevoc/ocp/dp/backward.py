@@ -9,6 +9,7 @@ import dataclasses
 import numpy as np
 
 from ...errors import SolverError
+from ...numeric import unique_below
 from . import kernels as K
 from .arcs import Arcs
 from .grid import Grid, bound_targets
@@ -88,12 +89,13 @@ def backward(ocp, arcs: Arcs, grid: Grid, bar=None) -> Tables:
             else:
                 K.line_minima(grid.A[0][k], grid.A[1][k], act0, act1, arcs.all_columns, DX, COST, arcs.line, *nxt,
                             best)
-            for j in range(best.shape[1]):
-                DXr, COSTr = _refined_arcs(arcs, grid, k, Xa, amap, best[:, j])
-                K.backward_rows(grid.A[0][k], grid.A[1][k], DXr, COSTr, *nxt, ts, tv, V[k], Y)
+            # every minimum's segment in one evaluation and one call: 0.1 ms of numpy and Python per
+            # step and minimum (the P2's 1,370 UDDS steps x 10 minima: 14.3 s of a 24 s recursion)
+            DXr, COSTr = _refined_arcs(arcs, grid, k, Xa, amap, best)
+            K.backward_rows(grid.A[0][k], grid.A[1][k], DXr, COSTr, best.shape[1], *nxt, ts, tv, V[k], Y)
         elif arcs.refine > 1:
-            DXr, COSTr = _refined_arcs(arcs, grid, k, Xa, amap, arg.ravel())
-            K.backward_rows(grid.A[0][k], grid.A[1][k], DXr, COSTr, *nxt, ts, tv, V[k], Y)
+            DXr, COSTr = _refined_arcs(arcs, grid, k, Xa, amap, arg.reshape(-1, 1))
+            K.backward_rows(grid.A[0][k], grid.A[1][k], DXr, COSTr, 1, *nxt, ts, tv, V[k], Y)
         P_k = np.empty_like(P)
         K.edge_weights(Y, V[k], grid.A[0][k + 1], grid.A[1][k + 1], *grid.inv(k + 1), P, S[k + 1], P_k, S[k])
         P = P_k
@@ -105,16 +107,19 @@ def backward(ocp, arcs: Arcs, grid: Grid, bar=None) -> Tables:
 
 def _refined_arcs(arcs: Arcs, grid: Grid, k: int, Xa, amap, arg):
     """The arcs of the refined positions between the line neighbours of each node's best
-    candidate ``arg`` (``(P,)``, -1: none): ``(DX (P, W, 2), COST (P, W))``, evaluated once per
-    distinct (active node, best candidate): nodes along a passive axis share them."""
-    key = amap * arcs.C + np.maximum(arg, 0)
-    pairs, inverse = np.unique(key, return_inverse=True)
+    candidates ``arg`` (``(P, M)``, -1: none): ``(DX (P, M W, 2), COST (P, M W))``, the ``M``
+    segments of a node one after the other (:func:`~hevoc.ocp.dp.kernels.backward_rows`),
+    evaluated once per distinct (active node, candidate): nodes along a passive axis share them."""
+    P, M = arg.shape
+    key = amap[:, None] * arcs.C + np.maximum(arg, 0)
+    pairs, inverse = unique_below(key.ravel(), Xa.shape[0] * arcs.C)  # numpy.unique's, without its sort
     a, c = pairs // arcs.C, pairs % arcs.C
     seg = arcs.segment(c)
     DXr, COSTr = arcs.block(k, Xa[a], seg)
-    DXr, COSTr = DXr[inverse], COSTr[inverse]
+    W = seg.shape[1]
+    DXr, COSTr = DXr[inverse].reshape(P, M, W, 2), COSTr[inverse].reshape(P, M, W)
     COSTr[arg < 0] = K.BIG
-    return np.ascontiguousarray(DXr), np.ascontiguousarray(COSTr)
+    return np.ascontiguousarray(DXr.reshape(P, M * W, 2)), np.ascontiguousarray(COSTr.reshape(P, M * W))
 
 
 #: steps sampled for :func:`penalty_floor`

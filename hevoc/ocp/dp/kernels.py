@@ -438,14 +438,17 @@ def backward_step_passive0(X0, X1, act1, DX, COST, line, A0n, A1n, inv0, inv1, V
 
 
 @njit(cache=True)
-def backward_rows(X0, X1, DX, COST, A0n, A1n, inv0, inv1, Vn, xlo, xhi, tol, target_state, target_value,
+def backward_rows(X0, X1, DX, COST, segments, A0n, A1n, inv0, inv1, Vn, xlo, xhi, tol, target_state, target_value,
                   out_V, out_Y):
-    """The refinement of :func:`backward_step`: ``DX`` ``(P, W, 2)``, ``COST`` ``(P, W)``: for
-    every grid node (second axis fastest), ``W`` consecutive positions of a line of candidates
-    (a finer grid between the neighbours of its best candidate); lowers ``out_V`` (and moves
-    ``out_Y``) where one of them, or a landing next to the best of them, does better."""
+    """The refinement of :func:`backward_step`: ``DX`` ``(P, M W, 2)``, ``COST`` ``(P, M W)``
+    with ``M = segments``: for every grid node (second axis fastest), ``M`` segments one after the
+    other, each ``W`` consecutive positions of a line of candidates (a finer grid between the
+    neighbours of one of its best candidates, ``refine_minima``); lowers ``out_V`` (and moves
+    ``out_Y``) where a position of a segment, or a landing next to the best of that segment, does
+    better, segment by segment in their order (the segments of a node in one call: the same
+    arithmetic as one call per segment)."""
     n1 = X1.size
-    W = COST.shape[1]
+    W = COST.shape[1] // segments
     nt = target_state.size
     box = _box(xlo, xhi, tol)
     for p in range(COST.shape[0]):
@@ -456,26 +459,29 @@ def backward_rows(X0, X1, DX, COST, A0n, A1n, inv0, inv1, Vn, xlo, xhi, tol, tar
         best = out_V[i0, i1]
         y0 = out_Y[i0, i1, 0]
         y1 = out_Y[i0, i1, 1]
-        arg = W // 2
-        for r in range(W):
-            cc = COST[p, r]
-            if cc >= HALF_BIG:
-                continue
-            v = value_at(Vn, A0n, A1n, inv0, inv1, box, x0 + DX[p, r, 0], x1 + DX[p, r, 1])
-            if v < HALF_BIG and cc + v < best:
-                best = cc + v
-                arg = r
-                y0 = x0 + DX[p, r, 0]
-                y1 = x1 + DX[p, r, 1]
-        for r in range(max(arg - 1, 0), min(arg + 1, W - 1)):
-            for q in range(nt):
-                tot, z0, z1 = _landing(Vn, A0n, A1n, inv0, inv1, box, x0, x1, DX[p, r, 0], DX[p, r, 1], COST[p, r],
-                                       DX[p, r + 1, 0], DX[p, r + 1, 1], COST[p, r + 1], target_state[q],
-                                       target_value[q])
-                if tot < best:
-                    best = tot
-                    y0 = z0
-                    y1 = z1
+        for m in range(segments):
+            o = m * W
+            arg = W // 2
+            for r in range(W):
+                cc = COST[p, o + r]
+                if cc >= HALF_BIG:
+                    continue
+                v = value_at(Vn, A0n, A1n, inv0, inv1, box, x0 + DX[p, o + r, 0], x1 + DX[p, o + r, 1])
+                if v < HALF_BIG and cc + v < best:
+                    best = cc + v
+                    arg = r
+                    y0 = x0 + DX[p, o + r, 0]
+                    y1 = x1 + DX[p, o + r, 1]
+            for r in range(max(arg - 1, 0), min(arg + 1, W - 1)):
+                a = o + r
+                for q in range(nt):
+                    tot, z0, z1 = _landing(Vn, A0n, A1n, inv0, inv1, box, x0, x1, DX[p, a, 0], DX[p, a, 1],
+                                           COST[p, a], DX[p, a + 1, 0], DX[p, a + 1, 1], COST[p, a + 1],
+                                           target_state[q], target_value[q])
+                    if tot < best:
+                        best = tot
+                        y0 = z0
+                        y1 = z1
         out_V[i0, i1] = best
         out_Y[i0, i1, 0] = y0
         out_Y[i0, i1, 1] = y1
@@ -824,7 +830,7 @@ def warm_up() -> None:
                            np.empty((4, 1), dtype=np.int64))
     backward_step_1d(a, np.arange(2), np.arange(2), np.zeros((4, 2, 2)), np.zeros((4, 2)), 2, a, 3.0, V, lo, hi, tol,
                      *targets, *out, np.empty((4, 1), dtype=np.int64))
-    backward_rows(a, b, np.zeros((4, 2, 2)), np.zeros((4, 2)), a, b, 3.0, 0.0, V, lo, hi, tol, *targets, *out)
+    backward_rows(a, b, np.zeros((4, 2, 2)), np.zeros((4, 2)), 1, a, b, 3.0, 0.0, V, lo, hi, tol, *targets, *out)
     line_minima(a, b, True, True, np.arange(2), np.zeros((4, 2, 2)), np.zeros((4, 2)), 2, a, b, 3.0, 0.0, V, lo, hi,
               tol, np.empty((4, 1), dtype=np.int64))
     edge_weights(out[1], V, a, b, 3.0, 0.0, S, S, S.copy(), S.copy())

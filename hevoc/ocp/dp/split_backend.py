@@ -22,6 +22,7 @@ import math
 import casadi as ca
 import numpy as np
 
+from ...numeric import unique_below
 from ..candidates import PATH_TOL
 from ..tables import StateSplit, distinct_rows, group_candidates
 from . import kernels as K
@@ -195,7 +196,7 @@ class SplitBackend:
     def block(self, X, S, D, w, h: float, idx):
         """Arcs of the candidates ``idx`` ``(P, W)`` (rows of ``S``, ``D``) at the states ``X``
         ``(P, nx)``: ``DX`` ``(P, W, 2)``, ``COST`` ``(P, W)``."""
-        uniq, inv = np.unique(idx, return_inverse=True)
+        uniq, inv = unique_below(idx, S.shape[0])  # numpy.unique's arrays, without its sort
         PM = self._params(S[uniq], D[uniq], w, h)
         QT = self.split.q_table(PM)
         ok = self._free_ok(QT)
