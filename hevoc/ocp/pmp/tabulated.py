@@ -189,46 +189,39 @@ class TabulatedRollout:
         self._umap = umap
         self.distinct_per_step = float(np.mean(ncols[self.step_table]))
 
-    def _check_columns(self) -> list:
-        """The columns of the state-free table :meth:`_free_checks` reads (the controls, their
-        bounds and the path values no state enters)."""
+    def _free_tests(self):
+        """The feasibility tests on outputs no state enters, as columns of the state-free table:
+        ``(controls, paths)``, ``controls`` a list of ``(u, lo, hi)`` (a control and its bounds),
+        ``paths`` of ``(q, g)`` (path value ``q``); outputs a state enters are left out."""
         nx, nu, src = self.nx, self.nu, self._src_all
-        base = nx + 3 + nu + nx
-        out = set()
+        base = nx + 3 + nu + nx  # dx, cost, fuel, feasible, u, lam1; then lo, hi, paths
+        controls = []
         for j in range(nu):
             ins = (nx + 3 + j, base + j, base + nu + j)
             if all(src[i, 0] == 0 for i in ins):
-                out.update(int(src[i, 1]) for i in ins)
-        for q in range(self._n_paths):
-            i = base + 2 * nu + q
-            if src[i, 0] == 0:
-                out.add(int(src[i, 1]))
-        return sorted(out)
+                controls.append(tuple(int(src[i, 1]) for i in ins))
+        paths = [(q, int(src[base + 2 * nu + q, 1])) for q in range(self._n_paths) if src[base + 2 * nu + q, 0] == 0]
+        return controls, paths
+
+    def _check_columns(self) -> list:
+        """The columns of the state-free table :meth:`_free_checks` reads (:meth:`_free_tests`)."""
+        controls, paths = self._free_tests()
+        return sorted({c for test in controls for c in test} | {g for _q, g in paths})
 
     def _free_checks(self, column, rows: int):
         """False where a test of the candidate feasibility (:func:`~hevoc.ocp.pmp.kernels._feasibility`'s,
-        to ``PATH_TOL``) fails on outputs no state enters: a control outside its bounds, a path value
-        outside its own. ``column(j)``: column ``j`` of the state-free table (``rows`` entries; the
-        columns of :meth:`_check_columns` are read)."""
+        to ``PATH_TOL``) fails on outputs no state enters (:meth:`_free_tests`): a control outside
+        its bounds, a path value outside its own. ``column(j)``: column ``j`` of the state-free
+        table (``rows`` entries; the columns of :meth:`_check_columns` are read)."""
         fn = self.ocp.functions
-        nx, nu = self.nx, self.nu
-        src = self._src_all
-        base = nx + 3 + nu + nx  # dx, cost, fuel, feasible, u, lam1; then lo, hi, paths
+        controls, paths = self._free_tests()
         ok = np.ones(rows, dtype=bool)
-
-        def col(i):
-            return column(int(src[i, 1])) if src[i, 0] == 0 else None
-
-        for j in range(nu):
-            u, lo, hi = col(nx + 3 + j), col(base + j), col(base + nu + j)
-            if u is None or lo is None or hi is None:
-                continue
+        for iu, ilo, ihi in controls:
+            u, lo, hi = column(iu), column(ilo), column(ihi)
             tl, th = PATH_TOL * np.maximum(1.0, np.abs(lo)), PATH_TOL * np.maximum(1.0, np.abs(hi))
             ok &= (lo <= hi + th) & (u >= lo - tl) & (u <= hi + th)
-        for q in range(self._n_paths):
-            g = col(base + 2 * nu + q)
-            if g is None:
-                continue
+        for q, ig in paths:
+            g = column(ig)
             glo, ghi = float(fn.path_lower[q]), float(fn.path_upper[q])
             if np.isfinite(glo):
                 ok &= g >= glo - PATH_TOL * max(1.0, abs(glo))
