@@ -579,13 +579,15 @@ def edge_weights(Y, V, A0n, A1n, inv0, inv1, Pn, Sn, out_P, out_S):
 
 
 @njit(cache=True)
-def bracket_pairs(X, DX, COST, line, ts, tv, out_p, out_c, out_r0, out_r1, out_t):
+def bracket_pairs(X, DX, COST, line, ts, tv, include_exact, out_p, out_c, out_r0, out_r1, out_t):
     """The pairs of consecutive candidates of a line (``line`` candidates each) whose end states
     bracket a target value strictly (feasible both, ``r0 r1 < 0``, ``r`` the end state of state
     ``ts[q]`` minus ``tv[q]``), target by target and, per target, point by point and candidate by
-    candidate (the order of :func:`~hevoc.ocp.dp.terminal.brackets`, ``include_exact=False``):
-    into ``out_*`` (``P (C - 1) len(ts)`` entries each), the target's index in ``out_t``. Returns
-    the number of pairs."""
+    candidate; with ``include_exact`` then, for the target, every feasible candidate that ends on
+    it exactly (``r == 0``), point by point and candidate by candidate, as the pair it starts
+    (``c``, ``r0 = 0``) or, the last candidate, ends (``c - 1``, ``r1 = 0``): into ``out_*``
+    (``P (2 C - 1) len(ts)`` entries each), the target's index in ``out_t``
+    (:func:`~hevoc.ocp.dp.terminal.brackets`). Returns the number of pairs."""
     P, C = COST.shape
     n = 0
     for q in range(ts.size):
@@ -604,6 +606,23 @@ def bracket_pairs(X, DX, COST, line, ts, tv, out_p, out_c, out_r0, out_r1, out_t
                     out_r1[n] = r1
                     out_t[n] = q
                     n += 1
+        if not include_exact:
+            continue
+        for p in range(P):
+            for c in range(C):
+                if COST[p, c] >= HALF_BIG or X[p, s] + DX[p, c, s] - b != 0.0:
+                    continue
+                lo = min(c, C - 2)
+                out_p[n] = p
+                out_c[n] = lo
+                if c == lo:  # the pair (c, c + 1), the root at its start
+                    out_r0[n] = 0.0
+                    out_r1[n] = X[p, s] + DX[p, min(c + 1, C - 1), s] - b
+                else:  # the last candidate: the pair (c - 1, c), the root at its end
+                    out_r0[n] = X[p, s] + DX[p, lo % C, s] - b
+                    out_r1[n] = 0.0
+                out_t[n] = q
+                n += 1
     return n
 
 
@@ -837,6 +856,6 @@ def warm_up() -> None:
     soften(V.copy(), S.copy(), a, b, np.ones(2))
     totals(V, a, b, 3.0, 0.0, lo, hi, tol, 0.5, 0.0, DX[0], COST[0], np.empty(2))
     idx = np.empty(1, dtype=np.int64)
-    bracket_pairs(np.zeros((1, 1)), DX, COST, 2, *targets, idx, idx.copy(), np.empty(1), np.empty(1), idx.copy())
+    bracket_pairs(np.zeros((1, 1)), DX, COST, 2, *targets, True, idx, idx.copy(), np.empty(1), np.empty(1), idx.copy())
     gradient_at(V, S, a, b, 3.0, 0.0, 0.5, 0.0, 0.02, np.zeros(2), np.empty(4))
     value_start(V, S, a, b, 3.0, 0.0, 0.5, 0.0)

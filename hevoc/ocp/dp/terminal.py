@@ -29,35 +29,19 @@ def brackets(arcs: Arcs, X, DX, COST, targets, include_exact: bool):
     value at the two candidates. ``include_exact``: a candidate that ends on the value within
     round-off counts as a bracket of itself (for a fixed target, where only landings count).
     """
-    out = [[] for _ in range(6)]
-    if arcs.line < 2 and not include_exact:
-        return tuple(np.array(o) for o in out)
-    if not include_exact and targets:  # one compiled scan (the forward pass's, at every step)
-        ts = np.array([t[0] for t in targets], dtype=np.int64)
-        tv = np.array([t[1] for t in targets], dtype=float)
-        m = COST.shape[0] * max(COST.shape[1] - 1, 0) * ts.size
-        p, c, q = np.empty(m, dtype=np.int64), np.empty(m, dtype=np.int64), np.empty(m, dtype=np.int64)
-        r0, r1 = np.empty(m), np.empty(m)
-        n = K.bracket_pairs(np.ascontiguousarray(X, dtype=float), DX, COST, int(arcs.line), ts, tv, p, c, r0, r1, q)
-        return p[:n], c[:n], ts[q[:n]], tv[q[:n]], r0[:n], r1[:n]
-    same_line = (np.arange(arcs.C - 1) + 1) % arcs.line != 0
-    feas = COST < K.HALF_BIG
-    for s, b in targets:
-        R = X[:, s][:, None] + DX[:, :, s] - b
-        r0, r1 = R[:, :-1], R[:, 1:]
-        hit = same_line[None, :] & feas[:, :-1] & feas[:, 1:] & (r0 * r1 < 0)
-        p, c = np.nonzero(hit)
-        items = [p, c, np.full(p.size, s), np.full(p.size, b), r0[p, c], r1[p, c]]
-        if include_exact:
-            pe, ce = np.nonzero(feas & (R == 0.0))
-            ce_lo = np.minimum(ce, arcs.C - 2)
-            items = [np.concatenate([items[0], pe]), np.concatenate([items[1], ce_lo]),
-                     np.concatenate([items[2], np.full(pe.size, s)]), np.concatenate([items[3], np.full(pe.size, b)]),
-                     np.concatenate([items[4], np.where(ce == ce_lo, 0.0, R[pe, ce_lo])]),
-                     np.concatenate([items[5], np.where(ce == ce_lo, R[pe, np.minimum(ce + 1, arcs.C - 1)], 0.0)])]
-        for o, v in zip(out, items):
-            o.append(np.asarray(v))
-    return tuple(np.concatenate(o) if o else np.array([]) for o in out)
+    empty = (np.array([], dtype=np.int64), np.array([], dtype=np.int64), np.array([], dtype=np.int64),
+             np.array([]), np.array([]), np.array([]))
+    if not targets or (arcs.line < 2 and not include_exact):
+        return empty
+    # one compiled scan (the forward pass's, at every step; the last step's with a fixed final state)
+    ts = np.array([t[0] for t in targets], dtype=np.int64)
+    tv = np.array([t[1] for t in targets], dtype=float)
+    m = COST.shape[0] * max(2 * COST.shape[1] - 1, 0) * ts.size
+    p, c, q = np.empty(m, dtype=np.int64), np.empty(m, dtype=np.int64), np.empty(m, dtype=np.int64)
+    r0, r1 = np.empty(m), np.empty(m)
+    n = K.bracket_pairs(np.ascontiguousarray(X, dtype=float), DX, COST, int(arcs.line), ts, tv, bool(include_exact),
+                        p, c, r0, r1, q)
+    return p[:n], c[:n], ts[q[:n]], tv[q[:n]], r0[:n], r1[:n]
 
 
 def land(arcs: Arcs, grid: Grid, k: int, X, br):
