@@ -372,7 +372,16 @@ def _make_rollout(bounds_g, ham, arc, costate_step, nx, ng, nu, nd, parallel):
                         hi[i] = bd[ng + i]
                     grid_H = inf
                     grid_m = -1
-                    for m in range(G):
+                    # bounds that pin every gridded control to one value (the P2's split at 1 with
+                    # the engine off) make every grid point that value: its first stands for them
+                    # (the others evaluate the same point; a tie keeps the first)
+                    Gc = G
+                    for i in range(ng):
+                        if hi[i] != lo[i]:
+                            break
+                    else:
+                        Gc = min(G, 1)
+                    for m in range(Gc):
                         for i in range(ng):
                             ug[i] = lo[i] + grid[m, i] * (hi[i] - lo[i])
                         r = ham(x, ug, dv, w, lam)
