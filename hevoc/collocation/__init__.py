@@ -39,8 +39,10 @@ current limits), only the step's start binds a charge and only its end a dischar
 per step remain, and a row is dropped where the step's own power bound is already tighter than
 the storage limit at its tightest (``zeta_min``). The rk4 NLP also leaves out the charge rows where
 regeneration alone cannot reach the limit (only the genset charging the storage harder than that
-could) and adds those its solution violates, solving again (the optimum is that of the NLP with
-every row: the truck's shift 741 charge rows of 31,200, none added, 67,836 -> 40,088 NLP rows).
+could), and on meshes of 2,000 intervals or more every discharge row (``LAZY_DISCHARGE_FROM_INTERVALS``
+in :mod:`hevoc.collocation.nodal`), and adds those its solution violates, solving again from that
+solution's point (the optimum is that of the NLP with every row: the truck's shift 741 charge rows
+of 31,200 and no discharge row, none added, 67,836 -> 37,377 NLP rows).
 The rk4 NLP is first solved with 1 RK4 substep (the same variables, rows and sparsity, the kernels
 about half the cost), and that primal-dual point starts the 4-substep NLP, which then takes one
 iteration on the truck's shift (:meth:`hevoc.collocation.rk4.RK4.presolve`); both are one NLP, built

@@ -140,6 +140,11 @@ class Transcription:
         NLP is then solved again). By default the NLP leaves none out."""
         return False
 
+    def restart_point(self, w, lam_x, lam_g) -> dict:
+        """The NLP point of a solve before :meth:`add_violated_path_rows` added rows, as the start of
+        the next NLP (``x0, lam_x0, lam_g0``). By default the NLP adds none."""
+        raise NotImplementedError
+
     def path_rows_summary(self, rounds: int) -> str:
         """Which path rows the NLP held, for the diagnostics."""
         return "all"

@@ -15,10 +15,19 @@ from .kernel import nodal_nlp
 from .rows import KW
 from .multipliers import half_step_costate
 
-__all__ = ["NodalTranscription"]
+__all__ = ["NodalTranscription", "LAZY_DISCHARGE_FROM_INTERVALS", "PATH_ROW_TOL_KW"]
 
 
-#: how far (kW) a solution may violate a charge row the NLP left out before the row is added
+#: mesh intervals from which the NLP leaves out every discharge row until a solution violates one
+#: (:meth:`NodalTranscription.start_path_rows`). The storage discharges at its limit only where that
+#: pays more than the genset's fuel, over a low co-state: the truck's optimum on its shift leaves
+#: 31.6 kW or more to every one of its 2,711 discharge limits (40,088 -> 37,377 NLP rows; Ipopt's
+#: linear solves 3.56 -> 3.25 s CPU, medians of 4 in one process at a load of ~4, the same 31
+#: iterations and optimum), and on every other truck cycle in free mode; but Route 3's
+#: charge-sustaining optimum rides one (the co-state's magnitude falls to 87 g at its end), and
+#: the NLP solved again for it costs more than the rows on short meshes (0.71 -> 1.34 s CPU)
+LAZY_DISCHARGE_FROM_INTERVALS = 2000
+#: how far (kW) a solution may violate a path row the NLP left out before the row is added
 PATH_ROW_TOL_KW = 1e-9
 
 
@@ -55,6 +64,7 @@ class NodalTranscription(Transcription):
             self, self.interval_function(), objective_scale, variants=variants)
         # which path rows exist depends on the step bounds: part of what a warm start must match
         self.signature = self.base_signature + (hashlib.sha1(np.packbits(kept).tobytes()).hexdigest(),)
+        self.kept = kept
         return (nlp,) + self.bounds(n_path)
 
     def _lazy_path_rows(self) -> bool:
@@ -64,10 +74,11 @@ class NodalTranscription(Transcription):
                     and self.ends_bind)
 
     def start_path_rows(self) -> None:
-        """Every discharge row; the charge rows (``P >= P_min(x_j)``) only where the regeneration
-        alone (the bus power with the genset off) charges beyond the charge limit at ``zeta_min``,
-        where the limit is tightest: elsewhere only the genset charging the storage at more than
-        that could reach it. The rows a solution violates are added after it
+        """The charge rows (``P >= P_min(x_j)``) only where the regeneration alone (the bus power with
+        the genset off) charges beyond the charge limit at ``zeta_min``, where the limit is tightest:
+        elsewhere only the genset charging the storage at more than that could reach it; on meshes of
+        :data:`LAZY_DISCHARGE_FROM_INTERVALS` intervals or more, no discharge row
+        (``P <= P_max(x_{j+1})``) either. The rows a solution violates are added after it
         (:meth:`add_violated_path_rows`), so the optimum is that of the NLP with every row."""
         self.row_mask, self.rows_added = None, 0
         if not self._lazy_path_rows():
@@ -76,26 +87,43 @@ class NodalTranscription(Transcription):
         lo_min, _ = (float(v) for v in p.functions()["power_bounds"](p.zeta_min))
         self.row_mask = np.ones((2, self.S), dtype=bool)
         self.row_mask[0] = p.P_bus_W < lo_min
+        self.row_mask[1] = self.S < LAZY_DISCHARGE_FROM_INTERVALS
 
     def add_violated_path_rows(self, w) -> bool:
         if self.row_mask is None:
             return False
         p = self.p
         u_kW = w[self.ns:self.ns + p.n_steps]
-        lo_W, _ = p.evaluate("power_bounds", w[:self.ns - 1])
-        charge_kW = u_kW - np.asarray(lo_W, dtype=float).ravel() / KW
-        violated = ~self.row_mask[0] & (charge_kW < -PATH_ROW_TOL_KW)
+        lo_W, hi_W = p.evaluate("power_bounds", w[:self.ns])
+        lo_kW, hi_kW = (np.asarray(v, dtype=float).ravel() / KW for v in (lo_W, hi_W))
+        # the charge row binds at the step's start, the discharge row at its end
+        slack = np.vstack([u_kW - lo_kW[:-1], hi_kW[1:] - u_kW])
+        violated = ~self.row_mask & (slack < -PATH_ROW_TOL_KW)
         if not violated.any():
             return False
-        self.row_mask[0] |= violated
+        self.row_mask |= violated
         self.rows_added += int(violated.sum())
+        self.violated = violated
         return True
+
+    def restart_point(self, w, lam_x, lam_g) -> dict:
+        """The NLP point ``(w, lam_x, lam_g)`` of the NLP before :meth:`add_violated_path_rows` added
+        rows, as a start of the NLP with them: the same values, the added rows' multipliers zero
+        (the path rows are ordered interval by interval, as :func:`~hevoc.collocation.kernel.nodal_nlp`
+        keeps them). Route 3's charge-sustaining solve with every discharge row left out (one of them
+        violated) finished the second NLP in 18 iterations from it, against 35 from the guess."""
+        fixed = self.n_defects + self.nb
+        new = self.kept | self.violated.T.ravel()
+        path = np.zeros(int(new.sum()))
+        path[np.cumsum(new)[self.kept] - 1] = lam_g[fixed:]
+        return {"x0": w, "lam_x0": lam_x, "lam_g0": np.concatenate([lam_g[:fixed], path])}
 
     def path_rows_summary(self, rounds: int) -> str:
         if self.row_mask is None:
             return "all"
-        return (f"charge rows at {int(self.row_mask[0].sum())} of {self.S} steps ({self.rows_added} added "
-                f"after violations, {rounds} NLP solve{'s' if rounds != 1 else ''})")
+        charge, discharge = (int(n) for n in self.kept.reshape(self.S, 2).sum(axis=0))  # rows the NLP held
+        return (f"charge rows at {charge} of {self.S} steps, discharge rows at {discharge} ({self.rows_added} "
+                f"added after violations, {rounds} NLP solve{'s' if rounds != 1 else ''})")
 
     def node_states(self, X):
         """The SOE at the start and the end of each sub-step (1 x S rows)."""

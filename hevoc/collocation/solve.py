@@ -95,18 +95,23 @@ def _presolve_summary(presolved) -> str:
             f"{presolved['wall_s']:.2f} s; {used}")
 
 
-def _solve_nlp(tr, scale, warm_start, start, guess, tol, max_iter, verbose, ipopt_options) -> dict:
+def _solve_nlp(tr, scale, warm_start, start, guess, tol, max_iter, verbose, ipopt_options, restart=None) -> dict:
     """Build ``tr``'s NLP and solve it with Ipopt from the starting point (the presolve first, when
     the transcription has one; the globalized defaults after the transcription's own options
-    failed). Returns the result, Ipopt's stats, the fallback and presolve records, the iterations
-    and the build and solve wall times."""
+    failed), or from ``restart`` (the NLP point of the previous round of path rows,
+    :meth:`~hevoc.collocation.base.Transcription.restart_point`: no presolve). Returns the result,
+    Ipopt's stats, the fallback and presolve records, the iterations and the build and solve wall
+    times."""
     t0 = time.perf_counter()
     # one NLP for the presolve and this solve where the transcription can (its parameter p picks
     # the twin's equations): the truck's shift built one NLP graph instead of two (the
     # twin's own build cost 0.33 s CPU)
     twin = tr.presolve()
     nlp, lbx, ubx, lbg, ubg = tr.build(scale, twin)
-    x0, start_opts = starting_point(tr, warm_start, start, guess, scale, lbg.size)
+    if restart is None:
+        x0, start_opts = starting_point(tr, warm_start, start, guess, scale, lbg.size)
+    else:
+        x0, start_opts = restart, WARM_START_OPTIONS
     # the bounds as CasADi's DMs once for every solver call (CasADi converts ~0.3 us per element)
     bounds = {"lbx": ca.DM(lbx), "ubx": ca.DM(ubx), "lbg": ca.DM(lbg), "ubg": ca.DM(ubg)}
     if _holds_twin(nlp):
@@ -226,15 +231,19 @@ def solve_collocation(
     scale = objective_scale(problem, guess[0])
     blas = single_threaded_blas()
     tr.start_path_rows()
-    iterations, rounds, build_s = 0, 0, 0.0
+    iterations, rounds, build_s, restart = 0, 0, 0.0, None
     t_loop = time.perf_counter()
     while True:  # until no path row the NLP left out is violated (at most every row added once)
         rounds += 1
-        run = _solve_nlp(tr, scale, warm_start, start, guess, tol, max_iter - iterations, verbose, ipopt_options)
+        run = _solve_nlp(tr, scale, warm_start, start, guess, tol, max_iter - iterations, verbose, ipopt_options,
+                         restart)
         iterations += run["iterations"]
         build_s += run["build_s"]
-        if not run["success"] or not tr.add_violated_path_rows(np.asarray(run["res"]["x"]).ravel()):
+        w = np.asarray(run["res"]["x"]).ravel()
+        if not run["success"] or not tr.add_violated_path_rows(w):
             break
+        # the next round from this one's point (its multipliers, the added rows' zero)
+        restart = tr.restart_point(w, np.asarray(run["res"]["lam_x"]).ravel(), np.asarray(run["res"]["lam_g"]).ravel())
     res, stats, fallback, presolved = run["res"], run["stats"], run["fallback"], run["presolved"]
     t2 = time.perf_counter()
     t1 = t_loop + build_s  # transcription_s: before the loop and the NLP builds; solve_s: the rest

@@ -139,6 +139,30 @@ def test_rk4_presolve_starts_the_solve_at_its_optimum(monkeypatch):
     assert sol.soe_model_error < 1e-11
 
 
+def test_rk4_lazy_discharge_rows_reach_the_optimum_with_every_row(monkeypatch):
+    """On long meshes the rk4 NLP holds no discharge row (``P <= P_max(zeta)``) until a solution
+    violates one; the rows added, the NLP is solved again from the previous point. With the truck's
+    current limit at 80 A, Route 3's first 300 s ride the discharge limit: forced to start without
+    discharge rows, the solve adds the violated ones and ends at the optimum of the NLP with every
+    row, within the limits."""
+    from hevoc.collocation import nodal
+
+    p = hevoc.load_problem("refuse_truck", cycle=hevoc.cycles.load("route3").head(300), mode="cs",
+                           params={"ultracapacitor.current_max_A": 80.0})
+    assert p.n_steps < nodal.LAZY_DISCHARGE_FROM_INTERVALS
+    every = hevoc.solve(p)
+    assert "discharge rows at 0 " not in every.diagnostics["path_rows"]  # a short mesh holds them
+    monkeypatch.setattr(nodal, "LAZY_DISCHARGE_FROM_INTERVALS", 0)
+    lazy = hevoc.solve(p)
+    summary = lazy.diagnostics["path_rows"]
+    assert " 0 added" not in summary and "1 NLP solve)" not in summary, summary
+    assert lazy.fuel_corrected_g == pytest.approx(every.fuel_corrected_g, rel=1e-9)
+    z = lazy.table["zeta"].to_numpy()
+    _, hi_W = p.evaluate("power_bounds", z[1:])
+    assert np.min(np.asarray(hi_W).ravel() - lazy.table["P_ress_W"].to_numpy()[:-1]) > -1e-5  # W
+    assert lazy.soe_model_error < 1e-11
+
+
 def test_rk4_lazy_charge_rows_reach_the_optimum_with_every_row(monkeypatch):
     """The rk4 NLP holds the charge rows (``P >= P_min(zeta)``) only where regeneration alone can
     reach the limit, and adds those a solution violates: the same optimum as the NLP with every
