@@ -31,7 +31,12 @@ The NLP and its derivatives
 ---------------------------
 Variables: the SOE at the mesh nodes (Radau: also at its collocation points), the storage power
 per step (kW), the friction-brake power of each braking step (kW). Rows: the defects, the genset
-limits of the braking steps, and (when the storage limits depend on the SOE) the path rows
+limits of the braking steps (the kernel NLP of a model with SOE-dependent storage limits takes the
+genset power of a braking step as its variable instead, the storage power ``P_bus + b - g``, so
+the genset limits become variable bounds: the truck's shift 5,436 rows fewer, each with its slack
+in Ipopt's linear system; the Solution's point is mapped back,
+:meth:`hevoc.collocation.base.Transcription.canonical_point`), and (when the storage limits
+depend on the SOE) the path rows
 ``P - P_min(x) >= 0``, ``P_max(x) - P >= 0``. The limits at both ends of a step bound all of
 it (they are monotone in the SOE, which is monotone over a step of constant power); where the
 charge limit falls and the discharge limit rises with the SOE (an ultracapacitor's or battery's

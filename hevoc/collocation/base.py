@@ -78,6 +78,10 @@ class Transcription:
     d: int = 1
     #: Ipopt options of the transcription, under the user's (none by default)
     ipopt_options: dict = {}
+    #: whether the NLP's variable of a braking step is the genset power instead of the storage power
+    #: (:func:`~hevoc.collocation.rows.genset_variables_hold`; set by :meth:`build`): the NLP point
+    #: differs from the canonical one (:meth:`nlp_point`, :meth:`canonical_point`)
+    genset_variables: bool = False
 
     def __init__(self, problem, mesh) -> None:
         self.p = problem
@@ -218,9 +222,88 @@ class Transcription:
         nlp = {"x": ca.vertcat(X, U, B), "f": J, "g": ca.vertcat(*g)}
         return (nlp,) + self.bounds(int(path.numel()))
 
+    def storage_bounds_W(self):
+        """The storage power's bounds per step (W) that the NLP's variables hold: the step's own
+        ``P_lo_W, P_hi_W``, at a braking step with :attr:`genset_variables` those its brake's and
+        genset's bounds imply."""
+        p = self.p
+        lo, hi = p.P_lo_W, p.P_hi_W
+        if self.genset_variables:
+            kb = p.brake_steps
+            lo, hi = lo.copy(), hi.copy()
+            lo[kb] = p.P_bus_W[kb] - p.P_gen_max_W[kb]
+            hi[kb] = p.P_bus_W[kb] + p.brake_max_W[kb] - p.model.genset.power_min_W
+        return lo, hi
+
+    def nlp_bounds(self, n_path: int):
+        """:meth:`bounds` of the NLP's own variables and rows: with :attr:`genset_variables`, the
+        genset's limits on the braking steps' variables and no genset rows."""
+        lbx, ubx, lbg, ubg = self.bounds(n_path)
+        if self.genset_variables:
+            p = self.p
+            kb, ns, nd = p.brake_steps, self.ns, self.n_defects
+            lbx[ns + kb] = p.model.genset.power_min_W / KW
+            ubx[ns + kb] = p.P_gen_max_W[kb] / KW
+            gen = np.arange(nd, nd + self.nb)
+            lbg, ubg = np.delete(lbg, gen), np.delete(ubg, gen)
+        return lbx, ubx, lbg, ubg
+
+    def n_rows(self, n_nlp_rows: int) -> int:
+        """The canonical rows (those of :meth:`bounds`) of an NLP of ``n_nlp_rows`` rows."""
+        return n_nlp_rows + (self.nb if self.genset_variables else 0)
+
+    def nlp_point(self, args: dict) -> dict:
+        """A starting point ``x0`` (and ``lam_x0, lam_g0``) of the canonical NLP (:meth:`bounds`:
+        storage power per step, brake per braking step, genset rows) as the NLP's own: with
+        :attr:`genset_variables`, a braking step's genset power ``g = P_bus + b - u`` (kW) instead of
+        ``u``, clipped to its bounds; the genset rows' multipliers become those of ``g``'s bounds
+        (the storage power's bound multipliers there are dropped). With multipliers, first the brake
+        raised where ``g`` would fall below the genset's minimum, so the storage power they were
+        computed at stays (the PMP start of a charge-sustaining solve: Route 3 40 -> 26 iterations,
+        Return 77 -> 28); without, the genset power alone clipped, as Ipopt projects a canonical
+        start's genset rows (the shift's first 3,900 / 7,800 / 15,600 / 31,200 steps: 25 / 28 / 28 /
+        31 iterations, one fewer than with the brake raised, as many as the canonical NLP's or one
+        fewer)."""
+        if not self.genset_variables:
+            return args
+        p = self.p
+        kb, ns, N, nd, nb = p.brake_steps, self.ns, p.n_steps, self.n_defects, self.nb
+        gmin, gmax = p.model.genset.power_min_W / KW, p.P_gen_max_W[kb] / KW
+        out = dict(args)
+        x = np.array(args["x0"], dtype=float).ravel()
+        u, b = x[ns + kb], x[ns + N:]
+        bus = p.P_bus_W[kb] / KW
+        if "lam_g0" in args:  # the storage power the multipliers were computed at, kept
+            b = np.clip(np.maximum(b, u + gmin - bus), 0.0, p.brake_max_W[kb] / KW)
+        x[ns + N:] = b
+        x[ns + kb] = np.clip(bus + b - u, gmin, gmax)
+        out["x0"] = x
+        if "lam_g0" in args:
+            lam_x = np.array(args["lam_x0"], dtype=float).ravel()
+            lam_g = np.asarray(args["lam_g0"], dtype=float).ravel()
+            lam_x[ns + kb] = lam_g[nd:nd + nb]
+            out["lam_x0"], out["lam_g0"] = lam_x, np.delete(lam_g, np.arange(nd, nd + nb))
+        return out
+
+    def canonical_point(self, w, lam_x, lam_g):
+        """The NLP's point ``(w, lam_x, lam_g)`` as the canonical NLP's (:meth:`nlp_point`'s inverse):
+        with :attr:`genset_variables`, the storage power ``u = P_bus + b - g`` of a braking step, the
+        multiplier of ``g``'s bounds that of its genset row, the storage power's bound multiplier
+        zero (its bounds are implied: a KKT point of the one NLP is one of the other)."""
+        w, lam_x, lam_g = (np.array(v, dtype=float).ravel() for v in (w, lam_x, lam_g))
+        if not self.genset_variables:
+            return w, lam_x, lam_g
+        p = self.p
+        kb, ns, N, nd = p.brake_steps, self.ns, p.n_steps, self.n_defects
+        g = w[ns + kb].copy()
+        w[ns + kb] = p.P_bus_W[kb] / KW + w[ns + N:] - g
+        mu = lam_x[ns + kb].copy()
+        lam_x[ns + kb] = 0.0
+        return w, lam_x, np.concatenate([lam_g[:nd], mu, lam_g[nd:]])
+
     def bounds(self, n_path: int):
-        """``(lbx, ubx, lbg, ubg)``: variables ``x, u, b``; rows: defects, genset rows of the
-        braking steps, :meth:`extra_rows`, ``n_path`` path rows."""
+        """``(lbx, ubx, lbg, ubg)`` of the canonical NLP: variables ``x, u, b``; rows: defects,
+        genset rows of the braking steps, :meth:`extra_rows`, ``n_path`` path rows."""
         p = self.p
         ns, nb = self.ns, self.nb
         lo_extra, hi_extra = self.extra_row_bounds()

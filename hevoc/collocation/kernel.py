@@ -2,7 +2,8 @@
 
 Every mesh interval ``j`` of a nodal transcription couples four local quantities,
 ``a_j = (x_j, x_{j+1}, u_j, bus_j)`` (SOE at its two nodes, storage power in kW, bus power
-in kW including the friction-brake variable of a braking step), and contributes
+in kW including the friction-brake variable of a braking step; a braking step's storage power is
+``bus - g`` when the NLP's variable there is the genset power ``g``), and contributes
 
 - the defect row ``D (x_{j+1} - x_j - increment_j)``,
 - the running cost ``cost_j / J_scale``,
@@ -108,32 +109,34 @@ _SCATTERS: dict = {}
 _SCATTERS_KEPT = 4
 
 
-def _scatter(rows, cols, src, n_src, shape):
-    """Sparsity of the (row, col) pattern and the sparse DM summing sources into its nonzeros.
+def _scatter(rows, cols, src, n_src, shape, weights):
+    """Sparsity of the (row, col) pattern and the sparse DM summing weighted sources into its nonzeros.
 
-    Entry ``i`` of the source vector lands at ``(rows[i], cols[i])``; duplicates are summed.
-    Returns the global Sparsity (column-major nonzeros) and the (nnz x n_src) DM; the last
-    :data:`_SCATTERS_KEPT` patterns are kept (the DM is constant: a caller must not modify it).
+    Entry ``i`` of the source vector, times ``weights[i]``, lands at ``(rows[i], cols[i])``;
+    duplicates are summed. Returns the global Sparsity (column-major nonzeros) and the (nnz x n_src)
+    DM; the last :data:`_SCATTERS_KEPT` patterns are kept (the DM is constant: a caller must not
+    modify it).
     """
     digest = hashlib.sha1()
     for a in (rows, cols, src):
         digest.update(np.ascontiguousarray(a, dtype=np.int64).tobytes())
+    digest.update(np.ascontiguousarray(weights, dtype=float).tobytes())
     key = (digest.hexdigest(), int(n_src), tuple(int(n) for n in shape))
     if key not in _SCATTERS:
         while len(_SCATTERS) >= _SCATTERS_KEPT:
             _SCATTERS.pop(next(iter(_SCATTERS)))
-        _SCATTERS[key] = _build_scatter(rows, cols, src, n_src, shape)
+        _SCATTERS[key] = _build_scatter(rows, cols, src, n_src, shape, weights)
     return _SCATTERS[key]
 
 
-def _build_scatter(rows, cols, src, n_src, shape):
+def _build_scatter(rows, cols, src, n_src, shape, weights):
     """:func:`_scatter`, built."""
     key = cols.astype(np.int64) * shape[0] + rows
     uniq, pos = np.unique(key, return_inverse=True)
     r_u, c_u = uniq % shape[0], uniq // shape[0]
     colind = np.searchsorted(c_u, np.arange(shape[1] + 1))
     sp = ca.Sparsity(int(shape[0]), int(shape[1]), colind.tolist(), r_u.tolist())
-    M = ca.DM.triplet(pos.tolist(), src.tolist(), ca.DM.ones(len(pos)), int(uniq.size), int(n_src))
+    M = ca.DM.triplet(pos.tolist(), src.tolist(), ca.DM(np.asarray(weights, dtype=float)), int(uniq.size), int(n_src))
     return sp, M
 
 
@@ -180,7 +183,11 @@ def nodal_nlp(tr, f_int, objective_scale, compile_kernels: bool | None = None, v
     The variables and constraint rows are ordered as in
     :meth:`hevoc.collocation.base.Transcription.build`: ``x`` (SOE at the mesh nodes), ``u`` (kW
     per step), ``b`` (kW per braking step); defects, genset rows of the braking steps, path rows
-    interval by interval. ``how`` says how the kernels run.
+    interval by interval. With ``tr.genset_variables``
+    (:func:`~hevoc.collocation.rows.genset_variables_hold`) the ``u`` of a braking step is its genset
+    power ``g`` (kW), the kernels see the storage power ``bus - g``, and there are no genset rows
+    (the kernels' derivatives in ``u`` reach the columns of ``g`` and ``b`` by the chain rule of the
+    scatter: ``T' H T`` for the Hessian). ``how`` says how the kernels run.
 
     ``variants``: further interval Functions of the same NLP (the same path rows and derivative
     patterns as ``f_int``'s, e.g. fewer RK4 substeps): the NLP then has a parameter ``p`` (one
@@ -203,6 +210,9 @@ def nodal_nlp(tr, f_int, objective_scale, compile_kernels: bool | None = None, v
     kb = p.brake_steps
     nb = kb.size
     nv = ns + N + nb
+    # the genset power as the variable of each braking step (u = bus - g): no genset rows
+    genset = bool(tr.genset_variables and nb)
+    n_gen = 0 if genset else nb
     sub = np.asarray(tr.mesh.sub_step, dtype=np.int64)
     exo = p.exogenous()[:, sub]
     data = np.vstack([tr.mesh.sub_t, tr.mesh.sub_h, np.full(S, tr.D), np.full(S, 1.0 / objective_scale), exo])
@@ -245,23 +255,35 @@ def nodal_nlp(tr, f_int, objective_scale, compile_kernels: bool | None = None, v
     keep = np.ones((m, S), dtype=bool)
     if m == 2 and tr.ends_bind:
         lo_min, hi_min = (float(v) for v in p.functions()["power_bounds"](p.zeta_min))
-        keep[0] = p.P_lo_W[sub] < lo_min
-        keep[1] = p.P_hi_W[sub] > hi_min
+        lo_W, hi_W = tr.storage_bounds_W()
+        keep[0] = lo_W[sub] < lo_min
+        keep[1] = hi_W[sub] > hi_min
     if tr.row_mask is not None:  # the rows the transcription holds (the others added if violated)
         keep &= tr.row_mask
     flat = keep.T.ravel()  # interval by interval, as the rows are ordered
     n_path = int(flat.sum())
     path_row = np.full(m * S, -1, dtype=np.int64)
-    path_row[flat] = S + nb + np.arange(n_path)
+    path_row[flat] = S + n_gen + np.arange(n_path)
     path_row = path_row.reshape(S, m).T  # (m, S)
-    ng = S + nb + n_path
+    ng = S + n_gen + n_path
 
-    # global column of each local input of each interval (-1: the bus of a non-braking step)
+    # the global columns of each local input of each interval, with the input's derivative in them:
+    # two maps (column -1: none; the bus of a non-braking step has none), the second one only for
+    # the storage power of a braking step with the genset variable, u = bus - g: d u / d g = -1 in
+    # the first map, d u / d b = +1 in the second
     brake_pos = np.full(N, -1, dtype=np.int64)
     brake_pos[kb] = np.arange(nb)
     j = np.arange(S)
     bcol = np.where(brake_pos[sub] >= 0, ns + N + brake_pos[sub], -1)
     colmap = np.vstack([j, j + 1, ns + sub, bcol])  # (4, S)
+    weight = np.ones((4, S))
+    colmap2, weight2 = np.full((4, S), -1, dtype=np.int64), np.zeros((4, S))
+    braking = bcol >= 0
+    if genset:
+        weight[2, braking] = -1.0
+        colmap2[2, braking] = bcol[braking]
+        weight2[2, braking] = 1.0
+    maps = ((colmap, weight), (colmap2, weight2))
 
     w = ca.MX.sym("w", nv)
     X, U, B = w[:ns], w[ns:ns + N], w[ns + N:]
@@ -271,6 +293,8 @@ def nodal_nlp(tr, f_int, objective_scale, compile_kernels: bool | None = None, v
         on = np.flatnonzero(brake_pos[sub] >= 0)
         pick = ca.DM.triplet(brake_pos[sub][on].tolist(), on.tolist(), ca.DM.ones(on.size), nb, S)
         bus = bus + ca.mtimes(B.T, pick)
+    if genset:  # the storage power of a braking step, bus - g
+        u_sub = ca.times(u_sub, ca.DM(row(1.0 - 2.0 * braking))) + ca.times(bus, ca.DM(row(braking.astype(float))))
     A = padded(ca.vertcat(X[:-1].T, X[1:].T, u_sub, bus))  # once for the five kernels
     D_ = _constant(np.hstack([data, np.repeat(data[:, -1:], S_pad - S, axis=1)]))
 
@@ -282,7 +306,7 @@ def nodal_nlp(tr, f_int, objective_scale, compile_kernels: bool | None = None, v
 
     val = mapped(kval, A, D_)
     f = ca.sum2(mapped(kcost, A, D_)) + phi_x
-    gen = genset_rows(p, U, B) if nb else ca.MX(0, 1)
+    gen = genset_rows(p, U, B) if n_gen else ca.MX(0, 1)
     g = ca.vertcat(val[0, :].T, gen, ca.reshape(val[1:1 + m, :], m * S, 1)[np.flatnonzero(flat).tolist()])
 
     # Jacobian: the kernel's nonzeros, column-major over its nJ x S output (after the 1 + m rows)
@@ -293,17 +317,23 @@ def nodal_nlp(tr, f_int, objective_scale, compile_kernels: bool | None = None, v
     src = (j[None, :] * nJ + np.arange(nJ)[:, None]).ravel()
     path_of = path_row[np.maximum(jr - 1, 0)] if m else np.zeros((nJ, S), np.int64)
     grow = np.where(jr[:, None] == 0, j[None, :], path_of).ravel()
-    gcol = colmap[jc].ravel()
-    keep = (gcol >= 0) & (grow >= 0)
-    rows_, cols_, srcs_ = [grow[keep]], [gcol[keep]], [src[keep]]
-    if nb:  # genset rows of the braking steps: d/du = -1, d/db = +1 (constants after the kernel's)
+    rows_, cols_, srcs_, weights_ = [], [], [], []
+    for cmap, wmap in maps:
+        gcol = cmap[jc].ravel()
+        keep = (gcol >= 0) & (grow >= 0)
+        rows_.append(grow[keep])
+        cols_.append(gcol[keep])
+        srcs_.append(src[keep])
+        weights_.append(wmap[jc].ravel()[keep])
+    if n_gen:  # genset rows of the braking steps: d/du = -1, d/db = +1 (constants after the kernel's)
         q = np.arange(nb)
         rows_ += [S + q, S + q]
         cols_ += [ns + kb, ns + N + q]
         srcs_ += [nJ * S + q, nJ * S + nb + q]
+        weights_ += [np.ones(nb), np.ones(nb)]
     sp_j, M_j = _scatter(np.concatenate(rows_), np.concatenate(cols_), np.concatenate(srcs_),
-                         nJ * S + 2 * nb, (ng, nv))
-    consts = ca.DM(np.concatenate([-np.ones(nb), np.ones(nb)]))
+                         nJ * S + 2 * n_gen, (ng, nv), np.concatenate(weights_))
+    consts = ca.DM(np.concatenate([-np.ones(n_gen), np.ones(n_gen)]))
     jac_g = ca.MX(sp_j, ca.mtimes(M_j, ca.vertcat(Jv, consts)))
 
     # gradient of the objective: the kernel's four entries per interval, summed at shared nodes
@@ -311,11 +341,17 @@ def nodal_nlp(tr, f_int, objective_scale, compile_kernels: bool | None = None, v
     f_g = ca.sum2(gout[0, :]) + phi_x
     Gv = ca.reshape(gout[1:, :], 4 * S, 1)
     gsrc = (j[None, :] * 4 + np.arange(4)[:, None]).ravel()
-    gidx = colmap.ravel()
-    keep = gidx >= 0
-    gv = np.concatenate([gidx[keep], [ns - 1]])
-    gs = np.concatenate([gsrc[keep], [4 * S]])
-    Mg = ca.DM.triplet(gv.tolist(), gs.tolist(), ca.DM.ones(gv.size), nv, 4 * S + 1)
+    gv, gs, gw = [], [], []
+    for cmap, wmap in maps:
+        gidx = cmap.ravel()
+        keep = gidx >= 0
+        gv.append(gidx[keep])
+        gs.append(gsrc[keep])
+        gw.append(wmap.ravel()[keep])
+    gv = np.concatenate(gv + [[ns - 1]])
+    gs = np.concatenate(gs + [[4 * S]])
+    gw = np.concatenate(gw + [[1.0]])
+    Mg = ca.DM.triplet(gv.tolist(), gs.tolist(), ca.DM(gw), nv, 4 * S + 1)
     grad_f = ca.densify(ca.mtimes(Mg, ca.vertcat(Gv, dphi_x)))
 
     # Hessian of the Lagrangian: the kernel's upper triangle, summed where intervals share a node
@@ -330,11 +366,25 @@ def nodal_nlp(tr, f_int, objective_scale, compile_kernels: bool | None = None, v
     nH = hr.size
     Hv = ca.reshape(mapped(khess, A, D_, lam_rows, lam_f), nH * S, 1)
     hsrc = (j[None, :] * nH + np.arange(nH)[:, None]).ravel()
-    hrow = colmap[hr].ravel()
-    hcol = colmap[hc].ravel()
-    keep = (hrow >= 0) & (hcol >= 0)
-    sp_h, M_h = _scatter(np.concatenate([hrow[keep], [ns - 1]]), np.concatenate([hcol[keep], [ns - 1]]),
-                         np.concatenate([hsrc[keep], [nH * S]]), nH * S + 1, (nv, nv))
+    # the upper triangle of T' H T (T: the maps' weighted columns): the kernel's entry (r, c), r <= c,
+    # lands at each pair of a column of r and one of c, ordered into the upper triangle; twice on the
+    # diagonal when r < c meet in one column; for r = c each unordered pair of its columns once
+    same = np.repeat(hr == hc, S)
+    hrows, hcols, hsrcs, hweights = [], [], [], []
+    for ia, (ma, wa) in enumerate(maps):
+        for ib, (mb, wb) in enumerate(maps):
+            pr, pc = ma[hr].ravel(), mb[hc].ravel()
+            keep = (pr >= 0) & (pc >= 0)
+            if ib < ia:
+                keep &= ~same
+            times = wa[hr].ravel() * wb[hc].ravel() * np.where(~same & (pr == pc), 2.0, 1.0)
+            hrows.append(np.minimum(pr, pc)[keep])
+            hcols.append(np.maximum(pr, pc)[keep])
+            hsrcs.append(hsrc[keep])
+            hweights.append(times[keep])
+    sp_h, M_h = _scatter(np.concatenate(hrows + [[ns - 1]]), np.concatenate(hcols + [[ns - 1]]),
+                         np.concatenate(hsrcs + [[nH * S]]), nH * S + 1, (nv, nv),
+                         np.concatenate(hweights + [[1.0]]))
     hess = ca.MX(sp_h, ca.mtimes(M_h, ca.vertcat(Hv, lam_f * d2phi_x)))
 
     nlp = {"x": w, "p": par, "f": f, "g": g}

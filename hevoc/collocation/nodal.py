@@ -12,10 +12,10 @@ import numpy as np
 from ..settings import settings
 from .base import Transcription
 from .kernel import nodal_nlp
-from .rows import KW
+from .rows import KW, genset_variables_hold
 from .multipliers import half_step_costate
 
-__all__ = ["NodalTranscription", "LAZY_DISCHARGE_FROM_INTERVALS", "PATH_ROW_TOL_KW"]
+__all__ = ["NodalTranscription", "LAZY_DISCHARGE_FROM_INTERVALS", "GENSET_VARIABLES", "PATH_ROW_TOL_KW"]
 
 
 #: mesh intervals from which the NLP leaves out every discharge row until a solution violates one
@@ -27,6 +27,9 @@ __all__ = ["NodalTranscription", "LAZY_DISCHARGE_FROM_INTERVALS", "PATH_ROW_TOL_
 #: charge-sustaining optimum rides one (the co-state's magnitude falls to 87 g at its end), and
 #: the NLP solved again for it costs more than the rows on short meshes (0.71 -> 1.34 s CPU)
 LAZY_DISCHARGE_FROM_INTERVALS = 2000
+#: whether the kernel NLP takes the genset power as the variable of each braking step where it may
+#: (:func:`~hevoc.collocation.rows.genset_variables_hold`)
+GENSET_VARIABLES = True
 #: how far (kW) a solution may violate a path row the NLP left out before the row is added
 PATH_ROW_TOL_KW = 1e-9
 
@@ -58,14 +61,18 @@ class NodalTranscription(Transcription):
         equations too, picked by the NLP's parameter ``p`` (0 this transcription's, 1 the twin's),
         unless their derivative patterns differ (``p`` then has no value)."""
         if not settings.nlp_kernels:
+            self.genset_variables = False
             return self.graph_nlp(objective_scale)
+        # the genset power as the braking steps' variable: no genset rows (the truck's shift 5,436
+        # rows fewer, each with its slack in Ipopt's linear system)
+        self.genset_variables = GENSET_VARIABLES and genset_variables_hold(self.p)
         variants = (twin.interval_function(),) if twin is not None else ()
         nlp, self.nlpsol_options, self.kernel, n_path, kept = nodal_nlp(
             self, self.interval_function(), objective_scale, variants=variants)
         # which path rows exist depends on the step bounds: part of what a warm start must match
         self.signature = self.base_signature + (hashlib.sha1(np.packbits(kept).tobytes()).hexdigest(),)
         self.kept = kept
-        return (nlp,) + self.bounds(n_path)
+        return (nlp,) + self.nlp_bounds(n_path)
 
     def _lazy_path_rows(self) -> bool:
         """Whether the NLP may leave charge rows out: :attr:`lazy_path_rows`, the NLP kernels, one

@@ -19,7 +19,8 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-__all__ = ["KW", "sparse", "genset_rows", "limits_bind_at_step_ends", "limit_rows", "step_limit_rows"]
+__all__ = ["KW", "sparse", "genset_rows", "genset_variables_hold", "limits_bind_at_step_ends", "limit_rows",
+           "step_limit_rows"]
 
 #: the NLP's power unit (W per unit): storage, brake and genset powers are variables in kW
 KW = 1000.0
@@ -42,6 +43,24 @@ def genset_rows(problem, U_kW, B_kW):
     genset's limits), from the MX storage powers ``U_kW`` (all steps) and brake powers ``B_kW``."""
     kb = problem.brake_steps
     return ca.DM(problem.P_bus_W[kb] / KW) + B_kW - U_kW[kb.tolist()]
+
+
+def genset_variables_hold(problem) -> bool:
+    """Whether an NLP may take the genset power ``g`` of each braking step as its variable instead
+    of the storage power (``u = P_bus + b - g``, the brake ``b`` kept): the genset's and the brake's
+    limits are then variable bounds, and the genset rows go. The step's own storage bounds
+    ``[P_lo, P_hi]`` are not variable bounds then, only the ones ``b`` and ``g`` imply,
+    ``[P_bus - P_gen_max, P_bus + b_max - P_gen_min]``; what they leave out is the storage's own
+    limit over the SOE window, which the SOE-dependent limits (the path rows) hold at each SOE
+    wherever they can bind. So: storage limits that depend on the SOE, a braking step at all, and
+    at every braking step the implied upper bound within the storage's highest discharge limit (the
+    model stays where it is defined)."""
+    kb = problem.brake_steps
+    if not kb.size or not problem.soe_dependent_bounds:
+        return False
+    _, _, top_W = problem.model.power_bounds_range_W(problem.zeta_min, problem.zeta_max)
+    gmin = problem.model.genset.power_min_W
+    return bool(np.all(problem.P_bus_W[kb] + problem.brake_max_W[kb] - gmin <= top_W))
 
 
 def limits_bind_at_step_ends(problem) -> bool:

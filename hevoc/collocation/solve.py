@@ -109,9 +109,10 @@ def _solve_nlp(tr, scale, warm_start, start, guess, tol, max_iter, verbose, ipop
     twin = tr.presolve()
     nlp, lbx, ubx, lbg, ubg = tr.build(scale, twin)
     if restart is None:
-        x0, start_opts = starting_point(tr, warm_start, start, guess, scale, lbg.size)
+        x0, start_opts = starting_point(tr, warm_start, start, guess, scale, tr.n_rows(lbg.size))
     else:
         x0, start_opts = restart, WARM_START_OPTIONS
+    x0 = tr.nlp_point(x0)  # the canonical start in the NLP's own variables
     # the bounds as CasADi's DMs once for every solver call (CasADi converts ~0.3 us per element)
     bounds = {"lbx": ca.DM(lbx), "ubx": ca.DM(ubx), "lbg": ca.DM(lbg), "ubg": ca.DM(ubg)}
     if _holds_twin(nlp):
@@ -151,7 +152,9 @@ def _solve_nlp(tr, scale, warm_start, start, guess, tol, max_iter, verbose, ipop
         res = solver(**bounds, **x0)
         stats = solver.stats()
     iterations = int(stats.get("iter_count", 0)) + (fallback["iterations"] if fallback else used_before)
-    return {"res": res, "stats": stats, "fallback": fallback, "presolved": presolved, "iterations": iterations,
+    point = tr.canonical_point(res["x"], res["lam_x"], res["lam_g"])
+    return {"res": res, "point": point, "rows": int(lbg.size), "stats": stats, "fallback": fallback,
+            "presolved": presolved, "iterations": iterations,
             "success": bool(stats.get("success", False)), "build_s": t1 - t0,
             "solve_s": time.perf_counter() - t1}
 
@@ -239,24 +242,23 @@ def solve_collocation(
                          restart)
         iterations += run["iterations"]
         build_s += run["build_s"]
-        w = np.asarray(run["res"]["x"]).ravel()
+        w, lam_x, lam_g = run["point"]  # canonical (tr.canonical_point)
         if not run["success"] or not tr.add_violated_path_rows(w):
             break
         # the next round from this one's point (its multipliers, the added rows' zero)
-        restart = tr.restart_point(w, np.asarray(run["res"]["lam_x"]).ravel(), np.asarray(run["res"]["lam_g"]).ravel())
-    res, stats, fallback, presolved = run["res"], run["stats"], run["fallback"], run["presolved"]
+        restart = tr.restart_point(w, lam_x, lam_g)
+    stats, fallback, presolved = run["stats"], run["fallback"], run["presolved"]
     t2 = time.perf_counter()
     t1 = t_loop + build_s  # transcription_s: before the loop and the NLP builds; solve_s: the rest
     status, success = str(stats.get("return_status", "unknown")), bool(stats.get("success", False))
-    w, lam_g = np.asarray(res["x"]).ravel(), np.asarray(res["lam_g"]).ravel()
     zeta_rows, u, brake, lam_rows = tr.unpack(w, lam_g, scale)
     extra = {
         "transcription": tr.name, "degree": tr.d, "intervals_per_step": intervals_per_step,
         "steps_per_interval": steps_per_interval, "nlp_variables": int(w.size),
-        "nlp_constraints": int(lam_g.size), "objective_scale": scale, "nlp_kernel": tr.kernel,
+        "nlp_constraints": run["rows"], "objective_scale": scale, "nlp_kernel": tr.kernel,
         "blas_threads": blas, "ipopt_strategy": _strategy(tr.ipopt_options, fallback),
         "presolve": _presolve_summary(presolved), "path_rows": tr.path_rows_summary(rounds),
-        "warm_start": WarmStart(tr.signature, w, np.asarray(res["lam_x"]).ravel(), lam_g),
+        "warm_start": WarmStart(tr.signature, w, lam_x, lam_g),
     }
     lambda_g = lam_rows * problem.formulation.grams_per_unit(problem)
     sol = build_solution(problem, "collocation", zeta_rows, u, lambda_g, P_brake_W=brake, status=status,

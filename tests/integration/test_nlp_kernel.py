@@ -31,12 +31,13 @@ def ecocar(n=None):
     return hevoc.load_problem("ecocar_phev", cycle=cycle, mode="cs")
 
 
-def built(p, transcription, compile_kernels=False, intervals_per_step=1):
+def built(p, transcription, compile_kernels=False, intervals_per_step=1, genset_variables=False):
     tr = make_transcription(p, transcription, intervals_per_step=intervals_per_step)
+    tr.genset_variables = genset_variables
     u, z = constant_power_guess(p)
     scale = objective_scale(p, u)
     nlp, opts, how, n_path, _ = nodal_nlp(tr, tr.interval_function(), scale, compile_kernels)
-    return tr, nlp, opts, how, n_path, tr.guess_from(u, z)
+    return tr, nlp, opts, how, n_path, tr.nlp_point({"x0": tr.guess_from(u, z)})["x0"]
 
 
 def close(a, b, rel=1e-9):
@@ -45,14 +46,18 @@ def close(a, b, rel=1e-9):
     assert np.max(np.abs(a - b)) <= rel * max(1.0, float(np.max(np.abs(b))))
 
 
-@pytest.mark.parametrize("case", ["truck-rk4", "truck-trapezoidal", "ecocar-trapezoidal", "ecocar-fine"])
+@pytest.mark.parametrize("case", ["truck-rk4", "truck-rk4-genset", "truck-trapezoidal-genset", "truck-trapezoidal",
+                                  "ecocar-trapezoidal", "ecocar-fine"])
 def test_kernel_derivatives_are_casadis(case):
     """Every derivative of the kernel NLP equals CasADi's of the same f and g, on the first 300 s of
-    each cycle (the check is per interval: a longer cycle repeats the same kernels)."""
-    name, kind = case.split("-")
+    each cycle (the check is per interval: a longer cycle repeats the same kernels); also with the
+    genset power as the braking steps' variable (``genset``: the storage power ``bus - g`` there, no
+    genset rows), whose chain rule the scatter applies."""
+    name, kind, *genset = case.split("-")
     p = truck() if name == "truck" else ecocar(300)
     n = 2 if kind == "fine" else 1
-    tr, nlp, opts, _, n_path, x0 = built(p, "trapezoidal" if kind == "fine" else kind, intervals_per_step=n)
+    tr, nlp, opts, _, n_path, x0 = built(p, "trapezoidal" if kind == "fine" else kind, intervals_per_step=n,
+                                         genset_variables=bool(genset))
     w, f, g = nlp["x"], nlp["f"], nlp["g"]
     rng = np.random.default_rng(1)
     # an interior point near the guess (the storage limits stay positive there)
@@ -71,8 +76,10 @@ def test_kernel_derivatives_are_casadis(case):
     close(hess, ref_hess)
     close(fv, ca.Function("f", [w], [f])(x))
     close(gv, ca.Function("g", [w], [g])(x))
-    # every row is one of: defect per interval, genset row per braking step, path row
-    assert g.numel() == tr.S + p.brake_steps.size + n_path
+    # every row is one of: defect per interval, genset row per braking step (unless the genset power is
+    # the variable), path row
+    assert p.brake_steps.size > 0
+    assert g.numel() == tr.S + (0 if genset else p.brake_steps.size) + n_path
     if name == "truck":
         assert tr.ends_bind and 0 < n_path < 2 * tr.S  # redundant path rows dropped
     else:
@@ -158,6 +165,29 @@ def test_kernel_and_graph_transcriptions_solve_alike(name):
     assert np.max(np.abs(fast.table["zeta"] - graph.table["zeta"])) < 1e-6
     lam = graph.table["lambda_g"].to_numpy()
     assert np.max(np.abs(fast.table["lambda_g"].to_numpy() - lam)) < 1e-5 * np.max(np.abs(lam))
+
+
+@pytest.mark.parametrize("mode", ["free", "cs"])
+def test_genset_variables_reach_the_canonical_optimum(mode, monkeypatch):
+    """With the genset power as the braking steps' variable the NLP loses its genset rows and keeps
+    its optimum; the Solution's point is the canonical NLP's (storage power per step, brake per
+    braking step, genset rows' multipliers), and started from it the same NLP converges at once."""
+    from hevoc.collocation import nodal
+
+    p = hevoc.load_problem("refuse_truck", cycle=cycles.load("approach").head(400), mode=mode)
+    sol = hevoc.solve(p)
+    monkeypatch.setattr(nodal, "GENSET_VARIABLES", False)
+    canonical = hevoc.solve(p)
+    monkeypatch.setattr(nodal, "GENSET_VARIABLES", True)
+    assert p.brake_steps.size > 0
+    assert sol.diagnostics["nlp_constraints"] < canonical.diagnostics["nlp_constraints"]
+    assert sol.cost_g == pytest.approx(canonical.cost_g, rel=1e-9)
+    gen = sol.table["P_gen_W"].to_numpy()[:-1]
+    assert np.min(gen - p.model.genset.power_min_W) > -1e-6 and np.min(p.P_gen_max_W - gen) > -1e-6
+    ws = sol.warm_start
+    assert ws.lam_g.size == sol.diagnostics["nlp_constraints"] + p.brake_steps.size  # the genset rows' too
+    again = hevoc.solve(p, warm_start=sol)
+    assert again.iterations <= 2 and again.cost_g == pytest.approx(sol.cost_g, rel=1e-10)
 
 
 def test_limits_bind_at_step_ends_only_when_monotone(tmp_path):
