@@ -34,13 +34,21 @@ from ..problem import row
 from ..settings import settings
 from .rows import KW, genset_rows
 
-__all__ = ["nodal_nlp"]
+__all__ = ["nodal_nlp", "CHUNK", "HESSIAN_OF_LAST_VARIANT"]
 
 
 #: intervals per call of a compiled kernel (the library holds each kernel mapped over this many):
 #: one call per interval cost ~0.15 us apart from the work, 3-7 ms per kernel and NLP evaluation
 #: on the truck's 31,200-step shift (its cost kernel 3.6 -> 0.6 ms, the rows 20 -> 15 ms)
 CHUNK = 64
+
+#: whether an NLP with variants (:func:`nodal_nlp`) takes the last variant's Hessian at every ``p``:
+#: the rk4 presolve's twin (1 substep) is the last, and the 4-substep solve that starts from its
+#: optimum takes one Newton step, whose convergence does not need the exact Hessian (the gradient and
+#: the Jacobian, which decide the optimum, stay exact). The truck's shift: the same 30 + 1 iterations
+#: and optimum (68190.46073487 g, 1e-13 relative), Ipopt's function evaluations 1.54 -> 1.49 s CPU
+#: (the 4-substep Hessian kernel has 2,277 instructions, the twin's 567), medians of 3 at a load of ~4
+HESSIAN_OF_LAST_VARIANT = True
 
 
 def _kernels(f_int, n_data):
@@ -136,7 +144,9 @@ def _build_scatter(rows, cols, src, n_src, shape, weights):
     r_u, c_u = uniq % shape[0], uniq // shape[0]
     colind = np.searchsorted(c_u, np.arange(shape[1] + 1))
     sp = ca.Sparsity(int(shape[0]), int(shape[1]), colind.tolist(), r_u.tolist())
-    M = ca.DM.triplet(pos.tolist(), src.tolist(), ca.DM(np.asarray(weights, dtype=float)), int(uniq.size), int(n_src))
+    weights = np.asarray(weights, dtype=float)
+    values = ca.DM.ones(len(pos)) if np.all(weights == 1.0) else ca.DM(weights.tolist())
+    M = ca.DM.triplet(pos.tolist(), src.tolist(), values, int(uniq.size), int(n_src))
     return sp, M
 
 
@@ -192,8 +202,9 @@ def nodal_nlp(tr, f_int, objective_scale, compile_kernels: bool | None = None, v
     ``variants``: further interval Functions of the same NLP (the same path rows and derivative
     patterns as ``f_int``'s, e.g. fewer RK4 substeps): the NLP then has a parameter ``p`` (one
     value) that picks the interval Function, 0 ``f_int``, ``i`` the ``i``-th variant, so one NLP
-    (one graph, one set of scatter patterns) serves them all; the variants are dropped (``p`` has
-    no value) when their patterns differ from ``f_int``'s.
+    (one graph, one set of scatter patterns) serves them all (the Hessian is the last variant's at
+    every ``p``: :data:`HESSIAN_OF_LAST_VARIANT`); the variants are dropped (``p`` has no value)
+    when their patterns differ from ``f_int``'s.
 
     Examples
     --------
@@ -238,17 +249,22 @@ def nodal_nlp(tr, f_int, objective_scale, compile_kernels: bool | None = None, v
     kval, kjac, kgrad, khess, kcost = (_switched(ks) for ks in zip(*kernel_sets))
     par = ca.MX.sym("p", 1 if len(kernel_sets) > 1 else 0)
     selector = (par,) if len(kernel_sets) > 1 else ()  # the switch's first input
+    hess_selector = selector
+    if len(kernel_sets) > 1 and HESSIAN_OF_LAST_VARIANT:
+        khess, hess_selector = kernel_sets[-1][3], ()
     S_pad = -(-S // chunk) * chunk
 
     def padded(a):
         """A 1 x S or rows x S argument padded to ``S_pad`` columns with copies of the last interval."""
         return ca.horzcat(a, ca.repmat(a[:, -1], 1, S_pad - S)) if S_pad > S else a
 
-    def mapped(kernel, *args):
+    def mapped(kernel, *args, selector=selector):
         """``kernel`` over the S intervals (1 x S_pad or rows x S_pad arguments, :func:`padded`,
         scalars broadcast), in calls of ``chunk`` intervals, the padding's results dropped."""
         out = kernel.map(S_pad // chunk)(*selector, *args)
-        return out[:, :S] if S_pad > S else out
+        # horzsplit, not out[:, :S]: CasADi's slice builds an index per element (14 ms per kernel on
+        # the truck's 31,200-step shift, 1.4 ms this way)
+        return ca.horzsplit(out, [0, S, S_pad])[0] if S_pad > S else out
     # path rows: with the limits binding at the step ends (charge row at the start, discharge row
     # at the end), a row is redundant where the step's own power bound is already tighter than the
     # storage limit at its tightest (zeta_min) -- it holds for every SOE in the bounds; dropped
@@ -351,20 +367,22 @@ def nodal_nlp(tr, f_int, objective_scale, compile_kernels: bool | None = None, v
     gv = np.concatenate(gv + [[ns - 1]])
     gs = np.concatenate(gs + [[4 * S]])
     gw = np.concatenate(gw + [[1.0]])
-    Mg = ca.DM.triplet(gv.tolist(), gs.tolist(), ca.DM(gw), nv, 4 * S + 1)
+    Mg = ca.DM.triplet(gv.tolist(), gs.tolist(), ca.DM.ones(gw.size) if np.all(gw == 1.0) else ca.DM(gw.tolist()),
+                       nv, 4 * S + 1)
     grad_f = ca.densify(ca.mtimes(Mg, ca.vertcat(Gv, dphi_x)))
 
     # Hessian of the Lagrangian: the kernel's upper triangle, summed where intervals share a node
     lam_f = ca.MX.sym("lam_f")
     lam_g = ca.MX.sym("lam_g", ng)
     lam_rows = lam_g[:S].T
-    if m:  # the multipliers of the path rows, zero for the dropped ones
-        ext = ca.vertcat(lam_g, ca.MX(ca.DM(0.0)))
-        idx = np.where(path_row >= 0, path_row, ng).T.ravel()
-        lam_rows = ca.vertcat(lam_rows, ca.reshape(ext[idx.tolist()], m, S))
+    if m:  # the multipliers of the path rows, zero for the dropped ones (a product with the n_path
+        # entries of a selection, not an index of all m x S entries: 11 -> ~1 ms on the truck's shift)
+        held = np.flatnonzero(path_row.T.ravel() >= 0)
+        pick_rows = ca.DM.triplet(held.tolist(), path_row.T.ravel()[held].tolist(), ca.DM.ones(held.size), m * S, ng)
+        lam_rows = ca.vertcat(lam_rows, ca.reshape(ca.densify(ca.mtimes(pick_rows, lam_g)), m, S))
     lam_rows = padded(lam_rows)
     nH = hr.size
-    Hv = ca.reshape(mapped(khess, A, D_, lam_rows, lam_f), nH * S, 1)
+    Hv = ca.reshape(mapped(khess, A, D_, lam_rows, lam_f, selector=hess_selector), nH * S, 1)
     hsrc = (j[None, :] * nH + np.arange(nH)[:, None]).ravel()
     # the upper triangle of T' H T (T: the maps' weighted columns): the kernel's entry (r, c), r <= c,
     # lands at each pair of a column of r and one of c, ordered into the upper triangle; twice on the

@@ -105,7 +105,9 @@ def test_compiled_kernels_evaluate_as_the_virtual_machine():
 def test_one_nlp_holds_the_presolve_twin(compile_kernels):
     """The NLP built with the rk4 presolve twin's interval equations as a variant is, at ``p = 0``,
     the NLP of the transcription alone and, at ``p = 1``, the twin's own NLP: the same objective,
-    rows, gradient, Jacobian and Hessian to the bit (the same kernels, scatter patterns and sums)."""
+    rows, gradient and Jacobian to the bit (the same kernels, scatter patterns and sums); its
+    Hessian is the twin's at both (``HESSIAN_OF_LAST_VARIANT``: the solve's one Newton step from the
+    presolve's point needs no exact one)."""
     p = truck(200)
     tr = make_transcription(p, "rk4")
     twin = type(tr)(p, tr.mesh, rk4.PRESOLVE_SUBSTEPS)  # the presolve's twin (presolve() only on long meshes)
@@ -118,6 +120,7 @@ def test_one_nlp_holds_the_presolve_twin(compile_kernels):
     assert joint["p"].numel() == 1
     x = tr.guess_from(u, z)
     lam_g = np.random.default_rng(3).standard_normal(joint["g"].numel())
+    _, twin_opts, _, _, _ = nodal_nlp(twin, twin.interval_function(), scale, compile_kernels)
     for which, alone in ((0.0, tr), (1.0, twin)):
         nlp, opts, _, _, _ = nodal_nlp(alone, alone.interval_function(), scale, compile_kernels)
         assert nlp["p"].numel() == 0
@@ -125,7 +128,8 @@ def test_one_nlp_holds_the_presolve_twin(compile_kernels):
         jfg = ca.Function("jfg", [joint["x"], joint["p"]], [joint["f"], joint["g"]])(x, which)
         pairs = list(zip(jfg, fg))
         for key, args in (("grad_f", ()), ("jac_g", ()), ("hess_lag", (1.3, lam_g))):
-            a, b = jopts[key](x, which, *args), opts[key](x, [], *args)
+            own = twin_opts if key == "hess_lag" else opts
+            a, b = jopts[key](x, which, *args), own[key](x, [], *args)
             pairs += list(zip(a, b)) if isinstance(a, tuple) else [(a, b)]
         for a, b in pairs:
             a, b = ca.DM(a), ca.DM(b)
