@@ -55,6 +55,9 @@ def row(a) -> np.ndarray:
 #: candidate powers per step at which :meth:`ProblemFunctions.check_finite_cost` probes the cost
 PROBE_CONTROLS = 11
 
+#: steps per call of the compiled re-evaluation (:meth:`ProblemFunctions.compiled_simulate`)
+SIMULATE_CHUNK = 2048
+
 #: exogenous signals of a step passed to cost functions, in this order
 EXOGENOUS = ("P_req_W", "speed_mps", "accel_mps2", "P_pto_W", "P_acc_W")
 
@@ -368,6 +371,7 @@ class ProblemFunctions:
         self._mapped: dict = {}
         self._numpy: dict = {}
         self._tables: dict = {}
+        self._simulate_chunk = None
         self._cost_checked = False
         self.structure = ProblemStructure(self)
 
@@ -445,6 +449,29 @@ class ProblemFunctions:
         # model whose increments are free of the SOE never needs, see Problem.simulate)
         self._functions.lazy["simulate"] = lambda: step.mapaccum("simulate", problem.n_steps)
         return self._functions
+
+    def compiled_simulate(self):
+        """``functions()["simulate"]``'s RK4 step over :data:`SIMULATE_CHUNK` steps compiled to C
+        (:mod:`hevoc._ccompile`, once per machine and model: the code is the model's, not the
+        horizon's), ``(z0, P, P_bus, t, h, exo) -> (z_last, zeta, cost, fuel)`` with 1 x chunk rows;
+        None without compiled code (the virtual machine's mapaccum then). The same operations in
+        the same order as the mapaccum, so the same floats; the truck's 31,200-step shift
+        re-evaluated in 0.14 s instead of 0.46 s (its mapaccum built and run by the virtual
+        machine), one process at a load of ~4."""
+        from .settings import settings
+
+        if not settings.compiling:
+            return None
+        if self._simulate_chunk is None:
+            from ._ccompile import compile_functions
+
+            acc = self.functions()["rk4_step"].mapaccum("hevoc_simulate_steps", SIMULATE_CHUNK)
+            ins = [ca.MX.sym(f"in{k}", *acc.size_in(k)) for k in range(acc.n_in())]
+            zs, cost, fuel = acc(*ins)
+            chunk = ca.Function("hevoc_simulate_chunk", ins, [zs[-1], zs, cost, fuel])
+            (lib,), how = compile_functions([chunk], "simulate")
+            self._simulate_chunk = lib if how == "compiled" else False
+        return self._simulate_chunk or None
 
     def check_finite_cost(self) -> None:
         """Raise :class:`~hevoc.errors.ParameterError` (a :class:`~hevoc.errors.CustomCostError` for
@@ -798,7 +825,9 @@ class Problem:
 
         Where the increments are free of the SOE (:attr:`ProblemStructure.increments_free_of_soe`),
         by :meth:`simulate_rows` (one numpy evaluation of every step, the same floats as CasADi's
-        mapaccum of the RK4 step), else by that mapaccum (``functions()["simulate"]``).
+        mapaccum of the RK4 step), else by that mapaccum (``functions()["simulate"]``), compiled
+        from :data:`SIMULATE_CHUNK` steps on (:meth:`ProblemFunctions.compiled_simulate`, the same
+        floats).
         """
         P = np.asarray(P_ress_W, dtype=float).ravel()
         if P.size != self.n_steps:
@@ -808,8 +837,22 @@ class Problem:
             (sim,) = self.simulate_rows(P[None], np.broadcast_to(brake, P.shape)[None])
             return types.SimpleNamespace(**{k: np.array(v) for k, v in vars(sim).items()})  # own arrays
         bus = self.P_req_W + brake
-        f = self.functions()["simulate"]
-        zs, cost, fuel = f(self.zeta_initial, row(P), row(bus), row(self.t_s[:-1]), row(self.h_s), self.exogenous())
+        args = [row(P), row(bus), row(self.t_s[:-1]), row(self.h_s), self.exogenous()]
+        chunk = self.model_functions.compiled_simulate() if self.n_steps >= SIMULATE_CHUNK else None
+        if chunk is not None:  # the compiled steps, chunk after chunk; padded with steps of h = 0
+            n = self.n_steps
+            pad = -n % SIMULATE_CHUNK
+            args = [np.hstack([a, np.repeat(a[:, -1:], pad, axis=1)]) for a in args]
+            args[3][:, n:] = 0.0
+            z, parts = self.zeta_initial, []
+            # chunk by chunk from Python: CasADi's mapaccum of the compiled chunk took longer to build
+            # (0.3 s over 16 chunks of 2,048 steps) than the virtual machine's whole re-evaluation
+            for i in range(0, n + pad, SIMULATE_CHUNK):
+                z, *out = chunk(z, *(a[:, i:i + SIMULATE_CHUNK] for a in args))
+                parts.append(out)
+            zs, cost, fuel = (np.concatenate([np.asarray(o[j]).ravel() for o in parts])[:n] for j in range(3))
+        else:
+            zs, cost, fuel = self.functions()["simulate"](self.zeta_initial, *args)
         zeta = np.concatenate([[self.zeta_initial], np.asarray(zs).ravel()])
         return types.SimpleNamespace(
             zeta=zeta,

@@ -1,5 +1,5 @@
-"""The faster paths of issue 15 give what the paths they replace give: the numpy re-evaluation of
-``Problem.simulate`` against CasADi's mapaccum of the RK4 step, PMP's blocked tables and kept
+"""The faster paths of issue 15 give what the paths they replace give: the numpy and the compiled
+re-evaluations of ``Problem.simulate`` against CasADi's mapaccum of the RK4 step, PMP's blocked tables and kept
 rollouts, the finite-cost probe at one SOE, and DP's per-table extras (the SOE-bound landings and
 the storage's limits) against the row searches every backward step made before."""
 
@@ -46,6 +46,25 @@ def test_simulate_keeps_the_mapaccum_where_the_increments_read_the_soe():
     sim = p.simulate(u, p.brake_W(u))
     zeta, fuel, _ = _mapaccum(p, u, p.brake_W(u))
     assert np.array_equal(sim.zeta, zeta) and np.array_equal(sim.fuel_g, fuel)
+
+
+def test_compiled_simulate_is_the_mapaccum_to_the_bit():
+    """From ``SIMULATE_CHUNK`` steps on, the RK4 re-evaluation of a model whose increments read the
+    SOE runs compiled, chunk after chunk (the last one padded with steps of h = 0): the same floats
+    as the virtual machine's mapaccum (the truck's shift's first 2,500 steps, the storage charging
+    at a varying power)."""
+    from hevoc import problem as hp
+
+    p = hevoc.load_problem("refuse_truck", cycle=hevoc.cycles.load("shift").head(2500), mode="free")
+    assert p.n_steps >= hp.SIMULATE_CHUNK and p.n_steps % hp.SIMULATE_CHUNK
+    if p.model_functions.compiled_simulate() is None:
+        pytest.skip("no compiled code on this machine")
+    u = np.clip(p.P_bus_W + 1e4 * np.sin(np.arange(p.n_steps) / 7.0), p.P_lo_W, np.minimum(p.P_hi_W, 0.0))
+    brake = p.brake_W(u)
+    sim = p.simulate(u, brake)
+    zeta, fuel, cost = _mapaccum(p, u, brake)
+    assert np.all(np.isfinite(zeta)) and np.ptp(zeta) > 0.01
+    assert np.array_equal(sim.zeta, zeta) and np.array_equal(sim.fuel_g, fuel) and np.array_equal(sim.cost, cost)
 
 
 def test_finite_cost_probe_at_one_soe_still_names_the_step():
