@@ -26,6 +26,13 @@ __all__ = ["solve_collocation", "check_memory", "BYTES_PER_NLP_ENTRY"]
 #: steps 2.6 kB; the estimate takes the lowest, so that it refuses only meshes that cannot fit
 BYTES_PER_NLP_ENTRY = 1500.0
 
+#: the presolve's Ipopt tolerance (the solve's where that is looser): its point starts the solve, whose
+#: own equations put it ~5e-5 (scaled) from their optimum anyway (the truck's shift), so the presolve
+#: need not reach 1e-10: the shift 30 -> 29 presolve iterations, its solve still 1, the same optimum
+#: (68190.4607349 g) and model error (1.9e-11); its first 3,900 / 7,800 / 15,600 steps unchanged
+#: (25 / 28 / 28). Looser is not free: at 1e-6 the presolve took 28 and the model error rose to 2.2e-10
+PRESOLVE_TOL = 1e-8
+
 
 def check_memory(problem, transcription: str, degree: int, intervals_per_step: int, steps_per_interval: int) -> None:
     """Refuse, before building anything, a mesh whose NLP does not fit in memory
@@ -118,7 +125,7 @@ def _solve_nlp(tr, scale, warm_start, start, guess, tol, max_iter, verbose, ipop
     if _holds_twin(nlp):
         bounds["p"] = 0.0  # this transcription's own equations (the presolve sets p = 1)
 
-    def ipopt(base, iterations, nlp=nlp, nlpsol_options=tr.nlpsol_options, start_opts=start_opts):
+    def ipopt(base, iterations, nlp=nlp, nlpsol_options=tr.nlpsol_options, start_opts=start_opts, tol=tol):
         opts = ipopt_settings(base, tol, iterations, verbose, ipopt_options)
         opts.update(start_opts)
         nlpsol_options = {"ipopt": opts, "print_time": False, "error_on_fail": False, "no_nlp_grad": True,
@@ -131,7 +138,8 @@ def _solve_nlp(tr, scale, warm_start, start, guess, tol, max_iter, verbose, ipop
     presolved = None
     if start_opts is not WARM_START_OPTIONS:
         presolved = _presolve(tr, twin, nlp, scale, x0,
-                              lambda n, o: ipopt(dict(IPOPT_DEFAULTS, **tr.ipopt_options), max_iter, n, o),
+                              lambda n, o: ipopt(dict(IPOPT_DEFAULTS, **tr.ipopt_options), max_iter, n, o,
+                                                 tol=max(tol, PRESOLVE_TOL)),
                               {k: v for k, v in bounds.items() if k != "p"})
         if presolved is not None and presolved["success"]:
             x0, start_opts = presolved["start"], WARM_START_OPTIONS
