@@ -13,7 +13,8 @@ until a solution violates one (:attr:`RK4.lazy_path_rows`): the truck's 31,200-s
 -> 9.5 s CPU (29.4 -> 19.2 s wall at a load of 6 on 2 cores; ``bench/bench_truck_collocation.py
 --previous``, the same run), 33 + 1 iterations, the same optimum (68190.4607 g) and model error
 (2.9e-11); 30 + 1 iterations since the cold start's bound multipliers are ``mu / slack``
-(:attr:`RK4.ipopt_options`; the same optimum, model error 2.6e-11).
+(:attr:`RK4.ipopt_options`; the same optimum, model error 2.6e-11); 29 + 1 with the presolve run to
+Ipopt tol 1e-8 (:data:`hevoc.collocation.solve.PRESOLVE_TOL`; model error 1.9e-11).
 
 Examples
 --------
