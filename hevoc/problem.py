@@ -492,41 +492,49 @@ class ProblemFunctions:
         C = U.shape[1]
         steps = np.repeat(np.arange(N), C)
         u = U.ravel()
-        bus = problem.P_req_W[steps] + problem.brake_W(u, steps)
-        exo = problem.exogenous()[:, steps]
-        t = problem.t_s[:-1][steps]
+        exo_all, t_all = problem.exogenous(), problem.t_s[:-1]
         zs = (problem.zeta_min, problem.zeta_initial, problem.zeta_max)
         ok = np.zeros(N, dtype=bool)
         cost_at = None
+
+        def finite_at(z, sel):
+            """Whether the rates are finite at SOE ``z`` for the candidates ``sel`` (and the cost, rate)."""
+            k = steps[sel]
+            bus = problem.P_req_W[k] + problem.brake_W(u[sel], k)
+            fdot, cost, _ = self.evaluate("ode", np.full(sel.size, z), u[sel], bus, t_all[k], exo_all[:, k])
+            fdot, cost = (np.broadcast_to(np.asarray(v, dtype=float), (sel.size,)) for v in (fdot, cost))
+            return np.isfinite(fdot) & np.isfinite(cost), cost, fdot
+
         # rates free of the SOE: one probe SOE says what all three would
         probe_soe = zs if self.structure.rates_depend_on_soe else zs[:1]
         with np.errstate(all="ignore"):
-            for z in probe_soe:
-                if cost_at is None:  # every step at the first probe SOE
-                    fdot, cost, _ = self.evaluate("ode", np.full(u.size, z), u, bus, t, exo)
-                    ok |= (np.isfinite(fdot) & np.isfinite(cost)).reshape(N, C).any(axis=1)
-                    cost_at = (z, np.asarray(cost).reshape(N, C), np.asarray(fdot).reshape(N, C))
-                    continue
-                rows = np.flatnonzero(~ok)  # the others at the steps still without a finite probe
+            # first one candidate per step, the one nearest zero power: a step finite there needs no other
+            # probe (the truck's 31,200-step shift: 31,200 evaluations instead of 499,200); the others
+            # as before, every candidate at each probe SOE while the step has no finite one
+            ok |= finite_at(probe_soe[0], np.arange(N) * C + np.argmin(np.abs(U), axis=1))[0]
+            for i, z in enumerate(probe_soe):
+                rows = np.flatnonzero(~ok)  # the steps still without a finite probe
                 if not rows.size:
                     break
-                sel = (rows[:, None] * C + np.arange(C)).ravel()
-                fdot, cost, _ = self.evaluate("ode", np.full(sel.size, z), u[sel], bus[sel], t[sel], exo[:, sel])
-                ok[rows] |= (np.isfinite(fdot) & np.isfinite(cost)).reshape(rows.size, C).any(axis=1)
+                fin, cost, fdot = finite_at(z, (rows[:, None] * C + np.arange(C)).ravel())
+                if i == 0:  # the first probe SOE's table, for the message
+                    cost_at = (z, rows, cost.reshape(rows.size, C), fdot.reshape(rows.size, C))
+                ok[rows] |= fin.reshape(rows.size, C).any(axis=1)
             term = np.array([float(self.functions()["terminal"](z)) for z in zs])
         error = CustomCostError if isinstance(problem.formulation, CustomCost) else ParameterError
         hint = "check the cost's domain (a sqrt or log of a negative value, a division by zero) and its units"
         bad = np.flatnonzero(~ok)
         if bad.size:
             k = bad[0]
-            z, cost, fdot = cost_at
+            z, rows, cost, fdot = cost_at
+            r = np.searchsorted(rows, k)  # the row of step k in the first probe SOE's table
             j = int(np.argmin(np.abs(U[k])))
             raise error(
                 f"{problem.name}: the running cost (or the SOE rate) is not finite at {bad.size} step(s), first at "
                 f"step {k} (t = {problem.t_s[k]:g} s), for every storage power in "
                 f"[{U[k, 0] / 1e3:.3g}, {U[k, -1] / 1e3:.3g}] kW "
                 f"at SOE {', '.join(f'{v:g}' for v in zs)} (e.g. P_ress_W = {U[k, j]:.4g} W at zeta = {z:g}: cost "
-                f"{float(cost[k, j]):g}, SOE rate {float(fdot[k, j]):g}); {hint}")
+                f"{float(cost[r, j]):g}, SOE rate {float(fdot[r, j]):g}); {hint}")
         if not np.isfinite(term).any():
             raise error(f"{problem.name}: the terminal cost is not finite at any final SOE probed "
                         f"({', '.join(f'{v:g}: {c:g}' for v, c in zip(zs, term))}); {hint}")
