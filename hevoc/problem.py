@@ -55,6 +55,9 @@ def row(a) -> np.ndarray:
 #: candidate powers per step at which :meth:`ProblemFunctions.check_finite_cost` probes the cost
 PROBE_CONTROLS = 11
 
+#: steps per call of the compiled re-evaluation (:meth:`ProblemFunctions.compiled_simulate`)
+SIMULATE_CHUNK = 2048
+
 #: exogenous signals of a step passed to cost functions, in this order
 EXOGENOUS = ("P_req_W", "speed_mps", "accel_mps2", "P_pto_W", "P_acc_W")
 
@@ -368,6 +371,7 @@ class ProblemFunctions:
         self._mapped: dict = {}
         self._numpy: dict = {}
         self._tables: dict = {}
+        self._simulate_chunk = None
         self._cost_checked = False
         self.structure = ProblemStructure(self)
 
@@ -446,6 +450,29 @@ class ProblemFunctions:
         self._functions.lazy["simulate"] = lambda: step.mapaccum("simulate", problem.n_steps)
         return self._functions
 
+    def compiled_simulate(self):
+        """``functions()["simulate"]``'s RK4 step over :data:`SIMULATE_CHUNK` steps compiled to C
+        (:mod:`hevoc._ccompile`, once per machine and model: the code is the model's, not the
+        horizon's), ``(z0, P, P_bus, t, h, exo) -> (z_last, zeta, cost, fuel)`` with 1 x chunk rows;
+        None without compiled code (the virtual machine's mapaccum then). The same operations in
+        the same order as the mapaccum, so the same floats; the truck's 31,200-step shift
+        re-evaluated in 0.14 s instead of 0.46 s (its mapaccum built and run by the virtual
+        machine), one process at a load of ~4."""
+        from .settings import settings
+
+        if not settings.compiling:
+            return None
+        if self._simulate_chunk is None:
+            from ._ccompile import compile_functions
+
+            acc = self.functions()["rk4_step"].mapaccum("hevoc_simulate_steps", SIMULATE_CHUNK)
+            ins = [ca.MX.sym(f"in{k}", *acc.size_in(k)) for k in range(acc.n_in())]
+            zs, cost, fuel = acc(*ins)
+            chunk = ca.Function("hevoc_simulate_chunk", ins, [zs[-1], zs, cost, fuel])
+            (lib,), how = compile_functions([chunk], "simulate")
+            self._simulate_chunk = lib if how == "compiled" else False
+        return self._simulate_chunk or None
+
     def check_finite_cost(self) -> None:
         """Raise :class:`~hevoc.errors.ParameterError` (a :class:`~hevoc.errors.CustomCostError` for
         a custom cost) if the running cost or the SOE rate is not finite at some step for every
@@ -465,41 +492,49 @@ class ProblemFunctions:
         C = U.shape[1]
         steps = np.repeat(np.arange(N), C)
         u = U.ravel()
-        bus = problem.P_req_W[steps] + problem.brake_W(u, steps)
-        exo = problem.exogenous()[:, steps]
-        t = problem.t_s[:-1][steps]
+        exo_all, t_all = problem.exogenous(), problem.t_s[:-1]
         zs = (problem.zeta_min, problem.zeta_initial, problem.zeta_max)
         ok = np.zeros(N, dtype=bool)
         cost_at = None
+
+        def finite_at(z, sel):
+            """Whether the rates are finite at SOE ``z`` for the candidates ``sel`` (and the cost, rate)."""
+            k = steps[sel]
+            bus = problem.P_req_W[k] + problem.brake_W(u[sel], k)
+            fdot, cost, _ = self.evaluate("ode", np.full(sel.size, z), u[sel], bus, t_all[k], exo_all[:, k])
+            fdot, cost = (np.broadcast_to(np.asarray(v, dtype=float), (sel.size,)) for v in (fdot, cost))
+            return np.isfinite(fdot) & np.isfinite(cost), cost, fdot
+
         # rates free of the SOE: one probe SOE says what all three would
         probe_soe = zs if self.structure.rates_depend_on_soe else zs[:1]
         with np.errstate(all="ignore"):
-            for z in probe_soe:
-                if cost_at is None:  # every step at the first probe SOE
-                    fdot, cost, _ = self.evaluate("ode", np.full(u.size, z), u, bus, t, exo)
-                    ok |= (np.isfinite(fdot) & np.isfinite(cost)).reshape(N, C).any(axis=1)
-                    cost_at = (z, np.asarray(cost).reshape(N, C), np.asarray(fdot).reshape(N, C))
-                    continue
-                rows = np.flatnonzero(~ok)  # the others at the steps still without a finite probe
+            # first one candidate per step, the one nearest zero power: a step finite there needs no other
+            # probe (the truck's 31,200-step shift: 31,200 evaluations instead of 499,200); the others
+            # as before, every candidate at each probe SOE while the step has no finite one
+            ok |= finite_at(probe_soe[0], np.arange(N) * C + np.argmin(np.abs(U), axis=1))[0]
+            for i, z in enumerate(probe_soe):
+                rows = np.flatnonzero(~ok)  # the steps still without a finite probe
                 if not rows.size:
                     break
-                sel = (rows[:, None] * C + np.arange(C)).ravel()
-                fdot, cost, _ = self.evaluate("ode", np.full(sel.size, z), u[sel], bus[sel], t[sel], exo[:, sel])
-                ok[rows] |= (np.isfinite(fdot) & np.isfinite(cost)).reshape(rows.size, C).any(axis=1)
+                fin, cost, fdot = finite_at(z, (rows[:, None] * C + np.arange(C)).ravel())
+                if i == 0:  # the first probe SOE's table, for the message
+                    cost_at = (z, rows, cost.reshape(rows.size, C), fdot.reshape(rows.size, C))
+                ok[rows] |= fin.reshape(rows.size, C).any(axis=1)
             term = np.array([float(self.functions()["terminal"](z)) for z in zs])
         error = CustomCostError if isinstance(problem.formulation, CustomCost) else ParameterError
         hint = "check the cost's domain (a sqrt or log of a negative value, a division by zero) and its units"
         bad = np.flatnonzero(~ok)
         if bad.size:
             k = bad[0]
-            z, cost, fdot = cost_at
+            z, rows, cost, fdot = cost_at
+            r = np.searchsorted(rows, k)  # the row of step k in the first probe SOE's table
             j = int(np.argmin(np.abs(U[k])))
             raise error(
                 f"{problem.name}: the running cost (or the SOE rate) is not finite at {bad.size} step(s), first at "
                 f"step {k} (t = {problem.t_s[k]:g} s), for every storage power in "
                 f"[{U[k, 0] / 1e3:.3g}, {U[k, -1] / 1e3:.3g}] kW "
                 f"at SOE {', '.join(f'{v:g}' for v in zs)} (e.g. P_ress_W = {U[k, j]:.4g} W at zeta = {z:g}: cost "
-                f"{float(cost[k, j]):g}, SOE rate {float(fdot[k, j]):g}); {hint}")
+                f"{float(cost[r, j]):g}, SOE rate {float(fdot[r, j]):g}); {hint}")
         if not np.isfinite(term).any():
             raise error(f"{problem.name}: the terminal cost is not finite at any final SOE probed "
                         f"({', '.join(f'{v:g}: {c:g}' for v, c in zip(zs, term))}); {hint}")
@@ -798,7 +833,9 @@ class Problem:
 
         Where the increments are free of the SOE (:attr:`ProblemStructure.increments_free_of_soe`),
         by :meth:`simulate_rows` (one numpy evaluation of every step, the same floats as CasADi's
-        mapaccum of the RK4 step), else by that mapaccum (``functions()["simulate"]``).
+        mapaccum of the RK4 step), else by that mapaccum (``functions()["simulate"]``), compiled
+        from :data:`SIMULATE_CHUNK` steps on (:meth:`ProblemFunctions.compiled_simulate`, the same
+        floats).
         """
         P = np.asarray(P_ress_W, dtype=float).ravel()
         if P.size != self.n_steps:
@@ -808,8 +845,22 @@ class Problem:
             (sim,) = self.simulate_rows(P[None], np.broadcast_to(brake, P.shape)[None])
             return types.SimpleNamespace(**{k: np.array(v) for k, v in vars(sim).items()})  # own arrays
         bus = self.P_req_W + brake
-        f = self.functions()["simulate"]
-        zs, cost, fuel = f(self.zeta_initial, row(P), row(bus), row(self.t_s[:-1]), row(self.h_s), self.exogenous())
+        args = [row(P), row(bus), row(self.t_s[:-1]), row(self.h_s), self.exogenous()]
+        chunk = self.model_functions.compiled_simulate() if self.n_steps >= SIMULATE_CHUNK else None
+        if chunk is not None:  # the compiled steps, chunk after chunk; padded with steps of h = 0
+            n = self.n_steps
+            pad = -n % SIMULATE_CHUNK
+            args = [np.hstack([a, np.repeat(a[:, -1:], pad, axis=1)]) for a in args]
+            args[3][:, n:] = 0.0
+            z, parts = self.zeta_initial, []
+            # chunk by chunk from Python: CasADi's mapaccum of the compiled chunk took longer to build
+            # (0.3 s over 16 chunks of 2,048 steps) than the virtual machine's whole re-evaluation
+            for i in range(0, n + pad, SIMULATE_CHUNK):
+                z, *out = chunk(z, *(a[:, i:i + SIMULATE_CHUNK] for a in args))
+                parts.append(out)
+            zs, cost, fuel = (np.concatenate([np.asarray(o[j]).ravel() for o in parts])[:n] for j in range(3))
+        else:
+            zs, cost, fuel = self.functions()["simulate"](self.zeta_initial, *args)
         zeta = np.concatenate([[self.zeta_initial], np.asarray(zs).ravel()])
         return types.SimpleNamespace(
             zeta=zeta,

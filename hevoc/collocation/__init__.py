@@ -31,7 +31,12 @@ The NLP and its derivatives
 ---------------------------
 Variables: the SOE at the mesh nodes (Radau: also at its collocation points), the storage power
 per step (kW), the friction-brake power of each braking step (kW). Rows: the defects, the genset
-limits of the braking steps, and (when the storage limits depend on the SOE) the path rows
+limits of the braking steps (the kernel NLP of a model with SOE-dependent storage limits takes the
+genset power of a braking step as its variable instead, the storage power ``P_bus + b - g``, so
+the genset limits become variable bounds: the truck's shift 5,436 rows fewer, each with its slack
+in Ipopt's linear system; the Solution's point is mapped back,
+:meth:`hevoc.collocation.base.Transcription.canonical_point`), and (when the storage limits
+depend on the SOE) the path rows
 ``P - P_min(x) >= 0``, ``P_max(x) - P >= 0``. The limits at both ends of a step bound all of
 it (they are monotone in the SOE, which is monotone over a step of constant power); where the
 charge limit falls and the discharge limit rises with the SOE (an ultracapacitor's or battery's
@@ -39,8 +44,10 @@ current limits), only the step's start binds a charge and only its end a dischar
 per step remain, and a row is dropped where the step's own power bound is already tighter than
 the storage limit at its tightest (``zeta_min``). The rk4 NLP also leaves out the charge rows where
 regeneration alone cannot reach the limit (only the genset charging the storage harder than that
-could) and adds those its solution violates, solving again (the optimum is that of the NLP with
-every row: the truck's shift 741 charge rows of 31,200, none added, 67,836 -> 40,088 NLP rows).
+could), and on meshes of 2,000 intervals or more every discharge row (``LAZY_DISCHARGE_FROM_INTERVALS``
+in :mod:`hevoc.collocation.nodal`), and adds those its solution violates, solving again from that
+solution's point (the optimum is that of the NLP with every row: the truck's shift 741 charge rows
+of 31,200 and no discharge row, none added, 67,836 -> 37,377 NLP rows).
 The rk4 NLP is first solved with 1 RK4 substep (the same variables, rows and sparsity, the kernels
 about half the cost), and that primal-dual point starts the 4-substep NLP, which then takes one
 iteration on the truck's shift (:meth:`hevoc.collocation.rk4.RK4.presolve`); both are one NLP, built

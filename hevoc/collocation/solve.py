@@ -26,6 +26,13 @@ __all__ = ["solve_collocation", "check_memory", "BYTES_PER_NLP_ENTRY"]
 #: steps 2.6 kB; the estimate takes the lowest, so that it refuses only meshes that cannot fit
 BYTES_PER_NLP_ENTRY = 1500.0
 
+#: the presolve's Ipopt tolerance (the solve's where that is looser): its point starts the solve, whose
+#: own equations put it ~5e-5 (scaled) from their optimum anyway (the truck's shift), so the presolve
+#: need not reach 1e-10: the shift 30 -> 29 presolve iterations, its solve still 1, the same optimum
+#: (68190.4607349 g) and model error (1.9e-11); its first 3,900 / 7,800 / 15,600 steps unchanged
+#: (25 / 28 / 28). Looser is not free: at 1e-6 the presolve took 28 and the model error rose to 2.2e-10
+PRESOLVE_TOL = 1e-8
+
 
 def check_memory(problem, transcription: str, degree: int, intervals_per_step: int, steps_per_interval: int) -> None:
     """Refuse, before building anything, a mesh whose NLP does not fit in memory
@@ -95,24 +102,30 @@ def _presolve_summary(presolved) -> str:
             f"{presolved['wall_s']:.2f} s; {used}")
 
 
-def _solve_nlp(tr, scale, warm_start, start, guess, tol, max_iter, verbose, ipopt_options) -> dict:
+def _solve_nlp(tr, scale, warm_start, start, guess, tol, max_iter, verbose, ipopt_options, restart=None) -> dict:
     """Build ``tr``'s NLP and solve it with Ipopt from the starting point (the presolve first, when
     the transcription has one; the globalized defaults after the transcription's own options
-    failed). Returns the result, Ipopt's stats, the fallback and presolve records, the iterations
-    and the build and solve wall times."""
+    failed), or from ``restart`` (the NLP point of the previous round of path rows,
+    :meth:`~hevoc.collocation.base.Transcription.restart_point`: no presolve). Returns the result,
+    Ipopt's stats, the fallback and presolve records, the iterations and the build and solve wall
+    times."""
     t0 = time.perf_counter()
     # one NLP for the presolve and this solve where the transcription can (its parameter p picks
     # the twin's equations): the truck's shift built one NLP graph instead of two (the
     # twin's own build cost 0.33 s CPU)
     twin = tr.presolve()
     nlp, lbx, ubx, lbg, ubg = tr.build(scale, twin)
-    x0, start_opts = starting_point(tr, warm_start, start, guess, scale, lbg.size)
+    if restart is None:
+        x0, start_opts = starting_point(tr, warm_start, start, guess, scale, tr.n_rows(lbg.size))
+    else:
+        x0, start_opts = restart, WARM_START_OPTIONS
+    x0 = tr.nlp_point(x0)  # the canonical start in the NLP's own variables
     # the bounds as CasADi's DMs once for every solver call (CasADi converts ~0.3 us per element)
     bounds = {"lbx": ca.DM(lbx), "ubx": ca.DM(ubx), "lbg": ca.DM(lbg), "ubg": ca.DM(ubg)}
     if _holds_twin(nlp):
         bounds["p"] = 0.0  # this transcription's own equations (the presolve sets p = 1)
 
-    def ipopt(base, iterations, nlp=nlp, nlpsol_options=tr.nlpsol_options, start_opts=start_opts):
+    def ipopt(base, iterations, nlp=nlp, nlpsol_options=tr.nlpsol_options, start_opts=start_opts, tol=tol):
         opts = ipopt_settings(base, tol, iterations, verbose, ipopt_options)
         opts.update(start_opts)
         nlpsol_options = {"ipopt": opts, "print_time": False, "error_on_fail": False, "no_nlp_grad": True,
@@ -125,7 +138,8 @@ def _solve_nlp(tr, scale, warm_start, start, guess, tol, max_iter, verbose, ipop
     presolved = None
     if start_opts is not WARM_START_OPTIONS:
         presolved = _presolve(tr, twin, nlp, scale, x0,
-                              lambda n, o: ipopt(dict(IPOPT_DEFAULTS, **tr.ipopt_options), max_iter, n, o),
+                              lambda n, o: ipopt(dict(IPOPT_DEFAULTS, **tr.ipopt_options), max_iter, n, o,
+                                                 tol=max(tol, PRESOLVE_TOL)),
                               {k: v for k, v in bounds.items() if k != "p"})
         if presolved is not None and presolved["success"]:
             x0, start_opts = presolved["start"], WARM_START_OPTIONS
@@ -146,7 +160,9 @@ def _solve_nlp(tr, scale, warm_start, start, guess, tol, max_iter, verbose, ipop
         res = solver(**bounds, **x0)
         stats = solver.stats()
     iterations = int(stats.get("iter_count", 0)) + (fallback["iterations"] if fallback else used_before)
-    return {"res": res, "stats": stats, "fallback": fallback, "presolved": presolved, "iterations": iterations,
+    point = tr.canonical_point(res["x"], res["lam_x"], res["lam_g"])
+    return {"res": res, "point": point, "rows": int(lbg.size), "stats": stats, "fallback": fallback,
+            "presolved": presolved, "iterations": iterations,
             "success": bool(stats.get("success", False)), "build_s": t1 - t0,
             "solve_s": time.perf_counter() - t1}
 
@@ -226,28 +242,31 @@ def solve_collocation(
     scale = objective_scale(problem, guess[0])
     blas = single_threaded_blas()
     tr.start_path_rows()
-    iterations, rounds, build_s = 0, 0, 0.0
+    iterations, rounds, build_s, restart = 0, 0, 0.0, None
     t_loop = time.perf_counter()
     while True:  # until no path row the NLP left out is violated (at most every row added once)
         rounds += 1
-        run = _solve_nlp(tr, scale, warm_start, start, guess, tol, max_iter - iterations, verbose, ipopt_options)
+        run = _solve_nlp(tr, scale, warm_start, start, guess, tol, max_iter - iterations, verbose, ipopt_options,
+                         restart)
         iterations += run["iterations"]
         build_s += run["build_s"]
-        if not run["success"] or not tr.add_violated_path_rows(np.asarray(run["res"]["x"]).ravel()):
+        w, lam_x, lam_g = run["point"]  # canonical (tr.canonical_point)
+        if not run["success"] or not tr.add_violated_path_rows(w):
             break
-    res, stats, fallback, presolved = run["res"], run["stats"], run["fallback"], run["presolved"]
+        # the next round from this one's point (its multipliers, the added rows' zero)
+        restart = tr.restart_point(w, lam_x, lam_g)
+    stats, fallback, presolved = run["stats"], run["fallback"], run["presolved"]
     t2 = time.perf_counter()
     t1 = t_loop + build_s  # transcription_s: before the loop and the NLP builds; solve_s: the rest
     status, success = str(stats.get("return_status", "unknown")), bool(stats.get("success", False))
-    w, lam_g = np.asarray(res["x"]).ravel(), np.asarray(res["lam_g"]).ravel()
     zeta_rows, u, brake, lam_rows = tr.unpack(w, lam_g, scale)
     extra = {
         "transcription": tr.name, "degree": tr.d, "intervals_per_step": intervals_per_step,
         "steps_per_interval": steps_per_interval, "nlp_variables": int(w.size),
-        "nlp_constraints": int(lam_g.size), "objective_scale": scale, "nlp_kernel": tr.kernel,
+        "nlp_constraints": run["rows"], "objective_scale": scale, "nlp_kernel": tr.kernel,
         "blas_threads": blas, "ipopt_strategy": _strategy(tr.ipopt_options, fallback),
         "presolve": _presolve_summary(presolved), "path_rows": tr.path_rows_summary(rounds),
-        "warm_start": WarmStart(tr.signature, w, np.asarray(res["lam_x"]).ravel(), lam_g),
+        "warm_start": WarmStart(tr.signature, w, lam_x, lam_g),
     }
     lambda_g = lam_rows * problem.formulation.grams_per_unit(problem)
     sol = build_solution(problem, "collocation", zeta_rows, u, lambda_g, P_brake_W=brake, status=status,
