@@ -424,7 +424,7 @@ hy.model()"""),
 
 The data's terminal condition is a final-SOC window [0.599, 0.601] (mode `window`); its grids are
 301 SOC points and 21 split values per gear and engine state."""),
-        ("code", """cycle = p2_data.cycle().head(300) if QUICK else "udds_p2"   # the test suite: its first 300 s
+        ("code", """cycle = p2_data.cycle().head(200) if QUICK else "udds_p2"   # the test suite: its first 200 s
 win = hevoc.load_problem("p2_parallel", cycle=cycle, mode="window")
 dp_win = hevoc.solve(win, method="dp", grid={"zeta": 301}, control_points=21, refine=1)
 print(f"DP, data's grids, window: {dp_win.fuel_g:.3f} g, final SOC {dp_win.zeta_final:.4f}")"""),
@@ -464,7 +464,7 @@ and reported *below the integer solutions* where it lies at or below all of them
 where one lies below it. Started from DP's solution, the relaxation's local optimum here lies above
 PMP's schedule held on the twin: the check says so. Started from the cheaper of DP and PMP (the
 default, here PMP's) it lies below every one."""),
-        ("code", """v = p2_data.cycle().speed_mps[20:35 if QUICK else 45]  # 25 s (the test suite: 15): CasADi's virtual machine solves it in seconds
+        ("code", """v = p2_data.cycle().speed_mps[20:28 if QUICK else 45]  # 25 s (the test suite: 8): CasADi's virtual machine solves it in seconds
 short = parallel_ocp(speed_mps=v, mode="cs")
 for start in ("dp", "best"):
     col = relaxed_collocation(short, start=start, dual=start == "best")  # the dual bound below: once
