@@ -18,12 +18,16 @@ diagnostics name those states.
 
 Examples
 --------
+The first 300 s of UDDS with the whole cycle's charge-sustaining co-state (the whole cycle, where
+it lands on the initial SOE and is the one-state i-ECMS to 1e-5: tests/integration/test_ocp_ecms.py):
+
 >>> import hevoc
 >>> from hevoc.ocp import from_problem
->>> ocp = from_problem(hevoc.load_problem("ecocar_phev", cycle="udds", mode="cs"))
+>>> udds_300s = hevoc.cycles.load("udds").head(300)
+>>> ocp = from_problem(hevoc.load_problem("ecocar_phev", cycle=udds_300s, mode="cs"))
 >>> sol = solve_ecms(ocp, costate_g={"zeta": -2385.6})
->>> round(sol.fuel_g, 1), abs(sol.delta_zeta) < 1e-3
-(845.4, True)
+>>> round(sol.fuel_g, 1), sol.success
+(291.6, True)
 """
 
 from __future__ import annotations
