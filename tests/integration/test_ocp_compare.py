@@ -18,9 +18,9 @@ def short_thermal():
 
 
 def test_compare_two_state_model(short_thermal, tmp_path):
-    """The first 120 s of US06 (the stretch the CLI test below solves; 200 s before, twice the
-    time): DP, collocation and PMP within 0.1 % (measured 0.056 %), collocation and PMP to solver
-    tolerance, every co-state check of both states passed, and the saved table and figure."""
+    """The first 120 s of US06 (200 s before, twice the time): DP, collocation and PMP within 0.1 %
+    (measured 0.056 %), collocation and PMP to solver tolerance, every co-state check of both states
+    passed, and the saved table and figure."""
     c = hevoc.compare(short_thermal)
     t = c.table.set_index("method")
     assert list(t.index) == ["dp", "collocation", "pmp"]
@@ -39,8 +39,11 @@ def test_compare_two_state_model(short_thermal, tmp_path):
 
 
 def test_compare_cli_json(capsys, tmp_path):
+    """The command line's compare on a two-state model: its JSON names both states, every method and
+    the co-state checks (on US06's first 60 s: the agreement itself is the test above's, on 120 s;
+    the CLI on 120 s took twice the CPU, 5.4 against 2.9 s)."""
     cyc = tmp_path / "us06_head.csv"
-    hevoc.cycles.load("us06").head(120).to_frame().to_csv(cyc, index=False)
+    hevoc.cycles.load("us06").head(60).to_frame().to_csv(cyc, index=False)
     rc = main(["compare", "problems/ecocar_thermal.toml", "--cycle", str(cyc), "--mode", "cs", "--json"])
     data = json.loads(capsys.readouterr().out)
     assert rc == 0 and data["states"] == ["zeta", "T_K"]
