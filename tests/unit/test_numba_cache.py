@@ -203,10 +203,11 @@ FACTORY = textwrap.dedent("""
 """)
 
 
-def _closure_run(folder, expr: str, scale: float):
-    """A fresh process makes the factory's closure over a scalar function compiled from the CasADi
-    expression ``expr`` of ``x`` (hevoc.numeric.compiled_scalar) and runs it: (value, cache hits,
-    what the hevoc.cache logger said)."""
+def _closure_run(folder, *runs):
+    """A fresh process makes, for each ``(expr, scale)`` of ``runs`` in turn, the factory's closure
+    over a scalar function compiled from the CasADi expression ``expr`` of ``x``
+    (hevoc.numeric.compiled_scalar) and runs it: ``[(value, cache hits), ...]`` and what the
+    hevoc.cache logger said in that process."""
     code = textwrap.dedent(f"""
         import logging, sys
         sys.path.insert(0, {str(folder)!r})
@@ -215,28 +216,31 @@ def _closure_run(folder, expr: str, scale: float):
         from hevoc.numeric import compiled_scalar
         import fact
         x = ca.SX.sym("x")
-        kern = fact.make(compiled_scalar(ca.Function("g", [x], [{expr}])), {scale!r})
-        print(repr(kern(50)), sum(kern.stats.cache_hits.values()))
+        for expr, scale in {[(e, float(k)) for e, k in runs]!r}:
+            kern = fact.make(compiled_scalar(ca.Function("g", [x], [eval(expr)])), scale)
+            print("RUN", repr(kern(50)), sum(kern.stats.cache_hits.values()))
     """)
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.splitlines()
-    value, hits = out[-1].split()
-    return float(value), int(hits), [ln for ln in out if ln.startswith("LOG")]
+    results = [(float(v), int(h)) for _, v, h in (ln.split() for ln in out if ln.startswith("RUN "))]
+    assert len(results) == len(runs), out
+    return results, [ln for ln in out if ln.startswith("LOG")]
 
 
 def test_a_factorys_closure_is_found_again_by_what_it_captures(tmp_path):
-    # in fresh processes, as a researcher's second run
+    # in fresh processes, as a researcher's second run (three processes: each starts numba and
+    # CasADi, ~2 s of CPU; the second one also compiles two closures beside the one it loads)
     (tmp_path / "fact.py").write_text(FACTORY)
     cube = "x**3 - ca.sin(x)"
-    v1, hits1, log1 = _closure_run(tmp_path, cube, 2.0)
-    v2, hits2, log2 = _closure_run(tmp_path, cube, 2.0)  # the same model: loaded, not compiled
-    v3, hits3, _ = _closure_run(tmp_path, "x**2", 2.0)  # another captured function: its own entry
-    v4, hits4, _ = _closure_run(tmp_path, cube, 3.0)  # another captured constant: its own entry
+    [(v1, hits1)], log1 = _closure_run(tmp_path, (cube, 2.0))
+    # the same model: loaded, not compiled; another captured function, another captured constant:
+    # each its own entry, compiled
+    [(v2, hits2), (v3, hits3), (v4, hits4)], log2 = _closure_run(tmp_path, (cube, 2.0), ("x**2", 2.0), (cube, 3.0))
     ref = [sum(f(i * 0.5) for i in range(50)) for f in (lambda x: 2.0 * (x**3 - np.sin(x)), lambda x: 2.0 * x**2,
                                                         lambda x: 3.0 * (x**3 - np.sin(x)))]
     assert (hits1, hits2, hits3, hits4) == (0, 1, 0, 0) and log1 == log2 == []
     assert v1 == v2 and v1 == pytest.approx(ref[0], rel=1e-12)
     assert v3 == pytest.approx(ref[1], rel=1e-12) and v4 == pytest.approx(ref[2], rel=1e-12)
-    assert _closure_run(tmp_path, "x**2", 2.0)[:2] == (v3, 1)
+    assert _closure_run(tmp_path, ("x**2", 2.0))[0] == [(v3, 1)]
 
 
 def test_a_closure_loads_in_the_process_that_made_it_after_a_collection(tmp_path, caplog):
