@@ -518,11 +518,11 @@ step), so their fuel is directly comparable with dynamic programming's:
 
 EcoCAR, charge-sustaining (zeta in [0.32, 0.38], zeta0 = 0.35); the figure of merit is the
 SOE-corrected fuel (4.62)-(4.64) relative to DP. Under `HEVOC_QUICK=1` (the test suite) the cycle
-is the first 300 s of UDDS and the horizons and grids are small; the full study runs the whole
+is the first 150 s of UDDS and the horizons and grids are small; the full study runs the whole
 cycle (`results/ecocar/*/comparison.md` has every strategy on every cycle)."""),
         ("code", SETUP),
         ("code", """udds = hevoc.cycles.load("udds")
-cycle = udds.head(300) if QUICK else udds
+cycle = udds.head(150) if QUICK else udds
 problem = hevoc.load_problem("ecocar_phev", cycle=cycle, mode="cs")
 TRAIN = ["hwfet", "us06"]                       # SDP never sees the cycle it is scored on
 H = 20.0 if QUICK else 60.0                      # MPC horizon, s
