@@ -133,7 +133,10 @@ def test_bad_grid_options():
         hevoc.solve(p, method="dp", grid_so=100)
 
 
-@pytest.mark.parametrize("case", ["truck", "voc"])
+# the truck's case (~5.5 s of CPU) is a slow study: tests/integration/test_fast_paths.py's
+# test_the_walks_steps_are_the_full_searchs_on_the_truck holds the walk to the full search, to the bit,
+# on the truck's backward steps every run (one block and cut into blocks); EcoCAR's case runs here
+@pytest.mark.parametrize("case", [pytest.param("truck", marks=pytest.mark.slow), "voc"])
 def test_the_tabulated_paths_walk_is_its_full_search_to_the_bit(case):
     """The tabulated path's backward steps by the walk (hevoc.dp.walk.backward_table_walk, the
     default) and by the full search over every candidate (settings.dp_monotone off) give the same
