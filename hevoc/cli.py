@@ -429,16 +429,11 @@ def _ocp_options(args, problem) -> dict:
 
     if args.method not in OCP_METHODS:
         return {}  # hevoc.solve says which methods the model has (and why a one-state one is not)
+    # only what the command line gives: hevoc.solve takes the problem's own settings of the method (the
+    # P2 file's whole [dp] table: its grids and the split's refinement) for the rest
     opts = _given(args, options_for("ocp", args.method), "ocp")
-    # the problem's own settings of the method (the P2 file's whole [dp] table) where the command line is silent
-    defaults = dict(getattr(problem, "method_defaults", {}).get(args.method, {}))
     if args.method == "dp":
         opts.pop("grid", None)  # --grid STATE=N items, parsed below
-        for key, value in defaults.items():  # the grids and the split's refinement (refine_minima, ...)
-            if key != "grid":
-                opts.setdefault(key, value)
-        if "grid" in defaults and not args.grid:
-            opts["grid"] = dict(defaults["grid"])
         grid = {}
         for item in args.grid:
             name, _, value = item.partition("=")
@@ -450,8 +445,6 @@ def _ocp_options(args, problem) -> dict:
         if grid:
             opts["grid"] = grid
         return opts
-    for key, value in defaults.items():
-        opts.setdefault(key, value)
     if args.method in ("ecms", "iecms"):
         costate = {}
         for item in args.costate:

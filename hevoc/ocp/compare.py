@@ -129,12 +129,10 @@ def compare_ocp(problem, methods=None, *, options: dict | None = None,
     t_all = time.perf_counter()
     sols, walls = {}, {}
     bar = progress(len(methods), f"compare {problem.name}", unit="method")
-    #: the problem's own settings of each method (a problem file's, e.g. the P2's data grids; as the
-    #: CLI's solve applies them), under the options given
-    defaults = getattr(problem, "method_defaults", {})
     for m in methods:
         bar.set_postfix_str(m)
-        opts = dict(defaults.get(m, {}), **options.get(m, {}))
+        # over the problem's own settings of the method, which hevoc.solve takes (a problem file's, e.g. the P2's)
+        opts = dict(options.get(m, {}))
         if m == "iecms" and "pmp" in sols and "costate_g" not in opts:
             opts["costate_g"] = dict(sols["pmp"].lambda0)  # PMP's lambda0 on this cycle, as computed above
         t = time.perf_counter()
