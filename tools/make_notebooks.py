@@ -28,6 +28,7 @@ registered.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import hashlib
 import json
 import os
@@ -784,40 +785,75 @@ def output_problems(nb) -> list[str]:
     return problems
 
 
-def execute(nb, kernel_name: str = "python3", quick: bool = False) -> list[tuple[int, float]]:
-    """Run every cell of ``nb`` in place (in notebooks/, a fresh kernel of this Python) and return
-    ``(cell index, wall time in s)`` of each code cell; the environment is the deterministic one of the module
-    notes (``quick``: ``HEVOC_QUICK=1``, the test suite's smaller sweeps)."""
+#: what a kernel that ran another notebook runs before the next one (:func:`run`): the user's names
+#: gone (``%reset -f``: each notebook imports what it uses), its figures closed, matplotlib's settings
+#: those of its rc file (as the kernel started: the inline backend adds none) and pandas' display
+#: options their defaults; the imported modules (numpy, CasADi, hevoc and their compiled kernels) stay
+#: loaded, which is what sharing the kernel saves
+RESET = """get_ipython().run_line_magic("reset", "-f")
+import matplotlib as _mpl, matplotlib.pyplot as _plt, pandas as _pd
+_plt.close("all")
+_mpl.rc_file_defaults()
+_pd.reset_option("^display")
+del _mpl, _plt, _pd"""
+
+
+@contextlib.contextmanager
+def kernel(kernel_name: str = "python3", quick: bool = False):
+    """A kernel of this Python started in notebooks/ with the deterministic environment of the module
+    notes (``quick``: ``HEVOC_QUICK=1``, the test suite's smaller sweeps), as the client :func:`run`
+    executes notebooks with, one after another; shut down on exit. The environment is this
+    process's only while the kernel starts (the kernel keeps its copy)."""
     from nbclient import NotebookClient
 
     env = {"HEVOC_PROGRESS": "0", "PYTHONHASHSEED": "0"}
     saved = {k: os.environ.get(k) for k in ("HEVOC_QUICK", "MPLBACKEND", *env)}
-    os.environ.update(env)
-    os.environ.pop("MPLBACKEND", None)  # the kernel's inline backend draws the figures as PNG
-    if quick:
-        os.environ["HEVOC_QUICK"] = "1"
-    else:
-        os.environ.pop("HEVOC_QUICK", None)
-    times = []
-    try:
-        client = NotebookClient(nb, timeout=CELL_TIMEOUT_S, kernel_name=kernel_name, record_timing=False,
-                                resources={"metadata": {"path": str(OUT)}})
-        with client.setup_kernel():
-            for i, cell in enumerate(nb.cells):
-                if cell.cell_type != "code":
-                    continue
-                t = time.perf_counter()
-                client.execute_cell(cell, i)
-                times.append((i, time.perf_counter() - t))
-        client.set_widgets_metadata()
-    finally:
-        for k, v in saved.items():
-            if v is None:
-                os.environ.pop(k, None)
+    client = NotebookClient(nbf.v4.new_notebook(), timeout=CELL_TIMEOUT_S, kernel_name=kernel_name,
+                            record_timing=False, resources={"metadata": {"path": str(OUT)}})
+    with contextlib.ExitStack() as stack:
+        try:
+            os.environ.update(env)
+            os.environ.pop("MPLBACKEND", None)  # the kernel's inline backend draws the figures as PNG
+            if quick:
+                os.environ["HEVOC_QUICK"] = "1"
             else:
-                os.environ[k] = v
+                os.environ.pop("HEVOC_QUICK", None)
+            stack.enter_context(client.setup_kernel())
+        finally:
+            for k, v in saved.items():
+                if v is None:
+                    os.environ.pop(k, None)
+                else:
+                    os.environ[k] = v
+        client.runs = 0
+        yield client
+
+
+def run(client, nb) -> list[tuple[int, float]]:
+    """Run every cell of ``nb`` in place in the kernel of ``client`` (:func:`kernel`), after
+    :data:`RESET` if the kernel ran a notebook before, and return ``(cell index, wall time in s)`` of
+    each code cell."""
+    if client.runs:
+        client.execute_cell(nbf.v4.new_code_cell(RESET), 0)  # a cell of no notebook: its outputs go nowhere
+    client.runs += 1
+    client.nb = nb
+    times = []
+    for i, cell in enumerate(nb.cells):
+        if cell.cell_type != "code":
+            continue
+        t = time.perf_counter()
+        client.execute_cell(cell, i)
+        times.append((i, time.perf_counter() - t))
+    client.set_widgets_metadata()
     nb.metadata["kernelspec"] = dict(KERNELSPEC)
     return times
+
+
+def execute(nb, kernel_name: str = "python3", quick: bool = False) -> list[tuple[int, float]]:
+    """Run every cell of ``nb`` in place in a fresh kernel of this Python (:func:`kernel`, :func:`run`)
+    and return ``(cell index, wall time in s)`` of each code cell."""
+    with kernel(kernel_name, quick) as client:
+        return run(client, nb)
 
 
 def committed_problems(name: str, cells) -> list[str]:

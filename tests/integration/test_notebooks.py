@@ -26,13 +26,35 @@ README = (ROOT / "notebooks" / "README.md").read_text(encoding="utf-8")
 SLOW_RUNS = {"05_refuse_truck", "06_custom_model"}
 
 
+@pytest.fixture(scope="module")
+def quick_kernel():
+    """One kernel of this Python (ipykernel's ``python3``, whatever is registered) in the quick mode for
+    the notebooks of this file, one after another, each after ``make_notebooks.RESET`` (its names gone,
+    the modules kept loaded: ~3 s of start-up and imports saved per notebook). That a notebook also runs
+    in a fresh kernel is what ``--execute`` shows: the committed outputs (checked below) come from one."""
+    with make_notebooks.kernel("python3", quick=True) as client:
+        yield client
+
+
 @pytest.mark.parametrize("name", [pytest.param(n, marks=pytest.mark.slow) if n in SLOW_RUNS else n for n in NOTEBOOKS])
-def test_notebook_runs_with_clean_outputs(name, monkeypatch):
-    monkeypatch.delenv("HEVOC_PROGRESS", raising=False)
+def test_notebook_runs_with_clean_outputs(name, quick_kernel):
     nb = make_notebooks.build(name, NOTEBOOKS[name])
-    make_notebooks.execute(nb, kernel_name="python3", quick=True)  # the kernel of this Python, whatever is registered
+    make_notebooks.run(quick_kernel, nb)
     assert make_notebooks.output_problems(nb) == []  # no error, nothing on stderr (bars off), no memory address
     assert any(c.get("outputs") for c in nb.cells if c.cell_type == "code")
+
+
+def test_a_shared_kernel_keeps_nothing_of_the_notebook_before(quick_kernel):
+    """What one notebook leaves (its names, an open figure, a pandas option) the next does not see."""
+    first = nbformat.v4.new_notebook(cells=[nbformat.v4.new_code_cell(
+        "import numpy as np, pandas as pd, matplotlib.pyplot as plt\nleftover = np.ones(3)\n"
+        "pd.set_option('display.precision', 2)\nplt.figure();")])
+    second = nbformat.v4.new_notebook(cells=[nbformat.v4.new_code_cell(
+        "import pandas as pd, matplotlib.pyplot as plt\n"
+        "print(sorted({'leftover', 'np'} & set(dir())), plt.get_fignums(), pd.get_option('display.precision'))")])
+    make_notebooks.run(quick_kernel, first)
+    make_notebooks.run(quick_kernel, second)
+    assert second.cells[0].outputs[0]["text"] == "[] [] 6\n"
 
 
 @pytest.mark.parametrize("name", list(NOTEBOOKS))
