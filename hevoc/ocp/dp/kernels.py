@@ -251,6 +251,27 @@ def _landing(Vn, A0n, A1n, inv0, inv1, box, x0, x1, da0, da1, ca, db0, db1, cb, 
     return ca + w * (cb - ca) + v, y0, y1
 
 
+@njit(cache=True, inline="always")
+def _landings_beside(Vn, A0n, A1n, inv0, inv1, box, x0, x1, DX, COST, a, arg, lo, hi, line,
+                     target_state, target_value, best, y0, y1):
+    """Lower ``best`` (moving the end state ``y0, y1``) by the landings (:func:`_landing`) on each
+    target between the neighbouring candidates ``c, c + 1`` of row ``a`` around its best ``arg``,
+    for ``c`` from ``max(arg - 1, lo)`` below ``min(arg + 1, hi - 1)``, a pair across the end of a
+    line (``c + 1 - lo`` a multiple of ``line``) left out: (best, y0, y1)."""
+    for c in range(max(arg - 1, lo), min(arg + 1, hi - 1)):
+        if (c + 1 - lo) % line == 0:
+            continue
+        for q in range(target_state.size):
+            tot, z0, z1 = _landing(Vn, A0n, A1n, inv0, inv1, box, x0, x1, DX[a, c, 0], DX[a, c, 1],
+                                   COST[a, c], DX[a, c + 1, 0], DX[a, c + 1, 1], COST[a, c + 1],
+                                   target_state[q], target_value[q])
+            if tot < best:
+                best = tot
+                y0 = z0
+                y1 = z1
+    return best, y0, y1
+
+
 @njit(cache=True)
 def backward_step(X0, X1, act0, act1, DX, COST, line, A0n, A1n, inv0, inv1, Vn, xlo, xhi, tol,
                   target_state, target_value, out_V, out_Y, out_arg):
@@ -271,7 +292,6 @@ def backward_step(X0, X1, act0, act1, DX, COST, line, A0n, A1n, inv0, inv1, Vn, 
     n0 = X0.size
     n1 = X1.size
     C = COST.shape[1]
-    nt = target_state.size
     box = _box(xlo, xhi, tol)
     for i0 in range(n0):
         for i1 in range(n1):
@@ -291,19 +311,9 @@ def backward_step(X0, X1, act0, act1, DX, COST, line, A0n, A1n, inv0, inv1, Vn, 
             y0 = x0
             y1 = x1
             if arg >= 0:
-                y0 = x0 + DX[a, arg, 0]
-                y1 = x1 + DX[a, arg, 1]
-                for c in range(max(arg - 1, 0), min(arg + 1, C - 1)):
-                    if (c + 1) % line == 0:
-                        continue
-                    for q in range(nt):
-                        tot, z0, z1 = _landing(Vn, A0n, A1n, inv0, inv1, box, x0, x1, DX[a, c, 0], DX[a, c, 1],
-                                               COST[a, c], DX[a, c + 1, 0], DX[a, c + 1, 1], COST[a, c + 1],
-                                               target_state[q], target_value[q])
-                        if tot < best:
-                            best = tot
-                            y0 = z0
-                            y1 = z1
+                best, y0, y1 = _landings_beside(Vn, A0n, A1n, inv0, inv1, box, x0, x1, DX, COST, a, arg, 0, C,
+                                                line, target_state, target_value, best,
+                                                x0 + DX[a, arg, 0], x1 + DX[a, arg, 1])
             out_V[i0, i1] = best
             out_Y[i0, i1, 0] = y0
             out_Y[i0, i1, 1] = y1
@@ -383,7 +393,6 @@ def backward_step_passive0(X0, X1, act1, DX, COST, line, A0n, A1n, inv0, inv1, V
     n0 = X0.size
     n1 = X1.size
     C = COST.shape[1]
-    nt = target_state.size
     box = _box(xlo, xhi, tol)
     for i1 in range(n1):
         a = i1 if act1 else 0
@@ -420,21 +429,12 @@ def backward_step_passive0(X0, X1, act1, DX, COST, line, A0n, A1n, inv0, inv1, V
             out_Y[i0, i1, 1] = x1
             if arg < 0:
                 continue
-            out_Y[i0, i1, 0] = x0 + DX[a, arg, 0]
-            out_Y[i0, i1, 1] = x1 + DX[a, arg, 1]
-            best = out_V[i0, i1]
-            for c in range(max(arg - 1, 0), min(arg + 1, C - 1)):
-                if (c + 1) % line == 0:
-                    continue
-                for q in range(nt):
-                    tot, z0, z1 = _landing(Vn, A0n, A1n, inv0, inv1, box, x0, x1, DX[a, c, 0], DX[a, c, 1],
-                                           COST[a, c], DX[a, c + 1, 0], DX[a, c + 1, 1], COST[a, c + 1],
-                                           target_state[q], target_value[q])
-                    if tot < best:
-                        best = tot
-                        out_Y[i0, i1, 0] = z0
-                        out_Y[i0, i1, 1] = z1
+            best, y0, y1 = _landings_beside(Vn, A0n, A1n, inv0, inv1, box, x0, x1, DX, COST, a, arg, 0, C, line,
+                                            target_state, target_value, out_V[i0, i1],
+                                            x0 + DX[a, arg, 0], x1 + DX[a, arg, 1])
             out_V[i0, i1] = best
+            out_Y[i0, i1, 0] = y0
+            out_Y[i0, i1, 1] = y1
 
 
 @njit(cache=True)
@@ -449,7 +449,6 @@ def backward_rows(X0, X1, DX, COST, segments, A0n, A1n, inv0, inv1, Vn, xlo, xhi
     arithmetic as one call per segment)."""
     n1 = X1.size
     W = COST.shape[1] // segments
-    nt = target_state.size
     box = _box(xlo, xhi, tol)
     for p in range(COST.shape[0]):
         i0 = p // n1
@@ -472,16 +471,8 @@ def backward_rows(X0, X1, DX, COST, segments, A0n, A1n, inv0, inv1, Vn, xlo, xhi
                     arg = r
                     y0 = x0 + DX[p, o + r, 0]
                     y1 = x1 + DX[p, o + r, 1]
-            for r in range(max(arg - 1, 0), min(arg + 1, W - 1)):
-                a = o + r
-                for q in range(nt):
-                    tot, z0, z1 = _landing(Vn, A0n, A1n, inv0, inv1, box, x0, x1, DX[p, a, 0], DX[p, a, 1],
-                                           COST[p, a], DX[p, a + 1, 0], DX[p, a + 1, 1], COST[p, a + 1],
-                                           target_state[q], target_value[q])
-                    if tot < best:
-                        best = tot
-                        y0 = z0
-                        y1 = z1
+            best, y0, y1 = _landings_beside(Vn, A0n, A1n, inv0, inv1, box, x0, x1, DX, COST, p, o + arg, o, o + W, W,
+                                            target_state, target_value, best, y0, y1)
         out_V[i0, i1] = best
         out_Y[i0, i1, 0] = y0
         out_Y[i0, i1, 1] = y1
