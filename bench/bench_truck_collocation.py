@@ -4,7 +4,7 @@ time split, against the previous configuration in the same process.
 Run from the repository root::
 
     NUMBA_NUM_THREADS=1 PYTHONPATH=. .venv/bin/python bench/bench_truck_collocation.py [--steps 31200] [--previous] [--baseline] [--scaling] [--profile] [--json]
-    NUMBA_NUM_THREADS=1 PYTHONPATH=. .venv/bin/python bench/bench_truck_collocation.py --against DIR [--repeat 3]
+    NUMBA_NUM_THREADS=1 PYTHONPATH=. .venv/bin/python bench/bench_truck_collocation.py --against DIR [--repeat 3] [--plain] [--busy]
 
 What is measured, in one process, wall (``time.perf_counter``) and CPU (``time.process_time``), the
 problem (``load_problem("refuse_truck", cycle=shift.head(steps), mode="free")``) not timed:
@@ -36,6 +36,12 @@ problem (``load_problem("refuse_truck", cycle=shift.head(steps), mode="free")``)
    (other / this), and whether both reach the same optimum (corrected fuel, iterations). The
    other checkout runs this file's measurement, so it needs only ``hevoc.solve`` and the
    diagnostics it reads.
+
+``--plain``: items 1 and 6 as a user calls them, ``hevoc.solve(p)`` without Ipopt's log and timing
+statistics (``print_level=3``, ``print_timing_statistics``; Ipopt's own times are then not reported).
+``--busy``: one competing CPU-bound process (``python -c "while True: pass"``, started by this script,
+so in its session and scheduling group) runs through the measured solves (issue 15: no method more
+than 2.5x slower than idle beside one).
 
 The machine is shared: compare the ratios and the CPU times, not the absolute wall times, across runs.
 """
@@ -109,8 +115,10 @@ def grab(pattern: str, text: str):
     return sum(float(h) for h in hits) if hits else None
 
 
-def solve_once(p, ipopt_options=None) -> dict:
-    opts = dict(ipopt_options or {}, print_level=3, print_timing_statistics="yes")
+def solve_once(p, ipopt_options=None, plain: bool = False) -> dict:
+    """One timed solve of ``p``; with ``plain``, without Ipopt's log and timing statistics."""
+    opts = dict(ipopt_options or {}) if plain else dict(ipopt_options or {}, print_level=3,
+                                                        print_timing_statistics="yes")
     t, c = time.perf_counter(), time.process_time()
     with _machine.captured_stdout() as log:
         try:
@@ -174,16 +182,31 @@ def fit(ns, ts):
     return float(b), float(1 - np.sum((y - (a + b * x)) ** 2) / np.sum((y - y.mean()) ** 2))
 
 
-def against(other: Path, steps: int, repeat: int, log) -> dict:
-    """Item 5: this script's ``--child`` measurement in fresh processes, alternately with the checkout
+@contextlib.contextmanager
+def competing(busy: bool):
+    """One CPU-bound process beside the block when ``busy`` (started 0.3 s before it, killed after)."""
+    if not busy:
+        yield
+        return
+    hog = subprocess.Popen([sys.executable, "-c", "while True: pass"])
+    try:
+        time.sleep(0.3)
+        yield
+    finally:
+        hog.kill()
+        hog.wait()
+
+
+def against(other: Path, steps: int, repeat: int, log, plain: bool = False) -> dict:
+    """Item 6: this script's ``--child`` measurement in fresh processes, alternately with the checkout
     ``other`` and this one; the runs, the medians and the ratios (other / this)."""
     here = Path(__file__).resolve().parents[1]
     runs = {"other": [], "this": []}
     for i in range(repeat):
         for who, root in (("other", other.resolve()), ("this", here)):
             env = dict(os.environ, PYTHONPATH=str(root))
-            run = subprocess.run([sys.executable, __file__, "--child", "--steps", str(steps)], cwd=root, env=env,
-                                 capture_output=True, text=True)
+            run = subprocess.run([sys.executable, __file__, "--child", "--steps", str(steps)] + (["--plain"] if plain else []),
+                                 cwd=root, env=env, capture_output=True, text=True)
             if run.returncode != 0:
                 raise SystemExit(f"the {who} checkout's run failed ({run.returncode}): {run.stderr[-800:]}")
             runs[who].append(json.loads(run.stdout.strip().splitlines()[-1]))
@@ -206,13 +229,16 @@ def main(argv=None) -> int:
     ap.add_argument("--against", type=Path, default=None, help="another checkout of hevoc to compare with (item 6)")
     ap.add_argument("--repeat", type=int, default=3, help="runs per checkout with --against")
     ap.add_argument("--profile", action="store_true", help="also one solve under cProfile with Ipopt's timing (item 5)")
+    ap.add_argument("--plain", action="store_true", help="solve as a user does: without Ipopt's log and timing statistics")
+    ap.add_argument("--busy", action="store_true", help="one competing CPU-bound process through the measured solves")
     ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args(argv)
     log = lambda *a: print(*a, file=sys.stderr, flush=True)  # noqa: E731
-    out = {"machine": _machine.basic_info(), "command": " ".join(sys.argv)}
+    out = {"machine": _machine.basic_info(), "command": " ".join(sys.argv), "load_average": os.getloadavg()}
     if args.against is not None:
-        out["against"] = against(args.against, args.steps, args.repeat, log)
+        with competing(args.busy):
+            out["against"] = against(args.against, args.steps, args.repeat, log, args.plain)
         if args.json:
             print(json.dumps(out, indent=1))
             return 0
@@ -237,10 +263,11 @@ def main(argv=None) -> int:
     shift = cycles.load("shift")
     p = hevoc.load_problem("refuse_truck", cycle=shift.head(args.steps), mode="free")
     if args.child:  # one run of item 6: item 1 alone, as one JSON line
-        print(json.dumps(solve_once(p)))
+        print(json.dumps(solve_once(p, plain=args.plain)))
         return 0
     log(f"this configuration, {p.n_steps} steps")
-    out["this"] = solve_once(p)
+    with competing(args.busy):
+        out["this"] = solve_once(p, plain=args.plain)
     log(json.dumps(out["this"]))
     if args.profile:
         profile(hevoc.load_problem("refuse_truck", cycle=shift.head(args.steps), mode="free"), log)

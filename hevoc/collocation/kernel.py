@@ -39,7 +39,14 @@ __all__ = ["nodal_nlp", "CHUNK", "HESSIAN_OF_LAST_VARIANT"]
 
 #: intervals per call of a compiled kernel (the library holds each kernel mapped over this many):
 #: one call per interval cost ~0.15 us apart from the work, 3-7 ms per kernel and NLP evaluation
-#: on the truck's 31,200-step shift (its cost kernel 3.6 -> 0.6 ms, the rows 20 -> 15 ms)
+#: on the truck's 31,200-step shift (its cost kernel 3.6 -> 0.6 ms, the rows 20 -> 15 ms). The calls
+#: run serially: CasADi's "thread" map over two threads (a std::thread per share, per evaluation) made
+#: the shift no faster and beside a busy process much slower (fresh-process pairs, 2 cores shared with
+#: other sessions: medians of 3-4 runs 5.32 / 5.59 s wall with 1 / 2 threads at a load of ~2-3,
+#: 4.40 / 5.03 s at ~1.3-2, beside one more CPU-bound process 9.8 / 13.5 s; the same optimum to the
+#: bit): a share whose thread waits for a core holds up the evaluation,
+#: and Linux's per-session scheduling groups (autogroup) give a process no more CPU beside other
+#: sessions' work however many threads it starts
 CHUNK = 64
 
 #: whether an NLP with variants (:func:`nodal_nlp`) takes the last variant's Hessian at every ``p``:
