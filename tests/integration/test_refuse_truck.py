@@ -15,8 +15,12 @@ from hevoc import cycles
 
 @pytest.fixture(scope="module")
 def route():
-    """The first 400 s of Route 1: 15 stops with PTO lifts, no SOE bound reached."""
-    p = hevoc.load_problem("refuse_truck", cycle=cycles.load("route1").head(400), mode="free")
+    """The first 200 s of Route 1: 8 stops with PTO lifts, no SOE bound reached (the SOE within
+    [0.49, 0.75] of [0.25, 1]). 200 s, not 400 s (15 stops): what these tests assert does not depend on
+    the length (collocation and DP agree to the grid's interpolation error, 6e-9 relative here; PMP to
+    its arcs', 1.4e-6; lambda's spread 7 % of its size, the bound asserted 1 %), and PMP's shooting
+    takes most of the three route tests' CPU (13.8 s on 400 s, 9.4 s on 200 s)."""
+    p = hevoc.load_problem("refuse_truck", cycle=cycles.load("route1").head(200), mode="free")
     sols = {m: hevoc.solve(p, method=m) for m in ("collocation", "dp", "pmp")}
     return p, sols
 
@@ -66,8 +70,8 @@ def test_collocation_dp_and_pmp_agree_without_contacts(route):
     ref = s["collocation"].fuel_corrected_g
     assert s["collocation"].diagnostics["transcription"] == "rk4"
     # the NLP's arcs are the re-evaluation's own (4 RK4 substeps, no bound relaxation): what remains
-    # is the defect tolerance, 1e-10 / D per step (D = 2,000 here), measured 7.6e-14 over these 400
-    # steps; 2 substeps left 1.8e-10 (9.7e-9 with Ipopt's bound relaxation of 1e-8)
+    # is the defect tolerance, 1e-10 / D per step (D = 2,000 here), measured 7.6e-14 over 400 steps
+    # (1.1e-15 over these 200); 2 substeps left 1.8e-10 (9.7e-9 with Ipopt's bound relaxation of 1e-8)
     assert s["collocation"].scalars["soe_model_error"] < 1e-11
     assert s["dp"].diagnostics["arc_path"] == "tabulated"
     for m in ("dp", "pmp"):
