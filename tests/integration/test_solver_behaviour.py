@@ -50,8 +50,10 @@ def test_coarse_mesh_keeps_the_state_bounds_and_the_optimum():
 def test_transcriptions_agree_with_soe_dependent_voc():
     """A sloped V_oc makes eps (and the storage limits) depend on zeta: the co-state varies in time.
     The slope is gentle, so the discretisation error of every transcription stays below the
-    solver's resolution (measured: 3e-11 relative in cost, 7e-8 g in lambda)."""
-    p = voc_problem()
+    solver's resolution (measured: 3e-11 relative in cost, 7e-9 g in lambda). On UDDS's first 400 s
+    (the whole cycle gave 3e-11 and 2e-8 g, for 5.6 times the CPU: 4.0 against 0.7 s); lambda
+    spreads over 1.6 g there (4.6 g on the whole cycle)."""
+    p = voc_problem(cycle=hevoc.cycles.load("udds").head(400))
     assert p.soe_dependent_bounds
     t1 = hevoc.solve(p, transcription="trapezoidal")
     r3 = hevoc.solve(p, transcription="radau", degree=3)
@@ -65,9 +67,13 @@ def test_transcriptions_agree_with_soe_dependent_voc():
 
 def test_soe_dependent_running_cost_agrees_across_transcriptions():
     """A running cost that depends on zeta (a penalty on leaving 0.35) exercises the quadrature:
-    Radau and the refined trapezoidal rule agree within the trapezoidal discretisation error."""
+    Radau and the refined trapezoidal rule agree within the trapezoidal discretisation error. On
+    US06's first 200 s (the co-state crosses zero there too): the orders are
+    the whole cycle's (measured: the cost's error divided by 21 and 15 per halving, 17 and 19 on the
+    whole cycle; lambda's by 3.64 and 3.88, 3.74 and 3.93 on the whole cycle), for 1.6 instead of
+    7.0 s of CPU."""
     cost = hevoc.CustomCost(lambda s: s.fuel_rate_gps + 5e4 * (s.zeta - 0.35) ** 2, final_soe="fixed")
-    p = hevoc.load_problem("ecocar_phev", cycle="us06", mode="cs", formulation=cost)
+    p = hevoc.load_problem("ecocar_phev", cycle=hevoc.cycles.load("us06").head(200), mode="cs", formulation=cost)
     r3 = hevoc.solve(p, transcription="radau", degree=3)
     r2 = hevoc.solve(p, transcription="radau", degree=2)
     t1 = hevoc.solve(p, transcription="trapezoidal")
