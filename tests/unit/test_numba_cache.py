@@ -227,20 +227,25 @@ def _closure_run(folder, *runs):
 
 
 def test_a_factorys_closure_is_found_again_by_what_it_captures(tmp_path):
-    # in fresh processes, as a researcher's second run (three processes: each starts numba and
-    # CasADi, ~2 s of CPU; the second one also compiles two closures beside the one it loads)
+    """In fresh processes, as a researcher's second run (three processes: each starts numba and
+    CasADi, ~1.5 s of CPU): the first compiles one model's closure; the second compiles another
+    captured function's first (so each of the two compiled its first closure: both get the same
+    count in numba's symbol names), then loads the first model's (the same model: loaded, not
+    compiled) and compiles another captured constant's (its own entry); the third loads the two
+    first from the disk cache, and each must run its own model, not the first one loaded (this
+    was test_two_models_kernels_compiled_apart_run_their_own_code_in_one_process, with three
+    processes of its own)."""
     (tmp_path / "fact.py").write_text(FACTORY)
     cube = "x**3 - ca.sin(x)"
     [(v1, hits1)], log1 = _closure_run(tmp_path, (cube, 2.0))
-    # the same model: loaded, not compiled; another captured function, another captured constant:
-    # each its own entry, compiled
-    [(v2, hits2), (v3, hits3), (v4, hits4)], log2 = _closure_run(tmp_path, (cube, 2.0), ("x**2", 2.0), (cube, 3.0))
+    [(v3, hits3), (v2, hits2), (v4, hits4)], log2 = _closure_run(tmp_path, ("x**2", 2.0), (cube, 2.0), (cube, 3.0))
     ref = [sum(f(i * 0.5) for i in range(50)) for f in (lambda x: 2.0 * (x**3 - np.sin(x)), lambda x: 2.0 * x**2,
                                                         lambda x: 3.0 * (x**3 - np.sin(x)))]
-    assert (hits1, hits2, hits3, hits4) == (0, 1, 0, 0) and log1 == log2 == []
+    assert (hits1, hits3, hits2, hits4) == (0, 0, 1, 0) and log1 == log2 == []
     assert v1 == v2 and v1 == pytest.approx(ref[0], rel=1e-12)
     assert v3 == pytest.approx(ref[1], rel=1e-12) and v4 == pytest.approx(ref[2], rel=1e-12)
-    assert _closure_run(tmp_path, ("x**2", 2.0))[0] == [(v3, 1)]
+    # both compiled apart as their process's first closure, loaded in one process: each its own code
+    assert _closure_run(tmp_path, (cube, 2.0), ("x**2", 2.0))[0] == [(v1, 1), (v3, 1)]
 
 
 def test_a_closure_loads_in_the_process_that_made_it_after_a_collection(tmp_path, caplog):
@@ -267,36 +272,6 @@ def test_a_closure_loads_in_the_process_that_made_it_after_a_collection(tmp_path
         gc.collect()
     assert values[0][0] == values[1][0] and [h for _, h in values] == [0, 1]
     assert not [r for r in caplog.records if r.name == "hevoc.cache"]
-
-
-def test_two_models_kernels_compiled_apart_run_their_own_code_in_one_process(tmp_path):
-    # each process compiles one model's kernel (both get the same count in numba's symbol names);
-    # a third loads both from the disk cache: each must run its own model, not the first one loaded
-    (tmp_path / "fact.py").write_text(FACTORY)
-    run = textwrap.dedent(f"""
-        import sys
-        sys.path.insert(0, {str(tmp_path)!r})
-        import casadi as ca
-        from hevoc.numeric import compiled_scalar
-        import fact
-        x = ca.SX.sym("x")
-        out = []
-        for e in sys.argv[1:]:
-            kern = fact.make(compiled_scalar(ca.Function("g", [x], [eval(e)])), 1.0)
-            out.append(f"{{kern(50)!r}}:{{sum(kern.stats.cache_hits.values())}}")
-        print(" ".join(out))
-    """)
-
-    def go(*exprs):
-        return subprocess.run([sys.executable, "-c", run, *exprs], capture_output=True, text=True,
-                              check=True).stdout.split()
-
-    go("x**3")
-    go("x**2 + 1.0")
-    both = [item.split(":") for item in go("x**3", "x**2 + 1.0")]
-    ref = [sum((i * 0.5) ** 3 for i in range(50)), sum((i * 0.5) ** 2 + 1.0 for i in range(50))]
-    assert [h for _, h in both] == ["1", "1"]  # both from the cache
-    assert [float(v) for v, _ in both] == pytest.approx(ref, rel=1e-12)
 
 
 def test_fingerprint_is_by_value():
