@@ -141,14 +141,16 @@ def test_the_tabulated_paths_walk_is_its_full_search_to_the_bit(case):
     """The tabulated path's backward steps by the walk (hevoc.dp.walk.backward_table_walk, the
     default) and by the full search over every candidate (settings.dp_monotone off) give the same
     cost-to-go and forward trajectory to the bit: the refuse truck (an ultracapacitor: SOE-dependent
-    increments and power limits) on 400 s of Route 1, and EcoCAR with a sloped V_oc(zeta) on 400 s
-    of UDDS (charge-sustaining); the walk ran on most steps and evaluated a few candidates per state."""
+    increments and power limits) on 400 s of Route 1, and EcoCAR with a sloped V_oc(zeta) on 250 s
+    of UDDS (charge-sustaining; on 400 s the walk ran on 70 % of the steps, 3.5 candidates per state,
+    on 250 s on 89 %, 3.6, for 5.2 instead of 8.5 s of CPU); the walk ran on most steps and evaluated
+    a few candidates per state."""
     from conftest import voc_problem
 
     if case == "truck":
         p = hevoc.load_problem("refuse_truck", cycle=hevoc.cycles.load("route1").head(400), mode="free")
     else:
-        p = voc_problem(cycle=hevoc.cycles.load("udds").head(400))
+        p = voc_problem(cycle=hevoc.cycles.load("udds").head(250))
     walk = hevoc.solve(p, method="dp", quiet=True)
     with hevoc.settings.override(dp_monotone=False):
         full = hevoc.solve(p, method="dp", quiet=True)
