@@ -131,7 +131,8 @@ def test_thermal_costate_of_the_temperature():
 
 
 def test_thermal_transcriptions_agree():
-    _, a = thermal("us06", "cs", "rk4")
+    _, a = thermal("us06", "cs")  # the automatic choice is rk4 here (R(T): the rates depend on the state)
+    assert a.diagnostics["transcription"] == "rk4"  # the solve the tests above read, not solved again
     _, b = thermal("us06", "cs", "radau")
     assert a.fuel_g == pytest.approx(b.fuel_g, rel=1e-7)
     np.testing.assert_allclose(a.table["lambda_T_K_g"], b.table["lambda_T_K_g"], atol=1e-4)
