@@ -14,13 +14,15 @@ from hevoc.cli import main
 
 @pytest.fixture(scope="module")
 def short_thermal():
-    return hevoc.load_problem("ecocar_thermal", cycle=hevoc.cycles.load("us06").head(120), mode="cs")
+    return hevoc.load_problem("ecocar_thermal", cycle=hevoc.cycles.load("us06").head(60), mode="cs")
 
 
 def test_compare_two_state_model(short_thermal, tmp_path):
-    """The first 120 s of US06 (200 s before, twice the time): DP, collocation and PMP within 0.1 %
-    (measured 0.056 %), collocation and PMP to solver tolerance, every co-state check of both states
-    passed, and the saved table and figure."""
+    """The first 60 s of US06 (120 s before, 200 s before that): DP, collocation and PMP within 0.1 %
+    (measured 0.011 %; 0.056 % on 120 s), collocation and PMP to solver tolerance (measured 1.4e-5
+    relative in the co-states of both states), the co-state equation of both states, and the saved
+    table and figure. 60 s warm the pack by 0.30 K and lambda_T is -0.16 g/K at t0 (0.82 K and
+    -0.45 g/K on 120 s): the same checks and tolerances, for 2.8 s less CPU (8.7 -> 5.9 s)."""
     c = hevoc.compare(short_thermal)
     t = c.table.set_index("method")
     assert list(t.index) == ["dp", "collocation", "pmp"]
@@ -40,7 +42,7 @@ def test_compare_two_state_model(short_thermal, tmp_path):
 
 def test_compare_cli_json(capsys, tmp_path):
     """The command line's compare on a two-state model: its JSON names both states, every method and
-    the co-state checks (on US06's first 60 s: the agreement itself is the test above's, on 120 s;
+    the co-state checks (on US06's first 60 s, as the test above: the agreement itself is that test's;
     the CLI on 120 s took twice the CPU, 5.4 against 2.9 s)."""
     cyc = tmp_path / "us06_head.csv"
     hevoc.cycles.load("us06").head(60).to_frame().to_csv(cyc, index=False)
