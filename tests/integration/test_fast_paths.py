@@ -196,15 +196,18 @@ def test_the_walks_steps_are_the_full_searchs_on_the_truck(truck_table):
 def test_the_tabulated_chunk_in_one_call_is_the_step_by_step_loop_to_the_bit(truck_table):
     """TabulatedArcs.backward_chunk (walk.backward_table_chunk: runs, certificate, walk or full search
     and the penalty of Grid.soften in one numba call) against the loop it replaces, backward_step and
-    Grid.soften step by step from Python: the same cost-to-go, penalty mask and counts on 300 steps of
-    the truck's Route 1, free final SOE with and without the walk, and charge-sustaining; the
-    penalty's port (kernels.soften) against Grid.soften on rows with infeasible nodes."""
+    Grid.soften step by step from Python: the same cost-to-go, penalty mask and counts on 200 steps of
+    the truck's Route 1 (in two chunks, of 120 and 80 steps), free final SOE with and without the
+    walk, and charge-sustaining (the walk on 136 of its 199 backward steps: near the end its
+    cost-to-go rises on both sides of the target and is searched in full; 264 of 299 on 300 steps,
+    for 1.2 s more CPU); the penalty's port (kernels.soften) against Grid.soften on rows with
+    infeasible nodes."""
     from hevoc.dp.arcs import ArcEvaluator
     from hevoc.dp.terminal import terminal_cost_to_go
 
     g = truck_table[1]
     for mode, walk in (("free", True), ("free", False), ("cs", True)):
-        p = hevoc.load_problem("refuse_truck", cycle=hevoc.cycles.load("route1").head(300), mode=mode)
+        p = hevoc.load_problem("refuse_truck", cycle=hevoc.cycles.load("route1").head(200), mode=mode)
         runs = []
         with hevoc.settings.override(dp_monotone=walk, threads=1):  # the user's threads: the same walk blocks
             for chunk in (True, False):
