@@ -3,6 +3,8 @@ re-evaluations of ``Problem.simulate`` against CasADi's mapaccum of the RK4 step
 rollouts, the finite-cost probe at one SOE, and DP's per-table extras (the SOE-bound landings and
 the storage's limits) against the row searches every backward step made before."""
 
+import copy
+
 import numpy as np
 import pytest
 
@@ -210,8 +212,11 @@ def test_the_tabulated_chunk_in_one_call_is_the_step_by_step_loop_to_the_bit(tru
         p = hevoc.load_problem("refuse_truck", cycle=hevoc.cycles.load("route1").head(200), mode=mode)
         runs = []
         with hevoc.settings.override(dp_monotone=walk, threads=1):  # the user's threads: the same walk blocks
+            built = arc_evaluator(p, g, 201)
             for chunk in (True, False):
-                ev = arc_evaluator(p, g, 201)
+                # both runs from the same fresh evaluator: a copy of its tables and counters (the
+                # problem and grid shared), for one build of the tables instead of two
+                ev = copy.deepcopy(built, {id(p): p, id(g): g})
                 V = np.empty((p.n_steps + 1, g.n))
                 soft = np.zeros(V.shape, dtype=bool)
                 k_end = terminal_cost_to_go(p, g, ev, 201, V, soft)
