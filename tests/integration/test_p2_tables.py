@@ -16,12 +16,12 @@ import pytest
 from hevoc.components import p2_data
 from hevoc.ocp import solve_dp
 from hevoc.ocp.dp.arcs import Arcs
-from hevoc.ocp.parallel import ParallelHybrid, parallel_ocp
+from hevoc.ocp.parallel import parallel_ocp
 from hevoc.ocp.tables import StateSplit, distinct_rows, repeated_rows
 
-HY = ParallelHybrid.from_data()
-_T, _W = HY.cycle_signals(p2_data.cycle())
-V_UDDS = _W["speed_mps"]
+#: the data's UDDS speeds (the stage signals' own ``speed_mps``; read, not computed at import: the
+#: stage signals of the whole cycle took 1.2 s of every test worker's collection)
+V_UDDS = np.asarray(p2_data.cycle().speed_mps, dtype=float)
 #: UDDS stages 180-219: standstill, the launch and a climb through the gears
 K0, K1 = 180, 220
 
