@@ -18,7 +18,7 @@ import hevoc
 from hevoc.cli import main
 from hevoc.study import read_store, read_trajectory, run_sweep, volatile_columns
 from hevoc.study.runners import DaskRunner, ProcessRunner, SerialRunner
-from hevoc.study.worker import run_case
+from _dying_case import dies_once as _dies_once
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 ENERGIES = [10e6, 15e6, 20e6]
@@ -138,22 +138,6 @@ def test_killed_at_half_way_then_resumed_is_the_same_table(tmp_path, reference, 
     again = _study(str(short_udds_csv), store=store, workers=1)
     assert again.ran == 9 - done
     pd.testing.assert_frame_equal(_stable(again.table), _stable(reference.table))
-
-
-def _dies_once(case):
-    """run_case, but the worker process dies (as if killed) on the first case it is given whose
-    genset is 20 kW while the marker file does not exist yet; the row also says how many threads
-    numba and hevoc's kernels have in the worker."""
-    marker = pathlib.Path(os.environ["HEVOC_TEST_DIE_ONCE"])
-    if case.params.get("genset.power_max_W") == 20e3 and not marker.exists():
-        marker.write_text("died")
-        os._exit(9)
-    result = run_case(case)
-    import numba
-
-    result.row["test.numba_threads"] = numba.config.NUMBA_NUM_THREADS
-    result.row["test.kernel_threads"] = hevoc._threads.kernel_threads()
-    return result
 
 
 def _threads_of(table):
