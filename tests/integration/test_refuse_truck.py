@@ -27,18 +27,21 @@ def route():
 
 @pytest.fixture(scope="module")
 def approach():
-    """The first 240 s of the Approach: a stop at a traffic light fills the pack (zeta_max), and
-    the hard braking charges at the current limit (a mixed constraint P >= P_min(zeta))."""
-    p = hevoc.load_problem("refuse_truck", cycle=cycles.load("approach").head(240), mode="free")
+    """The first 160 s of the Approach: a stop at a traffic light fills the pack (zeta_max), and
+    the hard braking charges at the current limit (a mixed constraint P >= P_min(zeta)). Both come
+    before 160 s: on 160 s as on 240 s PMP takes 3 arcs, lies 3e-8 (240 s: 1.7e-6) above
+    collocation, the pack fills to 4e-12, two steps charge at the limit with the same 6.99 g jump of
+    lambda, DP is 4.6e-5 (2.2e-5) above; the three solves 4.2 -> 3.1 s of CPU."""
+    p = hevoc.load_problem("refuse_truck", cycle=cycles.load("approach").head(160), mode="free")
     return p, {m: hevoc.solve(p, method=m) for m in ("collocation", "dp", "pmp")}
 
 
 # Route 3 (600 steps, both SOE bounds touched) takes PMP's contact search ~25 s of CPU per mode: slow
-# studies; the Approach (240 steps, a full pack and the current limit) covers the same arcs every run.
+# studies; the Approach (160 steps, a full pack and the current limit) covers the same arcs every run.
 _ROUTE3 = pytest.mark.slow
 
 
-@pytest.mark.parametrize("name, steps, mode", [("approach", 240, "free"),
+@pytest.mark.parametrize("name, steps, mode", [("approach", 160, "free"),
                                               pytest.param("route3", 600, "free", marks=_ROUTE3),
                                               pytest.param("route3", 600, "cs", marks=_ROUTE3)])
 def test_pmp_with_contacts_meets_collocation(name, steps, mode, approach):
