@@ -11,9 +11,10 @@ from hevoc.ocp import solve_dp
 from hevoc.ocp.costate import DYNAMICS_TOL, ocp_costate_report
 from hevoc.ocp.parallel import parallel_ocp, schedule_collocation
 
-#: UDDS stages 20-120: the first accelerations and stops; a cs trajectory runs about SOC 0.6, a
-#: breakpoint of the pack's V_oc and resistance tables (0:0.1:1)
-K0, K1 = 20, 120
+#: UDDS stages 20-80: the first accelerations and stops; a cs trajectory runs about SOC 0.6, a
+#: breakpoint of the pack's V_oc and resistance tables (0:0.1:1), and steps straddle it (stages
+#: 20-120 before: both tests pass on either, the 60 stages for less CPU)
+K0, K1 = 20, 80
 
 
 @pytest.fixture(scope="module")
