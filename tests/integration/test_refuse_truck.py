@@ -15,26 +15,33 @@ from hevoc import cycles
 
 @pytest.fixture(scope="module")
 def route():
-    """The first 400 s of Route 1: 15 stops with PTO lifts, no SOE bound reached."""
-    p = hevoc.load_problem("refuse_truck", cycle=cycles.load("route1").head(400), mode="free")
+    """The first 200 s of Route 1: 8 stops with PTO lifts, no SOE bound reached (the SOE within
+    [0.49, 0.75] of [0.25, 1]). 200 s, not 400 s (15 stops): what these tests assert does not depend on
+    the length (collocation and DP agree to the grid's interpolation error, 6e-9 relative here; PMP to
+    its arcs', 1.4e-6; lambda's spread 7 % of its size, the bound asserted 1 %), and PMP's shooting
+    takes most of the three route tests' CPU (13.8 s on 400 s, 9.4 s on 200 s)."""
+    p = hevoc.load_problem("refuse_truck", cycle=cycles.load("route1").head(200), mode="free")
     sols = {m: hevoc.solve(p, method=m) for m in ("collocation", "dp", "pmp")}
     return p, sols
 
 
 @pytest.fixture(scope="module")
 def approach():
-    """The first 240 s of the Approach: a stop at a traffic light fills the pack (zeta_max), and
-    the hard braking charges at the current limit (a mixed constraint P >= P_min(zeta))."""
-    p = hevoc.load_problem("refuse_truck", cycle=cycles.load("approach").head(240), mode="free")
+    """The first 160 s of the Approach: a stop at a traffic light fills the pack (zeta_max), and
+    the hard braking charges at the current limit (a mixed constraint P >= P_min(zeta)). Both come
+    before 160 s: on 160 s as on 240 s PMP takes 3 arcs, lies 3e-8 (240 s: 1.7e-6) above
+    collocation, the pack fills to 4e-12, two steps charge at the limit with the same 6.99 g jump of
+    lambda, DP is 4.6e-5 (2.2e-5) above; the three solves 4.2 -> 3.1 s of CPU."""
+    p = hevoc.load_problem("refuse_truck", cycle=cycles.load("approach").head(160), mode="free")
     return p, {m: hevoc.solve(p, method=m) for m in ("collocation", "dp", "pmp")}
 
 
 # Route 3 (600 steps, both SOE bounds touched) takes PMP's contact search ~25 s of CPU per mode: slow
-# studies; the Approach (240 steps, a full pack and the current limit) covers the same arcs every run.
+# studies; the Approach (160 steps, a full pack and the current limit) covers the same arcs every run.
 _ROUTE3 = pytest.mark.slow
 
 
-@pytest.mark.parametrize("name, steps, mode", [("approach", 240, "free"),
+@pytest.mark.parametrize("name, steps, mode", [("approach", 160, "free"),
                                               pytest.param("route3", 600, "free", marks=_ROUTE3),
                                               pytest.param("route3", 600, "cs", marks=_ROUTE3)])
 def test_pmp_with_contacts_meets_collocation(name, steps, mode, approach):
@@ -66,8 +73,8 @@ def test_collocation_dp_and_pmp_agree_without_contacts(route):
     ref = s["collocation"].fuel_corrected_g
     assert s["collocation"].diagnostics["transcription"] == "rk4"
     # the NLP's arcs are the re-evaluation's own (4 RK4 substeps, no bound relaxation): what remains
-    # is the defect tolerance, 1e-10 / D per step (D = 2,000 here), measured 7.6e-14 over these 400
-    # steps; 2 substeps left 1.8e-10 (9.7e-9 with Ipopt's bound relaxation of 1e-8)
+    # is the defect tolerance, 1e-10 / D per step (D = 2,000 here), measured 7.6e-14 over 400 steps
+    # (1.1e-15 over these 200); 2 substeps left 1.8e-10 (9.7e-9 with Ipopt's bound relaxation of 1e-8)
     assert s["collocation"].scalars["soe_model_error"] < 1e-11
     assert s["dp"].diagnostics["arc_path"] == "tabulated"
     for m in ("dp", "pmp"):
