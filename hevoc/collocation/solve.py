@@ -33,6 +33,16 @@ BYTES_PER_NLP_ENTRY = 1500.0
 #: (25 / 28 / 28). Looser is not free: at 1e-6 the presolve took 28 and the model error rose to 2.2e-10
 PRESOLVE_TOL = 1e-8
 
+#: the presolve's own Ipopt options: no bound multipliers for the fixed variables (the initial SOE),
+#: which Ipopt (3.14) otherwise recovers from the gradient of the Lagrangian at every iteration for
+#: CasADi's intermediate callback (``TNLP::get_curr_iterate``, ``TNLPAdapter::ResortBoundMultipliers``):
+#: one more objective gradient evaluation per iteration, outside Ipopt's cache (CasADi's
+#: ``n_call_nlp_grad_f`` 2 per iteration, Ipopt's own count 1). The solve that starts from the
+#: presolve's point does not read them (a fixed variable is no variable of Ipopt's), so its iterates
+#: and optimum are the same to the bit; the solve itself keeps them (its multipliers are the
+#: solution's, :class:`hevoc.solution.WarmStart`, the sensitivities). MEASURED below
+PRESOLVE_IPOPT = {"fixed_variable_treatment": "make_parameter_nodual"}
+
 
 def check_memory(problem, transcription: str, degree: int, intervals_per_step: int, steps_per_interval: int) -> None:
     """Refuse, before building anything, a mesh whose NLP does not fit in memory
@@ -138,7 +148,7 @@ def _solve_nlp(tr, scale, warm_start, start, guess, tol, max_iter, verbose, ipop
     presolved = None
     if start_opts is not WARM_START_OPTIONS:
         presolved = _presolve(tr, twin, nlp, scale, x0,
-                              lambda n, o: ipopt(dict(IPOPT_DEFAULTS, **tr.ipopt_options), max_iter, n, o,
+                              lambda n, o: ipopt({**IPOPT_DEFAULTS, **tr.ipopt_options, **PRESOLVE_IPOPT}, max_iter, n, o,
                                                  tol=max(tol, PRESOLVE_TOL)),
                               {k: v for k, v in bounds.items() if k != "p"})
         if presolved is not None and presolved["success"]:
