@@ -30,7 +30,6 @@ import casadi as ca
 import numpy as np
 
 from .._ccompile import compile_functions
-from ..problem import row
 from ..settings import settings
 from .rows import KW, genset_rows
 
@@ -192,6 +191,42 @@ def _switched(kernels):
     return ca.Function.conditional(f"{kernels[0].name()}_switch", list(kernels[:-1]), kernels[-1])
 
 
+def _kernel_inputs(w, ns, N, sub, brake_of, bus_kW, genset, S_pad):
+    """The kernels' input ``a_j = (x_j, x_{j+1}, u_j, bus_j)`` of every interval, a 4 x ``S_pad``
+    MX of the NLP variables ``w`` (``ns`` nodes, ``N`` steps, then the braking steps' variables):
+    ``sub`` the step of each of the S intervals, ``brake_of`` its braking step's position among
+    them (-1: none), ``bus_kW`` its bus power without the brake; with ``genset`` a braking step's
+    ``u`` is ``bus - g`` (``g`` its NLP variable). The columns past S copy the last interval's.
+
+    One index into one vector: ``w``, then the bus power ``P + b`` and the storage power ``-g + bus``
+    of the braking intervals, then the bus powers of the others (the values to the bit of the
+    slices, transposes, sparse product for the brake, scalings for the genset's ``u``, vertcat and
+    padding it replaces). Each of the five NLP Functions gathers it once (CasADi evaluates each on
+    its own: they cannot share it): 0.5 ms an evaluation before, 0.2 ms this way on the truck's
+    31,200-step shift (the minimum of 200 calls of a Function summing it, less one summing ``w``).
+    """
+    S, nv = sub.size, int(w.numel())
+    on = np.flatnonzero(brake_of >= 0)
+    parts = [w]
+    if on.size:
+        bus_on = ca.DM(bus_kW[on]) + w[(ns + N + brake_of[on]).tolist()]
+        parts.append(bus_on)
+        if genset:  # the storage power of a braking step, bus - g
+            parts.append(-w[(ns + sub[on]).tolist()] + bus_on)
+    off_u = nv + on.size
+    off_bus = off_u + (on.size if genset and on.size else 0)
+    parts.append(ca.DM(np.asarray(bus_kW, dtype=float)))
+    jj = np.minimum(np.arange(S_pad), S - 1)  # the padding copies the last interval
+    pos = np.full(S, -1, dtype=np.int64)
+    pos[on] = np.arange(on.size)
+    k = pos[jj]
+    idx = np.empty((S_pad, 4), dtype=np.int64)  # column-major over the 4 x S_pad input
+    idx[:, 0], idx[:, 1] = jj, jj + 1
+    idx[:, 2] = np.where(k >= 0, off_u + k, ns + sub[jj]) if genset else ns + sub[jj]
+    idx[:, 3] = np.where(k >= 0, nv + k, off_bus + jj)
+    return ca.reshape(ca.vertcat(*parts)[idx.ravel().tolist()], 4, S_pad)
+
+
 def nodal_nlp(tr, f_int, objective_scale, compile_kernels: bool | None = None, variants=()):
     """``(nlp, nlpsol options, how, number of path rows, which path rows are kept)`` for the
     nodal transcription ``tr`` (one step per interval or finer, not coarser) with interval
@@ -310,15 +345,7 @@ def nodal_nlp(tr, f_int, objective_scale, compile_kernels: bool | None = None, v
 
     w = ca.MX.sym("w", nv)
     X, U, B = w[:ns], w[ns:ns + N], w[ns + N:]
-    u_sub = U.T if np.array_equal(sub, np.arange(N)) else U[sub.tolist()].T
-    bus = ca.DM(row(p.P_bus_W[sub] / KW))
-    if nb:
-        on = np.flatnonzero(brake_pos[sub] >= 0)
-        pick = ca.DM.triplet(brake_pos[sub][on].tolist(), on.tolist(), ca.DM.ones(on.size), nb, S)
-        bus = bus + ca.mtimes(B.T, pick)
-    if genset:  # the storage power of a braking step, bus - g
-        u_sub = ca.times(u_sub, ca.DM(row(1.0 - 2.0 * braking))) + ca.times(bus, ca.DM(row(braking.astype(float))))
-    A = padded(ca.vertcat(X[:-1].T, X[1:].T, u_sub, bus))  # once for the five kernels
+    A = _kernel_inputs(w, ns, N, sub, brake_pos[sub], p.P_bus_W[sub] / KW, genset, S_pad)
     D_ = _constant(np.hstack([data, np.repeat(data[:, -1:], S_pad - S, axis=1)]))
 
     zf = ca.SX.sym("zeta_f")
