@@ -203,7 +203,10 @@ def _kernel_inputs(w, ns, N, sub, brake_of, bus_kW, genset, S_pad):
     slices, transposes, sparse product for the brake, scalings for the genset's ``u``, vertcat and
     padding it replaces). Each of the five NLP Functions gathers it once (CasADi evaluates each on
     its own: they cannot share it): 0.5 ms an evaluation before, 0.2 ms this way on the truck's
-    31,200-step shift (the minimum of 200 calls of a Function summing it, less one summing ``w``).
+    31,200-step shift (the minimum of 200 calls of a Function summing it, less one summing ``w``);
+    in the NLP's Functions at the presolve's ``p`` (minima of 40 interleaved calls) f 1.3-1.4 ->
+    0.9 ms, g 5.0 -> 4.2, grad_f 3.0-3.2 -> 2.3, jac_g 10.3-10.7 -> 9.5-9.8, hess_lag 17.3-18.2 ->
+    16.8-17.1 ms: ~3.5 ms an iteration, ~0.1 s a solve.
     """
     S, nv = sub.size, int(w.numel())
     on = np.flatnonzero(brake_of >= 0)

@@ -40,7 +40,9 @@ PRESOLVE_TOL = 1e-8
 #: ``n_call_nlp_grad_f`` 2 per iteration, Ipopt's own count 1). The solve that starts from the
 #: presolve's point does not read them (a fixed variable is no variable of Ipopt's), so its iterates
 #: and optimum are the same to the bit; the solve itself keeps them (its multipliers are the
-#: solution's, :class:`hevoc.solution.WarmStart`, the sensitivities). MEASURED below
+#: solution's, :class:`hevoc.solution.WarmStart`, the sensitivities). The truck's shift: the presolve's
+#: nlp_grad_f calls 62 -> 31 (29 iterations; one call 2.3 ms, ~0.07 s a solve), the point, multipliers
+#: and solution table the same to the bit as 14d5747's
 PRESOLVE_IPOPT = {"fixed_variable_treatment": "make_parameter_nodual"}
 
 
