@@ -150,8 +150,8 @@ def _solve_nlp(tr, scale, warm_start, start, guess, tol, max_iter, verbose, ipop
     presolved = None
     if start_opts is not WARM_START_OPTIONS:
         presolved = _presolve(tr, twin, nlp, scale, x0,
-                              lambda n, o: ipopt({**IPOPT_DEFAULTS, **tr.ipopt_options, **PRESOLVE_IPOPT}, max_iter, n, o,
-                                                 tol=max(tol, PRESOLVE_TOL)),
+                              lambda n, o: ipopt({**IPOPT_DEFAULTS, **tr.ipopt_options, **PRESOLVE_IPOPT}, max_iter,
+                                                 n, o, tol=max(tol, PRESOLVE_TOL)),
                               {k: v for k, v in bounds.items() if k != "p"})
         if presolved is not None and presolved["success"]:
             x0, start_opts = presolved["start"], WARM_START_OPTIONS
