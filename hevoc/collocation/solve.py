@@ -102,7 +102,7 @@ def _presolve(tr, twin, nlp, scale, x0, ipopt, bounds):
     start = {"x0": res["x"], "lam_x0": res["lam_x"], "lam_g0": res["lam_g"]}
     return {"name": twin.describe(), "success": bool(stats.get("success", False)),
             "status": str(stats.get("return_status", "unknown")), "iterations": int(stats.get("iter_count", 0)),
-            "wall_s": time.perf_counter() - t, "start": start}
+            "gradients": int(stats.get("n_call_nlp_grad_f", 0)), "wall_s": time.perf_counter() - t, "start": start}
 
 
 def _presolve_summary(presolved) -> str:
@@ -110,8 +110,8 @@ def _presolve_summary(presolved) -> str:
     if presolved is None:
         return "none"
     used = "its point started this solve" if presolved["success"] else "not used"
-    return (f"{presolved['name']}: {presolved['status']} in {presolved['iterations']} iterations, "
-            f"{presolved['wall_s']:.2f} s; {used}")
+    return (f"{presolved['name']}: {presolved['status']} in {presolved['iterations']} iterations "
+            f"({presolved['gradients']} objective gradients), {presolved['wall_s']:.2f} s; {used}")
 
 
 def _solve_nlp(tr, scale, warm_start, start, guess, tol, max_iter, verbose, ipopt_options, restart=None) -> dict:

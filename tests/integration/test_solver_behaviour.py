@@ -137,6 +137,12 @@ def test_rk4_presolve_starts_the_solve_at_its_optimum(monkeypatch):
     assert pre.startswith("rk4 with 1 substep: Solve_Succeeded in ") and pre.endswith("its point started this solve")
     pre_iterations = int(pre.split(" in ")[1].split()[0])
     assert 1 <= sol.iterations - pre_iterations <= 3
+    # one objective gradient per presolve iterate, the start's and one more at the end (solve.PRESOLVE_IPOPT:
+    # no multiplier of the fixed initial SOE, whose recovery for CasADi's callback cost one more per
+    # iteration: 2 per iteration before), while the solve keeps that multiplier (the warm start and
+    # the sensitivities read it)
+    assert int(pre.split("(")[1].split()[0]) <= pre_iterations + 2
+    assert sol.warm_start.lam_x[0] != 0.0
     monkeypatch.setattr(rk4, "PRESOLVE_SUBSTEPS", None)
     plain = hevoc.solve(p)
     assert plain.diagnostics["presolve"] == "none"
