@@ -150,10 +150,14 @@ def _build_scatter(rows, cols, src, n_src, shape, weights):
     r_u, c_u = uniq % shape[0], uniq // shape[0]
     colind = np.searchsorted(c_u, np.arange(shape[1] + 1))
     sp = ca.Sparsity(int(shape[0]), int(shape[1]), colind.tolist(), r_u.tolist())
-    weights = np.asarray(weights, dtype=float)
-    values = ca.DM.ones(len(pos)) if np.all(weights == 1.0) else ca.DM(weights.tolist())
-    M = ca.DM.triplet(pos.tolist(), src.tolist(), values, int(uniq.size), int(n_src))
+    M = ca.DM.triplet(pos.tolist(), src.tolist(), _entries(weights), int(uniq.size), int(n_src))
     return sp, M
+
+
+def _entries(weights):
+    """The DM of a triplet matrix's entries ``weights`` (CasADi's ones where all are 1)."""
+    weights = np.asarray(weights, dtype=float)
+    return ca.DM.ones(weights.size) if np.all(weights == 1.0) else ca.DM(weights.tolist())
 
 
 #: the last constant matrices made (:func:`_constant`), by a digest of their values: a solve built
@@ -217,7 +221,7 @@ def _kernel_inputs(w, ns, N, sub, brake_of, bus_kW, genset, S_pad):
         if genset:  # the storage power of a braking step, bus - g
             parts.append(-w[(ns + sub[on]).tolist()] + bus_on)
     off_u = nv + on.size
-    off_bus = off_u + (on.size if genset and on.size else 0)
+    off_bus = off_u + (on.size if genset else 0)
     parts.append(ca.DM(np.asarray(bus_kW, dtype=float)))
     jj = np.minimum(np.arange(S_pad), S - 1)  # the padding copies the last interval
     pos = np.full(S, -1, dtype=np.int64)
@@ -404,8 +408,7 @@ def nodal_nlp(tr, f_int, objective_scale, compile_kernels: bool | None = None, v
     gv = np.concatenate(gv + [[ns - 1]])
     gs = np.concatenate(gs + [[4 * S]])
     gw = np.concatenate(gw + [[1.0]])
-    Mg = ca.DM.triplet(gv.tolist(), gs.tolist(), ca.DM.ones(gw.size) if np.all(gw == 1.0) else ca.DM(gw.tolist()),
-                       nv, 4 * S + 1)
+    Mg = ca.DM.triplet(gv.tolist(), gs.tolist(), _entries(gw), nv, 4 * S + 1)
     grad_f = ca.densify(ca.mtimes(Mg, ca.vertcat(Gv, dphi_x)))
 
     # Hessian of the Lagrangian: the kernel's upper triangle, summed where intervals share a node
